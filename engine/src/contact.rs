@@ -1,0 +1,144 @@
+//! Contact laws, one contact at a time: the PFC linear contact bond while bonded, the
+//! linear Coulomb contact once broken or never bonded. Pure functions of the geometry and
+//! the contact's history; the step module calls them for every contact in parallel.
+
+use crate::world::{BONDED, BROKEN, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK};
+
+/// Material properties of one contact at this step.
+#[derive(Debug, Clone, Copy)]
+pub struct LinkProps {
+    /// Normal stiffness kn (= shear stiffness ks), N/m.
+    pub kn: f64,
+    /// Tensile (= shear) bond strength, N.
+    pub tn: f64,
+    /// Coulomb friction coefficient once unbonded.
+    pub mu: f64,
+}
+
+/// Updated forces of one contact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkForce {
+    /// Normal force, N: positive = tension (attracts), negative = compression.
+    pub fnorm: f64,
+    /// Shear force along the tangent, N.
+    pub fs: f64,
+    /// New state (with a JUST_BROKE bit if the bond broke now).
+    pub state: u8,
+}
+
+/// Applies the force-displacement law.
+///
+/// `gap` is the surface gap (negative = overlap), `gap_ref` the bond's stress-free gap,
+/// `dus` the shear displacement increment of this step (relative tangential velocity *
+/// dt), `fs_old` the shear force of the previous step.
+///
+/// PFC semantics: while bonded, Fn = kn (gap - gap_ref) in tension and compression, shear
+/// is incremental with no friction limit. Tension beyond Tn breaks the bond and zeroes both
+/// forces; shear beyond Ts = Tn breaks it and the contact continues under the Coulomb law.
+/// Unbonded: compression only, |Fs| <= mu |Fn|.
+#[inline(always)]
+pub fn link_force(
+    state: u8,
+    gap: f64,
+    gap_ref: f64,
+    dus: f64,
+    fs_old: f64,
+    p: LinkProps,
+) -> LinkForce {
+    let fs_trial = fs_old - p.kn * dus;
+    if state & STATE_MASK == BONDED {
+        let fnorm = p.kn * (gap - gap_ref);
+        if fnorm > p.tn {
+            return LinkForce {
+                fnorm: 0.0,
+                fs: 0.0,
+                state: BROKEN | JUST_BROKE_TENSION,
+            };
+        }
+        if fs_trial.abs() > p.tn {
+            let (fnorm, fs) = coulomb(gap, fs_trial, p);
+            return LinkForce {
+                fnorm,
+                fs,
+                state: BROKEN | JUST_BROKE_SHEAR,
+            };
+        }
+        return LinkForce {
+            fnorm,
+            fs: fs_trial,
+            state,
+        };
+    }
+    let (fnorm, fs) = coulomb(gap, fs_trial, p);
+    LinkForce { fnorm, fs, state }
+}
+
+/// The linear Coulomb contact (Eqs. 5, 6): compression only, shear capped at mu |Fn|.
+#[inline(always)]
+fn coulomb(gap: f64, fs_trial: f64, p: LinkProps) -> (f64, f64) {
+    if gap >= 0.0 {
+        return (0.0, 0.0);
+    }
+    let fnorm = p.kn * gap; // negative: compression
+    let limit = -p.mu * fnorm;
+    (fnorm, fs_trial.clamp(-limit, limit))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::NEVER;
+
+    const P: LinkProps = LinkProps {
+        kn: 1.0e6,
+        tn: 5.0,
+        mu: 0.25,
+    };
+
+    #[test]
+    fn bond_carries_tension_below_tn() {
+        // gap 4 um over gap_ref 0: Fn = 1e6 * 4e-6 = 4 N < 5 N.
+        let f = link_force(BONDED, 4e-6, 0.0, 0.0, 0.0, P);
+        assert!((f.fnorm - 4.0).abs() < 1e-9);
+        assert_eq!(f.state, BONDED);
+    }
+
+    #[test]
+    fn bond_breaks_in_tension_and_zeroes_forces() {
+        // 5.1 um stretch: 5.1 N > Tn = 5 N -> break, both forces zero.
+        let f = link_force(BONDED, 5.1e-6, 0.0, 0.0, 3.0, P);
+        assert_eq!(f.state, BROKEN | JUST_BROKE_TENSION);
+        assert_eq!((f.fnorm, f.fs), (0.0, 0.0));
+    }
+
+    #[test]
+    fn bond_breaks_in_shear_then_obeys_coulomb() {
+        // Overlap 1 um: Fn = -1 N. Shear trial 4.9 - 1e6 * (-0.2e-6) = 5.1 N > 5 N: break.
+        // The contact then caps shear at mu |Fn| = 0.25 N.
+        let f = link_force(BONDED, -1e-6, 0.0, -0.2e-6, 4.9, P);
+        assert_eq!(f.state, BROKEN | JUST_BROKE_SHEAR);
+        assert!((f.fnorm + 1.0).abs() < 1e-9);
+        assert!((f.fs - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn no_friction_limit_while_bonded() {
+        // Bonded, no normal force, shear 4.9 N: far above mu |Fn| = 0, still carried.
+        let f = link_force(BONDED, 0.0, 0.0, -4.9e-6, 0.0, P);
+        assert!((f.fs - 4.9).abs() < 1e-9);
+    }
+
+    #[test]
+    fn coulomb_limit_and_no_tension_when_unbonded() {
+        // Overlap 2 um: Fn = -2 N, limit 0.5 N; a trial of 1 N slides at 0.5 N.
+        let f = link_force(NEVER, -2e-6, 0.0, -1e-6, 0.0, P);
+        assert!((f.fnorm + 2.0).abs() < 1e-9);
+        assert!((f.fs - 0.5).abs() < 1e-12);
+        // Below the limit the shear spring is elastic: 0.3 N stays.
+        let f = link_force(NEVER, -2e-6, 0.0, -0.3e-6, 0.0, P);
+        assert!((f.fs - 0.3).abs() < 1e-9);
+        // Separated: nothing, history reset.
+        let f = link_force(BROKEN, 1e-7, 0.0, 0.0, 0.4, P);
+        assert_eq!((f.fnorm, f.fs), (0.0, 0.0));
+    }
+}

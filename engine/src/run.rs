@@ -1,0 +1,688 @@
+//! Runs one case: prepares the sample, then dries it (desiccation) or pulls it (tensile
+//! test), logging every broken bond, sampling the time series and taking snapshots.
+//! Reports progress through a callback and stops when the cancel flag is set.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use glam::DVec2;
+
+use crate::laws::Material;
+use crate::outcome::*;
+use crate::sample::{Bottom, Prepared, SampleSpec, prepare};
+use crate::scene::{Kind, Scene, SceneError, SideWalls};
+use crate::step::{MassScale, StepParams, Stepper, Strength};
+use crate::world::{BONDED, BROKEN, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, STATE_MASK, World};
+
+/// Why a case did not finish.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EngineError {
+    #[error("invalid scene: {0}")]
+    Scene(#[from] SceneError),
+    #[error("unstable at step {step} (t = {time_s:.6} s, w = {w_pct:.3} %): {cause}")]
+    Unstable {
+        step: u64,
+        time_s: f64,
+        w_pct: f64,
+        cause: String,
+    },
+    #[error("gravity deposition did not settle within {steps} steps (ratio {ratio:.3e})")]
+    DidNotSettle { steps: u64, ratio: f64 },
+    #[error("step limit of {0} steps reached (numerics.max_steps)")]
+    StepLimit(u64),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+impl EngineError {
+    pub(crate) fn unstable(world: &World, w_pct: f64, cause: String) -> Self {
+        EngineError::Unstable {
+            step: world.step,
+            time_s: world.time,
+            w_pct,
+            cause,
+        }
+    }
+}
+
+/// Which part of a case is running.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    Depositing,
+    Drying,
+    Loading,
+}
+
+/// A progress report.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct Progress {
+    pub stage: Stage,
+    /// Fraction of the stage done, 0..1.
+    pub fraction: f64,
+    pub w_pct: f64,
+    pub step: u64,
+    pub time_s: f64,
+    pub bonds_broken: u64,
+}
+
+/// How a caller watches and stops a run.
+#[derive(Default)]
+pub struct Control<'a> {
+    pub cancel: Option<&'a AtomicBool>,
+    pub progress: Option<&'a (dyn Fn(&Progress) + Sync)>,
+}
+
+impl std::fmt::Debug for Control<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Control")
+            .field("cancel", &self.cancel)
+            .field("progress", &self.progress.is_some())
+            .finish()
+    }
+}
+
+impl Control<'_> {
+    pub(crate) fn check_cancel(&self) -> Result<(), EngineError> {
+        match self.cancel {
+            Some(c) if c.load(Ordering::Relaxed) => Err(EngineError::Cancelled),
+            _ => Ok(()),
+        }
+    }
+
+    pub(crate) fn report(&self, stage: Stage, fraction: f64, w: f64, world: &World, broken: u64) {
+        if let Some(cb) = self.progress {
+            cb(&Progress {
+                stage,
+                fraction,
+                w_pct: w,
+                step: world.step,
+                time_s: world.time,
+                bonds_broken: broken,
+            });
+        }
+    }
+}
+
+/// Speed beyond which the integration is taken to have gone unstable, m/s: 100 times the
+/// larger of the free-fall speed over the sample's size and the elastic release speed of
+/// the strongest bond on the lightest particle (Tn / sqrt(kn m)). Real motions in these
+/// scenes stay well under 1 m/s; a numerical blow-up grows exponentially past any bound.
+pub fn speed_bound(scene: &Scene, size: f64) -> f64 {
+    let mat = Material::new(scene);
+    let rmin = scene.sample.radius_min_mm * 1e-3;
+    let w_lo = scene.drying.w_final_pct.min(scene.drying.w_initial_pct);
+    let m_min = mat.density(scene.drying.w_initial_pct)
+        * std::f64::consts::PI
+        * (rmin * mat.radius_factor(w_lo)).powi(2);
+    let tn_max = mat.tn(w_lo).max(mat.tn(scene.drying.w_initial_pct));
+    let release = tn_max / (mat.ec(scene.drying.w_initial_pct) * m_min).sqrt();
+    let fall = (2.0 * scene.numerics.gravity.max(9.81) * size).sqrt();
+    100.0 * fall.max(release)
+}
+
+/// Runs one case.
+pub fn run(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
+    scene.validate()?;
+    match scene.kind {
+        Kind::Desiccation => dry(scene, ctrl),
+        Kind::TensileTest => tensile_test(scene, ctrl),
+    }
+}
+
+fn dry(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
+    let started = Instant::now();
+    let mat = Material::new(scene);
+    let length = scene.sample.length_mm * 1e-3;
+    let height = scene.sample.height_mm * 1e-3;
+    let rb = scene.base.particle_radius_mm * 1e-3;
+    let spec = SampleSpec {
+        length,
+        height,
+        bottom: if rb > 0.0 {
+            Bottom::Particles(rb)
+        } else {
+            Bottom::Wall
+        },
+        bond_bottom: Some(scene.base.bond_factor),
+        side_walls: match scene.walls.side {
+            SideWalls::None => None,
+            SideWalls::Bonded {
+                bond_factor,
+                friction,
+            } => Some((bond_factor, friction)),
+        },
+        grips: None,
+    };
+    let Prepared {
+        mut world,
+        mut stepper,
+        info,
+        ..
+    } = prepare(scene, spec, ctrl)?;
+    let stage_started = Instant::now();
+
+    let (w0, wf) = (mat.w0, mat.wf);
+    let rate = scene.drying.rate_pct_per_s * scene.numerics.drying_speedup;
+    let rho0 = mat.density(w0);
+    let g = scene.numerics.gravity;
+    let n_free = world.particles.n_free;
+
+    // Evaporation gradient: a soil particle's loss rate grows linearly with its height
+    // s in [0, 1] at the start of drying, rate_k = c (1 + g s_k), with c chosen so that
+    // the particles' mean rate equals the schedule's.
+    let grad = scene.drying.evaporation_gradient;
+    let rates: Vec<f64> = if grad > 0.0 {
+        let s: Vec<f64> = (0..n_free)
+            .map(|k| (world.particles.pos[k].y / height).clamp(0.0, 1.0))
+            .collect();
+        let mean_s = s.iter().sum::<f64>() / n_free as f64;
+        let c = rate / (1.0 + grad * mean_s);
+        world.particles.w = vec![w0; world.particles.len()];
+        s.iter().map(|&sk| c * (1.0 + grad * sk)).collect()
+    } else {
+        Vec::new()
+    };
+
+    let layers = Layers::new(&world, info.mean_radius_m);
+    let v_bound = speed_bound(scene, length.max(height));
+    let mut log = Vec::new();
+    let mut series = Vec::new();
+    let mut snapshots = Vec::new();
+    let mut snapshot_targets: Vec<f64> = scene.numerics.snapshot_w_pct.clone();
+    snapshot_targets.sort_by(|a, b| b.total_cmp(a));
+    snapshot_targets.dedup();
+    let mut next_snapshot = 0usize;
+    let interval = scene.numerics.series_interval_pct;
+    let mut next_series = w0;
+    let (mut dt, mut dt_min, mut dt_max) = (0.0, f64::INFINITY, 0.0f64);
+    let mut broken = Broken::default();
+    let mut last_rebuilds = u64::MAX;
+
+    loop {
+        let w = (w0 - rate * world.time).max(wf);
+        // Shrinkage (Eq. 8) and density (Eq. 11) follow the water content.
+        let (strength, scale) = if rates.is_empty() {
+            let s = mat.radius_factor(w);
+            let parts = &mut world.particles;
+            for k in 0..n_free {
+                parts.radius[k] = parts.r0[k] * s;
+            }
+            let q = mat.density(w) / rho0 * s * s;
+            (
+                Strength::Uniform {
+                    ec: mat.ec(w),
+                    tn: mat.tn(w),
+                },
+                MassScale {
+                    inv_mass: 1.0 / q,
+                    inv_inertia: 1.0 / (q * s * s),
+                    weight: q,
+                },
+            )
+        } else {
+            let parts = &mut world.particles;
+            for (k, &rk) in rates.iter().enumerate() {
+                let wk = w0 - rk * world.time;
+                parts.w[k] = wk;
+                parts.radius[k] = parts.r0[k] * mat.radius_factor(wk);
+            }
+            let ms = scene.numerics.mass_scaling;
+            for k in 0..n_free {
+                let r = parts.radius[k];
+                let m = mat.density(parts.w[k]) * std::f64::consts::PI * r * r;
+                parts.inv_mass[k] = 1.0 / (m * ms);
+                parts.inv_inertia[k] = 2.0 / (m * r * r * ms);
+                parts.weight[k] = m * g;
+            }
+            (Strength::PerParticle(&mat), MassScale::ONE)
+        };
+
+        if w <= next_series + 1e-12 {
+            series.push(series_row(&world, &layers, w, dt, &broken, scale));
+            next_series = w - interval;
+        }
+        while next_snapshot < snapshot_targets.len() && w <= snapshot_targets[next_snapshot] + 1e-12
+        {
+            snapshots.push(snapshot(&world, w, strength));
+            next_snapshot += 1;
+        }
+        if w <= wf {
+            break;
+        }
+        if world.step >= scene.numerics.max_steps {
+            return Err(EngineError::StepLimit(world.step));
+        }
+
+        // The critical step shrinks as Ec grows and masses fall; re-estimate it regularly
+        // and after every neighbour rebuild.
+        if world.step % 100 == 0 || stepper.rebuilds != last_rebuilds {
+            stepper.ensure_neighbours(&mut world);
+            last_rebuilds = stepper.rebuilds;
+            dt = scene.numerics.dt_safety * stepper.critical_dt(&mut world, strength, scale);
+            dt_min = dt_min.min(dt);
+            dt_max = dt_max.max(dt);
+        }
+        let params = StepParams {
+            dt,
+            damping: scene.numerics.damping,
+            strength,
+            v_bound,
+            scale,
+        };
+        let report = stepper
+            .step(&mut world, &params)
+            .map_err(|f| EngineError::unstable(&world, w, f.to_string()))?;
+        if report.breaks > 0 {
+            log_breaks(&mut world, w, &mut log, &mut broken);
+        }
+        if world.step % 1000 == 0 {
+            ctrl.check_cancel()?;
+            ctrl.report(Stage::Drying, (w0 - w) / (w0 - wf), w, &world, broken.all);
+        }
+    }
+    let w_end = (w0 - rate * world.time).max(wf);
+    let final_strength = match rates.is_empty() {
+        true => Strength::Uniform {
+            ec: mat.ec(w_end),
+            tn: mat.tn(w_end),
+        },
+        false => Strength::PerParticle(&mat),
+    };
+    if snapshots.last().is_none_or(|s| s.step != world.step) {
+        snapshots.push(snapshot(&world, w_end, final_strength));
+    }
+    let stage_seconds = stage_started.elapsed().as_secs_f64();
+    Ok(Outcome {
+        packing: info,
+        microcracks: log,
+        series,
+        snapshots,
+        cost: cost(&world, &stepper, &info, dt_min, dt_max, started, stage_seconds),
+        w_final_pct: w_end,
+        tensile: None,
+    })
+}
+
+fn cost(
+    world: &World,
+    stepper: &Stepper,
+    info: &PackingInfo,
+    dt_min: f64,
+    dt_max: f64,
+    started: Instant,
+    stage_seconds: f64,
+) -> Cost {
+    Cost {
+        particles: world.particles.len() as u32,
+        bonds: info.bonds,
+        steps: world.step,
+        dt_min_s: if dt_min.is_finite() { dt_min } else { 0.0 },
+        dt_max_s: dt_max,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        stage_seconds,
+        particle_steps_per_s: world.particles.n_free as f64 * world.step as f64
+            / stage_seconds.max(1e-9),
+        neighbour_rebuilds: stepper.rebuilds,
+        threads: rayon::current_num_threads() as u32,
+    }
+}
+
+/// Counts of broken bonds so far.
+#[derive(Debug, Default)]
+struct Broken {
+    all: u64,
+    base: u64,
+}
+
+/// Moves the bonds that broke this step into the micro-crack log.
+fn log_breaks(world: &mut World, w: f64, log: &mut Vec<MicroCrack>, broken: &mut Broken) {
+    let parts = &world.particles;
+    let just = JUST_BROKE_TENSION | JUST_BROKE_SHEAR;
+    let mode_of = |s: u8| {
+        if s & JUST_BROKE_TENSION != 0 {
+            BreakMode::Tension
+        } else {
+            BreakMode::Shear
+        }
+    };
+    let w_of = |k: usize| parts.w.get(k).copied().unwrap_or(w);
+    for c in world.contacts.iter_mut().filter(|c| c.state & just != 0) {
+        let (i, j) = (c.i as usize, c.j as usize);
+        let d = parts.pos[j] - parts.pos[i];
+        let dist = d.length();
+        let n = d / dist;
+        let gap = dist - parts.radius[i] - parts.radius[j];
+        let point = parts.pos[i] + n * (parts.radius[i] + 0.5 * gap);
+        let w_bond = if c.soil_base {
+            if parts.is_base[i] { w_of(j) } else { w_of(i) }
+        } else {
+            0.5 * (w_of(i) + w_of(j))
+        };
+        log.push(MicroCrack {
+            time_s: world.time,
+            w_pct: w,
+            w_bond_pct: w_bond,
+            x_m: point.x,
+            y_m: point.y,
+            bond_angle_rad: n.y.atan2(n.x),
+            mode: mode_of(c.state),
+            kind: c.kind(),
+            i: c.i,
+            j: c.j,
+        });
+        broken.all += 1;
+        broken.base += c.soil_base as u64;
+        c.state &= STATE_MASK;
+    }
+    for wc in world.wall_contacts.iter_mut().filter(|c| c.state & just != 0) {
+        let wall = &world.walls[wc.wall as usize];
+        let k = wc.p as usize;
+        let point = parts.pos[k] - wall.normal * parts.radius[k];
+        let kind = wall.kind();
+        log.push(MicroCrack {
+            time_s: world.time,
+            w_pct: w,
+            w_bond_pct: w_of(k),
+            x_m: point.x,
+            y_m: point.y,
+            bond_angle_rad: wall.normal.y.atan2(wall.normal.x),
+            mode: mode_of(wc.state),
+            kind,
+            i: wc.p,
+            j: wall.id as u32,
+        });
+        broken.all += 1;
+        broken.base += (kind == LinkKind::SoilBase) as u64;
+        wc.state &= STATE_MASK;
+    }
+}
+
+/// The soil particles of the bottom and top layers (two mean radii thick) at the start of
+/// drying, and their initial horizontal spans, for the shrinkage strains.
+#[derive(Debug)]
+struct Layers {
+    bottom: Vec<u32>,
+    top: Vec<u32>,
+    bottom_span0: f64,
+    top_span0: f64,
+}
+
+impl Layers {
+    fn new(world: &World, mean_r: f64) -> Self {
+        let parts = &world.particles;
+        let soil = || (0..parts.len()).filter(|&k| !parts.is_base[k]);
+        let y_top = soil().map(|k| parts.pos[k].y).fold(f64::NEG_INFINITY, f64::max);
+        let y_bot = soil().map(|k| parts.pos[k].y).fold(f64::INFINITY, f64::min);
+        let bottom: Vec<u32> = soil()
+            .filter(|&k| parts.pos[k].y < y_bot + 2.0 * mean_r)
+            .map(|k| k as u32)
+            .collect();
+        let top: Vec<u32> = soil()
+            .filter(|&k| parts.pos[k].y > y_top - 2.0 * mean_r)
+            .map(|k| k as u32)
+            .collect();
+        let bottom_span0 = span(world, &bottom);
+        let top_span0 = span(world, &top);
+        Layers {
+            bottom,
+            top,
+            bottom_span0,
+            top_span0,
+        }
+    }
+}
+
+/// Horizontal extent of a set of particles, edge to edge.
+fn span(world: &World, ids: &[u32]) -> f64 {
+    let p = &world.particles;
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &k in ids {
+        let k = k as usize;
+        lo = lo.min(p.pos[k].x - p.radius[k]);
+        hi = hi.max(p.pos[k].x + p.radius[k]);
+    }
+    hi - lo
+}
+
+fn series_row(
+    world: &World,
+    layers: &Layers,
+    w: f64,
+    dt: f64,
+    broken: &Broken,
+    scale: MassScale,
+) -> SeriesRow {
+    let p = &world.particles;
+    let mut ke = 0.0;
+    let mut rsum = 0.0;
+    let mut n_soil = 0usize;
+    for k in 0..p.len() {
+        if p.is_base[k] {
+            continue;
+        }
+        rsum += p.radius[k];
+        n_soil += 1;
+        if k < p.n_free {
+            // Kinetic energy with the inertial (possibly scaled) mass.
+            let m = 1.0 / (p.inv_mass[k] * scale.inv_mass);
+            let i = 1.0 / (p.inv_inertia[k] * scale.inv_inertia);
+            ke += 0.5 * m * p.vel[k].length_squared() + 0.5 * i * p.omega[k] * p.omega[k];
+        }
+    }
+    let max_tension = world
+        .contacts
+        .iter()
+        .filter(|c| c.base_state() == BONDED)
+        .map(|c| c.fnorm)
+        .fold(0.0, f64::max);
+    SeriesRow {
+        w_pct: w,
+        time_s: world.time,
+        step: world.step,
+        bonds_broken: broken.all,
+        base_bonds_broken: broken.base,
+        kinetic_energy_j: ke,
+        max_bond_tension_n: max_tension,
+        mean_radius_m: rsum / n_soil.max(1) as f64,
+        bottom_strain: span(world, &layers.bottom) / layers.bottom_span0 - 1.0,
+        top_strain: span(world, &layers.top) / layers.top_span0 - 1.0,
+        dt_s: dt,
+    }
+}
+
+/// Particles and links (intact and broken bonds, touching contacts) with their forces.
+fn snapshot(world: &World, w: f64, _strength: Strength) -> Snapshot {
+    let p = &world.particles;
+    let particles = (0..p.len())
+        .map(|k| ParticleState {
+            id: k as u32,
+            x_m: p.pos[k].x,
+            y_m: p.pos[k].y,
+            radius_m: p.radius[k],
+            vx_m_s: p.vel[k].x,
+            vy_m_s: p.vel[k].y,
+            fixed: k >= p.n_free,
+        })
+        .collect();
+    let mut links = Vec::new();
+    for c in &world.contacts {
+        let state = match c.base_state() {
+            BONDED => LinkState::Bonded,
+            BROKEN => LinkState::Broken,
+            _ if c.fnorm != 0.0 => LinkState::Contact,
+            _ => continue,
+        };
+        let (i, j) = (c.i as usize, c.j as usize);
+        let gap = (p.pos[j] - p.pos[i]).length() - p.radius[i] - p.radius[j];
+        links.push(LinkSnapshot {
+            i: c.i,
+            j: c.j,
+            kind: c.kind(),
+            state,
+            normal_force_n: c.fnorm,
+            shear_force_n: c.fs,
+            gap_m: gap,
+        });
+    }
+    for wc in &world.wall_contacts {
+        let state = match wc.state & STATE_MASK {
+            BONDED => LinkState::Bonded,
+            BROKEN => LinkState::Broken,
+            NEVER if wc.fnorm != 0.0 => LinkState::Contact,
+            _ => continue,
+        };
+        let wall = &world.walls[wc.wall as usize];
+        let k = wc.p as usize;
+        links.push(LinkSnapshot {
+            i: wc.p,
+            j: wall.id as u32,
+            kind: wall.kind(),
+            state,
+            normal_force_n: wc.fnorm,
+            shear_force_n: wc.fs,
+            gap_m: (p.pos[k] - wall.point).dot(wall.normal) - p.radius[k],
+        });
+    }
+    Snapshot {
+        w_pct: w,
+        time_s: world.time,
+        step: world.step,
+        particles,
+        links,
+    }
+}
+
+/// The direct tensile test of Fig. 5: a bonded specimen at constant water content, its end
+/// regions (grips) pulled apart at a constant rate, without gravity. The stress is the
+/// force the specimen exerts on the right grip over the width times the unit thickness.
+fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
+    let started = Instant::now();
+    let mat = Material::new(scene);
+    let t = &scene.tensile;
+    let length = t.length_mm * 1e-3;
+    let width = t.width_mm * 1e-3;
+    let grip = t.grip_mm * 1e-3;
+    let spec = SampleSpec {
+        length,
+        height: width,
+        bottom: Bottom::Wall,
+        bond_bottom: None,
+        side_walls: None,
+        grips: Some(grip),
+    };
+    let Prepared {
+        mut world,
+        mut stepper,
+        info,
+        right_grip_start,
+    } = prepare(scene, spec, ctrl)?;
+    let stage_started = Instant::now();
+    let w = scene.drying.w_initial_pct;
+    let gauge = length - 2.0 * grip;
+    let speed = t.strain_rate_per_s * gauge;
+    {
+        let parts = &mut world.particles;
+        let n = parts.len();
+        let rho = mat.density(w);
+        parts.set_masses(&|_| rho, scene.numerics.mass_scaling, 0.0);
+        for k in parts.n_free..n {
+            parts.vel[k] = if k < right_grip_start {
+                DVec2::new(-0.5 * speed, 0.0)
+            } else {
+                DVec2::new(0.5 * speed, 0.0)
+            };
+        }
+    }
+    let strength = Strength::Uniform {
+        ec: mat.ec(w),
+        tn: mat.tn(w),
+    };
+    let v_bound = speed_bound(scene, length.max(width)) + speed;
+    let mut log = Vec::new();
+    let mut broken = Broken::default();
+    let mut curve: Vec<(f64, f64)> = vec![(0.0, 0.0)];
+    let (mut peak, mut strain_at_peak) = (0.0f64, 0.0);
+    let (mut dt, mut dt_min, mut dt_max) = (0.0, f64::INFINITY, 0.0f64);
+    let mut last_rebuilds = u64::MAX;
+    let strain_step = 2e-5;
+    loop {
+        if world.step >= scene.numerics.max_steps {
+            return Err(EngineError::StepLimit(world.step));
+        }
+        if world.step % 100 == 0 || stepper.rebuilds != last_rebuilds {
+            stepper.ensure_neighbours(&mut world);
+            last_rebuilds = stepper.rebuilds;
+            dt = scene.numerics.dt_safety
+                * stepper.critical_dt(&mut world, strength, MassScale::ONE);
+            dt_min = dt_min.min(dt);
+            dt_max = dt_max.max(dt);
+        }
+        let params = StepParams {
+            dt,
+            damping: scene.numerics.damping,
+            strength,
+            v_bound,
+            scale: MassScale::ONE,
+        };
+        let report = stepper
+            .step(&mut world, &params)
+            .map_err(|f| EngineError::unstable(&world, w, f.to_string()))?;
+        if report.breaks > 0 {
+            log_breaks(&mut world, w, &mut log, &mut broken);
+        }
+        let strain = speed * world.time / gauge;
+        if strain >= curve.last().map_or(0.0, |c| c.0) + strain_step {
+            // Force on the right grip from the free particles: contacts (free i, grip j)
+            // carry the force on j in `f`.
+            let force: f64 = world
+                .contacts
+                .iter()
+                .filter(|c| c.j as usize >= right_grip_start && (c.i as usize) < world.particles.n_free)
+                .map(|c| c.f.x)
+                .sum();
+            // The specimen pulls the grip back (-x): tensile stress is the negative.
+            let stress_kpa = -force / (width * 1.0) / 1e3;
+            curve.push((strain, stress_kpa));
+            if stress_kpa > peak {
+                peak = stress_kpa;
+                strain_at_peak = strain;
+            }
+            if world.step % 1000 < 50 {
+                ctrl.check_cancel()?;
+                ctrl.report(Stage::Loading, strain / t.max_strain, w, &world, broken.all);
+            }
+            let failed = peak > 0.0
+                && strain > strain_at_peak
+                && stress_kpa < t.stop_fraction_of_peak * peak;
+            if failed || strain >= t.max_strain {
+                break;
+            }
+        }
+    }
+    // Modulus: least-squares slope through the origin of the pre-peak curve up to half the
+    // peak stress, where the response is still linear.
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for &(e, s) in curve.iter().filter(|c| c.0 <= strain_at_peak && c.1 <= 0.5 * peak) {
+        sxy += e * s;
+        sxx += e * e;
+    }
+    let e_mpa = if sxx > 0.0 { sxy / sxx / 1e3 } else { 0.0 };
+    let final_snapshot = snapshot(&world, w, strength);
+    let stage_seconds = stage_started.elapsed().as_secs_f64();
+    Ok(Outcome {
+        packing: info,
+        microcracks: log,
+        series: Vec::new(),
+        snapshots: vec![final_snapshot],
+        cost: cost(&world, &stepper, &info, dt_min, dt_max, started, stage_seconds),
+        w_final_pct: w,
+        tensile: Some(TensileResult {
+            w_pct: w,
+            sigma_t_kpa: peak,
+            e_mpa,
+            strain_at_peak,
+            curve,
+        }),
+    })
+}

@@ -1,0 +1,325 @@
+//! Sample preparation: the grid method (particles of random radius on a jittered grid),
+//! gravity deposition in a container until quasi-static, trimming to the sample height,
+//! memory ordering along a Morton curve, and bonding of the touching pairs.
+
+use glam::DVec2;
+
+use crate::outcome::{PackingInfo, WallId};
+use crate::rng::Rng;
+use crate::run::{Control, EngineError, Stage};
+use crate::scene::Scene;
+use crate::step::{MassScale, StepParams, Stepper, Strength};
+use crate::world::{BONDED, Particles, Wall, World};
+
+/// The bottom of the container.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Bottom {
+    /// A row of fixed base particles of this radius (m), their tops at y = 0.
+    Particles(f64),
+    /// A flat wall at y = 0.
+    Wall,
+}
+
+/// What the sample is for.
+#[derive(Debug, Clone, Copy)]
+pub struct SampleSpec {
+    pub length: f64,
+    pub height: f64,
+    pub bottom: Bottom,
+    /// Bond the soil to the bottom (base particles or flat wall) with this factor d.
+    pub bond_bottom: Option<f64>,
+    /// Keep bonded side walls: (bond factor, friction).
+    pub side_walls: Option<(f64, f64)>,
+    /// Tensile test: particles within this distance (m) of either end become the grips,
+    /// kinematic and ordered after the free particles (left grip, then right grip).
+    pub grips: Option<f64>,
+}
+
+/// A bonded sample ready to dry or to pull.
+#[derive(Debug)]
+pub struct Prepared {
+    pub world: World,
+    pub stepper: Stepper,
+    pub info: PackingInfo,
+    /// For a tensile sample: the first index of the right grip (the left grip is
+    /// `n_free..right_grip_start`).
+    pub right_grip_start: usize,
+}
+
+/// Area fraction the grid generation aims for after settling; the surplus is trimmed off.
+const GENERATED_AREA_FRACTION: f64 = 0.95;
+/// Deposition gives up after this many steps.
+const MAX_SETTLE_STEPS: u64 = 3_000_000;
+/// The settle criterion is evaluated every this many steps.
+const SETTLE_CHECK_EVERY: u64 = 200;
+
+pub fn prepare(
+    scene: &Scene,
+    spec: SampleSpec,
+    ctrl: &Control,
+) -> Result<Prepared, EngineError> {
+    let mat = crate::laws::Material::new(scene);
+    let rmin = scene.sample.radius_min_mm * 1e-3;
+    let rmax = scene.sample.radius_max_mm * 1e-3;
+    let (length, height) = (spec.length, spec.height);
+    let mut rng = Rng::new(scene.seed);
+
+    // Grid method: cells a little wider than the largest particle; enough rows that the
+    // settled packing overfills the height.
+    let mean_r2 = (rmin * rmin + rmin * rmax + rmax * rmax) / 3.0;
+    let mean_area = std::f64::consts::PI * mean_r2;
+    let n_gen = (GENERATED_AREA_FRACTION * length * height / mean_area).ceil() as usize;
+    let cell = 2.2 * rmax;
+    let cols = ((length / cell).floor() as usize).max(1);
+    let cell_x = length / cols as f64;
+    let mut parts = Particles::default();
+    for k in 0..n_gen {
+        let (col, row) = (k % cols, k / cols);
+        let r = rmin + (rmax - rmin) * rng.uniform();
+        let slack_x = (0.5 * cell_x - r).max(0.0);
+        let slack_y = (0.5 * cell - r).max(0.0);
+        let x = (col as f64 + 0.5) * cell_x + slack_x * (2.0 * rng.uniform() - 1.0);
+        let y = (row as f64 + 0.5) * cell + slack_y * (2.0 * rng.uniform() - 1.0);
+        parts.push(DVec2::new(x, y), r, false);
+    }
+    let n_soil = parts.len();
+    let mut walls = vec![
+        Wall {
+            id: WallId::Left,
+            point: DVec2::ZERO,
+            normal: DVec2::X,
+            bond_factor: 0.0,
+            friction: 0.0,
+        },
+        Wall {
+            id: WallId::Right,
+            point: DVec2::new(length, 0.0),
+            normal: -DVec2::X,
+            bond_factor: 0.0,
+            friction: 0.0,
+        },
+    ];
+    match spec.bottom {
+        Bottom::Particles(rb) => {
+            let nb = ((length / (2.0 * rb)).floor() as usize).max(1);
+            let spacing = length / nb as f64;
+            for b in 0..nb {
+                parts.push(DVec2::new((b as f64 + 0.5) * spacing, -rb), rb, true);
+            }
+        }
+        Bottom::Wall => walls.push(Wall {
+            id: WallId::Base,
+            point: DVec2::ZERO,
+            normal: DVec2::Y,
+            bond_factor: 0.0,
+            friction: scene.base.friction,
+        }),
+    }
+    parts.n_free = n_soil;
+    let w0 = scene.drying.w_initial_pct;
+    let rho0 = mat.density(w0);
+    let g = scene.numerics.gravity;
+    parts.set_masses(&|_| rho0, scene.numerics.mass_scaling, g);
+
+    let mut world = World {
+        particles: parts,
+        walls,
+        friction_soil: scene.soil.friction,
+        friction_base: scene.base.friction,
+        base_bond_factor: 1.0,
+        ..Default::default()
+    };
+    let mut stepper = Stepper::new(scene.numerics.skin_ratio * rmin);
+    let strength = Strength::Uniform {
+        ec: mat.ec(w0),
+        tn: mat.tn(w0),
+    };
+    let v_bound = crate::run::speed_bound(scene, length.max(height));
+
+    // Gravity deposition until the mean unbalanced force is a small fraction of the mean
+    // contact force (PFC's "ratio" criterion).
+    let mut dt = 0.0;
+    let mut ratio = f64::INFINITY;
+    loop {
+        if world.step % 100 == 0 {
+            dt = scene.numerics.dt_safety * stepper.critical_dt(&mut world, strength, MassScale::ONE);
+        }
+        let params = StepParams {
+            dt,
+            damping: scene.numerics.damping,
+            strength,
+            v_bound,
+            scale: MassScale::ONE,
+        };
+        stepper
+            .step(&mut world, &params)
+            .map_err(|f| EngineError::unstable(&world, w0, f.to_string()))?;
+        if world.step % SETTLE_CHECK_EVERY == 0 {
+            ratio = stepper.unbalanced_ratio(&world, MassScale::ONE);
+            ctrl.check_cancel()?;
+            ctrl.report(Stage::Depositing, (1e-3 / ratio).min(1.0), w0, &world, 0);
+            if ratio < scene.numerics.settle_ratio && world.step > 2 * SETTLE_CHECK_EVERY {
+                break;
+            }
+            if world.step >= MAX_SETTLE_STEPS {
+                return Err(EngineError::DidNotSettle {
+                    steps: world.step,
+                    ratio,
+                });
+            }
+        }
+    }
+    let settle_steps = world.step;
+
+    // Trim to the sample height (particle centres at most `height` above the base) and
+    // order: free soil along a Morton curve, then grips, then base particles.
+    let parts = &world.particles;
+    let morton_cell = 2.0 * rmax;
+    let mut keyed: Vec<(u8, u64, usize)> = (0..parts.len())
+        .filter(|&k| parts.is_base[k] || parts.pos[k].y <= height)
+        .map(|k| {
+            let x = parts.pos[k];
+            let group = if parts.is_base[k] {
+                3
+            } else {
+                match spec.grips {
+                    Some(gl) if x.x < gl => 1,
+                    Some(gl) if x.x > length - gl => 2,
+                    _ => 0,
+                }
+            };
+            let cx = (x.x / morton_cell).max(0.0) as u32;
+            let cy = ((x.y + 2.0 * rmax) / morton_cell).max(0.0) as u32;
+            (group, morton(cx, cy), k)
+        })
+        .collect();
+    keyed.sort_unstable();
+    let order: Vec<usize> = keyed.iter().map(|&(_, _, k)| k).collect();
+    let n_free = keyed.iter().filter(|e| e.0 == 0).count();
+    let right_grip_start = n_free + keyed.iter().filter(|e| e.0 == 1).count();
+    world.particles.reorder(&order);
+    world.particles.n_free = n_free;
+    world.particles.vel.iter_mut().for_each(|v| *v = DVec2::ZERO);
+    world.particles.omega.iter_mut().for_each(|w| *w = 0.0);
+    world.contacts.clear();
+    world.wall_contacts.clear();
+    world.time = 0.0;
+    world.step = 0;
+
+    // Walls of the drying stage: the container's side walls go (the sample has detached)
+    // unless bonded side walls are asked for; a flat base stays.
+    world.walls.retain(|w| w.id == WallId::Base);
+    if let Some((factor, friction)) = spec.side_walls {
+        world.walls.push(Wall {
+            id: WallId::Left,
+            point: DVec2::ZERO,
+            normal: DVec2::X,
+            bond_factor: factor,
+            friction,
+        });
+        world.walls.push(Wall {
+            id: WallId::Right,
+            point: DVec2::new(length, 0.0),
+            normal: -DVec2::X,
+            bond_factor: factor,
+            friction,
+        });
+    }
+    if spec.grips.is_some() {
+        world.walls.clear();
+    }
+    for w in &mut world.walls {
+        if w.id == WallId::Base {
+            w.bond_factor = spec.bond_bottom.unwrap_or(0.0);
+            w.friction = scene.base.friction;
+        }
+    }
+    world.base_bond_factor = spec.bond_bottom.unwrap_or(0.0);
+    stepper.invalidate();
+    stepper.ensure_neighbours(&mut world);
+
+    // Bonds: pairs whose surface gap is at most bond_gap_ratio * the smaller radius. The
+    // bond is stress-free at its gap if open; an overlap (from the weight above) keeps its
+    // compression.
+    let ratio_b = scene.sample.bond_gap_ratio;
+    let parts = &world.particles;
+    let (mut bonds, mut soil_soil, mut soil_base) = (0u32, 0u32, 0u32);
+    for c in &mut world.contacts {
+        let (i, j) = (c.i as usize, c.j as usize);
+        let (ri, rj) = (parts.radius[i], parts.radius[j]);
+        let gap = (parts.pos[j] - parts.pos[i]).length() - ri - rj;
+        if c.soil_base && spec.bond_bottom.is_none() {
+            continue;
+        }
+        if gap <= ratio_b * ri.min(rj) {
+            c.state = BONDED;
+            c.gap_ref = gap.max(0.0);
+            bonds += 1;
+            if c.soil_base {
+                soil_base += 1;
+            } else {
+                soil_soil += 1;
+            }
+        }
+    }
+    let mut wall_bonds = 0u32;
+    for wc in &mut world.wall_contacts {
+        let wall = &world.walls[wc.wall as usize];
+        if wall.bond_factor <= 0.0 && !(wall.id == WallId::Base && spec.bond_bottom.is_some()) {
+            continue;
+        }
+        let k = wc.p as usize;
+        let r = parts.radius[k];
+        let gap = (parts.pos[k] - wall.point).dot(wall.normal) - r;
+        if gap <= ratio_b * r {
+            wc.state = BONDED;
+            wc.gap_ref = gap.max(0.0);
+            bonds += 1;
+            if wall.id == WallId::Base {
+                soil_base += 1;
+            } else {
+                wall_bonds += 1;
+            }
+        }
+    }
+    let soil: Vec<usize> = (0..parts.len()).filter(|&k| !parts.is_base[k]).collect();
+    let soil_area: f64 = soil
+        .iter()
+        .map(|&k| std::f64::consts::PI * parts.radius[k] * parts.radius[k])
+        .sum();
+    let mean_radius = soil.iter().map(|&k| parts.radius[k]).sum::<f64>() / soil.len() as f64;
+    let info = PackingInfo {
+        soil_particles: soil.len() as u32,
+        base_particles: (parts.len() - soil.len()) as u32,
+        bonds,
+        soil_base_bonds: soil_base,
+        wall_bonds,
+        bonds_per_particle: 2.0 * soil_soil as f64 / soil.len() as f64,
+        area_fraction: soil_area / (length * height),
+        length_m: length,
+        height_m: height,
+        mean_radius_m: mean_radius,
+        settle_steps,
+        settle_ratio: ratio,
+    };
+    Ok(Prepared {
+        world,
+        stepper,
+        info,
+        right_grip_start,
+    })
+}
+
+/// Interleaves the bits of x and y (Z-order), for memory locality of neighbours.
+fn morton(x: u32, y: u32) -> u64 {
+    fn spread(v: u32) -> u64 {
+        let mut v = v as u64;
+        v = (v | (v << 16)) & 0x0000_ffff_0000_ffff;
+        v = (v | (v << 8)) & 0x00ff_00ff_00ff_00ff;
+        v = (v | (v << 4)) & 0x0f0f_0f0f_0f0f_0f0f;
+        v = (v | (v << 2)) & 0x3333_3333_3333_3333;
+        v = (v | (v << 1)) & 0x5555_5555_5555_5555;
+        v
+    }
+    spread(x) | (spread(y) << 1)
+}

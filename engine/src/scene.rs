@@ -1,0 +1,613 @@
+//! `Scene`: the complete, serde-described input of one case.
+//!
+//! Every field has a public dotted name (`base.bond_factor`, `drying.alpha`, ...) used by
+//! sweeps, `--set` on the command line and the Parquet columns. Units are in the names
+//! (`_mm`, `_pct`, `_per_s`); the engine converts to SI internally. `Scene::default()` is
+//! the paper's baseline (Table 2). This module never does I/O.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use sha2::{Digest, Sha256};
+
+/// Version of the scene JSON schema. Bump when a field changes meaning.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// One case: geometry, material laws, drying, boundaries and numerics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scene {
+    /// Schema version of this document; must equal [`SCHEMA_VERSION`].
+    pub schema_version: u32,
+    /// What to simulate. Default `desiccation`.
+    pub kind: Kind,
+    /// Seed of the only random number generator (radii, grid jitter). Default 1.
+    pub seed: u64,
+    pub sample: Sample,
+    pub soil: Soil,
+    pub base: Base,
+    pub drying: Drying,
+    pub laws: Laws,
+    pub walls: Walls,
+    pub tensile: Tensile,
+    pub cracks: CrackRules,
+    pub numerics: Numerics,
+}
+
+/// What a case simulates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Kind {
+    /// The paper's drying of a bottom-constrained soil bar (Figs. 8-19).
+    Desiccation,
+    /// The direct tensile test of Fig. 5 at constant water content `drying.w_initial_pct`.
+    TensileTest,
+}
+
+/// The sample after it has detached from the container's side walls.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sample {
+    /// Length along x, mm. Default 90.
+    pub length_mm: f64,
+    /// Thickness (height) along y above the base, mm. Default 30.
+    pub height_mm: f64,
+    /// Smallest initial particle radius, mm (uniform distribution). Default 0.27.
+    pub radius_min_mm: f64,
+    /// Largest initial particle radius, mm. Default 0.33.
+    pub radius_max_mm: f64,
+    /// Pairs whose surface gap after deposition is at most this fraction of the smaller
+    /// radius are bonded. Default 0.02 (DESIGN.md: a settled packing bonded this way gives
+    /// about 4 bonds per particle and the paper's cracking).
+    pub bond_gap_ratio: f64,
+}
+
+/// Soil-soil contact properties that are not water-content laws.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Soil {
+    /// Coulomb friction coefficient of soil-soil contacts after a bond breaks. Default 0.25.
+    pub friction: f64,
+}
+
+/// The rough, fixed base (the sandpaper of the laboratory test).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Base {
+    /// Radius of the fixed base particles, mm; 0 = a flat bonded base wall. Default 0.3.
+    pub particle_radius_mm: f64,
+    /// Interface bond factor d of Eq. 17: Tn(soil-base) = d * Tn(soil-soil). Default 1.0.
+    pub bond_factor: f64,
+    /// Interfacial Coulomb friction coefficient. Default 0.25.
+    pub friction: f64,
+}
+
+/// The drying schedule and the shrinkage law.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Drying {
+    /// Water content at the start (the sample has just detached), %. Default 26.2.
+    pub w_initial_pct: f64,
+    /// Water content at the end (air-entry value), %. Default 16.4.
+    pub w_final_pct: f64,
+    /// Rate of loss of the mean water content, % per second of simulated time.
+    /// Default 5.0 (the paper: 0.05 % per 0.01 s).
+    pub rate_pct_per_s: f64,
+    /// Shrinkage parameter alpha of Eq. 8; `null` = from Eqs. 10 and 12 (0.085 at baseline).
+    pub alpha: Option<f64>,
+    /// Evaporation gradient g: the top layer loses water (1+g) times as fast as the bottom
+    /// layer, linear in height, the mean following the schedule. Default 0.
+    pub evaporation_gradient: f64,
+    /// Specific gravity Gs of the solids (Eq. 11). Default 2.73.
+    pub specific_gravity: f64,
+}
+
+/// `value(w) = offset + scale * exp(-rate * w)`, w in percent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExpLaw {
+    pub offset: f64,
+    pub scale: f64,
+    pub rate: f64,
+}
+
+impl ExpLaw {
+    pub fn eval(&self, w_pct: f64) -> f64 {
+        self.offset + self.scale * (-self.rate * w_pct).exp()
+    }
+}
+
+/// Water-content laws of the bond (Eqs. 15, 16), so a user can recalibrate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Laws {
+    /// Tensile bond strength Tn(w) in N (Eq. 15: 150.623 exp(-0.124 w)). Ts = Tn.
+    pub tn: ExpLaw,
+    /// Effective modulus Ec(w) in MPa (Eq. 16: 0.5 + 200.3 exp(-0.270 w)).
+    pub ec: ExpLaw,
+}
+
+/// Side walls during drying (Fig. 10).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Walls {
+    /// `"none"` (default: the sample has detached) or bonded walls.
+    pub side: SideWalls,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum SideWalls {
+    None,
+    /// Flat walls at x = 0 and x = length, bonded to the particles touching them.
+    Bonded {
+        /// Tn(soil-wall) = bond_factor * Tn(soil-soil).
+        bond_factor: f64,
+        /// Coulomb friction coefficient at the wall after debonding.
+        friction: f64,
+    },
+}
+
+/// The direct tensile test (Fig. 5). Used when `kind = "tensile_test"`; water content is
+/// `drying.w_initial_pct`, held constant.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Tensile {
+    /// Specimen length along the pull, mm. Default 100 (Fig. 5).
+    pub length_mm: f64,
+    /// Specimen width, mm. Default 50 (Fig. 5).
+    pub width_mm: f64,
+    /// Length of each loading area (grip) at the ends, mm. Default 5.
+    pub grip_mm: f64,
+    /// Nominal strain rate of the pull, 1/s. Default 0.1. The paper's 0.5 mm/min is
+    /// quasi-static; 0.1/s is still about 100 elastic wave transits over the loading.
+    pub strain_rate_per_s: f64,
+    /// Stop when the stress has fallen below this fraction of the peak. Default 0.5.
+    pub stop_fraction_of_peak: f64,
+    /// Stop in any case at this nominal strain. Default 0.2.
+    pub max_strain: f64,
+}
+
+/// Thresholds of the crack analysis, in mean particle diameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CrackRules {
+    /// Two micro-cracks belong to one crack when they share a particle or their contact
+    /// points lie within this many mean diameters. Default 2.0.
+    pub link_diameters: f64,
+    /// A cluster is a main crack when its extent is at least this many diameters. Default 5.0.
+    pub main_min_length_diameters: f64,
+    /// A crack is bottom-initiated when its first micro-crack lies within this many
+    /// diameters of the base. Default 2.0.
+    pub base_band_diameters: f64,
+}
+
+/// Numerical settings; they trade speed against error.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Numerics {
+    /// Local non-viscous damping coefficient (PFC default). Default 0.7.
+    pub damping: f64,
+    /// Time step = dt_safety * critical step estimated from current stiffness and mass.
+    /// Default 0.8.
+    pub dt_safety: f64,
+    /// Inertial masses are multiplied by this (gravity uses the real mass). Default 1.
+    pub mass_scaling: f64,
+    /// The drying schedule runs this many times faster. Default 1.
+    pub drying_speedup: f64,
+    /// Verlet skin of the neighbour lists as a fraction of radius_min. Default 0.1.
+    pub skin_ratio: f64,
+    /// Gravitational acceleration, m/s^2. Default 9.81.
+    pub gravity: f64,
+    /// Deposition ends when mean unbalanced force / mean contact force falls below this.
+    /// Default 1e-3.
+    pub settle_ratio: f64,
+    /// Mean water contents (%) at which particle snapshots are taken.
+    /// Default [26.2, 24.5, 24.1, 22.0, 20.0, 18.0, 16.4].
+    pub snapshot_w_pct: Vec<f64>,
+    /// Time-series sampling interval in water content, %. Default 0.1.
+    pub series_interval_pct: f64,
+    /// Safety cap on the number of steps of one case. Default 50,000,000.
+    pub max_steps: u64,
+}
+
+impl Default for Scene {
+    fn default() -> Self {
+        Scene {
+            schema_version: SCHEMA_VERSION,
+            kind: Kind::Desiccation,
+            seed: 1,
+            sample: Sample::default(),
+            soil: Soil::default(),
+            base: Base::default(),
+            drying: Drying::default(),
+            laws: Laws::default(),
+            walls: Walls::default(),
+            tensile: Tensile::default(),
+            cracks: CrackRules::default(),
+            numerics: Numerics::default(),
+        }
+    }
+}
+
+impl Default for Sample {
+    fn default() -> Self {
+        Sample {
+            length_mm: 90.0,
+            height_mm: 30.0,
+            radius_min_mm: 0.27,
+            radius_max_mm: 0.33,
+            bond_gap_ratio: 0.02,
+        }
+    }
+}
+
+impl Default for Soil {
+    fn default() -> Self {
+        Soil { friction: 0.25 }
+    }
+}
+
+impl Default for Base {
+    fn default() -> Self {
+        Base {
+            particle_radius_mm: 0.3,
+            bond_factor: 1.0,
+            friction: 0.25,
+        }
+    }
+}
+
+impl Default for Drying {
+    fn default() -> Self {
+        Drying {
+            w_initial_pct: 26.2,
+            w_final_pct: 16.4,
+            rate_pct_per_s: 5.0,
+            alpha: None,
+            evaporation_gradient: 0.0,
+            specific_gravity: 2.73,
+        }
+    }
+}
+
+impl Default for Laws {
+    fn default() -> Self {
+        Laws {
+            tn: ExpLaw {
+                offset: 0.0,
+                scale: 150.623,
+                rate: 0.124,
+            },
+            ec: ExpLaw {
+                offset: 0.5,
+                scale: 200.3,
+                rate: 0.270,
+            },
+        }
+    }
+}
+
+impl Default for Walls {
+    fn default() -> Self {
+        Walls {
+            side: SideWalls::None,
+        }
+    }
+}
+
+impl Default for Tensile {
+    fn default() -> Self {
+        Tensile {
+            length_mm: 100.0,
+            width_mm: 50.0,
+            grip_mm: 5.0,
+            strain_rate_per_s: 0.1,
+            stop_fraction_of_peak: 0.5,
+            max_strain: 0.2,
+        }
+    }
+}
+
+impl Default for CrackRules {
+    fn default() -> Self {
+        CrackRules {
+            link_diameters: 2.0,
+            main_min_length_diameters: 5.0,
+            base_band_diameters: 2.0,
+        }
+    }
+}
+
+impl Default for Numerics {
+    fn default() -> Self {
+        Numerics {
+            damping: 0.7,
+            dt_safety: 0.8,
+            mass_scaling: 1.0,
+            drying_speedup: 1.0,
+            skin_ratio: 0.1,
+            gravity: 9.81,
+            settle_ratio: 1e-3,
+            snapshot_w_pct: vec![26.2, 24.5, 24.1, 22.0, 20.0, 18.0, 16.4],
+            series_interval_pct: 0.1,
+            max_steps: 50_000_000,
+        }
+    }
+}
+
+/// A scene that cannot be run, with the dotted name of the offending field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {reason}")]
+pub struct SceneError {
+    pub field: String,
+    pub reason: String,
+}
+
+impl SceneError {
+    pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        SceneError {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+}
+
+impl Scene {
+    /// Parses scene JSON (missing fields take their defaults) and validates it.
+    pub fn from_json(text: &str) -> Result<Scene, SceneError> {
+        let value: Value = serde_json::from_str(text)
+            .map_err(|e| SceneError::new("", format!("malformed JSON: {e}")))?;
+        Scene::from_value(value)
+    }
+
+    /// Deserialises and validates a JSON value.
+    pub fn from_value(value: Value) -> Result<Scene, SceneError> {
+        let scene: Scene = serde_json::from_value(value).map_err(serde_error)?;
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// The scene as a JSON value (every field present, `null` for unset options).
+    pub fn to_value(&self) -> Value {
+        serde_json::to_value(self).expect("a Scene always serialises")
+    }
+
+    /// Returns a copy with one field set by its dotted name, validated.
+    pub fn with(&self, name: &str, value: Value) -> Result<Scene, SceneError> {
+        let mut doc = self.to_value();
+        set_dotted(&mut doc, name, value)?;
+        Scene::from_value(doc)
+    }
+
+    /// Applies `name=value` overrides (value parsed as JSON, else taken as a string).
+    pub fn with_assignments<'a>(
+        &self,
+        assignments: impl IntoIterator<Item = &'a str>,
+    ) -> Result<Scene, SceneError> {
+        let mut doc = self.to_value();
+        for a in assignments {
+            let (name, raw) = a
+                .split_once('=')
+                .ok_or_else(|| SceneError::new(a, "expected name=value"))?;
+            let value = serde_json::from_str(raw).unwrap_or_else(|_| Value::String(raw.into()));
+            set_dotted(&mut doc, name.trim(), value)?;
+        }
+        Scene::from_value(doc)
+    }
+
+    /// Canonical JSON: every field, keys in a fixed order (serde_json sorts map keys and
+    /// struct fields serialise in declaration order), so equal scenes give equal bytes.
+    pub fn canonical_json(&self) -> String {
+        serde_json::to_string(&self.to_value()).expect("a Scene always serialises")
+    }
+
+    /// Content hash of the canonical scene and the engine version (hex SHA-256): identical
+    /// cases of any sweep share it and are computed once.
+    pub fn content_hash(&self) -> String {
+        let mut h = Sha256::new();
+        h.update(crate::ENGINE_VERSION.as_bytes());
+        h.update([0u8]);
+        h.update(self.canonical_json().as_bytes());
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// Flattens the scene into `(dotted name, value)` leaves, in declaration order.
+    pub fn flatten(&self) -> Vec<(String, Value)> {
+        let mut out = Vec::new();
+        flatten_into("", &self.to_value(), &mut out);
+        out
+    }
+
+    /// The shrinkage parameter in use: given, or from Eqs. 10 and 12.
+    pub fn alpha(&self) -> f64 {
+        self.drying
+            .alpha
+            .unwrap_or_else(|| crate::laws::alpha_from_mass_balance(&self.drying))
+    }
+
+    /// Checks that the scene makes physical and numerical sense.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let err = |f: &str, r: &str| Err(SceneError::new(f, r));
+        if self.schema_version != SCHEMA_VERSION {
+            return err(
+                "schema_version",
+                &format!("this engine reads schema version {SCHEMA_VERSION}"),
+            );
+        }
+        // Every number must be finite first: the range checks below assume it.
+        for (name, v) in self.flatten() {
+            if let Value::Number(n) = &v
+                && !n.as_f64().is_some_and(f64::is_finite)
+            {
+                return err(&name, "must be a finite number");
+            }
+        }
+        let positive = [
+            ("sample.length_mm", self.sample.length_mm),
+            ("sample.height_mm", self.sample.height_mm),
+            ("sample.radius_min_mm", self.sample.radius_min_mm),
+            ("sample.radius_max_mm", self.sample.radius_max_mm),
+            ("drying.rate_pct_per_s", self.drying.rate_pct_per_s),
+            ("drying.specific_gravity", self.drying.specific_gravity),
+            ("numerics.dt_safety", self.numerics.dt_safety),
+            ("numerics.mass_scaling", self.numerics.mass_scaling),
+            ("numerics.drying_speedup", self.numerics.drying_speedup),
+            ("numerics.skin_ratio", self.numerics.skin_ratio),
+            ("numerics.settle_ratio", self.numerics.settle_ratio),
+            ("numerics.series_interval_pct", self.numerics.series_interval_pct),
+            ("tensile.length_mm", self.tensile.length_mm),
+            ("tensile.width_mm", self.tensile.width_mm),
+            ("tensile.grip_mm", self.tensile.grip_mm),
+            ("tensile.strain_rate_per_s", self.tensile.strain_rate_per_s),
+            ("tensile.max_strain", self.tensile.max_strain),
+            ("cracks.link_diameters", self.cracks.link_diameters),
+            ("cracks.main_min_length_diameters", self.cracks.main_min_length_diameters),
+            ("cracks.base_band_diameters", self.cracks.base_band_diameters),
+            ("laws.tn.scale", self.laws.tn.scale),
+        ];
+        for (name, v) in positive {
+            if v <= 0.0 {
+                return err(name, "must be greater than 0");
+            }
+        }
+        let non_negative = [
+            ("soil.friction", self.soil.friction),
+            ("base.particle_radius_mm", self.base.particle_radius_mm),
+            ("base.bond_factor", self.base.bond_factor),
+            ("base.friction", self.base.friction),
+            ("drying.evaporation_gradient", self.drying.evaporation_gradient),
+            ("drying.w_final_pct", self.drying.w_final_pct),
+            ("sample.bond_gap_ratio", self.sample.bond_gap_ratio),
+            ("numerics.gravity", self.numerics.gravity),
+            ("laws.tn.offset", self.laws.tn.offset),
+            ("laws.ec.offset", self.laws.ec.offset),
+            ("laws.ec.scale", self.laws.ec.scale),
+        ];
+        for (name, v) in non_negative {
+            if v < 0.0 {
+                return err(name, "must not be negative");
+            }
+        }
+        if self.laws.ec.offset + self.laws.ec.scale <= 0.0 {
+            return err("laws.ec.scale", "Ec(w) must be positive");
+        }
+        if self.sample.radius_min_mm > self.sample.radius_max_mm {
+            return err("sample.radius_min_mm", "must not exceed sample.radius_max_mm");
+        }
+        if self.drying.w_final_pct >= self.drying.w_initial_pct {
+            return err("drying.w_final_pct", "must be below drying.w_initial_pct");
+        }
+        if self.drying.w_initial_pct > 1000.0 {
+            return err("drying.w_initial_pct", "must be at most 1000 %");
+        }
+        if let Some(a) = self.drying.alpha
+            && !(a > 0.0 && a < 5.0)
+        {
+            return err("drying.alpha", "must be in (0, 5)");
+        }
+        if !(0.0..1.0).contains(&self.numerics.damping) {
+            return err("numerics.damping", "must be in [0, 1)");
+        }
+        if self.numerics.dt_safety > 2.0 {
+            return err("numerics.dt_safety", "must be at most 2 (the step is unstable beyond)");
+        }
+        if !(0.0..1.0).contains(&self.tensile.stop_fraction_of_peak) {
+            return err("tensile.stop_fraction_of_peak", "must be in [0, 1)");
+        }
+        if self.numerics.max_steps == 0 {
+            return err("numerics.max_steps", "must be greater than 0");
+        }
+        if let SideWalls::Bonded {
+            bond_factor,
+            friction,
+        } = self.walls.side
+        {
+            if bond_factor < 0.0 {
+                return err("walls.side.bonded.bond_factor", "must not be negative");
+            }
+            if friction < 0.0 {
+                return err("walls.side.bonded.friction", "must not be negative");
+            }
+        }
+        for (k, w) in self.numerics.snapshot_w_pct.iter().enumerate() {
+            if !w.is_finite() {
+                return err(&format!("numerics.snapshot_w_pct[{k}]"), "must be a finite number");
+            }
+        }
+        // Size limits keep a typo from asking for billions of particles.
+        let r = self.sample.radius_min_mm;
+        let (l, h) = match self.kind {
+            Kind::Desiccation => (self.sample.length_mm, self.sample.height_mm),
+            Kind::TensileTest => (self.tensile.length_mm, self.tensile.width_mm),
+        };
+        if l < 4.0 * self.sample.radius_max_mm || h < 4.0 * self.sample.radius_max_mm {
+            return err("sample.length_mm", "the sample must be at least two particles across");
+        }
+        let approx_particles = l * h / (std::f64::consts::PI * r * r);
+        if approx_particles > 5.0e6 {
+            return err("sample.radius_min_mm", "more than 5 million particles");
+        }
+        if self.base.particle_radius_mm > 0.0 && self.base.particle_radius_mm < 0.01 * r {
+            return err("base.particle_radius_mm", "must be 0 or at least 1 % of radius_min_mm");
+        }
+        if self.kind == Kind::TensileTest && 2.0 * self.tensile.grip_mm >= self.tensile.length_mm {
+            return err("tensile.grip_mm", "the two grips must leave a gauge length");
+        }
+        Ok(())
+    }
+}
+
+fn serde_error(e: serde_json::Error) -> SceneError {
+    // serde_json reports "unknown field `x`, expected one of ..." or "invalid type ...";
+    // the field path is not tracked, so name the field when the message carries it.
+    let msg = e.to_string();
+    let field = msg
+        .split('`')
+        .nth(1)
+        .filter(|_| msg.starts_with("unknown field") || msg.starts_with("unknown variant"))
+        .unwrap_or("")
+        .to_string();
+    SceneError::new(field, msg)
+}
+
+/// Sets `doc[a][b][c] = value` for `name = "a.b.c"`; every segment must already exist, so a
+/// misspelt name is an error rather than a silently ignored key.
+pub fn set_dotted(doc: &mut Value, name: &str, value: Value) -> Result<(), SceneError> {
+    if name.is_empty() {
+        return Err(SceneError::new(name, "empty parameter name"));
+    }
+    let mut cur = doc;
+    let parts: Vec<&str> = name.split('.').collect();
+    for (k, part) in parts.iter().enumerate() {
+        let obj = cur
+            .as_object_mut()
+            .ok_or_else(|| SceneError::new(name, "is not a scene parameter"))?;
+        let last = k + 1 == parts.len();
+        // `walls.side` is an enum: allow setting a variant's field through its object form.
+        let slot = obj
+            .get_mut(*part)
+            .ok_or_else(|| SceneError::new(name, "is not a scene parameter"))?;
+        if last {
+            *slot = value;
+            return Ok(());
+        }
+        cur = slot;
+    }
+    unreachable!("the loop returns at the last segment")
+}
+
+fn flatten_into(prefix: &str, v: &Value, out: &mut Vec<(String, Value)>) {
+    match v {
+        Value::Object(map) => {
+            for (k, child) in map {
+                let name = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten_into(&name, child, out);
+            }
+        }
+        _ => out.push((prefix.to_string(), v.clone())),
+    }
+}

@@ -1,0 +1,643 @@
+//! One explicit time step, in a fixed order of stages:
+//! neighbours (rebuilt only when a particle has moved half the Verlet skin) -> contact and
+//! bond forces (in parallel, one contact at a time) -> wall forces (serial, few) -> per-
+//! particle sum in a fixed order, damping and integration (in parallel over particles).
+//!
+//! Determinism: every parallel stage writes only its own slots and reduces only with
+//! order-free operations (integer sums, max, or), so the bits do not depend on the thread
+//! count. No allocation happens outside neighbour rebuilds.
+
+use glam::DVec2;
+use rayon::prelude::*;
+
+use crate::contact::{LinkProps, link_force};
+use crate::laws::{Material, kn_ball_ball, kn_ball_wall};
+use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, World};
+
+const CONTACT_CHUNK: usize = 2048;
+const PARTICLE_CHUNK: usize = 1024;
+const SIGN_BIT: u32 = 1 << 31;
+
+/// How bond stiffness and strength are evaluated this step.
+#[derive(Debug, Clone, Copy)]
+pub enum Strength<'a> {
+    /// One water content for the whole sample: Ec (Pa) and soil-soil Tn (N).
+    Uniform { ec: f64, tn: f64 },
+    /// Per-particle water content (evaporation gradient): a bond uses the mean w of its
+    /// two particles, a soil-base or wall bond the soil particle's w.
+    PerParticle(&'a Material),
+}
+
+/// Settings of one step.
+#[derive(Debug, Clone, Copy)]
+pub struct StepParams<'a> {
+    pub dt: f64,
+    pub damping: f64,
+    pub strength: Strength<'a>,
+    /// A soil particle faster than this (m/s) means the integration has gone unstable.
+    pub v_bound: f64,
+    /// Uniform drying scales every soil particle's mass alike; the factors apply to the
+    /// stored per-particle values (1 when those are updated per particle).
+    pub scale: MassScale,
+}
+
+/// Factors on the stored inverse mass, inverse inertia and weight of every free particle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MassScale {
+    pub inv_mass: f64,
+    pub inv_inertia: f64,
+    pub weight: f64,
+}
+
+impl MassScale {
+    pub const ONE: MassScale = MassScale {
+        inv_mass: 1.0,
+        inv_inertia: 1.0,
+        weight: 1.0,
+    };
+}
+
+/// What one step observed.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StepReport {
+    /// Bonds that broke this step (their contacts carry a JUST_BROKE bit).
+    pub breaks: u32,
+    pub max_speed: f64,
+}
+
+/// Why a step could not be completed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StepFault {
+    /// A velocity was non-finite or beyond the bound.
+    Velocity { particle: u32, speed: f64 },
+    /// Two particles overlapped by more than half the smaller radius.
+    Overlap { i: u32, j: u32 },
+}
+
+impl std::fmt::Display for StepFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StepFault::Velocity { particle, speed } => {
+                write!(f, "particle {particle} reached speed {speed:.3e} m/s")
+            }
+            StepFault::Overlap { i, j } => {
+                write!(f, "particles {i} and {j} overlap by more than half a radius")
+            }
+        }
+    }
+}
+
+/// Reusable buffers of the step pipeline. Never serialised; a `World` plus a fresh
+/// `Stepper` continues a run with the same bits.
+#[derive(Debug, Default)]
+pub struct Stepper {
+    /// Verlet skin, m.
+    pub skin: f64,
+    pub rebuilds: u64,
+    needs_rebuild: bool,
+    pos_at_build: Vec<DVec2>,
+    cell_start: Vec<u32>,
+    cell_items: Vec<u32>,
+    candidates: Vec<u32>,
+    new_contacts: Vec<Contact>,
+    /// CSR adjacency: contacts of particle p are adj[adj_start[p]..adj_start[p+1]], the
+    /// sign bit set where p is the contact's `i`.
+    adj_start: Vec<u32>,
+    adj: Vec<u32>,
+    ext_force: Vec<DVec2>,
+    ext_torque: Vec<f64>,
+}
+
+impl Stepper {
+    pub fn new(skin: f64) -> Self {
+        Stepper {
+            skin,
+            needs_rebuild: true,
+            ..Default::default()
+        }
+    }
+
+    /// Forces a neighbour rebuild before the next step (after particles were added,
+    /// removed or reordered).
+    pub fn invalidate(&mut self) {
+        self.needs_rebuild = true;
+    }
+
+    /// Rebuilds now if needed, so the contact list is current.
+    pub fn ensure_neighbours(&mut self, world: &mut World) {
+        if self.needs_rebuild {
+            self.rebuild(world);
+        }
+    }
+
+    /// Advances the world by one step.
+    pub fn step(&mut self, world: &mut World, p: &StepParams) -> Result<StepReport, StepFault> {
+        self.ensure_neighbours(world);
+        let mut breaks = contact_forces(world, p)?;
+        if !world.walls.is_empty() {
+            breaks += self.wall_forces(world, p);
+        }
+        let (max_disp2, max_speed) = self.integrate(world, p)?;
+        world.time += p.dt;
+        world.step += 1;
+        let half_skin = 0.5 * self.skin;
+        if max_disp2 > half_skin * half_skin {
+            self.needs_rebuild = true;
+        }
+        Ok(StepReport { breaks, max_speed })
+    }
+
+    /// Cell-grid neighbour search with a Verlet skin, merged with the old contact list so
+    /// that shear history carries over and bonds (intact or broken) are never dropped.
+    pub fn rebuild(&mut self, world: &mut World) {
+        self.rebuilds += 1;
+        self.needs_rebuild = false;
+        let parts = &world.particles;
+        let n = parts.len();
+        let n_free = parts.n_free;
+        let skin = self.skin;
+        let rmax = parts.radius.iter().copied().fold(0.0, f64::max);
+        let cell = 2.0 * rmax + skin;
+        let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+        for &x in &parts.pos {
+            lo = lo.min(x);
+            hi = hi.max(x);
+        }
+        let nx = (((hi.x - lo.x) / cell) as usize + 1).max(1);
+        let ny = (((hi.y - lo.y) / cell) as usize + 1).max(1);
+        let cell_of = |x: DVec2| -> (usize, usize) {
+            (
+                (((x.x - lo.x) / cell) as usize).min(nx - 1),
+                (((x.y - lo.y) / cell) as usize).min(ny - 1),
+            )
+        };
+        // Counting sort of particles by cell.
+        self.cell_start.clear();
+        self.cell_start.resize(nx * ny + 1, 0);
+        for &x in &parts.pos {
+            let (cx, cy) = cell_of(x);
+            self.cell_start[cy * nx + cx + 1] += 1;
+        }
+        for k in 0..nx * ny {
+            self.cell_start[k + 1] += self.cell_start[k];
+        }
+        self.cell_items.clear();
+        self.cell_items.resize(n, 0);
+        let mut fill = self.cell_start.clone();
+        for (k, &x) in parts.pos.iter().enumerate() {
+            let (cx, cy) = cell_of(x);
+            let slot = &mut fill[cy * nx + cx];
+            self.cell_items[*slot as usize] = k as u32;
+            *slot += 1;
+        }
+
+        // New list in (i, j) order, merged with the old one.
+        let old = std::mem::take(&mut world.contacts);
+        self.new_contacts.clear();
+        let mut o = 0usize;
+        for i in 0..n {
+            self.candidates.clear();
+            if i < n_free {
+                let xi = parts.pos[i];
+                let ri = parts.radius[i];
+                let (cx, cy) = cell_of(xi);
+                for yy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
+                    for xx in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
+                        let c = yy * nx + xx;
+                        let (a, b) = (self.cell_start[c] as usize, self.cell_start[c + 1] as usize);
+                        for &j in &self.cell_items[a..b] {
+                            let j = j as usize;
+                            if j <= i {
+                                continue;
+                            }
+                            let reach = ri + parts.radius[j] + skin;
+                            if (parts.pos[j] - xi).length_squared() < reach * reach {
+                                self.candidates.push(j as u32);
+                            }
+                        }
+                    }
+                }
+                self.candidates.sort_unstable();
+            }
+            // Merge old contacts of i (sorted by j) with the candidates.
+            let mut k = 0usize;
+            while o < old.len() && old[o].i as usize == i {
+                let oc = old[o];
+                while k < self.candidates.len() && self.candidates[k] < oc.j {
+                    self.new_contacts
+                        .push(fresh_contact(parts, i as u32, self.candidates[k]));
+                    k += 1;
+                }
+                let in_candidates = k < self.candidates.len() && self.candidates[k] == oc.j;
+                if in_candidates {
+                    k += 1;
+                }
+                if in_candidates || oc.base_state() != NEVER {
+                    self.new_contacts.push(oc);
+                }
+                o += 1;
+            }
+            for &j in &self.candidates[k..] {
+                self.new_contacts.push(fresh_contact(parts, i as u32, j));
+            }
+        }
+        world.contacts = std::mem::replace(&mut self.new_contacts, old);
+
+        // Wall contacts: the few particles within a skin of a wall, bonds kept.
+        if !world.walls.is_empty() {
+            let old = std::mem::take(&mut world.wall_contacts);
+            let mut merged = Vec::with_capacity(old.len() + 16);
+            let mut o = 0usize;
+            for p in 0..n_free {
+                for (w, wall) in world.walls.iter().enumerate() {
+                    while o < old.len() && ((old[o].p as usize, old[o].wall as usize) < (p, w)) {
+                        o += 1;
+                    }
+                    let existing = (o < old.len()
+                        && old[o].p as usize == p
+                        && old[o].wall as usize == w)
+                        .then(|| old[o]);
+                    let gap = (parts.pos[p] - wall.point).dot(wall.normal) - parts.radius[p];
+                    match existing {
+                        Some(wc) if wc.state != NEVER || gap < skin => merged.push(wc),
+                        None if gap < skin => merged.push(crate::world::WallContact {
+                            p: p as u32,
+                            wall: w as u8,
+                            ..Default::default()
+                        }),
+                        _ => {}
+                    }
+                }
+            }
+            world.wall_contacts = merged;
+            // Stale entries of particles that left the wall list must not linger.
+            self.ext_force.clear();
+            self.ext_force.resize(n, DVec2::ZERO);
+            self.ext_torque.clear();
+            self.ext_torque.resize(n, 0.0);
+        }
+
+        // CSR adjacency for the per-particle sum, in contact order.
+        self.adj_start.clear();
+        self.adj_start.resize(n + 1, 0);
+        for c in &world.contacts {
+            self.adj_start[c.i as usize + 1] += 1;
+            self.adj_start[c.j as usize + 1] += 1;
+        }
+        for k in 0..n {
+            self.adj_start[k + 1] += self.adj_start[k];
+        }
+        self.adj.clear();
+        self.adj.resize(self.adj_start[n] as usize, 0);
+        let mut fill = self.adj_start.clone();
+        for (k, c) in world.contacts.iter().enumerate() {
+            let k = k as u32;
+            self.adj[fill[c.i as usize] as usize] = k | SIGN_BIT;
+            fill[c.i as usize] += 1;
+            self.adj[fill[c.j as usize] as usize] = k;
+            fill[c.j as usize] += 1;
+        }
+        self.pos_at_build.clear();
+        self.pos_at_build.extend_from_slice(&parts.pos);
+    }
+
+    fn wall_forces(&mut self, world: &mut World, p: &StepParams) -> u32 {
+        let parts = &world.particles;
+        for wc in &world.wall_contacts {
+            self.ext_force[wc.p as usize] = DVec2::ZERO;
+            self.ext_torque[wc.p as usize] = 0.0;
+        }
+        let mut breaks = 0;
+        for wc in &mut world.wall_contacts {
+            let wall = &world.walls[wc.wall as usize];
+            let k = wc.p as usize;
+            let r = parts.radius[k];
+            let gap = (parts.pos[k] - wall.point).dot(wall.normal) - r;
+            if wc.state != BONDED && gap >= 0.0 {
+                wc.fnorm = 0.0;
+                wc.fs = 0.0;
+                continue;
+            }
+            let n = wall.normal;
+            let t = DVec2::new(-n.y, n.x);
+            let vt = parts.vel[k].dot(t) - parts.omega[k] * r;
+            let (ec, tn) = match p.strength {
+                Strength::Uniform { ec, tn } => (ec, tn),
+                Strength::PerParticle(m) => (m.ec(parts.w[k]), m.tn(parts.w[k])),
+            };
+            let props = LinkProps {
+                kn: kn_ball_wall(ec),
+                tn: tn * wall.bond_factor,
+                mu: wall.friction,
+            };
+            let lf = link_force(wc.state, gap, wc.gap_ref, vt * p.dt, wc.fs, props);
+            if lf.state & (JUST_BROKE_TENSION | JUST_BROKE_SHEAR) != 0 {
+                breaks += 1;
+            }
+            wc.state = lf.state;
+            wc.fnorm = lf.fnorm;
+            wc.fs = lf.fs;
+            self.ext_force[k] += -lf.fnorm * n + lf.fs * t;
+            self.ext_torque[k] += -r * lf.fs;
+        }
+        breaks
+    }
+
+    /// Sums each free particle's contact forces in adjacency order, applies gravity and
+    /// local non-viscous damping, and integrates (central differences). Returns the largest
+    /// squared displacement since the last rebuild and the largest speed.
+    fn integrate(&mut self, world: &mut World, p: &StepParams) -> Result<(f64, f64), StepFault> {
+        let World {
+            particles: parts,
+            contacts,
+            walls,
+            ..
+        } = world;
+        let n_free = parts.n_free;
+        let has_walls = !walls.is_empty();
+        let (dt, alpha) = (p.dt, p.damping);
+        let scale = p.scale;
+        let bound2 = p.v_bound * p.v_bound;
+        let adj_start = &self.adj_start;
+        let adj = &self.adj;
+        let ext_force = &self.ext_force;
+        let ext_torque = &self.ext_torque;
+        let pos_at_build = &self.pos_at_build;
+        let contacts = &contacts[..];
+        let radius = &parts.radius;
+        let inv_mass = &parts.inv_mass;
+        let inv_inertia = &parts.inv_inertia;
+        let weight = &parts.weight;
+
+        let (pos_free, pos_fixed) = parts.pos.split_at_mut(n_free);
+        let (vel_free, vel_fixed) = parts.vel.split_at_mut(n_free);
+        let result = pos_free
+            .par_chunks_mut(PARTICLE_CHUNK)
+            .zip(vel_free.par_chunks_mut(PARTICLE_CHUNK))
+            .zip(parts.omega[..n_free].par_chunks_mut(PARTICLE_CHUNK))
+            .enumerate()
+            .map(|(chunk, ((pos, vel), omega))| {
+                let base = chunk * PARTICLE_CHUNK;
+                let mut max_disp2 = 0.0f64;
+                let mut max_v2 = 0.0f64;
+                let mut fault: Option<(u32, f64)> = None;
+                for k in 0..pos.len() {
+                    let q = base + k;
+                    let mut f = DVec2::new(0.0, -weight[q] * scale.weight);
+                    let mut shear_sum = 0.0;
+                    for &e in &adj[adj_start[q] as usize..adj_start[q + 1] as usize] {
+                        let c = &contacts[(e & !SIGN_BIT) as usize];
+                        if e & SIGN_BIT != 0 {
+                            f -= c.f;
+                        } else {
+                            f += c.f;
+                        }
+                        shear_sum += c.fs;
+                    }
+                    // Both ends of a contact feel the torque -R fs (see contact_forces).
+                    let mut torque = -radius[q] * shear_sum;
+                    if has_walls {
+                        f += ext_force[q];
+                        torque += ext_torque[q];
+                    }
+                    let v = vel[k];
+                    let fd = DVec2::new(
+                        f.x - alpha * f.x.abs() * sign(v.x),
+                        f.y - alpha * f.y.abs() * sign(v.y),
+                    );
+                    let td = torque - alpha * torque.abs() * sign(omega[k]);
+                    let vn = v + fd * (inv_mass[q] * scale.inv_mass * dt);
+                    vel[k] = vn;
+                    pos[k] += vn * dt;
+                    omega[k] += td * (inv_inertia[q] * scale.inv_inertia * dt);
+                    let v2 = vn.length_squared();
+                    // `!(v2 <= bound2)` is also true for NaN.
+                    if !(v2 <= bound2) && fault.is_none() {
+                        fault = Some((q as u32, v2.sqrt()));
+                    }
+                    max_v2 = max_v2.max(v2);
+                    max_disp2 = max_disp2.max((pos[k] - pos_at_build[q]).length_squared());
+                }
+                (max_disp2, max_v2, fault)
+            })
+            .reduce(
+                || (0.0, 0.0, None),
+                |a, b| (a.0.max(b.0), a.1.max(b.1), lowest_id(a.2, b.2)),
+            );
+        let (mut max_disp2, max_v2, fault) = result;
+        if let Some((particle, speed)) = fault {
+            return Err(StepFault::Velocity { particle, speed });
+        }
+        // Kinematic particles (base: at rest; tensile grips: prescribed velocity).
+        for (k, (x, v)) in pos_fixed.iter_mut().zip(vel_fixed.iter()).enumerate() {
+            if *v != DVec2::ZERO {
+                *x += *v * dt;
+                max_disp2 = max_disp2.max((*x - pos_at_build[n_free + k]).length_squared());
+            }
+        }
+        Ok((max_disp2, max_v2.sqrt()))
+    }
+
+    /// Critical time step estimate (PFC style): min over free particles of
+    /// sqrt(m / K) and sqrt(I / (K R^2)) with K the sum of the normal stiffnesses of its
+    /// listed contacts (ks = kn); for disks I = m R^2 / 2, so the rotational one rules.
+    /// A particle with no contact counts one equal-radius contact, so the first collision
+    /// of a falling particle is resolved.
+    pub fn critical_dt(&mut self, world: &mut World, strength: Strength, scale: MassScale) -> f64 {
+        self.ensure_neighbours(world);
+        let parts = &world.particles;
+        let mut ktot = vec![0.0f64; parts.n_free];
+        let ec_of = |c: &Contact| match strength {
+            Strength::Uniform { ec, .. } => ec,
+            Strength::PerParticle(m) => m.ec(bond_w(parts, c)),
+        };
+        for c in &world.contacts {
+            let kn = kn_ball_ball(
+                parts.radius[c.i as usize],
+                parts.radius[c.j as usize],
+                ec_of(c),
+            );
+            for q in [c.i as usize, c.j as usize] {
+                if q < parts.n_free {
+                    ktot[q] += kn;
+                }
+            }
+        }
+        for wc in &world.wall_contacts {
+            let ec = match strength {
+                Strength::Uniform { ec, .. } => ec,
+                Strength::PerParticle(m) => m.ec(parts.w[wc.p as usize]),
+            };
+            ktot[wc.p as usize] += kn_ball_wall(ec);
+        }
+        let mut dt2 = f64::INFINITY;
+        for (q, &k) in ktot.iter().enumerate() {
+            let ec_self = match strength {
+                Strength::Uniform { ec, .. } => ec,
+                Strength::PerParticle(m) => m.ec(parts.w[q]),
+            };
+            let k = k.max(ec_self);
+            let r = parts.radius[q];
+            let tran = 1.0 / (parts.inv_mass[q] * scale.inv_mass * k);
+            let rot = 1.0 / (parts.inv_inertia[q] * scale.inv_inertia * k * r * r);
+            dt2 = dt2.min(tran).min(rot);
+        }
+        dt2.sqrt()
+    }
+}
+
+impl Stepper {
+    /// PFC's equilibrium "ratio": mean unbalanced force on the free particles (contacts,
+    /// walls and weight, before damping) over the mean force of the active contacts.
+    /// Serial; called every few hundred steps.
+    pub fn unbalanced_ratio(&self, world: &World, scale: MassScale) -> f64 {
+        let parts = &world.particles;
+        let mut unbalanced = 0.0;
+        for q in 0..parts.n_free {
+            let mut f = DVec2::new(0.0, -parts.weight[q] * scale.weight);
+            for &e in &self.adj[self.adj_start[q] as usize..self.adj_start[q + 1] as usize] {
+                let c = &world.contacts[(e & !SIGN_BIT) as usize];
+                if e & SIGN_BIT != 0 {
+                    f -= c.f;
+                } else {
+                    f += c.f;
+                }
+            }
+            if !world.walls.is_empty() {
+                f += self.ext_force[q];
+            }
+            unbalanced += f.length();
+        }
+        let (mut total, mut active) = (0.0, 0usize);
+        for c in &world.contacts {
+            if c.f != DVec2::ZERO {
+                total += c.f.length();
+                active += 1;
+            }
+        }
+        for wc in &world.wall_contacts {
+            if wc.fnorm != 0.0 || wc.fs != 0.0 {
+                total += wc.fnorm.hypot(wc.fs);
+                active += 1;
+            }
+        }
+        if active == 0 || total == 0.0 {
+            return f64::INFINITY;
+        }
+        (unbalanced / parts.n_free.max(1) as f64) / (total / active as f64)
+    }
+}
+
+/// Of two faults, the one of the lowest particle id, whatever the reduction order.
+fn lowest_id(a: Option<(u32, f64)>, b: Option<(u32, f64)>) -> Option<(u32, f64)> {
+    match (a, b) {
+        (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
+        (x, y) => x.or(y),
+    }
+}
+
+#[inline(always)]
+fn sign(x: f64) -> f64 {
+    ((x > 0.0) as i32 - (x < 0.0) as i32) as f64
+}
+
+fn fresh_contact(parts: &crate::world::Particles, i: u32, j: u32) -> Contact {
+    Contact::new(i, j, parts.is_base[i as usize] || parts.is_base[j as usize])
+}
+
+/// Water content of a bond under an evaporation gradient: the mean of its two particles,
+/// or the soil particle's own for a soil-base bond.
+#[inline(always)]
+fn bond_w(parts: &crate::world::Particles, c: &Contact) -> f64 {
+    let (wi, wj) = (parts.w[c.i as usize], parts.w[c.j as usize]);
+    if c.soil_base {
+        if parts.is_base[c.i as usize] { wj } else { wi }
+    } else {
+        0.5 * (wi + wj)
+    }
+}
+
+/// Force of every contact (parallel over fixed-size chunks). Returns the number of bonds
+/// that broke.
+fn contact_forces(world: &mut World, p: &StepParams) -> Result<u32, StepFault> {
+    let World {
+        particles: parts,
+        contacts,
+        friction_soil,
+        friction_base,
+        base_bond_factor,
+        ..
+    } = world;
+    let (mu_s, mu_b, d) = (*friction_soil, *friction_base, *base_bond_factor);
+    let parts = &*parts;
+    let dt = p.dt;
+    let strength = p.strength;
+    let (breaks, overlap) = contacts
+        .par_chunks_mut(CONTACT_CHUNK)
+        .map(|chunk| {
+            let mut breaks = 0u32;
+            let mut overlap: Option<(u32, u32)> = None;
+            for c in chunk.iter_mut() {
+                let (i, j) = (c.i as usize, c.j as usize);
+                let d_ij = parts.pos[j] - parts.pos[i];
+                let (ri, rj) = (parts.radius[i], parts.radius[j]);
+                let rsum = ri + rj;
+                let dist2 = d_ij.length_squared();
+                if c.state != BONDED && dist2 >= rsum * rsum {
+                    c.fnorm = 0.0;
+                    c.fs = 0.0;
+                    c.f = DVec2::ZERO;
+                    continue;
+                }
+                let dist = dist2.sqrt();
+                let n = d_ij / dist;
+                let t = DVec2::new(-n.y, n.x);
+                let gap = dist - rsum;
+                if gap < -0.5 * ri.min(rj) && overlap.is_none() {
+                    overlap = Some((c.i, c.j));
+                }
+                // Tangential velocity of j's contact point relative to i's: for i the point
+                // is at +R_i n and moves with omega_i R_i t; for j at -R_j n, -omega_j R_j t.
+                let vt = (parts.vel[j] - parts.vel[i]).dot(t)
+                    - (parts.omega[i] * ri + parts.omega[j] * rj);
+                let (ec, tn) = match strength {
+                    Strength::Uniform { ec, tn } => (ec, tn),
+                    Strength::PerParticle(m) => {
+                        let w = bond_w(parts, c);
+                        (m.ec(w), m.tn(w))
+                    }
+                };
+                let props = LinkProps {
+                    kn: kn_ball_ball(ri, rj, ec),
+                    tn: if c.soil_base { d * tn } else { tn },
+                    mu: if c.soil_base { mu_b } else { mu_s },
+                };
+                let lf = link_force(c.state, gap, c.gap_ref, vt * dt, c.fs, props);
+                breaks += (lf.state & (JUST_BROKE_TENSION | JUST_BROKE_SHEAR) != 0) as u32;
+                c.state = lf.state;
+                c.fnorm = lf.fnorm;
+                c.fs = lf.fs;
+                // Force on j: tension (fnorm > 0) pulls j back along -n; shear along t.
+                // Torque on either particle: lever R n (or -R n) crossed with the shear
+                // force on it gives -R fs for both.
+                c.f = -lf.fnorm * n + lf.fs * t;
+            }
+            (breaks, overlap)
+        })
+        .reduce(
+            || (0, None),
+            |a, b| {
+                (
+                    a.0 + b.0,
+                    match (a.1, b.1) {
+                        (Some(x), Some(y)) => Some(x.min(y)),
+                        (x, y) => x.or(y),
+                    },
+                )
+            },
+        );
+    if let Some((i, j)) = overlap {
+        return Err(StepFault::Overlap { i, j });
+    }
+    Ok(breaks)
+}
