@@ -101,9 +101,17 @@ mod tests {
         let s = Scene::default();
         let m = Material::new(&s);
         // Eq. 11 at w = 26.2 %: 1.262 / (1/2730 + 0.262/1000) = 1.262 / 6.2830e-4 = 2008.6.
-        assert!((m.density(26.2) - 2008.0).abs() < 1.0, "{}", m.density(26.2));
+        assert!(
+            (m.density(26.2) - 2008.0).abs() < 1.0,
+            "{}",
+            m.density(26.2)
+        );
         // At 16.4 %: 1.164 / (3.6630e-4 + 1.64e-4) = 1.164 / 5.3030e-4 = 2195.0.
-        assert!((m.density(16.4) - 2195.0).abs() < 1.0, "{}", m.density(16.4));
+        assert!(
+            (m.density(16.4) - 2195.0).abs() < 1.0,
+            "{}",
+            m.density(16.4)
+        );
         // Eq. 12: 1 - 0.53030/0.62830 = 0.15598 -> Table 2's 0.156.
         let eps = final_volumetric_strain(&s.drying);
         assert!((eps - 0.156).abs() < 5e-4, "{eps}");

@@ -212,7 +212,8 @@ pub struct TensileResult {
     pub w_pct: f64,
     /// Peak stress, kPa (compare Eq. 13).
     pub sigma_t_kpa: f64,
-    /// Secant modulus up to 40 % of the peak, MPa (compare Eq. 14).
+    /// Modulus, MPa (compare Eq. 14): least-squares slope through the origin of the
+    /// pre-peak curve up to half the peak stress.
     pub e_mpa: f64,
     /// Nominal strain at the peak.
     pub strain_at_peak: f64,

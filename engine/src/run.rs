@@ -12,7 +12,9 @@ use crate::outcome::*;
 use crate::sample::{Bottom, Prepared, SampleSpec, prepare};
 use crate::scene::{Kind, Scene, SceneError, SideWalls};
 use crate::step::{MassScale, StepParams, Stepper, Strength};
-use crate::world::{BONDED, BROKEN, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, STATE_MASK, World};
+use crate::world::{
+    BONDED, BROKEN, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, STATE_MASK, World,
+};
 
 /// Why a case did not finish.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -111,11 +113,14 @@ impl Control<'_> {
 pub fn speed_bound(scene: &Scene, size: f64) -> f64 {
     let mat = Material::new(scene);
     let rmin = scene.sample.radius_min_mm * 1e-3;
-    let w_lo = scene.drying.w_final_pct.min(scene.drying.w_initial_pct);
-    let m_min = mat.density(scene.drying.w_initial_pct)
-        * std::f64::consts::PI
-        * (rmin * mat.radius_factor(w_lo)).powi(2);
-    let tn_max = mat.tn(w_lo).max(mat.tn(scene.drying.w_initial_pct));
+    let (w0, wf) = (scene.drying.w_initial_pct, scene.drying.w_final_pct);
+    // A tensile test keeps w0 and the radii; drying shrinks the radii down to wf.
+    let (w_lo, shrink) = match scene.kind {
+        Kind::Desiccation => (wf, mat.radius_factor(wf)),
+        Kind::TensileTest => (w0, 1.0),
+    };
+    let m_min = mat.density(w0) * std::f64::consts::PI * (rmin * shrink).powi(2);
+    let tn_max = mat.tn(w_lo).max(mat.tn(w0));
     let release = tn_max / (mat.ec(scene.drying.w_initial_pct) * m_min).sqrt();
     let fall = (2.0 * scene.numerics.gravity.max(9.81) * size).sqrt();
     100.0 * fall.max(release)
@@ -131,20 +136,31 @@ pub fn run(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
 }
 
 fn dry(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
-    let started = Instant::now();
-    let mat = Material::new(scene);
-    let length = scene.sample.length_mm * 1e-3;
-    let height = scene.sample.height_mm * 1e-3;
+    let mut d = Desiccation::new(scene, ctrl)?;
+    while d.advance()? {
+        if d.world.step.is_multiple_of(1000) {
+            ctrl.check_cancel()?;
+            let f = (d.mat.w0 - d.w) / (d.mat.w0 - d.mat.wf);
+            ctrl.report(Stage::Drying, f, d.w, &d.world, d.broken.all);
+        }
+    }
+    Ok(d.finish())
+}
+
+/// The sample of a desiccation scene: the container of the paper, a base of fixed
+/// particles (or a flat wall for rb = 0) bonded with factor d, optional bonded side walls.
+pub fn desiccation_spec(scene: &Scene) -> SampleSpec {
     let rb = scene.base.particle_radius_mm * 1e-3;
-    let spec = SampleSpec {
-        length,
-        height,
+    SampleSpec {
+        length: scene.sample.length_mm * 1e-3,
+        height: scene.sample.height_mm * 1e-3,
         bottom: if rb > 0.0 {
             Bottom::Particles(rb)
         } else {
             Bottom::Wall
         },
-        bond_bottom: Some(scene.base.bond_factor),
+        // d = 0 means no soil-base bonds at all (not bonds of zero strength).
+        bond_bottom: (scene.base.bond_factor > 0.0).then_some(scene.base.bond_factor),
         side_walls: match scene.walls.side {
             SideWalls::None => None,
             SideWalls::Bonded {
@@ -153,62 +169,120 @@ fn dry(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
             } => Some((bond_factor, friction)),
         },
         grips: None,
-    };
-    let Prepared {
-        mut world,
-        mut stepper,
-        info,
-        ..
-    } = prepare(scene, spec, ctrl)?;
-    let stage_started = Instant::now();
+    }
+}
 
-    let (w0, wf) = (mat.w0, mat.wf);
-    let rate = scene.drying.rate_pct_per_s * scene.numerics.drying_speedup;
-    let rho0 = mat.density(w0);
-    let g = scene.numerics.gravity;
-    let n_free = world.particles.n_free;
+/// A desiccation case in progress: the prepared sample drying one step at a time.
+#[derive(Debug)]
+pub struct Desiccation<'a> {
+    scene: &'a Scene,
+    mat: Material,
+    pub world: World,
+    pub stepper: Stepper,
+    info: PackingInfo,
+    /// Per-particle loss rates (%/s) under an evaporation gradient; empty when uniform.
+    rates: Vec<f64>,
+    layers: Layers,
+    v_bound: f64,
+    rho0: f64,
+    /// Current mean water content, %.
+    w: f64,
+    log: Vec<MicroCrack>,
+    series: Vec<SeriesRow>,
+    snapshots: Vec<Snapshot>,
+    snapshot_targets: Vec<f64>,
+    next_snapshot: usize,
+    next_series: f64,
+    dt: f64,
+    dt_min: f64,
+    dt_max: f64,
+    broken: Broken,
+    last_rebuilds: u64,
+    started: Instant,
+    stage_started: Instant,
+}
 
-    // Evaporation gradient: a soil particle's loss rate grows linearly with its height
-    // s in [0, 1] at the start of drying, rate_k = c (1 + g s_k), with c chosen so that
-    // the particles' mean rate equals the schedule's.
-    let grad = scene.drying.evaporation_gradient;
-    let rates: Vec<f64> = if grad > 0.0 {
-        let s: Vec<f64> = (0..n_free)
-            .map(|k| (world.particles.pos[k].y / height).clamp(0.0, 1.0))
-            .collect();
-        let mean_s = s.iter().sum::<f64>() / n_free as f64;
-        let c = rate / (1.0 + grad * mean_s);
-        world.particles.w = vec![w0; world.particles.len()];
-        s.iter().map(|&sk| c * (1.0 + grad * sk)).collect()
-    } else {
-        Vec::new()
-    };
+impl<'a> Desiccation<'a> {
+    /// Prepares the sample (deposition, bonding); drying starts at `drying.w_initial_pct`.
+    pub fn new(scene: &'a Scene, ctrl: &Control) -> Result<Self, EngineError> {
+        let started = Instant::now();
+        let mat = Material::new(scene);
+        let spec = desiccation_spec(scene);
+        let Prepared {
+            mut world,
+            stepper,
+            info,
+            ..
+        } = prepare(scene, spec, ctrl)?;
+        let n_free = world.particles.n_free;
+        let rate = scene.drying.rate_pct_per_s * scene.numerics.drying_speedup;
+        // Evaporation gradient: a soil particle's loss rate grows linearly with its height
+        // s in [0, 1] at the start of drying, rate_k = c (1 + g s_k), with c chosen so that
+        // the particles' mean rate equals the schedule's.
+        let grad = scene.drying.evaporation_gradient;
+        let rates: Vec<f64> = if grad > 0.0 {
+            let s: Vec<f64> = (0..n_free)
+                .map(|k| (world.particles.pos[k].y / spec.height).clamp(0.0, 1.0))
+                .collect();
+            let mean_s = s.iter().sum::<f64>() / n_free as f64;
+            let c = rate / (1.0 + grad * mean_s);
+            world.particles.w = vec![mat.w0; world.particles.len()];
+            s.iter().map(|&sk| c * (1.0 + grad * sk)).collect()
+        } else {
+            Vec::new()
+        };
+        let mut snapshot_targets: Vec<f64> = scene.numerics.snapshot_w_pct.clone();
+        snapshot_targets.sort_by(|a, b| b.total_cmp(a));
+        snapshot_targets.dedup();
+        Ok(Desiccation {
+            scene,
+            layers: Layers::new(&world, info.mean_radius_m),
+            v_bound: speed_bound(scene, spec.length.max(spec.height)),
+            rho0: mat.density(mat.w0),
+            w: mat.w0,
+            next_series: mat.w0,
+            mat,
+            world,
+            stepper,
+            info,
+            rates,
+            log: Vec::new(),
+            series: Vec::new(),
+            snapshots: Vec::new(),
+            snapshot_targets,
+            next_snapshot: 0,
+            dt: 0.0,
+            dt_min: f64::INFINITY,
+            dt_max: 0.0,
+            broken: Broken::default(),
+            last_rebuilds: u64::MAX,
+            started,
+            stage_started: Instant::now(),
+        })
+    }
 
-    let layers = Layers::new(&world, info.mean_radius_m);
-    let v_bound = speed_bound(scene, length.max(height));
-    let mut log = Vec::new();
-    let mut series = Vec::new();
-    let mut snapshots = Vec::new();
-    let mut snapshot_targets: Vec<f64> = scene.numerics.snapshot_w_pct.clone();
-    snapshot_targets.sort_by(|a, b| b.total_cmp(a));
-    snapshot_targets.dedup();
-    let mut next_snapshot = 0usize;
-    let interval = scene.numerics.series_interval_pct;
-    let mut next_series = w0;
-    let (mut dt, mut dt_min, mut dt_max) = (0.0, f64::INFINITY, 0.0f64);
-    let mut broken = Broken::default();
-    let mut last_rebuilds = u64::MAX;
+    /// Mean water content now, %.
+    pub fn w(&self) -> f64 {
+        self.w
+    }
 
-    loop {
-        let w = (w0 - rate * world.time).max(wf);
-        // Shrinkage (Eq. 8) and density (Eq. 11) follow the water content.
-        let (strength, scale) = if rates.is_empty() {
+    /// Updates the water-content-dependent state, records what is due, and takes one
+    /// step. Returns false (without stepping) once the final water content is reached.
+    pub fn advance(&mut self) -> Result<bool, EngineError> {
+        let mat = &self.mat;
+        let rate = self.scene.drying.rate_pct_per_s * self.scene.numerics.drying_speedup;
+        let w = (mat.w0 - rate * self.world.time).max(mat.wf);
+        self.w = w;
+        let n_free = self.world.particles.n_free;
+        // Shrinkage (Eq. 8) and density (Eq. 11) follow the water content. Uniform drying
+        // scales all masses alike, so one factor replaces per-particle updates.
+        let (strength, scale) = if self.rates.is_empty() {
             let s = mat.radius_factor(w);
-            let parts = &mut world.particles;
+            let parts = &mut self.world.particles;
             for k in 0..n_free {
                 parts.radius[k] = parts.r0[k] * s;
             }
-            let q = mat.density(w) / rho0 * s * s;
+            let q = mat.density(w) / self.rho0 * s * s;
             (
                 Strength::Uniform {
                     ec: mat.ec(w),
@@ -221,87 +295,106 @@ fn dry(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
                 },
             )
         } else {
-            let parts = &mut world.particles;
-            for (k, &rk) in rates.iter().enumerate() {
-                let wk = w0 - rk * world.time;
+            let parts = &mut self.world.particles;
+            let (ms, g) = (
+                self.scene.numerics.mass_scaling,
+                self.scene.numerics.gravity,
+            );
+            for (k, &rk) in self.rates.iter().enumerate() {
+                let wk = mat.w0 - rk * self.world.time;
+                let r = parts.r0[k] * mat.radius_factor(wk);
+                let m = mat.density(wk) * std::f64::consts::PI * r * r;
                 parts.w[k] = wk;
-                parts.radius[k] = parts.r0[k] * mat.radius_factor(wk);
-            }
-            let ms = scene.numerics.mass_scaling;
-            for k in 0..n_free {
-                let r = parts.radius[k];
-                let m = mat.density(parts.w[k]) * std::f64::consts::PI * r * r;
+                parts.radius[k] = r;
                 parts.inv_mass[k] = 1.0 / (m * ms);
                 parts.inv_inertia[k] = 2.0 / (m * r * r * ms);
                 parts.weight[k] = m * g;
             }
-            (Strength::PerParticle(&mat), MassScale::ONE)
+            (Strength::PerParticle(mat), MassScale::ONE)
         };
 
-        if w <= next_series + 1e-12 {
-            series.push(series_row(&world, &layers, w, dt, &broken, scale));
-            next_series = w - interval;
+        if w <= self.next_series + 1e-12 {
+            let row = series_row(&self.world, &self.layers, w, self.dt, &self.broken, scale);
+            self.series.push(row);
+            // Step from the target, not from the sampled w (always a little below it), so
+            // the sampling does not drift.
+            let interval = self.scene.numerics.series_interval_pct;
+            while self.next_series >= w - 1e-12 {
+                self.next_series -= interval;
+            }
         }
-        while next_snapshot < snapshot_targets.len() && w <= snapshot_targets[next_snapshot] + 1e-12
+        while self.next_snapshot < self.snapshot_targets.len()
+            && w <= self.snapshot_targets[self.next_snapshot] + 1e-12
         {
-            snapshots.push(snapshot(&world, w, strength));
-            next_snapshot += 1;
+            self.snapshots.push(snapshot(&self.world, w));
+            self.next_snapshot += 1;
         }
-        if w <= wf {
-            break;
+        if w <= mat.wf {
+            // The end of drying is always in the series.
+            if self.series.last().is_none_or(|r| r.step != self.world.step) {
+                let row = series_row(&self.world, &self.layers, w, self.dt, &self.broken, scale);
+                self.series.push(row);
+            }
+            return Ok(false);
         }
-        if world.step >= scene.numerics.max_steps {
-            return Err(EngineError::StepLimit(world.step));
+        if self.world.step >= self.scene.numerics.max_steps {
+            return Err(EngineError::StepLimit(self.world.step));
         }
-
         // The critical step shrinks as Ec grows and masses fall; re-estimate it regularly
         // and after every neighbour rebuild.
-        if world.step % 100 == 0 || stepper.rebuilds != last_rebuilds {
-            stepper.ensure_neighbours(&mut world);
-            last_rebuilds = stepper.rebuilds;
-            dt = scene.numerics.dt_safety * stepper.critical_dt(&mut world, strength, scale);
-            dt_min = dt_min.min(dt);
-            dt_max = dt_max.max(dt);
+        if self.world.step.is_multiple_of(100) || self.stepper.rebuilds != self.last_rebuilds {
+            self.stepper.ensure_neighbours(&mut self.world);
+            self.last_rebuilds = self.stepper.rebuilds;
+            self.dt = self.scene.numerics.dt_safety
+                * self.stepper.critical_dt(&mut self.world, strength, scale);
+            self.dt_min = self.dt_min.min(self.dt);
+            self.dt_max = self.dt_max.max(self.dt);
         }
         let params = StepParams {
-            dt,
-            damping: scene.numerics.damping,
+            dt: self.dt,
+            damping: self.scene.numerics.damping,
             strength,
-            v_bound,
+            v_bound: self.v_bound,
             scale,
         };
-        let report = stepper
-            .step(&mut world, &params)
-            .map_err(|f| EngineError::unstable(&world, w, f.to_string()))?;
+        let report = self
+            .stepper
+            .step(&mut self.world, &params)
+            .map_err(|f| EngineError::unstable(&self.world, w, f.to_string()))?;
         if report.breaks > 0 {
-            log_breaks(&mut world, w, &mut log, &mut broken);
+            log_breaks(&mut self.world, w, &mut self.log, &mut self.broken);
         }
-        if world.step % 1000 == 0 {
-            ctrl.check_cancel()?;
-            ctrl.report(Stage::Drying, (w0 - w) / (w0 - wf), w, &world, broken.all);
+        Ok(true)
+    }
+
+    /// The outcome, with a final snapshot.
+    pub fn finish(mut self) -> Outcome {
+        if self
+            .snapshots
+            .last()
+            .is_none_or(|s| s.step != self.world.step)
+        {
+            self.snapshots.push(snapshot(&self.world, self.w));
+        }
+        let stage_seconds = self.stage_started.elapsed().as_secs_f64();
+        Outcome {
+            packing: self.info,
+            cost: cost(
+                &self.world,
+                &self.stepper,
+                &self.info,
+                self.dt_min,
+                self.dt_max,
+                self.started,
+                stage_seconds,
+            ),
+            microcracks: self.log,
+            series: self.series,
+            snapshots: self.snapshots,
+            w_final_pct: self.w,
+            tensile: None,
         }
     }
-    let w_end = (w0 - rate * world.time).max(wf);
-    let final_strength = match rates.is_empty() {
-        true => Strength::Uniform {
-            ec: mat.ec(w_end),
-            tn: mat.tn(w_end),
-        },
-        false => Strength::PerParticle(&mat),
-    };
-    if snapshots.last().is_none_or(|s| s.step != world.step) {
-        snapshots.push(snapshot(&world, w_end, final_strength));
-    }
-    let stage_seconds = stage_started.elapsed().as_secs_f64();
-    Ok(Outcome {
-        packing: info,
-        microcracks: log,
-        series,
-        snapshots,
-        cost: cost(&world, &stepper, &info, dt_min, dt_max, started, stage_seconds),
-        w_final_pct: w_end,
-        tensile: None,
-    })
 }
 
 fn cost(
@@ -375,7 +468,11 @@ fn log_breaks(world: &mut World, w: f64, log: &mut Vec<MicroCrack>, broken: &mut
         broken.base += c.soil_base as u64;
         c.state &= STATE_MASK;
     }
-    for wc in world.wall_contacts.iter_mut().filter(|c| c.state & just != 0) {
+    for wc in world
+        .wall_contacts
+        .iter_mut()
+        .filter(|c| c.state & just != 0)
+    {
         let wall = &world.walls[wc.wall as usize];
         let k = wc.p as usize;
         let point = parts.pos[k] - wall.normal * parts.radius[k];
@@ -399,50 +496,51 @@ fn log_breaks(world: &mut World, w: f64, log: &mut Vec<MicroCrack>, broken: &mut
 }
 
 /// The soil particles of the bottom and top layers (two mean radii thick) at the start of
-/// drying, and their initial horizontal spans, for the shrinkage strains.
+/// drying, with their initial x, for the layers' horizontal strains.
 #[derive(Debug)]
 struct Layers {
-    bottom: Vec<u32>,
-    top: Vec<u32>,
-    bottom_span0: f64,
-    top_span0: f64,
+    bottom: Vec<(u32, f64)>,
+    top: Vec<(u32, f64)>,
 }
 
 impl Layers {
     fn new(world: &World, mean_r: f64) -> Self {
         let parts = &world.particles;
         let soil = || (0..parts.len()).filter(|&k| !parts.is_base[k]);
-        let y_top = soil().map(|k| parts.pos[k].y).fold(f64::NEG_INFINITY, f64::max);
+        let y_top = soil()
+            .map(|k| parts.pos[k].y)
+            .fold(f64::NEG_INFINITY, f64::max);
         let y_bot = soil().map(|k| parts.pos[k].y).fold(f64::INFINITY, f64::min);
-        let bottom: Vec<u32> = soil()
-            .filter(|&k| parts.pos[k].y < y_bot + 2.0 * mean_r)
-            .map(|k| k as u32)
-            .collect();
-        let top: Vec<u32> = soil()
-            .filter(|&k| parts.pos[k].y > y_top - 2.0 * mean_r)
-            .map(|k| k as u32)
-            .collect();
-        let bottom_span0 = span(world, &bottom);
-        let top_span0 = span(world, &top);
+        let pick = |keep: &dyn Fn(f64) -> bool| -> Vec<(u32, f64)> {
+            soil()
+                .filter(|&k| keep(parts.pos[k].y))
+                .map(|k| (k as u32, parts.pos[k].x))
+                .collect()
+        };
         Layers {
-            bottom,
-            top,
-            bottom_span0,
-            top_span0,
+            bottom: pick(&|y| y < y_bot + 2.0 * mean_r),
+            top: pick(&|y| y > y_top - 2.0 * mean_r),
         }
     }
 }
 
-/// Horizontal extent of a set of particles, edge to edge.
-fn span(world: &World, ids: &[u32]) -> f64 {
-    let p = &world.particles;
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for &k in ids {
-        let k = k as usize;
-        lo = lo.min(p.pos[k].x - p.radius[k]);
-        hi = hi.max(p.pos[k].x + p.radius[k]);
+/// Horizontal strain of a layer: the least-squares slope of current x against initial x,
+/// minus one. Unlike the span between the outermost particles it is not thrown by one
+/// particle rolling off a corner; a crack's opening counts as the layer's extension.
+fn layer_strain(world: &World, layer: &[(u32, f64)]) -> f64 {
+    let n = layer.len() as f64;
+    if layer.len() < 2 {
+        return 0.0;
     }
-    hi - lo
+    let pos = &world.particles.pos;
+    let mean0 = layer.iter().map(|e| e.1).sum::<f64>() / n;
+    let mean = layer.iter().map(|e| pos[e.0 as usize].x).sum::<f64>() / n;
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for &(k, x0) in layer {
+        sxy += (x0 - mean0) * (pos[k as usize].x - mean);
+        sxx += (x0 - mean0) * (x0 - mean0);
+    }
+    sxy / sxx - 1.0
 }
 
 fn series_row(
@@ -485,14 +583,14 @@ fn series_row(
         kinetic_energy_j: ke,
         max_bond_tension_n: max_tension,
         mean_radius_m: rsum / n_soil.max(1) as f64,
-        bottom_strain: span(world, &layers.bottom) / layers.bottom_span0 - 1.0,
-        top_strain: span(world, &layers.top) / layers.top_span0 - 1.0,
+        bottom_strain: layer_strain(world, &layers.bottom),
+        top_strain: layer_strain(world, &layers.top),
         dt_s: dt,
     }
 }
 
 /// Particles and links (intact and broken bonds, touching contacts) with their forces.
-fn snapshot(world: &World, w: f64, _strength: Strength) -> Snapshot {
+fn snapshot(world: &World, w: f64) -> Snapshot {
     let p = &world.particles;
     let particles = (0..p.len())
         .map(|k| ParticleState {
@@ -610,7 +708,7 @@ fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
         if world.step >= scene.numerics.max_steps {
             return Err(EngineError::StepLimit(world.step));
         }
-        if world.step % 100 == 0 || stepper.rebuilds != last_rebuilds {
+        if world.step.is_multiple_of(100) || stepper.rebuilds != last_rebuilds {
             stepper.ensure_neighbours(&mut world);
             last_rebuilds = stepper.rebuilds;
             dt = scene.numerics.dt_safety
@@ -638,7 +736,9 @@ fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
             let force: f64 = world
                 .contacts
                 .iter()
-                .filter(|c| c.j as usize >= right_grip_start && (c.i as usize) < world.particles.n_free)
+                .filter(|c| {
+                    c.j as usize >= right_grip_start && (c.i as usize) < world.particles.n_free
+                })
                 .map(|c| c.f.x)
                 .sum();
             // The specimen pulls the grip back (-x): tensile stress is the negative.
@@ -652,7 +752,9 @@ fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
                 ctrl.check_cancel()?;
                 ctrl.report(Stage::Loading, strain / t.max_strain, w, &world, broken.all);
             }
-            let failed = peak > 0.0
+            // Failure: bonds have broken and the stress has dropped well below its peak
+            // (the start of the curve is noisy, so a drop alone is not failure).
+            let failed = broken.all > 0
                 && strain > strain_at_peak
                 && stress_kpa < t.stop_fraction_of_peak * peak;
             if failed || strain >= t.max_strain {
@@ -663,19 +765,30 @@ fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
     // Modulus: least-squares slope through the origin of the pre-peak curve up to half the
     // peak stress, where the response is still linear.
     let (mut sxy, mut sxx) = (0.0, 0.0);
-    for &(e, s) in curve.iter().filter(|c| c.0 <= strain_at_peak && c.1 <= 0.5 * peak) {
+    for &(e, s) in curve
+        .iter()
+        .filter(|c| c.0 <= strain_at_peak && c.1 <= 0.5 * peak)
+    {
         sxy += e * s;
         sxx += e * e;
     }
     let e_mpa = if sxx > 0.0 { sxy / sxx / 1e3 } else { 0.0 };
-    let final_snapshot = snapshot(&world, w, strength);
+    let final_snapshot = snapshot(&world, w);
     let stage_seconds = stage_started.elapsed().as_secs_f64();
     Ok(Outcome {
         packing: info,
         microcracks: log,
         series: Vec::new(),
         snapshots: vec![final_snapshot],
-        cost: cost(&world, &stepper, &info, dt_min, dt_max, started, stage_seconds),
+        cost: cost(
+            &world,
+            &stepper,
+            &info,
+            dt_min,
+            dt_max,
+            started,
+            stage_seconds,
+        ),
         w_final_pct: w,
         tensile: Some(TensileResult {
             w_pct: w,

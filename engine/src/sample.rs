@@ -53,11 +53,7 @@ const MAX_SETTLE_STEPS: u64 = 3_000_000;
 /// The settle criterion is evaluated every this many steps.
 const SETTLE_CHECK_EVERY: u64 = 200;
 
-pub fn prepare(
-    scene: &Scene,
-    spec: SampleSpec,
-    ctrl: &Control,
-) -> Result<Prepared, EngineError> {
+pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepared, EngineError> {
     let mat = crate::laws::Material::new(scene);
     let rmin = scene.sample.radius_min_mm * 1e-3;
     let rmax = scene.sample.radius_max_mm * 1e-3;
@@ -69,7 +65,7 @@ pub fn prepare(
     let mean_r2 = (rmin * rmin + rmin * rmax + rmax * rmax) / 3.0;
     let mean_area = std::f64::consts::PI * mean_r2;
     let n_gen = (GENERATED_AREA_FRACTION * length * height / mean_area).ceil() as usize;
-    let cell = 2.2 * rmax;
+    let cell = 2.05 * rmax;
     let cols = ((length / cell).floor() as usize).max(1);
     let cell_x = length / cols as f64;
     let mut parts = Particles::default();
@@ -112,7 +108,7 @@ pub fn prepare(
             point: DVec2::ZERO,
             normal: DVec2::Y,
             bond_factor: 0.0,
-            friction: scene.base.friction,
+            friction: scene.sample.deposition_friction,
         }),
     }
     parts.n_free = n_soil;
@@ -124,8 +120,8 @@ pub fn prepare(
     let mut world = World {
         particles: parts,
         walls,
-        friction_soil: scene.soil.friction,
-        friction_base: scene.base.friction,
+        friction_soil: scene.sample.deposition_friction,
+        friction_base: scene.sample.deposition_friction,
         base_bond_factor: 1.0,
         ..Default::default()
     };
@@ -139,10 +135,10 @@ pub fn prepare(
     // Gravity deposition until the mean unbalanced force is a small fraction of the mean
     // contact force (PFC's "ratio" criterion).
     let mut dt = 0.0;
-    let mut ratio = f64::INFINITY;
-    loop {
-        if world.step % 100 == 0 {
-            dt = scene.numerics.dt_safety * stepper.critical_dt(&mut world, strength, MassScale::ONE);
+    let ratio = loop {
+        if world.step.is_multiple_of(100) {
+            dt = scene.numerics.dt_safety
+                * stepper.critical_dt(&mut world, strength, MassScale::ONE);
         }
         let params = StepParams {
             dt,
@@ -154,12 +150,15 @@ pub fn prepare(
         stepper
             .step(&mut world, &params)
             .map_err(|f| EngineError::unstable(&world, w0, f.to_string()))?;
-        if world.step % SETTLE_CHECK_EVERY == 0 {
-            ratio = stepper.unbalanced_ratio(&world, MassScale::ONE);
+        if world.step.is_multiple_of(SETTLE_CHECK_EVERY) {
+            let ratio = stepper.unbalanced_ratio(&world, MassScale::ONE);
             ctrl.check_cancel()?;
-            ctrl.report(Stage::Depositing, (1e-3 / ratio).min(1.0), w0, &world, 0);
+            // Progress on a log scale from ratio 1 down to the target ratio.
+            let goal = scene.numerics.settle_ratio;
+            let fraction = (ratio.max(goal).ln() / goal.ln()).clamp(0.0, 1.0);
+            ctrl.report(Stage::Depositing, fraction, w0, &world, 0);
             if ratio < scene.numerics.settle_ratio && world.step > 2 * SETTLE_CHECK_EVERY {
-                break;
+                break ratio;
             }
             if world.step >= MAX_SETTLE_STEPS {
                 return Err(EngineError::DidNotSettle {
@@ -168,7 +167,7 @@ pub fn prepare(
                 });
             }
         }
-    }
+    };
     let settle_steps = world.step;
 
     // Trim to the sample height (particle centres at most `height` above the base) and
@@ -199,7 +198,11 @@ pub fn prepare(
     let right_grip_start = n_free + keyed.iter().filter(|e| e.0 == 1).count();
     world.particles.reorder(&order);
     world.particles.n_free = n_free;
-    world.particles.vel.iter_mut().for_each(|v| *v = DVec2::ZERO);
+    world
+        .particles
+        .vel
+        .iter_mut()
+        .for_each(|v| *v = DVec2::ZERO);
     world.particles.omega.iter_mut().for_each(|w| *w = 0.0);
     world.contacts.clear();
     world.wall_contacts.clear();
@@ -235,6 +238,8 @@ pub fn prepare(
         }
     }
     world.base_bond_factor = spec.bond_bottom.unwrap_or(0.0);
+    world.friction_soil = scene.soil.friction;
+    world.friction_base = scene.base.friction;
     stepper.invalidate();
     stepper.ensure_neighbours(&mut world);
 

@@ -59,6 +59,11 @@ pub struct Sample {
     /// radius are bonded. Default 0.02 (DESIGN.md: a settled packing bonded this way gives
     /// about 4 bonds per particle and the paper's cracking).
     pub bond_gap_ratio: f64,
+    /// Friction coefficient of the contacts during gravity deposition. Default 0: a
+    /// frictionless deposition settles to an area fraction of about 0.85, which is what
+    /// the paper's 8,246 particles in 90 x 30 mm imply (8,096 soil disks of mean area
+    /// 0.2837 mm^2); a frictional one stays near 0.80 with fewer bonds per particle.
+    pub deposition_friction: f64,
 }
 
 /// Soil-soil contact properties that are not water-content laws.
@@ -237,6 +242,7 @@ impl Default for Sample {
             radius_min_mm: 0.27,
             radius_max_mm: 0.33,
             bond_gap_ratio: 0.02,
+            deposition_friction: 0.0,
         }
     }
 }
@@ -362,7 +368,7 @@ impl Scene {
 
     /// Deserialises and validates a JSON value.
     pub fn from_value(value: Value) -> Result<Scene, SceneError> {
-        let scene: Scene = serde_json::from_value(value).map_err(serde_error)?;
+        let scene: Scene = serde_path_to_error::deserialize(value).map_err(serde_error)?;
         scene.validate()?;
         Ok(scene)
     }
@@ -411,7 +417,7 @@ impl Scene {
         h.finalize().iter().map(|b| format!("{b:02x}")).collect()
     }
 
-    /// Flattens the scene into `(dotted name, value)` leaves, in declaration order.
+    /// Flattens the scene into `(dotted name, value)` leaves, sorted by name.
     pub fn flatten(&self) -> Vec<(String, Value)> {
         let mut out = Vec::new();
         flatten_into("", &self.to_value(), &mut out);
@@ -454,15 +460,24 @@ impl Scene {
             ("numerics.drying_speedup", self.numerics.drying_speedup),
             ("numerics.skin_ratio", self.numerics.skin_ratio),
             ("numerics.settle_ratio", self.numerics.settle_ratio),
-            ("numerics.series_interval_pct", self.numerics.series_interval_pct),
+            (
+                "numerics.series_interval_pct",
+                self.numerics.series_interval_pct,
+            ),
             ("tensile.length_mm", self.tensile.length_mm),
             ("tensile.width_mm", self.tensile.width_mm),
             ("tensile.grip_mm", self.tensile.grip_mm),
             ("tensile.strain_rate_per_s", self.tensile.strain_rate_per_s),
             ("tensile.max_strain", self.tensile.max_strain),
             ("cracks.link_diameters", self.cracks.link_diameters),
-            ("cracks.main_min_length_diameters", self.cracks.main_min_length_diameters),
-            ("cracks.base_band_diameters", self.cracks.base_band_diameters),
+            (
+                "cracks.main_min_length_diameters",
+                self.cracks.main_min_length_diameters,
+            ),
+            (
+                "cracks.base_band_diameters",
+                self.cracks.base_band_diameters,
+            ),
             ("laws.tn.scale", self.laws.tn.scale),
         ];
         for (name, v) in positive {
@@ -475,9 +490,16 @@ impl Scene {
             ("base.particle_radius_mm", self.base.particle_radius_mm),
             ("base.bond_factor", self.base.bond_factor),
             ("base.friction", self.base.friction),
-            ("drying.evaporation_gradient", self.drying.evaporation_gradient),
+            (
+                "drying.evaporation_gradient",
+                self.drying.evaporation_gradient,
+            ),
             ("drying.w_final_pct", self.drying.w_final_pct),
             ("sample.bond_gap_ratio", self.sample.bond_gap_ratio),
+            (
+                "sample.deposition_friction",
+                self.sample.deposition_friction,
+            ),
             ("numerics.gravity", self.numerics.gravity),
             ("laws.tn.offset", self.laws.tn.offset),
             ("laws.ec.offset", self.laws.ec.offset),
@@ -492,9 +514,13 @@ impl Scene {
             return err("laws.ec.scale", "Ec(w) must be positive");
         }
         if self.sample.radius_min_mm > self.sample.radius_max_mm {
-            return err("sample.radius_min_mm", "must not exceed sample.radius_max_mm");
+            return err(
+                "sample.radius_min_mm",
+                "must not exceed sample.radius_max_mm",
+            );
         }
-        if self.drying.w_final_pct >= self.drying.w_initial_pct {
+        // The tensile test holds w at w_initial_pct; w_final_pct matters only for drying.
+        if self.kind == Kind::Desiccation && self.drying.w_final_pct >= self.drying.w_initial_pct {
             return err("drying.w_final_pct", "must be below drying.w_initial_pct");
         }
         if self.drying.w_initial_pct > 1000.0 {
@@ -509,7 +535,10 @@ impl Scene {
             return err("numerics.damping", "must be in [0, 1)");
         }
         if self.numerics.dt_safety > 2.0 {
-            return err("numerics.dt_safety", "must be at most 2 (the step is unstable beyond)");
+            return err(
+                "numerics.dt_safety",
+                "must be at most 2 (the step is unstable beyond)",
+            );
         }
         if !(0.0..1.0).contains(&self.tensile.stop_fraction_of_peak) {
             return err("tensile.stop_fraction_of_peak", "must be in [0, 1)");
@@ -531,7 +560,10 @@ impl Scene {
         }
         for (k, w) in self.numerics.snapshot_w_pct.iter().enumerate() {
             if !w.is_finite() {
-                return err(&format!("numerics.snapshot_w_pct[{k}]"), "must be a finite number");
+                return err(
+                    &format!("numerics.snapshot_w_pct[{k}]"),
+                    "must be a finite number",
+                );
             }
         }
         // Size limits keep a typo from asking for billions of particles.
@@ -541,14 +573,20 @@ impl Scene {
             Kind::TensileTest => (self.tensile.length_mm, self.tensile.width_mm),
         };
         if l < 4.0 * self.sample.radius_max_mm || h < 4.0 * self.sample.radius_max_mm {
-            return err("sample.length_mm", "the sample must be at least two particles across");
+            return err(
+                "sample.length_mm",
+                "the sample must be at least two particles across",
+            );
         }
         let approx_particles = l * h / (std::f64::consts::PI * r * r);
         if approx_particles > 5.0e6 {
             return err("sample.radius_min_mm", "more than 5 million particles");
         }
         if self.base.particle_radius_mm > 0.0 && self.base.particle_radius_mm < 0.01 * r {
-            return err("base.particle_radius_mm", "must be 0 or at least 1 % of radius_min_mm");
+            return err(
+                "base.particle_radius_mm",
+                "must be 0 or at least 1 % of radius_min_mm",
+            );
         }
         if self.kind == Kind::TensileTest && 2.0 * self.tensile.grip_mm >= self.tensile.length_mm {
             return err("tensile.grip_mm", "the two grips must leave a gauge length");
@@ -557,16 +595,23 @@ impl Scene {
     }
 }
 
-fn serde_error(e: serde_json::Error) -> SceneError {
-    // serde_json reports "unknown field `x`, expected one of ..." or "invalid type ...";
-    // the field path is not tracked, so name the field when the message carries it.
-    let msg = e.to_string();
-    let field = msg
-        .split('`')
-        .nth(1)
-        .filter(|_| msg.starts_with("unknown field") || msg.starts_with("unknown variant"))
-        .unwrap_or("")
-        .to_string();
+fn serde_error(e: serde_path_to_error::Error<serde_json::Error>) -> SceneError {
+    // The path names the field ("base.bond_factor"); for an unknown field serde reports
+    // the parent's path, so append the offending name from the message.
+    let mut field = e.path().to_string();
+    let msg = e.inner().to_string();
+    if (msg.starts_with("unknown field") || msg.starts_with("unknown variant"))
+        && let Some(name) = msg.split('`').nth(1)
+    {
+        field = if field == "." || field.is_empty() {
+            name.to_string()
+        } else {
+            format!("{field}.{name}")
+        };
+    }
+    if field == "." {
+        field.clear();
+    }
     SceneError::new(field, msg)
 }
 
@@ -609,5 +654,83 @@ fn flatten_into(prefix: &str, v: &Value, out: &mut Vec<(String, Value)>) {
             }
         }
         _ => out.push((prefix.to_string(), v.clone())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_the_paper_baseline_and_round_trips() {
+        let s = Scene::default();
+        assert_eq!(s.sample.length_mm, 90.0);
+        assert_eq!(s.base.bond_factor, 1.0);
+        assert!((s.alpha() - 0.085).abs() < 5e-4);
+        let back = Scene::from_json(&s.canonical_json()).unwrap();
+        assert_eq!(back, s);
+        assert_eq!(back.content_hash(), s.content_hash());
+        // Missing fields take defaults: an empty document is the baseline.
+        assert_eq!(Scene::from_json("{}").unwrap(), s);
+    }
+
+    #[test]
+    fn hash_changes_with_any_parameter() {
+        let s = Scene::default();
+        let t = s.with("base.friction", 0.45.into()).unwrap();
+        assert_ne!(s.content_hash(), t.content_hash());
+        assert_eq!(t.base.friction, 0.45);
+    }
+
+    #[test]
+    fn bad_scenes_name_the_field() {
+        let cases: &[(&str, &str)] = &[
+            (r#"{"sample": {"length_mm": -1}}"#, "sample.length_mm"),
+            (r#"{"drying": {"w_final_pct": 30}}"#, "drying.w_final_pct"),
+            (
+                r#"{"sample": {"radius_min_mm": 0.4, "radius_max_mm": 0.3}}"#,
+                "sample.radius_min_mm",
+            ),
+            (r#"{"base": {"bond_factr": 1}}"#, "bond_factr"),
+            (r#"{"numerics": {"damping": 1.5}}"#, "numerics.damping"),
+            (r#"{"drying": {"alpha": -0.1}}"#, "drying.alpha"),
+            (r#"{"schema_version": 9}"#, "schema_version"),
+            (r#"{"kind": "melting"}"#, "melting"),
+            (r#"{"seed": "a"}"#, "seed"),
+            (r#"{"soil": {"friction": "high"}}"#, "soil.friction"),
+        ];
+        for (json, field) in cases {
+            let e = Scene::from_json(json).unwrap_err();
+            assert!(
+                e.field.contains(field),
+                "{json}: got field {:?} ({})",
+                e.field,
+                e.reason
+            );
+        }
+        // NaN cannot be written in JSON; through --set it arrives as a string and is
+        // rejected by type.
+        assert!(
+            Scene::default()
+                .with_assignments(["soil.friction=NaN"])
+                .is_err()
+        );
+        assert!(Scene::from_json("{not json").is_err());
+    }
+
+    #[test]
+    fn assignments_set_dotted_names_and_reject_unknown_ones() {
+        let s = Scene::default()
+            .with_assignments(["base.particle_radius_mm=0.5", "kind=tensile_test"])
+            .unwrap();
+        assert_eq!(s.base.particle_radius_mm, 0.5);
+        assert_eq!(s.kind, Kind::TensileTest);
+        let e = Scene::default()
+            .with_assignments(["base.radius=0.5"])
+            .unwrap_err();
+        assert_eq!(e.field, "base.radius");
+        let flat = s.flatten();
+        assert!(flat.iter().any(|(k, _)| k == "base.particle_radius_mm"));
+        assert!(flat.iter().any(|(k, _)| k == "laws.tn.scale"));
     }
 }

@@ -81,7 +81,10 @@ impl std::fmt::Display for StepFault {
                 write!(f, "particle {particle} reached speed {speed:.3e} m/s")
             }
             StepFault::Overlap { i, j } => {
-                write!(f, "particles {i} and {j} overlap by more than half a radius")
+                write!(
+                    f,
+                    "particles {i} and {j} overlap by more than half a radius"
+                )
             }
         }
     }
@@ -253,10 +256,9 @@ impl Stepper {
                     while o < old.len() && ((old[o].p as usize, old[o].wall as usize) < (p, w)) {
                         o += 1;
                     }
-                    let existing = (o < old.len()
-                        && old[o].p as usize == p
-                        && old[o].wall as usize == w)
-                        .then(|| old[o]);
+                    let existing =
+                        (o < old.len() && old[o].p as usize == p && old[o].wall as usize == w)
+                            .then(|| old[o]);
                     let gap = (parts.pos[p] - wall.point).dot(wall.normal) - parts.radius[p];
                     match existing {
                         Some(wc) if wc.state != NEVER || gap < skin => merged.push(wc),
@@ -411,8 +413,9 @@ impl Stepper {
                     pos[k] += vn * dt;
                     omega[k] += td * (inv_inertia[q] * scale.inv_inertia * dt);
                     let v2 = vn.length_squared();
-                    // `!(v2 <= bound2)` is also true for NaN.
-                    if !(v2 <= bound2) && fault.is_none() {
+                    // NaN fails every comparison: it must count as beyond the bound.
+                    let within = v2 <= bound2;
+                    if !within && fault.is_none() {
                         fault = Some((q as u32, v2.sqrt()));
                     }
                     max_v2 = max_v2.max(v2);

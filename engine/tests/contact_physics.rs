@@ -1,0 +1,196 @@
+//! Two-particle checks of the step pipeline against numbers derived by hand.
+
+use glam::DVec2;
+use mudcrack_engine::step::{MassScale, StepParams, Stepper, Strength};
+use mudcrack_engine::world::{BONDED, BROKEN, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, World};
+
+const R: f64 = 3.0e-4;
+const RHO: f64 = 2000.0;
+/// Equal radii: kn = 2 R Ec / (2 R) = Ec (per metre of thickness).
+const EC: f64 = 1.0e6;
+const TN: f64 = 5.0;
+
+/// Particle 0 free at `x0`, particle 1 fixed at the origin, optionally bonded.
+fn pair(x0: DVec2, bonded: bool) -> World {
+    let mut w = World {
+        friction_soil: 0.25,
+        friction_base: 0.25,
+        base_bond_factor: 1.0,
+        ..Default::default()
+    };
+    w.particles.push(x0, R, false);
+    w.particles.push(DVec2::ZERO, R, false);
+    w.particles.n_free = 1;
+    w.particles.set_masses(&|_| RHO, 1.0, 0.0);
+    let mut stepper = Stepper::new(0.1 * R);
+    stepper.ensure_neighbours(&mut w);
+    assert_eq!(
+        w.contacts.len(),
+        1,
+        "the pair is within the neighbour cutoff"
+    );
+    if bonded {
+        w.contacts[0].state = BONDED;
+    }
+    w
+}
+
+fn params(dt: f64, damping: f64) -> StepParams<'static> {
+    StepParams {
+        dt,
+        damping,
+        strength: Strength::Uniform { ec: EC, tn: TN },
+        v_bound: 1e3,
+        scale: MassScale::ONE,
+    }
+}
+
+fn mass() -> f64 {
+    RHO * std::f64::consts::PI * R * R
+}
+
+#[test]
+fn bonded_oscillator_has_the_spring_mass_period() {
+    // A free disk bonded to a fixed one, stretched by 1 um along the bond, no damping:
+    // x(t) = 1um cos(w t), w = sqrt(kn / m). m = 2000 pi (3e-4)^2 = 5.655e-4 kg, kn = 1e6 N/m
+    // -> T = 2 pi sqrt(m / kn) = 1.4942e-4 s.
+    let mut w = pair(DVec2::new(2.0 * R + 1e-6, 0.0), true);
+    let mut st = Stepper::new(0.1 * R);
+    let period = 2.0 * std::f64::consts::PI * (mass() / EC).sqrt();
+    let dt = period / 2000.0;
+    let p = params(dt, 0.0);
+    // Time of upward zero crossings of the stretch, interpolated.
+    let mut crossings = Vec::new();
+    let mut prev = 1e-6;
+    for _ in 0..10_000 {
+        st.step(&mut w, &p).unwrap();
+        let s = w.particles.pos[0].x - 2.0 * R;
+        if prev < 0.0 && s >= 0.0 {
+            crossings.push(w.time - dt * s / (s - prev));
+        }
+        prev = s;
+    }
+    assert!(crossings.len() >= 3, "{crossings:?}");
+    let measured = (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
+    // Leapfrog's period error is O((w dt)^2) = 1e-5 here; allow 1e-3.
+    assert!(
+        ((measured - period) / period).abs() < 1e-3,
+        "measured {measured:e}, expected {period:e}"
+    );
+}
+
+/// Drives particle 0 at constant velocity (infinite mass) until its bond breaks; returns
+/// the bond's normal and shear force one step before, the step count and the state.
+fn pull_until_break(x0: DVec2, v: DVec2, dt: f64) -> (f64, f64, u64, u8) {
+    let mut w = pair(x0, true);
+    w.particles.inv_mass[0] = 0.0;
+    w.particles.inv_inertia[0] = 0.0;
+    w.particles.vel[0] = v;
+    let mut st = Stepper::new(0.1 * R);
+    let p = params(dt, 0.0);
+    let (mut fnorm, mut fs) = (0.0, 0.0);
+    for _ in 0..100_000 {
+        let rep = st.step(&mut w, &p).unwrap();
+        let c = w.contacts[0];
+        if rep.breaks > 0 {
+            return (fnorm, fs, w.step, c.state);
+        }
+        fnorm = c.fnorm;
+        fs = c.fs;
+    }
+    panic!("the bond never broke");
+}
+
+#[test]
+fn bond_breaks_in_the_step_its_tension_passes_tn() {
+    // Pulled apart at 1e-7 m per step along the bond: Fn grows by kn * 1e-7 = 0.1 N a step,
+    // so it breaks after about Tn / 0.1 = 50 steps, in the first step where Fn > Tn.
+    let dt = 1e-7;
+    let (fnorm, _, steps, state) =
+        pull_until_break(DVec2::new(2.0 * R, 0.0), DVec2::new(1.0, 0.0), dt);
+    assert_eq!(state, BROKEN | JUST_BROKE_TENSION);
+    let increment = EC * 1.0 * dt;
+    assert!(
+        fnorm <= TN && fnorm + increment > TN,
+        "last intact force {fnorm}"
+    );
+    assert!((49..=52).contains(&steps), "broke after {steps} steps");
+}
+
+#[test]
+fn bond_breaks_in_shear_when_fs_passes_ts() {
+    // Slid sideways at 1e-7 m per step: |Fs| grows by ks * 1e-7 = 0.1 N a step and the bond
+    // breaks in shear (Ts = Tn = 5 N) after about 50 steps, before the tiny normal stretch
+    // (second order in the slide) comes near Tn.
+    let dt = 1e-7;
+    let (fnorm, fs, steps, state) =
+        pull_until_break(DVec2::new(2.0 * R, 0.0), DVec2::new(0.0, 1.0), dt);
+    assert_eq!(state, BROKEN | JUST_BROKE_SHEAR);
+    assert!(
+        fs.abs() <= TN && fs.abs() + EC * dt * 1.0 > TN,
+        "last intact shear {fs}"
+    );
+    assert!(fnorm.abs() < 0.1 * TN);
+    assert!((49..=52).contains(&steps), "broke after {steps} steps");
+}
+
+#[test]
+fn unbonded_contact_slides_at_the_coulomb_limit() {
+    // Overlap 2 um held constant, sliding at 1e-7 m per step: Fn = -kn * 2e-6 = -2 N, so
+    // shear builds by 0.1 N a step and then stays at mu |Fn| = 0.25 * 2 = 0.5 N.
+    let mut w = pair(DVec2::new(2.0 * R - 2e-6, 0.0), false);
+    w.particles.inv_mass[0] = 0.0;
+    w.particles.inv_inertia[0] = 0.0;
+    w.particles.vel[0] = DVec2::new(0.0, 1.0);
+    let mut st = Stepper::new(0.1 * R);
+    let p = params(1e-7, 0.0);
+    for _ in 0..20 {
+        st.step(&mut w, &p).unwrap();
+    }
+    let c = w.contacts[0];
+    // The slide of 2e-6 m also opens the overlap by (2e-6)^2 / (2 * 6e-4) = 3.3e-9 m: 0.2 %.
+    assert!((c.fnorm + 2.0).abs() < 0.01, "{}", c.fnorm);
+    assert!(
+        (c.fs.abs() - 0.25 * c.fnorm.abs()).abs() < 1e-12,
+        "{}",
+        c.fs
+    );
+}
+
+#[test]
+fn undamped_elastic_collision_conserves_energy() {
+    // Two free unbonded disks meet head-on at 0.1 m/s each, no damping, no gravity: the
+    // linear spring is conservative and leapfrog keeps the energy to O((w dt)^2).
+    let mut w = pair(DVec2::new(2.0 * R + 1e-5, 0.0), false);
+    w.particles.n_free = 2;
+    w.particles.vel[0] = DVec2::new(-0.1, 0.0);
+    w.particles.vel[1] = DVec2::new(0.1, 0.0);
+    let mut st = Stepper::new(0.1 * R);
+    // Contact time is half a period of the reduced mass m/2: pi sqrt(m / (2 kn)).
+    let dt = std::f64::consts::PI * (mass() / (2.0 * EC)).sqrt() / 200.0;
+    let p = params(dt, 0.0);
+    let ke = |w: &World| {
+        (0..2)
+            .map(|k| 0.5 * mass() * w.particles.vel[k].length_squared())
+            .sum::<f64>()
+    };
+    let before = ke(&w);
+    for _ in 0..2000 {
+        st.step(&mut w, &p).unwrap();
+    }
+    assert!(w.particles.vel[0].x > 0.0, "the disks bounced apart");
+    assert!(((ke(&w) - before) / before).abs() < 1e-3);
+}
+
+#[test]
+fn unstable_step_is_reported_not_integrated_silently() {
+    // Ten times the critical step of a bonded oscillator grows without bound; the step
+    // pipeline must stop with a velocity fault rather than produce NaN.
+    let mut w = pair(DVec2::new(2.0 * R + 1e-6, 0.0), true);
+    let mut st = Stepper::new(0.1 * R);
+    let dt = 10.0 * (mass() / EC).sqrt();
+    let mut p = params(dt, 0.0);
+    p.v_bound = 10.0;
+    let err = (0..10_000).find_map(|_| st.step(&mut w, &p).err());
+    assert!(err.is_some(), "no fault after 10,000 unstable steps");
+}
