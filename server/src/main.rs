@@ -1,1 +1,195 @@
-fn main() {}
+//! `mudcrack`: run desiccation-cracking cases of the DEM engine from the command line.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Mutex;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use mudcrack::case::{self, Summary};
+use mudcrack_engine::{Control, Progress, Scene, SceneError, Stage};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "mudcrack",
+    version,
+    about = "DEM simulation of soil desiccation cracking"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print the default scene (the paper's baseline) as JSON.
+    Scene,
+    /// Run one case and write its results into a directory.
+    Run(RunArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// Scene JSON file (missing fields take their defaults); default: the baseline scene.
+    #[arg(long, value_name = "FILE")]
+    scene: Option<PathBuf>,
+    /// Override one scene parameter by its dotted name, e.g. `base.bond_factor=0.1`
+    /// (value parsed as JSON, else taken as a string). Repeatable.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    sets: Vec<String>,
+    /// Directory for summary.json and the Parquet tables (created if missing).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Worker threads of the engine (results do not depend on it); default: all cores.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    threads: Option<u32>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Scene => print_scene(),
+        Command::Run(args) => run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            // Bad input is a usage error (as clap's own), a failed run is not.
+            if e.downcast_ref::<BadInput>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+/// A scene that cannot be run, described for the user: `<where>: <field>: <reason>`.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct BadInput(String);
+
+fn bad_input(source: &str, e: SceneError) -> anyhow::Error {
+    // The engine leaves `field` empty when serde does not say which field was wrong.
+    match e.field.is_empty() {
+        true => BadInput(format!("{source}: {}", e.reason)).into(),
+        false => BadInput(format!("{source}: {e}")).into(),
+    }
+}
+
+fn print_scene() -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string_pretty(&Scene::default())?);
+    Ok(())
+}
+
+fn load_scene(args: &RunArgs) -> anyhow::Result<Scene> {
+    let base = match &args.scene {
+        None => Scene::default(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            Scene::from_json(&text)
+                .map_err(|e| bad_input(&format!("invalid scene file {}", path.display()), e))?
+        }
+    };
+    let scene = base
+        .with_assignments(args.sets.iter().map(String::as_str))
+        .map_err(|e| bad_input("invalid --set", e))?;
+    Ok(scene)
+}
+
+fn run(args: &RunArgs) -> anyhow::Result<()> {
+    // Validate everything before any work or any file: bad input leaves nothing behind.
+    let scene = load_scene(args)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.unwrap_or(0) as usize)
+        .build()
+        .context("cannot start the engine's threads")?;
+
+    let bar = ProgressBar::new(1000);
+    bar.set_style(
+        ProgressStyle::with_template(
+            // Short enough for an 80-column terminal: a wrapped bar redraws as a scroll.
+            "{prefix:>10} [{bar:24}] {percent:>3}%  w {msg}  ETA {eta}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_prefix("starting");
+    bar.enable_steady_tick(Duration::from_millis(500));
+    let stage = Mutex::new(None::<Stage>);
+    let on_progress = |p: &Progress| {
+        let mut current = stage.lock().unwrap_or_else(|e| e.into_inner());
+        if *current != Some(p.stage) {
+            // Each stage has its own pace: restart the bar so the ETA is the stage's.
+            *current = Some(p.stage);
+            bar.reset();
+            bar.set_prefix(stage_name(p.stage));
+        }
+        bar.set_message(format!("{:.2} %  {} broken", p.w_pct, p.bonds_broken));
+        bar.set_position((p.fraction.clamp(0.0, 1.0) * 1000.0) as u64);
+    };
+    let ctrl = Control {
+        cancel: None,
+        progress: Some(&on_progress),
+    };
+    let outcome = pool.install(|| mudcrack_engine::run(&scene, &ctrl));
+    bar.finish_and_clear();
+    let outcome = outcome.context("the case failed")?;
+
+    let summary = case::write_case_dir(&args.out, &scene, &outcome)
+        .with_context(|| format!("cannot write results into {}", args.out.display()))?;
+    report(&summary, &args.out);
+    Ok(())
+}
+
+fn stage_name(stage: Stage) -> &'static str {
+    match stage {
+        Stage::Depositing => "depositing",
+        Stage::Drying => "drying",
+        Stage::Loading => "loading",
+    }
+}
+
+fn report(s: &Summary, out: &Path) {
+    let p = &s.packing;
+    println!(
+        "{} soil + {} base particles, {:.2} bonds per particle, area fraction {:.3}",
+        p.soil_particles, p.base_particles, p.bonds_per_particle, p.area_fraction
+    );
+    let m = &s.microcracks;
+    println!(
+        "{} micro-cracks ({} tension, {} shear; {} soil-base), final w {:.2} %",
+        m.total, m.tension, m.shear, m.soil_base, s.w_final_pct
+    );
+    if let Some(f) = &m.first {
+        println!(
+            "first micro-crack at t = {:.4} s, w = {:.2} %, (x, y) = ({:.2}, {:.2}) mm",
+            f.time_s,
+            f.w_pct,
+            f.x_m * 1e3,
+            f.y_m * 1e3
+        );
+    }
+    if let Some(t) = &s.tensile {
+        println!(
+            "tensile test at w = {:.2} %: sigma_t = {:.2} kPa (paper Eq. 13: {:.2} kPa), \
+             E = {:.3} MPa (paper Eq. 14: {:.3} MPa)",
+            t.result.w_pct,
+            t.result.sigma_t_kpa,
+            t.paper_sigma_t_kpa,
+            t.result.e_mpa,
+            t.paper_e_mpa
+        );
+    }
+    println!(
+        "{} steps in {:.1} s on {} threads; results in {}",
+        s.cost.steps,
+        s.cost.wall_seconds,
+        s.cost.threads,
+        out.display()
+    );
+}
