@@ -1,0 +1,218 @@
+//! The `mudcrack` binary end to end, on scenes small enough to run in about a second.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use mudcrack::case::{self, Summary};
+use mudcrack::results;
+use mudcrack_engine::Scene;
+
+/// A 6 mm x 3 mm bar (about 50 soil particles) dried to the end of the schedule: it breaks
+/// bonds of both modes, soil-soil and soil-base, within a second.
+const TINY: [&str; 2] = ["sample.length_mm=6", "sample.height_mm=3"];
+const TINY_W_FINAL: &str = "drying.w_final_pct=16.4";
+
+fn mudcrack(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+        .args(args)
+        .output()
+        .expect("the mudcrack binary runs")
+}
+
+/// A fresh, empty directory under cargo's per-target scratch directory.
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("mudcrack-cli")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run_ok(args: &[&str]) -> Output {
+    let out = mudcrack(args);
+    assert!(
+        out.status.success(),
+        "mudcrack {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn sets<'a>(assignments: &[&'a str]) -> Vec<&'a str> {
+    assignments.iter().flat_map(|a| ["--set", a]).collect()
+}
+
+fn no_temporary_files(dir: &Path) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let name = e.unwrap().file_name();
+        assert!(
+            !name.to_string_lossy().ends_with(".tmp"),
+            "{name:?} left behind"
+        );
+    }
+}
+
+#[test]
+fn desiccation_case_writes_consistent_results() {
+    let dir = scratch("desiccation");
+    // Half of the scene from a file, half from --set: both paths must compose.
+    let scene_file = dir.join("scene.json");
+    let from_file = Scene::default().with_assignments(TINY).unwrap();
+    std::fs::write(&scene_file, from_file.canonical_json()).unwrap();
+    let out_dir = dir.join("out");
+    let mut args = vec!["run", "--scene", scene_file.to_str().unwrap()];
+    args.extend(sets(&[TINY_W_FINAL]));
+    args.extend(["--threads", "1", "--out", out_dir.to_str().unwrap()]);
+    run_ok(&args);
+
+    let s: Summary = case::read_summary(&out_dir).unwrap();
+    let expected = from_file.with_assignments([TINY_W_FINAL]).unwrap();
+    assert_eq!(s.scene, expected);
+    assert_eq!(s.content_hash, expected.content_hash());
+    assert_eq!(s.engine_version, mudcrack_engine::ENGINE_VERSION);
+    assert_eq!(s.cost.threads, 1);
+    assert!(s.tensile.is_none());
+    assert!((s.w_final_pct - 16.4).abs() < 1e-9);
+    assert!(s.packing.soil_particles > 20 && s.packing.bonds_per_particle > 2.0);
+
+    let m = &s.microcracks;
+    assert!(m.total > 0, "the tiny case is meant to break bonds");
+    assert_eq!(m.tension + m.shear, m.total);
+    assert_eq!(m.soil_soil + m.soil_base + m.soil_wall, m.total);
+
+    let log = results::read_microcracks(&out_dir.join(results::MICROCRACKS)).unwrap();
+    assert_eq!(log.len() as u64, m.total);
+    assert_eq!(m.first.as_ref(), log.first());
+    let tension = log.iter().filter(|c| c.mode.as_str() == "tension").count() as u64;
+    assert_eq!(tension, m.tension);
+    let base = log
+        .iter()
+        .filter(|c| c.kind.as_str() == "soil_base")
+        .count() as u64;
+    assert_eq!(base, m.soil_base);
+
+    let series = results::read_timeseries(&out_dir.join(results::TIMESERIES)).unwrap();
+    assert_eq!(series.len(), s.series_rows);
+    assert!(series.len() > 50);
+    assert!(
+        series
+            .windows(2)
+            .all(|r| r[0].bonds_broken <= r[1].bonds_broken)
+    );
+    assert!(series.last().unwrap().bonds_broken <= m.total);
+
+    let snaps = results::read_snapshots(
+        &out_dir.join(results::SNAPSHOTS),
+        &out_dir.join(results::SNAPSHOT_LINKS),
+    )
+    .unwrap();
+    let snap_w: Vec<f64> = snaps.iter().map(|s| s.w_pct).collect();
+    assert_eq!(snap_w, s.snapshot_w_pct);
+    assert_eq!(snaps.len(), expected.numerics.snapshot_w_pct.len());
+    for snap in &snaps {
+        assert_eq!(snap.particles.len() as u32, s.cost.particles);
+        assert!(!snap.links.is_empty());
+    }
+    // By the last snapshot every logged break shows as a broken link.
+    let last = snaps.last().unwrap();
+    let broken = last
+        .links
+        .iter()
+        .filter(|l| l.state.as_str() == "broken")
+        .count() as u64;
+    assert_eq!(broken, m.total);
+
+    assert!(!out_dir.join(results::STRESS_STRAIN).exists());
+    let mut files: Vec<String> = std::fs::read_dir(&out_dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    let mut listed = s.files.clone();
+    listed.sort();
+    assert_eq!(files, listed);
+    no_temporary_files(&out_dir);
+
+    // The thread count must not change the result (DESIGN.md: bit-identical).
+    let out2 = dir.join("out2");
+    let mut args = vec!["run", "--scene", scene_file.to_str().unwrap()];
+    args.extend(sets(&[TINY_W_FINAL]));
+    args.extend(["--threads", "2", "--out", out2.to_str().unwrap()]);
+    run_ok(&args);
+    let log2 = results::read_microcracks(&out2.join(results::MICROCRACKS)).unwrap();
+    assert_eq!(log2, log);
+}
+
+#[test]
+fn tensile_test_reports_strength_beside_the_paper() {
+    let dir = scratch("tensile");
+    let mut args = vec!["run"];
+    args.extend(sets(&[
+        "kind=tensile_test",
+        "tensile.length_mm=6",
+        "tensile.width_mm=3",
+        "tensile.grip_mm=1",
+    ]));
+    args.extend(["--out", dir.to_str().unwrap()]);
+    let out = run_ok(&args);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("sigma_t"), "{stdout}");
+    assert!(stdout.contains("Eq. 13: 26.40 kPa"), "{stdout}");
+    assert!(stdout.contains("Eq. 14: 0.930 MPa"), "{stdout}");
+
+    let s = case::read_summary(&dir).unwrap();
+    let t = s.tensile.expect("a tensile summary");
+    assert_eq!(t.result.w_pct, 26.2);
+    assert!(t.result.sigma_t_kpa > 0.0 && t.result.e_mpa > 0.0);
+    assert_eq!(t.paper_sigma_t_kpa, case::paper_sigma_t_kpa(26.2));
+    let curve = results::read_stress_strain(&dir.join(results::STRESS_STRAIN)).unwrap();
+    assert_eq!(curve, t.result.curve);
+    let peak = curve.iter().map(|c| c.1).fold(f64::MIN, f64::max);
+    assert_eq!(peak, t.result.sigma_t_kpa);
+    assert!(s.files.iter().any(|f| f == results::STRESS_STRAIN));
+    no_temporary_files(&dir);
+}
+
+/// Runs with one bad `--set` and returns stderr, checking nothing was written.
+fn rejected(bad: &str) -> String {
+    let dir = scratch(&format!("bad-{}", bad.replace(['=', '.'], "_")));
+    let out_dir = dir.join("out");
+    let mut args = vec!["run"];
+    args.extend(sets(&[TINY[0], TINY[1], bad]));
+    args.extend(["--out", out_dir.to_str().unwrap()]);
+    let out = mudcrack(&args);
+    assert!(!out.status.success(), "{bad} was accepted");
+    assert!(!out_dir.exists(), "{bad}: nothing may be written");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn unknown_parameter_is_rejected_by_name() {
+    let err = rejected("sample.lenght_mm=6");
+    assert!(
+        err.contains("sample.lenght_mm: is not a scene parameter"),
+        "{err}"
+    );
+}
+
+#[test]
+fn final_water_content_above_initial_is_rejected() {
+    let err = rejected("drying.w_final_pct=30");
+    assert!(err.contains("drying.w_final_pct: must be below"), "{err}");
+}
+
+#[test]
+fn malformed_assignment_is_rejected() {
+    let err = rejected("seed");
+    assert!(err.contains("expected name=value"), "{err}");
+}
+
+#[test]
+fn scene_prints_the_default_scene() {
+    let out = run_ok(&["scene"]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(Scene::from_json(&text).unwrap(), Scene::default());
+    // Pretty: one field a line, so a user can edit it into a scene file.
+    assert!(text.lines().count() > 50);
+}
