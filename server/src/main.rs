@@ -74,10 +74,12 @@ struct BadInput(String);
 
 fn bad_input(source: &str, e: SceneError) -> anyhow::Error {
     // The engine leaves `field` empty when serde does not say which field was wrong.
-    match e.field.is_empty() {
-        true => BadInput(format!("{source}: {}", e.reason)).into(),
-        false => BadInput(format!("{source}: {e}")).into(),
-    }
+    let message = if e.field.is_empty() {
+        format!("{source}: {}", e.reason)
+    } else {
+        format!("{source}: {e}")
+    };
+    BadInput(message).into()
 }
 
 fn print_scene() -> anyhow::Result<()> {
