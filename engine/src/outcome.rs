@@ -204,6 +204,8 @@ pub struct Cost {
     pub particle_steps_per_s: f64,
     pub neighbour_rebuilds: u64,
     pub threads: u32,
+    /// Seconds per stage of the step pipeline (deposition included).
+    pub stages: crate::step::StepStats,
 }
 
 /// The direct tensile test's result (Fig. 5).

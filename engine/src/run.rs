@@ -418,6 +418,7 @@ fn cost(
             / stage_seconds.max(1e-9),
         neighbour_rebuilds: stepper.rebuilds,
         threads: rayon::current_num_threads() as u32,
+        stages: stepper.stats,
     }
 }
 

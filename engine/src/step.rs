@@ -7,6 +7,8 @@
 //! order-free operations (integer sums, max, or), so the bits do not depend on the thread
 //! count. No allocation happens outside neighbour rebuilds.
 
+use std::time::Instant;
+
 use glam::DVec2;
 use rayon::prelude::*;
 
@@ -90,6 +92,16 @@ impl std::fmt::Display for StepFault {
     }
 }
 
+/// Wall-clock seconds spent in each stage of the step, summed over the run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StepStats {
+    pub steps: u64,
+    pub rebuild_s: f64,
+    pub contacts_s: f64,
+    pub walls_s: f64,
+    pub integrate_s: f64,
+}
+
 /// Reusable buffers of the step pipeline. Never serialised; a `World` plus a fresh
 /// `Stepper` continues a run with the same bits.
 #[derive(Debug, Default)]
@@ -97,6 +109,7 @@ pub struct Stepper {
     /// Verlet skin, m.
     pub skin: f64,
     pub rebuilds: u64,
+    pub stats: StepStats,
     needs_rebuild: bool,
     pos_at_build: Vec<DVec2>,
     cell_start: Vec<u32>,
@@ -135,12 +148,23 @@ impl Stepper {
 
     /// Advances the world by one step.
     pub fn step(&mut self, world: &mut World, p: &StepParams) -> Result<StepReport, StepFault> {
+        let t0 = Instant::now();
         self.ensure_neighbours(world);
+        let t1 = Instant::now();
         let mut breaks = contact_forces(world, p)?;
+        let t2 = Instant::now();
         if !world.walls.is_empty() {
             breaks += self.wall_forces(world, p);
         }
+        let t3 = Instant::now();
         let (max_disp2, max_speed) = self.integrate(world, p)?;
+        let t4 = Instant::now();
+        let st = &mut self.stats;
+        st.steps += 1;
+        st.rebuild_s += (t1 - t0).as_secs_f64();
+        st.contacts_s += (t2 - t1).as_secs_f64();
+        st.walls_s += (t3 - t2).as_secs_f64();
+        st.integrate_s += (t4 - t3).as_secs_f64();
         world.time += p.dt;
         world.step += 1;
         let half_skin = 0.5 * self.skin;
