@@ -7,6 +7,7 @@
 //! same scene and seed, whatever the thread count of the rayon pool it runs in.
 
 pub mod contact;
+pub mod cracks;
 pub mod laws;
 pub mod outcome;
 pub mod rng;

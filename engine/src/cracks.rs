@@ -1,0 +1,602 @@
+//! Micro-cracks -> cracks -> metrics.
+//!
+//! A run logs every broken bond as a [`MicroCrack`]. This module groups the soil-soil ones into
+//! cracks, picks the main cracks and measures them (initiation, angle, height, length,
+//! opening), and sums a case up in [`CaseMetrics`], flat enough for the service to store one
+//! row per case (the cracks go to their own table).
+//!
+//! Choices, all in mean particle diameters `D = 2 * PackingInfo::mean_radius_m` (the mean soil
+//! diameter as prepared, at the initial water content, so the rules do not drift as the
+//! particles shrink by up to ~8 %):
+//!
+//! - Only soil-soil breaks make cracks. Soil-base breaks are debonding along the interface
+//!   and soil-wall breaks are detachment from a side wall (Fig. 10); both are counted on their
+//!   own, never clustered.
+//! - Two micro-cracks are connected when they share a particle or their points lie within
+//!   `CrackRules::link_diameters` D (DESIGN.md: in a packing of about 4 bonds per particle a
+//!   crack crosses unbonded gaps wider than one diameter). Connected components (union-find
+//!   over a cell grid of that size, so O(n) for the 10^4 breaks of a run) are the clusters.
+//! - Geometry is measured in the snapshot analysed: a micro-crack's point is the point between
+//!   its two particles there (as the engine logs it: on the line of centres, mid-gap), so a
+//!   crack's outline matches the picture of that snapshot and its widths. If either particle is
+//!   missing from the snapshot, the logged point (at break time) is used. Micro-cracks logged
+//!   after the snapshot's time are ignored: analysing an earlier snapshot gives the cracks as
+//!   they were then.
+//! - A cluster is a main crack when its extent along its principal axis is at least
+//!   `CrackRules::main_min_length_diameters` D.
+//! - The principal axis is the total-least-squares line through the points (the major
+//!   eigenvector of their covariance). Its angle is measured from +y, positive when the crack
+//!   leans to the right going up (the paper's Fig. 11: edge cracks -61 and 57.5 deg, the middle
+//!   one 0), in (-90, 90]; a horizontal cluster reads 90.
+//! - Initiation is the cluster's first micro-crack (earliest time, then log order), at its
+//!   logged point; the crack is bottom-initiated when that point lies within
+//!   `CrackRules::base_band_diameters` D above the base top (y = 0).
+//! - Main cracks get ids 1, 2, ... in order of initiation (the paper's "Crack 1" is the
+//!   first).
+
+use serde::{Deserialize, Serialize};
+
+use crate::Outcome;
+use crate::laws::Material;
+use crate::outcome::{
+    BreakMode, LinkKind, LinkState, MicroCrack, PackingInfo, ParticleId, Snapshot,
+};
+use crate::scene::{CrackRules, Scene};
+
+/// How many particles at each bottom corner give the edge curling.
+pub const CURL_PARTICLES: usize = 3;
+
+/// One main crack.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Crack {
+    /// 1, 2, ... in order of initiation.
+    pub id: u32,
+    /// Time and mean water content of the sample at the crack's first micro-crack.
+    pub initiation_time_s: f64,
+    pub initiation_w_pct: f64,
+    /// Where the first micro-crack broke (logged point, at break time), m.
+    pub initiation_x_m: f64,
+    pub initiation_y_m: f64,
+    /// The first micro-crack lies within `base_band_diameters` D of the base.
+    pub bottom_initiated: bool,
+    /// Angle of the principal axis from vertical, degrees in (-90, 90]; positive when the
+    /// crack leans to the right going up.
+    pub angle_deg: f64,
+    /// Highest point of the crack over the sample's thickness (the nominal height scaled by
+    /// the shrinkage of the mean radius), clipped to at most 1.
+    pub height_fraction: f64,
+    /// Extent of the points along the principal axis, mm.
+    pub length_mm: f64,
+    /// Surface gap across the crack's broken bonds in the snapshot (clipped at 0: a closed
+    /// bond counts as zero opening), mean and max, mm. `None` when none of its bonds is in
+    /// the snapshot's link list.
+    pub mean_width_mm: Option<f64>,
+    pub max_width_mm: Option<f64>,
+    /// Micro-cracks in the crack, and how they broke.
+    pub microcracks: u32,
+    pub tension_breaks: u32,
+    pub shear_breaks: u32,
+    /// Ends of the principal-axis segment covering the points (lower end first), m: what a
+    /// picture draws as the crack's outline.
+    pub bottom_x_m: f64,
+    pub bottom_y_m: f64,
+    pub top_x_m: f64,
+    pub top_y_m: f64,
+}
+
+/// The cracks found in one snapshot, with the per-micro-crack assignment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CrackSet {
+    /// The main cracks, by id.
+    pub cracks: Vec<Crack>,
+    /// For each entry of the micro-crack log: the id of the main crack it belongs to
+    /// (`None`: debonding, a minor cluster, or logged after the snapshot).
+    pub crack_of: Vec<Option<u32>>,
+    /// Clusters of soil-soil micro-cracks too short to be main cracks.
+    pub minor_clusters: u32,
+    /// Soil-soil micro-cracks considered, by mode.
+    pub tension: u32,
+    pub shear: u32,
+    /// Soil-base breaks (debonding from the base).
+    pub base_debonding: u32,
+    /// Soil-wall breaks (detachment from a side wall).
+    pub wall_debonding: u32,
+    /// Index in the log of the first soil-soil micro-crack.
+    pub first_crack: Option<usize>,
+    /// Index in the log of the first soil-base break.
+    pub first_debonding: Option<usize>,
+}
+
+/// One case summed up. Lengths a person reads are in mm, positions in m (the frame of the
+/// micro-crack log); `None` where the quantity is undefined (no crack, no series, ...).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CaseMetrics {
+    pub main_cracks: u32,
+    pub bottom_initiated_cracks: u32,
+    pub minor_clusters: u32,
+    /// Mean over main cracks of each crack's mean width, and the largest width of any, mm.
+    pub mean_width_mm: Option<f64>,
+    pub max_width_mm: Option<f64>,
+    /// The first soil-soil micro-crack (debonding does not count).
+    pub first_microcrack_time_s: Option<f64>,
+    pub first_microcrack_w_pct: Option<f64>,
+    pub first_microcrack_x_m: Option<f64>,
+    pub first_microcrack_y_m: Option<f64>,
+    /// Mean water content at the first soil-base break.
+    pub first_debonding_w_pct: Option<f64>,
+    /// Soil-soil micro-cracks, all and by mode.
+    pub microcracks: u32,
+    pub tension_microcracks: u32,
+    pub shear_microcracks: u32,
+    /// Soil-base plus soil-wall breaks, and the soil-wall part alone.
+    pub debonding: u32,
+    pub wall_debonding: u32,
+    /// Horizontal strain of the bottom and top layers at the end (last time-series row).
+    pub bottom_strain: Option<f64>,
+    pub top_strain: Option<f64>,
+    /// Uplift of the bottom corners between the first and the final snapshot, mm: the mean
+    /// over both sides, and each side (the [`CURL_PARTICLES`] leftmost / rightmost particles
+    /// of the bottom layer of the first snapshot, followed by id).
+    pub edge_curling_mm: Option<f64>,
+    pub left_curling_mm: Option<f64>,
+    pub right_curling_mm: Option<f64>,
+    /// Mean soil particle radius at the end, mm.
+    pub final_mean_radius_mm: Option<f64>,
+    /// 1 - final soil particle area / initial soil particle area (the area of the disks, not
+    /// of the sample's outline: equals Eq. 9 under uniform drying).
+    pub volumetric_strain: Option<f64>,
+    /// Saturated density at the final mean water content (Eq. 11), kg/m^3.
+    pub final_density_kg_m3: f64,
+    pub w_final_pct: f64,
+    /// The packing.
+    pub bonds_per_particle: f64,
+    pub area_fraction: f64,
+    /// The run's cost.
+    pub particles: u32,
+    pub steps: u64,
+    pub dt_min_s: f64,
+    pub dt_max_s: f64,
+    pub wall_seconds: f64,
+    /// The main cracks (stored as their own table by the service).
+    pub cracks: Vec<Crack>,
+}
+
+/// Analyses a finished case: cracks in the final snapshot, and the case's metrics.
+pub fn analyse(scene: &Scene, outcome: &Outcome) -> CaseMetrics {
+    let empty = Snapshot {
+        w_pct: outcome.w_final_pct,
+        time_s: f64::INFINITY,
+        step: 0,
+        particles: Vec::new(),
+        links: Vec::new(),
+    };
+    let last = outcome.snapshots.last().unwrap_or(&empty);
+    let set = find_cracks(&outcome.microcracks, last, &outcome.packing, &scene.cracks);
+    let log = &outcome.microcracks;
+    let first = set.first_crack.map(|k| &log[k]);
+    let widths: Vec<f64> = set.cracks.iter().filter_map(|c| c.mean_width_mm).collect();
+    let max_width = set
+        .cracks
+        .iter()
+        .filter_map(|c| c.max_width_mm)
+        .reduce(f64::max);
+    let series_end = outcome.series.last();
+    let curl = outcome
+        .snapshots
+        .first()
+        .and_then(|first| edge_curling(first, last));
+    let soil = || last.particles.iter().filter(|p| !p.fixed);
+    let n_soil = soil().count();
+    let final_mean_radius = if n_soil > 0 {
+        Some(soil().map(|p| p.radius_m).sum::<f64>() / n_soil as f64)
+    } else {
+        series_end.map(|s| s.mean_radius_m)
+    };
+    let p = &outcome.packing;
+    let area0 = p.area_fraction * p.length_m * p.height_m;
+    let area1: f64 = soil()
+        .map(|p| std::f64::consts::PI * p.radius_m * p.radius_m)
+        .sum();
+    CaseMetrics {
+        main_cracks: set.cracks.len() as u32,
+        bottom_initiated_cracks: set.cracks.iter().filter(|c| c.bottom_initiated).count() as u32,
+        minor_clusters: set.minor_clusters,
+        mean_width_mm: mean(&widths),
+        max_width_mm: max_width,
+        first_microcrack_time_s: first.map(|m| m.time_s),
+        first_microcrack_w_pct: first.map(|m| m.w_pct),
+        first_microcrack_x_m: first.map(|m| m.x_m),
+        first_microcrack_y_m: first.map(|m| m.y_m),
+        first_debonding_w_pct: set.first_debonding.map(|k| log[k].w_pct),
+        microcracks: set.tension + set.shear,
+        tension_microcracks: set.tension,
+        shear_microcracks: set.shear,
+        debonding: set.base_debonding + set.wall_debonding,
+        wall_debonding: set.wall_debonding,
+        bottom_strain: series_end.map(|s| s.bottom_strain),
+        top_strain: series_end.map(|s| s.top_strain),
+        edge_curling_mm: curl.map(|c| 0.5 * (c.0 + c.1)),
+        left_curling_mm: curl.map(|c| c.0),
+        right_curling_mm: curl.map(|c| c.1),
+        final_mean_radius_mm: final_mean_radius.map(|r| r * 1e3),
+        volumetric_strain: (n_soil > 0 && area0 > 0.0).then(|| 1.0 - area1 / area0),
+        final_density_kg_m3: Material::new(scene).density(outcome.w_final_pct),
+        w_final_pct: outcome.w_final_pct,
+        bonds_per_particle: p.bonds_per_particle,
+        area_fraction: p.area_fraction,
+        particles: outcome.cost.particles,
+        steps: outcome.cost.steps,
+        dt_min_s: outcome.cost.dt_min_s,
+        dt_max_s: outcome.cost.dt_max_s,
+        wall_seconds: outcome.cost.wall_seconds,
+        cracks: set.cracks,
+    }
+}
+
+/// Groups the micro-cracks logged up to `snapshot.time_s` into cracks and measures the main
+/// ones in that snapshot (see the module documentation for every rule).
+pub fn find_cracks(
+    log: &[MicroCrack],
+    snapshot: &Snapshot,
+    packing: &PackingInfo,
+    rules: &CrackRules,
+) -> CrackSet {
+    let d = 2.0 * packing.mean_radius_m;
+    let mut set = CrackSet {
+        cracks: Vec::new(),
+        crack_of: vec![None; log.len()],
+        minor_clusters: 0,
+        tension: 0,
+        shear: 0,
+        base_debonding: 0,
+        wall_debonding: 0,
+        first_crack: None,
+        first_debonding: None,
+    };
+    // The soil-soil micro-cracks of the snapshot's time, as indices into the log.
+    let mut items: Vec<usize> = Vec::new();
+    for (k, m) in log.iter().enumerate() {
+        if m.time_s > snapshot.time_s {
+            continue;
+        }
+        match m.kind {
+            LinkKind::SoilSoil => {
+                items.push(k);
+                match m.mode {
+                    BreakMode::Tension => set.tension += 1,
+                    BreakMode::Shear => set.shear += 1,
+                }
+            }
+            LinkKind::SoilBase => set.base_debonding += 1,
+            LinkKind::SoilWall => set.wall_debonding += 1,
+        }
+    }
+    let earlier = |a: usize, b: usize| (log[a].time_s, a) < (log[b].time_s, b);
+    set.first_crack = items
+        .iter()
+        .copied()
+        .reduce(|a, b| if earlier(b, a) { b } else { a });
+    set.first_debonding = (0..log.len())
+        .filter(|&k| log[k].kind == LinkKind::SoilBase && log[k].time_s <= snapshot.time_s)
+        .reduce(|a, b| if earlier(b, a) { b } else { a });
+
+    let view = SnapshotView::new(snapshot);
+    let points: Vec<[f64; 2]> = items.iter().map(|&k| view.point(&log[k])).collect();
+    let clusters = cluster(&items, &points, log, rules.link_diameters * d);
+
+    // Thickness now: the nominal height shrinks with the mean radius (free vertically).
+    let shrink = match view.mean_soil_radius() {
+        Some(r) if packing.mean_radius_m > 0.0 => r / packing.mean_radius_m,
+        _ => 1.0,
+    };
+    let thickness = packing.height_m * shrink;
+    let mut mains: Vec<Crack> = Vec::new();
+    let mut members: Vec<Vec<usize>> = Vec::new();
+    for c in clusters {
+        let pts: Vec<[f64; 2]> = c.iter().map(|&q| points[q]).collect();
+        let axis = principal_axis(&pts);
+        if axis.length < rules.main_min_length_diameters * d {
+            set.minor_clusters += 1;
+            continue;
+        }
+        let logs: Vec<usize> = c.iter().map(|&q| items[q]).collect();
+        let first = logs
+            .iter()
+            .copied()
+            .reduce(|a, b| if earlier(b, a) { b } else { a })
+            .expect("a cluster is never empty");
+        let m0 = &log[first];
+        let gaps: Vec<f64> = logs
+            .iter()
+            .filter_map(|&k| view.broken_gap(log[k].i, log[k].j))
+            .map(|g| g.max(0.0) * 1e3)
+            .collect();
+        let y_max = pts.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max);
+        let count = |mode| logs.iter().filter(|&&k| log[k].mode == mode).count() as u32;
+        mains.push(Crack {
+            id: 0,
+            initiation_time_s: m0.time_s,
+            initiation_w_pct: m0.w_pct,
+            initiation_x_m: m0.x_m,
+            initiation_y_m: m0.y_m,
+            bottom_initiated: m0.y_m <= rules.base_band_diameters * d,
+            angle_deg: axis.angle_deg,
+            height_fraction: if thickness > 0.0 {
+                (y_max / thickness).min(1.0)
+            } else {
+                0.0
+            },
+            length_mm: axis.length * 1e3,
+            mean_width_mm: mean(&gaps),
+            max_width_mm: gaps.iter().copied().reduce(f64::max),
+            microcracks: logs.len() as u32,
+            tension_breaks: count(BreakMode::Tension),
+            shear_breaks: count(BreakMode::Shear),
+            bottom_x_m: axis.bottom[0],
+            bottom_y_m: axis.bottom[1],
+            top_x_m: axis.top[0],
+            top_y_m: axis.top[1],
+        });
+        members.push(logs);
+    }
+    // Ids in order of initiation (ties: log order, which is the engine's break order).
+    let mut order: Vec<usize> = (0..mains.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (ta, tb) = (mains[a].initiation_time_s, mains[b].initiation_time_s);
+        ta.total_cmp(&tb)
+            .then(members[a].iter().min().cmp(&members[b].iter().min()))
+    });
+    for (rank, &c) in order.iter().enumerate() {
+        let id = rank as u32 + 1;
+        mains[c].id = id;
+        for &k in &members[c] {
+            set.crack_of[k] = Some(id);
+        }
+    }
+    mains.sort_by_key(|c| c.id);
+    set.cracks = mains;
+    set
+}
+
+/// Clusters of soil-soil micro-cracks (each a list of indices into `items`), ordered by
+/// their first member. Two items join when they share a particle or their points lie within
+/// `link` (a cell grid of that size finds the close pairs).
+fn cluster(items: &[usize], points: &[[f64; 2]], log: &[MicroCrack], link: f64) -> Vec<Vec<usize>> {
+    let n = items.len();
+    let mut uf = UnionFind::new(n);
+    // Shared particle: the first item seen at each particle id.
+    let mut seen: std::collections::HashMap<ParticleId, usize> = Default::default();
+    for (q, &k) in items.iter().enumerate() {
+        for p in [log[k].i, log[k].j] {
+            match seen.get(&p) {
+                Some(&first) => uf.union(first, q),
+                None => {
+                    seen.insert(p, q);
+                }
+            }
+        }
+    }
+    // Close points, over a grid of cells of size `link`.
+    if link > 0.0 && link.is_finite() {
+        let cell = |p: &[f64; 2]| ((p[0] / link).floor() as i64, (p[1] / link).floor() as i64);
+        let mut grid: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
+        for (q, p) in points.iter().enumerate() {
+            if p[0].is_finite() && p[1].is_finite() {
+                grid.entry(cell(p)).or_default().push(q);
+            }
+        }
+        for (q, p) in points.iter().enumerate() {
+            if !(p[0].is_finite() && p[1].is_finite()) {
+                continue;
+            }
+            let (cx, cy) = cell(p);
+            for gx in cx - 1..=cx + 1 {
+                for gy in cy - 1..=cy + 1 {
+                    for &r in grid.get(&(gx, gy)).map_or(&[][..], |v| &v[..]) {
+                        let (dx, dy) = (points[r][0] - p[0], points[r][1] - p[1]);
+                        if r > q && dx * dx + dy * dy <= link * link {
+                            uf.union(q, r);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // Components, in order of their first item.
+    let mut slot_of_root = vec![usize::MAX; n];
+    let mut out: Vec<Vec<usize>> = Vec::new();
+    for q in 0..n {
+        let root = uf.find(q);
+        if slot_of_root[root] == usize::MAX {
+            slot_of_root[root] = out.len();
+            out.push(Vec::new());
+        }
+        out[slot_of_root[root]].push(q);
+    }
+    out
+}
+
+/// Disjoint sets with path halving and union by size.
+#[derive(Debug)]
+struct UnionFind {
+    parent: Vec<usize>,
+    size: Vec<usize>,
+}
+
+impl UnionFind {
+    fn new(n: usize) -> Self {
+        UnionFind {
+            parent: (0..n).collect(),
+            size: vec![1; n],
+        }
+    }
+
+    fn find(&mut self, mut a: usize) -> usize {
+        while self.parent[a] != a {
+            self.parent[a] = self.parent[self.parent[a]];
+            a = self.parent[a];
+        }
+        a
+    }
+
+    fn union(&mut self, a: usize, b: usize) {
+        let (mut a, mut b) = (self.find(a), self.find(b));
+        if a == b {
+            return;
+        }
+        if self.size[a] < self.size[b] {
+            std::mem::swap(&mut a, &mut b);
+        }
+        self.parent[b] = a;
+        self.size[a] += self.size[b];
+    }
+}
+
+/// A cluster's principal axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Axis {
+    /// From +y, degrees in (-90, 90], positive leaning right going up.
+    pub angle_deg: f64,
+    /// Extent of the points along the axis, m.
+    pub length: f64,
+    /// Ends of the segment covering the points' projections, lower first.
+    pub bottom: [f64; 2],
+    pub top: [f64; 2],
+}
+
+/// Total-least-squares line through the points: the direction of the major eigenvector of
+/// their covariance, at angle `0.5 atan2(2 sxy, sxx - syy)` from +x.
+pub fn principal_axis(points: &[[f64; 2]]) -> Axis {
+    let n = points.len().max(1) as f64;
+    let cx = points.iter().map(|p| p[0]).sum::<f64>() / n;
+    let cy = points.iter().map(|p| p[1]).sum::<f64>() / n;
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for p in points {
+        let (dx, dy) = (p[0] - cx, p[1] - cy);
+        sxx += dx * dx;
+        syy += dy * dy;
+        sxy += dx * dy;
+    }
+    let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let (mut ux, mut uy) = (theta.cos(), theta.sin());
+    // theta is in (-90, 90] deg from +x; point the axis upwards (uy >= 0). A horizontal
+    // axis stays +x and reads +90 from vertical, so the angle is in (-90, 90].
+    if uy < 0.0 {
+        (ux, uy) = (-ux, -uy);
+    }
+    let angle = ux.atan2(uy).to_degrees();
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for p in points {
+        let t = (p[0] - cx) * ux + (p[1] - cy) * uy;
+        lo = lo.min(t);
+        hi = hi.max(t);
+    }
+    if points.is_empty() {
+        (lo, hi) = (0.0, 0.0);
+    }
+    Axis {
+        angle_deg: angle,
+        length: hi - lo,
+        bottom: [cx + lo * ux, cy + lo * uy],
+        top: [cx + hi * ux, cy + hi * uy],
+    }
+}
+
+/// Lookups into one snapshot: particles by id, broken links by pair.
+struct SnapshotView<'a> {
+    snapshot: &'a Snapshot,
+    /// Index into `snapshot.particles` by particle id (`u32::MAX`: absent).
+    index: Vec<u32>,
+    broken: std::collections::HashMap<(ParticleId, ParticleId), f64>,
+}
+
+impl<'a> SnapshotView<'a> {
+    fn new(snapshot: &'a Snapshot) -> Self {
+        let max_id = snapshot
+            .particles
+            .iter()
+            .map(|p| p.id as usize + 1)
+            .max()
+            .unwrap_or(0);
+        let mut index = vec![u32::MAX; max_id];
+        for (k, p) in snapshot.particles.iter().enumerate() {
+            index[p.id as usize] = k as u32;
+        }
+        let broken = snapshot
+            .links
+            .iter()
+            .filter(|l| l.state == LinkState::Broken && l.kind == LinkKind::SoilSoil)
+            .map(|l| ((l.i.min(l.j), l.i.max(l.j)), l.gap_m))
+            .collect();
+        SnapshotView {
+            snapshot,
+            index,
+            broken,
+        }
+    }
+
+    fn particle(&self, id: ParticleId) -> Option<&crate::outcome::ParticleState> {
+        let k = *self.index.get(id as usize)?;
+        self.snapshot.particles.get(k as usize)
+    }
+
+    /// A soil-soil micro-crack's point in this snapshot: on the line of centres, in the
+    /// middle of the surface gap; the logged point when a particle is missing.
+    fn point(&self, m: &MicroCrack) -> [f64; 2] {
+        if let (Some(a), Some(b)) = (self.particle(m.i), self.particle(m.j)) {
+            let (dx, dy) = (b.x_m - a.x_m, b.y_m - a.y_m);
+            let dist = (dx * dx + dy * dy).sqrt();
+            if dist > 0.0 {
+                let gap = dist - a.radius_m - b.radius_m;
+                let s = (a.radius_m + 0.5 * gap) / dist;
+                return [a.x_m + s * dx, a.y_m + s * dy];
+            }
+        }
+        [m.x_m, m.y_m]
+    }
+
+    fn broken_gap(&self, i: ParticleId, j: ParticleId) -> Option<f64> {
+        self.broken.get(&(i.min(j), i.max(j))).copied()
+    }
+
+    fn mean_soil_radius(&self) -> Option<f64> {
+        let soil: Vec<f64> = self
+            .snapshot
+            .particles
+            .iter()
+            .filter(|p| !p.fixed)
+            .map(|p| p.radius_m)
+            .collect();
+        mean(&soil)
+    }
+}
+
+/// Uplift (mm) of the bottom corners from `first` to `last`: the [`CURL_PARTICLES`] leftmost
+/// and rightmost soil particles whose centres lie within one of their mean diameters of the
+/// lowest soil centre in `first`, followed by id. Returns (left, right); `None` without such
+/// particles. Under uniform shrinkage alone a bottom particle sinks by the loss of its
+/// radius (~0.02 mm); curling lifts the corners by far more.
+pub fn edge_curling(first: &Snapshot, last: &Snapshot) -> Option<(f64, f64)> {
+    let soil: Vec<_> = first.particles.iter().filter(|p| !p.fixed).collect();
+    let y_min = soil.iter().map(|p| p.y_m).fold(f64::INFINITY, f64::min);
+    let d = 2.0 * mean(&soil.iter().map(|p| p.radius_m).collect::<Vec<_>>())?;
+    let mut bottom: Vec<_> = soil.into_iter().filter(|p| p.y_m < y_min + d).collect();
+    bottom.sort_by(|a, b| a.x_m.total_cmp(&b.x_m).then(a.id.cmp(&b.id)));
+    let n = CURL_PARTICLES.min(bottom.len() / 2);
+    if n == 0 {
+        return None;
+    }
+    let view = SnapshotView::new(last);
+    let uplift = |ps: &[&crate::outcome::ParticleState]| {
+        let du: Vec<f64> = ps
+            .iter()
+            .filter_map(|p| view.particle(p.id).map(|q| (q.y_m - p.y_m) * 1e3))
+            .collect();
+        mean(&du)
+    };
+    Some((uplift(&bottom[..n])?, uplift(&bottom[bottom.len() - n..])?))
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
