@@ -15,6 +15,7 @@ pub mod run;
 pub mod sample;
 pub mod scene;
 pub mod step;
+pub mod vtk;
 pub mod world;
 
 pub use outcome::Outcome;
