@@ -144,6 +144,10 @@ pub fn render_cracks(
     for c in cracks {
         canvas.outline(c);
     }
+    let mut placed = Vec::new();
+    for c in cracks {
+        canvas.label(c, &mut placed);
+    }
     let title = format!(
         "w = {:.2} %   t = {:.3} s   main cracks: {}",
         snapshot.w_pct,
@@ -409,7 +413,7 @@ impl Canvas {
         }
     }
 
-    /// A main crack's principal-axis segment, with its label above the upper end.
+    /// A main crack's principal-axis segment, with a dot at each end.
     fn outline(&mut self, c: &Crack) {
         let g = self.frame.glyph;
         let (x0, y0) = self.frame.px(c.bottom_x_m, c.bottom_y_m);
@@ -423,12 +427,22 @@ impl Canvas {
             pb.push_circle(x, y, 3.0 * g);
             self.fill(pb, OUTLINE, 170, true);
         }
+    }
+
+    /// A main crack's label `C<id> <angle>°` on a white backing, centred above the upper end
+    /// of its outline; moved up (then, at the top, down) past the labels already `placed`,
+    /// so close cracks keep readable labels.
+    fn label(&mut self, c: &Crack, placed: &mut Vec<[f32; 4]>) {
+        let g = self.frame.glyph;
+        let (x1, y1) = self.frame.px(c.top_x_m, c.top_y_m);
         let label = format!("C{} {:+.1}°", c.id, c.angle_deg);
-        let w = text_width(&label, g);
-        let h = 8.0 * g;
-        let lx = (x1 - 0.5 * w).clamp(0.0, (self.frame.width_px as f32 - w).max(0.0));
-        let ly = (y1 - h - 6.0 * g).max(0.0);
-        if let Some(r) = Rect::from_xywh(lx - g, ly - g, w + 2.0 * g, h + 2.0 * g) {
+        let (w, h) = (text_width(&label, g) + 2.0 * g, 10.0 * g);
+        let x = (x1 - 0.5 * w).clamp(0.0, (self.frame.width_px as f32 - w).max(0.0));
+        // Below the title band (the header is the frame's top minus its margin).
+        let y_min = (self.frame.top_px - self.frame.left_px) as f32;
+        let y = free_spot([x, y1 - h - 5.0 * g, w, h], y_min, g, placed);
+        placed.push([x, y, w, h]);
+        if let Some(r) = Rect::from_xywh(x, y, w, h) {
             self.pixmap.fill_rect(
                 r,
                 &paint([255, 255, 255], 210, false),
@@ -436,7 +450,7 @@ impl Canvas {
                 None,
             );
         }
-        self.text(&label, lx, ly, OUTLINE);
+        self.text(&label, x + g, y + g, OUTLINE);
     }
 
     /// Title above the sample, scale bar below it.
@@ -490,6 +504,32 @@ impl Canvas {
         }
         self.fill(pb, rgb, 255, false);
     }
+}
+
+/// The height at which the rectangle `r` = [x, y, w, h] overlaps none of `placed`: from its
+/// own y (at least `y_min`) stepping up by h + gap, then down once the top is reached; its own
+/// (clamped) y if no free spot turns up within a few steps per placed rectangle.
+fn free_spot(r: [f32; 4], y_min: f32, gap: f32, placed: &[[f32; 4]]) -> f32 {
+    let [x, y0, w, h] = r;
+    let overlaps = |y: f32| {
+        placed
+            .iter()
+            .any(|p| x < p[0] + p[2] && p[0] < x + w && y < p[1] + p[3] && p[1] < y + h)
+    };
+    let start = y0.max(y_min);
+    let mut y = start;
+    let mut step = -(h + gap);
+    for _ in 0..4 * (placed.len() + 1) {
+        if !overlaps(y) {
+            return y;
+        }
+        if y + step < y_min {
+            step = h + gap;
+            y = start;
+        }
+        y += step;
+    }
+    start
 }
 
 /// The 8x8 bitmap of a character (row by row, bit 0 leftmost); `?` for characters outside
@@ -716,6 +756,29 @@ mod tests {
             assert!(glyph(ch).iter().any(|&b| b != 0), "{ch}");
         }
         assert_eq!(glyph('€'), glyph('?'));
+    }
+
+    #[test]
+    fn labels_step_past_each_other() {
+        // Three 50 x 10 labels wanting the same spot at y = 100: the second goes up one step
+        // (h + gap = 12) to 88, the third to 76; with the top at 90 the second goes down
+        // instead, to 112.
+        let mut placed = Vec::new();
+        for want in [100.0, 88.0, 76.0] {
+            let y = free_spot([10.0, 100.0, 50.0, 10.0], 0.0, 2.0, &placed);
+            assert_eq!(y, want);
+            placed.push([10.0, y, 50.0, 10.0]);
+        }
+        let placed = [[10.0, 100.0, 50.0, 10.0]];
+        assert_eq!(
+            free_spot([10.0, 100.0, 50.0, 10.0], 90.0, 2.0, &placed),
+            112.0
+        );
+        // Side by side: no overlap, no move.
+        assert_eq!(
+            free_spot([60.0, 100.0, 50.0, 10.0], 0.0, 2.0, &placed),
+            100.0
+        );
     }
 
     #[test]
