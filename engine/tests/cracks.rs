@@ -580,3 +580,56 @@ fn analyse_sums_up_a_case() {
     assert_eq!(json["main_cracks"], 1);
     assert!(json["cracks"][0]["angle_deg"].is_number());
 }
+
+#[test]
+fn a_small_real_run_analyses_renders_and_exports() {
+    // A 12 x 6 mm sample (~250 particles) dried 10 times faster than the paper: whatever
+    // it cracks into, the pipeline must give finite, consistent numbers on real output.
+    let scene = Scene::default()
+        .with_assignments([
+            "sample.length_mm=12",
+            "sample.height_mm=6",
+            "numerics.drying_speedup=10",
+        ])
+        .unwrap();
+    let out = mudcrack_engine::run(&scene, &mudcrack_engine::Control::default()).unwrap();
+    let m = analyse(&scene, &out);
+    let soil = out.packing.soil_particles;
+    assert!(soil > 100 && soil < 2000, "{soil}");
+    assert_eq!(m.particles, soil + out.packing.base_particles);
+    let logged_soil = out
+        .microcracks
+        .iter()
+        .filter(|c| c.kind == LinkKind::SoilSoil)
+        .count();
+    assert_eq!(m.microcracks as usize, logged_soil);
+    assert_eq!(
+        (m.microcracks + m.debonding) as usize,
+        out.microcracks.len()
+    );
+    // Uniform drying: the disks' area strain is Eq. 9's 1 - exp(-2 alpha) = 0.156.
+    assert!(
+        close(m.volumetric_strain.unwrap(), 0.156, 1e-3),
+        "{:?}",
+        m.volumetric_strain
+    );
+    assert!(close(m.final_mean_radius_mm.unwrap(), 0.276, 2e-3));
+    assert!(m.edge_curling_mm.unwrap().is_finite());
+    for c in &m.cracks {
+        assert!(c.angle_deg > -90.0 && c.angle_deg <= 90.0);
+        assert!((0.0..=1.0).contains(&c.height_fraction));
+        assert!(c.length_mm >= 5.0 * 2.0 * out.packing.mean_radius_m * 1e3 - 1e-9);
+        assert!(c.mean_width_mm.is_some_and(|w| w >= 0.0));
+    }
+    let last = out.snapshots.last().unwrap();
+    let png = mudcrack_engine::render::render_cracks(
+        last,
+        &out.packing,
+        &m.cracks,
+        &mudcrack_engine::render::RenderOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let vtk = mudcrack_engine::vtk::snapshot_vtk(last, &out.packing);
+    assert!(vtk.contains(&format!("POINTS {} double", last.particles.len())));
+}
