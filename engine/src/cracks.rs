@@ -33,6 +33,13 @@
 //!   `CrackRules::base_band_diameters` D above the base top (y = 0).
 //! - Main cracks get ids 1, 2, ... in order of initiation (the paper's "Crack 1" is the
 //!   first).
+//! - Soil particles are the snapshot's particles that are not `fixed` (base particles are;
+//!   in a tensile test so are the grips).
+//!
+//! Known limitation of the extent rule: a run of short breaks along the bottom soil layer
+//! (each bottom particle pulled off its neighbours) is one connected, horizontal cluster and
+//! qualifies by its length; such a band reads close to +-90 deg with a small
+//! `height_fraction`, so a study can tell it from a crack rising through the sample.
 
 use serde::{Deserialize, Serialize};
 
