@@ -7,13 +7,16 @@
 //! same scene and seed, whatever the thread count of the rayon pool it runs in.
 
 pub mod contact;
+pub mod cracks;
 pub mod laws;
 pub mod outcome;
+pub mod render;
 pub mod rng;
 pub mod run;
 pub mod sample;
 pub mod scene;
 pub mod step;
+pub mod vtk;
 pub mod world;
 
 pub use outcome::Outcome;
