@@ -1,5 +1,7 @@
 //! The service side of mudcrack: result files of a case (Parquet tables and
-//! `summary.json`). The `mudcrack` binary's commands are built on this library.
+//! `summary.json`), sweeps, the SQLite job queue, the worker pool and the HTTP API.
+//! The `mudcrack` binary's commands are built on this library.
 
 pub mod case;
 pub mod results;
+pub mod sweep;

@@ -1,0 +1,576 @@
+//! Sweep specs: the JSON a user posts, parsed at the boundary into a [`SweepSpec`] and
+//! expanded into concrete, validated case scenes.
+//!
+//! Nothing here touches the database or the engine's run: a spec that parses and expands
+//! is safe to store.
+//!
+//! ```json
+//! {
+//!   "name": "basal radius",
+//!   "base": {"sample.length_mm": 6, "sample.height_mm": 3},
+//!   "vary": {"base.particle_radius_mm": [0.1, 0.3, 0.5],
+//!            "base.bond_factor": {"from": 0.5, "to": 2.0, "steps": 4}},
+//!   "mode": "grid",
+//!   "replicates": 1,
+//!   "priority": 0
+//! }
+//! ```
+//!
+//! `mode`: `grid` (cartesian product), `zip` (the i-th value of every parameter together;
+//! all lists the same length), `lhs` (a Latin hypercube of `n` points over the ranges,
+//! drawn with `lhs_seed`, so the same spec gives the same points). `replicates` k runs
+//! every point with seeds `seed + 0 .. seed + k-1` (the base scene's seed).
+
+use std::collections::BTreeMap;
+
+use mudcrack_engine::Scene;
+use mudcrack_engine::rng::Rng;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// The default largest number of cases of one sweep.
+pub const DEFAULT_MAX_CASES: usize = 10_000;
+
+/// Input that cannot be accepted, naming the field (dotted, from the top of the request).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {reason}")]
+pub struct FieldError {
+    pub field: String,
+    pub reason: String,
+    /// True when the input is well formed but asks for more cases than allowed (HTTP 413).
+    pub too_large: bool,
+}
+
+impl FieldError {
+    pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        FieldError {
+            field: field.into(),
+            reason: reason.into(),
+            too_large: false,
+        }
+    }
+}
+
+/// How the varied parameters are combined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    #[default]
+    Grid,
+    Zip,
+    Lhs,
+}
+
+/// The values of one varied parameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Values {
+    List(Vec<Value>),
+    Range(Range),
+}
+
+/// `steps` evenly spaced values from `from` to `to`, both included (`steps` = 1: `from`).
+/// In `lhs` mode a range is sampled continuously and `steps` is not used.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Range {
+    pub from: f64,
+    pub to: f64,
+    #[serde(default)]
+    pub steps: Option<u32>,
+}
+
+/// A parsed sweep request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepSpec {
+    pub name: String,
+    /// Scene overrides by dotted name, applied to the default scene.
+    #[serde(default)]
+    pub base: BTreeMap<String, Value>,
+    #[serde(default)]
+    pub vary: BTreeMap<String, Values>,
+    #[serde(default)]
+    pub mode: Mode,
+    /// Points of a Latin hypercube (`lhs` only).
+    #[serde(default)]
+    pub n: Option<u32>,
+    /// Seed of the Latin hypercube's draws (`lhs` only).
+    #[serde(default)]
+    pub lhs_seed: u64,
+    #[serde(default = "one")]
+    pub replicates: u32,
+    #[serde(default)]
+    pub priority: i64,
+    /// Attempts of a failing case before it is marked failed.
+    #[serde(default = "three")]
+    pub max_attempts: u32,
+}
+
+fn one() -> u32 {
+    1
+}
+
+fn three() -> u32 {
+    3
+}
+
+/// One concrete case of a sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Case {
+    /// Position in the expansion (0-based).
+    pub index: usize,
+    pub point: usize,
+    pub replicate: u32,
+    /// The varied parameters' values.
+    pub params: BTreeMap<String, Value>,
+    pub scene: Scene,
+    pub hash: String,
+}
+
+impl SweepSpec {
+    /// Parses a request body.
+    pub fn parse(json: &[u8]) -> Result<SweepSpec, FieldError> {
+        let value: Value = serde_json::from_slice(json)
+            .map_err(|e| FieldError::new("body", format!("malformed JSON: {e}")))?;
+        Self::from_value(value)
+    }
+
+    pub fn from_value(value: Value) -> Result<SweepSpec, FieldError> {
+        if !value.is_object() {
+            return Err(FieldError::new("body", "expected a JSON object"));
+        }
+        let spec: SweepSpec = serde_path_to_error::deserialize(value).map_err(serde_error)?;
+        spec.check()?;
+        Ok(spec)
+    }
+
+    fn check(&self) -> Result<(), FieldError> {
+        if self.name.trim().is_empty() {
+            return Err(FieldError::new("name", "must not be empty"));
+        }
+        if self.name.len() > 200 {
+            return Err(FieldError::new("name", "at most 200 bytes"));
+        }
+        if self.replicates == 0 {
+            return Err(FieldError::new("replicates", "must be at least 1"));
+        }
+        if self.max_attempts == 0 || self.max_attempts > 100 {
+            return Err(FieldError::new("max_attempts", "must be 1 to 100"));
+        }
+        for (name, values) in &self.vary {
+            let field = format!("vary.{name}");
+            match values {
+                Values::List(v) if v.is_empty() => {
+                    return Err(FieldError::new(field, "an empty list of values"));
+                }
+                Values::List(_) => {}
+                Values::Range(r) => {
+                    if !r.from.is_finite() || !r.to.is_finite() {
+                        return Err(FieldError::new(field, "from and to must be finite"));
+                    }
+                    if self.mode != Mode::Lhs && r.steps.unwrap_or(0) == 0 {
+                        return Err(FieldError::new(
+                            format!("{field}.steps"),
+                            "a range needs steps >= 1 (except in lhs mode)",
+                        ));
+                    }
+                }
+            }
+            if self.base.contains_key(name) {
+                return Err(FieldError::new(field, "is also set in base"));
+            }
+        }
+        match self.mode {
+            Mode::Lhs => match self.n {
+                None | Some(0) => {
+                    return Err(FieldError::new("n", "lhs needs n >= 1 points"));
+                }
+                Some(_) if self.vary.is_empty() => {
+                    return Err(FieldError::new("vary", "lhs needs parameters to vary"));
+                }
+                _ => {}
+            },
+            _ => {
+                if self.n.is_some() {
+                    return Err(FieldError::new("n", "is only used in lhs mode"));
+                }
+            }
+        }
+        if self.mode == Mode::Zip {
+            let mut len = None;
+            for (name, values) in &self.vary {
+                let l = self.values_of(values).len();
+                match len {
+                    None => len = Some(l),
+                    Some(k) if k != l => {
+                        return Err(FieldError::new(
+                            format!("vary.{name}"),
+                            format!("zip needs lists of one length: {l} values, others {k}"),
+                        ));
+                    }
+                    _ => {}
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The concrete values of a list or stepped range (not used for lhs ranges).
+    fn values_of(&self, values: &Values) -> Vec<Value> {
+        match values {
+            Values::List(v) => v.clone(),
+            Values::Range(r) => {
+                let steps = r.steps.unwrap_or(1).max(1);
+                (0..steps)
+                    .map(|i| {
+                        let x = if steps == 1 {
+                            r.from
+                        } else {
+                            r.from + (r.to - r.from) * i as f64 / (steps - 1) as f64
+                        };
+                        Value::from(x)
+                    })
+                    .collect()
+            }
+        }
+    }
+
+    /// Number of points (before replicates), saturating on overflow.
+    pub fn point_count(&self) -> u128 {
+        match self.mode {
+            Mode::Lhs => self.n.unwrap_or(0) as u128,
+            Mode::Zip => self
+                .vary
+                .values()
+                .map(|v| self.len_of(v))
+                .next()
+                .unwrap_or(1),
+            Mode::Grid => self
+                .vary
+                .values()
+                .fold(1u128, |acc, v| acc.saturating_mul(self.len_of(v))),
+        }
+    }
+
+    fn len_of(&self, values: &Values) -> u128 {
+        match values {
+            Values::List(v) => v.len() as u128,
+            Values::Range(r) => r.steps.unwrap_or(1).max(1) as u128,
+        }
+    }
+
+    /// Number of cases: points times replicates.
+    pub fn case_count(&self) -> u128 {
+        self.point_count()
+            .saturating_mul(self.replicates.max(1) as u128)
+    }
+
+    /// The varied parameters' names, sorted.
+    pub fn varied(&self) -> Vec<String> {
+        self.vary.keys().cloned().collect()
+    }
+
+    /// Expands into validated cases; refuses more than `max_cases` before building any.
+    pub fn expand(&self, max_cases: usize) -> Result<Vec<Case>, FieldError> {
+        let count = self.case_count();
+        if count > max_cases as u128 {
+            return Err(FieldError {
+                field: "vary".into(),
+                reason: format!("{count} cases; the limit is {max_cases}"),
+                too_large: true,
+            });
+        }
+        let mut doc = Scene::default().to_value();
+        for (name, value) in &self.base {
+            mudcrack_engine::scene::set_dotted(&mut doc, name, value.clone())
+                .map_err(|e| FieldError::new(format!("base.{name}"), e.reason))?;
+        }
+        let base = Scene::from_value(doc.clone()).map_err(|e| prefixed("base", e))?;
+        let points = self.points();
+        let mut cases = Vec::with_capacity(count as usize);
+        for (p, params) in points.into_iter().enumerate() {
+            let mut point_doc = doc.clone();
+            for (name, value) in &params {
+                mudcrack_engine::scene::set_dotted(&mut point_doc, name, value.clone())
+                    .map_err(|e| FieldError::new(format!("vary.{name}"), e.reason))?;
+            }
+            for r in 0..self.replicates {
+                let mut d = point_doc.clone();
+                if let Some(seed) = d.get_mut("seed") {
+                    *seed = Value::from(base.seed.wrapping_add(r as u64));
+                }
+                let scene = Scene::from_value(d).map_err(|e| {
+                    let prefix = if self.vary.contains_key(&e.field) {
+                        "vary"
+                    } else {
+                        "base"
+                    };
+                    let mut fe = prefixed(prefix, e);
+                    fe.reason = format!("{} (case {}: {})", fe.reason, p, show(&params));
+                    fe
+                })?;
+                let hash = scene.content_hash();
+                cases.push(Case {
+                    index: cases.len(),
+                    point: p,
+                    replicate: r,
+                    params: params.clone(),
+                    scene,
+                    hash,
+                });
+            }
+        }
+        Ok(cases)
+    }
+
+    /// The parameter values of every point, in order.
+    fn points(&self) -> Vec<BTreeMap<String, Value>> {
+        let names: Vec<&String> = self.vary.keys().collect();
+        match self.mode {
+            Mode::Grid => {
+                let lists: Vec<Vec<Value>> =
+                    self.vary.values().map(|v| self.values_of(v)).collect();
+                let mut out = vec![BTreeMap::new()];
+                // The first parameter (by name) varies slowest.
+                for (name, list) in names.iter().zip(&lists) {
+                    let mut next = Vec::with_capacity(out.len() * list.len());
+                    for prefix in &out {
+                        for v in list {
+                            let mut m = prefix.clone();
+                            m.insert((*name).clone(), v.clone());
+                            next.push(m);
+                        }
+                    }
+                    out = next;
+                }
+                out
+            }
+            Mode::Zip => {
+                let lists: Vec<Vec<Value>> =
+                    self.vary.values().map(|v| self.values_of(v)).collect();
+                let len = lists.first().map_or(1, Vec::len);
+                (0..len)
+                    .map(|i| {
+                        names
+                            .iter()
+                            .zip(&lists)
+                            .map(|(n, l)| ((*n).clone(), l[i].clone()))
+                            .collect()
+                    })
+                    .collect()
+            }
+            Mode::Lhs => {
+                let n = self.n.unwrap_or(0) as usize;
+                let mut rng = Rng::new(self.lhs_seed);
+                let mut out = vec![BTreeMap::new(); n];
+                for (name, values) in &self.vary {
+                    // One point in each of n strata, in a shuffled order (Fisher-Yates).
+                    let mut strata: Vec<usize> = (0..n).collect();
+                    for i in (1..n).rev() {
+                        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+                        strata.swap(i, j);
+                    }
+                    for (point, &s) in out.iter_mut().zip(&strata) {
+                        let u = (s as f64 + rng.uniform()) / n as f64;
+                        let v = match values {
+                            Values::Range(r) => Value::from(r.from + (r.to - r.from) * u),
+                            Values::List(list) => {
+                                list[((u * list.len() as f64) as usize).min(list.len() - 1)]
+                                    .clone()
+                            }
+                        };
+                        point.insert(name.clone(), v);
+                    }
+                }
+                out
+            }
+        }
+    }
+}
+
+fn show(params: &BTreeMap<String, Value>) -> String {
+    params
+        .iter()
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn prefixed(prefix: &str, e: mudcrack_engine::SceneError) -> FieldError {
+    if e.field.is_empty() {
+        FieldError::new(prefix, e.reason)
+    } else {
+        FieldError::new(format!("{prefix}.{}", e.field), e.reason)
+    }
+}
+
+fn serde_error(e: serde_path_to_error::Error<serde_json::Error>) -> FieldError {
+    // For an unknown field serde reports the parent's path: append the offending name.
+    let mut field = e.path().to_string();
+    let msg = e.inner().to_string();
+    if field == "." {
+        field.clear();
+    }
+    if msg.starts_with("unknown field")
+        && let Some(name) = msg.split('`').nth(1)
+        && field != name
+        && !field.ends_with(&format!(".{name}"))
+    {
+        field = if field.is_empty() {
+            name.to_string()
+        } else {
+            format!("{field}.{name}")
+        };
+    }
+    if field.is_empty() {
+        // A missing top-level field: serde names it in the message.
+        field = msg
+            .strip_prefix("missing field `")
+            .and_then(|s| s.split('`').next())
+            .unwrap_or("body")
+            .to_string();
+    }
+    FieldError::new(field, msg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn tiny(extra: Value) -> Value {
+        let mut v = json!({
+            "name": "t",
+            "base": {"sample.length_mm": 6, "sample.height_mm": 3, "drying.w_final_pct": 25},
+        });
+        for (k, x) in extra.as_object().unwrap() {
+            v[k] = x.clone();
+        }
+        v
+    }
+
+    fn parse(v: Value) -> Result<SweepSpec, FieldError> {
+        SweepSpec::from_value(v)
+    }
+
+    #[test]
+    fn grid_is_the_cartesian_product_times_replicates() {
+        let s = parse(tiny(json!({
+            "vary": {"base.particle_radius_mm": [0.1, 0.3, 0.5],
+                     "base.bond_factor": {"from": 0.5, "to": 2.0, "steps": 4}},
+            "replicates": 2
+        })))
+        .unwrap();
+        // 3 radii x 4 factors x 2 seeds = 24.
+        let cases = s.expand(DEFAULT_MAX_CASES).unwrap();
+        assert_eq!(cases.len(), 24);
+        assert_eq!(s.case_count(), 24);
+        // The range includes both ends: 0.5, 1.0, 1.5, 2.0.
+        assert_eq!(cases[0].params["base.bond_factor"], json!(0.5));
+        // The first name (sorted) varies slowest: 3 radii x 2 seeds per factor.
+        assert_eq!(cases[6].params["base.bond_factor"], json!(1.0));
+        assert_eq!(cases[18].params["base.bond_factor"], json!(2.0));
+        // Replicates differ by seed only: seed = base seed (1) + r.
+        assert_eq!(cases[0].scene.seed, 1);
+        assert_eq!(cases[1].scene.seed, 2);
+        assert_ne!(cases[0].hash, cases[1].hash);
+        assert_eq!(cases[0].scene.sample.length_mm, 6.0);
+    }
+
+    #[test]
+    fn zip_pairs_values_and_needs_equal_lengths() {
+        let s = parse(tiny(json!({
+            "mode": "zip",
+            "vary": {"base.particle_radius_mm": [0.1, 0.3, 0.5],
+                     "base.bond_factor": [0.5, 1, 2]}
+        })))
+        .unwrap();
+        let cases = s.expand(DEFAULT_MAX_CASES).unwrap();
+        assert_eq!(cases.len(), 3);
+        assert_eq!(cases[2].params["base.bond_factor"], json!(2));
+        assert_eq!(cases[2].params["base.particle_radius_mm"], json!(0.5));
+        let e = parse(tiny(json!({
+            "mode": "zip",
+            "vary": {"base.particle_radius_mm": [0.1, 0.3], "base.bond_factor": [0.5, 1, 2]}
+        })))
+        .unwrap_err();
+        assert_eq!(e.field, "vary.base.particle_radius_mm");
+    }
+
+    #[test]
+    fn lhs_has_one_point_per_stratum_and_is_deterministic() {
+        let spec = tiny(json!({
+            "mode": "lhs", "n": 5, "lhs_seed": 7,
+            "vary": {"base.bond_factor": {"from": 0.0, "to": 1.0}}
+        }));
+        let a = parse(spec.clone()).unwrap().expand(100).unwrap();
+        let b = parse(spec).unwrap().expand(100).unwrap();
+        assert_eq!(a.len(), 5);
+        assert_eq!(a, b);
+        let mut strata: Vec<usize> = a
+            .iter()
+            .map(|c| (c.params["base.bond_factor"].as_f64().unwrap() * 5.0) as usize)
+            .collect();
+        strata.sort();
+        assert_eq!(strata, vec![0, 1, 2, 3, 4]);
+        assert_eq!(parse(tiny(json!({"mode": "lhs"}))).unwrap_err().field, "n");
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let cases = [
+            (json!({"name": "x", "colour": 1}), "colour"),
+            (json!({"base": {}}), "name"),
+            (json!({"name": 5}), "name"),
+            (json!({"name": "x", "replicates": -1}), "replicates"),
+            (json!({"name": "x", "mode": "spiral"}), "mode"),
+            (
+                json!({"name": "x", "vary": {"base.bond_factor": {"from": 0, "to": 1, "step": 3}}}),
+                "vary.base.bond_factor",
+            ),
+            (
+                json!({"name": "x", "vary": {"base.bond_factor": []}}),
+                "vary.base.bond_factor",
+            ),
+        ];
+        for (v, field) in cases {
+            let e = parse(v.clone()).unwrap_err();
+            assert_eq!(e.field, field, "{v}: {e}");
+        }
+        assert_eq!(SweepSpec::parse(b"{").unwrap_err().field, "body");
+    }
+
+    #[test]
+    fn bad_scenes_name_the_field_at_expansion() {
+        let e = parse(tiny(json!({"base": {"drying.w_final_pct": 30}})))
+            .unwrap()
+            .expand(10)
+            .unwrap_err();
+        assert_eq!(e.field, "base.drying.w_final_pct");
+        let e = parse(json!({"name": "x", "base": {"sample.lenght_mm": 3}}))
+            .unwrap()
+            .expand(10)
+            .unwrap_err();
+        assert_eq!(e.field, "base.sample.lenght_mm");
+        let e = parse(tiny(json!({"vary": {"drying.w_final_pct": [20, 30]}})))
+            .unwrap_err();
+        assert_eq!(e.field, "vary.drying.w_final_pct");
+        let e = parse(json!({"name": "x", "vary": {"drying.w_final_pct": [20, 30]}}))
+            .unwrap()
+            .expand(10)
+            .unwrap_err();
+        assert_eq!(e.field, "vary.drying.w_final_pct");
+    }
+
+    #[test]
+    fn a_million_cases_is_too_large_before_anything_is_built() {
+        let list: Vec<u32> = (0..1000).collect();
+        let s = parse(json!({"name": "big", "vary": {
+            "base.bond_factor": list, "base.particle_radius_mm": list}}))
+        .unwrap();
+        let e = s.expand(DEFAULT_MAX_CASES).unwrap_err();
+        assert!(e.too_large);
+        assert_eq!(e.field, "vary");
+    }
+}
