@@ -5,3 +5,4 @@
 pub mod case;
 pub mod results;
 pub mod sweep;
+pub mod queue;

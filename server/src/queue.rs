@@ -1,0 +1,634 @@
+//! The SQLite job queue: every SQL statement of the service lives here.
+//!
+//! A case is a row of `jobs`. A worker claims one with a single `UPDATE ... RETURNING`
+//! (highest priority, then oldest), holds it with a lease it renews by heartbeats, and
+//! completes or fails it only while it still holds the lease: every write of a worker is
+//! fenced by `WHERE id = ? AND lease_owner = ?`, and `rows_affected() == 0` means the lease
+//! was lost (expired and reaped, or the case was cancelled), so the worker writes nothing.
+//!
+//! Times are unix seconds passed in by the caller, so tests can move the clock.
+
+use std::path::Path;
+use std::str::FromStr;
+use std::time::Duration;
+
+use serde::Serialize;
+use serde_json::Value;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{Row, SqlitePool};
+
+use crate::sweep::{Case, SweepSpec};
+
+pub type Db = SqlitePool;
+
+/// The database file inside the data directory.
+pub const DB_FILE: &str = "mudcrack.sqlite";
+
+/// Opens (creating if missing) the database of a data directory and applies migrations.
+pub async fn open(data_dir: &Path) -> Result<Db, sqlx::Error> {
+    std::fs::create_dir_all(data_dir).map_err(sqlx::Error::Io)?;
+    let url = format!("sqlite://{}", data_dir.join(DB_FILE).display());
+    // PRAGMAs are per connection: set them on the options, so every pooled connection has them.
+    let opts = SqliteConnectOptions::from_str(&url)?
+        .create_if_missing(true)
+        .journal_mode(SqliteJournalMode::Wal)
+        .synchronous(SqliteSynchronous::Normal)
+        .busy_timeout(Duration::from_secs(10))
+        .foreign_keys(true);
+    let pool = SqlitePoolOptions::new()
+        .max_connections(8)
+        .connect_with(opts)
+        .await?;
+    sqlx::migrate!("../migrations").run(&pool).await?;
+    Ok(pool)
+}
+
+/// Current unix time, s.
+pub fn now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// A claimed case, as a worker needs it.
+#[derive(Debug, Clone)]
+pub struct Claimed {
+    pub id: i64,
+    pub scene: String,
+    pub scene_hash: String,
+    pub attempts: i64,
+    pub max_attempts: i64,
+}
+
+/// One case row as the API shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseRow {
+    pub id: i64,
+    pub sweep_id: i64,
+    pub index: i64,
+    pub point: i64,
+    pub replicate: i64,
+    pub params: Value,
+    pub seed: i64,
+    pub scene_hash: String,
+    pub engine_version: String,
+    pub status: String,
+    pub attempts: i64,
+    pub max_attempts: i64,
+    pub progress: f64,
+    pub last_error: Option<String>,
+    pub reused_from: Option<i64>,
+    pub result_dir: Option<String>,
+    pub metrics: Option<Value>,
+    pub cost: Option<Value>,
+    pub created_at: f64,
+    pub started_at: Option<f64>,
+    pub finished_at: Option<f64>,
+}
+
+/// A sweep row.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepRow {
+    pub id: i64,
+    pub name: String,
+    pub varied: Vec<String>,
+    pub priority: i64,
+    pub case_count: i64,
+    pub created_at: f64,
+}
+
+/// Cases of a sweep by status.
+#[derive(Debug, Clone, Default, Serialize, PartialEq, Eq)]
+pub struct StatusCounts {
+    pub queued: i64,
+    pub running: i64,
+    pub done: i64,
+    pub failed: i64,
+    pub cancelled: i64,
+}
+
+const CASE_COLUMNS: &str = "id, sweep_id, idx, point, replicate, params, seed, scene_hash, \
+     engine_version, status, attempts, max_attempts, progress, last_error, reused_from, \
+     result_dir, metrics, cost, created_at, started_at, finished_at";
+
+fn json_col(row: &sqlx::sqlite::SqliteRow, name: &str) -> Option<Value> {
+    row.get::<Option<String>, _>(name)
+        .and_then(|s| serde_json::from_str(&s).ok())
+}
+
+fn case_row(row: &sqlx::sqlite::SqliteRow) -> CaseRow {
+    CaseRow {
+        id: row.get("id"),
+        sweep_id: row.get("sweep_id"),
+        index: row.get("idx"),
+        point: row.get("point"),
+        replicate: row.get("replicate"),
+        params: json_col(row, "params").unwrap_or(Value::Null),
+        seed: row.get("seed"),
+        scene_hash: row.get("scene_hash"),
+        engine_version: row.get("engine_version"),
+        status: row.get("status"),
+        attempts: row.get("attempts"),
+        max_attempts: row.get("max_attempts"),
+        progress: row.get("progress"),
+        last_error: row.get("last_error"),
+        reused_from: row.get("reused_from"),
+        result_dir: row.get("result_dir"),
+        metrics: json_col(row, "metrics"),
+        cost: json_col(row, "cost"),
+        created_at: row.get("created_at"),
+        started_at: row.get("started_at"),
+        finished_at: row.get("finished_at"),
+    }
+}
+
+fn sweep_row(row: &sqlx::sqlite::SqliteRow) -> SweepRow {
+    SweepRow {
+        id: row.get("id"),
+        name: row.get("name"),
+        varied: json_col(row, "varied")
+            .and_then(|v| serde_json::from_value(v).ok())
+            .unwrap_or_default(),
+        priority: row.get("priority"),
+        case_count: row.get("case_count"),
+        created_at: row.get("created_at"),
+    }
+}
+
+/// Stores a sweep and all its (already validated) cases in one transaction.
+pub async fn create_sweep(
+    db: &Db,
+    spec: &SweepSpec,
+    cases: &[Case],
+    now: f64,
+) -> Result<i64, sqlx::Error> {
+    // IMMEDIATE: take the write lock up front, so the transaction never fails half-way
+    // on a read-to-write upgrade.
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let spec_json = serde_json::to_string(spec).expect("a SweepSpec serialises");
+    let varied = serde_json::to_string(&spec.varied()).expect("names serialise");
+    let id: i64 = sqlx::query(
+        "INSERT INTO sweeps (name, spec, varied, priority, case_count, created_at) \
+         VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
+    )
+    .bind(&spec.name)
+    .bind(spec_json)
+    .bind(varied)
+    .bind(spec.priority)
+    .bind(cases.len() as i64)
+    .bind(now)
+    .fetch_one(&mut *tx)
+    .await?
+    .get(0);
+    for c in cases {
+        sqlx::query(
+            "INSERT INTO jobs (sweep_id, idx, point, replicate, scene, params, scene_hash, \
+             engine_version, seed, priority, max_attempts, created_at) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(id)
+        .bind(c.index as i64)
+        .bind(c.point as i64)
+        .bind(c.replicate as i64)
+        .bind(c.scene.canonical_json())
+        .bind(serde_json::to_string(&c.params).expect("values serialise"))
+        .bind(&c.hash)
+        .bind(mudcrack_engine::ENGINE_VERSION)
+        // SQLite integers are signed 64-bit: store the seed's bits.
+        .bind(c.scene.seed as i64)
+        .bind(spec.priority)
+        .bind(spec.max_attempts as i64)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+    }
+    tx.commit().await?;
+    Ok(id)
+}
+
+/// Claims the next case: highest priority, then oldest; never a case whose identical twin
+/// (same scene hash) is running, so identical cases are computed once.
+pub async fn claim(
+    db: &Db,
+    owner: &str,
+    lease_secs: f64,
+    now: f64,
+) -> Result<Option<Claimed>, sqlx::Error> {
+    let row = sqlx::query(
+        "UPDATE jobs SET status = 'running', attempts = attempts + 1, lease_owner = ?1, \
+             lease_expires = ?2 + ?3, heartbeat_at = ?2, started_at = ?2, progress = 0 \
+         WHERE id IN ( \
+             SELECT j.id FROM jobs j \
+             WHERE j.status = 'queued' AND j.run_after <= ?2 \
+               AND NOT EXISTS (SELECT 1 FROM jobs r \
+                               WHERE r.scene_hash = j.scene_hash AND r.status = 'running') \
+             ORDER BY j.priority DESC, j.id LIMIT 1) \
+         RETURNING id, scene, scene_hash, attempts, max_attempts",
+    )
+    .bind(owner)
+    .bind(now)
+    .bind(lease_secs)
+    .fetch_optional(db)
+    .await?;
+    Ok(row.map(|r| Claimed {
+        id: r.get("id"),
+        scene: r.get("scene"),
+        scene_hash: r.get("scene_hash"),
+        attempts: r.get("attempts"),
+        max_attempts: r.get("max_attempts"),
+    }))
+}
+
+/// Renews a lease and records progress; `false` when the lease is lost (reaped or
+/// cancelled): the worker must stop and write nothing.
+pub async fn heartbeat(
+    db: &Db,
+    id: i64,
+    owner: &str,
+    progress: f64,
+    lease_secs: f64,
+    now: f64,
+) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE jobs SET heartbeat_at = ?1, lease_expires = ?1 + ?2, progress = ?3 \
+         WHERE id = ?4 AND lease_owner = ?5 AND status = 'running'",
+    )
+    .bind(now)
+    .bind(lease_secs)
+    .bind(progress)
+    .bind(id)
+    .bind(owner)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// A done case of the same scene hash (other than `id`): its result directory, metrics, cost.
+pub async fn done_twin(
+    db: &Db,
+    scene_hash: &str,
+    id: i64,
+) -> Result<Option<(i64, String, Option<String>, Option<String>)>, sqlx::Error> {
+    let row = sqlx::query(
+        "SELECT id, result_dir, metrics, cost FROM jobs \
+         WHERE scene_hash = ? AND status = 'done' AND id <> ? AND result_dir IS NOT NULL \
+         ORDER BY id LIMIT 1",
+    )
+    .bind(scene_hash)
+    .bind(id)
+    .fetch_optional(db)
+    .await?;
+    Ok(row.map(|r| {
+        (
+            r.get("id"),
+            r.get("result_dir"),
+            r.get("metrics"),
+            r.get("cost"),
+        )
+    }))
+}
+
+/// What a finished run hands to [`complete`].
+#[derive(Debug, Clone)]
+pub struct Completion<'a> {
+    pub result_dir: &'a str,
+    pub metrics: &'a str,
+    pub cost: &'a str,
+    pub reused_from: Option<i64>,
+}
+
+/// Marks a case done, fenced by its lease; `false` (and nothing written) if the lease is lost.
+pub async fn complete(
+    db: &Db,
+    id: i64,
+    owner: &str,
+    done: &Completion<'_>,
+    now: f64,
+) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE jobs SET status = 'done', lease_owner = NULL, lease_expires = NULL, \
+             finished_at = ?1, progress = 1, last_error = NULL, result_dir = ?2, metrics = ?3, \
+             cost = ?4, reused_from = ?5 \
+         WHERE id = ?6 AND lease_owner = ?7 AND status = 'running'",
+    )
+    .bind(now)
+    .bind(done.result_dir)
+    .bind(done.metrics)
+    .bind(done.cost)
+    .bind(done.reused_from)
+    .bind(id)
+    .bind(owner)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Backoff before retry `attempts` (1-based): 2, 4, 8 ... s, at most 60 s.
+pub fn backoff_secs(attempts: i64) -> f64 {
+    2f64.powi(attempts.clamp(1, 6) as i32).min(60.0)
+}
+
+/// Records a failed attempt, fenced: back to the queue after a backoff while attempts
+/// remain, else failed. `false` if the lease is lost.
+pub async fn fail(
+    db: &Db,
+    id: i64,
+    owner: &str,
+    error: &str,
+    now: f64,
+) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE jobs SET \
+             status = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END, \
+             finished_at = CASE WHEN attempts >= max_attempts THEN ?1 ELSE NULL END, \
+             run_after = ?1 + min(60, 2 << (min(max(attempts, 1), 6) - 1)), \
+             lease_owner = NULL, lease_expires = NULL, last_error = ?2 \
+         WHERE id = ?3 AND lease_owner = ?4 AND status = 'running'",
+    )
+    .bind(now)
+    .bind(error)
+    .bind(id)
+    .bind(owner)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Gives a running case back to the queue without counting the attempt (shutdown).
+pub async fn release(db: &Db, id: i64, owner: &str) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE jobs SET status = 'queued', attempts = max(attempts - 1, 0), \
+             lease_owner = NULL, lease_expires = NULL, progress = 0 \
+         WHERE id = ? AND lease_owner = ? AND status = 'running'",
+    )
+    .bind(id)
+    .bind(owner)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Returns cases whose lease expired to the queue (or marks them failed when their
+/// attempts are used up). Returns how many were reaped.
+pub async fn reap(db: &Db, now: f64) -> Result<u64, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE jobs SET \
+             status = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END, \
+             finished_at = CASE WHEN attempts >= max_attempts THEN ?1 ELSE NULL END, \
+             last_error = 'lease expired (worker lost)', \
+             lease_owner = NULL, lease_expires = NULL \
+         WHERE status = 'running' AND lease_expires < ?1",
+    )
+    .bind(now)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected())
+}
+
+/// Cancels the queued and running cases of a sweep; returns how many.
+pub async fn cancel_sweep(db: &Db, sweep_id: i64, now: f64) -> Result<u64, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE jobs SET status = 'cancelled', lease_owner = NULL, lease_expires = NULL, \
+             finished_at = ? \
+         WHERE sweep_id = ? AND status IN ('queued', 'running')",
+    )
+    .bind(now)
+    .bind(sweep_id)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected())
+}
+
+/// Cancels one case if it is queued or running; `false` if it had already finished.
+pub async fn cancel_case(db: &Db, id: i64, now: f64) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE jobs SET status = 'cancelled', lease_owner = NULL, lease_expires = NULL, \
+             finished_at = ? \
+         WHERE id = ? AND status IN ('queued', 'running')",
+    )
+    .bind(now)
+    .bind(id)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Re-queues only the failed cases of a sweep (fresh attempts); returns how many.
+pub async fn retry_failed(db: &Db, sweep_id: i64) -> Result<u64, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE jobs SET status = 'queued', attempts = 0, run_after = 0, finished_at = NULL, \
+             last_error = NULL, progress = 0 \
+         WHERE sweep_id = ? AND status = 'failed'",
+    )
+    .bind(sweep_id)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected())
+}
+
+pub async fn get_sweep(db: &Db, id: i64) -> Result<Option<SweepRow>, sqlx::Error> {
+    let row = sqlx::query(
+        "SELECT id, name, varied, priority, case_count, created_at FROM sweeps WHERE id = ?",
+    )
+    .bind(id)
+    .fetch_optional(db)
+    .await?;
+    Ok(row.as_ref().map(sweep_row))
+}
+
+pub async fn list_sweeps(db: &Db) -> Result<Vec<SweepRow>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT id, name, varied, priority, case_count, created_at FROM sweeps ORDER BY id",
+    )
+    .fetch_all(db)
+    .await?;
+    Ok(rows.iter().map(sweep_row).collect())
+}
+
+/// Counts of a sweep's cases by status, the sum of their progress, and the mean wall time
+/// of its finished (computed, not reused) cases.
+pub async fn sweep_counts(
+    db: &Db,
+    sweep_id: i64,
+) -> Result<(StatusCounts, f64, Option<f64>), sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT status, count(*) AS n, total(progress) AS p FROM jobs WHERE sweep_id = ? \
+         GROUP BY status",
+    )
+    .bind(sweep_id)
+    .fetch_all(db)
+    .await?;
+    let mut c = StatusCounts::default();
+    let mut progress = 0.0;
+    for r in &rows {
+        let n: i64 = r.get("n");
+        let status: String = r.get("status");
+        match status.as_str() {
+            "queued" => c.queued = n,
+            "running" => {
+                c.running = n;
+                progress += r.get::<f64, _>("p");
+            }
+            "done" => c.done = n,
+            "failed" => c.failed = n,
+            _ => c.cancelled = n,
+        }
+    }
+    let mean: Option<f64> = sqlx::query(
+        "SELECT avg(finished_at - started_at) AS m FROM jobs \
+         WHERE sweep_id = ? AND status = 'done' AND reused_from IS NULL",
+    )
+    .bind(sweep_id)
+    .fetch_one(db)
+    .await?
+    .get("m");
+    Ok((c, progress, mean))
+}
+
+/// The cases of a sweep in expansion order, optionally of one status.
+pub async fn sweep_cases(
+    db: &Db,
+    sweep_id: i64,
+    status: Option<&str>,
+) -> Result<Vec<CaseRow>, sqlx::Error> {
+    let sql = format!(
+        "SELECT {CASE_COLUMNS} FROM jobs WHERE sweep_id = ? AND (?2 IS NULL OR status = ?2) \
+         ORDER BY idx"
+    );
+    let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(sweep_id)
+        .bind(status)
+        .fetch_all(db)
+        .await?;
+    Ok(rows.iter().map(case_row).collect())
+}
+
+/// One case and its full scene JSON.
+pub async fn get_case(db: &Db, id: i64) -> Result<Option<(CaseRow, String)>, sqlx::Error> {
+    let sql = format!("SELECT {CASE_COLUMNS}, scene FROM jobs WHERE id = ?");
+    let row = sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(id)
+        .fetch_optional(db)
+        .await?;
+    Ok(row.map(|r| (case_row(&r), r.get("scene"))))
+}
+
+/// The full scene JSON of each case of a sweep, by case id.
+pub async fn sweep_scenes(db: &Db, sweep_id: i64) -> Result<Vec<(i64, String)>, sqlx::Error> {
+    let rows = sqlx::query("SELECT id, scene FROM jobs WHERE sweep_id = ? ORDER BY idx")
+        .bind(sweep_id)
+        .fetch_all(db)
+        .await?;
+    Ok(rows.iter().map(|r| (r.get("id"), r.get("scene"))).collect())
+}
+
+/// Number of rows of both tables (tests check that bad input stores nothing).
+pub async fn row_counts(db: &Db) -> Result<(i64, i64), sqlx::Error> {
+    let s: i64 = sqlx::query("SELECT count(*) FROM sweeps")
+        .fetch_one(db)
+        .await?
+        .get(0);
+    let j: i64 = sqlx::query("SELECT count(*) FROM jobs")
+        .fetch_one(db)
+        .await?
+        .get(0);
+    Ok((s, j))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    async fn temp_db(name: &str) -> Db {
+        let dir = std::env::temp_dir().join(format!("mudcrack-queue-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        open(&dir).await.unwrap()
+    }
+
+    async fn one_case_sweep(db: &Db, radius: f64) -> i64 {
+        let spec = SweepSpec::from_value(json!({
+            "name": "q",
+            "base": {"sample.length_mm": 6, "sample.height_mm": 3, "base.particle_radius_mm": radius},
+            "max_attempts": 2
+        }))
+        .unwrap();
+        let cases = spec.expand(10).unwrap();
+        create_sweep(db, &spec, &cases, 0.0).await.unwrap()
+    }
+
+    fn done<'a>() -> Completion<'a> {
+        Completion {
+            result_dir: "cases/1",
+            metrics: "{}",
+            cost: "{}",
+            reused_from: None,
+        }
+    }
+
+    #[tokio::test]
+    async fn a_stale_workers_completion_is_refused() {
+        let db = temp_db("stale").await;
+        one_case_sweep(&db, 0.3).await;
+        let a = claim(&db, "a", 10.0, 100.0).await.unwrap().unwrap();
+        assert!(claim(&db, "b", 10.0, 100.0).await.unwrap().is_none());
+        // Worker a is stuck: its lease (expiring at 110) runs out and the reaper requeues.
+        assert_eq!(reap(&db, 111.0).await.unwrap(), 1);
+        let b = claim(&db, "b", 10.0, 112.0).await.unwrap().unwrap();
+        assert_eq!(a.id, b.id);
+        assert_eq!(b.attempts, 2);
+        // a wakes up: its heartbeat and completion are refused, nothing is written.
+        assert!(!heartbeat(&db, a.id, "a", 0.5, 10.0, 113.0).await.unwrap());
+        assert!(!complete(&db, a.id, "a", &done(), 113.0).await.unwrap());
+        assert!(!fail(&db, a.id, "a", "x", 113.0).await.unwrap());
+        let (row, _) = get_case(&db, a.id).await.unwrap().unwrap();
+        assert_eq!(row.status, "running");
+        assert!(row.metrics.is_none());
+        // b holds the lease and completes.
+        assert!(heartbeat(&db, b.id, "b", 0.5, 10.0, 114.0).await.unwrap());
+        assert!(complete(&db, b.id, "b", &done(), 115.0).await.unwrap());
+        let (row, _) = get_case(&db, a.id).await.unwrap().unwrap();
+        assert_eq!(row.status, "done");
+        assert_eq!(row.result_dir.as_deref(), Some("cases/1"));
+    }
+
+    #[tokio::test]
+    async fn failures_back_off_then_fail_and_retry_failed_requeues_only_them() {
+        let db = temp_db("retry").await;
+        let sweep = one_case_sweep(&db, 0.3).await;
+        let other = one_case_sweep(&db, 0.5).await;
+        let c = claim(&db, "w", 10.0, 0.0).await.unwrap().unwrap();
+        assert!(fail(&db, c.id, "w", "boom", 1.0).await.unwrap());
+        // Backoff after attempt 1 is 2 s: the other sweep's case is claimed first.
+        let d = claim(&db, "w", 10.0, 1.5).await.unwrap().unwrap();
+        assert_ne!(d.id, c.id);
+        assert!(complete(&db, d.id, "w", &done(), 2.0).await.unwrap());
+        assert!(claim(&db, "w", 10.0, 2.5).await.unwrap().is_none());
+        let c2 = claim(&db, "w", 10.0, 3.5).await.unwrap().unwrap();
+        assert_eq!((c2.id, c2.attempts), (c.id, 2));
+        assert!(fail(&db, c.id, "w", "boom again", 4.0).await.unwrap());
+        let (row, _) = get_case(&db, c.id).await.unwrap().unwrap();
+        assert_eq!(row.status, "failed");
+        assert_eq!(row.last_error.as_deref(), Some("boom again"));
+        assert_eq!(retry_failed(&db, other).await.unwrap(), 0);
+        assert_eq!(retry_failed(&db, sweep).await.unwrap(), 1);
+        assert_eq!(retry_failed(&db, sweep).await.unwrap(), 0);
+        assert_eq!(row_counts(&db).await.unwrap(), (2, 2));
+    }
+
+    #[tokio::test]
+    async fn identical_cases_never_run_at_once_and_cancel_fences_the_worker() {
+        let db = temp_db("twins").await;
+        one_case_sweep(&db, 0.3).await;
+        one_case_sweep(&db, 0.3).await;
+        let a = claim(&db, "a", 10.0, 0.0).await.unwrap().unwrap();
+        // The twin waits while a runs.
+        assert!(claim(&db, "b", 10.0, 0.0).await.unwrap().is_none());
+        assert!(cancel_case(&db, a.id, 1.0).await.unwrap());
+        assert!(!heartbeat(&db, a.id, "a", 0.1, 10.0, 1.0).await.unwrap());
+        assert!(!complete(&db, a.id, "a", &done(), 1.0).await.unwrap());
+        let b = claim(&db, "b", 10.0, 1.0).await.unwrap().unwrap();
+        assert!(done_twin(&db, &b.scene_hash, b.id).await.unwrap().is_none());
+        assert!(!cancel_case(&db, a.id, 2.0).await.unwrap());
+    }
+}
