@@ -2,7 +2,11 @@
 //! `summary.json`), sweeps, the SQLite job queue, the worker pool and the HTTP API.
 //! The `mudcrack` binary's commands are built on this library.
 
+pub mod api;
 pub mod case;
-pub mod results;
-pub mod sweep;
+pub mod cases_table;
 pub mod queue;
+pub mod results;
+pub mod serve;
+pub mod sweep;
+pub mod worker;

@@ -28,6 +28,27 @@ enum Command {
     Scene,
     /// Run one case and write its results into a directory.
     Run(RunArgs),
+    /// Start the HTTP API and the worker pool on a data directory.
+    Serve(ServeArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct ServeArgs {
+    /// Data directory: the SQLite database and each case's results (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "data")]
+    data: PathBuf,
+    /// Address to listen on. Anything but loopback needs MUDCRACK_TOKEN.
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
+    bind: std::net::SocketAddr,
+    /// Worker threads running cases; default: the machine's cores.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    workers: Option<u32>,
+    /// Lease of a running case, s: a case whose worker stops heartbeating is requeued after it.
+    #[arg(long, value_name = "SECS", default_value_t = 30.0)]
+    lease_secs: f64,
+    /// Largest sweep accepted, cases.
+    #[arg(long, value_name = "N", default_value_t = mudcrack::sweep::DEFAULT_MAX_CASES)]
+    max_cases: usize,
 }
 
 #[derive(Debug, clap::Args)]
@@ -52,6 +73,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Scene => print_scene(),
         Command::Run(args) => run(&args),
+        Command::Serve(args) => serve(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -145,6 +167,36 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
     let summary = case::write_case_dir(&args.out, &scene, &outcome)
         .with_context(|| format!("cannot write results into {}", args.out.display()))?;
     report(&summary, &args.out);
+    Ok(())
+}
+
+fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,sqlx=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    if !(args.lease_secs.is_finite() && args.lease_secs > 0.0) {
+        anyhow::bail!("--lease-secs must be positive");
+    }
+    let mut cfg = mudcrack::serve::ServeConfig::new(args.data);
+    cfg.bind = args.bind;
+    if let Some(n) = args.workers {
+        cfg.workers = n as usize;
+    }
+    cfg.lease_secs = args.lease_secs;
+    cfg.max_cases = args.max_cases;
+    cfg.token = std::env::var("MUDCRACK_TOKEN").ok();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    rt.block_on(mudcrack::serve::serve(
+        cfg,
+        mudcrack::serve::shutdown_signal(),
+    ))?;
     Ok(())
 }
 

@@ -541,7 +541,8 @@ mod tests {
     use serde_json::json;
 
     async fn temp_db(name: &str) -> Db {
-        let dir = std::env::temp_dir().join(format!("mudcrack-queue-{}-{name}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("mudcrack-queue-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         open(&dir).await.unwrap()
     }

@@ -376,8 +376,7 @@ impl SweepSpec {
                         let v = match values {
                             Values::Range(r) => Value::from(r.from + (r.to - r.from) * u),
                             Values::List(list) => {
-                                list[((u * list.len() as f64) as usize).min(list.len() - 1)]
-                                    .clone()
+                                list[((u * list.len() as f64) as usize).min(list.len() - 1)].clone()
                             }
                         };
                         point.insert(name.clone(), v);
@@ -553,8 +552,7 @@ mod tests {
             .expand(10)
             .unwrap_err();
         assert_eq!(e.field, "base.sample.lenght_mm");
-        let e = parse(tiny(json!({"vary": {"drying.w_final_pct": [20, 30]}})))
-            .unwrap_err();
+        let e = parse(tiny(json!({"vary": {"drying.w_final_pct": [20, 30]}}))).unwrap_err();
         assert_eq!(e.field, "vary.drying.w_final_pct");
         let e = parse(json!({"name": "x", "vary": {"drying.w_final_pct": [20, 30]}}))
             .unwrap()

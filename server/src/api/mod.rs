@@ -1,0 +1,162 @@
+//! The HTTP API: one module per resource, each with `router() -> Router<AppState>`;
+//! [`app`] assembles them, so tests can serve it on any listener.
+//!
+//! Errors are one type, [`ApiError`], answered as `{"error", "field", "reason"}` with
+//! 400/401/404/409/413/422; internal failures are logged once and answered 500 without
+//! their details.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::http::{Method, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::{Json, Router};
+use serde_json::json;
+
+use crate::queue::Db;
+use crate::sweep::FieldError;
+
+pub mod cases;
+pub mod health;
+pub mod sweeps;
+
+/// Largest request body accepted, bytes.
+pub const BODY_LIMIT: usize = 1 << 20;
+
+/// What every handler shares.
+#[derive(Debug, Clone)]
+pub struct AppState {
+    pub db: Db,
+    pub data_dir: PathBuf,
+    /// Largest sweep accepted, cases.
+    pub max_cases: usize,
+    /// When set, mutating routes need `Authorization: Bearer <token>`.
+    pub token: Option<Arc<str>>,
+    pub workers: usize,
+}
+
+/// The whole API.
+pub fn app(state: AppState) -> Router {
+    Router::new()
+        .nest("/api/sweeps", sweeps::router())
+        .nest("/api/cases", cases::router())
+        .nest("/api/health", health::router())
+        .fallback(|| async { ApiError::not_found("path", "no such route") })
+        .layer(middleware::from_fn_with_state(state.clone(), require_token))
+        .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .with_state(state)
+}
+
+async fn require_token(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    let mutating = !matches!(*req.method(), Method::GET | Method::HEAD | Method::OPTIONS);
+    if let (true, Some(token)) = (mutating, &state.token) {
+        let given = req
+            .headers()
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "));
+        if given != Some(token) {
+            return ApiError::new(
+                StatusCode::UNAUTHORIZED,
+                "unauthorized",
+                "authorization",
+                "a bearer token (MUDCRACK_TOKEN) is required",
+            )
+            .into_response();
+        }
+    }
+    next.run(req).await
+}
+
+/// An error answer.
+#[derive(Debug)]
+pub struct ApiError {
+    pub status: StatusCode,
+    pub error: &'static str,
+    pub field: String,
+    pub reason: String,
+}
+
+impl ApiError {
+    pub fn new(
+        status: StatusCode,
+        error: &'static str,
+        field: impl Into<String>,
+        reason: impl Into<String>,
+    ) -> Self {
+        ApiError {
+            status,
+            error,
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    pub fn not_found(field: &str, reason: impl Into<String>) -> Self {
+        Self::new(StatusCode::NOT_FOUND, "not found", field, reason)
+    }
+
+    pub fn conflict(field: &str, reason: impl Into<String>) -> Self {
+        Self::new(StatusCode::CONFLICT, "conflict", field, reason)
+    }
+
+    /// An internal failure: logged here, hidden from the client.
+    pub fn internal(e: impl std::fmt::Display) -> Self {
+        tracing::error!(error = %e, "internal error");
+        Self::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "internal error",
+            "",
+            "see the server log",
+        )
+    }
+}
+
+impl From<sqlx::Error> for ApiError {
+    fn from(e: sqlx::Error) -> Self {
+        ApiError::internal(e)
+    }
+}
+
+impl From<FieldError> for ApiError {
+    fn from(e: FieldError) -> Self {
+        let (status, error) = if e.too_large {
+            (StatusCode::PAYLOAD_TOO_LARGE, "too many cases")
+        } else if e.field == "body" {
+            (StatusCode::BAD_REQUEST, "malformed request")
+        } else {
+            (StatusCode::UNPROCESSABLE_ENTITY, "invalid sweep")
+        };
+        ApiError::new(status, error, e.field, e.reason)
+    }
+}
+
+impl From<BytesRejection> for ApiError {
+    fn from(e: BytesRejection) -> Self {
+        let status = e.status();
+        let error = if status == StatusCode::PAYLOAD_TOO_LARGE {
+            "body too large"
+        } else {
+            "bad body"
+        };
+        ApiError::new(status, error, "body", e.body_text())
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let body = Json(json!({"error": self.error, "field": self.field, "reason": self.reason}));
+        (self.status, body).into_response()
+    }
+}
+
+/// Parses a path id: not a positive integer is a 404 (no such resource), naming `field`.
+pub fn parse_id(raw: &str, field: &str) -> Result<i64, ApiError> {
+    raw.parse::<i64>()
+        .ok()
+        .filter(|&id| id > 0)
+        .ok_or_else(|| ApiError::not_found(field, format!("`{raw}` is not an id")))
+}

@@ -1,0 +1,153 @@
+//! `/api/sweeps`: submit a sweep, list sweeps, a sweep's status and cases, its cases table
+//! as Parquet, cancel it, retry its failed cases.
+
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{Path, Query, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use super::{ApiError, AppState, parse_id};
+use crate::queue::{self, SweepRow};
+use crate::sweep::SweepSpec;
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/", post(create).get(list))
+        .route("/{id}", get(show))
+        .route("/{id}/cases", get(cases))
+        .route("/{id}/results.parquet", get(parquet))
+        .route("/{id}/cancel", post(cancel))
+        .route("/{id}/retry-failed", post(retry_failed))
+}
+
+async fn create(
+    State(s): State<AppState>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Response, ApiError> {
+    let body = body?;
+    let max = s.max_cases;
+    // Parsing and validating up to `max_cases` scenes is CPU work: off the runtime.
+    let (spec, cases) = tokio::task::spawn_blocking(move || {
+        let spec = SweepSpec::parse(&body)?;
+        let cases = spec.expand(max)?;
+        Ok::<_, crate::sweep::FieldError>((spec, cases))
+    })
+    .await
+    .map_err(ApiError::internal)??;
+    let id = queue::create_sweep(&s.db, &spec, &cases, queue::now()).await?;
+    tracing::info!(sweep = id, cases = cases.len(), name = %spec.name, "sweep created");
+    let body = status_of(&s, id).await?;
+    Ok((StatusCode::CREATED, Json(body)).into_response())
+}
+
+async fn list(State(s): State<AppState>) -> Result<Json<Vec<SweepRow>>, ApiError> {
+    Ok(Json(queue::list_sweeps(&s.db).await?))
+}
+
+async fn load(s: &AppState, raw: &str) -> Result<SweepRow, ApiError> {
+    let id = parse_id(raw, "id")?;
+    queue::get_sweep(&s.db, id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("id", format!("no sweep {id}")))
+}
+
+/// The sweep with its counts by status, progress (0-1) and an ETA in seconds.
+async fn status_of(s: &AppState, id: i64) -> Result<Value, ApiError> {
+    let sweep = queue::get_sweep(&s.db, id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("id", format!("no sweep {id}")))?;
+    let (counts, running_progress, mean_secs) = queue::sweep_counts(&s.db, id).await?;
+    let total = sweep.case_count.max(1) as f64;
+    let finished = (counts.done + counts.failed + counts.cancelled) as f64;
+    let progress = ((finished + running_progress) / total).min(1.0);
+    let remaining = counts.queued as f64 + counts.running as f64 - running_progress;
+    let eta = match (remaining > 0.0, mean_secs) {
+        (false, _) => Some(0.0),
+        (true, Some(m)) => Some(m * remaining / s.workers.max(1) as f64),
+        (true, None) => None,
+    };
+    let mut v = serde_json::to_value(&sweep).map_err(ApiError::internal)?;
+    v["counts"] = serde_json::to_value(&counts).map_err(ApiError::internal)?;
+    v["progress"] = json!(progress);
+    v["eta_seconds"] = json!(eta);
+    v["finished"] = json!(counts.queued + counts.running == 0);
+    Ok(v)
+}
+
+async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json<Value>, ApiError> {
+    let sweep = load(&s, &raw).await?;
+    Ok(Json(status_of(&s, sweep.id).await?))
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CasesQuery {
+    status: Option<String>,
+}
+
+async fn cases(
+    State(s): State<AppState>,
+    Path(raw): Path<String>,
+    q: Result<Query<CasesQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Json<Vec<queue::CaseRow>>, ApiError> {
+    let Query(q) =
+        q.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad query", "query", e.body_text()))?;
+    let sweep = load(&s, &raw).await?;
+    if let Some(st) = &q.status
+        && !["queued", "running", "done", "failed", "cancelled"].contains(&st.as_str())
+    {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "bad query",
+            "status",
+            "one of queued, running, done, failed, cancelled",
+        ));
+    }
+    Ok(Json(
+        queue::sweep_cases(&s.db, sweep.id, q.status.as_deref()).await?,
+    ))
+}
+
+async fn parquet(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Response, ApiError> {
+    let sweep = load(&s, &raw).await?;
+    let rows = queue::sweep_cases(&s.db, sweep.id, None).await?;
+    let scenes = queue::sweep_scenes(&s.db, sweep.id).await?;
+    let bytes = tokio::task::spawn_blocking(move || crate::cases_table::to_parquet(&rows, &scenes))
+        .await
+        .map_err(ApiError::internal)?
+        .map_err(ApiError::internal)?;
+    Ok((
+        [
+            (header::CONTENT_TYPE, "application/vnd.apache.parquet"),
+            (
+                header::CONTENT_DISPOSITION,
+                "attachment; filename=\"results.parquet\"",
+            ),
+        ],
+        bytes,
+    )
+        .into_response())
+}
+
+async fn cancel(
+    State(s): State<AppState>,
+    Path(raw): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    let sweep = load(&s, &raw).await?;
+    let n = queue::cancel_sweep(&s.db, sweep.id, queue::now()).await?;
+    Ok(Json(json!({"id": sweep.id, "cancelled": n})))
+}
+
+async fn retry_failed(
+    State(s): State<AppState>,
+    Path(raw): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    let sweep = load(&s, &raw).await?;
+    let n = queue::retry_failed(&s.db, sweep.id).await?;
+    Ok(Json(json!({"id": sweep.id, "requeued": n})))
+}

@@ -1,0 +1,161 @@
+//! A sweep's cases table as Parquet: one row per case.
+//!
+//! Columns, in order:
+//! - `case_id`, `sweep_id`, `index`, `point`, `replicate` (Int64), `seed` (UInt64),
+//!   `scene_hash`, `engine_version`, `status` (Utf8), `attempts` (Int64),
+//!   `reused_from` (Int64, null unless the result was reused from an identical case),
+//!   `last_error` (Utf8, nullable);
+//! - every scene parameter by its dotted name (`base.particle_radius_mm`, `drying.w_final_pct`,
+//!   ...; the seed is the `seed` column above): Float64 when every value is a number, Boolean
+//!   when every value is a boolean, else Utf8 (strings as they are, other values as JSON);
+//!   null where a case leaves an optional parameter unset;
+//! - `metrics.<name>` for every case metric and `cost.<name>` for every cost field
+//!   (Float64; null until the case is done).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
+
+use arrow_array::{
+    ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray, UInt64Array,
+};
+use arrow_schema::{Field, Schema};
+use parquet::arrow::ArrowWriter;
+use serde_json::Value;
+
+use crate::queue::CaseRow;
+
+/// Builds the Parquet file of `rows`; `scenes` holds each case's scene JSON by case id.
+pub fn to_parquet(rows: &[CaseRow], scenes: &[(i64, String)]) -> Result<Vec<u8>, String> {
+    let scene_of: BTreeMap<i64, &str> = scenes.iter().map(|(i, s)| (*i, s.as_str())).collect();
+    let mut params: Vec<BTreeMap<String, Value>> = Vec::with_capacity(rows.len());
+    let mut seeds = Vec::with_capacity(rows.len());
+    for r in rows {
+        let scene: Value = scene_of
+            .get(&r.id)
+            .and_then(|s| serde_json::from_str(s).ok())
+            .unwrap_or(Value::Null);
+        let mut flat = BTreeMap::new();
+        flatten("", &scene, &mut flat);
+        seeds.push(
+            flat.remove("seed")
+                .and_then(|v| v.as_u64())
+                .unwrap_or(r.seed as u64),
+        );
+        params.push(flat);
+    }
+    let mut cols: Vec<(String, ArrayRef)> = vec![
+        ("case_id".into(), ints(rows, |r| Some(r.id))),
+        ("sweep_id".into(), ints(rows, |r| Some(r.sweep_id))),
+        ("index".into(), ints(rows, |r| Some(r.index))),
+        ("point".into(), ints(rows, |r| Some(r.point))),
+        ("replicate".into(), ints(rows, |r| Some(r.replicate))),
+        ("seed".into(), Arc::new(UInt64Array::from(seeds))),
+        (
+            "scene_hash".into(),
+            strs(rows, |r| Some(r.scene_hash.clone())),
+        ),
+        (
+            "engine_version".into(),
+            strs(rows, |r| Some(r.engine_version.clone())),
+        ),
+        ("status".into(), strs(rows, |r| Some(r.status.clone()))),
+        ("attempts".into(), ints(rows, |r| Some(r.attempts))),
+        ("reused_from".into(), ints(rows, |r| r.reused_from)),
+        ("last_error".into(), strs(rows, |r| r.last_error.clone())),
+    ];
+    let names: BTreeSet<&String> = params.iter().flat_map(|p| p.keys()).collect();
+    for name in names {
+        let values: Vec<Option<&Value>> = params.iter().map(|p| p.get(name)).collect();
+        cols.push((name.clone(), json_column(&values)));
+    }
+    for (prefix, get) in [
+        (
+            "metrics",
+            (|r: &CaseRow| r.metrics.as_ref()) as fn(&CaseRow) -> Option<&Value>,
+        ),
+        ("cost", |r: &CaseRow| r.cost.as_ref()),
+    ] {
+        let keys: BTreeSet<&String> = rows
+            .iter()
+            .filter_map(|r| get(r).and_then(Value::as_object))
+            .flat_map(|o| o.keys())
+            .collect();
+        for k in keys {
+            let values: Vec<Option<&Value>> = rows
+                .iter()
+                .map(|r| get(r).and_then(|m| m.get(k.as_str())))
+                .collect();
+            cols.push((format!("{prefix}.{k}"), json_column(&values)));
+        }
+    }
+    let fields: Vec<Field> = cols
+        .iter()
+        .map(|(n, a)| Field::new(n, a.data_type().clone(), true))
+        .collect();
+    let schema = Arc::new(Schema::new(fields));
+    let batch = RecordBatch::try_new(schema.clone(), cols.into_iter().map(|(_, a)| a).collect())
+        .map_err(|e| e.to_string())?;
+    let mut buf = Vec::new();
+    let mut w = ArrowWriter::try_new(&mut buf, schema, None).map_err(|e| e.to_string())?;
+    w.write(&batch).map_err(|e| e.to_string())?;
+    w.close().map_err(|e| e.to_string())?;
+    Ok(buf)
+}
+
+fn flatten(prefix: &str, v: &Value, out: &mut BTreeMap<String, Value>) {
+    match v {
+        Value::Object(map) => {
+            for (k, child) in map {
+                let name = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten(&name, child, out);
+            }
+        }
+        _ => {
+            out.insert(prefix.to_string(), v.clone());
+        }
+    }
+}
+
+fn ints(rows: &[CaseRow], f: impl Fn(&CaseRow) -> Option<i64>) -> ArrayRef {
+    Arc::new(Int64Array::from(rows.iter().map(f).collect::<Vec<_>>()))
+}
+
+fn strs(rows: &[CaseRow], f: impl Fn(&CaseRow) -> Option<String>) -> ArrayRef {
+    Arc::new(StringArray::from(rows.iter().map(f).collect::<Vec<_>>()))
+}
+
+/// A column of JSON values: Float64 if all are numbers, Boolean if all are booleans, else
+/// Utf8; missing and null values are null.
+fn json_column(values: &[Option<&Value>]) -> ArrayRef {
+    let present = || values.iter().flatten().filter(|v| !v.is_null());
+    if present().all(|v| v.is_number()) {
+        Arc::new(Float64Array::from(
+            values
+                .iter()
+                .map(|v| v.and_then(Value::as_f64))
+                .collect::<Vec<_>>(),
+        ))
+    } else if present().all(|v| v.is_boolean()) {
+        Arc::new(BooleanArray::from(
+            values
+                .iter()
+                .map(|v| v.and_then(Value::as_bool))
+                .collect::<Vec<_>>(),
+        ))
+    } else {
+        Arc::new(StringArray::from(
+            values
+                .iter()
+                .map(|v| match v {
+                    None | Some(Value::Null) => None,
+                    Some(Value::String(s)) => Some(s.clone()),
+                    Some(other) => Some(other.to_string()),
+                })
+                .collect::<Vec<_>>(),
+        ))
+    }
+}

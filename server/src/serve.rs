@@ -1,0 +1,144 @@
+//! `mudcrack serve`: the database, the worker pool and the HTTP API in one process.
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use crate::api::{self, AppState};
+use crate::queue;
+use crate::worker::{WorkerConfig, WorkerPool};
+
+/// Everything `serve` needs; [`ServeConfig::new`] gives the defaults.
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    pub data_dir: PathBuf,
+    pub bind: SocketAddr,
+    pub workers: usize,
+    pub lease_secs: f64,
+    pub max_cases: usize,
+    /// Required (and enforced on mutating routes) when `bind` is not loopback.
+    pub token: Option<String>,
+    pub poll: Duration,
+}
+
+impl ServeConfig {
+    pub fn new(data_dir: PathBuf) -> Self {
+        ServeConfig {
+            data_dir,
+            bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            workers: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            lease_secs: 30.0,
+            max_cases: crate::sweep::DEFAULT_MAX_CASES,
+            token: None,
+            poll: Duration::from_millis(200),
+        }
+    }
+}
+
+/// Why the service cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error(
+        "bound to {0}, which is not loopback: set MUDCRACK_TOKEN (mutating routes will need it)"
+    )]
+    NoToken(SocketAddr),
+    #[error("cannot open the database: {0}")]
+    Db(#[from] sqlx::Error),
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// A started service: its address; `stop` ends it gracefully.
+#[derive(Debug)]
+pub struct Running {
+    pub addr: SocketAddr,
+    stop: tokio::sync::oneshot::Sender<()>,
+    done: tokio::task::JoinHandle<Result<(), ServeError>>,
+}
+
+impl Running {
+    /// Stops accepting requests, hands running cases back to the queue, waits.
+    pub async fn stop(self) -> Result<(), ServeError> {
+        let _ = self.stop.send(());
+        self.done.await.map_err(std::io::Error::other)?
+    }
+}
+
+/// Binds and starts everything; returns once the service listens.
+pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
+    let token = cfg.token.clone().filter(|t| !t.is_empty());
+    if !cfg.bind.ip().is_loopback() && token.is_none() {
+        return Err(ServeError::NoToken(cfg.bind));
+    }
+    let db = queue::open(&cfg.data_dir).await?;
+    let listener = tokio::net::TcpListener::bind(cfg.bind).await?;
+    let addr = listener.local_addr()?;
+    let pool = WorkerPool::start(
+        db.clone(),
+        WorkerConfig {
+            workers: cfg.workers,
+            data_dir: cfg.data_dir.clone(),
+            lease_secs: cfg.lease_secs,
+            poll: cfg.poll,
+        },
+    )?;
+    let state = AppState {
+        db: db.clone(),
+        data_dir: cfg.data_dir.clone(),
+        max_cases: cfg.max_cases,
+        // Loopback: no token needed; elsewhere it is required above.
+        token: if addr.ip().is_loopback() {
+            None
+        } else {
+            token.map(Arc::from)
+        },
+        workers: cfg.workers.max(1),
+    };
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let done = tokio::spawn(async move {
+        axum::serve(listener, api::app(state))
+            .with_graceful_shutdown(async {
+                let _ = stopped.await;
+            })
+            .await?;
+        pool.shutdown().await;
+        db.close().await;
+        Ok(())
+    });
+    tracing::info!(%addr, data = %cfg.data_dir.display(), "listening on {addr}");
+    Ok(Running { addr, stop, done })
+}
+
+/// Runs until `signal` resolves, then shuts down gracefully.
+pub async fn serve(cfg: ServeConfig, signal: impl Future<Output = ()>) -> Result<(), ServeError> {
+    let running = start(cfg).await?;
+    // The address on stdout, for scripts and tests that bind port 0.
+    println!("listening on {}", running.addr);
+    signal.await;
+    tracing::info!("shutting down");
+    running.stop().await
+}
+
+/// Resolves on ctrl-c or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+}

@@ -1,0 +1,343 @@
+//! The worker pool: N OS threads, each claiming cases from the queue and running them in
+//! the engine on a rayon pool of its own (one thread), never on the async runtime's threads.
+//!
+//! A worker writes a case's files with [`crate::case::write_case_dir`] into a temporary
+//! directory, renames it to `DIR/cases/<id>`, and only then marks the job done (fenced by its
+//! lease). A heartbeat task on the runtime renews the lease while the engine runs; when the
+//! lease is lost (the case was cancelled, or reaped) it sets the engine's cancel flag.
+//! On shutdown running cases are cancelled and handed back to the queue, uncounted.
+
+use std::panic::AssertUnwindSafe;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use mudcrack_engine::{Control, EngineError, Progress, Scene, Stage};
+use serde_json::{Value, json};
+
+use crate::case::Summary;
+use crate::queue::{self, Completion, Db};
+
+/// How the pool runs.
+#[derive(Debug, Clone)]
+pub struct WorkerConfig {
+    pub workers: usize,
+    pub data_dir: PathBuf,
+    /// Lease length, s; a worker renews it every `lease_secs / 3`.
+    pub lease_secs: f64,
+    /// Idle wait between claims when the queue is empty.
+    pub poll: Duration,
+}
+
+/// The running pool.
+#[derive(Debug)]
+pub struct WorkerPool {
+    shutdown: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+/// Where a case's results live, relative to the data directory.
+pub fn case_dir(id: i64) -> String {
+    format!("cases/{id}")
+}
+
+impl WorkerPool {
+    /// Starts `cfg.workers` worker threads and the reaper task on the current runtime.
+    pub fn start(db: Db, cfg: WorkerConfig) -> std::io::Result<WorkerPool> {
+        let rt = tokio::runtime::Handle::current();
+        let shutdown = Arc::new(AtomicBool::new(false));
+        std::fs::create_dir_all(cfg.data_dir.join("cases"))?;
+        // A process-unique owner prefix: leases of an earlier (killed) process never match.
+        let process = format!("{}-{:x}", std::process::id(), (queue::now() * 1e6) as u64);
+        let mut threads = Vec::new();
+        for k in 0..cfg.workers.max(1) {
+            let w = Worker {
+                db: db.clone(),
+                cfg: cfg.clone(),
+                rt: rt.clone(),
+                owner: format!("{process}-w{k}"),
+                shutdown: shutdown.clone(),
+            };
+            threads.push(
+                std::thread::Builder::new()
+                    .name(format!("mudcrack-worker-{k}"))
+                    .spawn(move || w.run())?,
+            );
+        }
+        let (db2, stop, lease) = (db, shutdown.clone(), cfg.lease_secs);
+        rt.spawn(async move {
+            let every = Duration::from_secs_f64((lease / 4.0).clamp(0.1, 10.0));
+            while !stop.load(Ordering::Relaxed) {
+                match queue::reap(&db2, queue::now()).await {
+                    Ok(0) => {}
+                    Ok(n) => tracing::warn!(cases = n, "requeued cases whose lease expired"),
+                    Err(e) => tracing::error!(error = %e, "reaper failed"),
+                }
+                tokio::time::sleep(every).await;
+            }
+        });
+        tracing::info!(workers = threads.len(), "worker pool started");
+        Ok(WorkerPool { shutdown, threads })
+    }
+
+    /// Cancels running cases, hands them back to the queue and waits for the workers.
+    pub async fn shutdown(self) {
+        self.shutdown.store(true, Ordering::SeqCst);
+        let threads = self.threads;
+        let _ = tokio::task::spawn_blocking(move || {
+            for t in threads {
+                let _ = t.join();
+            }
+        })
+        .await;
+        tracing::info!("worker pool stopped");
+    }
+}
+
+struct Worker {
+    db: Db,
+    cfg: WorkerConfig,
+    rt: tokio::runtime::Handle,
+    owner: String,
+    shutdown: Arc<AtomicBool>,
+}
+
+impl Worker {
+    fn run(self) {
+        let pool = match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
+            Ok(p) => p,
+            Err(e) => {
+                tracing::error!(error = %e, "cannot start a worker's engine thread");
+                return;
+            }
+        };
+        while !self.shutdown.load(Ordering::SeqCst) {
+            let claimed = self.rt.block_on(queue::claim(
+                &self.db,
+                &self.owner,
+                self.cfg.lease_secs,
+                queue::now(),
+            ));
+            match claimed {
+                Ok(Some(job)) => self.run_job(&pool, job),
+                Ok(None) => std::thread::sleep(self.cfg.poll),
+                Err(e) => {
+                    tracing::error!(error = %e, "claim failed");
+                    std::thread::sleep(self.cfg.poll.max(Duration::from_millis(500)));
+                }
+            }
+        }
+    }
+
+    fn run_job(&self, pool: &rayon::ThreadPool, job: queue::Claimed) {
+        let id = job.id;
+        let span = tracing::info_span!("case", id, attempt = job.attempts);
+        let _enter = span.enter();
+        // Identical scene already computed: reuse its result.
+        match self
+            .rt
+            .block_on(queue::done_twin(&self.db, &job.scene_hash, id))
+        {
+            Ok(Some((twin, dir, metrics, cost))) => {
+                let done = Completion {
+                    result_dir: &dir,
+                    metrics: metrics.as_deref().unwrap_or("{}"),
+                    cost: cost.as_deref().unwrap_or("{}"),
+                    reused_from: Some(twin),
+                };
+                self.finish(id, &done);
+                tracing::info!(
+                    reused_from = twin,
+                    "identical case already computed: reused"
+                );
+                return;
+            }
+            Ok(None) => {}
+            Err(e) => tracing::warn!(error = %e, "twin lookup failed; running the case"),
+        }
+        let scene = match Scene::from_json(&job.scene) {
+            Ok(s) => s,
+            Err(e) => return self.fail(id, &format!("stored scene is invalid: {e}")),
+        };
+
+        let cancel = Arc::new(AtomicBool::new(false));
+        let progress = Arc::new(AtomicU64::new(0f64.to_bits()));
+        let finished = Arc::new(AtomicBool::new(false));
+        let beat = self.rt.spawn(heartbeat_loop(
+            self.db.clone(),
+            id,
+            self.owner.clone(),
+            self.cfg.lease_secs,
+            cancel.clone(),
+            progress.clone(),
+            finished.clone(),
+            self.shutdown.clone(),
+        ));
+        let on_progress = |p: &Progress| {
+            let f = p.fraction.clamp(0.0, 1.0);
+            let overall = match p.stage {
+                Stage::Depositing => 0.1 * f,
+                _ => 0.1 + 0.9 * f,
+            };
+            progress.store(overall.to_bits(), Ordering::Relaxed);
+        };
+        let ctrl = Control {
+            cancel: Some(&cancel),
+            progress: Some(&on_progress),
+        };
+        tracing::info!("running");
+        let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
+            pool.install(|| mudcrack_engine::run(&scene, &ctrl))
+        }));
+        finished.store(true, Ordering::SeqCst);
+        let _ = self.rt.block_on(beat);
+
+        match result {
+            Err(_) => self.fail(id, "the engine panicked"),
+            Ok(Err(EngineError::Cancelled)) => {
+                if self.shutdown.load(Ordering::SeqCst) {
+                    match self.rt.block_on(queue::release(&self.db, id, &self.owner)) {
+                        Ok(_) => tracing::info!("shutting down: case back in the queue"),
+                        Err(e) => tracing::error!(error = %e, "cannot release the case"),
+                    }
+                } else {
+                    tracing::info!("cancelled (or lease lost): nothing written");
+                }
+            }
+            Ok(Err(e)) => self.fail(id, &e.to_string()),
+            Ok(Ok(outcome)) => {
+                let rel = case_dir(id);
+                match write_dir(&self.cfg.data_dir, &rel, &self.owner, &scene, &outcome) {
+                    Ok(summary) => {
+                        let (metrics, cost) = metrics_of(&summary);
+                        let done = Completion {
+                            result_dir: &rel,
+                            metrics: &metrics.to_string(),
+                            cost: &cost.to_string(),
+                            reused_from: None,
+                        };
+                        self.finish(id, &done);
+                    }
+                    Err(e) => self.fail(id, &format!("cannot write results: {e}")),
+                }
+            }
+        }
+    }
+
+    fn finish(&self, id: i64, done: &Completion<'_>) {
+        match self.rt.block_on(queue::complete(
+            &self.db,
+            id,
+            &self.owner,
+            done,
+            queue::now(),
+        )) {
+            Ok(true) => tracing::info!("done"),
+            Ok(false) => tracing::warn!("lease lost before completion: result not recorded"),
+            Err(e) => tracing::error!(error = %e, "cannot record completion"),
+        }
+    }
+
+    fn fail(&self, id: i64, error: &str) {
+        tracing::warn!(error, "case failed");
+        match self
+            .rt
+            .block_on(queue::fail(&self.db, id, &self.owner, error, queue::now()))
+        {
+            Ok(true) => {}
+            Ok(false) => tracing::warn!("lease lost: failure not recorded"),
+            Err(e) => tracing::error!(error = %e, "cannot record failure"),
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn heartbeat_loop(
+    db: Db,
+    id: i64,
+    owner: String,
+    lease_secs: f64,
+    cancel: Arc<AtomicBool>,
+    progress: Arc<AtomicU64>,
+    finished: Arc<AtomicBool>,
+    shutdown: Arc<AtomicBool>,
+) {
+    let every = (lease_secs / 3.0).max(0.05);
+    let tick = Duration::from_millis(50);
+    let mut since = 0.0;
+    while !finished.load(Ordering::SeqCst) {
+        if shutdown.load(Ordering::SeqCst) {
+            cancel.store(true, Ordering::SeqCst);
+        }
+        tokio::time::sleep(tick).await;
+        since += tick.as_secs_f64();
+        if since < every {
+            continue;
+        }
+        since = 0.0;
+        let p = f64::from_bits(progress.load(Ordering::Relaxed));
+        match queue::heartbeat(&db, id, &owner, p, lease_secs, queue::now()).await {
+            Ok(true) => {}
+            Ok(false) => {
+                tracing::info!(id, "lease lost (cancelled or reaped): stopping the engine");
+                cancel.store(true, Ordering::SeqCst);
+                return;
+            }
+            Err(e) => tracing::warn!(id, error = %e, "heartbeat failed"),
+        }
+    }
+}
+
+/// Writes the case directory under a temporary name and renames it to `data/rel`.
+fn write_dir(
+    data: &Path,
+    rel: &str,
+    owner: &str,
+    scene: &Scene,
+    outcome: &mudcrack_engine::Outcome,
+) -> Result<Summary, String> {
+    let target = data.join(rel);
+    let name = target
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("case")
+        .to_string();
+    let tmp = target.with_file_name(format!(".{name}.{owner}.tmp"));
+    let _ = std::fs::remove_dir_all(&tmp);
+    let summary = crate::case::write_case_dir(&tmp, scene, outcome).map_err(|e| e.to_string())?;
+    // A directory left by an attempt that never completed is replaced.
+    match std::fs::remove_dir_all(&target) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e.to_string()),
+        _ => {}
+    }
+    std::fs::rename(&tmp, &target).map_err(|e| e.to_string())?;
+    Ok(summary)
+}
+
+/// The case metrics and cost stored with the job (JSON objects, flat, numbers or null).
+/// Crack metrics of the engine's crack module are to be added here as more keys.
+pub fn metrics_of(s: &Summary) -> (Value, Value) {
+    let m = &s.microcracks;
+    let first = m.first.as_ref();
+    let mut metrics = json!({
+        "microcracks_total": m.total,
+        "microcracks_tension": m.tension,
+        "microcracks_shear": m.shear,
+        "microcracks_soil_soil": m.soil_soil,
+        "microcracks_soil_base": m.soil_base,
+        "microcracks_soil_wall": m.soil_wall,
+        "first_microcrack_w_pct": first.map(|f| f.w_pct),
+        "first_microcrack_time_s": first.map(|f| f.time_s),
+        "w_final_pct": s.w_final_pct,
+        "soil_particles": s.packing.soil_particles,
+        "bonds_per_particle": s.packing.bonds_per_particle,
+        "area_fraction": s.packing.area_fraction,
+    });
+    if let Some(t) = &s.tensile {
+        metrics["sigma_t_kpa"] = json!(t.result.sigma_t_kpa);
+        metrics["e_mpa"] = json!(t.result.e_mpa);
+    }
+    let cost = serde_json::to_value(&s.cost).unwrap_or(Value::Null);
+    (metrics, cost)
+}
