@@ -121,12 +121,20 @@ impl Worker {
             ));
             match claimed {
                 Ok(Some(job)) => self.run_job(&pool, job),
-                Ok(None) => std::thread::sleep(self.cfg.poll),
+                Ok(None) => self.idle(self.cfg.poll),
                 Err(e) => {
                     tracing::error!(error = %e, "claim failed");
-                    std::thread::sleep(self.cfg.poll.max(Duration::from_millis(500)));
+                    self.idle(self.cfg.poll.max(Duration::from_millis(500)));
                 }
             }
+        }
+    }
+
+    /// Waits up to `d`, waking early on shutdown.
+    fn idle(&self, d: Duration) {
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < d && !self.shutdown.load(Ordering::SeqCst) {
+            std::thread::sleep(d.min(Duration::from_millis(50)));
         }
     }
 

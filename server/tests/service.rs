@@ -1,0 +1,424 @@
+//! The service end to end: real HTTP on a loopback port, a real SQLite file in a fresh
+//! directory, real engine runs on tiny scenes (6 mm x 3 mm, dried to 25 %: about 50
+//! particles, well under a second a case).
+
+use std::collections::BTreeSet;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use arrow_array::{Array, Float64Array, Int64Array, StringArray};
+use mudcrack::serve::{self, ServeConfig};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use serde_json::{Value, json};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+const TINY_BASE: &str =
+    r#"{"sample.length_mm": 6, "sample.height_mm": 3, "drying.w_final_pct": 25}"#;
+
+fn tiny_base() -> Value {
+    serde_json::from_str(TINY_BASE).unwrap()
+}
+
+/// A fresh, empty directory under cargo's per-target scratch directory.
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("mudcrack-service")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn config(dir: &Path, workers: usize) -> ServeConfig {
+    let mut cfg = ServeConfig::new(dir.to_path_buf());
+    cfg.bind = "127.0.0.1:0".parse().unwrap();
+    cfg.workers = workers;
+    cfg.lease_secs = 5.0;
+    cfg.poll = Duration::from_millis(50);
+    cfg
+}
+
+/// One HTTP/1.1 request over a fresh connection; returns status and body.
+async fn http(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    body: Option<&[u8]>,
+    headers: &[(&str, &str)],
+) -> (u16, Vec<u8>) {
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let body = body.unwrap_or(b"");
+    let mut req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\
+         Content-Type: application/json\r\nContent-Length: {}\r\n",
+        body.len()
+    );
+    for (k, v) in headers {
+        req.push_str(&format!("{k}: {v}\r\n"));
+    }
+    req.push_str("\r\n");
+    s.write_all(req.as_bytes()).await.unwrap();
+    // The server may answer (413) before reading the whole body.
+    let _ = s.write_all(body).await;
+    let mut buf = Vec::new();
+    let _ = s.read_to_end(&mut buf).await;
+    let split = buf
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("a complete HTTP response");
+    let head = String::from_utf8_lossy(&buf[..split]).to_lowercase();
+    let status: u16 = head.split_whitespace().nth(1).unwrap().parse().unwrap();
+    let mut rest = buf[split + 4..].to_vec();
+    if head.contains("transfer-encoding: chunked") {
+        let mut out = Vec::new();
+        loop {
+            let eol = rest.windows(2).position(|w| w == b"\r\n").unwrap();
+            let n = usize::from_str_radix(std::str::from_utf8(&rest[..eol]).unwrap().trim(), 16)
+                .unwrap();
+            if n == 0 {
+                break;
+            }
+            out.extend_from_slice(&rest[eol + 2..eol + 2 + n]);
+            rest = rest[eol + 2 + n + 2..].to_vec();
+        }
+        rest = out;
+    }
+    (status, rest)
+}
+
+async fn get_json(addr: SocketAddr, path: &str) -> (u16, Value) {
+    let (st, body) = http(addr, "GET", path, None, &[]).await;
+    (st, serde_json::from_slice(&body).unwrap_or(Value::Null))
+}
+
+async fn post_json(addr: SocketAddr, path: &str, body: &[u8]) -> (u16, Value) {
+    let (st, body) = http(addr, "POST", path, Some(body), &[]).await;
+    (st, serde_json::from_slice(&body).unwrap_or(Value::Null))
+}
+
+async fn submit(addr: SocketAddr, spec: Value) -> i64 {
+    let (st, v) = post_json(addr, "/api/sweeps", spec.to_string().as_bytes()).await;
+    assert_eq!(st, 201, "{v}");
+    v["id"].as_i64().unwrap()
+}
+
+/// Polls a sweep until no case is queued or running.
+async fn wait_finished(addr: SocketAddr, id: i64, limit: Duration) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let (st, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+        assert_eq!(st, 200, "{v}");
+        if v["finished"] == json!(true) {
+            return v;
+        }
+        assert!(t0.elapsed() < limit, "sweep {id} did not finish: {v}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
+    let dir = scratch("three");
+    let svc = serve::start(config(&dir, 2)).await.unwrap();
+    let addr = svc.addr;
+    let id = submit(
+        addr,
+        json!({"name": "basal radius", "base": tiny_base(),
+               "vary": {"base.particle_radius_mm": [0.1, 0.3, 0.5]}}),
+    )
+    .await;
+    let status = wait_finished(addr, id, Duration::from_secs(120)).await;
+    assert_eq!(status["counts"]["done"], json!(3), "{status}");
+    assert_eq!(status["progress"], json!(1.0));
+
+    let (st, rows) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    assert_eq!(st, 200);
+    let rows = rows.as_array().unwrap().clone();
+    assert_eq!(rows.len(), 3);
+    for r in &rows {
+        assert_eq!(r["status"], "done");
+        let case_dir = dir.join(r["result_dir"].as_str().unwrap());
+        assert!(case_dir.join("summary.json").is_file());
+        assert!(r["metrics"]["microcracks_total"].is_u64());
+        assert!(r["cost"]["steps"].as_u64().unwrap() > 0);
+    }
+    let (st, done_only) = get_json(addr, &format!("/api/sweeps/{id}/cases?status=done")).await;
+    assert_eq!((st, done_only.as_array().unwrap().len()), (200, 3));
+
+    let (st, bytes) = http(
+        addr,
+        "GET",
+        &format!("/api/sweeps/{id}/results.parquet"),
+        None,
+        &[],
+    )
+    .await;
+    assert_eq!(st, 200);
+    let reader = ParquetRecordBatchReaderBuilder::try_new(axum::body::Bytes::from(bytes))
+        .unwrap()
+        .build()
+        .unwrap();
+    let batches: Vec<_> = reader.map(|b| b.unwrap()).collect();
+    assert_eq!(batches.len(), 1);
+    let b = &batches[0];
+    assert_eq!(b.num_rows(), 3);
+    let col = |name: &str| {
+        b.column_by_name(name)
+            .unwrap_or_else(|| panic!("no column {name}"))
+            .clone()
+    };
+    let radius = col("base.particle_radius_mm");
+    let radius = radius.as_any().downcast_ref::<Float64Array>().unwrap();
+    let ids = col("case_id");
+    let ids = ids.as_any().downcast_ref::<Int64Array>().unwrap();
+    let hashes = col("scene_hash");
+    let hashes = hashes.as_any().downcast_ref::<StringArray>().unwrap();
+    let status = col("status");
+    let status = status.as_any().downcast_ref::<StringArray>().unwrap();
+    let total = col("metrics.microcracks_total");
+    let total = total.as_any().downcast_ref::<Float64Array>().unwrap();
+    let steps = col("cost.steps");
+    let steps = steps.as_any().downcast_ref::<Float64Array>().unwrap();
+    // Base parameters are columns too, by their dotted names.
+    let length = col("sample.length_mm");
+    let length = length.as_any().downcast_ref::<Float64Array>().unwrap();
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(ids.value(i), r["id"].as_i64().unwrap());
+        assert_eq!(
+            radius.value(i),
+            r["params"]["base.particle_radius_mm"].as_f64().unwrap()
+        );
+        assert_eq!(hashes.value(i), r["scene_hash"].as_str().unwrap());
+        assert_eq!(status.value(i), "done");
+        assert_eq!(
+            total.value(i),
+            r["metrics"]["microcracks_total"].as_f64().unwrap()
+        );
+        assert_eq!(steps.value(i), r["cost"]["steps"].as_f64().unwrap());
+        assert_eq!(length.value(i), 6.0);
+        assert!(!total.is_null(i));
+    }
+    // The case's own tables are served as JSON.
+    let case = rows[0]["id"].as_i64().unwrap();
+    let (st, series) = get_json(addr, &format!("/api/cases/{case}/timeseries")).await;
+    assert_eq!(st, 200);
+    assert!(!series.as_array().unwrap().is_empty());
+    let (st, mc) = get_json(addr, &format!("/api/cases/{case}/microcracks")).await;
+    assert_eq!(st, 200);
+    assert_eq!(
+        mc.as_array().unwrap().len() as u64,
+        rows[0]["metrics"]["microcracks_total"].as_u64().unwrap()
+    );
+    let (st, one) = get_json(addr, &format!("/api/cases/{case}")).await;
+    assert_eq!(st, 200);
+    assert_eq!(one["scene"]["sample"]["length_mm"], json!(6.0));
+    // A finished case cannot be cancelled.
+    let (st, v) = post_json(addr, &format!("/api/cases/{case}/cancel"), b"").await;
+    assert_eq!((st, v["field"].as_str()), (409, Some("id")));
+    svc.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_inputs_get_4xx_naming_the_field_and_store_nothing() {
+    let dir = scratch("bad");
+    let mut cfg = config(&dir, 1);
+    cfg.max_cases = 10_000;
+    let svc = serve::start(cfg).await.unwrap();
+    let addr = svc.addr;
+    let thousand: Vec<u32> = (1..=1000).collect();
+    let corpus: Vec<(Vec<u8>, u16, &str)> = vec![
+        (b"{".to_vec(), 400, "body"),
+        (b"not json".to_vec(), 400, "body"),
+        (b"[1, 2]".to_vec(), 400, "body"),
+        (br#"{"name": 5}"#.to_vec(), 422, "name"),
+        (br#"{"base": {}}"#.to_vec(), 422, "name"),
+        (
+            br#"{"name": "x", "replicates": "two"}"#.to_vec(),
+            422,
+            "replicates",
+        ),
+        (br#"{"name": "x", "colour": "red"}"#.to_vec(), 422, "colour"),
+        (br#"{"name": "x", "mode": "spiral"}"#.to_vec(), 422, "mode"),
+        (
+            br#"{"name": "x", "base": {"drying.w_final_pct": 30}}"#.to_vec(),
+            422,
+            "base.drying.w_final_pct",
+        ),
+        (
+            br#"{"name": "x", "base": {"sample.lenght_mm": 3}}"#.to_vec(),
+            422,
+            "base.sample.lenght_mm",
+        ),
+        (
+            br#"{"name": "x", "base": {"sample.length_mm": "long"}}"#.to_vec(),
+            422,
+            "base.sample.length_mm",
+        ),
+        (
+            br#"{"name": "x", "vary": {"drying.w_final_pct": [20, 27]}}"#.to_vec(),
+            422,
+            "vary.drying.w_final_pct",
+        ),
+        (
+            json!({"name": "huge", "vary": {
+                "base.bond_factor": thousand, "base.particle_radius_mm": thousand}})
+            .to_string()
+            .into_bytes(),
+            413,
+            "vary",
+        ),
+        (vec![b' '; 2 << 20], 413, "body"),
+    ];
+    for (body, status, field) in &corpus {
+        let (st, v) = post_json(addr, "/api/sweeps", body).await;
+        let shown = String::from_utf8_lossy(&body[..body.len().min(80)]).to_string();
+        assert_eq!(st, *status, "{shown}: {v}");
+        assert_eq!(v["field"].as_str(), Some(*field), "{shown}: {v}");
+        assert!(v["error"].is_string() && v["reason"].is_string(), "{v}");
+    }
+    for path in [
+        "/api/sweeps/99",
+        "/api/sweeps/99/cases",
+        "/api/sweeps/99/results.parquet",
+        "/api/sweeps/abc",
+        "/api/sweeps/-1",
+        "/api/cases/99",
+        "/api/cases/99/microcracks",
+        "/api/cases/..%2F..%2Fetc%2Fpasswd/timeseries",
+        "/api/nothing",
+    ] {
+        let (st, v) = get_json(addr, path).await;
+        assert_eq!(st, 404, "{path}: {v}");
+        assert!(v["field"].is_string(), "{path}: {v}");
+    }
+    for path in [
+        "/api/sweeps/99/cancel",
+        "/api/sweeps/99/retry-failed",
+        "/api/cases/99/cancel",
+    ] {
+        let (st, v) = post_json(addr, path, b"").await;
+        assert_eq!((st, v["field"].as_str()), (404, Some("id")), "{path}: {v}");
+    }
+    let (st, v) = get_json(addr, "/api/sweeps/1/cases?colour=red").await;
+    assert_eq!(st, 400, "{v}");
+    // Nothing of it was stored.
+    let (_, health) = get_json(addr, "/api/health").await;
+    assert_eq!(
+        (health["sweeps"].as_i64(), health["cases"].as_i64()),
+        (Some(0), Some(0))
+    );
+    svc.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn identical_cases_are_computed_once() {
+    let dir = scratch("twins");
+    let svc = serve::start(config(&dir, 2)).await.unwrap();
+    let addr = svc.addr;
+    // Two identical points in one sweep, and the same sweep again.
+    let spec = json!({"name": "twins", "base": tiny_base(),
+                      "vary": {"base.bond_factor": [1.0, 1.0, 2.0]}});
+    let a = submit(addr, spec.clone()).await;
+    let b = submit(addr, spec).await;
+    wait_finished(addr, a, Duration::from_secs(120)).await;
+    wait_finished(addr, b, Duration::from_secs(120)).await;
+    let mut rows = Vec::new();
+    for id in [a, b] {
+        let (_, v) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+        rows.extend(v.as_array().unwrap().clone());
+    }
+    assert_eq!(rows.len(), 6);
+    assert!(rows.iter().all(|r| r["status"] == "done"));
+    let hashes: BTreeSet<&str> = rows
+        .iter()
+        .map(|r| r["scene_hash"].as_str().unwrap())
+        .collect();
+    let computed: Vec<&Value> = rows.iter().filter(|r| r["reused_from"].is_null()).collect();
+    // Two distinct scenes: two engine runs, two result directories; four reuses.
+    assert_eq!(hashes.len(), 2);
+    assert_eq!(computed.len(), 2, "{rows:?}");
+    let dirs = std::fs::read_dir(dir.join("cases"))
+        .unwrap()
+        .filter(|e| {
+            !e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with('.')
+        })
+        .count();
+    assert_eq!(dirs, 2);
+    for r in &rows {
+        let twin = rows
+            .iter()
+            .find(|c| c["scene_hash"] == r["scene_hash"] && c["reused_from"].is_null())
+            .unwrap();
+        assert_eq!(r["metrics"], twin["metrics"]);
+        assert_eq!(r["result_dir"], twin["result_dir"]);
+    }
+    svc.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancel_stops_a_sweep_and_retry_failed_touches_only_failed_cases() {
+    let dir = scratch("cancel");
+    let mut cfg = config(&dir, 1);
+    // No worker may pick the cases up before the cancel: a slow poll and a long first wait.
+    cfg.poll = Duration::from_secs(30);
+    let svc = serve::start(cfg).await.unwrap();
+    let addr = svc.addr;
+    // Let the single worker find the queue empty and go to sleep.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let id = submit(
+        addr,
+        json!({"name": "c", "base": tiny_base(), "vary": {"base.bond_factor": [1, 2, 3]}}),
+    )
+    .await;
+    let (st, v) = post_json(addr, &format!("/api/sweeps/{id}/cancel"), b"").await;
+    assert_eq!((st, v["cancelled"].as_u64()), (200, Some(3)), "{v}");
+    let (_, s) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+    assert_eq!(s["counts"]["cancelled"], json!(3), "{s}");
+    let (st, v) = post_json(addr, &format!("/api/sweeps/{id}/retry-failed"), b"").await;
+    assert_eq!((st, v["requeued"].as_u64()), (200, Some(0)), "{v}");
+    svc.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn off_loopback_the_service_needs_a_token() {
+    let dir = scratch("token");
+    let mut cfg = config(&dir, 1);
+    cfg.bind = "0.0.0.0:0".parse().unwrap();
+    assert!(matches!(
+        serve::start(cfg.clone()).await,
+        Err(serve::ServeError::NoToken(_))
+    ));
+    cfg.token = Some("s3cret".into());
+    let svc = serve::start(cfg).await.unwrap();
+    let addr = SocketAddr::from(([127, 0, 0, 1], svc.addr.port()));
+    let spec = json!({"name": "t", "base": tiny_base()}).to_string();
+    let (st, _) = http(addr, "POST", "/api/sweeps", Some(spec.as_bytes()), &[]).await;
+    assert_eq!(st, 401);
+    let (st, _) = http(
+        addr,
+        "POST",
+        "/api/sweeps",
+        Some(spec.as_bytes()),
+        &[("Authorization", "Bearer wrong")],
+    )
+    .await;
+    assert_eq!(st, 401);
+    let (st, _) = http(
+        addr,
+        "POST",
+        "/api/sweeps",
+        Some(spec.as_bytes()),
+        &[("Authorization", "Bearer s3cret")],
+    )
+    .await;
+    assert_eq!(st, 201);
+    // Reading needs no token.
+    let (st, _) = get_json(addr, "/api/sweeps").await;
+    assert_eq!(st, 200);
+    svc.stop().await.unwrap();
+}
