@@ -422,3 +422,83 @@ async fn off_loopback_the_service_needs_a_token() {
     assert_eq!(st, 200);
     svc.stop().await.unwrap();
 }
+
+/// Starts the real binary on port 0 and returns it with the address it printed.
+fn spawn_binary(dir: &Path) -> (std::process::Child, SocketAddr) {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+        .args([
+            "serve",
+            "--bind",
+            "127.0.0.1:0",
+            "--workers",
+            "1",
+            "--lease-secs",
+            "1",
+        ])
+        .arg("--data")
+        .arg(dir)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("the mudcrack binary starts");
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .parse()
+        .unwrap();
+    (child, addr)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn kill_9_mid_sweep_then_restart_ends_with_every_case_done_once() {
+    let dir = scratch("kill9");
+    let (mut child, addr) = spawn_binary(&dir);
+    let values: Vec<f64> = (0..8).map(|k| 0.5 + 0.25 * k as f64).collect();
+    let id = submit(
+        addr,
+        json!({"name": "k9", "base": tiny_base(), "vary": {"base.bond_factor": values}}),
+    )
+    .await;
+    // Kill it once some, but not all, cases are done.
+    let t0 = Instant::now();
+    loop {
+        let (_, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+        if v["counts"]["done"].as_i64().unwrap() >= 2 {
+            assert!(
+                v["finished"] == json!(false),
+                "the sweep finished too soon: {v}"
+            );
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "{v}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+
+    let (mut child, addr) = spawn_binary(&dir);
+    let status = wait_finished(addr, id, Duration::from_secs(120)).await;
+    assert_eq!(status["counts"]["done"], json!(8), "{status}");
+    let (_, rows) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 8);
+    let idx: BTreeSet<i64> = rows.iter().map(|r| r["index"].as_i64().unwrap()).collect();
+    assert_eq!(idx.len(), 8, "no case duplicated");
+    for r in rows {
+        assert_eq!(r["status"], "done", "{r}");
+        assert!(r["reused_from"].is_null());
+        let d = dir.join(r["result_dir"].as_str().unwrap());
+        assert!(d.join("summary.json").is_file(), "{}", d.display());
+    }
+    let (_, health) = get_json(addr, "/api/health").await;
+    assert_eq!(health["cases"], json!(8));
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
