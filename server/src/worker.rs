@@ -346,6 +346,6 @@ pub fn metrics_of(s: &Summary) -> (Value, Value) {
         metrics["sigma_t_kpa"] = json!(t.result.sigma_t_kpa);
         metrics["e_mpa"] = json!(t.result.e_mpa);
     }
-    let cost = serde_json::to_value(&s.cost).unwrap_or(Value::Null);
+    let cost = serde_json::to_value(s.cost).unwrap_or(Value::Null);
     (metrics, cost)
 }

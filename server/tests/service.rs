@@ -502,3 +502,42 @@ async fn kill_9_mid_sweep_then_restart_ends_with_every_case_done_once() {
     child.kill().unwrap();
     child.wait().unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_hands_running_cases_back_to_the_queue() {
+    let dir = scratch("sigterm");
+    let (mut child, addr) = spawn_binary(&dir);
+    let values: Vec<f64> = (0..8).map(|k| 0.5 + 0.25 * k as f64).collect();
+    let id = submit(
+        addr,
+        json!({"name": "term", "base": tiny_base(), "vary": {"base.bond_factor": values}}),
+    )
+    .await;
+    let t0 = Instant::now();
+    loop {
+        let (_, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+        if v["counts"]["running"].as_i64().unwrap() >= 1 {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "{v}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let term = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(term.success());
+    let exit = child.wait().unwrap();
+    assert!(exit.success(), "{exit:?}");
+    // Nothing is left running and no attempt was spent on the interrupted case.
+    let db = mudcrack::queue::open(&dir).await.unwrap();
+    let rows = mudcrack::queue::sweep_cases(&db, id, None).await.unwrap();
+    assert_eq!(rows.len(), 8);
+    for r in &rows {
+        assert!(r.status == "done" || r.status == "queued", "{r:?}");
+        if r.status == "queued" {
+            assert_eq!(r.attempts, 0, "{r:?}");
+        }
+    }
+    assert!(rows.iter().any(|r| r.status == "queued"));
+}
