@@ -24,7 +24,7 @@ use crate::queue::{self, Completion, Db};
 pub struct WorkerConfig {
     pub workers: usize,
     pub data_dir: PathBuf,
-    /// Lease length, s; a worker renews it every `lease_secs / 3`.
+    /// Lease length, s; a worker renews it every `lease_secs / 3` (at most 1 s apart).
     pub lease_secs: f64,
     /// Idle wait between claims when the queue is empty.
     pub poll: Duration,
@@ -271,7 +271,8 @@ async fn heartbeat_loop(
     finished: Arc<AtomicBool>,
     shutdown: Arc<AtomicBool>,
 ) {
-    let every = (lease_secs / 3.0).max(0.05);
+    // At least once a second: progress stays fresh and a cancel reaches the engine quickly.
+    let every = (lease_secs / 3.0).clamp(0.05, 1.0);
     let tick = Duration::from_millis(50);
     let mut since = 0.0;
     while !finished.load(Ordering::SeqCst) {

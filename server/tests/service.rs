@@ -541,3 +541,34 @@ async fn sigterm_hands_running_cases_back_to_the_queue() {
     }
     assert!(rows.iter().any(|r| r.status == "queued"));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_submitters_and_readers_while_workers_run() {
+    let dir = scratch("concurrent");
+    let svc = serve::start(config(&dir, 2)).await.unwrap();
+    let addr = svc.addr;
+    let mut tasks = Vec::new();
+    for k in 0..8 {
+        tasks.push(tokio::spawn(async move {
+            let spec = json!({"name": format!("c{k}"), "base": tiny_base(),
+                              "vary": {"base.bond_factor": [1.0 + k as f64, 0.5]}});
+            let id = submit(addr, spec).await;
+            for _ in 0..10 {
+                let (st, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+                assert_eq!(st, 200, "{v}");
+                let (st, v) = get_json(addr, "/api/sweeps").await;
+                assert_eq!(st, 200, "{v}");
+            }
+            id
+        }));
+    }
+    let mut ids = Vec::new();
+    for t in tasks {
+        ids.push(t.await.unwrap());
+    }
+    for id in ids {
+        let s = wait_finished(addr, id, Duration::from_secs(120)).await;
+        assert_eq!(s["counts"]["done"], json!(2), "{s}");
+    }
+    svc.stop().await.unwrap();
+}
