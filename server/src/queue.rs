@@ -385,18 +385,18 @@ pub async fn reap(db: &Db, now: f64) -> Result<u64, sqlx::Error> {
     Ok(r.rows_affected())
 }
 
-/// Cancels the queued and running cases of a sweep; returns how many.
-pub async fn cancel_sweep(db: &Db, sweep_id: i64, now: f64) -> Result<u64, sqlx::Error> {
-    let r = sqlx::query(
+/// Cancels the queued and running cases of a sweep; returns their ids.
+pub async fn cancel_sweep(db: &Db, sweep_id: i64, now: f64) -> Result<Vec<i64>, sqlx::Error> {
+    let rows = sqlx::query(
         "UPDATE jobs SET status = 'cancelled', lease_owner = NULL, lease_expires = NULL, \
              finished_at = ? \
-         WHERE sweep_id = ? AND status IN ('queued', 'running')",
+         WHERE sweep_id = ? AND status IN ('queued', 'running') RETURNING id",
     )
     .bind(now)
     .bind(sweep_id)
-    .execute(db)
+    .fetch_all(db)
     .await?;
-    Ok(r.rows_affected())
+    Ok(rows.iter().map(|r| r.get(0)).collect())
 }
 
 /// Cancels one case if it is queued or running; `false` if it had already finished.

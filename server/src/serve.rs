@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use crate::api::{self, AppState};
 use crate::queue;
-use crate::worker::{WorkerConfig, WorkerPool};
+use crate::worker::{RunningCases, WorkerConfig, WorkerPool};
 
 /// Everything `serve` needs; [`ServeConfig::new`] gives the defaults.
 #[derive(Debug, Clone)]
@@ -75,6 +75,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
     let db = queue::open(&cfg.data_dir).await?;
     let listener = tokio::net::TcpListener::bind(cfg.bind).await?;
     let addr = listener.local_addr()?;
+    let running = RunningCases::default();
     let pool = WorkerPool::start(
         db.clone(),
         WorkerConfig {
@@ -83,6 +84,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
             lease_secs: cfg.lease_secs,
             poll: cfg.poll,
         },
+        running.clone(),
     )?;
     let state = AppState {
         db: db.clone(),
@@ -95,6 +97,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
             token.map(Arc::from)
         },
         workers: cfg.workers.max(1),
+        running,
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let done = tokio::spawn(async move {

@@ -7,10 +7,11 @@
 //! lease is lost (the case was cancelled, or reaped) it sets the engine's cancel flag.
 //! On shutdown running cases are cancelled and handed back to the queue, uncounted.
 
+use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use mudcrack_engine::{Control, EngineError, Progress, Scene, Stage};
@@ -30,6 +31,35 @@ pub struct WorkerConfig {
     pub poll: Duration,
 }
 
+/// The cancel flags of the cases running in this process, by case id: a cancel through the
+/// API sets the engine's flag at once (the heartbeat would find out within a second anyway).
+#[derive(Debug, Clone, Default)]
+pub struct RunningCases(Arc<Mutex<HashMap<i64, Arc<AtomicBool>>>>);
+
+impl RunningCases {
+    fn insert(&self, id: i64, flag: Arc<AtomicBool>) {
+        self.lock().insert(id, flag);
+    }
+
+    fn remove(&self, id: i64) {
+        self.lock().remove(&id);
+    }
+
+    /// Sets the cancel flag of each of `ids` that runs here.
+    pub fn cancel(&self, ids: &[i64]) {
+        let map = self.lock();
+        for id in ids {
+            if let Some(flag) = map.get(id) {
+                flag.store(true, Ordering::SeqCst);
+            }
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<i64, Arc<AtomicBool>>> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
 /// The running pool.
 #[derive(Debug)]
 pub struct WorkerPool {
@@ -44,7 +74,7 @@ pub fn case_dir(id: i64) -> String {
 
 impl WorkerPool {
     /// Starts `cfg.workers` worker threads and the reaper task on the current runtime.
-    pub fn start(db: Db, cfg: WorkerConfig) -> std::io::Result<WorkerPool> {
+    pub fn start(db: Db, cfg: WorkerConfig, running: RunningCases) -> std::io::Result<WorkerPool> {
         let rt = tokio::runtime::Handle::current();
         let shutdown = Arc::new(AtomicBool::new(false));
         std::fs::create_dir_all(cfg.data_dir.join("cases"))?;
@@ -58,6 +88,7 @@ impl WorkerPool {
                 rt: rt.clone(),
                 owner: format!("{process}-w{k}"),
                 shutdown: shutdown.clone(),
+                running: running.clone(),
             };
             threads.push(
                 std::thread::Builder::new()
@@ -101,6 +132,7 @@ struct Worker {
     rt: tokio::runtime::Handle,
     owner: String,
     shutdown: Arc<AtomicBool>,
+    running: RunningCases,
 }
 
 impl Worker {
@@ -172,6 +204,7 @@ impl Worker {
         let cancel = Arc::new(AtomicBool::new(false));
         let progress = Arc::new(AtomicU64::new(0f64.to_bits()));
         let finished = Arc::new(AtomicBool::new(false));
+        self.running.insert(id, cancel.clone());
         let beat = self.rt.spawn(heartbeat_loop(
             self.db.clone(),
             id,
@@ -199,6 +232,7 @@ impl Worker {
             pool.install(|| mudcrack_engine::run(&scene, &ctrl))
         }));
         finished.store(true, Ordering::SeqCst);
+        self.running.remove(id);
         let _ = self.rt.block_on(beat);
 
         match result {

@@ -572,3 +572,39 @@ async fn concurrent_submitters_and_readers_while_workers_run() {
     }
     svc.stop().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancelling_a_running_case_stops_the_engine_and_writes_nothing() {
+    let dir = scratch("cancel-running");
+    let svc = serve::start(config(&dir, 1)).await.unwrap();
+    let addr = svc.addr;
+    // A 20 mm x 6 mm bar dried to the end takes about 15 s: long enough to catch running.
+    let long = submit(
+        addr,
+        json!({"name": "long", "base": {"sample.length_mm": 20, "sample.height_mm": 6}}),
+    )
+    .await;
+    let (_, cases) = get_json(addr, &format!("/api/sweeps/{long}/cases")).await;
+    let case = cases[0]["id"].as_i64().unwrap();
+    let t0 = Instant::now();
+    loop {
+        let (_, c) = get_json(addr, &format!("/api/cases/{case}")).await;
+        if c["status"] == "running" {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "{c}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let (st, v) = post_json(addr, &format!("/api/cases/{case}/cancel"), b"").await;
+    assert_eq!(st, 200, "{v}");
+    // The single worker is free again at once: a tiny sweep behind it finishes quickly.
+    let tiny = submit(addr, json!({"name": "tiny", "base": tiny_base()})).await;
+    let t1 = Instant::now();
+    wait_finished(addr, tiny, Duration::from_secs(30)).await;
+    assert!(t1.elapsed() < Duration::from_secs(8), "{:?}", t1.elapsed());
+    let (_, c) = get_json(addr, &format!("/api/cases/{case}")).await;
+    assert_eq!(c["status"], "cancelled", "{c}");
+    assert!(c["metrics"].is_null());
+    assert!(!dir.join("cases").join(case.to_string()).exists());
+    svc.stop().await.unwrap();
+}

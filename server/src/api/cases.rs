@@ -83,6 +83,7 @@ async fn cancel(
 ) -> Result<Json<Value>, ApiError> {
     let (row, _) = load(&s, &raw).await?;
     if queue::cancel_case(&s.db, row.id, queue::now()).await? {
+        s.running.cancel(&[row.id]);
         Ok(Json(json!({"id": row.id, "status": "cancelled"})))
     } else {
         Err(ApiError::conflict(

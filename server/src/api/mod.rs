@@ -36,6 +36,8 @@ pub struct AppState {
     /// When set, mutating routes need `Authorization: Bearer <token>`.
     pub token: Option<Arc<str>>,
     pub workers: usize,
+    /// Cancel flags of the engine runs of this process.
+    pub running: crate::worker::RunningCases,
 }
 
 /// The whole API.

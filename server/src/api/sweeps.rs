@@ -139,8 +139,9 @@ async fn cancel(
     Path(raw): Path<String>,
 ) -> Result<Json<Value>, ApiError> {
     let sweep = load(&s, &raw).await?;
-    let n = queue::cancel_sweep(&s.db, sweep.id, queue::now()).await?;
-    Ok(Json(json!({"id": sweep.id, "cancelled": n})))
+    let ids = queue::cancel_sweep(&s.db, sweep.id, queue::now()).await?;
+    s.running.cancel(&ids);
+    Ok(Json(json!({"id": sweep.id, "cancelled": ids.len()})))
 }
 
 async fn retry_failed(
