@@ -608,3 +608,40 @@ async fn cancelling_a_running_case_stops_the_engine_and_writes_nothing() {
     assert!(!dir.join("cases").join(case.to_string()).exists());
     svc.stop().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn retry_failed_reruns_only_the_failed_cases() {
+    let dir = scratch("retry");
+    let svc = serve::start(config(&dir, 1)).await.unwrap();
+    let addr = svc.addr;
+    // numerics.max_steps = 100 cannot finish: that case fails, the other is done.
+    let id = submit(
+        addr,
+        json!({"name": "r", "base": tiny_base(), "max_attempts": 1,
+               "vary": {"numerics.max_steps": [100, 50_000_000]}}),
+    )
+    .await;
+    let s = wait_finished(addr, id, Duration::from_secs(60)).await;
+    assert_eq!(
+        (s["counts"]["done"].as_i64(), s["counts"]["failed"].as_i64()),
+        (Some(1), Some(1)),
+        "{s}"
+    );
+    let (_, before) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    assert!(
+        before[0]["last_error"].as_str().unwrap().contains("step"),
+        "{before}"
+    );
+    let (st, v) = post_json(addr, &format!("/api/sweeps/{id}/retry-failed"), b"").await;
+    assert_eq!((st, v["requeued"].as_u64()), (200, Some(1)), "{v}");
+    let s = wait_finished(addr, id, Duration::from_secs(60)).await;
+    assert_eq!(s["counts"]["failed"], json!(1), "{s}");
+    let (_, after) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    // The failed case ran once more; the done one was not touched.
+    assert_eq!(after[0]["attempts"], json!(1));
+    assert_ne!(after[0]["finished_at"], before[0]["finished_at"]);
+    assert_eq!(after[1], before[1]);
+    let (_, health) = get_json(addr, "/api/health").await;
+    assert_eq!(health["cases"], json!(2), "no duplicates");
+    svc.stop().await.unwrap();
+}
