@@ -6,11 +6,12 @@
 //!   `reused_from` (Int64, null unless the result was reused from an identical case),
 //!   `last_error` (Utf8, nullable);
 //! - every scene parameter by its dotted name (`base.particle_radius_mm`, `drying.w_final_pct`,
-//!   ...; the seed is the `seed` column above): Float64 when every value is a number, Boolean
-//!   when every value is a boolean, else Utf8 (strings as they are, other values as JSON);
-//!   null where a case leaves an optional parameter unset;
-//! - `metrics.<name>` for every case metric and `cost.<name>` for every cost field
-//!   (Float64; null until the case is done).
+//!   ...; the seed is the `seed` column above): Int64 when every value is an integer,
+//!   Float64 when every value is a number, Boolean when every value is a boolean, else Utf8
+//!   (strings as they are, other values as JSON); null where a case leaves an optional
+//!   parameter unset;
+//! - `metrics.<name>` for every case metric and `cost.<name>` for every cost field, typed
+//!   the same way (counts Int64, the rest Float64); null until the case is done.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
@@ -128,11 +129,19 @@ fn strs(rows: &[CaseRow], f: impl Fn(&CaseRow) -> Option<String>) -> ArrayRef {
     Arc::new(StringArray::from(rows.iter().map(f).collect::<Vec<_>>()))
 }
 
-/// A column of JSON values: Float64 if all are numbers, Boolean if all are booleans, else
+/// A column of JSON values: Int64 if all are integers (of i64 range), Float64 if all are
+/// numbers, Boolean if all are booleans, else
 /// Utf8; missing and null values are null.
 fn json_column(values: &[Option<&Value>]) -> ArrayRef {
     let present = || values.iter().flatten().filter(|v| !v.is_null());
-    if present().all(|v| v.is_number()) {
+    if present().all(|v| v.is_i64()) {
+        Arc::new(Int64Array::from(
+            values
+                .iter()
+                .map(|v| v.and_then(Value::as_i64))
+                .collect::<Vec<_>>(),
+        ))
+    } else if present().all(|v| v.is_number()) {
         Arc::new(Float64Array::from(
             values
                 .iter()

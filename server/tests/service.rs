@@ -177,9 +177,9 @@ async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
     let status = col("status");
     let status = status.as_any().downcast_ref::<StringArray>().unwrap();
     let total = col("metrics.microcracks_total");
-    let total = total.as_any().downcast_ref::<Float64Array>().unwrap();
+    let total = total.as_any().downcast_ref::<Int64Array>().unwrap();
     let steps = col("cost.steps");
-    let steps = steps.as_any().downcast_ref::<Float64Array>().unwrap();
+    let steps = steps.as_any().downcast_ref::<Int64Array>().unwrap();
     // Base parameters are columns too, by their dotted names.
     let length = col("sample.length_mm");
     let length = length.as_any().downcast_ref::<Float64Array>().unwrap();
@@ -193,11 +193,42 @@ async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
         assert_eq!(status.value(i), "done");
         assert_eq!(
             total.value(i),
-            r["metrics"]["microcracks_total"].as_f64().unwrap()
+            r["metrics"]["microcracks_total"].as_i64().unwrap()
         );
-        assert_eq!(steps.value(i), r["cost"]["steps"].as_f64().unwrap());
+        assert_eq!(steps.value(i), r["cost"]["steps"].as_i64().unwrap());
         assert_eq!(length.value(i), 6.0);
         assert!(!total.is_null(i));
+    }
+    // As a user's notebook would open it: with pyarrow, when CI provides one.
+    if let Ok(python) = std::env::var("MUDCRACK_PYTHON") {
+        let (_, raw) = http(
+            addr,
+            "GET",
+            &format!("/api/sweeps/{id}/results.parquet"),
+            None,
+            &[],
+        )
+        .await;
+        std::fs::write(dir.join("results.parquet"), raw).unwrap();
+        std::fs::write(
+            dir.join("cases.json"),
+            Value::Array(rows.clone()).to_string(),
+        )
+        .unwrap();
+        let out = std::process::Command::new(python)
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/check_parquet.py"
+            ))
+            .arg(dir.join("results.parquet"))
+            .arg(dir.join("cases.json"))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "pyarrow check failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
     // The case's own tables are served as JSON.
     let case = rows[0]["id"].as_i64().unwrap();
