@@ -78,6 +78,7 @@ impl WorkerPool {
         let rt = tokio::runtime::Handle::current();
         let shutdown = Arc::new(AtomicBool::new(false));
         std::fs::create_dir_all(cfg.data_dir.join("cases"))?;
+        remove_stale_temporaries(&cfg.data_dir.join("cases"), cfg.lease_secs);
         // A process-unique owner prefix: leases of an earlier (killed) process never match.
         let process = format!("{}-{:x}", std::process::id(), (queue::now() * 1e6) as u64);
         let mut threads = Vec::new();
@@ -328,6 +329,31 @@ async fn heartbeat_loop(
                 return;
             }
             Err(e) => tracing::warn!(id, error = %e, "heartbeat failed"),
+        }
+    }
+}
+
+/// Removes temporary case directories left by a killed process: any not written to for
+/// longer than two leases (and at least a minute) has no live writer.
+fn remove_stale_temporaries(cases: &Path, lease_secs: f64) {
+    let limit = Duration::from_secs_f64((2.0 * lease_secs).max(60.0));
+    let Ok(entries) = std::fs::read_dir(cases) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        let age = e
+            .metadata()
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| t.elapsed().ok());
+        if name.starts_with('.') && name.ends_with(".tmp") && age.is_some_and(|a| a > limit) {
+            match std::fs::remove_dir_all(e.path()) {
+                Ok(()) => tracing::info!(dir = %e.path().display(), "removed a stale temporary"),
+                Err(err) => {
+                    tracing::warn!(dir = %e.path().display(), error = %err, "cannot remove")
+                }
+            }
         }
     }
 }
