@@ -249,10 +249,38 @@ impl Worker {
                 }
             }
             Ok(Err(e)) => self.fail(id, &e.to_string()),
+            Ok(Ok(_)) if cancel.load(Ordering::SeqCst) => {
+                tracing::info!("cancelled (or lease lost) as the run ended: nothing written");
+            }
             Ok(Ok(outcome)) => {
                 let rel = case_dir(id);
-                match write_dir(&self.cfg.data_dir, &rel, &self.owner, &scene, &outcome) {
-                    Ok(summary) => {
+                // Fence the rename too: a worker that lost its lease leaves no files behind.
+                let still_mine = || {
+                    let p = f64::from_bits(progress.load(Ordering::Relaxed));
+                    let lease = self.cfg.lease_secs;
+                    let now = queue::now();
+                    matches!(
+                        self.rt.block_on(queue::heartbeat(
+                            &self.db,
+                            id,
+                            &self.owner,
+                            p,
+                            lease,
+                            now
+                        )),
+                        Ok(true)
+                    )
+                };
+                match write_dir(
+                    &self.cfg.data_dir,
+                    &rel,
+                    &self.owner,
+                    &scene,
+                    &outcome,
+                    still_mine,
+                ) {
+                    Ok(None) => tracing::warn!("lease lost before the rename: results discarded"),
+                    Ok(Some(summary)) => {
                         let (metrics, cost) = metrics_of(&summary);
                         let done = Completion {
                             result_dir: &rel,
@@ -358,14 +386,16 @@ fn remove_stale_temporaries(cases: &Path, lease_secs: f64) {
     }
 }
 
-/// Writes the case directory under a temporary name and renames it to `data/rel`.
+/// Writes the case directory under a temporary name and renames it to `data/rel` if
+/// `still_mine()` (the lease is still held) after the write; `None` if not (nothing kept).
 fn write_dir(
     data: &Path,
     rel: &str,
     owner: &str,
     scene: &Scene,
     outcome: &mudcrack_engine::Outcome,
-) -> Result<Summary, String> {
+    still_mine: impl Fn() -> bool,
+) -> Result<Option<Summary>, String> {
     let target = data.join(rel);
     let name = target
         .file_name()
@@ -375,13 +405,17 @@ fn write_dir(
     let tmp = target.with_file_name(format!(".{name}.{owner}.tmp"));
     let _ = std::fs::remove_dir_all(&tmp);
     let summary = crate::case::write_case_dir(&tmp, scene, outcome).map_err(|e| e.to_string())?;
+    if !still_mine() {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Ok(None);
+    }
     // A directory left by an attempt that never completed is replaced.
     match std::fs::remove_dir_all(&target) {
         Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e.to_string()),
         _ => {}
     }
     std::fs::rename(&tmp, &target).map_err(|e| e.to_string())?;
-    Ok(summary)
+    Ok(Some(summary))
 }
 
 /// The case metrics and cost stored with the job (JSON objects, flat, numbers or null).
