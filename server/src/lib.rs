@@ -1,5 +1,12 @@
 //! The service side of mudcrack: result files of a case (Parquet tables and
-//! `summary.json`). The `mudcrack` binary's commands are built on this library.
+//! `summary.json`), sweeps, the SQLite job queue, the worker pool and the HTTP API.
+//! The `mudcrack` binary's commands are built on this library.
 
+pub mod api;
 pub mod case;
+pub mod cases_table;
+pub mod queue;
 pub mod results;
+pub mod serve;
+pub mod sweep;
+pub mod worker;
