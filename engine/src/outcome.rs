@@ -204,8 +204,12 @@ pub struct Cost {
     pub particle_steps_per_s: f64,
     pub neighbour_rebuilds: u64,
     pub threads: u32,
-    /// Seconds per stage of the step pipeline (deposition included).
-    pub stages: crate::step::StepStats,
+    /// Wall seconds per stage of the step pipeline, deposition included: neighbour
+    /// rebuilds, contact forces, wall forces, summation and integration.
+    pub rebuild_seconds: f64,
+    pub contact_seconds: f64,
+    pub wall_force_seconds: f64,
+    pub integrate_seconds: f64,
 }
 
 /// The direct tensile test's result (Fig. 5).

@@ -418,7 +418,10 @@ fn cost(
             / stage_seconds.max(1e-9),
         neighbour_rebuilds: stepper.rebuilds,
         threads: rayon::current_num_threads() as u32,
-        stages: stepper.stats,
+        rebuild_seconds: stepper.stats.rebuild_s,
+        contact_seconds: stepper.stats.contacts_s,
+        wall_force_seconds: stepper.stats.walls_s,
+        integrate_seconds: stepper.stats.integrate_s,
     }
 }
 

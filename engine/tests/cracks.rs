@@ -528,6 +528,10 @@ fn analyse_sums_up_a_case() {
         series: vec![row],
         snapshots: vec![first, last],
         cost: Cost {
+            rebuild_seconds: 0.0,
+            contact_seconds: 0.0,
+            wall_force_seconds: 0.0,
+            integrate_seconds: 0.0,
             particles: 36,
             bonds: 50,
             steps: 1000,
