@@ -23,7 +23,11 @@
 //!   after the snapshot's time are ignored: analysing an earlier snapshot gives the cracks as
 //!   they were then.
 //! - A cluster is a main crack when its extent along its principal axis is at least
-//!   `CrackRules::main_min_length_diameters` D.
+//!   `CrackRules::main_min_length_diameters` D and it rises at least
+//!   `CrackRules::main_min_rise_diameters` D (highest minus lowest point). The rise rule keeps
+//!   a run of short breaks along the bottom soil layer (each bottom particle pulled off its
+//!   neighbours: basal damage beside the debonding, reading close to +-90 deg) from counting
+//!   as a crack; such bands are counted with the minor clusters.
 //! - The principal axis is the total-least-squares line through the points (the major
 //!   eigenvector of their covariance). Its angle is measured from +y, positive when the crack
 //!   leans to the right going up (the paper's Fig. 11: edge cracks -61 and 57.5 deg, the middle
@@ -36,11 +40,6 @@
 //! - Soil particles are the snapshot's particles that are not `fixed` (base particles are;
 //!   in a tensile test so are the grips).
 //!
-//! Known limitation of the extent rule: a run of short breaks along the bottom soil layer
-//! (each bottom particle pulled off its neighbours) is one connected, horizontal cluster and
-//! qualifies by its length; such a band reads close to +-90 deg with a small
-//! `height_fraction`, so a study can tell it from a crack rising through the sample.
-
 use serde::{Deserialize, Serialize};
 
 use crate::Outcome;
@@ -302,7 +301,14 @@ pub fn find_cracks(
     for c in clusters {
         let pts: Vec<[f64; 2]> = c.iter().map(|&q| points[q]).collect();
         let axis = principal_axis(&pts);
-        if axis.length < rules.main_min_length_diameters * d {
+        let (y_lo, y_hi) = pts
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p[1]), hi.max(p[1]))
+            });
+        if axis.length < rules.main_min_length_diameters * d
+            || y_hi - y_lo < rules.main_min_rise_diameters * d
+        {
             set.minor_clusters += 1;
             continue;
         }

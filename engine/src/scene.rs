@@ -181,6 +181,9 @@ pub struct CrackRules {
     pub link_diameters: f64,
     /// A cluster is a main crack when its extent is at least this many diameters. Default 5.0.
     pub main_min_length_diameters: f64,
+    /// ... and when it rises at least this many diameters (highest minus lowest point), so
+    /// that a horizontal band of basal damage is not a crack. Default 3.0.
+    pub main_min_rise_diameters: f64,
     /// A crack is bottom-initiated when its first micro-crack lies within this many
     /// diameters of the base. Default 2.0.
     pub base_band_diameters: f64,
@@ -319,6 +322,7 @@ impl Default for CrackRules {
         CrackRules {
             link_diameters: 2.0,
             main_min_length_diameters: 5.0,
+            main_min_rise_diameters: 3.0,
             base_band_diameters: 2.0,
         }
     }

@@ -176,11 +176,14 @@ fn inclined_lines_have_signed_angles() {
 }
 
 #[test]
-fn horizontal_line_reads_ninety() {
+fn horizontal_band_is_not_a_main_crack_but_reads_ninety() {
+    // 20 breaks 0.5 mm apart along y = 0.3 mm: 9.5 mm long (a main crack's length) but it
+    // rises 0, below the 3 D rise rule: basal damage, a minor cluster.
     let mut s = Synth::new();
-    s.line(10.0, 15.0, 90.0, 20, 0.5, 0.0);
-    let c = &s.run().cracks[0];
-    assert!(close(c.angle_deg, 90.0, 1e-6), "{}", c.angle_deg);
+    s.line(10.0, 0.3, 90.0, 20, 0.5, 0.0);
+    let set = s.run();
+    assert!(set.cracks.is_empty(), "{:?}", set.cracks);
+    assert_eq!(set.minor_clusters, 1);
     // And the axis helper directly: a line along -x still reads +90, in (-90, 90].
     let a = principal_axis(&[[1.0, 0.0], [0.0, 0.0], [-1.0, 0.0]]);
     assert!(close(a.angle_deg, 90.0, 1e-9) && close(a.length, 2.0, 1e-12));
