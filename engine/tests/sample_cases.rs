@@ -148,3 +148,46 @@ fn tensile_test_reports_a_peak_and_a_modulus() {
         t.strain_at_peak
     );
 }
+
+#[test]
+fn flat_base_wall_and_bonded_side_walls_are_bonded_and_run() {
+    // rb = 0: the base is a flat wall bonded to the bottom particles (ball-wall kn = 2 Ec);
+    // bonded side walls (Fig. 10) hold the ends. Both kinds of wall bond must exist at the
+    // start and the case must dry to its end with finite results.
+    let scene = small(&[
+        "base.particle_radius_mm=0",
+        r#"walls.side={"bonded":{"bond_factor":1.0,"friction":0.25}}"#,
+        "drying.w_final_pct=24.0",
+    ]);
+    let out = run_with_threads(&scene, 2);
+    let p = out.packing;
+    assert_eq!(p.base_particles, 0);
+    assert!(p.soil_base_bonds > 10, "{p:?}");
+    assert!(p.wall_bonds > 4, "{p:?}");
+    let last = out.snapshots.last().unwrap();
+    assert!(
+        last.particles
+            .iter()
+            .all(|q| q.x_m.is_finite() && q.y_m.is_finite())
+    );
+    assert!((out.w_final_pct - 24.0).abs() < 1e-9);
+}
+
+#[test]
+fn evaporation_gradient_dries_the_top_faster() {
+    // g = 0.3: the top loses water 1.3 times as fast as the bottom. The top layer must then
+    // shrink more than the bottom layer, and bonds near the top break at a lower w than the
+    // sample mean while bonds near the base break at a higher one.
+    let scene = small(&["drying.evaporation_gradient=0.3", "base.bond_factor=0"]);
+    let out = run_with_threads(&scene, 2);
+    let end = out.series.last().unwrap();
+    assert!(
+        end.top_strain < end.bottom_strain,
+        "top {} bottom {}",
+        end.top_strain,
+        end.bottom_strain
+    );
+    // Free shrinkage at the mean w_f is exp(-alpha) - 1 = -8.1 %; the top is drier than
+    // the mean there, so it shrinks more than that.
+    assert!(end.top_strain < -0.081, "{}", end.top_strain);
+}
