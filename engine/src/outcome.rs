@@ -218,8 +218,8 @@ pub struct TensileResult {
     pub w_pct: f64,
     /// Peak stress, kPa (compare Eq. 13).
     pub sigma_t_kpa: f64,
-    /// Modulus, MPa (compare Eq. 14): least-squares slope through the origin of the
-    /// pre-peak curve up to half the peak stress.
+    /// Modulus, MPa (compare Eq. 14): least-squares slope of the pre-peak curve between
+    /// 10 % and 50 % of the peak stress.
     pub e_mpa: f64,
     /// Nominal strain at the peak.
     pub strain_at_peak: f64,

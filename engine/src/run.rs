@@ -106,6 +106,19 @@ impl Control<'_> {
     }
 }
 
+/// Least-squares slope of y on x; 0 for fewer than two distinct x.
+fn slope(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    if points.len() < 2 {
+        return 0.0;
+    }
+    let mx = points.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = points.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = points.iter().map(|p| (p.0 - mx) * (p.0 - mx)).sum();
+    if sxx > 0.0 { sxy / sxx } else { 0.0 }
+}
+
 /// Speed beyond which the integration is taken to have gone unstable, m/s: 100 times the
 /// larger of the free-fall speed over the sample's size and the elastic release speed of
 /// the strongest bond on the lightest particle (Tn / sqrt(kn m)). Real motions in these
@@ -766,17 +779,15 @@ fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
             }
         }
     }
-    // Modulus: least-squares slope through the origin of the pre-peak curve up to half the
-    // peak stress, where the response is still linear.
-    let (mut sxy, mut sxx) = (0.0, 0.0);
-    for &(e, s) in curve
+    // Modulus: least-squares slope (with intercept) of the pre-peak curve between 10 % and
+    // 50 % of the peak stress. The first points lag while the load spreads from the grips
+    // into the specimen, so a line through the origin would read low.
+    let linear: Vec<(f64, f64)> = curve
         .iter()
-        .filter(|c| c.0 <= strain_at_peak && c.1 <= 0.5 * peak)
-    {
-        sxy += e * s;
-        sxx += e * e;
-    }
-    let e_mpa = if sxx > 0.0 { sxy / sxx / 1e3 } else { 0.0 };
+        .copied()
+        .filter(|c| c.0 <= strain_at_peak && c.1 >= 0.1 * peak && c.1 <= 0.5 * peak)
+        .collect();
+    let e_mpa = slope(&linear) / 1e3;
     let final_snapshot = snapshot(&world, w);
     let stage_seconds = stage_started.elapsed().as_secs_f64();
     Ok(Outcome {
