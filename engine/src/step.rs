@@ -122,6 +122,8 @@ pub struct Stepper {
     adj: Vec<u32>,
     ext_force: Vec<DVec2>,
     ext_torque: Vec<f64>,
+    /// Per-particle stiffness sums of the time-step estimate.
+    stiffness: Vec<f64>,
 }
 
 impl Stepper {
@@ -473,7 +475,9 @@ impl Stepper {
     pub fn critical_dt(&mut self, world: &mut World, strength: Strength, scale: MassScale) -> f64 {
         self.ensure_neighbours(world);
         let parts = &world.particles;
-        let mut ktot = vec![0.0f64; parts.n_free];
+        let ktot = &mut self.stiffness;
+        ktot.clear();
+        ktot.resize(parts.n_free, 0.0);
         let ec_of = |c: &Contact| match strength {
             Strength::Uniform { ec, .. } => ec,
             Strength::PerParticle(m) => m.ec(bond_w(parts, c)),
