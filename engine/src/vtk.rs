@@ -1,4 +1,9 @@
-//! A snapshot as VTK legacy-ASCII PolyData (`.vtk`), for ParaView, VisIt or meshio.
+//! A snapshot as a VTK legacy-ASCII dataset (`.vtk`), for ParaView, VisIt or meshio.
+//!
+//! The dataset is an `UNSTRUCTURED_GRID` of points and line cells (VTK cell type 3), the
+//! same content a PolyData of points and lines would hold: meshio, the Python reader CI checks
+//! the files with, reads legacy unstructured grids but not legacy `POLYDATA`, while ParaView
+//! and VisIt read both.
 //!
 //! - Points: the snapshot's particles in order (z = 0), then one anchor point per wall link
 //!   (the foot of the particle on the wall: (0, y) left, (length, y) right, (x, 0) on a flat
@@ -39,7 +44,7 @@ pub fn wall_foot(wall: WallId, x: f64, y: f64, packing: &PackingInfo) -> [f64; 2
     }
 }
 
-/// The snapshot as legacy-ASCII VTK PolyData (see the module documentation).
+/// The snapshot as a legacy-ASCII VTK unstructured grid of points and lines (see the module documentation).
 pub fn snapshot_vtk(snapshot: &Snapshot, packing: &PackingInfo) -> String {
     let parts = &snapshot.particles;
     let max_id = parts.iter().map(|p| p.id as usize + 1).max().unwrap_or(0);
@@ -84,7 +89,7 @@ pub fn snapshot_vtk(snapshot: &Snapshot, packing: &PackingInfo) -> String {
         snapshot.w_pct, snapshot.time_s, snapshot.step
     );
     let _ = writeln!(s, "ASCII");
-    let _ = writeln!(s, "DATASET POLYDATA");
+    let _ = writeln!(s, "DATASET UNSTRUCTURED_GRID");
     let _ = writeln!(s, "POINTS {n_points} double");
     for p in parts {
         let _ = writeln!(s, "{:e} {:e} 0", p.x_m, p.y_m);
@@ -93,9 +98,13 @@ pub fn snapshot_vtk(snapshot: &Snapshot, packing: &PackingInfo) -> String {
         let _ = writeln!(s, "{:e} {:e} 0", a[0], a[1]);
     }
     if !lines.is_empty() {
-        let _ = writeln!(s, "LINES {} {}", lines.len(), 3 * lines.len());
+        let _ = writeln!(s, "CELLS {} {}", lines.len(), 3 * lines.len());
         for (a, b, _) in &lines {
             let _ = writeln!(s, "2 {a} {b}");
+        }
+        let _ = writeln!(s, "CELL_TYPES {}", lines.len());
+        for _ in &lines {
+            let _ = writeln!(s, "3");
         }
     }
 
@@ -226,7 +235,8 @@ mod tests {
     fn sections(text: &str) -> Vec<(String, Vec<String>)> {
         let keywords = [
             "POINTS",
-            "LINES",
+            "CELLS",
+            "CELL_TYPES",
             "POINT_DATA",
             "CELL_DATA",
             "SCALARS",
@@ -277,13 +287,14 @@ mod tests {
         let text = snapshot_vtk(&snap, &packing(1));
         assert!(text.starts_with("# vtk DataFile Version 3.0\n"));
         assert_eq!(text.lines().nth(2), Some("ASCII"));
-        assert_eq!(text.lines().nth(3), Some("DATASET POLYDATA"));
+        assert_eq!(text.lines().nth(3), Some("DATASET UNSTRUCTURED_GRID"));
         let s = sections(&text);
         // 4 particles + 1 anchor; 4 lines (the dangling link dropped).
         let (n, m) = (5, 4);
         let expect = [
             (format!("POINTS {n} double"), n),
-            (format!("LINES {m} {}", 3 * m), m),
+            (format!("CELLS {m} {}", 3 * m), m),
+            (format!("CELL_TYPES {m}"), m),
             (format!("POINT_DATA {n}"), 0),
             ("SCALARS radius double 1".into(), n),
             ("SCALARS id int 1".into(), n),
@@ -305,15 +316,17 @@ mod tests {
         let lines = &s[1].1;
         assert_eq!(lines, &["2 0 1", "2 0 2", "2 0 3", "2 0 4"]);
         assert_eq!(s[0].1[4], "0e0 3e-4 0");
+        // Every cell is a line (VTK type 3).
+        assert!(s[2].1.iter().all(|t| t == "3"));
         // Values read back exactly; the anchor's id is -1.
-        let r: f64 = s[3].1[0].parse().unwrap();
+        let r: f64 = s[4].1[0].parse().unwrap();
         assert_eq!(r, 3e-4);
-        assert_eq!(s[4].1, ["0", "1", "2", "3", "-1"]);
-        assert_eq!(s[5].1, ["0", "0", "0", "1", "1"]);
-        assert_eq!(s[6].1[2], "1e0 -1e-3 0");
-        assert_eq!(s[11].1, ["0", "1", "2", "0"]);
-        assert_eq!(s[12].1, ["0", "0", "1", "2"]);
-        for row in s[8].1.iter().chain(&s[9].1).chain(&s[10].1) {
+        assert_eq!(s[5].1, ["0", "1", "2", "3", "-1"]);
+        assert_eq!(s[6].1, ["0", "0", "0", "1", "1"]);
+        assert_eq!(s[7].1[2], "1e0 -1e-3 0");
+        assert_eq!(s[12].1, ["0", "1", "2", "0"]);
+        assert_eq!(s[13].1, ["0", "0", "1", "2"]);
+        for row in s[9].1.iter().chain(&s[10].1).chain(&s[11].1) {
             row.parse::<f64>().unwrap();
         }
     }
@@ -354,7 +367,7 @@ mod tests {
             links: Vec::new(),
         };
         let text = snapshot_vtk(&snap, &packing(0));
-        assert!(!text.contains("LINES") && !text.contains("CELL_DATA"));
+        assert!(!text.contains("CELLS") && !text.contains("CELL_DATA"));
         assert!(text.contains("POINT_DATA 1\n"));
     }
 }

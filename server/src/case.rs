@@ -1,14 +1,24 @@
-//! One case's result directory: `summary.json` and the Parquet tables of [`crate::results`].
+//! One case's result directory: `summary.json`, the Parquet tables of [`crate::results`],
+//! and for a desiccation case `cracks.parquet` and two PNG pictures per snapshot.
 //!
 //! `summary.json` is written last, so its presence means the directory is complete.
+//! [`render_pictures`] and [`export_vtk`] redraw pictures and write VTK files from the
+//! files of a finished directory alone (`mudcrack render`, `mudcrack export-vtk`).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use mudcrack_engine::outcome::{BreakMode, Cost, LinkKind, MicroCrack, PackingInfo, TensileResult};
-use mudcrack_engine::{ENGINE_VERSION, Outcome, Scene};
+use mudcrack_engine::cracks::{self, CaseMetrics};
+use mudcrack_engine::outcome::{
+    BreakMode, Cost, LinkKind, MicroCrack, PackingInfo, Snapshot, TensileResult,
+};
+use mudcrack_engine::render::{self, RenderOptions};
+use mudcrack_engine::{ENGINE_VERSION, Kind, Outcome, Scene};
 use serde::{Deserialize, Serialize};
 
-use crate::results::{self, ResultsError};
+use crate::results::{self, ImageKind, ResultsError};
+
+/// Where `mudcrack export-vtk` writes, inside a case directory.
+pub const VTK_DIR: &str = "vtk";
 
 pub const SUMMARY: &str = "summary.json";
 
@@ -42,6 +52,10 @@ pub struct Summary {
     pub snapshot_w_pct: Vec<f64>,
     /// Tensile tests only.
     pub tensile: Option<TensileSummary>,
+    /// Desiccation cases only: the crack metrics of the final snapshot
+    /// (`mudcrack_engine::cracks::analyse`), with the main cracks (also in `cracks.parquet`).
+    #[serde(default)]
+    pub metrics: Option<CaseMetrics>,
     /// The files of this directory, `summary.json` last.
     pub files: Vec<String>,
 }
@@ -95,7 +109,12 @@ pub struct TensileSummary {
 }
 
 impl Summary {
-    pub fn new(scene: &Scene, outcome: &Outcome, files: Vec<String>) -> Self {
+    pub fn new(
+        scene: &Scene,
+        outcome: &Outcome,
+        metrics: Option<CaseMetrics>,
+        files: Vec<String>,
+    ) -> Self {
         Summary {
             mudcrack_version: env!("CARGO_PKG_VERSION").to_string(),
             engine_version: ENGINE_VERSION.to_string(),
@@ -112,6 +131,7 @@ impl Summary {
                 paper_e_mpa: paper_e_mpa(t.w_pct),
                 result: t,
             }),
+            metrics,
             files,
         }
     }
@@ -140,6 +160,33 @@ pub fn write_case_dir(
         &dir.join(results::SNAPSHOT_LINKS),
         &outcome.snapshots,
     )?;
+    let metrics = match scene.kind {
+        Kind::Desiccation => {
+            let m = cracks::analyse(scene, outcome);
+            results::write_cracks(&dir.join(results::CRACKS), &m.cracks)?;
+            files.push(results::CRACKS);
+            Some(m)
+        }
+        Kind::TensileTest => {
+            remove_if_present(&dir.join(results::CRACKS))?;
+            None
+        }
+    };
+    remove_pictures(dir)?;
+    let pictures = if metrics.is_some() {
+        let all: Vec<usize> = (0..outcome.snapshots.len()).collect();
+        write_pictures(
+            dir,
+            scene,
+            &outcome.packing,
+            &outcome.microcracks,
+            &outcome.snapshots,
+            &all,
+            &RenderOptions::default(),
+        )?
+    } else {
+        Vec::new()
+    };
     let curve_path = dir.join(results::STRESS_STRAIN);
     match &outcome.tensile {
         Some(t) => {
@@ -148,22 +195,14 @@ pub fn write_case_dir(
         }
         // A curve left by an earlier tensile run in the same directory would not belong
         // to this case.
-        None => match std::fs::remove_file(&curve_path) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                return Err(ResultsError::Io {
-                    path: curve_path,
-                    source: e,
-                });
-            }
-            _ => {}
-        },
+        None => remove_if_present(&curve_path)?,
     }
     files.push(SUMMARY);
-    let summary = Summary::new(
-        scene,
-        outcome,
-        files.iter().map(|f| f.to_string()).collect(),
-    );
+    let mut names: Vec<String> = files.iter().map(|f| f.to_string()).collect();
+    let summary_name = names.pop();
+    names.extend(pictures);
+    names.extend(summary_name);
+    let summary = Summary::new(scene, outcome, metrics, names);
     let path = dir.join(SUMMARY);
     let json = serde_json::to_vec_pretty(&summary).expect("a Summary always serialises");
     results::write_atomic(&path, |mut file| {
@@ -174,6 +213,141 @@ pub fn write_case_dir(
         })
     })?;
     Ok(summary)
+}
+
+/// Removes `path` if it exists.
+fn remove_if_present(path: &Path) -> Result<(), ResultsError> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(ResultsError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// Removes the pictures of an earlier run in the same directory: they would not belong to
+/// this case.
+fn remove_pictures(dir: &Path) -> Result<(), ResultsError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| ResultsError::Io {
+        path: dir.to_path_buf(),
+        source: e,
+    })?;
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let ours = ImageKind::ALL
+            .iter()
+            .any(|k| name.starts_with(&format!("{}_w", k.as_str())));
+        if ours && name.ends_with(".png") {
+            remove_if_present(&e.path())?;
+        }
+    }
+    Ok(())
+}
+
+/// Draws both pictures of each snapshot of `which` (indices into `snapshots`) into `dir`,
+/// its main cracks found in that snapshot; returns the file names written.
+pub fn write_pictures(
+    dir: &Path,
+    scene: &Scene,
+    packing: &PackingInfo,
+    log: &[MicroCrack],
+    snapshots: &[Snapshot],
+    which: &[usize],
+    opts: &RenderOptions,
+) -> Result<Vec<String>, ResultsError> {
+    let ws: Vec<f64> = snapshots.iter().map(|s| s.w_pct).collect();
+    let tags = results::snapshot_tags(&ws);
+    let mut names = Vec::new();
+    for &k in which {
+        let snap = &snapshots[k];
+        let found = cracks::find_cracks(log, snap, packing, &scene.cracks);
+        for kind in ImageKind::ALL {
+            let name = kind.file_name(&tags[k]);
+            let path = dir.join(&name);
+            let png = match kind {
+                ImageKind::Cracks => render::render_cracks(snap, packing, &found.cracks, opts),
+                ImageKind::Forces => render::render_forces(snap, packing, opts),
+            }
+            .map_err(|e| ResultsError::Format {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+            results::write_bytes(&path, &png)?;
+            names.push(name);
+        }
+    }
+    Ok(names)
+}
+
+/// A finished case directory read back: its summary, micro-crack log and snapshots.
+#[derive(Debug, Clone)]
+pub struct CaseFiles {
+    pub summary: Summary,
+    pub microcracks: Vec<MicroCrack>,
+    pub snapshots: Vec<Snapshot>,
+}
+
+/// Reads the summary, `microcracks.parquet` and both snapshot tables of a case directory.
+pub fn read_case_files(dir: &Path) -> Result<CaseFiles, ResultsError> {
+    let summary = read_summary(dir)?;
+    let microcracks = results::read_microcracks(&dir.join(results::MICROCRACKS))?;
+    let snapshots = results::read_snapshots(
+        &dir.join(results::SNAPSHOTS),
+        &dir.join(results::SNAPSHOT_LINKS),
+    )?;
+    Ok(CaseFiles {
+        summary,
+        microcracks,
+        snapshots,
+    })
+}
+
+/// Redraws the pictures of a finished case from its files: the snapshot nearest to `w`
+/// (all snapshots when `None`). Returns the paths written.
+pub fn render_pictures(
+    dir: &Path,
+    w: Option<f64>,
+    opts: &RenderOptions,
+) -> Result<Vec<PathBuf>, ResultsError> {
+    let c = read_case_files(dir)?;
+    let which: Vec<usize> = match w {
+        None => (0..c.snapshots.len()).collect(),
+        Some(w) => {
+            let ws: Vec<f64> = c.snapshots.iter().map(|s| s.w_pct).collect();
+            results::nearest_snapshot(&ws, w).into_iter().collect()
+        }
+    };
+    let names = write_pictures(
+        dir,
+        &c.summary.scene,
+        &c.summary.packing,
+        &c.microcracks,
+        &c.snapshots,
+        &which,
+        opts,
+    )?;
+    Ok(names.into_iter().map(|n| dir.join(n)).collect())
+}
+
+/// Writes every snapshot of a finished case as a legacy VTK file (points and lines), `DIR/vtk/snapshot_<tag>.vtk`
+/// (`snapshot_w24.50.vtk`; tags of [`results::snapshot_tags`]). Returns the paths written.
+pub fn export_vtk(dir: &Path) -> Result<Vec<PathBuf>, ResultsError> {
+    let c = read_case_files(dir)?;
+    let out = dir.join(VTK_DIR);
+    std::fs::create_dir_all(&out).map_err(|e| ResultsError::Io {
+        path: out.clone(),
+        source: e,
+    })?;
+    let ws: Vec<f64> = c.snapshots.iter().map(|s| s.w_pct).collect();
+    let mut paths = Vec::new();
+    for (snap, tag) in c.snapshots.iter().zip(results::snapshot_tags(&ws)) {
+        let path = out.join(format!("snapshot_{tag}.vtk"));
+        let text = mudcrack_engine::vtk::snapshot_vtk(snap, &c.summary.packing);
+        results::write_bytes(&path, text.as_bytes())?;
+        paths.push(path);
+    }
+    Ok(paths)
 }
 
 /// Reads `summary.json` of a case directory.

@@ -11,7 +11,12 @@
 //!   (strings as they are, other values as JSON); null where a case leaves an optional
 //!   parameter unset;
 //! - `metrics.<name>` for every case metric and `cost.<name>` for every cost field, typed
-//!   the same way (counts Int64, the rest Float64); null until the case is done.
+//!   the same way (counts Int64, the rest Float64, flags Boolean; a nested object's fields
+//!   by dotted name); null until the case is done or where a metric is undefined (no main
+//!   crack: no width). The metrics are those of `worker::metrics_of`: for a desiccation
+//!   case every scalar of the engine's `CaseMetrics` (`metrics.main_cracks`,
+//!   `metrics.bottom_initiated_cracks`, `metrics.mean_width_mm`, `metrics.edge_curling_mm`,
+//!   ...).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
@@ -76,16 +81,20 @@ pub fn to_parquet(rows: &[CaseRow], scenes: &[(i64, String)]) -> Result<Vec<u8>,
         ),
         ("cost", |r: &CaseRow| r.cost.as_ref()),
     ] {
-        let keys: BTreeSet<&String> = rows
+        // Nested objects become dotted columns too: every number its own column.
+        let flat: Vec<BTreeMap<String, Value>> = rows
             .iter()
-            .filter_map(|r| get(r).and_then(Value::as_object))
-            .flat_map(|o| o.keys())
+            .map(|r| {
+                let mut out = BTreeMap::new();
+                if let Some(v @ Value::Object(_)) = get(r) {
+                    flatten("", v, &mut out);
+                }
+                out
+            })
             .collect();
+        let keys: BTreeSet<&String> = flat.iter().flat_map(|o| o.keys()).collect();
         for k in keys {
-            let values: Vec<Option<&Value>> = rows
-                .iter()
-                .map(|r| get(r).and_then(|m| m.get(k.as_str())))
-                .collect();
+            let values: Vec<Option<&Value>> = flat.iter().map(|m| m.get(k.as_str())).collect();
             cols.push((format!("{prefix}.{k}"), json_column(&values)));
         }
     }

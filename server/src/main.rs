@@ -9,6 +9,8 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use mudcrack::case::{self, Summary};
+use mudcrack_engine::cracks::Crack;
+use mudcrack_engine::render::RenderOptions;
 use mudcrack_engine::{Control, Progress, Scene, SceneError, Stage};
 
 #[derive(Debug, Parser)]
@@ -30,6 +32,30 @@ enum Command {
     Run(RunArgs),
     /// Start the HTTP API and the worker pool on a data directory.
     Serve(ServeArgs),
+    /// Redraw the PNG pictures of a finished run from its Parquet files.
+    Render(RenderArgs),
+    /// Write the snapshots of a finished run as legacy VTK files (points and lines) into DIR/vtk.
+    ExportVtk(ExportVtkArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct RenderArgs {
+    /// Result directory of a finished `mudcrack run` (or a service case directory).
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// Redraw only the snapshot nearest to this mean water content, %; default: all.
+    #[arg(long, value_name = "PCT")]
+    w: Option<f64>,
+    /// Width of the pictures, pixels (16..=16384).
+    #[arg(long, value_name = "PX", default_value_t = RenderOptions::default().width_px)]
+    width: u32,
+}
+
+#[derive(Debug, clap::Args)]
+struct ExportVtkArgs {
+    /// Result directory of a finished `mudcrack run` (or a service case directory).
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -74,6 +100,8 @@ fn main() -> ExitCode {
         Command::Scene => print_scene(),
         Command::Run(args) => run(&args),
         Command::Serve(args) => serve(args),
+        Command::Render(args) => render(&args),
+        Command::ExportVtk(args) => export_vtk(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -200,6 +228,56 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn render(args: &RenderArgs) -> anyhow::Result<()> {
+    if let Some(w) = args.w
+        && !w.is_finite()
+    {
+        return Err(BadInput("--w: must be a finite water content".into()).into());
+    }
+    if !(16..=16384).contains(&args.width) {
+        return Err(BadInput("--width: must be 16..=16384 pixels".into()).into());
+    }
+    let opts = RenderOptions {
+        width_px: args.width,
+        ..RenderOptions::default()
+    };
+    let paths = case::render_pictures(&args.dir, args.w, &opts)
+        .with_context(|| format!("cannot render the case in {}", args.dir.display()))?;
+    for p in &paths {
+        println!("{}", p.display());
+    }
+    Ok(())
+}
+
+fn export_vtk(args: &ExportVtkArgs) -> anyhow::Result<()> {
+    let paths = case::export_vtk(&args.dir)
+        .with_context(|| format!("cannot export the case in {}", args.dir.display()))?;
+    for p in &paths {
+        println!("{}", p.display());
+    }
+    Ok(())
+}
+
+/// The main cracks as a short table.
+fn crack_table(cracks: &[Crack]) -> String {
+    let mut t = String::from("crack  angle deg  init w %  height  mean width mm  from base\n");
+    for c in cracks {
+        let width = c
+            .mean_width_mm
+            .map_or_else(|| "-".to_string(), |w| format!("{w:.4}"));
+        t.push_str(&format!(
+            "{:>5}  {:>9.1}  {:>8.2}  {:>6.2}  {:>13}  {}\n",
+            c.id,
+            c.angle_deg,
+            c.initiation_w_pct,
+            c.height_fraction,
+            width,
+            if c.bottom_initiated { "yes" } else { "no" }
+        ));
+    }
+    t
+}
+
 fn stage_name(stage: Stage) -> &'static str {
     match stage {
         Stage::Depositing => "depositing",
@@ -227,6 +305,15 @@ fn report(s: &Summary, out: &Path) {
             f.x_m * 1e3,
             f.y_m * 1e3
         );
+    }
+    if let Some(c) = &s.metrics {
+        println!(
+            "{} main cracks ({} from the base), {} minor clusters",
+            c.main_cracks, c.bottom_initiated_cracks, c.minor_clusters
+        );
+        if !c.cracks.is_empty() {
+            print!("{}", crack_table(&c.cracks));
+        }
     }
     if let Some(t) = &s.tensile {
         println!(

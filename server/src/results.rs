@@ -1,6 +1,6 @@
 //! Parquet tables of one case, and their readers.
 //!
-//! Every column is non-null; units are in the column names; enums are stored as their
+//! Every column is non-null unless its table says otherwise; units are in the column names; enums are stored as their
 //! snake_case strings (the same spelling as in the scene and summary JSON). Each file is
 //! written to `<name>.tmp` beside its final name and renamed into place, so a reader never
 //! sees a half-written table.
@@ -65,6 +65,29 @@
 //! | `shear_force_n`  | f64    | shear force, N                                    |
 //! | `gap_m`          | f64    | surface gap, m (negative = overlap)               |
 //!
+//! `cracks.parquet` (desiccation cases): one row per main crack of the final snapshot, by id
+//! (the fields of `mudcrack_engine::cracks::Crack`; the rules are in that module's docs).
+//!
+//! | column                 | type | unit / meaning                                          |
+//! |------------------------|------|---------------------------------------------------------|
+//! | `id`                   | u32  | 1, 2, ... in order of initiation                        |
+//! | `initiation_time_s`    | f64  | time of the crack's first micro-crack, s                |
+//! | `initiation_w_pct`     | f64  | mean water content then, %                              |
+//! | `initiation_x_m`, `initiation_y_m` | f64 | point of the first micro-crack, m           |
+//! | `bottom_initiated`     | bool | the first micro-crack lies in the band above the base   |
+//! | `angle_deg`            | f64  | from vertical, positive leaning right going up, degrees |
+//! | `height_fraction`      | f64  | highest point over the sample's thickness, 0..1         |
+//! | `length_mm`            | f64  | extent along the principal axis, mm                     |
+//! | `mean_width_mm`        | f64  | mean surface gap across its broken bonds, mm; nullable  |
+//! | `max_width_mm`         | f64  | largest such gap, mm; nullable                          |
+//! | `microcracks`          | u32  | micro-cracks in the crack                               |
+//! | `tension_breaks`, `shear_breaks` | u32 | of them, by mode                              |
+//! | `bottom_x_m`, `bottom_y_m`, `top_x_m`, `top_y_m` | f64 | ends of the outline, m        |
+//!
+//! Pictures (desiccation cases), per snapshot, named by [`snapshot_tags`]:
+//! `cracks_w<w>.png` (crack pattern) and `forces_w<w>.png` (force chains), `<w>` the
+//! snapshot's mean water content with two decimals (`cracks_w24.50.png`).
+//!
 //! `stress_strain.parquet` (tensile tests only): the curve of Fig. 5.
 //!
 //! | column       | type | unit / meaning                         |
@@ -80,6 +103,7 @@ use arrow_array::{
     Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array,
 };
 use arrow_schema::{Field, Schema};
+use mudcrack_engine::cracks::Crack;
 use mudcrack_engine::outcome::{
     BreakMode, LinkKind, LinkSnapshot, LinkState, MicroCrack, ParticleState, SeriesRow, Snapshot,
 };
@@ -93,6 +117,69 @@ pub const TIMESERIES: &str = "timeseries.parquet";
 pub const SNAPSHOTS: &str = "snapshots.parquet";
 pub const SNAPSHOT_LINKS: &str = "snapshot_links.parquet";
 pub const STRESS_STRAIN: &str = "stress_strain.parquet";
+pub const CRACKS: &str = "cracks.parquet";
+
+/// The two pictures of a snapshot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageKind {
+    Cracks,
+    Forces,
+}
+
+impl ImageKind {
+    pub const ALL: [ImageKind; 2] = [ImageKind::Cracks, ImageKind::Forces];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ImageKind::Cracks => "cracks",
+            ImageKind::Forces => "forces",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<ImageKind> {
+        Self::ALL.into_iter().find(|k| k.as_str() == s)
+    }
+
+    /// The file name of this picture of the snapshot tagged `tag` (see [`snapshot_tags`]).
+    pub fn file_name(self, tag: &str) -> String {
+        format!("{}_{tag}.png", self.as_str())
+    }
+}
+
+/// The tag of each snapshot in file names, from their water contents in order: `w24.50`;
+/// a snapshot whose two-decimal water content repeats an earlier one's gets its index
+/// appended (`w24.50-3`), so no picture overwrites another.
+pub fn snapshot_tags(w_pct: &[f64]) -> Vec<String> {
+    let mut tags: Vec<String> = Vec::with_capacity(w_pct.len());
+    for (k, w) in w_pct.iter().enumerate() {
+        let tag = format!("w{w:.2}");
+        if tags.contains(&tag) {
+            tags.push(format!("{tag}-{k}"));
+        } else {
+            tags.push(tag);
+        }
+    }
+    tags
+}
+
+/// The index of the snapshot nearest in water content to `w` (the first of equals).
+pub fn nearest_snapshot(w_pct: &[f64], w: f64) -> Option<usize> {
+    (0..w_pct.len()).reduce(|a, b| {
+        if (w_pct[b] - w).abs() < (w_pct[a] - w).abs() {
+            b
+        } else {
+            a
+        }
+    })
+}
+
+/// Writes bytes (a picture, a VTK file) atomically.
+pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), ResultsError> {
+    write_atomic(path, |mut file| {
+        use std::io::Write;
+        file.write_all(bytes).map_err(|e| ResultsError::io(path, e))
+    })
+}
 
 /// A table that could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -147,9 +234,18 @@ pub fn write_atomic(
 
 /// Writes one table; the schema is taken from the columns (all non-null).
 fn write_table(path: &Path, columns: Vec<(&str, ArrayRef)>) -> Result<(), ResultsError> {
+    write_table_nullable(path, columns, &[])
+}
+
+/// Writes one table whose columns named in `nullable` may hold nulls.
+fn write_table_nullable(
+    path: &Path,
+    columns: Vec<(&str, ArrayRef)>,
+    nullable: &[&str],
+) -> Result<(), ResultsError> {
     let fields: Vec<Field> = columns
         .iter()
-        .map(|(name, a)| Field::new(*name, a.data_type().clone(), false))
+        .map(|(name, a)| Field::new(*name, a.data_type().clone(), nullable.contains(name)))
         .collect();
     let schema = Arc::new(Schema::new(fields));
     let arrays = columns.into_iter().map(|(_, a)| a).collect();
@@ -169,6 +265,10 @@ fn write_table(path: &Path, columns: Vec<(&str, ArrayRef)>) -> Result<(), Result
 
 fn f64s<T>(rows: &[T], f: impl Fn(&T) -> f64) -> ArrayRef {
     Arc::new(Float64Array::from_iter_values(rows.iter().map(f)))
+}
+
+fn opt_f64s<T>(rows: &[T], f: impl Fn(&T) -> Option<f64>) -> ArrayRef {
+    Arc::new(Float64Array::from(rows.iter().map(f).collect::<Vec<_>>()))
 }
 
 fn u32s<T>(rows: &[T], f: impl Fn(&T) -> u32) -> ArrayRef {
@@ -479,6 +579,81 @@ pub fn read_snapshots(
     Ok(out)
 }
 
+/// Writes `cracks.parquet` (schema in the module docs).
+pub fn write_cracks(path: &Path, rows: &[Crack]) -> Result<(), ResultsError> {
+    write_table_nullable(
+        path,
+        vec![
+            ("id", u32s(rows, |r| r.id)),
+            ("initiation_time_s", f64s(rows, |r| r.initiation_time_s)),
+            ("initiation_w_pct", f64s(rows, |r| r.initiation_w_pct)),
+            ("initiation_x_m", f64s(rows, |r| r.initiation_x_m)),
+            ("initiation_y_m", f64s(rows, |r| r.initiation_y_m)),
+            ("bottom_initiated", bools(rows, |r| r.bottom_initiated)),
+            ("angle_deg", f64s(rows, |r| r.angle_deg)),
+            ("height_fraction", f64s(rows, |r| r.height_fraction)),
+            ("length_mm", f64s(rows, |r| r.length_mm)),
+            ("mean_width_mm", opt_f64s(rows, |r| r.mean_width_mm)),
+            ("max_width_mm", opt_f64s(rows, |r| r.max_width_mm)),
+            ("microcracks", u32s(rows, |r| r.microcracks)),
+            ("tension_breaks", u32s(rows, |r| r.tension_breaks)),
+            ("shear_breaks", u32s(rows, |r| r.shear_breaks)),
+            ("bottom_x_m", f64s(rows, |r| r.bottom_x_m)),
+            ("bottom_y_m", f64s(rows, |r| r.bottom_y_m)),
+            ("top_x_m", f64s(rows, |r| r.top_x_m)),
+            ("top_y_m", f64s(rows, |r| r.top_y_m)),
+        ],
+        &["mean_width_mm", "max_width_mm"],
+    )
+}
+
+pub fn read_cracks(path: &Path) -> Result<Vec<Crack>, ResultsError> {
+    let mut out = Vec::new();
+    read_table(path, |c| {
+        let id: &UInt32Array = c.get("id")?;
+        let t0: &Float64Array = c.get("initiation_time_s")?;
+        let w0: &Float64Array = c.get("initiation_w_pct")?;
+        let x0: &Float64Array = c.get("initiation_x_m")?;
+        let y0: &Float64Array = c.get("initiation_y_m")?;
+        let bottom: &BooleanArray = c.get("bottom_initiated")?;
+        let angle: &Float64Array = c.get("angle_deg")?;
+        let height: &Float64Array = c.get("height_fraction")?;
+        let length: &Float64Array = c.get("length_mm")?;
+        let mean_w: &Float64Array = c.get("mean_width_mm")?;
+        let max_w: &Float64Array = c.get("max_width_mm")?;
+        let n: &UInt32Array = c.get("microcracks")?;
+        let nt: &UInt32Array = c.get("tension_breaks")?;
+        let ns: &UInt32Array = c.get("shear_breaks")?;
+        let bx: &Float64Array = c.get("bottom_x_m")?;
+        let by: &Float64Array = c.get("bottom_y_m")?;
+        let tx: &Float64Array = c.get("top_x_m")?;
+        let ty: &Float64Array = c.get("top_y_m")?;
+        let opt = |a: &Float64Array, r: usize| (!a.is_null(r)).then(|| a.value(r));
+        out.extend((0..c.len()).map(|r| Crack {
+            id: id.value(r),
+            initiation_time_s: t0.value(r),
+            initiation_w_pct: w0.value(r),
+            initiation_x_m: x0.value(r),
+            initiation_y_m: y0.value(r),
+            bottom_initiated: bottom.value(r),
+            angle_deg: angle.value(r),
+            height_fraction: height.value(r),
+            length_mm: length.value(r),
+            mean_width_mm: opt(mean_w, r),
+            max_width_mm: opt(max_w, r),
+            microcracks: n.value(r),
+            tension_breaks: nt.value(r),
+            shear_breaks: ns.value(r),
+            bottom_x_m: bx.value(r),
+            bottom_y_m: by.value(r),
+            top_x_m: tx.value(r),
+            top_y_m: ty.value(r),
+        }));
+        Ok(())
+    })?;
+    Ok(out)
+}
+
 /// Writes `stress_strain.parquet` from (nominal strain, stress kPa) pairs.
 pub fn write_stress_strain(path: &Path, curve: &[(f64, f64)]) -> Result<(), ResultsError> {
     write_table(
@@ -616,6 +791,52 @@ mod tests {
         write_stress_strain(&p, &curve).unwrap();
         assert_eq!(read_stress_strain(&p).unwrap(), curve);
         std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn cracks_round_trip() {
+        let d = dir("cracks");
+        let crack = |id: u32, width: Option<f64>| Crack {
+            id,
+            initiation_time_s: 0.4 * id as f64,
+            initiation_w_pct: 24.5 - 0.1 * id as f64,
+            initiation_x_m: 0.045,
+            initiation_y_m: 1e-4,
+            bottom_initiated: id == 1,
+            angle_deg: -61.0 + id as f64,
+            height_fraction: 0.8,
+            length_mm: 20.5,
+            mean_width_mm: width,
+            max_width_mm: width.map(|w| 2.0 * w),
+            microcracks: 40 + id,
+            tension_breaks: 38,
+            shear_breaks: 2 + id,
+            bottom_x_m: 0.044,
+            bottom_y_m: 0.0,
+            top_x_m: 0.046,
+            top_y_m: 0.024,
+        };
+        let rows = vec![crack(1, Some(0.12)), crack(2, None)];
+        let p = d.join(CRACKS);
+        write_cracks(&p, &rows).unwrap();
+        assert_eq!(read_cracks(&p).unwrap(), rows);
+        write_cracks(&p, &[]).unwrap();
+        assert!(read_cracks(&p).unwrap().is_empty());
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    #[test]
+    fn snapshot_tags_are_unique_and_nearest_is_found() {
+        let ws = [26.2, 24.5, 24.502, 16.4];
+        assert_eq!(
+            snapshot_tags(&ws),
+            ["w26.20", "w24.50", "w24.50-2", "w16.40"]
+        );
+        assert_eq!(ImageKind::Cracks.file_name("w24.50"), "cracks_w24.50.png");
+        assert_eq!(nearest_snapshot(&ws, 20.0), Some(3));
+        assert_eq!(nearest_snapshot(&ws, 30.0), Some(0));
+        assert_eq!(nearest_snapshot(&ws, 24.5), Some(1));
+        assert_eq!(nearest_snapshot(&[], 24.5), None);
     }
 
     #[test]

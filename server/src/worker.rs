@@ -419,7 +419,13 @@ fn write_dir(
 }
 
 /// The case metrics and cost stored with the job (JSON objects, flat, numbers or null).
-/// Crack metrics of the engine's crack module are to be added here as more keys.
+///
+/// A desiccation case's metrics are every scalar field of its
+/// `mudcrack_engine::cracks::CaseMetrics` by its own name (the crack list goes to
+/// `cracks.parquet`, not here), plus the micro-crack counts by kind of the summary
+/// (`microcracks_total`, ..., which count debonding too) and `soil_particles`. Where both
+/// name a quantity (`first_microcrack_w_pct`, ...), the crack metric's definition wins: the
+/// first soil-soil break, debonding excluded.
 pub fn metrics_of(s: &Summary) -> (Value, Value) {
     let m = &s.microcracks;
     let first = m.first.as_ref();
@@ -437,6 +443,17 @@ pub fn metrics_of(s: &Summary) -> (Value, Value) {
         "bonds_per_particle": s.packing.bonds_per_particle,
         "area_fraction": s.packing.area_fraction,
     });
+    if let Some(Value::Object(crack_metrics)) = s
+        .metrics
+        .as_ref()
+        .and_then(|m| serde_json::to_value(m).ok())
+    {
+        for (k, v) in crack_metrics {
+            if v.is_number() || v.is_null() || v.is_boolean() {
+                metrics[k.as_str()] = v;
+            }
+        }
+    }
     if let Some(t) = &s.tensile {
         metrics["sigma_t_kpa"] = json!(t.result.sigma_t_kpa);
         metrics["e_mpa"] = json!(t.result.e_mpa);

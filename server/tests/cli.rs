@@ -216,3 +216,142 @@ fn scene_prints_the_default_scene() {
     // Pretty: one field a line, so a user can edit it into a scene file.
     assert!(text.lines().count() > 50);
 }
+
+const PNG_SIGNATURE: &[u8] = b"\x89PNG\r\n\x1a\n";
+
+/// The PNG files of a directory by name, with their bytes.
+fn pngs(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .map(|p| {
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            (name, std::fs::read(&p).unwrap())
+        })
+        .collect();
+    out.sort();
+    out
+}
+
+#[test]
+fn desiccation_case_writes_cracks_and_pictures_that_render_reproduces() {
+    let dir = scratch("pictures");
+    let out_dir = dir.join("out");
+    let mut args = vec!["run"];
+    args.extend(sets(&[
+        "sample.length_mm=8",
+        "sample.height_mm=4",
+        TINY_W_FINAL,
+    ]));
+    args.extend(["--threads", "1", "--out", out_dir.to_str().unwrap()]);
+    let out = run_ok(&args);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+
+    let s = case::read_summary(&out_dir).unwrap();
+    let m = s
+        .metrics
+        .as_ref()
+        .expect("a desiccation case has crack metrics");
+    assert_eq!(m.main_cracks as usize, m.cracks.len());
+    assert!(
+        stdout.contains(&format!("{} main cracks", m.main_cracks)),
+        "{stdout}"
+    );
+    if !m.cracks.is_empty() {
+        assert!(stdout.contains("angle deg"), "{stdout}");
+    }
+    let cracks = results::read_cracks(&out_dir.join(results::CRACKS)).unwrap();
+    assert_eq!(cracks, m.cracks);
+
+    // Two pictures per snapshot, listed in the summary, valid PNGs.
+    let before = pngs(&out_dir);
+    let tags = results::snapshot_tags(&s.snapshot_w_pct);
+    assert_eq!(before.len(), 2 * tags.len());
+    for tag in &tags {
+        for kind in results::ImageKind::ALL {
+            let name = kind.file_name(tag);
+            let (_, bytes) = before.iter().find(|(n, _)| *n == name).expect(&name);
+            assert!(bytes.len() > PNG_SIGNATURE.len() && bytes.starts_with(PNG_SIGNATURE));
+            assert!(s.files.contains(&name), "{name} not listed");
+        }
+    }
+    assert!(s.files.iter().any(|f| f == results::CRACKS));
+    no_temporary_files(&out_dir);
+
+    // `render` redraws the same bytes from the Parquet files alone.
+    for (name, _) in &before {
+        std::fs::remove_file(out_dir.join(name)).unwrap();
+    }
+    run_ok(&["render", out_dir.to_str().unwrap()]);
+    assert_eq!(pngs(&out_dir), before);
+
+    // --w picks the nearest snapshot only; --width changes the picture.
+    let last = tags.last().unwrap();
+    let forces = results::ImageKind::Forces.file_name(last);
+    std::fs::remove_file(out_dir.join(&forces)).unwrap();
+    run_ok(&[
+        "render",
+        out_dir.to_str().unwrap(),
+        "--w",
+        "10",
+        "--width",
+        "300",
+    ]);
+    let small = std::fs::read(out_dir.join(&forces)).unwrap();
+    assert!(small.starts_with(PNG_SIGNATURE));
+    assert_ne!(
+        &small,
+        &before.iter().find(|(n, _)| *n == forces).unwrap().1
+    );
+    let first = results::ImageKind::Cracks.file_name(&tags[0]);
+    assert_eq!(
+        std::fs::read(out_dir.join(&first)).unwrap(),
+        before.iter().find(|(n, _)| *n == first).unwrap().1,
+        "only the nearest snapshot is redrawn"
+    );
+
+    let bad = mudcrack(&["render", out_dir.to_str().unwrap(), "--width", "3"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--width"));
+    let missing = mudcrack(&["render", dir.join("nothing").to_str().unwrap()]);
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("summary.json"));
+}
+
+#[test]
+fn export_vtk_writes_one_file_per_snapshot_that_meshio_reads() {
+    let dir = scratch("vtk");
+    let mut args = vec!["run"];
+    args.extend(sets(&[TINY[0], TINY[1], "drying.w_final_pct=24"]));
+    args.extend(["--out", dir.to_str().unwrap()]);
+    run_ok(&args);
+    let s = case::read_summary(&dir).unwrap();
+    let out = run_ok(&["export-vtk", dir.to_str().unwrap()]);
+    let listed = String::from_utf8_lossy(&out.stdout).lines().count();
+    let tags = results::snapshot_tags(&s.snapshot_w_pct);
+    assert_eq!(listed, tags.len());
+    let mut py_args = Vec::new();
+    for tag in &tags {
+        let path = dir.join(case::VTK_DIR).join(format!("snapshot_{tag}.vtk"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.starts_with("# vtk DataFile"), "{}", path.display());
+        py_args.push(path.to_string_lossy().into_owned());
+        py_args.push(s.cost.particles.to_string());
+    }
+    no_temporary_files(&dir.join(case::VTK_DIR));
+    // A VTK reader must open them: meshio, when CI provides a Python with it.
+    if let Ok(python) = std::env::var("MUDCRACK_PYTHON") {
+        let out = Command::new(python)
+            .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/check_vtk.py"))
+            .args(&py_args)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "meshio check failed: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}

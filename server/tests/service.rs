@@ -178,6 +178,19 @@ async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
     let status = status.as_any().downcast_ref::<StringArray>().unwrap();
     let total = col("metrics.microcracks_total");
     let total = total.as_any().downcast_ref::<Int64Array>().unwrap();
+    // The crack metrics are columns of their own, typed, not a JSON string.
+    let main = col("metrics.main_cracks");
+    let main = main.as_any().downcast_ref::<Int64Array>().unwrap();
+    let density = col("metrics.final_density_kg_m3");
+    let density = density.as_any().downcast_ref::<Float64Array>().unwrap();
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(main.value(i), r["metrics"]["main_cracks"].as_i64().unwrap());
+        assert_eq!(
+            density.value(i),
+            r["metrics"]["final_density_kg_m3"].as_f64().unwrap()
+        );
+    }
+    assert!(b.column_by_name("metrics.cracks").is_none());
     let steps = col("cost.steps");
     let steps = steps.as_any().downcast_ref::<Int64Array>().unwrap();
     // Base parameters are columns too, by their dotted names.
@@ -244,10 +257,80 @@ async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
     let (st, one) = get_json(addr, &format!("/api/cases/{case}")).await;
     assert_eq!(st, 200);
     assert_eq!(one["scene"]["sample"]["length_mm"], json!(6.0));
+    case_result_routes_answer(addr, case, &rows[0]).await;
     // A finished case cannot be cancelled.
     let (st, v) = post_json(addr, &format!("/api/cases/{case}/cancel"), b"").await;
     assert_eq!((st, v["field"].as_str()), (409, Some("id")));
     svc.stop().await.unwrap();
+}
+
+const PNG_SIGNATURE: &[u8] = b"\x89PNG\r\n\x1a\n";
+
+/// The crack, snapshot and picture routes of a done desiccation case, good and bad.
+async fn case_result_routes_answer(addr: SocketAddr, case: i64, row: &Value) {
+    let metrics = &row["metrics"];
+    let main = metrics["main_cracks"]
+        .as_u64()
+        .expect("main_cracks is a metric");
+    assert!(metrics["bottom_initiated_cracks"].as_u64().unwrap() <= main);
+    assert!(metrics["final_density_kg_m3"].as_f64().unwrap() > 1000.0);
+    assert!(
+        metrics.get("cracks").is_none(),
+        "the crack list is a table, not a metric"
+    );
+    let (st, cracks) = get_json(addr, &format!("/api/cases/{case}/cracks")).await;
+    assert_eq!(st, 200, "{cracks}");
+    assert_eq!(cracks.as_array().unwrap().len() as u64, main);
+
+    let ws = [26.2, 25.0];
+    for (w, expect) in [("26.3", ws[0]), ("24", ws[1])] {
+        let (st, snap) = get_json(addr, &format!("/api/cases/{case}/snapshot?w={w}")).await;
+        assert_eq!(st, 200, "{snap}");
+        assert!(
+            (snap["w_pct"].as_f64().unwrap() - expect).abs() < 1e-9,
+            "{w}: {snap}"
+        );
+        assert!(!snap["particles"].as_array().unwrap().is_empty());
+        assert!(!snap["links"].as_array().unwrap().is_empty());
+        assert!(snap["particles"][0]["radius_m"].as_f64().unwrap() > 0.0);
+    }
+    // No w: the final snapshot.
+    let (st, snap) = get_json(addr, &format!("/api/cases/{case}/snapshot")).await;
+    assert_eq!((st, snap["w_pct"].as_f64()), (200, Some(25.0)));
+
+    for query in [
+        "?w=25&kind=forces",
+        "?w=26.2&kind=cracks",
+        "",
+        "?kind=forces",
+    ] {
+        let (st, png) = http(
+            addr,
+            "GET",
+            &format!("/api/cases/{case}/image.png{query}"),
+            None,
+            &[],
+        )
+        .await;
+        assert_eq!(st, 200, "{query}: {}", String::from_utf8_lossy(&png));
+        assert!(png.len() > 100 && png.starts_with(PNG_SIGNATURE), "{query}");
+    }
+    for (query, status, field) in [
+        ("image.png?kind=heat", 422, "kind"),
+        ("image.png?w=abc&kind=forces", 400, "w"),
+        ("image.png?w=NaN", 400, "w"),
+        ("snapshot?w=", 400, "w"),
+        ("snapshot?kind=forces", 400, "kind"),
+        ("snapshot?colour=red", 400, "colour"),
+    ] {
+        let (st, v) = get_json(addr, &format!("/api/cases/{case}/{query}")).await;
+        assert_eq!(
+            (st, v["field"].as_str()),
+            (status, Some(field)),
+            "{query}: {v}"
+        );
+        assert!(v["reason"].is_string(), "{v}");
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -316,6 +399,10 @@ async fn bad_inputs_get_4xx_naming_the_field_and_store_nothing() {
         "/api/sweeps/-1",
         "/api/cases/99",
         "/api/cases/99/microcracks",
+        "/api/cases/99/cracks",
+        "/api/cases/99/snapshot?w=20",
+        "/api/cases/99/image.png?w=20&kind=forces",
+        "/api/cases/0/image.png",
         "/api/cases/..%2F..%2Fetc%2Fpasswd/timeseries",
         "/api/nothing",
     ] {
@@ -637,6 +724,11 @@ async fn cancelling_a_running_case_stops_the_engine_and_writes_nothing() {
     assert_eq!(c["status"], "cancelled", "{c}");
     assert!(c["metrics"].is_null());
     assert!(!dir.join("cases").join(case.to_string()).exists());
+    // A case that is not done has no results to serve.
+    for route in ["cracks", "snapshot", "image.png", "microcracks"] {
+        let (st, v) = get_json(addr, &format!("/api/cases/{case}/{route}")).await;
+        assert_eq!((st, v["field"].as_str()), (404, Some("id")), "{route}: {v}");
+    }
     svc.stop().await.unwrap();
 }
 
