@@ -5,6 +5,7 @@
 pub mod api;
 pub mod case;
 pub mod cases_table;
+pub mod events;
 pub mod queue;
 pub mod results;
 pub mod serve;

@@ -49,6 +49,11 @@ struct ServeArgs {
     /// Largest sweep accepted, cases.
     #[arg(long, value_name = "N", default_value_t = mudcrack::sweep::DEFAULT_MAX_CASES)]
     max_cases: usize,
+    /// The dashboard's static files, served at `/`. Default: the first `web/` with an
+    /// index.html in the current directory, next to the binary or in one of its parent
+    /// directories, else the source tree's `web/`.
+    #[arg(long, value_name = "DIR")]
+    web: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -189,6 +194,14 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     cfg.lease_secs = args.lease_secs;
     cfg.max_cases = args.max_cases;
     cfg.token = std::env::var("MUDCRACK_TOKEN").ok();
+    if let Some(web) = args.web {
+        anyhow::ensure!(
+            web.join("index.html").is_file(),
+            "--web {}: no index.html there",
+            web.display()
+        );
+        cfg.web = Some(web);
+    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()

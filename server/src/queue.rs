@@ -485,6 +485,22 @@ pub async fn sweep_counts(
     Ok((c, progress, mean))
 }
 
+/// Fraction of a sweep done, 0-1: finished cases count 1, running ones their progress.
+pub fn sweep_progress(counts: &StatusCounts, running_progress: f64, case_count: i64) -> f64 {
+    let total = case_count.max(1) as f64;
+    let finished = (counts.done + counts.failed + counts.cancelled) as f64;
+    ((finished + running_progress) / total).min(1.0)
+}
+
+/// A case's sweep, status and stored progress.
+pub async fn case_brief(db: &Db, id: i64) -> Result<Option<(i64, String, f64)>, sqlx::Error> {
+    let row = sqlx::query("SELECT sweep_id, status, progress FROM jobs WHERE id = ?")
+        .bind(id)
+        .fetch_optional(db)
+        .await?;
+    Ok(row.map(|r| (r.get("sweep_id"), r.get("status"), r.get("progress"))))
+}
+
 /// The cases of a sweep in expansion order, optionally of one status.
 pub async fn sweep_cases(
     db: &Db,

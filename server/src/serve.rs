@@ -2,11 +2,12 @@
 
 use std::future::Future;
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
 use crate::api::{self, AppState};
+use crate::events::Events;
 use crate::queue;
 use crate::worker::{RunningCases, WorkerConfig, WorkerPool};
 
@@ -21,6 +22,8 @@ pub struct ServeConfig {
     /// Required (and enforced on mutating routes) when `bind` is not loopback.
     pub token: Option<String>,
     pub poll: Duration,
+    /// The dashboard's static files, served at `/`; `None` serves none.
+    pub web: Option<PathBuf>,
 }
 
 impl ServeConfig {
@@ -33,6 +36,7 @@ impl ServeConfig {
             max_cases: crate::sweep::DEFAULT_MAX_CASES,
             token: None,
             poll: Duration::from_millis(200),
+            web: find_web_dir(),
         }
     }
 }
@@ -76,6 +80,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
     let listener = tokio::net::TcpListener::bind(cfg.bind).await?;
     let addr = listener.local_addr()?;
     let running = RunningCases::default();
+    let (events, closer) = Events::start(db.clone());
     let pool = WorkerPool::start(
         db.clone(),
         WorkerConfig {
@@ -85,6 +90,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
             poll: cfg.poll,
         },
         running.clone(),
+        events.clone(),
     )?;
     let state = AppState {
         db: db.clone(),
@@ -98,18 +104,26 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
         },
         workers: cfg.workers.max(1),
         running,
+        events,
+        web: cfg.web.clone(),
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let done = tokio::spawn(async move {
         axum::serve(listener, api::app(state))
-            .with_graceful_shutdown(async {
+            .with_graceful_shutdown(async move {
                 let _ = stopped.await;
+                // Event streams never end by themselves: end them, or shutdown waits forever.
+                closer.close();
             })
             .await?;
         pool.shutdown().await;
         db.close().await;
         Ok(())
     });
+    match &cfg.web {
+        Some(web) => tracing::info!(web = %web.display(), "dashboard at http://{addr}/"),
+        None => tracing::warn!("no web/ directory found: no dashboard (see --web)"),
+    }
     tracing::info!(%addr, data = %cfg.data_dir.display(), "listening on {addr}");
     Ok(Running { addr, stop, done })
 }
@@ -144,4 +158,27 @@ pub async fn shutdown_signal() {
         _ = ctrl_c => {},
         _ = term => {},
     }
+}
+
+/// The dashboard directory when `--web` is not given: the first directory holding an
+/// `index.html` of `./web`, the `web/` of the source tree this binary was built from (when it
+/// is still there), then `web/` or `share/mudcrack/web/` in the binary's directory or one of
+/// its ancestors (`/usr/local/bin/mudcrack` finds `/usr/local/share/mudcrack/web`).
+pub fn find_web_dir() -> Option<PathBuf> {
+    let has_index = |d: &Path| d.join("index.html").is_file();
+    let mut candidates = vec![
+        PathBuf::from("web"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../web"),
+    ];
+    if let Some(exe) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.canonicalize().ok())
+    {
+        let dirs = exe.ancestors().skip(1);
+        candidates.extend(dirs.flat_map(|d| [d.join("web"), d.join("share/mudcrack/web")]));
+    }
+    candidates
+        .into_iter()
+        .find(|d| has_index(d))
+        .map(|d| d.canonicalize().unwrap_or(d))
 }

@@ -18,6 +18,7 @@ use mudcrack_engine::{Control, EngineError, Progress, Scene, Stage};
 use serde_json::{Value, json};
 
 use crate::case::Summary;
+use crate::events::Events;
 use crate::queue::{self, Completion, Db};
 
 /// How the pool runs.
@@ -74,7 +75,12 @@ pub fn case_dir(id: i64) -> String {
 
 impl WorkerPool {
     /// Starts `cfg.workers` worker threads and the reaper task on the current runtime.
-    pub fn start(db: Db, cfg: WorkerConfig, running: RunningCases) -> std::io::Result<WorkerPool> {
+    pub fn start(
+        db: Db,
+        cfg: WorkerConfig,
+        running: RunningCases,
+        events: Events,
+    ) -> std::io::Result<WorkerPool> {
         let rt = tokio::runtime::Handle::current();
         let shutdown = Arc::new(AtomicBool::new(false));
         std::fs::create_dir_all(cfg.data_dir.join("cases"))?;
@@ -90,6 +96,8 @@ impl WorkerPool {
                 owner: format!("{process}-w{k}"),
                 shutdown: shutdown.clone(),
                 running: running.clone(),
+                events: events.clone(),
+                last_w: Default::default(),
             };
             threads.push(
                 std::thread::Builder::new()
@@ -134,6 +142,9 @@ struct Worker {
     owner: String,
     shutdown: Arc<AtomicBool>,
     running: RunningCases,
+    events: Events,
+    /// The mean water content the last run reached, %.
+    last_w: std::cell::Cell<Option<f64>>,
 }
 
 impl Worker {
@@ -153,7 +164,14 @@ impl Worker {
                 queue::now(),
             ));
             match claimed {
-                Ok(Some(job)) => self.run_job(&pool, job),
+                Ok(Some(job)) => {
+                    let id = job.id;
+                    self.events.claimed(id);
+                    self.last_w.set(None);
+                    self.run_job(&pool, job);
+                    // Done, failed, back in the queue, or cancelled: the final state.
+                    self.events.ended(id, self.last_w.get());
+                }
                 Ok(None) => self.idle(self.cfg.poll),
                 Err(e) => {
                     tracing::error!(error = %e, "claim failed");
@@ -204,6 +222,7 @@ impl Worker {
 
         let cancel = Arc::new(AtomicBool::new(false));
         let progress = Arc::new(AtomicU64::new(0f64.to_bits()));
+        let water = Arc::new(AtomicU64::new(f64::NAN.to_bits()));
         let finished = Arc::new(AtomicBool::new(false));
         self.running.insert(id, cancel.clone());
         let beat = self.rt.spawn(heartbeat_loop(
@@ -212,7 +231,11 @@ impl Worker {
             self.owner.clone(),
             self.cfg.lease_secs,
             cancel.clone(),
-            progress.clone(),
+            Live {
+                progress: progress.clone(),
+                water: water.clone(),
+                events: self.events.clone(),
+            },
             finished.clone(),
             self.shutdown.clone(),
         ));
@@ -223,6 +246,7 @@ impl Worker {
                 _ => 0.1 + 0.9 * f,
             };
             progress.store(overall.to_bits(), Ordering::Relaxed);
+            water.store(p.w_pct.to_bits(), Ordering::Relaxed);
         };
         let ctrl = Control {
             cancel: Some(&cancel),
@@ -233,6 +257,8 @@ impl Worker {
             pool.install(|| mudcrack_engine::run(&scene, &ctrl))
         }));
         finished.store(true, Ordering::SeqCst);
+        let w = f64::from_bits(water.load(Ordering::Relaxed));
+        self.last_w.set(w.is_finite().then_some(w));
         self.running.remove(id);
         let _ = self.rt.block_on(beat);
 
@@ -323,6 +349,16 @@ impl Worker {
     }
 }
 
+/// A running case's live progress, for the heartbeat and the events.
+struct Live {
+    progress: Arc<AtomicU64>,
+    water: Arc<AtomicU64>,
+    events: Events,
+}
+
+/// Live progress events of a running case: at most this often.
+const PROGRESS_EVERY: f64 = 0.25;
+
 #[allow(clippy::too_many_arguments)]
 async fn heartbeat_loop(
     db: Db,
@@ -330,7 +366,7 @@ async fn heartbeat_loop(
     owner: String,
     lease_secs: f64,
     cancel: Arc<AtomicBool>,
-    progress: Arc<AtomicU64>,
+    live: Live,
     finished: Arc<AtomicBool>,
     shutdown: Arc<AtomicBool>,
 ) {
@@ -338,17 +374,24 @@ async fn heartbeat_loop(
     let every = (lease_secs / 3.0).clamp(0.05, 1.0);
     let tick = Duration::from_millis(50);
     let mut since = 0.0;
+    let (mut since_event, mut sent) = (0.0, 0.0);
     while !finished.load(Ordering::SeqCst) {
         if shutdown.load(Ordering::SeqCst) {
             cancel.store(true, Ordering::SeqCst);
         }
         tokio::time::sleep(tick).await;
         since += tick.as_secs_f64();
+        since_event += tick.as_secs_f64();
+        let p = f64::from_bits(live.progress.load(Ordering::Relaxed));
+        if since_event >= PROGRESS_EVERY && p != sent {
+            let w = f64::from_bits(live.water.load(Ordering::Relaxed));
+            live.events.progress(id, p, w.is_finite().then_some(w));
+            (since_event, sent) = (0.0, p);
+        }
         if since < every {
             continue;
         }
         since = 0.0;
-        let p = f64::from_bits(progress.load(Ordering::Relaxed));
         match queue::heartbeat(&db, id, &owner, p, lease_secs, queue::now()).await {
             Ok(true) => {}
             Ok(false) => {

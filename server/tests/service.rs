@@ -4,118 +4,16 @@
 
 use std::collections::BTreeSet;
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use arrow_array::{Array, Float64Array, Int64Array, StringArray};
-use mudcrack::serve::{self, ServeConfig};
+use mudcrack::serve;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Value, json};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
-const TINY_BASE: &str =
-    r#"{"sample.length_mm": 6, "sample.height_mm": 3, "drying.w_final_pct": 25}"#;
-
-fn tiny_base() -> Value {
-    serde_json::from_str(TINY_BASE).unwrap()
-}
-
-/// A fresh, empty directory under cargo's per-target scratch directory.
-fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join("mudcrack-service")
-        .join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn config(dir: &Path, workers: usize) -> ServeConfig {
-    let mut cfg = ServeConfig::new(dir.to_path_buf());
-    cfg.bind = "127.0.0.1:0".parse().unwrap();
-    cfg.workers = workers;
-    cfg.lease_secs = 5.0;
-    cfg.poll = Duration::from_millis(50);
-    cfg
-}
-
-/// One HTTP/1.1 request over a fresh connection; returns status and body.
-async fn http(
-    addr: SocketAddr,
-    method: &str,
-    path: &str,
-    body: Option<&[u8]>,
-    headers: &[(&str, &str)],
-) -> (u16, Vec<u8>) {
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let body = body.unwrap_or(b"");
-    let mut req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\
-         Content-Type: application/json\r\nContent-Length: {}\r\n",
-        body.len()
-    );
-    for (k, v) in headers {
-        req.push_str(&format!("{k}: {v}\r\n"));
-    }
-    req.push_str("\r\n");
-    s.write_all(req.as_bytes()).await.unwrap();
-    // The server may answer (413) before reading the whole body.
-    let _ = s.write_all(body).await;
-    let mut buf = Vec::new();
-    let _ = s.read_to_end(&mut buf).await;
-    let split = buf
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .expect("a complete HTTP response");
-    let head = String::from_utf8_lossy(&buf[..split]).to_lowercase();
-    let status: u16 = head.split_whitespace().nth(1).unwrap().parse().unwrap();
-    let mut rest = buf[split + 4..].to_vec();
-    if head.contains("transfer-encoding: chunked") {
-        let mut out = Vec::new();
-        loop {
-            let eol = rest.windows(2).position(|w| w == b"\r\n").unwrap();
-            let n = usize::from_str_radix(std::str::from_utf8(&rest[..eol]).unwrap().trim(), 16)
-                .unwrap();
-            if n == 0 {
-                break;
-            }
-            out.extend_from_slice(&rest[eol + 2..eol + 2 + n]);
-            rest = rest[eol + 2 + n + 2..].to_vec();
-        }
-        rest = out;
-    }
-    (status, rest)
-}
-
-async fn get_json(addr: SocketAddr, path: &str) -> (u16, Value) {
-    let (st, body) = http(addr, "GET", path, None, &[]).await;
-    (st, serde_json::from_slice(&body).unwrap_or(Value::Null))
-}
-
-async fn post_json(addr: SocketAddr, path: &str, body: &[u8]) -> (u16, Value) {
-    let (st, body) = http(addr, "POST", path, Some(body), &[]).await;
-    (st, serde_json::from_slice(&body).unwrap_or(Value::Null))
-}
-
-async fn submit(addr: SocketAddr, spec: Value) -> i64 {
-    let (st, v) = post_json(addr, "/api/sweeps", spec.to_string().as_bytes()).await;
-    assert_eq!(st, 201, "{v}");
-    v["id"].as_i64().unwrap()
-}
-
-/// Polls a sweep until no case is queued or running.
-async fn wait_finished(addr: SocketAddr, id: i64, limit: Duration) -> Value {
-    let t0 = Instant::now();
-    loop {
-        let (st, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
-        assert_eq!(st, 200, "{v}");
-        if v["finished"] == json!(true) {
-            return v;
-        }
-        assert!(t0.elapsed() < limit, "sweep {id} did not finish: {v}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
+mod common;
+use common::*;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {

@@ -84,6 +84,7 @@ async fn cancel(
     let (row, _) = load(&s, &raw).await?;
     if queue::cancel_case(&s.db, row.id, queue::now()).await? {
         s.running.cancel(&[row.id]);
+        s.events.case(row.id);
         Ok(Json(json!({"id": row.id, "status": "cancelled"})))
     } else {
         Err(ApiError::conflict(

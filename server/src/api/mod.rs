@@ -1,5 +1,6 @@
 //! The HTTP API: one module per resource, each with `router() -> Router<AppState>`;
-//! [`app`] assembles them, so tests can serve it on any listener.
+//! [`app`] assembles them, so tests can serve it on any listener. Paths outside `/api` are
+//! the dashboard's static files (from [`AppState::web`]).
 //!
 //! Errors are one type, [`ApiError`], answered as `{"error", "field", "reason"}` with
 //! 400/401/404/409/413/422; internal failures are logged once and answered 500 without
@@ -10,17 +11,22 @@ use std::sync::Arc;
 
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::handler::HandlerWithoutStateExt;
 use axum::http::{Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
+use axum::routing::any;
 use axum::{Json, Router};
 use serde_json::json;
+use tower_http::services::ServeDir;
 
 use crate::queue::Db;
 use crate::sweep::FieldError;
 
 pub mod cases;
+pub mod events;
 pub mod health;
+pub mod openapi;
 pub mod sweeps;
 
 /// Largest request body accepted, bytes.
@@ -38,18 +44,38 @@ pub struct AppState {
     pub workers: usize,
     /// Cancel flags of the engine runs of this process.
     pub running: crate::worker::RunningCases,
+    /// Progress events of cases and sweeps, for `/api/events`.
+    pub events: crate::events::Events,
+    /// The dashboard's static files, served at `/`.
+    pub web: Option<PathBuf>,
 }
 
-/// The whole API.
+/// The whole API, and the dashboard.
 pub fn app(state: AppState) -> Router {
-    Router::new()
+    let api = Router::new()
         .nest("/api/sweeps", sweeps::router())
         .nest("/api/cases", cases::router())
         .nest("/api/health", health::router())
-        .fallback(|| async { ApiError::not_found("path", "no such route") })
-        .layer(middleware::from_fn_with_state(state.clone(), require_token))
+        .nest("/api/events", events::router())
+        .nest("/api/openapi.json", openapi::router())
+        // Unknown API paths answer JSON, never a static file.
+        .route("/api", any(no_route))
+        .route("/api/{*rest}", any(no_route));
+    let api = match &state.web {
+        Some(dir) => api.fallback_service(
+            ServeDir::new(dir)
+                .append_index_html_on_directories(true)
+                .not_found_service(no_route.into_service()),
+        ),
+        None => api.fallback(no_route),
+    };
+    api.layer(middleware::from_fn_with_state(state.clone(), require_token))
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .with_state(state)
+}
+
+async fn no_route() -> ApiError {
+    ApiError::not_found("path", "no such route")
 }
 
 async fn require_token(State(state): State<AppState>, req: Request, next: Next) -> Response {

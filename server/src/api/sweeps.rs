@@ -41,6 +41,7 @@ async fn create(
     .map_err(ApiError::internal)??;
     let id = queue::create_sweep(&s.db, &spec, &cases, queue::now()).await?;
     tracing::info!(sweep = id, cases = cases.len(), name = %spec.name, "sweep created");
+    s.events.sweep(id);
     let body = status_of(&s, id).await?;
     Ok((StatusCode::CREATED, Json(body)).into_response())
 }
@@ -62,9 +63,7 @@ async fn status_of(s: &AppState, id: i64) -> Result<Value, ApiError> {
         .await?
         .ok_or_else(|| ApiError::not_found("id", format!("no sweep {id}")))?;
     let (counts, running_progress, mean_secs) = queue::sweep_counts(&s.db, id).await?;
-    let total = sweep.case_count.max(1) as f64;
-    let finished = (counts.done + counts.failed + counts.cancelled) as f64;
-    let progress = ((finished + running_progress) / total).min(1.0);
+    let progress = queue::sweep_progress(&counts, running_progress, sweep.case_count);
     let remaining = counts.queued as f64 + counts.running as f64 - running_progress;
     let eta = match (remaining > 0.0, mean_secs) {
         (false, _) => Some(0.0),
@@ -141,6 +140,7 @@ async fn cancel(
     let sweep = load(&s, &raw).await?;
     let ids = queue::cancel_sweep(&s.db, sweep.id, queue::now()).await?;
     s.running.cancel(&ids);
+    s.events.sweep(sweep.id);
     Ok(Json(json!({"id": sweep.id, "cancelled": ids.len()})))
 }
 
@@ -150,5 +150,6 @@ async fn retry_failed(
 ) -> Result<Json<Value>, ApiError> {
     let sweep = load(&s, &raw).await?;
     let n = queue::retry_failed(&s.db, sweep.id).await?;
+    s.events.sweep(sweep.id);
     Ok(Json(json!({"id": sweep.id, "requeued": n})))
 }

@@ -1,0 +1,233 @@
+//! Server-sent events, the OpenAPI document and the dashboard's static files, end to end:
+//! real HTTP on a loopback port, a real SQLite file, real engine runs on tiny scenes.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::time::{Duration, Instant};
+
+use mudcrack::serve;
+use serde_json::{Value, json};
+
+mod common;
+use common::*;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn events_follow_a_tiny_sweep_to_done() {
+    let dir = scratch("events");
+    let svc = serve::start(config(&dir, 2)).await.unwrap();
+    let addr = svc.addr;
+    let mut sse = Sse::connect(addr, "/api/events").await;
+    let id = submit(
+        addr,
+        json!({"name": "events", "base": tiny_base(),
+               "vary": {"base.particle_radius_mm": [0.1, 0.3, 0.5]}}),
+    )
+    .await;
+    let t0 = Instant::now();
+    let mut last_status: BTreeMap<i64, String> = BTreeMap::new();
+    let mut seen_running = BTreeSet::new();
+    let mut last_progress: BTreeMap<i64, f64> = BTreeMap::new();
+    let mut sweep_events = Vec::new();
+    let mut ws = Vec::new();
+    loop {
+        let left = Duration::from_secs(120).saturating_sub(t0.elapsed());
+        let e = sse
+            .next(left)
+            .await
+            .unwrap_or_else(|| panic!("no more events; cases {last_status:?}"));
+        let v = e.json();
+        match e.event.as_str() {
+            "case" => {
+                assert_eq!(v["sweep_id"], json!(id), "{v}");
+                let case = v["id"].as_i64().unwrap();
+                let p = v["progress"].as_f64().unwrap();
+                assert!((0.0..=1.0).contains(&p), "{v}");
+                let status = v["status"].as_str().unwrap().to_string();
+                assert!(
+                    ["queued", "running", "done"].contains(&status.as_str()),
+                    "{v}"
+                );
+                if status == "running" {
+                    seen_running.insert(case);
+                    // Progress of a running case never goes back.
+                    let before = last_progress.insert(case, p).unwrap_or(0.0);
+                    assert!(p >= before, "{v}: progress went back from {before}");
+                }
+                if let Some(w) = v["w"].as_f64() {
+                    ws.push(w);
+                }
+                last_status.insert(case, status);
+            }
+            "sweep" => {
+                assert_eq!(v["id"], json!(id), "{v}");
+                assert_eq!(v["case_count"], json!(3), "{v}");
+                let c = &v["counts"];
+                let total: i64 = ["queued", "running", "done", "failed", "cancelled"]
+                    .iter()
+                    .map(|k| c[*k].as_i64().unwrap())
+                    .sum();
+                assert_eq!(total, 3, "{v}");
+                let finished = v["finished"] == json!(true);
+                sweep_events.push(v);
+                if finished {
+                    break;
+                }
+            }
+            "lagged" => panic!("a lone subscriber lagged: {v}"),
+            other => panic!("unexpected event {other}: {v}"),
+        }
+    }
+    let last = sweep_events.last().unwrap();
+    assert_eq!(last["progress"], json!(1.0), "{last}");
+    assert_eq!(last["counts"]["done"], json!(3), "{last}");
+    // Sweep progress never goes back.
+    let ps: Vec<f64> = sweep_events
+        .iter()
+        .map(|v| v["progress"].as_f64().unwrap())
+        .collect();
+    assert!(ps.windows(2).all(|w| w[1] >= w[0]), "{ps:?}");
+    // Every case was seen running (claimed) and then done.
+    assert_eq!(last_status.len(), 3, "{last_status:?}");
+    assert!(last_status.values().all(|s| s == "done"), "{last_status:?}");
+    assert_eq!(seen_running.len(), 3, "{seen_running:?}");
+    // The water content reported lies between the tiny scene's initial and final values.
+    assert!(!ws.is_empty());
+    assert!(ws.iter().all(|&w| (24.9..=26.3).contains(&w)), "{ws:?}");
+
+    // A late subscriber of the finished sweep gets its state at once.
+    let mut late = Sse::connect(addr, &format!("/api/events?sweep={id}")).await;
+    let e = late.next(Duration::from_secs(5)).await.unwrap();
+    assert_eq!(e.event, "sweep");
+    assert_eq!(e.json()["progress"], json!(1.0));
+    // A sweep that does not exist, or a bad query: JSON errors, not a stream.
+    let (st, v) = get_json(addr, "/api/events?sweep=999").await;
+    assert_eq!((st, v["field"].as_str()), (404, Some("sweep")), "{v}");
+    let (st, v) = get_json(addr, "/api/events?colour=red").await;
+    assert_eq!((st, v["field"].as_str()), (400, Some("query")), "{v}");
+
+    // Open event streams do not hold the shutdown.
+    tokio::time::timeout(Duration::from_secs(20), svc.stop())
+        .await
+        .expect("shutdown is not held by event streams")
+        .unwrap();
+    assert!(sse.next(Duration::from_secs(5)).await.is_none());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cancelled_sweep_is_announced() {
+    let dir = scratch("events-cancel");
+    // No workers run a case here: the queue holds them.
+    let mut cfg = config(&dir, 1);
+    cfg.poll = Duration::from_secs(3600);
+    let svc = serve::start(cfg).await.unwrap();
+    let addr = svc.addr;
+    let mut sse = Sse::connect(addr, "/api/events").await;
+    let id = submit(
+        addr,
+        json!({"name": "c", "base": tiny_base(), "priority": -1,
+               "vary": {"base.bond_factor": {"from": 1, "to": 4, "steps": 40}}}),
+    )
+    .await;
+    let (st, _) = post_json(addr, &format!("/api/sweeps/{id}/cancel"), b"").await;
+    assert_eq!(st, 200);
+    let t0 = Instant::now();
+    loop {
+        let e = sse
+            .next(Duration::from_secs(20))
+            .await
+            .expect("a sweep event");
+        let v = e.json();
+        if e.event == "sweep" && v["finished"] == json!(true) {
+            assert_eq!(v["id"], json!(id));
+            assert_eq!(v["counts"]["cancelled"], json!(40), "{v}");
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20));
+    }
+    svc.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_openapi_document_lists_every_route_and_each_answers() {
+    let dir = scratch("openapi");
+    let svc = serve::start(config(&dir, 1)).await.unwrap();
+    let addr = svc.addr;
+    let (st, head, body) = request(addr, "GET", "/api/openapi.json", None, &[]).await;
+    assert_eq!(st, 200);
+    assert!(head.contains("content-type: application/json"), "{head}");
+    let doc: Value = serde_json::from_slice(&body).expect("the document is JSON");
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"), "{doc}");
+    let paths = doc["paths"].as_object().unwrap();
+    let post = &paths["/api/sweeps"]["post"];
+    assert!(post["requestBody"]["content"]["application/json"]["schema"].is_object());
+    for code in ["201", "400", "413", "422"] {
+        assert!(
+            post["responses"][code].is_object(),
+            "POST /api/sweeps {code}"
+        );
+    }
+    let error = &doc["components"]["schemas"]["Error"];
+    assert_eq!(error["required"], json!(["error", "field", "reason"]));
+    // Every documented operation is routed: it answers, and never with the router's own
+    // "no such route" (field `path`) or 405.
+    let mut n = 0;
+    for (path, item) in paths {
+        for method in item.as_object().unwrap().keys() {
+            let mut p = path.replace("{id}", "999999");
+            if p == "/api/events" {
+                // A stream never ends; an unknown sweep makes it answer at once.
+                p.push_str("?sweep=999999");
+            }
+            let m = method.to_uppercase();
+            let (st, body) = http(addr, &m, &p, Some(b""), &[]).await;
+            let v: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+            assert!(st != 405 && v["field"] != "path", "{m} {p}: {st} {v}");
+            assert!(st < 500, "{m} {p}: {st} {v}");
+            n += 1;
+        }
+    }
+    assert!(n >= 14, "{n} operations");
+    svc.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_is_served_at_the_root() {
+    let dir = scratch("web");
+    let svc = serve::start(config(&dir, 1)).await.unwrap();
+    let addr = svc.addr;
+    let index = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../web/index.html")).unwrap();
+    for path in ["/", "/index.html"] {
+        let (st, head, body) = request(addr, "GET", path, None, &[]).await;
+        assert_eq!(st, 200, "{path}");
+        assert!(head.contains("content-type: text/html"), "{path}: {head}");
+        assert_eq!(body, index, "{path}");
+        assert!(String::from_utf8_lossy(&body).contains("/api/sweeps"));
+    }
+    // Missing files, escapes out of web/ and unknown API paths: JSON 404s.
+    for path in [
+        "/nothing.js",
+        "/../Cargo.toml",
+        "/..%2F..%2FCargo.toml",
+        "/%2e%2e/Cargo.toml",
+        "/api/nothing",
+        "/api/sweeps/1/nothing",
+    ] {
+        let (st, body) = http(addr, "GET", path, None, &[]).await;
+        let v: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+        assert_eq!(
+            (st, v["field"].as_str()),
+            (404, Some("path")),
+            "{path}: {v}"
+        );
+    }
+    svc.stop().await.unwrap();
+
+    // Without a web directory the API still runs; `/` is a JSON 404.
+    let mut cfg = config(&scratch("no-web"), 1);
+    cfg.web = None;
+    let svc = serve::start(cfg).await.unwrap();
+    let (st, v) = get_json(svc.addr, "/").await;
+    assert_eq!((st, v["field"].as_str()), (404, Some("path")), "{v}");
+    let (st, _) = get_json(svc.addr, "/api/health").await;
+    assert_eq!(st, 200);
+    svc.stop().await.unwrap();
+}
