@@ -8,7 +8,7 @@
 //! than [`CAPACITY`] events behind skips the ones it missed (it is told how many) and never
 //! holds anyone back. With no subscriber the hub reads nothing.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, HashMap};
 use std::time::Duration;
 
 use serde::Serialize;
@@ -207,6 +207,8 @@ async fn hub(
     tx: broadcast::Sender<Event>,
     mut closed: watch::Receiver<bool>,
 ) {
+    // Live progress of the running cases reported, by case id: sweep events count it.
+    let mut live = HashMap::new();
     loop {
         let first = tokio::select! {
             c = rx.recv() => c,
@@ -228,9 +230,9 @@ async fn hub(
                 batch.push(c);
             }
         }
-        if tx.receiver_count() > 0
-            && let Err(e) = publish(&db, &tx, batch).await
-        {
+        if tx.receiver_count() == 0 {
+            live.clear();
+        } else if let Err(e) = publish(&db, &tx, batch, &mut live).await {
             tracing::warn!(error = %e, "cannot publish events");
         }
         // Coalesce whatever arrives meanwhile into the next batch.
@@ -242,6 +244,7 @@ async fn publish(
     db: &Db,
     tx: &broadcast::Sender<Event>,
     batch: Vec<Change>,
+    live_progress: &mut HashMap<i64, f64>,
 ) -> Result<(), sqlx::Error> {
     let mut sweeps = BTreeSet::new();
     for c in batch {
@@ -266,6 +269,11 @@ async fn publish(
             ("running", Some(p)) => p,
             _ => stored,
         };
+        if status == "running" {
+            live_progress.insert(id, progress);
+        } else {
+            live_progress.remove(&id);
+        }
         let _ = tx.send(Event::Case(CaseEvent {
             id,
             sweep_id,
@@ -276,19 +284,31 @@ async fn publish(
         sweeps.insert(sweep_id);
     }
     for id in sweeps {
-        if let Some(e) = sweep_event(db, id).await? {
+        if let Some(e) = sweep_event(db, id, live_progress).await? {
             let _ = tx.send(Event::Sweep(e));
         }
     }
     Ok(())
 }
 
-/// The current state of sweep `id`, as its event shows it.
-pub async fn sweep_event(db: &Db, id: i64) -> Result<Option<SweepEvent>, sqlx::Error> {
+/// The current state of sweep `id`, as its event shows it; `live`: progress of running
+/// cases fresher than their last heartbeat's, by case id.
+pub async fn sweep_event(
+    db: &Db,
+    id: i64,
+    live: &HashMap<i64, f64>,
+) -> Result<Option<SweepEvent>, sqlx::Error> {
     let Some(sweep) = queue::get_sweep(db, id).await? else {
         return Ok(None);
     };
-    let (counts, running_progress, _) = queue::sweep_counts(db, id).await?;
+    let (counts, mut running_progress, _) = queue::sweep_counts(db, id).await?;
+    if counts.running > 0 && !live.is_empty() {
+        running_progress = queue::running_progress(db, id)
+            .await?
+            .into_iter()
+            .map(|(case, p)| live.get(&case).map_or(p, |&l| l.max(p)))
+            .sum();
+    }
     Ok(Some(SweepEvent {
         id,
         progress: queue::sweep_progress(&counts, running_progress, sweep.case_count),

@@ -492,6 +492,19 @@ pub fn sweep_progress(counts: &StatusCounts, running_progress: f64, case_count: 
     ((finished + running_progress) / total).min(1.0)
 }
 
+/// The running cases of a sweep and their stored progress.
+pub async fn running_progress(db: &Db, sweep_id: i64) -> Result<Vec<(i64, f64)>, sqlx::Error> {
+    let rows =
+        sqlx::query("SELECT id, progress FROM jobs WHERE sweep_id = ? AND status = 'running'")
+            .bind(sweep_id)
+            .fetch_all(db)
+            .await?;
+    Ok(rows
+        .iter()
+        .map(|r| (r.get("id"), r.get("progress")))
+        .collect())
+}
+
 /// A case's sweep, status and stored progress.
 pub async fn case_brief(db: &Db, id: i64) -> Result<Option<(i64, String, f64)>, sqlx::Error> {
     let row = sqlx::query("SELECT sweep_id, status, progress FROM jobs WHERE id = ?")

@@ -85,6 +85,8 @@ async fn events_follow_a_tiny_sweep_to_done() {
         .map(|v| v["progress"].as_f64().unwrap())
         .collect();
     assert!(ps.windows(2).all(|w| w[1] >= w[0]), "{ps:?}");
+    // ... and moves while cases run, not only when they end.
+    assert!(ps.iter().any(|&p| p > 0.0 && p < 1.0), "{ps:?}");
     // Every case was seen running (claimed) and then done.
     assert_eq!(last_status.len(), 3, "{last_status:?}");
     assert!(last_status.values().all(|s| s == "done"), "{last_status:?}");

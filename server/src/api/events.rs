@@ -62,7 +62,7 @@ async fn events(
     };
     let mut initial = Vec::new();
     for id in ids {
-        if let Some(e) = sweep_event(&s.db, id).await?
+        if let Some(e) = sweep_event(&s.db, id, &Default::default()).await?
             && (!e.finished || filter.is_some())
         {
             initial.push(Ok(sse(&Event::Sweep(e))));
