@@ -369,20 +369,20 @@ pub async fn release(db: &Db, id: i64, owner: &str) -> Result<bool, sqlx::Error>
 }
 
 /// Returns cases whose lease expired to the queue (or marks them failed when their
-/// attempts are used up). Returns how many were reaped.
-pub async fn reap(db: &Db, now: f64) -> Result<u64, sqlx::Error> {
-    let r = sqlx::query(
+/// attempts are used up). Returns the ids of the cases reaped.
+pub async fn reap(db: &Db, now: f64) -> Result<Vec<i64>, sqlx::Error> {
+    let rows = sqlx::query(
         "UPDATE jobs SET \
              status = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END, \
              finished_at = CASE WHEN attempts >= max_attempts THEN ?1 ELSE NULL END, \
              last_error = 'lease expired (worker lost)', \
              lease_owner = NULL, lease_expires = NULL \
-         WHERE status = 'running' AND lease_expires < ?1",
+         WHERE status = 'running' AND lease_expires < ?1 RETURNING id",
     )
     .bind(now)
-    .execute(db)
+    .fetch_all(db)
     .await?;
-    Ok(r.rows_affected())
+    Ok(rows.iter().map(|r| r.get(0)).collect())
 }
 
 /// Cancels the queued and running cases of a sweep; returns their ids.
@@ -603,7 +603,7 @@ mod tests {
         let a = claim(&db, "a", 10.0, 100.0).await.unwrap().unwrap();
         assert!(claim(&db, "b", 10.0, 100.0).await.unwrap().is_none());
         // Worker a is stuck: its lease (expiring at 110) runs out and the reaper requeues.
-        assert_eq!(reap(&db, 111.0).await.unwrap(), 1);
+        assert_eq!(reap(&db, 111.0).await.unwrap().len(), 1);
         let b = claim(&db, "b", 10.0, 112.0).await.unwrap().unwrap();
         assert_eq!(a.id, b.id);
         assert_eq!(b.attempts, 2);

@@ -6,6 +6,7 @@
 //! lease). A heartbeat task on the runtime renews the lease while the engine runs; when the
 //! lease is lost (the case was cancelled, or reaped) it sets the engine's cancel flag.
 //! On shutdown running cases are cancelled and handed back to the queue, uncounted.
+//! Every claim, progress report and end of a case is told to [`Events`] (never blocking).
 
 use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
@@ -106,12 +107,16 @@ impl WorkerPool {
             );
         }
         let (db2, stop, lease) = (db, shutdown.clone(), cfg.lease_secs);
+        let reaped = events;
         rt.spawn(async move {
             let every = Duration::from_secs_f64((lease / 4.0).clamp(0.1, 10.0));
             while !stop.load(Ordering::Relaxed) {
                 match queue::reap(&db2, queue::now()).await {
-                    Ok(0) => {}
-                    Ok(n) => tracing::warn!(cases = n, "requeued cases whose lease expired"),
+                    Ok(ids) if ids.is_empty() => {}
+                    Ok(ids) => {
+                        tracing::warn!(cases = ids.len(), "requeued cases whose lease expired");
+                        ids.iter().for_each(|&id| reaped.case(id));
+                    }
                     Err(e) => tracing::error!(error = %e, "reaper failed"),
                 }
                 tokio::time::sleep(every).await;
