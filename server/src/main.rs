@@ -243,19 +243,26 @@ fn render(args: &RenderArgs) -> anyhow::Result<()> {
     };
     let paths = case::render_pictures(&args.dir, args.w, &opts)
         .with_context(|| format!("cannot render the case in {}", args.dir.display()))?;
-    for p in &paths {
-        println!("{}", p.display());
-    }
+    print_paths(&paths);
     Ok(())
 }
 
 fn export_vtk(args: &ExportVtkArgs) -> anyhow::Result<()> {
     let paths = case::export_vtk(&args.dir)
         .with_context(|| format!("cannot export the case in {}", args.dir.display()))?;
-    for p in &paths {
-        println!("{}", p.display());
-    }
+    print_paths(&paths);
     Ok(())
+}
+
+/// One path a line; a closed stdout (`| head`) is not an error, the files are written.
+fn print_paths(paths: &[PathBuf]) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    for p in paths {
+        if writeln!(out, "{}", p.display()).is_err() {
+            return;
+        }
+    }
 }
 
 /// The main cracks as a short table.
@@ -299,11 +306,25 @@ fn report(s: &Summary, out: &Path) {
     );
     if let Some(f) = &m.first {
         println!(
-            "first micro-crack at t = {:.4} s, w = {:.2} %, (x, y) = ({:.2}, {:.2}) mm",
+            "first broken bond ({}) at t = {:.4} s, w = {:.2} %, (x, y) = ({:.2}, {:.2}) mm",
+            f.kind.as_str(),
             f.time_s,
             f.w_pct,
             f.x_m * 1e3,
             f.y_m * 1e3
+        );
+    }
+    if let Some(c) = &s.metrics
+        && let (Some(w), Some(x), Some(y)) = (
+            c.first_microcrack_w_pct,
+            c.first_microcrack_x_m,
+            c.first_microcrack_y_m,
+        )
+    {
+        println!(
+            "first soil-soil micro-crack at w = {w:.2} %, (x, y) = ({:.2}, {:.2}) mm",
+            x * 1e3,
+            y * 1e3
         );
     }
     if let Some(c) = &s.metrics {
