@@ -139,11 +139,13 @@ fn strs(rows: &[CaseRow], f: impl Fn(&CaseRow) -> Option<String>) -> ArrayRef {
 }
 
 /// A column of JSON values: Int64 if all are integers (of i64 range), Float64 if all are
-/// numbers, Boolean if all are booleans, else
+/// numbers (or none is present), Boolean if all are booleans, else
 /// Utf8; missing and null values are null.
 fn json_column(values: &[Option<&Value>]) -> ArrayRef {
     let present = || values.iter().flatten().filter(|v| !v.is_null());
-    if present().all(|v| v.is_i64()) {
+    // A column with no value yet (a width of cases without a main crack, all metrics of
+    // queued cases) is Float64, the type of every optional metric.
+    if present().next().is_some() && present().all(|v| v.is_i64()) {
         Arc::new(Int64Array::from(
             values
                 .iter()
@@ -175,5 +177,78 @@ fn json_column(values: &[Option<&Value>]) -> ArrayRef {
                 })
                 .collect::<Vec<_>>(),
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use arrow_array::Array;
+    use arrow_schema::DataType;
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    use serde_json::json;
+
+    fn row(id: i64, metrics: Option<Value>) -> CaseRow {
+        CaseRow {
+            id,
+            sweep_id: 1,
+            index: id - 1,
+            point: id - 1,
+            replicate: 0,
+            params: json!({}),
+            seed: 7,
+            scene_hash: format!("h{id}"),
+            engine_version: "e".into(),
+            status: if metrics.is_some() { "done" } else { "queued" }.into(),
+            attempts: 1,
+            max_attempts: 3,
+            progress: 1.0,
+            last_error: None,
+            reused_from: None,
+            result_dir: None,
+            metrics,
+            cost: None,
+            created_at: 0.0,
+            started_at: None,
+            finished_at: None,
+        }
+    }
+
+    #[test]
+    fn metrics_are_typed_columns_of_their_own() {
+        let rows = [
+            row(
+                1,
+                Some(
+                    json!({"main_cracks": 2, "mean_width_mm": 0.12, "never": null,
+                            "nested": {"a": 1.5}}),
+                ),
+            ),
+            row(
+                2,
+                Some(json!({"main_cracks": 0, "mean_width_mm": null, "never": null})),
+            ),
+            row(3, None),
+        ];
+        let bytes = to_parquet(&rows, &[]).unwrap();
+        let batch = ParquetRecordBatchReaderBuilder::try_new(axum::body::Bytes::from(bytes))
+            .unwrap()
+            .build()
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap();
+        let ty = |name: &str| batch.column_by_name(name).unwrap().data_type().clone();
+        assert_eq!(ty("metrics.main_cracks"), DataType::Int64);
+        assert_eq!(ty("metrics.mean_width_mm"), DataType::Float64);
+        assert_eq!(ty("metrics.never"), DataType::Float64);
+        assert_eq!(ty("metrics.nested.a"), DataType::Float64);
+        assert!(batch.column_by_name("metrics.nested").is_none());
+        let main = batch.column_by_name("metrics.main_cracks").unwrap();
+        let main = main.as_any().downcast_ref::<Int64Array>().unwrap();
+        assert_eq!(
+            (main.value(0), main.value(1), main.is_null(2)),
+            (2, 0, true)
+        );
     }
 }
