@@ -303,6 +303,24 @@ pub fn read_case_files(dir: &Path) -> Result<CaseFiles, ResultsError> {
     })
 }
 
+/// Re-runs the crack analysis of a finished desiccation case from its files, with the
+/// case's scene changed by `assignments` (e.g. `cracks.link_diameters=3`), so a study can
+/// try other crack thresholds without re-running the DEM. Writes nothing.
+pub fn reanalyse(dir: &Path, scene: &Scene) -> Result<CaseMetrics, ResultsError> {
+    let c = read_case_files(dir)?;
+    let series = results::read_timeseries(&dir.join(results::TIMESERIES))?;
+    let outcome = Outcome {
+        packing: c.summary.packing,
+        microcracks: c.microcracks,
+        series,
+        snapshots: c.snapshots,
+        cost: c.summary.cost,
+        w_final_pct: c.summary.w_final_pct,
+        tensile: None,
+    };
+    Ok(cracks::analyse(scene, &outcome))
+}
+
 /// Redraws the pictures of a finished case from its files: the snapshot nearest to `w`
 /// (all snapshots when `None`). Returns the paths written.
 pub fn render_pictures(

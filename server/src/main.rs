@@ -36,6 +36,19 @@ enum Command {
     Render(RenderArgs),
     /// Write the snapshots of a finished run as legacy VTK files (points and lines) into DIR/vtk.
     ExportVtk(ExportVtkArgs),
+    /// Re-run the crack analysis of a finished run (other thresholds with --set cracks.NAME=V)
+    /// and print its main cracks and case metrics as JSON; writes nothing.
+    Analyse(AnalyseArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct AnalyseArgs {
+    /// Result directory of a finished desiccation `mudcrack run` (or a service case directory).
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// Change a scene parameter (in practice a `cracks.*` threshold) before analysing.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    sets: Vec<String>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -107,6 +120,7 @@ fn main() -> ExitCode {
         Command::Serve(args) => serve(args),
         Command::Render(args) => render(&args),
         Command::ExportVtk(args) => export_vtk(&args),
+        Command::Analyse(args) => analyse(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -257,6 +271,20 @@ fn render(args: &RenderArgs) -> anyhow::Result<()> {
     let paths = case::render_pictures(&args.dir, args.w, &opts)
         .with_context(|| format!("cannot render the case in {}", args.dir.display()))?;
     print_paths(&paths);
+    Ok(())
+}
+
+fn analyse(args: &AnalyseArgs) -> anyhow::Result<()> {
+    let summary = case::read_summary(&args.dir)
+        .with_context(|| format!("cannot read the case in {}", args.dir.display()))?;
+    let scene = summary
+        .scene
+        .with_assignments(args.sets.iter().map(String::as_str))
+        .map_err(|e| bad_input("invalid --set", e))?;
+    let m = case::reanalyse(&args.dir, &scene)
+        .with_context(|| format!("cannot analyse the case in {}", args.dir.display()))?;
+    print!("{}", crack_table(&m.cracks));
+    println!("{}", serde_json::to_string_pretty(&m)?);
     Ok(())
 }
 

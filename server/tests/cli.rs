@@ -355,3 +355,46 @@ fn export_vtk_writes_one_file_per_snapshot_that_meshio_reads() {
         );
     }
 }
+
+#[test]
+fn analyse_recomputes_the_metrics_with_other_thresholds() {
+    let dir = scratch("analyse");
+    let out_dir = dir.join("out");
+    let mut args = vec!["run"];
+    args.extend(sets(&[
+        "sample.length_mm=8",
+        "sample.height_mm=4",
+        TINY_W_FINAL,
+    ]));
+    args.extend(["--threads", "1", "--out", out_dir.to_str().unwrap()]);
+    run_ok(&args);
+    let stored = case::read_summary(&out_dir).unwrap().metrics.unwrap();
+    let metrics_of = |out: &Output| -> serde_json::Value {
+        let text = String::from_utf8_lossy(&out.stdout).to_string();
+        serde_json::from_str(&text[text.find('{').expect("a JSON object")..]).unwrap()
+    };
+    // With the case's own thresholds it reproduces what the run stored.
+    let same = run_ok(&["analyse", out_dir.to_str().unwrap()]);
+    let same = metrics_of(&same);
+    assert_eq!(same["main_cracks"], stored.main_cracks);
+    assert_eq!(same["microcracks"], stored.microcracks);
+    // A length threshold no cluster can reach leaves no main crack; the breaks stay.
+    let none = run_ok(&[
+        "analyse",
+        out_dir.to_str().unwrap(),
+        "--set",
+        "cracks.main_min_length_diameters=1000",
+    ]);
+    let none = metrics_of(&none);
+    assert_eq!(none["main_cracks"], 0);
+    assert_eq!(none["microcracks"], stored.microcracks);
+    // A misspelt threshold is bad input, naming it.
+    let bad = mudcrack(&[
+        "analyse",
+        out_dir.to_str().unwrap(),
+        "--set",
+        "cracks.link=3",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("cracks.link"));
+}
