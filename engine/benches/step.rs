@@ -15,15 +15,15 @@ fn baseline(c: &mut Criterion) {
     let scene = Scene::default();
     let mut group = c.benchmark_group("drying_step");
     group.sample_size(20);
+    // Deposition and bonding happen once, outside the measurement; each thread count starts
+    // from a copy of the same prepared case.
+    let prepared = Desiccation::new(&scene, &Control::default()).expect("the baseline prepares");
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .expect("a thread pool");
-        // Deposition and bonding happen once per thread count, outside the measurement.
-        let mut case = pool
-            .install(|| Desiccation::new(&scene, &Control::default()))
-            .expect("the baseline prepares");
+        let mut case = prepared.clone();
         let particles = case.world.particles.n_free as u64;
         group.throughput(Throughput::Elements(particles * STEPS));
         group.bench_function(

@@ -186,7 +186,7 @@ pub fn desiccation_spec(scene: &Scene) -> SampleSpec {
 }
 
 /// A desiccation case in progress: the prepared sample drying one step at a time.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Desiccation<'a> {
     scene: &'a Scene,
     mat: Material,
@@ -439,7 +439,7 @@ fn cost(
 }
 
 /// Counts of broken bonds so far.
-#[derive(Debug, Default)]
+#[derive(Debug, Clone, Default)]
 struct Broken {
     all: u64,
     base: u64,
@@ -514,7 +514,7 @@ fn log_breaks(world: &mut World, w: f64, log: &mut Vec<MicroCrack>, broken: &mut
 
 /// The soil particles of the bottom and top layers (two mean radii thick) at the start of
 /// drying, with their initial x, for the layers' horizontal strains.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 struct Layers {
     bottom: Vec<(u32, f64)>,
     top: Vec<(u32, f64)>,

@@ -104,7 +104,7 @@ pub struct StepStats {
 
 /// Reusable buffers of the step pipeline. Never serialised; a `World` plus a fresh
 /// `Stepper` continues a run with the same bits.
-#[derive(Debug, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct Stepper {
     /// Verlet skin, m.
     pub skin: f64,
