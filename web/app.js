@@ -1,0 +1,816 @@
+// The mudcrack dashboard: a single page with hash routes, no build step.
+//
+//   #/              the sweeps, live
+//   #/sweeps/ID     one sweep: its cases, a plot of a metric against a varied parameter,
+//                   crack-pattern thumbnails, cancel / retry failed / Parquet
+//   #/cases/ID      one case: scene, cost, cracks, pictures over its snapshots, time series
+//   #/submit        post a sweep
+//
+// Everything comes from the JSON API under /api (see /api/openapi.json).
+'use strict';
+
+// ---------------------------------------------------------------------------------------
+// Small helpers
+
+/** Creates an element: h('a', {href: '#/'}, 'text', child, ...). */
+function h(tag, attrs, ...children) {
+  const el = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (v === undefined || v === null || v === false) continue;
+    if (k === 'class') el.className = v;
+    else if (k.startsWith('on')) el.addEventListener(k.slice(2), v);
+    else if (k === 'dataset') Object.assign(el.dataset, v);
+    else el.setAttribute(k, v === true ? '' : v);
+  }
+  for (const c of children.flat()) {
+    if (c === undefined || c === null || c === false) continue;
+    el.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  }
+  return el;
+}
+
+/** An API error: the server's {error, field, reason} and the HTTP status. */
+class ApiError extends Error {
+  constructor(status, body) {
+    super(body && body.reason ? `${body.error}: ${body.field ? body.field + ': ' : ''}${body.reason}` : `HTTP ${status}`);
+    this.status = status;
+    this.body = body || {};
+  }
+}
+
+/** Fetches JSON from the API; throws ApiError on a non-2xx answer. */
+async function api(path, opts = {}) {
+  const init = { method: opts.method || 'GET', headers: { Accept: 'application/json' } };
+  if (opts.body !== undefined) {
+    init.body = typeof opts.body === 'string' ? opts.body : JSON.stringify(opts.body);
+    init.headers['Content-Type'] = 'application/json';
+  }
+  const token = localStorage.getItem('mudcrack.token');
+  if (token) init.headers.Authorization = `Bearer ${token}`;
+  const res = await fetch(path, init);
+  const text = await res.text();
+  let body = null;
+  try { body = text ? JSON.parse(text) : null; } catch { body = { error: 'bad answer', field: '', reason: text.slice(0, 200) }; }
+  if (!res.ok) throw new ApiError(res.status, body);
+  return body;
+}
+
+const STATUSES = ['queued', 'running', 'done', 'failed', 'cancelled'];
+
+function fmtNum(v, digits = 3) {
+  if (v === null || v === undefined || v === '') return '–';
+  if (typeof v !== 'number') return String(v);
+  if (!Number.isFinite(v)) return String(v);
+  if (Number.isInteger(v)) return String(v);
+  const a = Math.abs(v);
+  if (a !== 0 && (a < 1e-3 || a >= 1e6)) return v.toExponential(2);
+  return String(Number(v.toPrecision(digits)));
+}
+
+function fmtDuration(s) {
+  if (s === null || s === undefined || !Number.isFinite(s)) return '–';
+  s = Math.round(s);
+  if (s < 60) return `${s} s`;
+  if (s < 3600) return `${Math.floor(s / 60)} min ${s % 60} s`;
+  return `${Math.floor(s / 3600)} h ${Math.floor((s % 3600) / 60)} min`;
+}
+
+function fmtTime(unix) {
+  if (!unix) return '–';
+  return new Date(unix * 1000).toLocaleString();
+}
+
+function statusBadge(status) {
+  return h('span', { class: `badge st-${status}` }, status);
+}
+
+function countsBadges(counts) {
+  return h('span', { class: 'counts' },
+    STATUSES.filter((s) => counts && counts[s] > 0).map((s) => h('span', { class: `badge st-${s}`, title: s }, `${counts[s]} ${s}`)));
+}
+
+function progressBar(p, label) {
+  const pct = Math.round(Math.max(0, Math.min(1, p || 0)) * 100);
+  return h('div', { class: 'progress', role: 'progressbar', 'aria-valuenow': pct, 'aria-valuemin': 0, 'aria-valuemax': 100 },
+    h('div', { class: 'bar', style: `width:${pct}%` }),
+    h('span', { class: 'label' }, label || `${pct} %`));
+}
+
+function errorBox(e) {
+  return h('div', { class: 'error' }, e instanceof ApiError ? e.message : `Error: ${e.message || e}`);
+}
+
+/** Calls fn at most once per `ms`, the last call always landing. */
+function throttle(fn, ms) {
+  let timer = null, pending = false, last = 0;
+  return function run() {
+    const now = Date.now();
+    if (timer) { pending = true; return; }
+    const wait = Math.max(0, last + ms - now);
+    timer = setTimeout(async () => {
+      last = Date.now();
+      try { await fn(); } finally {
+        timer = null;
+        if (pending) { pending = false; run(); }
+      }
+    }, wait);
+  };
+}
+
+/** The numbers of a JSON object, flattened to dotted keys ({a: {b: 1}} -> {'a.b': 1}). */
+function flatNumbers(obj, prefix = '', out = {}) {
+  if (!obj || typeof obj !== 'object') return out;
+  for (const [k, v] of Object.entries(obj)) {
+    const key = prefix ? `${prefix}.${k}` : k;
+    if (typeof v === 'number') out[key] = v;
+    else if (v && typeof v === 'object' && !Array.isArray(v)) flatNumbers(v, key, out);
+  }
+  return out;
+}
+
+/** A case's wall time, s: the engine's cost, else finished - started. */
+function wallTime(c) {
+  if (c.cost && typeof c.cost.wall_seconds === 'number') return c.cost.wall_seconds;
+  if (c.started_at && c.finished_at) return c.finished_at - c.started_at;
+  return null;
+}
+
+/** The metrics a person looks at first, in this order, when the case has them. */
+const MAIN_METRICS = [
+  'main_cracks', 'mean_width_mm', 'max_width_mm', 'first_microcrack_w_pct', 'microcracks',
+  'microcracks_total', 'edge_curling_mm', 'volumetric_strain', 'sigma_t_kpa', 'e_mpa',
+];
+
+// ---------------------------------------------------------------------------------------
+// Live updates: server-sent events from /api/events, or polling when they are not there.
+
+const live = {
+  listeners: new Set(),
+  source: null,
+  pollTimer: null,
+  mode: 'starting',
+
+  start() {
+    if (!('EventSource' in window)) return this.poll('no EventSource in this browser');
+    let opened = false;
+    const es = new EventSource('/api/events');
+    this.source = es;
+    es.onopen = () => { opened = true; this.setMode('sse'); };
+    const onEvent = (ev) => this.emit(ev);
+    es.onmessage = onEvent;
+    for (const name of ['sweep', 'case', 'progress', 'sweep_progress', 'case_progress', 'status']) {
+      es.addEventListener(name, onEvent);
+    }
+    es.onerror = () => {
+      // Not there (404, no SSE) or closed for good: poll. A dropped connection of a stream
+      // that once worked reconnects by itself; meanwhile, poll too.
+      if (!opened || es.readyState === EventSource.CLOSED) {
+        es.close();
+        this.source = null;
+        this.poll('no server-sent events');
+      } else {
+        this.setMode('reconnecting');
+      }
+    };
+    // A safety net: even with events, refresh now and then.
+    setInterval(() => this.emit(null), 15000);
+  },
+
+  poll(why) {
+    if (this.pollTimer) return;
+    this.setMode('polling', why);
+    this.pollTimer = setInterval(() => this.emit(null), 2000);
+  },
+
+  setMode(mode, why) {
+    this.mode = mode;
+    const el = document.getElementById('live');
+    if (!el) return;
+    el.className = `live live-${mode}`;
+    el.textContent = { sse: '● live', polling: '● polling every 2 s', reconnecting: '● reconnecting' }[mode] || mode;
+    el.title = mode === 'sse' ? 'updates pushed by the server (/api/events)' : (why || '');
+  },
+
+  emit(ev) {
+    let data = null;
+    if (ev && ev.data) { try { data = JSON.parse(ev.data); } catch { data = ev.data; } }
+    for (const fn of this.listeners) fn(data, ev);
+  },
+
+  /** Calls fn on every update; returns the unsubscribe function. */
+  subscribe(fn) {
+    this.listeners.add(fn);
+    return () => this.listeners.delete(fn);
+  },
+};
+
+// ---------------------------------------------------------------------------------------
+// Routing
+
+const routes = [
+  [/^#?\/?$/, sweepsPage, 'sweeps'],
+  [/^#\/sweeps\/(\d+)$/, sweepPage, 'sweeps'],
+  [/^#\/cases\/(\d+)$/, casePage, 'sweeps'],
+  [/^#\/submit$/, submitPage, 'submit'],
+];
+
+let dispose = null;
+
+function route() {
+  if (dispose) { try { dispose(); } catch (e) { console.error(e); } dispose = null; }
+  const root = document.getElementById('app');
+  root.replaceChildren();
+  const hash = location.hash || '#/';
+  for (const [re, page, nav] of routes) {
+    const m = hash.match(re);
+    if (m) {
+      for (const a of document.querySelectorAll('[data-nav]')) a.classList.toggle('active', a.dataset.nav === nav);
+      dispose = page(root, ...m.slice(1)) || null;
+      return;
+    }
+  }
+  root.append(h('h1', {}, 'Not found'), h('p', {}, h('a', { href: '#/' }, 'Back to the sweeps')));
+}
+
+// ---------------------------------------------------------------------------------------
+// #/ : the sweeps
+
+function sweepsPage(root) {
+  document.title = 'Sweeps · mudcrack';
+  const body = h('tbody');
+  const status = h('p', { class: 'muted' }, 'Loading…');
+  root.append(
+    h('div', { class: 'title-row' }, h('h1', {}, 'Sweeps'), h('a', { class: 'button', href: '#/submit' }, 'Submit a sweep')),
+    status,
+    h('table', { class: 'grid sweeps' },
+      h('thead', {}, h('tr', {}, ['#', 'Name', 'Cases', 'Status', 'Progress', 'ETA', 'Submitted'].map((t) => h('th', {}, t)))),
+      body));
+
+  let alive = true;
+  const refresh = async () => {
+    try {
+      const list = await api('/api/sweeps');
+      // The list may lack counts and progress: ask each sweep for them.
+      const full = await Promise.all(list.map((s) => (s.counts && 'progress' in s ? s : api(`/api/sweeps/${s.id}`).catch(() => s))));
+      if (!alive) return;
+      full.sort((a, b) => b.id - a.id);
+      status.textContent = full.length ? '' : 'No sweeps yet. Submit one.';
+      body.replaceChildren(...full.map((s) => h('tr', { dataset: { sweep: s.id } },
+        h('td', { class: 'num' }, s.id),
+        h('td', {}, h('a', { href: `#/sweeps/${s.id}` }, s.name || `sweep ${s.id}`),
+          s.varied && s.varied.length ? h('div', { class: 'muted small' }, 'varies ', s.varied.join(', ')) : null),
+        h('td', { class: 'num' }, s.case_count),
+        h('td', {}, countsBadges(s.counts)),
+        h('td', { class: 'progress-cell' }, progressBar(s.progress)),
+        h('td', { class: 'num' }, s.finished ? 'finished' : (s.eta_seconds === null || s.eta_seconds === undefined ? 'estimating…' : fmtDuration(s.eta_seconds))),
+        h('td', { class: 'small' }, fmtTime(s.created_at)))));
+    } catch (e) {
+      if (alive) status.replaceChildren(errorBox(e));
+    }
+  };
+  refresh();
+  const unsub = live.subscribe(throttle(refresh, 500));
+  return () => { alive = false; unsub(); };
+}
+
+// ---------------------------------------------------------------------------------------
+// #/sweeps/ID : one sweep
+
+function sweepPage(root, id) {
+  document.title = `Sweep ${id} · mudcrack`;
+  const state = { sweep: null, cases: [], sortKey: 'index', sortDir: 1, metric: null, param: null, thumbKey: '' };
+  const head = h('div');
+  const plotBox = h('div', { class: 'plot', id: 'sweep-plot' });
+  const plotControls = h('div', { class: 'controls' });
+  const tableBox = h('div', { class: 'table-wrap' });
+  const thumbs = h('div', { class: 'thumbs', id: 'thumbs' });
+  root.append(
+    h('p', { class: 'crumbs' }, h('a', { href: '#/' }, 'Sweeps'), ' / ', `sweep ${id}`),
+    head,
+    h('section', {}, h('h2', {}, 'Metric against parameter'), plotControls, plotBox,
+      h('p', { class: 'muted small' }, 'Points: the mean over replicates (seeds) of a parameter point; band: their min–max spread.')),
+    h('section', {}, h('h2', {}, 'Final crack patterns'), h('p', { class: 'muted small' }, 'In parameter order, as the paper’s Figs. 14–19.'), thumbs),
+    h('section', {}, h('h2', {}, 'Cases'), tableBox));
+
+  let plot = null;
+  let alive = true;
+
+  const refresh = async () => {
+    try {
+      const [sweep, cases] = await Promise.all([api(`/api/sweeps/${id}`), api(`/api/sweeps/${id}/cases`)]);
+      if (!alive) return;
+      state.sweep = sweep;
+      state.cases = cases;
+      renderHead();
+      renderTable();
+      renderThumbs();
+      renderPlot();
+    } catch (e) {
+      if (alive) head.replaceChildren(errorBox(e));
+    }
+  };
+
+  const action = async (btn, path, what) => {
+    btn.disabled = true;
+    try {
+      const r = await api(path, { method: 'POST' });
+      flash(`${what}: ${JSON.stringify(r)}`);
+      refresh();
+    } catch (e) {
+      flash(e.message, true);
+    } finally {
+      btn.disabled = false;
+    }
+  };
+
+  function renderHead() {
+    const s = state.sweep;
+    const c = s.counts || {};
+    const cancel = h('button', { class: 'danger', disabled: s.finished, onclick: (ev) => action(ev.target, `/api/sweeps/${id}/cancel`, 'Cancelled') }, 'Cancel sweep');
+    const retry = h('button', { disabled: !(c.failed > 0), onclick: (ev) => action(ev.target, `/api/sweeps/${id}/retry-failed`, 'Retried') }, `Retry failed (${c.failed || 0})`);
+    head.replaceChildren(
+      h('div', { class: 'title-row' }, h('h1', {}, s.name || `Sweep ${id}`),
+        h('div', { class: 'actions' }, cancel, retry,
+          h('a', { class: 'button', href: `/api/sweeps/${id}/results.parquet`, download: `sweep-${id}-results.parquet` }, 'Download Parquet'))),
+      h('div', { class: 'summary' },
+        h('div', {}, h('span', { class: 'muted' }, 'Cases '), s.case_count, ' ', countsBadges(c)),
+        h('div', { class: 'wide' }, progressBar(s.progress)),
+        h('div', {}, h('span', { class: 'muted' }, 'ETA '), s.finished ? 'finished' : fmtDuration(s.eta_seconds)),
+        h('div', {}, h('span', { class: 'muted' }, 'Varies '), (s.varied || []).join(', ') || '–')));
+  }
+
+  function metricKeys() {
+    const keys = new Set();
+    for (const c of state.cases) for (const k of Object.keys(flatNumbers(c.metrics))) keys.add(k);
+    const main = MAIN_METRICS.filter((k) => keys.has(k));
+    return [...main, ...[...keys].filter((k) => !main.includes(k)).sort()];
+  }
+
+  function columns() {
+    const varied = state.sweep.varied || [];
+    const metrics = metricKeys().filter((k) => MAIN_METRICS.includes(k)).slice(0, 6);
+    return [
+      { key: 'id', label: 'Case', get: (c) => c.id, cell: (c) => h('a', { href: `#/cases/${c.id}` }, c.id) },
+      ...varied.map((p) => ({ key: `p:${p}`, label: p, get: (c) => c.params ? c.params[p] : null, num: true })),
+      { key: 'replicate', label: 'rep.', get: (c) => c.replicate, num: true },
+      { key: 'seed', label: 'Seed', get: (c) => c.seed, num: true },
+      { key: 'status', label: 'Status', get: (c) => c.status, cell: (c) => h('span', {}, statusBadge(c.status),
+        c.status === 'running' ? ` ${Math.round((c.progress || 0) * 100)} %` : null,
+        c.reused_from ? h('span', { class: 'muted small', title: `result reused from case ${c.reused_from}` }, ' ♻') : null) },
+      ...metrics.map((m) => ({ key: `m:${m}`, label: m, get: (c) => (c.metrics ? c.metrics[m] : null), num: true })),
+      { key: 'wall', label: 'Wall time', get: wallTime, cell: (c) => fmtDuration(wallTime(c)), num: true },
+    ];
+  }
+
+  function renderTable() {
+    const cols = columns();
+    const col = cols.find((c) => c.key === state.sortKey);
+    const get = col ? col.get : (c) => c.index;
+    const rows = [...state.cases].sort((a, b) => {
+      const x = get(a), y = get(b);
+      if (x === y) return a.index - b.index;
+      if (x === null || x === undefined) return 1;
+      if (y === null || y === undefined) return -1;
+      return (x < y ? -1 : 1) * state.sortDir;
+    });
+    const th = (c) => h('th', {
+      class: `sortable${c.num ? ' num' : ''}${state.sortKey === c.key ? (state.sortDir > 0 ? ' asc' : ' desc') : ''}`,
+      title: 'sort', dataset: { key: c.key },
+      onclick: () => {
+        if (state.sortKey === c.key) state.sortDir = -state.sortDir; else { state.sortKey = c.key; state.sortDir = 1; }
+        renderTable();
+      },
+    }, c.label);
+    tableBox.replaceChildren(h('table', { class: 'grid cases', id: 'cases-table' },
+      h('thead', {}, h('tr', {}, cols.map(th))),
+      h('tbody', {}, rows.map((r) => h('tr', { class: `row-${r.status}` },
+        cols.map((c) => h('td', { class: c.num ? 'num' : '' }, c.cell ? c.cell(r) : fmtNum(c.get(r)))))))));
+  }
+
+  /** The cases in parameter order: by each varied parameter in turn, then replicate. */
+  function inParamOrder() {
+    const varied = state.sweep.varied || [];
+    return [...state.cases].sort((a, b) => {
+      for (const p of varied) {
+        const x = a.params[p], y = b.params[p];
+        if (x !== y) return x < y ? -1 : 1;
+      }
+      return a.replicate - b.replicate || a.index - b.index;
+    });
+  }
+
+  function renderThumbs() {
+    const ordered = inParamOrder();
+    // Rebuild only when a case's status changes, so images are not fetched again.
+    const key = ordered.map((c) => `${c.id}:${c.status}`).join(',');
+    if (key === state.thumbKey) return;
+    state.thumbKey = key;
+    const varied = state.sweep.varied || [];
+    thumbs.replaceChildren(...ordered.map((c) => {
+      const caption = h('figcaption', {},
+        varied.map((p) => h('div', {}, h('span', { class: 'muted' }, `${p} = `), fmtNum(c.params[p]))),
+        h('div', { class: 'muted small' }, `seed ${c.seed} · case ${c.id}`));
+      const pic = c.status === 'done'
+        ? h('img', { src: `/api/cases/${c.id}/image.png?kind=cracks`, alt: `final crack pattern of case ${c.id}`, onerror: (ev) => ev.target.replaceWith(h('div', { class: 'noimg' }, 'no picture')) })
+        : h('div', { class: 'noimg' }, statusBadge(c.status));
+      return h('figure', { class: 'thumb' }, h('a', { href: `#/cases/${c.id}` }, pic), caption);
+    }));
+  }
+
+  function renderPlot() {
+    const varied = state.sweep.varied || [];
+    const metrics = metricKeys();
+    if (!state.param || !varied.includes(state.param)) state.param = varied[0] || null;
+    if (!state.metric || !metrics.includes(state.metric)) state.metric = metrics[0] || null;
+    const select = (opts, value, onchange, id) => h('select', { id, onchange: (ev) => onchange(ev.target.value) },
+      opts.map((o) => h('option', { value: o, selected: o === value }, o)));
+    plotControls.replaceChildren(
+      h('label', {}, 'Metric ', select(metrics, state.metric, (v) => { state.metric = v; renderPlot(); }, 'plot-metric')),
+      h('label', {}, ' against ', select(varied, state.param, (v) => { state.param = v; renderPlot(); }, 'plot-param')));
+    if (!state.metric || !state.param) {
+      plotBox.replaceChildren(h('p', { class: 'muted' }, state.param ? 'No finished case yet: nothing to plot.' : 'This sweep varies nothing.'));
+      if (plot) { plot.destroy(); plot = null; }
+      return;
+    }
+    const { data, series, bands } = sweepPlotData(state.cases, varied, state.param, state.metric);
+    if (plot) { plot.destroy(); plot = null; }
+    plotBox.replaceChildren();
+    const width = Math.max(320, Math.min(900, plotBox.clientWidth || 800));
+    plot = new uPlot({
+      width, height: 320,
+      scales: { x: { time: false } },
+      axes: [{ label: state.param }, { label: state.metric, size: 70 }],
+      legend: { live: true },
+      series, bands,
+    }, data, plotBox);
+  }
+
+  refresh();
+  const unsub = live.subscribe(throttle(refresh, 1000));
+  return () => { alive = false; unsub(); if (plot) plot.destroy(); };
+}
+
+const PALETTE = ['#1f6fb2', '#d2691e', '#2e8b57', '#8b3a9b', '#b22222', '#5f6f00', '#00838f', '#6d4c41'];
+
+/**
+ * uPlot data for a metric against one varied parameter: one group per combination of the
+ * other varied parameters, each drawn as its mean over replicates with a min-max band.
+ */
+function sweepPlotData(cases, varied, param, metric) {
+  const others = varied.filter((p) => p !== param);
+  const groups = new Map();
+  const xs = new Set();
+  for (const c of cases) {
+    const y = c.metrics ? flatNumbers(c.metrics)[metric] : undefined;
+    const x = c.params ? c.params[param] : undefined;
+    if (typeof y !== 'number' || typeof x !== 'number' || !Number.isFinite(y)) continue;
+    const g = others.map((p) => `${p}=${fmtNum(c.params[p])}`).join(', ');
+    if (!groups.has(g)) groups.set(g, new Map());
+    const byX = groups.get(g);
+    if (!byX.has(x)) byX.set(x, []);
+    byX.get(x).push(y);
+    xs.add(x);
+  }
+  const xv = [...xs].sort((a, b) => a - b);
+  const data = [xv];
+  const series = [{ label: param, value: (u, v) => fmtNum(v) }];
+  const bands = [];
+  [...groups.entries()].slice(0, PALETTE.length).forEach(([g, byX], i) => {
+    const color = PALETTE[i];
+    const mean = [], min = [], max = [];
+    for (const x of xv) {
+      const ys = byX.get(x);
+      if (!ys) { mean.push(null); min.push(null); max.push(null); continue; }
+      mean.push(ys.reduce((a, b) => a + b, 0) / ys.length);
+      min.push(Math.min(...ys));
+      max.push(Math.max(...ys));
+    }
+    const base = data.length;
+    data.push(max, min, mean);
+    const name = g || metric;
+    series.push(
+      { label: `${name} (max)`, stroke: color, width: 1, dash: [4, 4], alpha: 0.6, points: { show: false }, spanGaps: true, value: (u, v) => fmtNum(v) },
+      { label: `${name} (min)`, stroke: color, width: 1, dash: [4, 4], alpha: 0.6, points: { show: false }, spanGaps: true, value: (u, v) => fmtNum(v) },
+      { label: `${name} (mean)`, stroke: color, width: 2, points: { show: true, size: 7, fill: color }, spanGaps: true, value: (u, v) => fmtNum(v) });
+    bands.push({ series: [base, base + 1], fill: hexAlpha(color, 0.15) });
+  });
+  return { data, series, bands };
+}
+
+function hexAlpha(hex, a) {
+  const n = parseInt(hex.slice(1), 16);
+  return `rgba(${(n >> 16) & 255},${(n >> 8) & 255},${n & 255},${a})`;
+}
+
+// ---------------------------------------------------------------------------------------
+// #/cases/ID : one case
+
+function casePage(root, id) {
+  document.title = `Case ${id} · mudcrack`;
+  const head = h('div');
+  const pictures = h('section', { id: 'pictures' });
+  const plotSection = h('section', {});
+  const cracks = h('section', {});
+  const details = h('section', {});
+  root.append(h('p', { class: 'crumbs' }, h('a', { href: '#/' }, 'Sweeps'), ' / ', h('span', { id: 'crumb-sweep' }), `case ${id}`),
+    head, pictures, plotSection, cracks, details);
+  let alive = true;
+  let plot = null;
+  let shownStatus = null;
+
+  const refresh = async () => {
+    let c;
+    try {
+      c = await api(`/api/cases/${id}`);
+    } catch (e) {
+      if (alive) head.replaceChildren(errorBox(e));
+      return;
+    }
+    if (!alive) return;
+    document.getElementById('crumb-sweep').replaceChildren(h('a', { href: `#/sweeps/${c.sweep_id}` }, `sweep ${c.sweep_id}`), ' / ');
+    renderHead(c);
+    // The rest changes only with the status.
+    if (c.status === shownStatus) return;
+    shownStatus = c.status;
+    renderDetails(c);
+    if (c.status === 'done') {
+      renderPictures(c);
+      renderSeries(c);
+      renderCracks(c);
+    } else {
+      const note = h('p', { class: 'muted' }, `The case is ${c.status}: results come when it is done.`);
+      pictures.replaceChildren(h('h2', {}, 'Pictures'), note);
+      plotSection.replaceChildren();
+      cracks.replaceChildren();
+    }
+  };
+
+  function renderHead(c) {
+    const cancellable = c.status === 'queued' || c.status === 'running';
+    head.replaceChildren(
+      h('div', { class: 'title-row' }, h('h1', {}, `Case ${c.id}`),
+        h('div', { class: 'actions' }, cancellable ? h('button', {
+          class: 'danger', onclick: async (ev) => {
+            ev.target.disabled = true;
+            try { await api(`/api/cases/${id}/cancel`, { method: 'POST' }); refresh(); } catch (e) { flash(e.message, true); }
+          },
+        }, 'Cancel case') : null)),
+      h('div', { class: 'summary' },
+        h('div', {}, statusBadge(c.status), c.status === 'running' ? ` ${Math.round((c.progress || 0) * 100)} %` : ''),
+        h('div', {}, h('span', { class: 'muted' }, 'Parameters '), Object.entries(c.params || {}).map(([k, v]) => `${k} = ${fmtNum(v)}`).join(', ') || '–'),
+        h('div', {}, h('span', { class: 'muted' }, 'Seed '), c.seed),
+        h('div', {}, h('span', { class: 'muted' }, 'Attempts '), `${c.attempts} / ${c.max_attempts}`),
+        h('div', {}, h('span', { class: 'muted' }, 'Wall time '), fmtDuration(wallTime(c))),
+        c.reused_from ? h('div', {}, h('span', { class: 'muted' }, 'Result reused from '), h('a', { href: `#/cases/${c.reused_from}` }, `case ${c.reused_from}`)) : null),
+      c.last_error ? h('div', { class: 'error', id: 'case-error' }, h('strong', {}, c.status === 'failed' ? 'Failed: ' : 'Last error: '), h('pre', {}, c.last_error)) : null);
+  }
+
+  function kvTable(obj) {
+    return h('table', { class: 'grid kv' }, h('tbody', {}, Object.entries(obj || {}).map(([k, v]) =>
+      h('tr', {}, h('th', {}, k), h('td', { class: 'num' }, typeof v === 'object' && v !== null ? JSON.stringify(v) : fmtNum(v, 4))))));
+  }
+
+  function renderDetails(c) {
+    details.replaceChildren(
+      h('div', { class: 'columns' },
+        h('div', {}, h('h2', {}, 'Metrics'), c.metrics ? kvTable(c.metrics) : h('p', { class: 'muted' }, 'None yet.')),
+        h('div', {}, h('h2', {}, 'Cost'), c.cost ? kvTable(c.cost) : h('p', { class: 'muted' }, 'None yet.'))),
+      h('h2', {}, 'Scene'),
+      h('p', { class: 'muted small' }, 'The full scene: reproduce this case alone with ', h('code', {}, 'mudcrack run'), '.'),
+      h('details', { open: true }, h('summary', {}, `scene ${c.scene_hash ? c.scene_hash.slice(0, 12) : ''} · engine ${c.engine_version || ''}`),
+        h('pre', { class: 'json', id: 'scene-json' }, JSON.stringify(c.scene, null, 2))));
+  }
+
+  async function renderPictures(c) {
+    pictures.replaceChildren(h('h2', {}, 'Pictures'), h('p', { class: 'muted' }, 'Loading…'));
+    // The water contents of the snapshots: from the case, else from its time series.
+    let ws = findArray(c, 'snapshot_w_pct');
+    if (!ws) {
+      try {
+        const snap = await api(`/api/cases/${id}/snapshot`);
+        ws = findArray(snap, 'snapshot_w_pct') || findArray(snap, 'available_w_pct') || findArray(snap, 'w_pcts');
+      } catch { /* no list there */ }
+    }
+    ws = (ws || []).filter((w) => typeof w === 'number');
+    if (!alive) return;
+    const wOrder = [...new Set(ws)].sort((a, b) => b - a); // drying order: wet to dry
+    const imgCracks = h('img', { id: 'img-cracks', alt: 'crack pattern' });
+    const imgForces = h('img', { id: 'img-forces', alt: 'force chains' });
+    const label = h('output', { id: 'w-label' });
+    const show = (i) => {
+      const w = wOrder.length ? wOrder[i] : null;
+      const q = w === null ? '' : `w=${w}&`;
+      imgCracks.src = `/api/cases/${id}/image.png?${q}kind=cracks`;
+      imgForces.src = `/api/cases/${id}/image.png?${q}kind=forces`;
+      label.textContent = w === null ? 'final state' : `w = ${fmtNum(w, 4)} %${i === wOrder.length - 1 ? ' (final)' : ''}`;
+    };
+    const slider = wOrder.length > 1
+      ? h('input', { type: 'range', id: 'w-slider', min: 0, max: wOrder.length - 1, step: 1, value: wOrder.length - 1, oninput: (ev) => show(Number(ev.target.value)) })
+      : null;
+    pictures.replaceChildren(h('h2', {}, 'Pictures'),
+      h('div', { class: 'slider-row' }, slider ? h('label', { for: 'w-slider' }, 'Snapshot ') : null, slider, label,
+        slider ? h('span', { class: 'muted small' }, ` (${wOrder.length} snapshots, wet → dry)`) : null),
+      h('div', { class: 'pictures' },
+        h('figure', {}, imgCracks, h('figcaption', {}, 'Cracks: broken bonds (micro-cracks) and main cracks')),
+        h('figure', {}, imgForces, h('figcaption', {}, 'Force chains: bond and contact forces'))));
+    show(Math.max(0, wOrder.length - 1));
+  }
+
+  async function renderSeries() {
+    plotSection.replaceChildren(h('h2', {}, 'Time series'), h('p', { class: 'muted' }, 'Loading…'));
+    let rows;
+    try { rows = await api(`/api/cases/${id}/timeseries`); } catch (e) { plotSection.replaceChildren(h('h2', {}, 'Time series'), errorBox(e)); return; }
+    if (!alive) return;
+    rows = Array.isArray(rows) ? rows : (rows.rows || []);
+    const cols = rows.length ? Object.keys(rows[0]).filter((k) => k !== 'w_pct' && typeof rows[0][k] === 'number') : [];
+    let chosen = cols.includes('bonds_broken') ? ['bonds_broken', ...(cols.includes('base_bonds_broken') ? ['base_bonds_broken'] : [])] : cols.slice(0, 1);
+    const box = h('div', { class: 'plot', id: 'series-plot' });
+    const pick = h('select', { id: 'series-pick', onchange: (ev) => { chosen = ev.target.value === 'bonds' ? ['bonds_broken', 'base_bonds_broken'].filter((k) => cols.includes(k)) : [ev.target.value]; draw(); } },
+      cols.includes('bonds_broken') ? h('option', { value: 'bonds' }, 'bonds broken (all, and soil-base)') : null,
+      cols.filter((k) => k !== 'bonds_broken').map((k) => h('option', { value: k }, k)));
+    plotSection.replaceChildren(h('h2', {}, 'Time series'),
+      h('div', { class: 'controls' }, h('label', {}, 'Series ', pick), h('span', { class: 'muted small' }, ' against mean water content w (%), drying to the right')),
+      box);
+    const draw = () => {
+      if (plot) { plot.destroy(); plot = null; }
+      box.replaceChildren();
+      if (!rows.length) { box.append(h('p', { class: 'muted' }, 'No time series rows.')); return; }
+      const sorted = [...rows].sort((a, b) => a.w_pct - b.w_pct);
+      const data = [sorted.map((r) => r.w_pct), ...chosen.map((k) => sorted.map((r) => r[k]))];
+      plot = new uPlot({
+        width: Math.max(320, Math.min(900, box.clientWidth || 800)), height: 300,
+        scales: { x: { time: false, dir: -1 } },
+        axes: [{ label: 'w (%)' }, { label: chosen.join(', '), size: 70 }],
+        series: [{ label: 'w (%)', value: (u, v) => fmtNum(v, 4) },
+          ...chosen.map((k, i) => ({ label: k, stroke: PALETTE[i], width: 2, value: (u, v) => fmtNum(v) }))],
+      }, data, box);
+    };
+    draw();
+  }
+
+  async function renderCracks() {
+    cracks.replaceChildren(h('h2', {}, 'Cracks'), h('p', { class: 'muted' }, 'Loading…'));
+    let body;
+    try { body = await api(`/api/cases/${id}/cracks`); } catch (e) {
+      if (alive) cracks.replaceChildren(h('h2', {}, 'Cracks'), e.status === 404 && e.body.field === 'path' ? h('p', { class: 'muted' }, 'This server has no cracks route.') : errorBox(e));
+      return;
+    }
+    if (!alive) return;
+    const rows = Array.isArray(body) ? body : (body.cracks || body.rows || []);
+    if (!rows.length) { cracks.replaceChildren(h('h2', {}, 'Cracks'), h('p', { class: 'muted', id: 'no-cracks' }, 'No main cracks.')); return; }
+    const keys = Object.keys(rows[0]).filter((k) => typeof rows[0][k] !== 'object' || rows[0][k] === null);
+    cracks.replaceChildren(h('h2', {}, `Cracks (${rows.length})`),
+      h('div', { class: 'table-wrap' }, h('table', { class: 'grid', id: 'cracks-table' },
+        h('thead', {}, h('tr', {}, keys.map((k) => h('th', { class: 'num' }, k)))),
+        h('tbody', {}, rows.map((r) => h('tr', {}, keys.map((k) => h('td', { class: 'num' }, fmtNum(r[k], 4)))))))));
+  }
+
+  refresh();
+  const unsub = live.subscribe(throttle(refresh, 1000));
+  return () => { alive = false; unsub(); if (plot) plot.destroy(); };
+}
+
+/** The first array under `key` anywhere in a JSON value. */
+function findArray(v, key, depth = 0) {
+  if (!v || typeof v !== 'object' || depth > 4) return null;
+  if (Array.isArray(v[key])) return v[key];
+  for (const x of Object.values(v)) {
+    const r = findArray(x, key, depth + 1);
+    if (r) return r;
+  }
+  return null;
+}
+
+// ---------------------------------------------------------------------------------------
+// #/submit : post a sweep
+
+const EXAMPLE_SWEEP = {
+  name: 'basal particle radius',
+  base: {
+    'sample.length_mm': 8,
+    'sample.height_mm': 4,
+    'drying.w_final_pct': 22,
+  },
+  vary: {
+    'base.particle_radius_mm': [0.1, 0.3, 0.5],
+  },
+  mode: 'grid',
+  replicates: 1,
+};
+
+function submitPage(root) {
+  document.title = 'Submit · mudcrack';
+  const draft = sessionStorage.getItem('mudcrack.draft');
+  const text = h('textarea', { id: 'sweep-json', spellcheck: 'false', rows: 20, oninput: () => { sessionStorage.setItem('mudcrack.draft', text.value); syncGutter(); clearError(); } });
+  text.value = draft || JSON.stringify(EXAMPLE_SWEEP, null, 2);
+  const gutter = h('div', { class: 'gutter', 'aria-hidden': 'true' });
+  const fieldError = h('div', { class: 'field-error', id: 'field-error', role: 'alert', hidden: true });
+  const result = h('div', { id: 'submit-result' });
+  const submit = h('button', { type: 'submit', id: 'submit-sweep', class: 'primary' }, 'Submit sweep');
+
+  let errLine = -1;
+  function syncGutter() {
+    const n = text.value.split('\n').length;
+    gutter.replaceChildren(...Array.from({ length: n }, (_, i) => h('div', { class: i === errLine ? 'err' : '' }, i + 1)));
+    gutter.scrollTop = text.scrollTop;
+  }
+  text.addEventListener('scroll', () => { gutter.scrollTop = text.scrollTop; });
+  function clearError() {
+    if (errLine === -1 && fieldError.hidden) return;
+    errLine = -1;
+    fieldError.hidden = true;
+    text.classList.remove('invalid');
+    syncGutter();
+  }
+
+  root.append(
+    h('h1', {}, 'Submit a sweep'),
+    h('p', { class: 'muted' }, 'A sweep: a ', h('code', {}, 'name'), ', scene overrides in ', h('code', {}, 'base'),
+      ' (the dotted names of the scene), what to ', h('code', {}, 'vary'), ' (a list of values, or {from, to, steps}), the ',
+      h('code', {}, 'mode'), ' of combining them (grid, zip, or lhs with n), and ', h('code', {}, 'replicates'), ' (seeds per point).'),
+    h('form', {
+      id: 'submit-form',
+      onsubmit: async (ev) => {
+        ev.preventDefault();
+        clearError();
+        result.replaceChildren();
+        submit.disabled = true;
+        try {
+          const sweep = await api('/api/sweeps', { method: 'POST', body: text.value });
+          sessionStorage.removeItem('mudcrack.draft');
+          result.replaceChildren(h('div', { class: 'ok' }, 'Created ', h('a', { href: `#/sweeps/${sweep.id}` }, `sweep ${sweep.id}`), ` with ${sweep.case_count} cases.`));
+          setTimeout(() => { if (location.hash === '#/submit') location.hash = `#/sweeps/${sweep.id}`; }, 800);
+        } catch (e) {
+          showError(e);
+        } finally {
+          submit.disabled = false;
+        }
+      },
+    },
+    h('div', { class: 'editor' }, gutter, text, h('div', { class: 'aside' }, fieldError)),
+    h('div', { class: 'actions' }, submit,
+      h('button', { type: 'button', onclick: () => { text.value = JSON.stringify(EXAMPLE_SWEEP, null, 2); sessionStorage.removeItem('mudcrack.draft'); clearError(); syncGutter(); } }, 'Reset to the example'))),
+    result);
+  syncGutter();
+
+  /** Shows {error, field, reason} beside the line of the JSON that holds the field. */
+  function showError(e) {
+    const b = e instanceof ApiError ? e.body : { error: 'error', field: '', reason: String(e.message || e) };
+    const line = lineOfField(text.value, b.field || '');
+    errLine = line;
+    fieldError.hidden = false;
+    fieldError.dataset.field = b.field || '';
+    fieldError.replaceChildren(
+      h('strong', {}, b.error || 'error'), ' ',
+      b.field ? h('code', { class: 'field' }, b.field) : null,
+      line >= 0 ? h('span', { class: 'muted' }, ` (line ${line + 1})`) : null,
+      ': ', b.reason || '');
+    text.classList.add('invalid');
+    syncGutter();
+    // Place the message beside the line it names.
+    const lh = parseFloat(getComputedStyle(text).lineHeight) || 18;
+    const pad = parseFloat(getComputedStyle(text).paddingTop) || 0;
+    fieldError.style.setProperty('--err-top', line >= 0 ? `${pad + line * lh - text.scrollTop}px` : '0px');
+    fieldError.classList.toggle('beside', line >= 0);
+    if (line >= 0) {
+      const lines = text.value.split('\n');
+      const start = lines.slice(0, line).reduce((n, l) => n + l.length + 1, 0);
+      text.focus();
+      text.setSelectionRange(start, start + lines[line].length);
+    }
+  }
+}
+
+/**
+ * The line (0-based) of a JSON text where a field the server named is: "vary.base.x[2]" is
+ * looked for as the key "base.x" (or "x"), then its parents; -1 when it is nowhere.
+ */
+function lineOfField(json, field) {
+  if (!field) return -1;
+  const lines = json.split('\n');
+  const path = field.replace(/\[\d+\]/g, '');
+  const parts = path.split('.');
+  // Longest dotted suffix first: keys are dotted names ("sample.length_mm") inside objects.
+  const candidates = [];
+  for (let i = 0; i < parts.length; i++) candidates.push(parts.slice(i).join('.'));
+  for (let i = parts.length - 1; i > 0; i--) candidates.push(parts.slice(0, i).join('.'));
+  for (const key of candidates) {
+    const needle = `"${key}"`;
+    const idx = lines.findIndex((l) => l.includes(needle + ':') || l.includes(needle + ' :'));
+    if (idx >= 0) return idx;
+  }
+  return -1;
+}
+
+// ---------------------------------------------------------------------------------------
+// A transient message at the bottom of the page.
+
+function flash(msg, isError) {
+  const el = h('div', { class: `flash${isError ? ' flash-error' : ''}` }, msg);
+  document.body.append(el);
+  setTimeout(() => el.remove(), 5000);
+}
+
+window.addEventListener('hashchange', route);
+live.start();
+route();

@@ -1,0 +1,204 @@
+// The dashboard in a real headless Chromium against a real `mudcrack serve` with a real
+// small sweep. Run from the repository root:
+//
+//   npm ci --prefix web/tests
+//   MUDCRACK_BIN=target/debug/mudcrack node --test web/tests/dashboard.test.mjs
+//
+// (`cargo test --workspace` runs it through server/tests/dashboard.rs when
+// MUDCRACK_BROWSER_TESTS=1.) Chromium is Debian's /usr/bin/chromium (CHROMIUM overrides it);
+// screenshots go to test-artifacts/dashboard/.
+
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { spawn } from 'node:child_process';
+import { mkdtempSync, mkdirSync, rmSync } from 'node:fs';
+import { createServer } from 'node:net';
+import { tmpdir } from 'node:os';
+import { dirname, join, resolve } from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+
+const ROOT = resolve(dirname(fileURLToPath(import.meta.url)), '..', '..');
+const BIN = process.env.MUDCRACK_BIN || join(ROOT, 'target', 'debug', 'mudcrack');
+const SHOTS = join(ROOT, 'test-artifacts', 'dashboard');
+const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
+
+// Tiny samples: a case runs in about a second. Two radii, two seeds each: the plot has a
+// mean and a spread, the thumbnails four pictures.
+const SWEEP = {
+  name: 'browser test: basal particle radius',
+  base: { 'sample.length_mm': 8, 'sample.height_mm': 4, 'drying.w_final_pct': 22 },
+  vary: { 'base.particle_radius_mm': [0.1, 0.3] },
+  replicates: 2,
+};
+// Out of range: the server names the field.
+const BAD_SWEEP = {
+  name: 'browser test: bad',
+  base: { 'sample.length_mm': -8, 'sample.height_mm': 4 },
+  vary: { 'base.particle_radius_mm': [0.1, 0.3] },
+};
+
+let server, serverLog = '', base, dataDir, browser, page, sweepId, cases;
+const pageErrors = [];
+
+function freePort() {
+  return new Promise((ok, fail) => {
+    const s = createServer();
+    s.once('error', fail);
+    s.listen(0, '127.0.0.1', () => { const { port } = s.address(); s.close(() => ok(port)); });
+  });
+}
+
+async function waitFor(what, fn, timeoutMs, everyMs = 250) {
+  const end = Date.now() + timeoutMs;
+  let last;
+  while (Date.now() < end) {
+    try { const v = await fn(); if (v) return v; } catch (e) { last = e; }
+    await new Promise((r) => setTimeout(r, everyMs));
+  }
+  throw new Error(`timed out waiting for ${what}${last ? `: ${last.message}` : ''}\n--- server log (tail) ---\n${serverLog.slice(-3000)}`);
+}
+
+async function shot(name) {
+  await page.screenshot({ path: join(SHOTS, `${name}.png`), fullPage: true });
+}
+
+/** Every <img> matched is loaded with pixels; returns their count. */
+async function imagesLoaded(selector) {
+  return page.$$eval(selector, (imgs) => (imgs.length && imgs.every((i) => i.complete && i.naturalWidth > 0) ? imgs.length : 0));
+}
+
+before(async () => {
+  mkdirSync(SHOTS, { recursive: true });
+  dataDir = mkdtempSync(join(tmpdir(), 'mudcrack-dashboard-'));
+  const port = await freePort();
+  base = `http://127.0.0.1:${port}`;
+  server = spawn(BIN, ['serve', '--data', dataDir, '--bind', `127.0.0.1:${port}`, '--workers', '2'], {
+    cwd: ROOT,
+    env: { ...process.env, RUST_LOG: process.env.RUST_LOG || 'info' },
+    stdio: ['ignore', 'pipe', 'pipe'],
+  });
+  const keep = (d) => { serverLog = (serverLog + d).slice(-20000); };
+  server.stdout.on('data', keep);
+  server.stderr.on('data', keep);
+  server.on('exit', (code) => keep(`\n[server exited: ${code}]\n`));
+  await waitFor('the server to answer /api/health', async () => (await fetch(`${base}/api/health`)).ok, 30000);
+
+  browser = await chromium.launch({
+    executablePath: CHROMIUM,
+    headless: true,
+    args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
+      '--disable-component-update', '--disable-sync', '--disable-dev-shm-usage'],
+  });
+  page = await browser.newPage({ viewport: { width: 1280, height: 900 } });
+  page.on('pageerror', (e) => pageErrors.push(`pageerror: ${e.message}`));
+  page.on('console', (m) => { if (m.type() === 'error' && !/Failed to load resource/.test(m.text())) pageErrors.push(`console: ${m.text()}`); });
+  page.setDefaultTimeout(20000);
+});
+
+after(async () => {
+  if (browser) await browser.close();
+  if (server && server.exitCode === null) {
+    server.kill('SIGTERM');
+    await new Promise((r) => { const t = setTimeout(() => { server.kill('SIGKILL'); r(); }, 10000); server.once('exit', () => { clearTimeout(t); r(); }); });
+  }
+  if (dataDir) rmSync(dataDir, { recursive: true, force: true });
+});
+
+test('the dashboard is served at /', async () => {
+  const res = await fetch(`${base}/`);
+  assert.equal(res.status, 200);
+  assert.match(await res.text(), /app\.js/, 'the dashboard index.html, not a placeholder');
+  for (const f of ['/app.js', '/style.css', '/vendor/uPlot.iife.min.js', '/vendor/uPlot.min.css']) {
+    assert.equal((await fetch(`${base}${f}`)).status, 200, f);
+  }
+});
+
+test('a sweep submitted through the form appears in the list and reaches 100 %', async () => {
+  await page.goto(`${base}/#/submit`);
+  await page.fill('#sweep-json', JSON.stringify(SWEEP, null, 2));
+  await page.click('#submit-sweep');
+  await page.waitForSelector('#submit-result .ok');
+  const href = await page.getAttribute('#submit-result .ok a', 'href');
+  sweepId = Number(href.match(/#\/sweeps\/(\d+)/)[1]);
+  assert.ok(sweepId > 0);
+
+  await page.goto(`${base}/#/`);
+  const row = `tr[data-sweep="${sweepId}"]`;
+  await page.waitForSelector(row);
+  assert.match(await page.textContent(`${row} td:nth-child(2)`), /basal particle radius/);
+  assert.equal((await page.textContent(`${row} td:nth-child(3)`)).trim(), '4');
+  await shot('sweeps-running');
+  // The page updates itself (server-sent events or polling): no reload.
+  await waitFor('the sweep list to show 100 %', async () => (await page.textContent(`${row} .progress .label`)).trim() === '100 %', 240000, 500);
+  assert.match(await page.textContent(`${row} td:nth-child(4)`), /4 done/);
+  assert.equal((await page.textContent(`${row} td:nth-child(6)`)).trim(), 'finished');
+  await shot('sweeps');
+  cases = await (await fetch(`${base}/api/sweeps/${sweepId}/cases`)).json();
+  assert.equal(cases.length, 4);
+});
+
+test('the sweep page draws its plot, table and thumbnails', async () => {
+  await page.goto(`${base}/#/sweeps/${sweepId}`);
+  await page.waitForSelector('#sweep-plot .uplot canvas');
+  const canvas = await page.$eval('#sweep-plot .uplot canvas', (c) => ({ w: c.width, h: c.height }));
+  assert.ok(canvas.w > 100 && canvas.h > 100, `plot canvas ${JSON.stringify(canvas)}`);
+  // Mean, min and max of one group: three series beside x.
+  const legend = await page.$$eval('#sweep-plot .u-legend .u-series', (s) => s.map((e) => e.textContent));
+  assert.ok(legend.some((t) => /mean/.test(t)), `legend ${legend}`);
+  assert.equal(await page.$$eval('#cases-table tbody tr', (r) => r.length), 4);
+  const n = await waitFor('the four thumbnails to load', () => imagesLoaded('#thumbs img'), 30000);
+  assert.equal(n, 4);
+  // Thumbnails in parameter order.
+  const captions = await page.$$eval('#thumbs figcaption', (f) => f.map((e) => e.textContent));
+  assert.match(captions[0], /= 0\.1/);
+  assert.match(captions[3], /= 0\.3/);
+  // Sorting the table by seed, twice, reverses it.
+  await page.click('#cases-table th[data-key="seed"]');
+  const asc = await page.$$eval('#cases-table tbody tr td:first-child', (t) => t.map((e) => e.textContent));
+  await page.click('#cases-table th[data-key="seed"]');
+  const desc = await page.$$eval('#cases-table tbody tr td:first-child', (t) => t.map((e) => e.textContent));
+  assert.deepEqual(desc, [...asc].reverse());
+  await shot('sweep');
+});
+
+test('a case page shows its pictures, cracks and time series', async () => {
+  const c = cases.find((x) => x.status === 'done');
+  await page.goto(`${base}/#/cases/${c.id}`);
+  await waitFor('the crack and force pictures', async () => (await imagesLoaded('#img-cracks')) && (await imagesLoaded('#img-forces')), 30000);
+  await page.waitForSelector('#series-plot .uplot canvas');
+  await page.waitForSelector('#scene-json');
+  assert.match(await page.textContent('#scene-json'), /particle_radius_mm/);
+  await page.waitForSelector('#cracks-table, #no-cracks');
+  await shot('case');
+  // The slider moves to an earlier snapshot and the pictures follow.
+  if (await page.$('#w-slider')) {
+    const before = await page.getAttribute('#img-cracks', 'src');
+    await page.$eval('#w-slider', (s) => { s.value = '0'; s.dispatchEvent(new Event('input', { bubbles: true })); });
+    assert.notEqual(await page.getAttribute('#img-cracks', 'src'), before);
+    await waitFor('the earlier snapshot pictures', async () => (await imagesLoaded('#img-cracks')) && (await imagesLoaded('#img-forces')), 30000);
+    await shot('case-first-snapshot');
+  }
+});
+
+test('a bad sweep submitted through the form shows the field error', async () => {
+  await page.goto(`${base}/#/submit`);
+  await page.fill('#sweep-json', JSON.stringify(BAD_SWEEP, null, 2));
+  const before = await (await fetch(`${base}/api/sweeps`)).json();
+  await page.click('#submit-sweep');
+  await page.waitForSelector('#field-error:not([hidden])');
+  const field = await page.getAttribute('#field-error', 'data-field');
+  assert.match(field, /length_mm/, `the server names the field: ${field}`);
+  const text = await page.textContent('#field-error');
+  assert.ok(text.includes(field), text);
+  // Beside the line that holds it.
+  assert.match(text, /line \d+/);
+  assert.ok(await page.$('.editor .gutter .err'));
+  const after = await (await fetch(`${base}/api/sweeps`)).json();
+  assert.equal(after.length, before.length, 'nothing stored');
+  await shot('submit-error');
+});
+
+test('no script errors in the page', () => {
+  assert.deepEqual(pageErrors, []);
+});
