@@ -652,7 +652,7 @@ function casePage(root, id) {
     cracks.replaceChildren(h('h2', {}, 'Cracks'), h('p', { class: 'muted' }, 'Loading…'));
     let body;
     try { body = await api(`/api/cases/${id}/cracks`); } catch (e) {
-      if (alive) cracks.replaceChildren(h('h2', {}, 'Cracks'), e.status === 404 && e.body.field === 'path' ? h('p', { class: 'muted' }, 'This server has no cracks route.') : errorBox(e));
+      if (alive) cracks.replaceChildren(h('h2', {}, 'Cracks'), e.status === 404 ? h('p', { class: 'muted', id: 'no-cracks' }, `No crack table: ${e.body.reason || 'not found'}.`) : errorBox(e));
       return;
     }
     if (!alive) return;

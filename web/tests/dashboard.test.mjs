@@ -153,12 +153,18 @@ test('the sweep page draws its plot, table and thumbnails', async () => {
   const captions = await page.$$eval('#thumbs figcaption', (f) => f.map((e) => e.textContent));
   assert.match(captions[0], /= 0\.1/);
   assert.match(captions[3], /= 0\.3/);
-  // Sorting the table by seed, twice, reverses it.
+  // Sorting the table by seed: ascending, then (clicked again) descending.
+  const seeds = () => page.$$eval('#cases-table', ([t]) => {
+    const col = [...t.querySelectorAll('thead th')].findIndex((th) => th.dataset.key === 'seed');
+    return [...t.querySelectorAll('tbody tr')].map((r) => Number(r.children[col].textContent));
+  });
   await page.click('#cases-table th[data-key="seed"]');
-  const asc = await page.$$eval('#cases-table tbody tr td:first-child', (t) => t.map((e) => e.textContent));
+  const asc = await seeds();
+  assert.deepEqual(asc, [...asc].sort((a, b) => a - b));
   await page.click('#cases-table th[data-key="seed"]');
-  const desc = await page.$$eval('#cases-table tbody tr td:first-child', (t) => t.map((e) => e.textContent));
-  assert.deepEqual(desc, [...asc].reverse());
+  const desc = await seeds();
+  assert.deepEqual(desc, [...asc].sort((a, b) => b - a));
+  assert.ok(await page.$('#cases-table th.desc[data-key="seed"]'));
   await shot('sweep');
 });
 

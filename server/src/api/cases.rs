@@ -45,6 +45,16 @@ async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json
     let scene: Value = serde_json::from_str(&scene).map_err(ApiError::internal)?;
     let mut v = serde_json::to_value(&row).map_err(ApiError::internal)?;
     v["scene"] = scene;
+    // The snapshots' water contents, for `/snapshot?w=` and `/image.png?w=` (the dashboard's
+    // slider); empty until the case is done.
+    let mut ws = Vec::new();
+    if let ("done", Some(dir)) = (row.status.as_str(), &row.result_dir) {
+        let dir = s.data_dir.join(dir);
+        if let Ok(summary) = blocking(move || case::read_summary(&dir)).await {
+            ws = summary.snapshot_w_pct;
+        }
+    }
+    v["snapshot_w_pct"] = json!(ws);
     Ok(Json(v))
 }
 
