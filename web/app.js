@@ -29,6 +29,11 @@ function h(tag, attrs, ...children) {
   return el;
 }
 
+/** Replaces el's children, skipping null, undefined and false as h() does. */
+function setChildren(el, ...children) {
+  el.replaceChildren(...children.flat().filter((c) => c !== null && c !== undefined && c !== false));
+}
+
 /** An API error: the server's {error, field, reason} and the HTTP status. */
 class ApiError extends Error {
   constructor(status, body) {
@@ -141,6 +146,14 @@ const MAIN_METRICS = [
   'microcracks_total', 'edge_curling_mm', 'volumetric_strain', 'sigma_t_kpa', 'e_mpa',
 ];
 
+/** The metrics of the cases table, when the cases have them. */
+const TABLE_METRICS = ['main_cracks', 'mean_width_mm', 'first_microcrack_w_pct', 'microcracks', 'microcracks_total', 'edge_curling_mm', 'sigma_t_kpa', 'e_mpa'];
+
+/** A dotted_snake label that may wrap after its dots and underscores. */
+function breakable(label) {
+  return String(label).split(/(?<=[._])/).flatMap((part, i) => (i ? [h('wbr'), part] : [part]));
+}
+
 // ---------------------------------------------------------------------------------------
 // Live updates: server-sent events from /api/events, or polling when they are not there.
 
@@ -219,7 +232,7 @@ let dispose = null;
 function route() {
   if (dispose) { try { dispose(); } catch (e) { console.error(e); } dispose = null; }
   const root = document.getElementById('app');
-  root.replaceChildren();
+  setChildren(root);
   const hash = location.hash || '#/';
   for (const [re, page, nav] of routes) {
     const m = hash.match(re);
@@ -243,7 +256,7 @@ function sweepsPage(root) {
     h('div', { class: 'title-row' }, h('h1', {}, 'Sweeps'), h('a', { class: 'button', href: '#/submit' }, 'Submit a sweep')),
     status,
     h('table', { class: 'grid sweeps' },
-      h('thead', {}, h('tr', {}, ['#', 'Name', 'Cases', 'Status', 'Progress', 'ETA', 'Submitted'].map((t) => h('th', {}, t)))),
+      h('thead', {}, h('tr', {}, ['#', 'Name', 'Cases', 'Status', 'Progress', 'ETA', 'Submitted'].map((t) => h('th', { class: ['#', 'Cases', 'ETA'].includes(t) ? 'num' : '' }, t)))),
       body));
 
   let alive = true;
@@ -255,7 +268,7 @@ function sweepsPage(root) {
       if (!alive) return;
       full.sort((a, b) => b.id - a.id);
       status.textContent = full.length ? '' : 'No sweeps yet. Submit one.';
-      body.replaceChildren(...full.map((s) => h('tr', { dataset: { sweep: s.id } },
+      setChildren(body, ...full.map((s) => h('tr', { dataset: { sweep: s.id } },
         h('td', { class: 'num' }, s.id),
         h('td', {}, h('a', { href: `#/sweeps/${s.id}` }, s.name || `sweep ${s.id}`),
           s.varied && s.varied.length ? h('div', { class: 'muted small' }, 'varies ', s.varied.join(', ')) : null),
@@ -265,7 +278,7 @@ function sweepsPage(root) {
         h('td', { class: 'num' }, s.finished ? 'finished' : (s.eta_seconds === null || s.eta_seconds === undefined ? 'estimating…' : fmtDuration(s.eta_seconds))),
         h('td', { class: 'small' }, fmtTime(s.created_at)))));
     } catch (e) {
-      if (alive) status.replaceChildren(errorBox(e));
+      if (alive) setChildren(status, errorBox(e));
     }
   };
   refresh();
@@ -306,7 +319,7 @@ function sweepPage(root, id) {
       renderThumbs();
       renderPlot();
     } catch (e) {
-      if (alive) head.replaceChildren(errorBox(e));
+      if (alive) setChildren(head, errorBox(e));
     }
   };
 
@@ -328,7 +341,7 @@ function sweepPage(root, id) {
     const c = s.counts || {};
     const cancel = h('button', { class: 'danger', disabled: s.finished, onclick: (ev) => action(ev.target, `/api/sweeps/${id}/cancel`, 'Cancelled') }, 'Cancel sweep');
     const retry = h('button', { disabled: !(c.failed > 0), onclick: (ev) => action(ev.target, `/api/sweeps/${id}/retry-failed`, 'Retried') }, `Retry failed (${c.failed || 0})`);
-    head.replaceChildren(
+    setChildren(head, 
       h('div', { class: 'title-row' }, h('h1', {}, s.name || `Sweep ${id}`),
         h('div', { class: 'actions' }, cancel, retry,
           h('a', { class: 'button', href: `/api/sweeps/${id}/results.parquet`, download: `sweep-${id}-results.parquet` }, 'Download Parquet'))),
@@ -348,7 +361,9 @@ function sweepPage(root, id) {
 
   function columns() {
     const varied = state.sweep.varied || [];
-    const metrics = metricKeys().filter((k) => MAIN_METRICS.includes(k)).slice(0, 6);
+    let metrics = metricKeys().filter((k) => TABLE_METRICS.includes(k));
+    if (metrics.includes('microcracks')) metrics = metrics.filter((k) => k !== 'microcracks_total');
+    metrics = metrics.slice(0, 5);
     return [
       { key: 'id', label: 'Case', get: (c) => c.id, cell: (c) => h('a', { href: `#/cases/${c.id}` }, c.id) },
       ...varied.map((p) => ({ key: `p:${p}`, label: p, get: (c) => c.params ? c.params[p] : null, num: true })),
@@ -380,8 +395,8 @@ function sweepPage(root, id) {
         if (state.sortKey === c.key) state.sortDir = -state.sortDir; else { state.sortKey = c.key; state.sortDir = 1; }
         renderTable();
       },
-    }, c.label);
-    tableBox.replaceChildren(h('table', { class: 'grid cases', id: 'cases-table' },
+    }, breakable(c.label));
+    setChildren(tableBox, h('table', { class: 'grid cases', id: 'cases-table' },
       h('thead', {}, h('tr', {}, cols.map(th))),
       h('tbody', {}, rows.map((r) => h('tr', { class: `row-${r.status}` },
         cols.map((c) => h('td', { class: c.num ? 'num' : '' }, c.cell ? c.cell(r) : fmtNum(c.get(r)))))))));
@@ -406,7 +421,7 @@ function sweepPage(root, id) {
     if (key === state.thumbKey) return;
     state.thumbKey = key;
     const varied = state.sweep.varied || [];
-    thumbs.replaceChildren(...ordered.map((c) => {
+    setChildren(thumbs, ...ordered.map((c) => {
       const caption = h('figcaption', {},
         varied.map((p) => h('div', {}, h('span', { class: 'muted' }, `${p} = `), fmtNum(c.params[p]))),
         h('div', { class: 'muted small' }, `seed ${c.seed} · case ${c.id}`));
@@ -421,21 +436,25 @@ function sweepPage(root, id) {
     const varied = state.sweep.varied || [];
     const metrics = metricKeys();
     if (!state.param || !varied.includes(state.param)) state.param = varied[0] || null;
-    if (!state.metric || !metrics.includes(state.metric)) state.metric = metrics[0] || null;
+    if (!state.metric || !metrics.includes(state.metric)) {
+      // The first main metric that differs between cases (a flat line says little).
+      const varies = (k) => new Set(state.cases.map((c) => flatNumbers(c.metrics)[k]).filter((v) => typeof v === 'number')).size > 1;
+      state.metric = metrics.find(varies) || metrics[0] || null;
+    }
     const select = (opts, value, onchange, id) => h('select', { id, onchange: (ev) => onchange(ev.target.value) },
       opts.map((o) => h('option', { value: o, selected: o === value }, o)));
-    plotControls.replaceChildren(
+    setChildren(plotControls, 
       h('label', {}, 'Metric ', select(metrics, state.metric, (v) => { state.metric = v; renderPlot(); }, 'plot-metric')),
       h('label', {}, ' against ', select(varied, state.param, (v) => { state.param = v; renderPlot(); }, 'plot-param')));
     if (!state.metric || !state.param) {
-      plotBox.replaceChildren(h('p', { class: 'muted' }, state.param ? 'No finished case yet: nothing to plot.' : 'This sweep varies nothing.'));
+      setChildren(plotBox, h('p', { class: 'muted' }, state.param ? 'No finished case yet: nothing to plot.' : 'This sweep varies nothing.'));
       if (plot) { plot.destroy(); plot = null; }
       return;
     }
     const { data, series, bands } = sweepPlotData(state.cases, varied, state.param, state.metric);
     if (plot) { plot.destroy(); plot = null; }
-    plotBox.replaceChildren();
-    const width = Math.max(320, Math.min(900, plotBox.clientWidth || 800));
+    setChildren(plotBox);
+    const width = Math.max(320, Math.min(1100, plotBox.clientWidth || 800));
     plot = new uPlot({
       width, height: 320,
       scales: { x: { time: false } },
@@ -523,11 +542,11 @@ function casePage(root, id) {
     try {
       c = await api(`/api/cases/${id}`);
     } catch (e) {
-      if (alive) head.replaceChildren(errorBox(e));
+      if (alive) setChildren(head, errorBox(e));
       return;
     }
     if (!alive) return;
-    document.getElementById('crumb-sweep').replaceChildren(h('a', { href: `#/sweeps/${c.sweep_id}` }, `sweep ${c.sweep_id}`), ' / ');
+    setChildren(document.getElementById('crumb-sweep'), h('a', { href: `#/sweeps/${c.sweep_id}` }, `sweep ${c.sweep_id}`), ' / ');
     renderHead(c);
     // The rest changes only with the status.
     if (c.status === shownStatus) return;
@@ -539,15 +558,15 @@ function casePage(root, id) {
       renderCracks(c);
     } else {
       const note = h('p', { class: 'muted' }, `The case is ${c.status}: results come when it is done.`);
-      pictures.replaceChildren(h('h2', {}, 'Pictures'), note);
-      plotSection.replaceChildren();
-      cracks.replaceChildren();
+      setChildren(pictures, h('h2', {}, 'Pictures'), note);
+      setChildren(plotSection);
+      setChildren(cracks);
     }
   };
 
   function renderHead(c) {
     const cancellable = c.status === 'queued' || c.status === 'running';
-    head.replaceChildren(
+    setChildren(head, 
       h('div', { class: 'title-row' }, h('h1', {}, `Case ${c.id}`),
         h('div', { class: 'actions' }, cancellable ? h('button', {
           class: 'danger', onclick: async (ev) => {
@@ -565,16 +584,15 @@ function casePage(root, id) {
       c.last_error ? h('div', { class: 'error', id: 'case-error' }, h('strong', {}, c.status === 'failed' ? 'Failed: ' : 'Last error: '), h('pre', {}, c.last_error)) : null);
   }
 
-  function kvTable(obj) {
-    return h('table', { class: 'grid kv' }, h('tbody', {}, Object.entries(obj || {}).map(([k, v]) =>
-      h('tr', {}, h('th', {}, k), h('td', { class: 'num' }, typeof v === 'object' && v !== null ? JSON.stringify(v) : fmtNum(v, 4))))));
+  function kvTable(obj, id) {
+    return h('dl', { class: 'kv', id }, Object.entries(obj || {}).map(([k, v]) =>
+      h('div', {}, h('dt', {}, k), h('dd', {}, typeof v === 'object' && v !== null ? JSON.stringify(v) : fmtNum(v, 4)))));
   }
 
   function renderDetails(c) {
-    details.replaceChildren(
-      h('div', { class: 'columns' },
-        h('div', {}, h('h2', {}, 'Metrics'), c.metrics ? kvTable(c.metrics) : h('p', { class: 'muted' }, 'None yet.')),
-        h('div', {}, h('h2', {}, 'Cost'), c.cost ? kvTable(c.cost) : h('p', { class: 'muted' }, 'None yet.'))),
+    setChildren(details, 
+      h('h2', {}, 'Metrics'), c.metrics ? kvTable(c.metrics, 'case-metrics') : h('p', { class: 'muted' }, 'None yet.'),
+      h('h2', {}, 'Cost'), c.cost ? kvTable(c.cost, 'case-cost') : h('p', { class: 'muted' }, 'None yet.'),
       h('h2', {}, 'Scene'),
       h('p', { class: 'muted small' }, 'The full scene: reproduce this case alone with ', h('code', {}, 'mudcrack run'), '.'),
       h('details', { open: true }, h('summary', {}, `scene ${c.scene_hash ? c.scene_hash.slice(0, 12) : ''} · engine ${c.engine_version || ''}`),
@@ -582,7 +600,7 @@ function casePage(root, id) {
   }
 
   async function renderPictures(c) {
-    pictures.replaceChildren(h('h2', {}, 'Pictures'), h('p', { class: 'muted' }, 'Loading…'));
+    setChildren(pictures, h('h2', {}, 'Pictures'), h('p', { class: 'muted' }, 'Loading…'));
     // The water contents of the snapshots: from the case, else from its time series.
     let ws = findArray(c, 'snapshot_w_pct');
     if (!ws) {
@@ -607,7 +625,7 @@ function casePage(root, id) {
     const slider = wOrder.length > 1
       ? h('input', { type: 'range', id: 'w-slider', min: 0, max: wOrder.length - 1, step: 1, value: wOrder.length - 1, oninput: (ev) => show(Number(ev.target.value)) })
       : null;
-    pictures.replaceChildren(h('h2', {}, 'Pictures'),
+    setChildren(pictures, h('h2', {}, 'Pictures'),
       h('div', { class: 'slider-row' }, slider ? h('label', { for: 'w-slider' }, 'Snapshot ') : null, slider, label,
         slider ? h('span', { class: 'muted small' }, ` (${wOrder.length} snapshots, wet → dry)`) : null),
       h('div', { class: 'pictures' },
@@ -617,9 +635,9 @@ function casePage(root, id) {
   }
 
   async function renderSeries() {
-    plotSection.replaceChildren(h('h2', {}, 'Time series'), h('p', { class: 'muted' }, 'Loading…'));
+    setChildren(plotSection, h('h2', {}, 'Time series'), h('p', { class: 'muted' }, 'Loading…'));
     let rows;
-    try { rows = await api(`/api/cases/${id}/timeseries`); } catch (e) { plotSection.replaceChildren(h('h2', {}, 'Time series'), errorBox(e)); return; }
+    try { rows = await api(`/api/cases/${id}/timeseries`); } catch (e) { setChildren(plotSection, h('h2', {}, 'Time series'), errorBox(e)); return; }
     if (!alive) return;
     rows = Array.isArray(rows) ? rows : (rows.rows || []);
     const cols = rows.length ? Object.keys(rows[0]).filter((k) => k !== 'w_pct' && typeof rows[0][k] === 'number') : [];
@@ -628,17 +646,17 @@ function casePage(root, id) {
     const pick = h('select', { id: 'series-pick', onchange: (ev) => { chosen = ev.target.value === 'bonds' ? ['bonds_broken', 'base_bonds_broken'].filter((k) => cols.includes(k)) : [ev.target.value]; draw(); } },
       cols.includes('bonds_broken') ? h('option', { value: 'bonds' }, 'bonds broken (all, and soil-base)') : null,
       cols.filter((k) => k !== 'bonds_broken').map((k) => h('option', { value: k }, k)));
-    plotSection.replaceChildren(h('h2', {}, 'Time series'),
+    setChildren(plotSection, h('h2', {}, 'Time series'),
       h('div', { class: 'controls' }, h('label', {}, 'Series ', pick), h('span', { class: 'muted small' }, ' against mean water content w (%), drying to the right')),
       box);
     const draw = () => {
       if (plot) { plot.destroy(); plot = null; }
-      box.replaceChildren();
+      setChildren(box);
       if (!rows.length) { box.append(h('p', { class: 'muted' }, 'No time series rows.')); return; }
       const sorted = [...rows].sort((a, b) => a.w_pct - b.w_pct);
       const data = [sorted.map((r) => r.w_pct), ...chosen.map((k) => sorted.map((r) => r[k]))];
       plot = new uPlot({
-        width: Math.max(320, Math.min(900, box.clientWidth || 800)), height: 300,
+        width: Math.max(320, Math.min(1100, box.clientWidth || 800)), height: 300,
         scales: { x: { time: false, dir: -1 } },
         axes: [{ label: 'w (%)' }, { label: chosen.join(', '), size: 70 }],
         series: [{ label: 'w (%)', value: (u, v) => fmtNum(v, 4) },
@@ -649,17 +667,17 @@ function casePage(root, id) {
   }
 
   async function renderCracks() {
-    cracks.replaceChildren(h('h2', {}, 'Cracks'), h('p', { class: 'muted' }, 'Loading…'));
+    setChildren(cracks, h('h2', {}, 'Cracks'), h('p', { class: 'muted' }, 'Loading…'));
     let body;
     try { body = await api(`/api/cases/${id}/cracks`); } catch (e) {
-      if (alive) cracks.replaceChildren(h('h2', {}, 'Cracks'), e.status === 404 ? h('p', { class: 'muted', id: 'no-cracks' }, `No crack table: ${e.body.reason || 'not found'}.`) : errorBox(e));
+      if (alive) setChildren(cracks, h('h2', {}, 'Cracks'), e.status === 404 ? h('p', { class: 'muted', id: 'no-cracks' }, `No crack table: ${e.body.reason || 'not found'}.`) : errorBox(e));
       return;
     }
     if (!alive) return;
     const rows = Array.isArray(body) ? body : (body.cracks || body.rows || []);
-    if (!rows.length) { cracks.replaceChildren(h('h2', {}, 'Cracks'), h('p', { class: 'muted', id: 'no-cracks' }, 'No main cracks.')); return; }
+    if (!rows.length) { setChildren(cracks, h('h2', {}, 'Cracks'), h('p', { class: 'muted', id: 'no-cracks' }, 'No main cracks.')); return; }
     const keys = Object.keys(rows[0]).filter((k) => typeof rows[0][k] !== 'object' || rows[0][k] === null);
-    cracks.replaceChildren(h('h2', {}, `Cracks (${rows.length})`),
+    setChildren(cracks, h('h2', {}, `Cracks (${rows.length})`),
       h('div', { class: 'table-wrap' }, h('table', { class: 'grid', id: 'cracks-table' },
         h('thead', {}, h('tr', {}, keys.map((k) => h('th', { class: 'num' }, k)))),
         h('tbody', {}, rows.map((r) => h('tr', {}, keys.map((k) => h('td', { class: 'num' }, fmtNum(r[k], 4)))))))));
@@ -711,7 +729,7 @@ function submitPage(root) {
   let errLine = -1;
   function syncGutter() {
     const n = text.value.split('\n').length;
-    gutter.replaceChildren(...Array.from({ length: n }, (_, i) => h('div', { class: i === errLine ? 'err' : '' }, i + 1)));
+    setChildren(gutter, ...Array.from({ length: n }, (_, i) => h('div', { class: i === errLine ? 'err' : '' }, i + 1)));
     gutter.scrollTop = text.scrollTop;
   }
   text.addEventListener('scroll', () => { gutter.scrollTop = text.scrollTop; });
@@ -733,12 +751,12 @@ function submitPage(root) {
       onsubmit: async (ev) => {
         ev.preventDefault();
         clearError();
-        result.replaceChildren();
+        setChildren(result);
         submit.disabled = true;
         try {
           const sweep = await api('/api/sweeps', { method: 'POST', body: text.value });
           sessionStorage.removeItem('mudcrack.draft');
-          result.replaceChildren(h('div', { class: 'ok' }, 'Created ', h('a', { href: `#/sweeps/${sweep.id}` }, `sweep ${sweep.id}`), ` with ${sweep.case_count} cases.`));
+          setChildren(result, h('div', { class: 'ok' }, 'Created ', h('a', { href: `#/sweeps/${sweep.id}` }, `sweep ${sweep.id}`), ` with ${sweep.case_count} cases.`));
           setTimeout(() => { if (location.hash === '#/submit') location.hash = `#/sweeps/${sweep.id}`; }, 800);
         } catch (e) {
           showError(e);
@@ -760,7 +778,7 @@ function submitPage(root) {
     errLine = line;
     fieldError.hidden = false;
     fieldError.dataset.field = b.field || '';
-    fieldError.replaceChildren(
+    setChildren(fieldError, 
       h('strong', {}, b.error || 'error'), ' ',
       b.field ? h('code', { class: 'field' }, b.field) : null,
       line >= 0 ? h('span', { class: 'muted' }, ` (line ${line + 1})`) : null,
