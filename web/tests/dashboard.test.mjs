@@ -205,6 +205,19 @@ test('a bad sweep submitted through the form shows the field error', async () =>
   await shot('submit-error');
 });
 
+test('without server-sent events the list falls back to polling', async () => {
+  const p2 = await browser.newPage({ viewport: { width: 1280, height: 600 } });
+  try {
+    await p2.route('**/api/events*', (r) => r.fulfill({ status: 404, contentType: 'application/json', body: '{"error":"not found","field":"path","reason":"no such route"}' }));
+    await p2.goto(`${base}/#/`);
+    await p2.waitForSelector('#live.live-polling');
+    await p2.waitForSelector(`tr[data-sweep="${sweepId}"] .progress`);
+    assert.equal((await p2.textContent(`tr[data-sweep="${sweepId}"] .progress .label`)).trim(), '100 %');
+  } finally {
+    await p2.close();
+  }
+});
+
 test('no script errors in the page', () => {
   assert.deepEqual(pageErrors, []);
 });
