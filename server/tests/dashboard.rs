@@ -22,7 +22,11 @@ fn dashboard_in_headless_chromium() {
         .parent()
         .expect("the workspace root");
     let status = Command::new("node")
-        .args(["--test", "--test-reporter=spec", "web/tests/dashboard.test.mjs"])
+        .args([
+            "--test",
+            "--test-reporter=spec",
+            "web/tests/dashboard.test.mjs",
+        ])
         .current_dir(root)
         .env("MUDCRACK_BIN", env!("CARGO_BIN_EXE_mudcrack"))
         .status()
