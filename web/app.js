@@ -260,29 +260,61 @@ function sweepsPage(root) {
       body));
 
   let alive = true;
+  const sweeps = new Map(); // id -> the sweep as last shown
+
+  const render = () => {
+    const full = [...sweeps.values()].sort((a, b) => b.id - a.id);
+    status.textContent = full.length ? '' : 'No sweeps yet. Submit one.';
+    setChildren(body, ...full.map((s) => h('tr', { dataset: { sweep: s.id } },
+      h('td', { class: 'num' }, s.id),
+      h('td', {}, h('a', { href: `#/sweeps/${s.id}` }, s.name || `sweep ${s.id}`),
+        s.varied && s.varied.length ? h('div', { class: 'muted small' }, 'varies ', s.varied.join(', ')) : null),
+      h('td', { class: 'num' }, s.case_count),
+      h('td', {}, countsBadges(s.counts)),
+      h('td', { class: 'progress-cell' }, progressBar(s.progress)),
+      h('td', { class: 'num' }, s.finished ? 'finished' : (s.eta_seconds === null || s.eta_seconds === undefined ? 'estimating…' : fmtDuration(s.eta_seconds))),
+      h('td', { class: 'small' }, fmtTime(s.created_at)))));
+  };
+
   const refresh = async () => {
     try {
       const list = await api('/api/sweeps');
       // The list may lack counts and progress: ask each sweep for them.
       const full = await Promise.all(list.map((s) => (s.counts && 'progress' in s ? s : api(`/api/sweeps/${s.id}`).catch(() => s))));
       if (!alive) return;
-      full.sort((a, b) => b.id - a.id);
-      status.textContent = full.length ? '' : 'No sweeps yet. Submit one.';
-      setChildren(body, ...full.map((s) => h('tr', { dataset: { sweep: s.id } },
-        h('td', { class: 'num' }, s.id),
-        h('td', {}, h('a', { href: `#/sweeps/${s.id}` }, s.name || `sweep ${s.id}`),
-          s.varied && s.varied.length ? h('div', { class: 'muted small' }, 'varies ', s.varied.join(', ')) : null),
-        h('td', { class: 'num' }, s.case_count),
-        h('td', {}, countsBadges(s.counts)),
-        h('td', { class: 'progress-cell' }, progressBar(s.progress)),
-        h('td', { class: 'num' }, s.finished ? 'finished' : (s.eta_seconds === null || s.eta_seconds === undefined ? 'estimating…' : fmtDuration(s.eta_seconds))),
-        h('td', { class: 'small' }, fmtTime(s.created_at)))));
+      sweeps.clear();
+      for (const s of full) sweeps.set(s.id, s);
+      render();
     } catch (e) {
       if (alive) setChildren(status, errorBox(e));
     }
   };
+
+  // A `sweep` event carries the counts and progress: shown at once; its ETA (not in the
+  // event) is fetched now and then. Anything else (a new sweep, a poll tick): reload all.
+  const etaDue = new Set();
+  const fetchEtas = throttle(async () => {
+    const ids = [...etaDue];
+    etaDue.clear();
+    await Promise.all(ids.map(async (id) => {
+      try { const s = await api(`/api/sweeps/${id}`); if (alive) sweeps.set(id, s); } catch { /* next time */ }
+    }));
+    if (alive) render();
+  }, 2000);
+  const refreshAll = throttle(refresh, 500);
+  const onUpdate = (data, ev) => {
+    if (ev && ev.type === 'case') return; // its sweep's event follows
+    if (ev && ev.type === 'sweep' && data && sweeps.has(data.id)) {
+      Object.assign(sweeps.get(data.id), data);
+      render();
+      etaDue.add(data.id);
+      fetchEtas();
+      return;
+    }
+    refreshAll();
+  };
   refresh();
-  const unsub = live.subscribe(throttle(refresh, 500));
+  const unsub = live.subscribe(onUpdate);
   return () => { alive = false; unsub(); };
 }
 
