@@ -165,7 +165,26 @@ test('the sweep page draws its plot, table and thumbnails', async () => {
   const desc = await seeds();
   assert.deepEqual(desc, [...asc].sort((a, b) => b - a));
   assert.ok(await page.$('#cases-table th.desc[data-key="seed"]'));
+  // The Parquet download is the sweep's cases table.
+  const href = await page.getAttribute('a[download]', 'href');
+  const parquet = Buffer.from(await (await fetch(new URL(href, base))).arrayBuffer());
+  assert.equal(parquet.subarray(0, 4).toString(), 'PAR1');
   await shot('sweep');
+});
+
+test('the cancel button cancels a sweep', async () => {
+  const r = await fetch(`${base}/api/sweeps`, {
+    method: 'POST', headers: { 'content-type': 'application/json' },
+    body: JSON.stringify({ ...SWEEP, name: 'browser test: to cancel', base: { ...SWEEP.base, 'sample.length_mm': 20, 'drying.w_final_pct': 10 }, replicates: 3 }),
+  });
+  assert.equal(r.status, 201);
+  const { id } = await r.json();
+  await page.goto(`${base}/#/sweeps/${id}`);
+  await page.click('button.danger:has-text("Cancel sweep")');
+  await waitFor('the cancelled cases', async () => /cancelled/.test(await page.textContent('.summary')), 20000);
+  const s = await (await fetch(`${base}/api/sweeps/${id}`)).json();
+  assert.ok(s.counts.cancelled > 0 && s.finished, JSON.stringify(s.counts));
+  await waitFor('the page to show the sweep finished', async () => /finished/.test(await page.textContent('.summary')), 20000);
 });
 
 test('a case page shows its pictures, cracks and time series', async () => {
