@@ -231,6 +231,7 @@ let dispose = null;
 
 function route() {
   if (dispose) { try { dispose(); } catch (e) { console.error(e); } dispose = null; }
+  for (const f of document.querySelectorAll('.flash')) f.remove();
   const root = document.getElementById('app');
   setChildren(root);
   const hash = location.hash || '#/';
@@ -359,7 +360,7 @@ function sweepPage(root, id) {
     btn.disabled = true;
     try {
       const r = await api(path, { method: 'POST' });
-      flash(`${what}: ${JSON.stringify(r)}`);
+      flash(what(r));
       refresh();
     } catch (e) {
       flash(e.message, true);
@@ -371,8 +372,8 @@ function sweepPage(root, id) {
   function renderHead() {
     const s = state.sweep;
     const c = s.counts || {};
-    const cancel = h('button', { class: 'danger', disabled: s.finished, onclick: (ev) => action(ev.target, `/api/sweeps/${id}/cancel`, 'Cancelled') }, 'Cancel sweep');
-    const retry = h('button', { disabled: !(c.failed > 0), onclick: (ev) => action(ev.target, `/api/sweeps/${id}/retry-failed`, 'Retried') }, `Retry failed (${c.failed || 0})`);
+    const cancel = h('button', { class: 'danger', disabled: s.finished, onclick: (ev) => action(ev.target, `/api/sweeps/${id}/cancel`, (r) => `Cancelled ${r.cancelled} case(s).`) }, 'Cancel sweep');
+    const retry = h('button', { disabled: !(c.failed > 0), onclick: (ev) => action(ev.target, `/api/sweeps/${id}/retry-failed`, (r) => `Re-queued ${r.requeued} failed case(s).`) }, `Retry failed (${c.failed || 0})`);
     setChildren(head, 
       h('div', { class: 'title-row' }, h('h1', {}, s.name || `Sweep ${id}`),
         h('div', { class: 'actions' }, cancel, retry,
@@ -589,7 +590,9 @@ function casePage(root, id) {
       renderSeries(c);
       renderCracks(c);
     } else {
-      const note = h('p', { class: 'muted' }, `The case is ${c.status}: results come when it is done.`);
+      const note = h('p', { class: 'muted' }, c.status === 'queued' || c.status === 'running'
+        ? `The case is ${c.status}: its results come when it is done.`
+        : `The case is ${c.status}: it has no results.`);
       setChildren(pictures, h('h2', {}, 'Pictures'), note);
       setChildren(plotSection);
       setChildren(cracks);

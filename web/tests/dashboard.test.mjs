@@ -59,8 +59,8 @@ async function waitFor(what, fn, timeoutMs, everyMs = 250) {
   throw new Error(`timed out waiting for ${what}${last ? `: ${last.message}` : ''}\n--- server log (tail) ---\n${serverLog.slice(-3000)}`);
 }
 
-async function shot(name) {
-  await page.screenshot({ path: join(SHOTS, `${name}.png`), fullPage: true });
+async function shot(name, fullPage = true) {
+  await page.screenshot({ path: join(SHOTS, `${name}.png`), fullPage });
 }
 
 /** Every <img> matched is loaded with pixels; returns their count. */
@@ -202,7 +202,8 @@ test('a case page shows its pictures, cracks and time series', async () => {
     await page.$eval('#w-slider', (s) => { s.value = '0'; s.dispatchEvent(new Event('input', { bubbles: true })); });
     assert.notEqual(await page.getAttribute('#img-cracks', 'src'), before);
     await waitFor('the earlier snapshot pictures', async () => (await imagesLoaded('#img-cracks')) && (await imagesLoaded('#img-forces')), 30000);
-    await shot('case-first-snapshot');
+    await page.$eval('#pictures', (e) => e.scrollIntoView());
+    await shot('case-first-snapshot', false);
   }
 });
 
