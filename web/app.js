@@ -56,6 +56,14 @@ async function api(path, opts = {}) {
   const text = await res.text();
   let body = null;
   try { body = text ? JSON.parse(text) : null; } catch { body = { error: 'bad answer', field: '', reason: text.slice(0, 200) }; }
+  // Off loopback, mutating routes need MUDCRACK_TOKEN: asked for once, kept in this browser.
+  if (res.status === 401 && !opts.retried) {
+    const t = window.prompt('This server needs its bearer token (MUDCRACK_TOKEN):');
+    if (t) {
+      localStorage.setItem('mudcrack.token', t.trim());
+      return api(path, { ...opts, retried: true });
+    }
+  }
   if (!res.ok) throw new ApiError(res.status, body);
   return body;
 }
@@ -168,20 +176,26 @@ const live = {
     let opened = false;
     const es = new EventSource('/api/events');
     this.source = es;
-    es.onopen = () => { opened = true; this.setMode('sse'); };
+    es.onopen = () => {
+      opened = true;
+      if (this.pollTimer) { clearInterval(this.pollTimer); this.pollTimer = null; }
+      this.setMode('sse');
+      this.emit(null); // catch up on what happened while disconnected
+    };
     const onEvent = (ev) => this.emit(ev);
     es.onmessage = onEvent;
     for (const name of ['sweep', 'case', 'progress', 'sweep_progress', 'case_progress', 'status']) {
       es.addEventListener(name, onEvent);
     }
     es.onerror = () => {
-      // Not there (404, no SSE) or closed for good: poll. A dropped connection of a stream
-      // that once worked reconnects by itself; meanwhile, poll too.
+      // Not there (404, no SSE) or closed for good: poll.
       if (!opened || es.readyState === EventSource.CLOSED) {
         es.close();
         this.source = null;
         this.poll('no server-sent events');
       } else {
+        // The browser reconnects by itself; meanwhile, poll.
+        this.poll('reconnecting to /api/events');
         this.setMode('reconnecting');
       }
     };
