@@ -103,7 +103,8 @@ function countsBadges(counts) {
 }
 
 function progressBar(p, label) {
-  const pct = Math.round(Math.max(0, Math.min(1, p || 0)) * 100);
+  // Floored: 100 % only when everything has finished, not when the last case is nearly done.
+  const pct = Math.floor(Math.max(0, Math.min(1, p || 0)) * 100 + 1e-9);
   return h('div', { class: 'progress', role: 'progressbar', 'aria-valuenow': pct, 'aria-valuemin': 0, 'aria-valuemax': 100 },
     h('div', { class: 'bar', style: `width:${pct}%` }),
     h('span', { class: 'label' }, label || `${pct} %`));
