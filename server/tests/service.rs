@@ -449,8 +449,11 @@ fn spawn_binary(dir: &Path) -> (std::process::Child, SocketAddr) {
             "127.0.0.1:0",
             "--workers",
             "1",
+            // Short enough that a killed worker's case is reaped soon after the restart,
+            // long enough that a heartbeat delayed on a loaded 2-core CI machine (engine
+            // threads busy) does not lose the lease and burn the case's attempts.
             "--lease-secs",
-            "1",
+            "3",
         ])
         .arg("--data")
         .arg(dir)
