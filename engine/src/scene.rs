@@ -423,9 +423,7 @@ impl Scene {
 
     /// Flattens the scene into `(dotted name, value)` leaves, sorted by name.
     pub fn flatten(&self) -> Vec<(String, Value)> {
-        let mut out = Vec::new();
-        flatten_into("", &self.to_value(), &mut out);
-        out
+        flatten_json(&self.to_value())
     }
 
     /// The shrinkage parameter in use: given, or from Eqs. 10 and 12.
@@ -643,6 +641,14 @@ pub fn set_dotted(doc: &mut Value, name: &str, value: Value) -> Result<(), Scene
         cur = slot;
     }
     unreachable!("the loop returns at the last segment")
+}
+
+/// Flattens a JSON value into `(dotted name, leaf)` pairs, objects by key order; the scene's
+/// public parameter names and the service's dotted Parquet columns both come from it.
+pub fn flatten_json(v: &Value) -> Vec<(String, Value)> {
+    let mut out = Vec::new();
+    flatten_into("", v, &mut out);
+    out
 }
 
 fn flatten_into(prefix: &str, v: &Value, out: &mut Vec<(String, Value)>) {

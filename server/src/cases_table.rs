@@ -25,6 +25,7 @@ use arrow_array::{
     ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray, UInt64Array,
 };
 use arrow_schema::{Field, Schema};
+use mudcrack_engine::scene::flatten_json;
 use parquet::arrow::ArrowWriter;
 use serde_json::Value;
 
@@ -40,8 +41,7 @@ pub fn to_parquet(rows: &[CaseRow], scenes: &[(i64, String)]) -> Result<Vec<u8>,
             .get(&r.id)
             .and_then(|s| serde_json::from_str(s).ok())
             .unwrap_or(Value::Null);
-        let mut flat = BTreeMap::new();
-        flatten("", &scene, &mut flat);
+        let mut flat: BTreeMap<String, Value> = flatten_json(&scene).into_iter().collect();
         seeds.push(
             flat.remove("seed")
                 .and_then(|v| v.as_u64())
@@ -84,12 +84,9 @@ pub fn to_parquet(rows: &[CaseRow], scenes: &[(i64, String)]) -> Result<Vec<u8>,
         // Nested objects become dotted columns too: every number its own column.
         let flat: Vec<BTreeMap<String, Value>> = rows
             .iter()
-            .map(|r| {
-                let mut out = BTreeMap::new();
-                if let Some(v @ Value::Object(_)) = get(r) {
-                    flatten("", v, &mut out);
-                }
-                out
+            .map(|r| match get(r) {
+                Some(v @ Value::Object(_)) => flatten_json(v).into_iter().collect(),
+                _ => BTreeMap::new(),
             })
             .collect();
         let keys: BTreeSet<&String> = flat.iter().flat_map(|o| o.keys()).collect();
@@ -110,24 +107,6 @@ pub fn to_parquet(rows: &[CaseRow], scenes: &[(i64, String)]) -> Result<Vec<u8>,
     w.write(&batch).map_err(|e| e.to_string())?;
     w.close().map_err(|e| e.to_string())?;
     Ok(buf)
-}
-
-fn flatten(prefix: &str, v: &Value, out: &mut BTreeMap<String, Value>) {
-    match v {
-        Value::Object(map) => {
-            for (k, child) in map {
-                let name = if prefix.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{prefix}.{k}")
-                };
-                flatten(&name, child, out);
-            }
-        }
-        _ => {
-            out.insert(prefix.to_string(), v.clone());
-        }
-    }
 }
 
 fn ints(rows: &[CaseRow], f: impl Fn(&CaseRow) -> Option<i64>) -> ArrayRef {
