@@ -301,7 +301,7 @@ pub async fn sweep_event(
     let Some(sweep) = queue::get_sweep(db, id).await? else {
         return Ok(None);
     };
-    let (counts, mut running_progress, _) = queue::sweep_counts(db, id).await?;
+    let (counts, mut running_progress, _) = queue::sweep_counts(db, id, queue::now()).await?;
     if counts.running > 0 && !live.is_empty() {
         running_progress = queue::running_progress(db, id)
             .await?

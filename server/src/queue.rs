@@ -450,6 +450,7 @@ pub async fn list_sweeps(db: &Db) -> Result<Vec<SweepRow>, sqlx::Error> {
 pub async fn sweep_counts(
     db: &Db,
     sweep_id: i64,
+    now: f64,
 ) -> Result<(StatusCounts, f64, Option<f64>), sqlx::Error> {
     let rows = sqlx::query(
         "SELECT status, count(*) AS n, total(progress) AS p FROM jobs WHERE sweep_id = ? \
@@ -482,6 +483,20 @@ pub async fn sweep_counts(
     .fetch_one(db)
     .await?
     .get("m");
+    // Before any case has finished, a running case's elapsed time over its progress
+    // estimates a case's duration (once it is 5 % in, so the estimate is not noise).
+    let mean = match mean {
+        Some(m) => Some(m),
+        None => sqlx::query(
+            "SELECT avg((?2 - started_at) / progress) AS m FROM jobs \
+             WHERE sweep_id = ?1 AND status = 'running' AND progress >= 0.05",
+        )
+        .bind(sweep_id)
+        .bind(now)
+        .fetch_one(db)
+        .await?
+        .get("m"),
+    };
     Ok((c, progress, mean))
 }
 
@@ -594,6 +609,24 @@ mod tests {
             cost: "{}",
             reused_from: None,
         }
+    }
+
+    #[tokio::test]
+    async fn mean_case_time_is_estimated_from_running_cases_before_any_finishes() {
+        let db = temp_db("eta").await;
+        let sweep = one_case_sweep(&db, 0.3).await;
+        let a = claim(&db, "a", 10.0, 100.0).await.unwrap().unwrap();
+        // 4 % in after 4 s: too early to estimate.
+        assert!(heartbeat(&db, a.id, "a", 0.04, 10.0, 104.0).await.unwrap());
+        assert_eq!(sweep_counts(&db, sweep, 104.0).await.unwrap().2, None);
+        // 25 % in after 10 s: a case takes about 10 / 0.25 = 40 s.
+        assert!(heartbeat(&db, a.id, "a", 0.25, 10.0, 110.0).await.unwrap());
+        let mean = sweep_counts(&db, sweep, 110.0).await.unwrap().2.unwrap();
+        assert!((mean - 40.0).abs() < 1e-9, "{mean}");
+        // Once a case is done, its real duration is used: 100 -> 150 = 50 s.
+        assert!(complete(&db, a.id, "a", &done(), 150.0).await.unwrap());
+        let mean = sweep_counts(&db, sweep, 160.0).await.unwrap().2.unwrap();
+        assert!((mean - 50.0).abs() < 1e-9, "{mean}");
     }
 
     #[tokio::test]

@@ -62,7 +62,8 @@ async fn status_of(s: &AppState, id: i64) -> Result<Value, ApiError> {
     let sweep = queue::get_sweep(&s.db, id)
         .await?
         .ok_or_else(|| ApiError::not_found("id", format!("no sweep {id}")))?;
-    let (counts, running_progress, mean_secs) = queue::sweep_counts(&s.db, id).await?;
+    let (counts, running_progress, mean_secs) =
+        queue::sweep_counts(&s.db, id, queue::now()).await?;
     let progress = queue::sweep_progress(&counts, running_progress, sweep.case_count);
     let remaining = counts.queued as f64 + counts.running as f64 - running_progress;
     let eta = match (remaining > 0.0, mean_secs) {
