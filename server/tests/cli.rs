@@ -234,9 +234,9 @@ fn pngs(dir: &Path) -> Vec<(String, Vec<u8>)> {
     out
 }
 
-#[test]
-fn desiccation_case_writes_cracks_and_pictures_that_render_reproduces() {
-    let dir = scratch("pictures");
+/// Runs an 8 x 4 mm bar to the end of drying on one thread into `scratch(name)/out`.
+fn run_8x4(name: &str) -> (PathBuf, PathBuf, Output) {
+    let dir = scratch(name);
     let out_dir = dir.join("out");
     let mut args = vec!["run"];
     args.extend(sets(&[
@@ -246,6 +246,12 @@ fn desiccation_case_writes_cracks_and_pictures_that_render_reproduces() {
     ]));
     args.extend(["--threads", "1", "--out", out_dir.to_str().unwrap()]);
     let out = run_ok(&args);
+    (dir, out_dir, out)
+}
+
+#[test]
+fn desiccation_case_writes_cracks_and_pictures_that_render_reproduces() {
+    let (dir, out_dir, out) = run_8x4("pictures");
     let stdout = String::from_utf8_lossy(&out.stdout);
 
     let s = case::read_summary(&out_dir).unwrap();
@@ -358,16 +364,7 @@ fn export_vtk_writes_one_file_per_snapshot_that_meshio_reads() {
 
 #[test]
 fn analyse_recomputes_the_metrics_with_other_thresholds() {
-    let dir = scratch("analyse");
-    let out_dir = dir.join("out");
-    let mut args = vec!["run"];
-    args.extend(sets(&[
-        "sample.length_mm=8",
-        "sample.height_mm=4",
-        TINY_W_FINAL,
-    ]));
-    args.extend(["--threads", "1", "--out", out_dir.to_str().unwrap()]);
-    run_ok(&args);
+    let (_, out_dir, _) = run_8x4("analyse");
     let stored = case::read_summary(&out_dir).unwrap().metrics.unwrap();
     let metrics_of = |out: &Output| -> serde_json::Value {
         let text = String::from_utf8_lossy(&out.stdout).to_string();
