@@ -63,7 +63,7 @@ impl Particles {
         self.is_base.push(is_base);
     }
 
-    /// Keeps the particles whose index `keep` returns true for, in the order `order` gives.
+    /// Keeps the particles listed in `order`, in that order (a trim and a reordering).
     pub fn reorder(&mut self, order: &[usize]) {
         fn pick<T: Copy>(v: &[T], order: &[usize]) -> Vec<T> {
             order.iter().map(|&k| v[k]).collect()
@@ -185,18 +185,4 @@ pub struct World {
     pub friction_base: f64,
     /// Tn(soil-base) / Tn(soil-soil) (Eq. 17's d).
     pub base_bond_factor: f64,
-}
-
-impl World {
-    pub fn bonds_intact(&self) -> usize {
-        self.contacts
-            .iter()
-            .filter(|c| c.base_state() == BONDED)
-            .count()
-            + self
-                .wall_contacts
-                .iter()
-                .filter(|c| c.state & STATE_MASK == BONDED)
-                .count()
-    }
 }
