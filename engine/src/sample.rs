@@ -48,6 +48,8 @@ pub struct Prepared {
 
 /// Area fraction the grid generation aims for after settling; the surplus is trimmed off.
 const GENERATED_AREA_FRACTION: f64 = 0.95;
+/// Smallest local damping of the gravity deposition (PFC's default).
+const DEPOSITION_DAMPING: f64 = 0.7;
 /// Deposition gives up after this many steps.
 const MAX_SETTLE_STEPS: u64 = 3_000_000;
 /// The settle criterion is evaluated every this many steps.
@@ -142,7 +144,9 @@ pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepar
         }
         let params = StepParams {
             dt,
-            damping: scene.numerics.damping,
+            // Preparation is the same whatever the drying's numerics: undamped deposition
+            // would never settle, so it takes at least PFC's default damping.
+            damping: scene.numerics.damping.max(DEPOSITION_DAMPING),
             strength,
             v_bound,
             scale: MassScale::ONE,

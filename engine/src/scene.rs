@@ -195,8 +195,8 @@ pub struct CrackRules {
 pub struct Numerics {
     /// Local non-viscous damping coefficient (PFC default). Default 0.7.
     pub damping: f64,
-    /// Time step = dt_safety * critical step estimated from current stiffness and mass.
-    /// Default 0.8.
+    /// Time step = dt_safety * critical step estimated from current stiffness and mass,
+    /// in (0, 1]. Default 0.8.
     pub dt_safety: f64,
     /// Inertial masses are multiplied by this (gravity uses the real mass). Default 1.
     pub mass_scaling: f64,
@@ -536,10 +536,13 @@ impl Scene {
         if !(0.0..1.0).contains(&self.numerics.damping) {
             return err("numerics.damping", "must be in [0, 1)");
         }
-        if self.numerics.dt_safety > 2.0 {
+        // Measured on an 8 x 3 mm baseline bar: 1.0 runs clean, 1.4 already breaks dozens of
+        // bonds in shear through an unstable rotation while speeds stay bounded, which the
+        // run-time checks cannot tell from physics. So the step may not exceed the estimate.
+        if self.numerics.dt_safety > 1.0 {
             return err(
                 "numerics.dt_safety",
-                "must be at most 2 (the step is unstable beyond)",
+                "must be at most 1 (beyond the estimated critical step the rotation goes unstable)",
             );
         }
         if !(0.0..1.0).contains(&self.tensile.stop_fraction_of_peak) {

@@ -1,0 +1,125 @@
+//! Numerical stability on hard scenes (issue 6's list, at reduced size and short drying):
+//! each case either stays bounded or stops with `EngineError::Unstable` naming the cause; none
+//! returns non-finite results.
+//!
+//! "Bounded" is the engine's own run-time check: every soil particle slower than
+//! `run::speed_bound` (100 times the larger of the free-fall speed over the sample and the
+//! release speed Tn / sqrt(kn m) of the strongest bond; about 250 m/s at the baseline) and no
+//! overlap beyond half a radius. Here we check, in addition, that the results are finite and
+//! that the largest recorded kinetic energy stays below what that speed bound allows.
+
+use mudcrack_engine::run::speed_bound;
+use mudcrack_engine::{Control, EngineError, Outcome, Scene, run};
+
+fn hard(extra: &[&str]) -> (Scene, Result<Outcome, EngineError>) {
+    let mut sets = vec![
+        "sample.length_mm=8",
+        "sample.height_mm=3",
+        "drying.w_final_pct=24.0",
+        "numerics.snapshot_w_pct=[26.2]",
+    ];
+    sets.extend_from_slice(extra);
+    let scene = Scene::default().with_assignments(sets).unwrap();
+    let out = run(&scene, &Control::default());
+    (scene, out)
+}
+
+/// Bounded and finite, or a clear instability error.
+fn bounded_or_clear(extra: &[&str]) -> Option<Outcome> {
+    let (scene, result) = hard(extra);
+    match result {
+        Ok(out) => {
+            for s in &out.snapshots {
+                for p in &s.particles {
+                    assert!(
+                        p.x_m.is_finite() && p.y_m.is_finite() && p.radius_m > 0.0,
+                        "{extra:?}"
+                    );
+                    assert!(p.vx_m_s.is_finite() && p.vy_m_s.is_finite(), "{extra:?}");
+                }
+                for l in &s.links {
+                    assert!(l.normal_force_n.is_finite() && l.shear_force_n.is_finite());
+                }
+            }
+            // Kinetic energy below what n particles at the speed bound would carry, with the
+            // heaviest particle's mass (density at w0 < 2,300 kg/m^3, radius <= r_max).
+            let r = scene.sample.radius_max_mm * 1e-3;
+            let m = 2300.0 * std::f64::consts::PI * r * r;
+            let v = speed_bound(&scene, 0.01);
+            let limit = 0.5 * m * v * v * out.packing.soil_particles as f64;
+            for row in &out.series {
+                assert!(row.kinetic_energy_j.is_finite(), "{extra:?}");
+                assert!(
+                    row.kinetic_energy_j < limit,
+                    "{extra:?}: {}",
+                    row.kinetic_energy_j
+                );
+                assert!(row.dt_s.is_finite() && row.dt_s >= 0.0);
+            }
+            Some(out)
+        }
+        Err(EngineError::Unstable { cause, step, .. }) => {
+            assert!(!cause.is_empty() && step > 0, "{extra:?}");
+            None
+        }
+        Err(e) => panic!("{extra:?}: unexpected error {e}"),
+    }
+}
+
+#[test]
+fn strong_interface_d_10() {
+    let out = bounded_or_clear(&["base.bond_factor=10"]).expect("d = 10 is stable");
+    assert!(out.packing.soil_base_bonds > 0);
+}
+
+#[test]
+fn large_shrinkage_alpha_0_105() {
+    bounded_or_clear(&["drying.alpha=0.105"]).expect("alpha = 0.105 is stable");
+}
+
+#[test]
+fn small_and_large_base_particles() {
+    bounded_or_clear(&["base.particle_radius_mm=0.1"]).expect("rb = 0.1 is stable");
+    bounded_or_clear(&["base.particle_radius_mm=0.5"]).expect("rb = 0.5 is stable");
+}
+
+#[test]
+fn stiffest_soil_at_w_5_percent() {
+    // Ec(5 %) = 0.5 + 200.3 exp(-1.35) = 52.4 MPa, 78 times the baseline's start: the time
+    // step must follow the stiffness.
+    let out = bounded_or_clear(&["drying.w_initial_pct=6", "drying.w_final_pct=5"])
+        .expect("the stiff soil is stable with the estimated step");
+    assert!(out.cost.dt_min_s < 2e-6, "{}", out.cost.dt_min_s);
+}
+
+#[test]
+fn time_step_at_the_estimate_is_clean_and_beyond_it_is_refused() {
+    // At dt_safety = 1 (the estimated critical step itself) the bar must still break next to
+    // nothing, like the default 0.8 (0 to 1 breaks here). Past the estimate the rotation goes
+    // unstable while speeds stay bounded: at 1.4 this bar broke 43 bonds in shear, at 2.0
+    // 113. The run-time checks cannot see that, so the scene refuses dt_safety > 1.
+    let out = bounded_or_clear(&["numerics.dt_safety=1.0"]).expect("dt_safety = 1 is stable");
+    assert!(
+        out.microcracks.len() <= 2,
+        "{} breaks",
+        out.microcracks.len()
+    );
+    let e = Scene::default()
+        .with_assignments(["numerics.dt_safety=1.4"])
+        .unwrap_err();
+    assert_eq!(e.field, "numerics.dt_safety");
+}
+
+#[test]
+fn evaporation_gradient_0_3_and_zero_damping() {
+    bounded_or_clear(&["drying.evaporation_gradient=0.3"]).expect("g = 0.3 is stable");
+    // Without damping the drying stage rings; it must stay bounded or say why not.
+    bounded_or_clear(&["numerics.damping=0"]);
+}
+
+#[test]
+fn tiny_sample_and_wide_radius_spread() {
+    bounded_or_clear(&["sample.length_mm=1.4", "sample.height_mm=1.4"]);
+    bounded_or_clear(&["sample.radius_min_mm=0.1", "sample.radius_max_mm=0.5"])
+        .expect("a 0.1-0.5 mm spread is stable");
+}
