@@ -633,7 +633,8 @@ pub fn set_dotted(doc: &mut Value, name: &str, value: Value) -> Result<(), Scene
             .as_object_mut()
             .ok_or_else(|| SceneError::new(name, "is not a scene parameter"))?;
         let last = k + 1 == parts.len();
-        // `walls.side` is an enum: allow setting a variant's field through its object form.
+        // An enum such as `walls.side` is set whole, as JSON:
+        // `walls.side={"bonded":{"bond_factor":1,"friction":0.25}}`.
         let slot = obj
             .get_mut(*part)
             .ok_or_else(|| SceneError::new(name, "is not a scene parameter"))?;
