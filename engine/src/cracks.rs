@@ -518,23 +518,14 @@ pub fn principal_axis(points: &[[f64; 2]]) -> Axis {
 /// Lookups into one snapshot: particles by id, broken links by pair.
 struct SnapshotView<'a> {
     snapshot: &'a Snapshot,
-    /// Index into `snapshot.particles` by particle id (`u32::MAX`: absent).
-    index: Vec<u32>,
+    /// Index into `snapshot.particles` by particle id.
+    index: Vec<Option<u32>>,
     broken: std::collections::HashMap<(ParticleId, ParticleId), f64>,
 }
 
 impl<'a> SnapshotView<'a> {
     fn new(snapshot: &'a Snapshot) -> Self {
-        let max_id = snapshot
-            .particles
-            .iter()
-            .map(|p| p.id as usize + 1)
-            .max()
-            .unwrap_or(0);
-        let mut index = vec![u32::MAX; max_id];
-        for (k, p) in snapshot.particles.iter().enumerate() {
-            index[p.id as usize] = k as u32;
-        }
+        let index = snapshot.index_by_id();
         let broken = snapshot
             .links
             .iter()
@@ -549,7 +540,7 @@ impl<'a> SnapshotView<'a> {
     }
 
     fn particle(&self, id: ParticleId) -> Option<&crate::outcome::ParticleState> {
-        let k = *self.index.get(id as usize)?;
+        let k = (*self.index.get(id as usize)?)?;
         self.snapshot.particles.get(k as usize)
     }
 

@@ -164,6 +164,24 @@ pub struct Snapshot {
     pub links: Vec<LinkSnapshot>,
 }
 
+impl Snapshot {
+    /// Index into `particles` by particle id (`None` where an id is absent), for the
+    /// analyses that follow links from their particle ids.
+    pub fn index_by_id(&self) -> Vec<Option<u32>> {
+        let n = self
+            .particles
+            .iter()
+            .map(|p| p.id as usize + 1)
+            .max()
+            .unwrap_or(0);
+        let mut index = vec![None; n];
+        for (k, p) in self.particles.iter().enumerate() {
+            index[p.id as usize] = Some(k as u32);
+        }
+        index
+    }
+}
+
 /// The packing that was generated.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PackingInfo {

@@ -210,17 +210,16 @@ fn stroke(width: f32) -> Stroke {
 
 /// Particle positions by id, for the links.
 fn positions(snapshot: &Snapshot) -> Vec<Option<(f64, f64, f64)>> {
-    let n = snapshot
-        .particles
-        .iter()
-        .map(|p| p.id as usize + 1)
-        .max()
-        .unwrap_or(0);
-    let mut pos = vec![None; n];
-    for p in &snapshot.particles {
-        pos[p.id as usize] = Some((p.x_m, p.y_m, p.radius_m));
-    }
-    pos
+    snapshot
+        .index_by_id()
+        .into_iter()
+        .map(|k| {
+            k.map(|k| {
+                let p = &snapshot.particles[k as usize];
+                (p.x_m, p.y_m, p.radius_m)
+            })
+        })
+        .collect()
 }
 
 /// A link in sample coordinates.

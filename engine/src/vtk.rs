@@ -47,16 +47,12 @@ pub fn wall_foot(wall: WallId, x: f64, y: f64, packing: &PackingInfo) -> [f64; 2
 /// The snapshot as a legacy-ASCII VTK unstructured grid of points and lines (see the module documentation).
 pub fn snapshot_vtk(snapshot: &Snapshot, packing: &PackingInfo) -> String {
     let parts = &snapshot.particles;
-    let max_id = parts.iter().map(|p| p.id as usize + 1).max().unwrap_or(0);
-    let mut index = vec![u32::MAX; max_id];
-    for (k, p) in parts.iter().enumerate() {
-        index[p.id as usize] = k as u32;
-    }
+    let index = snapshot.index_by_id();
     let point_of = |id: u32| {
         index
             .get(id as usize)
             .copied()
-            .filter(|&k| k != u32::MAX)
+            .flatten()
             .map(|k| k as usize)
     };
 

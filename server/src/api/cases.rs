@@ -227,12 +227,7 @@ async fn microcracks(
     Path(raw): Path<String>,
 ) -> Result<Json<Value>, ApiError> {
     let dir = done_dir(&s, &raw).await?;
-    let rows = tokio::task::spawn_blocking(move || {
-        results::read_microcracks(&dir.join(results::MICROCRACKS))
-    })
-    .await
-    .map_err(ApiError::internal)?
-    .map_err(ApiError::internal)?;
+    let rows = blocking(move || results::read_microcracks(&dir.join(results::MICROCRACKS))).await?;
     Ok(Json(
         serde_json::to_value(rows).map_err(ApiError::internal)?,
     ))
@@ -243,12 +238,7 @@ async fn timeseries(
     Path(raw): Path<String>,
 ) -> Result<Json<Value>, ApiError> {
     let dir = done_dir(&s, &raw).await?;
-    let rows = tokio::task::spawn_blocking(move || {
-        results::read_timeseries(&dir.join(results::TIMESERIES))
-    })
-    .await
-    .map_err(ApiError::internal)?
-    .map_err(ApiError::internal)?;
+    let rows = blocking(move || results::read_timeseries(&dir.join(results::TIMESERIES))).await?;
     Ok(Json(
         serde_json::to_value(rows).map_err(ApiError::internal)?,
     ))
