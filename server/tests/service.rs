@@ -475,30 +475,42 @@ fn spawn_binary(dir: &Path) -> (std::process::Child, SocketAddr) {
     (child, addr)
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn kill_9_mid_sweep_then_restart_ends_with_every_case_done_once() {
-    let dir = scratch("kill9");
-    let (mut child, addr) = spawn_binary(&dir);
+/// Starts the real binary on `scratch(name)`, submits an eight-case tiny sweep and waits
+/// (up to 60 s) until `ready` holds for the sweep's status.
+async fn binary_with_sweep(
+    name: &str,
+    ready: impl Fn(&Value) -> bool,
+) -> (std::path::PathBuf, std::process::Child, SocketAddr, i64) {
+    let dir = scratch(name);
+    let (child, addr) = spawn_binary(&dir);
     let values: Vec<f64> = (0..8).map(|k| 0.5 + 0.25 * k as f64).collect();
     let id = submit(
         addr,
-        json!({"name": "k9", "base": tiny_base(), "vary": {"base.bond_factor": values}}),
+        json!({"name": name, "base": tiny_base(), "vary": {"base.bond_factor": values}}),
     )
     .await;
-    // Kill it once some, but not all, cases are done.
     let t0 = Instant::now();
     loop {
         let (_, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
-        if v["counts"]["done"].as_i64().unwrap() >= 2 {
-            assert!(
-                v["finished"] == json!(false),
-                "the sweep finished too soon: {v}"
-            );
+        if ready(&v) {
             break;
         }
         assert!(t0.elapsed() < Duration::from_secs(60), "{v}");
-        tokio::time::sleep(Duration::from_millis(20)).await;
+        tokio::time::sleep(Duration::from_millis(10)).await;
     }
+    (dir, child, addr, id)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn kill_9_mid_sweep_then_restart_ends_with_every_case_done_once() {
+    // Kill it once some, but not all, cases are done.
+    let (dir, mut child, addr, id) =
+        binary_with_sweep("kill9", |v| v["counts"]["done"].as_i64().unwrap() >= 2).await;
+    let (_, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+    assert!(
+        v["finished"] == json!(false),
+        "the sweep finished too soon: {v}"
+    );
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
 
@@ -524,23 +536,8 @@ async fn kill_9_mid_sweep_then_restart_ends_with_every_case_done_once() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_hands_running_cases_back_to_the_queue() {
-    let dir = scratch("sigterm");
-    let (mut child, addr) = spawn_binary(&dir);
-    let values: Vec<f64> = (0..8).map(|k| 0.5 + 0.25 * k as f64).collect();
-    let id = submit(
-        addr,
-        json!({"name": "term", "base": tiny_base(), "vary": {"base.bond_factor": values}}),
-    )
-    .await;
-    let t0 = Instant::now();
-    loop {
-        let (_, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
-        if v["counts"]["running"].as_i64().unwrap() >= 1 {
-            break;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(60), "{v}");
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    let (dir, mut child, _, id) =
+        binary_with_sweep("sigterm", |v| v["counts"]["running"].as_i64().unwrap() >= 1).await;
     let term = std::process::Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
