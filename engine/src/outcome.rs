@@ -228,6 +228,9 @@ pub struct Cost {
     pub contact_seconds: f64,
     pub wall_force_seconds: f64,
     pub integrate_seconds: f64,
+    /// The settled packing was taken from a store, not deposited by this run.
+    #[serde(default)]
+    pub packing_reused: bool,
 }
 
 /// The direct tensile test's result (Fig. 5).

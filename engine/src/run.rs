@@ -9,7 +9,7 @@ use glam::DVec2;
 
 use crate::laws::Material;
 use crate::outcome::*;
-use crate::sample::{Bottom, Prepared, SampleSpec, prepare};
+use crate::sample::{Bottom, Prepared, SampleSpec, Settled, prepare};
 use crate::scene::{Kind, Scene, SceneError, SideWalls};
 use crate::step::{MassScale, StepParams, Stepper, Strength};
 use crate::world::{
@@ -68,11 +68,23 @@ pub struct Progress {
     pub bonds_broken: u64,
 }
 
+/// Where settled packings are kept between cases. Deposition is the same for every case
+/// that shares the seed and the sample (most points of a sweep over the interface, the
+/// drying or the walls), and costs as much as the drying; a store lets them share it.
+/// The engine does no I/O: the caller decides where packings live.
+pub trait PackingStore: Sync {
+    /// The packing stored under `key`, if any (a damaged entry is `None`).
+    fn load(&self, key: &str) -> Option<Settled>;
+    /// Stores a packing; failures are the store's to report, the run goes on.
+    fn save(&self, key: &str, settled: &Settled);
+}
+
 /// How a caller watches and stops a run.
 #[derive(Default)]
 pub struct Control<'a> {
     pub cancel: Option<&'a AtomicBool>,
     pub progress: Option<&'a (dyn Fn(&Progress) + Sync)>,
+    pub packings: Option<&'a dyn PackingStore>,
 }
 
 impl std::fmt::Debug for Control<'_> {
@@ -80,6 +92,7 @@ impl std::fmt::Debug for Control<'_> {
         f.debug_struct("Control")
             .field("cancel", &self.cancel)
             .field("progress", &self.progress.is_some())
+            .field("packings", &self.packings.is_some())
             .finish()
     }
 }
@@ -139,6 +152,18 @@ pub fn speed_bound(scene: &Scene, size: f64) -> f64 {
     100.0 * fall.max(release)
 }
 
+/// The blow-up speed of gravity deposition: as [`speed_bound`], at the initial water
+/// content (nothing has shrunk yet, and no bond exists).
+pub fn deposition_speed_bound(scene: &Scene, size: f64) -> f64 {
+    let mat = Material::new(scene);
+    let w0 = scene.drying.w_initial_pct;
+    let rmin = scene.sample.radius_min_mm * 1e-3;
+    let m_min = mat.density(w0) * std::f64::consts::PI * rmin * rmin;
+    let release = mat.tn(w0) / (mat.ec(w0) * m_min).sqrt();
+    let fall = (2.0 * scene.numerics.gravity.max(9.81) * size).sqrt();
+    100.0 * fall.max(release)
+}
+
 /// Runs one case.
 pub fn run(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
     scene.validate()?;
@@ -193,6 +218,7 @@ pub struct Desiccation<'a> {
     pub world: World,
     pub stepper: Stepper,
     info: PackingInfo,
+    packing_reused: bool,
     /// Per-particle loss rates (%/s) under an evaporation gradient; empty when uniform.
     rates: Vec<f64>,
     layers: Layers,
@@ -219,14 +245,22 @@ impl<'a> Desiccation<'a> {
     /// Prepares the sample (deposition, bonding); drying starts at `drying.w_initial_pct`.
     pub fn new(scene: &'a Scene, ctrl: &Control) -> Result<Self, EngineError> {
         let started = Instant::now();
+        let prepared = prepare(scene, desiccation_spec(scene), ctrl)?;
+        Ok(Self::from_prepared(scene, prepared, started))
+    }
+
+    /// Starts drying a sample prepared for `scene` (by [`prepare`] or
+    /// [`crate::sample::finish`]); `started` is when the case began.
+    pub fn from_prepared(scene: &'a Scene, prepared: Prepared, started: Instant) -> Self {
         let mat = Material::new(scene);
         let spec = desiccation_spec(scene);
         let Prepared {
             mut world,
             stepper,
             info,
+            reused,
             ..
-        } = prepare(scene, spec, ctrl)?;
+        } = prepared;
         let n_free = world.particles.n_free;
         let rate = scene.drying.rate_pct_per_s * scene.numerics.drying_speedup;
         // Evaporation gradient: a soil particle's loss rate grows linearly with its height
@@ -247,7 +281,7 @@ impl<'a> Desiccation<'a> {
         let mut snapshot_targets: Vec<f64> = scene.numerics.snapshot_w_pct.clone();
         snapshot_targets.sort_by(|a, b| b.total_cmp(a));
         snapshot_targets.dedup();
-        Ok(Desiccation {
+        Desiccation {
             scene,
             layers: Layers::new(&world, info.mean_radius_m),
             v_bound: speed_bound(scene, spec.length.max(spec.height)),
@@ -258,6 +292,7 @@ impl<'a> Desiccation<'a> {
             world,
             stepper,
             info,
+            packing_reused: reused,
             rates,
             log: Vec::new(),
             series: Vec::new(),
@@ -271,7 +306,7 @@ impl<'a> Desiccation<'a> {
             last_rebuilds: u64::MAX,
             started,
             stage_started: Instant::now(),
-        })
+        }
     }
 
     /// Mean water content now, %.
@@ -392,15 +427,18 @@ impl<'a> Desiccation<'a> {
         let stage_seconds = self.stage_started.elapsed().as_secs_f64();
         Outcome {
             packing: self.info,
-            cost: cost(
-                &self.world,
-                &self.stepper,
-                &self.info,
-                self.dt_min,
-                self.dt_max,
-                self.started,
-                stage_seconds,
-            ),
+            cost: Cost {
+                packing_reused: self.packing_reused,
+                ..cost(
+                    &self.world,
+                    &self.stepper,
+                    &self.info,
+                    self.dt_min,
+                    self.dt_max,
+                    self.started,
+                    stage_seconds,
+                )
+            },
             microcracks: self.log,
             series: self.series,
             snapshots: self.snapshots,
@@ -435,6 +473,7 @@ fn cost(
         contact_seconds: stepper.stats.contacts_s,
         wall_force_seconds: stepper.stats.walls_s,
         integrate_seconds: stepper.stats.integrate_s,
+        packing_reused: false,
     }
 }
 
@@ -691,6 +730,7 @@ fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
         mut stepper,
         info,
         right_grip_start,
+        reused,
     } = prepare(scene, spec, ctrl)?;
     let stage_started = Instant::now();
     let w = scene.drying.w_initial_pct;
@@ -749,14 +789,15 @@ fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
         let strain = speed * world.time / gauge;
         if strain >= curve.last().map_or(0.0, |c| c.0) + strain_step {
             // Force on the right grip from the free particles: contacts (free i, grip j)
-            // carry the force on j in `f`.
+            // carry the force on j.
             let force: f64 = world
                 .contacts
                 .iter()
-                .filter(|c| {
+                .zip(stepper.loads())
+                .filter(|(c, _)| {
                     c.j as usize >= right_grip_start && (c.i as usize) < world.particles.n_free
                 })
-                .map(|c| c.f.x)
+                .map(|(_, l)| l.f.x)
                 .sum();
             // The specimen pulls the grip back (-x): tensile stress is the negative.
             let stress_kpa = -force / (width * 1.0) / 1e3;
@@ -795,15 +836,18 @@ fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
         microcracks: log,
         series: Vec::new(),
         snapshots: vec![final_snapshot],
-        cost: cost(
-            &world,
-            &stepper,
-            &info,
-            dt_min,
-            dt_max,
-            started,
-            stage_seconds,
-        ),
+        cost: Cost {
+            packing_reused: reused,
+            ..cost(
+                &world,
+                &stepper,
+                &info,
+                dt_min,
+                dt_max,
+                started,
+                stage_seconds,
+            )
+        },
         w_final_pct: w,
         tensile: Some(TensileResult {
             w_pct: w,

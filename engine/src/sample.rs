@@ -12,7 +12,7 @@ use crate::step::{MassScale, StepParams, Stepper, Strength};
 use crate::world::{BONDED, Particles, Wall, World};
 
 /// The bottom of the container.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub enum Bottom {
     /// A row of fixed base particles of this radius (m), their tops at y = 0.
     Particles(f64),
@@ -36,7 +36,7 @@ pub struct SampleSpec {
 }
 
 /// A bonded sample ready to dry or to pull.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Prepared {
     pub world: World,
     pub stepper: Stepper,
@@ -44,23 +44,181 @@ pub struct Prepared {
     /// For a tensile sample: the first index of the right grip (the left grip is
     /// `n_free..right_grip_start`).
     pub right_grip_start: usize,
+    /// The settled packing came from a [`crate::run::PackingStore`].
+    pub reused: bool,
 }
 
 /// Area fraction the grid generation aims for after settling; the surplus is trimmed off.
 const GENERATED_AREA_FRACTION: f64 = 0.95;
 /// Smallest local damping of the gravity deposition (PFC's default).
 const DEPOSITION_DAMPING: f64 = 0.7;
+/// Time step of the deposition, as a fraction of the critical step. Deposition is a fixed
+/// protocol that makes a packing, not a part of the drying whose numerics a study varies:
+/// `numerics.dt_safety` and `numerics.mass_scaling` act on the drying (or loading) alone, so
+/// cases that differ only in them start from the same packing.
+const DEPOSITION_DT_SAFETY: f64 = 0.8;
 /// Deposition gives up after this many steps.
 const MAX_SETTLE_STEPS: u64 = 3_000_000;
 /// The settle criterion is evaluated every this many steps.
 const SETTLE_CHECK_EVERY: u64 = 200;
 
+/// Everything gravity deposition depends on, and nothing else: two scenes with equal
+/// inputs settle to the same bits, so a settled packing is stored and reused under the
+/// hash of these inputs (see [`crate::run::PackingStore`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DepositionInputs {
+    pub engine: &'static str,
+    pub seed: u64,
+    pub radius_min: f64,
+    pub radius_max: f64,
+    pub length: f64,
+    pub height: f64,
+    pub bottom: Bottom,
+    pub friction: f64,
+    /// Density (kg/m^3) and contact modulus Ec (Pa) at the initial water content.
+    pub density: f64,
+    pub ec: f64,
+    pub gravity: f64,
+    pub dt_safety: f64,
+    pub damping: f64,
+    pub skin_ratio: f64,
+    pub settle_ratio: f64,
+    /// Initial water content, %: only reported in errors (density and Ec carry its effect).
+    pub w_initial_pct: f64,
+    /// The speed that counts as a blow-up during deposition, m/s.
+    pub v_bound: f64,
+}
+
+impl DepositionInputs {
+    pub fn new(scene: &Scene, spec: &SampleSpec) -> Self {
+        let mat = crate::laws::Material::new(scene);
+        let w0 = scene.drying.w_initial_pct;
+        DepositionInputs {
+            engine: crate::ENGINE_VERSION,
+            seed: scene.seed,
+            radius_min: scene.sample.radius_min_mm * 1e-3,
+            radius_max: scene.sample.radius_max_mm * 1e-3,
+            length: spec.length,
+            height: spec.height,
+            bottom: spec.bottom,
+            friction: scene.sample.deposition_friction,
+            density: mat.density(w0),
+            ec: mat.ec(w0),
+            gravity: scene.numerics.gravity,
+            dt_safety: DEPOSITION_DT_SAFETY,
+            // Preparation is the same whatever the drying's numerics: undamped deposition
+            // would never settle, so it takes at least PFC's default damping.
+            damping: scene.numerics.damping.max(DEPOSITION_DAMPING),
+            skin_ratio: scene.numerics.skin_ratio,
+            settle_ratio: scene.numerics.settle_ratio,
+            w_initial_pct: w0,
+            v_bound: crate::run::deposition_speed_bound(scene, spec.length.max(spec.height)),
+        }
+    }
+
+    /// Hex SHA-256 of the inputs: the name of a stored packing.
+    pub fn key(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let json = serde_json::to_vec(self).expect("deposition inputs serialise");
+        Sha256::digest(json)
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
+    }
+}
+
+/// A packing settled under gravity, before trimming and bonding.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Settled {
+    pub particles: Particles,
+    pub walls: Vec<Wall>,
+    pub steps: u64,
+    pub ratio: f64,
+}
+
+impl Settled {
+    /// `copies` of this packing side by side, each shifted by `length` (m) from the one
+    /// before: a sample `copies` times as long with the same local structure, for measuring
+    /// how the cost of a step grows with the particle count. Base particles are copied
+    /// too; a flat base wall already spans any length.
+    pub fn tiled(&self, copies: usize, length: f64) -> Settled {
+        let src = &self.particles;
+        let mut parts = Particles::default();
+        // Free particles first, then the kinematic ones, as the engine requires.
+        for fixed in [false, true] {
+            for c in 0..copies {
+                let dx = DVec2::new(c as f64 * length, 0.0);
+                for k in 0..src.len() {
+                    if (k >= src.n_free) == fixed {
+                        parts.push(src.pos[k] + dx, src.r0[k], src.is_base[k]);
+                        let q = parts.len() - 1;
+                        parts.radius[q] = src.radius[k];
+                        parts.vel[q] = src.vel[k];
+                        parts.omega[q] = src.omega[k];
+                        parts.inv_mass[q] = src.inv_mass[k];
+                        parts.inv_inertia[q] = src.inv_inertia[k];
+                        parts.weight[q] = src.weight[k];
+                    }
+                }
+            }
+            if !fixed {
+                parts.n_free = parts.len();
+            }
+        }
+        Settled {
+            particles: parts,
+            walls: self.walls.clone(),
+            steps: self.steps,
+            ratio: self.ratio,
+        }
+    }
+
+    /// The part of this packing with centres at x < `length` (m): a shorter sample.
+    pub fn window(&self, length: f64) -> Settled {
+        let src = &self.particles;
+        let keep: Vec<usize> = (0..src.len()).filter(|&k| src.pos[k].x < length).collect();
+        let mut particles = src.clone();
+        particles.reorder(&keep);
+        particles.n_free = keep.iter().filter(|&&k| k < src.n_free).count();
+        Settled {
+            particles,
+            walls: self.walls.clone(),
+            steps: self.steps,
+            ratio: self.ratio,
+        }
+    }
+}
+
 pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepared, EngineError> {
-    let mat = crate::laws::Material::new(scene);
-    let rmin = scene.sample.radius_min_mm * 1e-3;
-    let rmax = scene.sample.radius_max_mm * 1e-3;
-    let (length, height) = (spec.length, spec.height);
-    let mut rng = Rng::new(scene.seed);
+    let inputs = DepositionInputs::new(scene, &spec);
+    let key = inputs.key();
+    let stored = ctrl.packings.and_then(|store| store.load(&key));
+    let prepared = match stored {
+        Some(settled) => Prepared {
+            reused: true,
+            ..finish(scene, spec, settled)
+        },
+        None => {
+            let (settled, deposition) = deposit(&inputs, ctrl)?;
+            if let Some(store) = ctrl.packings {
+                store.save(&key, &settled);
+            }
+            let mut p = finish(scene, spec, settled);
+            // The case's cost counts the deposition it did.
+            p.stepper.rebuilds += deposition.rebuilds;
+            p.stepper.stats = deposition.stats;
+            p
+        }
+    };
+    Ok(prepared)
+}
+
+/// Generates particles on a jittered grid and lets them settle under gravity until the
+/// mean unbalanced force is a small fraction of the mean contact force.
+pub fn deposit(inp: &DepositionInputs, ctrl: &Control) -> Result<(Settled, Stepper), EngineError> {
+    let (rmin, rmax) = (inp.radius_min, inp.radius_max);
+    let (length, height) = (inp.length, inp.height);
+    let mut rng = Rng::new(inp.seed);
 
     // Grid method: cells a little wider than the largest particle; enough rows that the
     // settled packing overfills the height.
@@ -97,7 +255,7 @@ pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepar
             friction: 0.0,
         },
     ];
-    match spec.bottom {
+    match inp.bottom {
         Bottom::Particles(rb) => {
             let nb = ((length / (2.0 * rb)).floor() as usize).max(1);
             let spacing = length / nb as f64;
@@ -110,58 +268,50 @@ pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepar
             point: DVec2::ZERO,
             normal: DVec2::Y,
             bond_factor: 0.0,
-            friction: scene.sample.deposition_friction,
+            friction: inp.friction,
         }),
     }
     parts.n_free = n_soil;
-    let w0 = scene.drying.w_initial_pct;
-    let rho0 = mat.density(w0);
-    let g = scene.numerics.gravity;
-    parts.set_masses(&|_| rho0, scene.numerics.mass_scaling, g);
+    parts.set_masses(&|_| inp.density, 1.0, inp.gravity);
 
     let mut world = World {
         particles: parts,
         walls,
-        friction_soil: scene.sample.deposition_friction,
-        friction_base: scene.sample.deposition_friction,
+        friction_soil: inp.friction,
+        friction_base: inp.friction,
         base_bond_factor: 1.0,
         ..Default::default()
     };
-    let mut stepper = Stepper::new(scene.numerics.skin_ratio * rmin);
+    let mut stepper = Stepper::new(inp.skin_ratio * rmin);
+    // No bond exists yet, so the strength never matters; Ec sets the stiffness.
     let strength = Strength::Uniform {
-        ec: mat.ec(w0),
-        tn: mat.tn(w0),
+        ec: inp.ec,
+        tn: 0.0,
     };
-    let v_bound = crate::run::speed_bound(scene, length.max(height));
-
-    // Gravity deposition until the mean unbalanced force is a small fraction of the mean
-    // contact force (PFC's "ratio" criterion).
+    // PFC's "ratio" criterion.
     let mut dt = 0.0;
     let ratio = loop {
         if world.step.is_multiple_of(100) {
-            dt = scene.numerics.dt_safety
-                * stepper.critical_dt(&mut world, strength, MassScale::ONE);
+            dt = inp.dt_safety * stepper.critical_dt(&mut world, strength, MassScale::ONE);
         }
         let params = StepParams {
             dt,
-            // Preparation is the same whatever the drying's numerics: undamped deposition
-            // would never settle, so it takes at least PFC's default damping.
-            damping: scene.numerics.damping.max(DEPOSITION_DAMPING),
+            damping: inp.damping,
             strength,
-            v_bound,
+            v_bound: inp.v_bound,
             scale: MassScale::ONE,
         };
         stepper
             .step(&mut world, &params)
-            .map_err(|f| EngineError::unstable(&world, w0, f.to_string()))?;
+            .map_err(|f| EngineError::unstable(&world, inp.w_initial_pct, f.to_string()))?;
         if world.step.is_multiple_of(SETTLE_CHECK_EVERY) {
             let ratio = stepper.unbalanced_ratio(&world, MassScale::ONE);
             ctrl.check_cancel()?;
             // Progress on a log scale from ratio 1 down to the target ratio.
-            let goal = scene.numerics.settle_ratio;
+            let goal = inp.settle_ratio;
             let fraction = (ratio.max(goal).ln() / goal.ln()).clamp(0.0, 1.0);
-            ctrl.report(Stage::Depositing, fraction, w0, &world, 0);
-            if ratio < scene.numerics.settle_ratio && world.step > 2 * SETTLE_CHECK_EVERY {
+            ctrl.report(Stage::Depositing, fraction, inp.w_initial_pct, &world, 0);
+            if ratio < inp.settle_ratio && world.step > 2 * SETTLE_CHECK_EVERY {
                 break ratio;
             }
             if world.step >= MAX_SETTLE_STEPS {
@@ -172,7 +322,29 @@ pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepar
             }
         }
     };
-    let settle_steps = world.step;
+    let settled = Settled {
+        particles: world.particles,
+        walls: world.walls,
+        steps: world.step,
+        ratio,
+    };
+    Ok((settled, stepper))
+}
+
+/// Trims a settled packing to the sample, orders it in memory, sets the walls of the
+/// stage that follows and bonds the touching pairs.
+pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
+    let rmin = scene.sample.radius_min_mm * 1e-3;
+    let rmax = scene.sample.radius_max_mm * 1e-3;
+    let (length, height) = (spec.length, spec.height);
+    let settle_steps = settled.steps;
+    let ratio = settled.ratio;
+    let mut world = World {
+        particles: settled.particles,
+        walls: settled.walls,
+        ..Default::default()
+    };
+    let mut stepper = Stepper::new(scene.numerics.skin_ratio * rmin);
 
     // Trim to the sample height (particle centres at most `height` above the base) and
     // order: free soil along a Morton curve, then grips, then base particles.
@@ -202,6 +374,13 @@ pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepar
     let right_grip_start = n_free + keyed.iter().filter(|e| e.0 == 1).count();
     world.particles.reorder(&order);
     world.particles.n_free = n_free;
+    // The deposition used real masses; the stage that follows may scale them.
+    let rho0 = crate::laws::Material::new(scene).density(scene.drying.w_initial_pct);
+    world.particles.set_masses(
+        &|_| rho0,
+        scene.numerics.mass_scaling,
+        scene.numerics.gravity,
+    );
     world
         .particles
         .vel
@@ -311,12 +490,13 @@ pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepar
         settle_steps,
         settle_ratio: ratio,
     };
-    Ok(Prepared {
+    Prepared {
         world,
         stepper,
         info,
         right_grip_start,
-    })
+        reused: false,
+    }
 }
 
 /// Interleaves the bits of x and y (Z-order), for memory locality of neighbours.

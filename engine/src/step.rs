@@ -18,7 +18,14 @@ use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER,
 
 const CONTACT_CHUNK: usize = 2048;
 const PARTICLE_CHUNK: usize = 1024;
-const SIGN_BIT: u32 = 1 << 31;
+
+/// The load one contact puts on its `j` particle this step: the force (on `i` it is the
+/// negative) and the shear force, whose torque is -R fs on either particle.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LinkLoad {
+    pub f: DVec2,
+    pub fs: f64,
+}
 
 /// How bond stiffness and strength are evaluated this step.
 #[derive(Debug, Clone, Copy)]
@@ -116,10 +123,14 @@ pub struct Stepper {
     cell_items: Vec<u32>,
     candidates: Vec<u32>,
     new_contacts: Vec<Contact>,
-    /// CSR adjacency: contacts of particle p are adj[adj_start[p]..adj_start[p+1]], the
-    /// sign bit set where p is the contact's `i`.
-    adj_start: Vec<u32>,
-    adj: Vec<u32>,
+    /// Force of every contact this step, in contact order (the contact kernel's output).
+    force: Vec<LinkLoad>,
+    /// Contacts are sorted by `i`: those of particle p as `i` are
+    /// `i_start[p]..i_start[p + 1]`; those of p as `j` are listed (by contact index) in
+    /// `j_list[j_start[p]..j_start[p + 1]]`, in contact order.
+    i_start: Vec<u32>,
+    j_start: Vec<u32>,
+    j_list: Vec<u32>,
     ext_force: Vec<DVec2>,
     ext_torque: Vec<f64>,
     /// Per-particle stiffness sums of the time-step estimate.
@@ -133,6 +144,11 @@ impl Stepper {
             needs_rebuild: true,
             ..Default::default()
         }
+    }
+
+    /// The load of every contact at the last step, in the order of `World::contacts`.
+    pub fn loads(&self) -> &[LinkLoad] {
+        &self.force
     }
 
     /// Forces a neighbour rebuild before the next step (after particles were added,
@@ -153,7 +169,7 @@ impl Stepper {
         let t0 = Instant::now();
         self.ensure_neighbours(world);
         let t1 = Instant::now();
-        let mut breaks = contact_forces(world, p)?;
+        let mut breaks = contact_forces(world, &mut self.force, p)?;
         let t2 = Instant::now();
         if !world.walls.is_empty() {
             breaks += self.wall_forces(world, p);
@@ -305,26 +321,30 @@ impl Stepper {
             self.ext_torque.resize(n, 0.0);
         }
 
-        // CSR adjacency for the per-particle sum, in contact order.
-        self.adj_start.clear();
-        self.adj_start.resize(n + 1, 0);
-        for c in &world.contacts {
-            self.adj_start[c.i as usize + 1] += 1;
-            self.adj_start[c.j as usize + 1] += 1;
+        // Per-particle ranges for the force sums, in contact order.
+        let contacts = &world.contacts;
+        self.i_start.clear();
+        self.i_start.resize(n + 1, 0);
+        self.j_start.clear();
+        self.j_start.resize(n + 1, 0);
+        for c in contacts {
+            self.i_start[c.i as usize + 1] += 1;
+            self.j_start[c.j as usize + 1] += 1;
         }
         for k in 0..n {
-            self.adj_start[k + 1] += self.adj_start[k];
+            self.i_start[k + 1] += self.i_start[k];
+            self.j_start[k + 1] += self.j_start[k];
         }
-        self.adj.clear();
-        self.adj.resize(self.adj_start[n] as usize, 0);
-        let mut fill = self.adj_start.clone();
-        for (k, c) in world.contacts.iter().enumerate() {
-            let k = k as u32;
-            self.adj[fill[c.i as usize] as usize] = k | SIGN_BIT;
-            fill[c.i as usize] += 1;
-            self.adj[fill[c.j as usize] as usize] = k;
-            fill[c.j as usize] += 1;
+        self.j_list.clear();
+        self.j_list.resize(contacts.len(), 0);
+        let mut fill = self.j_start.clone();
+        for (k, c) in contacts.iter().enumerate() {
+            let slot = &mut fill[c.j as usize];
+            self.j_list[*slot as usize] = k as u32;
+            *slot += 1;
         }
+        self.force.clear();
+        self.force.resize(contacts.len(), LinkLoad::default());
         self.pos_at_build.clear();
         self.pos_at_build.extend_from_slice(&parts.pos);
     }
@@ -377,7 +397,6 @@ impl Stepper {
     fn integrate(&mut self, world: &mut World, p: &StepParams) -> Result<(f64, f64), StepFault> {
         let World {
             particles: parts,
-            contacts,
             walls,
             ..
         } = world;
@@ -386,12 +405,13 @@ impl Stepper {
         let (dt, alpha) = (p.dt, p.damping);
         let scale = p.scale;
         let bound2 = p.v_bound * p.v_bound;
-        let adj_start = &self.adj_start;
-        let adj = &self.adj;
+        let force = &self.force[..];
+        let i_start = &self.i_start[..];
+        let j_start = &self.j_start[..];
+        let j_list = &self.j_list[..];
         let ext_force = &self.ext_force;
         let ext_torque = &self.ext_torque;
         let pos_at_build = &self.pos_at_build;
-        let contacts = &contacts[..];
         let radius = &parts.radius;
         let inv_mass = &parts.inv_mass;
         let inv_inertia = &parts.inv_inertia;
@@ -406,46 +426,45 @@ impl Stepper {
             .enumerate()
             .map(|(chunk, ((pos, vel), omega))| {
                 let base = chunk * PARTICLE_CHUNK;
+                let len = pos.len();
+                // The chunk's own slices, all of its length, so the loop indexes without
+                // bounds checks.
+                let r = base..base + len;
+                let (radius, inv_mass, inv_inertia) = (
+                    &radius[r.clone()],
+                    &inv_mass[r.clone()],
+                    &inv_inertia[r.clone()],
+                );
+                let (weight, at_build) = (&weight[r.clone()], &pos_at_build[r.clone()]);
+                let (i_start, j_start) = (&i_start[base..=base + len], &j_start[base..=base + len]);
+                let (vel, omega) = (&mut vel[..len], &mut omega[..len]);
                 let mut max_disp2 = 0.0f64;
                 let mut max_v2 = 0.0f64;
                 let mut fault: Option<(u32, f64)> = None;
-                for k in 0..pos.len() {
-                    let q = base + k;
-                    let mut f = DVec2::new(0.0, -weight[q] * scale.weight);
-                    let mut shear_sum = 0.0;
-                    for &e in &adj[adj_start[q] as usize..adj_start[q + 1] as usize] {
-                        let c = &contacts[(e & !SIGN_BIT) as usize];
-                        if e & SIGN_BIT != 0 {
-                            f -= c.f;
-                        } else {
-                            f += c.f;
-                        }
-                        shear_sum += c.fs;
-                    }
+                for k in 0..len {
+                    let (f, shear_sum) = load_sum(force, i_start, j_start, j_list, k);
+                    let mut f = f + DVec2::new(0.0, -weight[k] * scale.weight);
                     // Both ends of a contact feel the torque -R fs (see contact_forces).
-                    let mut torque = -radius[q] * shear_sum;
+                    let mut torque = -radius[k] * shear_sum;
                     if has_walls {
-                        f += ext_force[q];
-                        torque += ext_torque[q];
+                        f += ext_force[base + k];
+                        torque += ext_torque[base + k];
                     }
                     let v = vel[k];
-                    let fd = DVec2::new(
-                        f.x - alpha * f.x.abs() * sign(v.x),
-                        f.y - alpha * f.y.abs() * sign(v.y),
-                    );
-                    let td = torque - alpha * torque.abs() * sign(omega[k]);
-                    let vn = v + fd * (inv_mass[q] * scale.inv_mass * dt);
+                    let fd = DVec2::new(damp(f.x, v.x, alpha), damp(f.y, v.y, alpha));
+                    let td = damp(torque, omega[k], alpha);
+                    let vn = v + fd * (inv_mass[k] * scale.inv_mass * dt);
                     vel[k] = vn;
                     pos[k] += vn * dt;
-                    omega[k] += td * (inv_inertia[q] * scale.inv_inertia * dt);
+                    omega[k] += td * (inv_inertia[k] * scale.inv_inertia * dt);
                     let v2 = vn.length_squared();
                     // NaN fails every comparison: it must count as beyond the bound.
                     let within = v2 <= bound2;
                     if !within && fault.is_none() {
-                        fault = Some((q as u32, v2.sqrt()));
+                        fault = Some(((base + k) as u32, v2.sqrt()));
                     }
                     max_v2 = max_v2.max(v2);
-                    max_disp2 = max_disp2.max((pos[k] - pos_at_build[q]).length_squared());
+                    max_disp2 = max_disp2.max((pos[k] - at_build[k]).length_squared());
                 }
                 (max_disp2, max_v2, fault)
             })
@@ -525,24 +544,17 @@ impl Stepper {
         let parts = &world.particles;
         let mut unbalanced = 0.0;
         for q in 0..parts.n_free {
-            let mut f = DVec2::new(0.0, -parts.weight[q] * scale.weight);
-            for &e in &self.adj[self.adj_start[q] as usize..self.adj_start[q + 1] as usize] {
-                let c = &world.contacts[(e & !SIGN_BIT) as usize];
-                if e & SIGN_BIT != 0 {
-                    f -= c.f;
-                } else {
-                    f += c.f;
-                }
-            }
+            let (sum, _) = load_sum(&self.force, &self.i_start, &self.j_start, &self.j_list, q);
+            let mut f = sum + DVec2::new(0.0, -parts.weight[q] * scale.weight);
             if !world.walls.is_empty() {
                 f += self.ext_force[q];
             }
             unbalanced += f.length();
         }
         let (mut total, mut active) = (0.0, 0usize);
-        for c in &world.contacts {
-            if c.f != DVec2::ZERO {
-                total += c.f.length();
+        for l in &self.force {
+            if l.f != DVec2::ZERO {
+                total += l.f.length();
                 active += 1;
             }
         }
@@ -559,6 +571,31 @@ impl Stepper {
     }
 }
 
+/// The contact force and shear force sums on particle q: minus the loads of the contacts
+/// where q is `i`, plus those where q is `j`, each in contact order. `i_start` and
+/// `j_start` may be sub-slices starting at any particle; q counts from there.
+#[inline(always)]
+fn load_sum(
+    force: &[LinkLoad],
+    i_start: &[u32],
+    j_start: &[u32],
+    j_list: &[u32],
+    q: usize,
+) -> (DVec2, f64) {
+    let mut f = DVec2::ZERO;
+    let mut fs = 0.0;
+    for l in &force[i_start[q] as usize..i_start[q + 1] as usize] {
+        f -= l.f;
+        fs += l.fs;
+    }
+    for &k in &j_list[j_start[q] as usize..j_start[q + 1] as usize] {
+        let l = &force[k as usize];
+        f += l.f;
+        fs += l.fs;
+    }
+    (f, fs)
+}
+
 /// Of two faults, the one of the lowest particle id, whatever the reduction order.
 fn lowest_id(a: Option<(u32, f64)>, b: Option<(u32, f64)>) -> Option<(u32, f64)> {
     match (a, b) {
@@ -567,9 +604,16 @@ fn lowest_id(a: Option<(u32, f64)>, b: Option<(u32, f64)>) -> Option<(u32, f64)>
     }
 }
 
+/// PFC's local non-viscous damping of one force component: F - alpha |F| sign(v), with
+/// sign(0) = 0. (alpha |F|) carried to the sign of v is the same bits as the product with
+/// sign(v) = +-1, without the integer round trip.
 #[inline(always)]
-fn sign(x: f64) -> f64 {
-    ((x > 0.0) as i32 - (x < 0.0) as i32) as f64
+fn damp(f: f64, v: f64, alpha: f64) -> f64 {
+    if v == 0.0 {
+        f
+    } else {
+        f - (alpha * f.abs()).copysign(v)
+    }
 }
 
 fn fresh_contact(parts: &crate::world::Particles, i: u32, j: u32) -> Contact {
@@ -588,9 +632,13 @@ fn bond_w(parts: &crate::world::Particles, c: &Contact) -> f64 {
     }
 }
 
-/// Force of every contact (parallel over fixed-size chunks). Returns the number of bonds
-/// that broke.
-fn contact_forces(world: &mut World, p: &StepParams) -> Result<u32, StepFault> {
+/// Force of every contact (parallel over fixed-size chunks) into `force`. Returns the
+/// number of bonds that broke.
+fn contact_forces(
+    world: &mut World,
+    force: &mut [LinkLoad],
+    p: &StepParams,
+) -> Result<u32, StepFault> {
     let World {
         particles: parts,
         contacts,
@@ -599,76 +647,130 @@ fn contact_forces(world: &mut World, p: &StepParams) -> Result<u32, StepFault> {
         base_bond_factor,
         ..
     } = world;
-    let (mu_s, mu_b, d) = (*friction_soil, *friction_base, *base_bond_factor);
+    let mats = Interface {
+        mu_soil: *friction_soil,
+        mu_base: *friction_base,
+        d: *base_bond_factor,
+    };
     let parts = &*parts;
     let dt = p.dt;
-    let strength = p.strength;
-    let (breaks, overlap) = contacts
-        .par_chunks_mut(CONTACT_CHUNK)
-        .map(|chunk| {
-            let mut breaks = 0u32;
-            let mut overlap: Option<(u32, u32)> = None;
-            for c in chunk.iter_mut() {
+    // One kernel per strength mode, so the inner loop has no mode branch.
+    let (breaks, overlap) = match p.strength {
+        Strength::Uniform { ec, tn } => {
+            chunked_kernel(parts, contacts, force, dt, mats, |_| (ec, tn))
+        }
+        Strength::PerParticle(m) => chunked_kernel(parts, contacts, force, dt, mats, |c| {
+            let w = bond_w(parts, c);
+            (m.ec(w), m.tn(w))
+        }),
+    };
+    if overlap {
+        // Rare: find the first offending pair, in contact order, for the message.
+        let c = contacts
+            .iter()
+            .find(|c| {
                 let (i, j) = (c.i as usize, c.j as usize);
-                let d_ij = parts.pos[j] - parts.pos[i];
                 let (ri, rj) = (parts.radius[i], parts.radius[j]);
-                let rsum = ri + rj;
-                let dist2 = d_ij.length_squared();
-                if c.state != BONDED && dist2 >= rsum * rsum {
-                    c.fnorm = 0.0;
-                    c.fs = 0.0;
-                    c.f = DVec2::ZERO;
-                    continue;
-                }
-                let dist = dist2.sqrt();
-                let n = d_ij / dist;
-                let t = DVec2::new(-n.y, n.x);
-                let gap = dist - rsum;
-                if gap < -0.5 * ri.min(rj) && overlap.is_none() {
-                    overlap = Some((c.i, c.j));
-                }
-                // Tangential velocity of j's contact point relative to i's: for i the point
-                // is at +R_i n and moves with omega_i R_i t; for j at -R_j n, -omega_j R_j t.
-                let vt = (parts.vel[j] - parts.vel[i]).dot(t)
-                    - (parts.omega[i] * ri + parts.omega[j] * rj);
-                let (ec, tn) = match strength {
-                    Strength::Uniform { ec, tn } => (ec, tn),
-                    Strength::PerParticle(m) => {
-                        let w = bond_w(parts, c);
-                        (m.ec(w), m.tn(w))
-                    }
-                };
-                let props = LinkProps {
-                    kn: kn_ball_ball(ri, rj, ec),
-                    tn: if c.soil_base { d * tn } else { tn },
-                    mu: if c.soil_base { mu_b } else { mu_s },
-                };
-                let lf = link_force(c.state, gap, c.gap_ref, vt * dt, c.fs, props);
-                breaks += (lf.state & (JUST_BROKE_TENSION | JUST_BROKE_SHEAR) != 0) as u32;
-                c.state = lf.state;
-                c.fnorm = lf.fnorm;
-                c.fs = lf.fs;
-                // Force on j: tension (fnorm > 0) pulls j back along -n; shear along t.
-                // Torque on either particle: lever R n (or -R n) crossed with the shear
-                // force on it gives -R fs for both.
-                c.f = -lf.fnorm * n + lf.fs * t;
-            }
-            (breaks, overlap)
-        })
-        .reduce(
-            || (0, None),
-            |a, b| {
-                (
-                    a.0 + b.0,
-                    match (a.1, b.1) {
-                        (Some(x), Some(y)) => Some(x.min(y)),
-                        (x, y) => x.or(y),
-                    },
-                )
-            },
-        );
-    if let Some((i, j)) = overlap {
-        return Err(StepFault::Overlap { i, j });
+                (parts.pos[j] - parts.pos[i]).length() - ri - rj < -0.5 * ri.min(rj)
+            })
+            .expect("an overlapping pair was seen");
+        return Err(StepFault::Overlap { i: c.i, j: c.j });
     }
     Ok(breaks)
+}
+
+/// Friction and strength factor of the soil-soil and soil-base contacts.
+#[derive(Debug, Clone, Copy)]
+struct Interface {
+    mu_soil: f64,
+    mu_base: f64,
+    d: f64,
+}
+
+/// Runs [`contact_kernel`] over fixed-size chunks in parallel: (breaks, any overlap).
+#[inline(always)]
+fn chunked_kernel<S>(
+    parts: &crate::world::Particles,
+    contacts: &mut [Contact],
+    force: &mut [LinkLoad],
+    dt: f64,
+    mats: Interface,
+    strength: S,
+) -> (u32, bool)
+where
+    S: Fn(&Contact) -> (f64, f64) + Sync,
+{
+    contacts
+        .par_chunks_mut(CONTACT_CHUNK)
+        .zip(force.par_chunks_mut(CONTACT_CHUNK))
+        .map(|(cs, fs)| contact_kernel(parts, cs, fs, dt, mats, &strength))
+        .reduce(|| (0, false), |a, b| (a.0 + b.0, a.1 | b.1))
+}
+
+/// The force-displacement law on a run of contacts; `strength` gives (Ec, Tn) of a
+/// contact. Returns the breaks and whether two particles overlapped by more than half the
+/// smaller radius.
+#[inline(always)]
+fn contact_kernel<S>(
+    parts: &crate::world::Particles,
+    contacts: &mut [Contact],
+    force: &mut [LinkLoad],
+    dt: f64,
+    mats: Interface,
+    strength: &S,
+) -> (u32, bool)
+where
+    S: Fn(&Contact) -> (f64, f64),
+{
+    let (pos, vel, omega, radius) = (&parts.pos, &parts.vel, &parts.omega, &parts.radius);
+    let mut breaks = 0u32;
+    let mut overlap = false;
+    for (c, out) in contacts.iter_mut().zip(force.iter_mut()) {
+        let (i, j) = (c.i as usize, c.j as usize);
+        let d_ij = pos[j] - pos[i];
+        let (ri, rj) = (radius[i], radius[j]);
+        let rsum = ri + rj;
+        let dist2 = d_ij.length_squared();
+        if c.state != BONDED && dist2 >= rsum * rsum {
+            c.fnorm = 0.0;
+            c.fs = 0.0;
+            *out = LinkLoad::default();
+            continue;
+        }
+        let dist = dist2.sqrt();
+        // One division for both 1 / dist (the normal) and 1 / rsum (the stiffness).
+        let inv = 1.0 / (dist * rsum);
+        let n = d_ij * (rsum * inv);
+        let t = DVec2::new(-n.y, n.x);
+        let gap = dist - rsum;
+        let rmin = ri.min(rj);
+        overlap |= gap < -0.5 * rmin;
+        // Tangential velocity of j's contact point relative to i's: for i the point is at
+        // +R_i n and moves with omega_i R_i t; for j at -R_j n, -omega_j R_j t.
+        let vt = (vel[j] - vel[i]).dot(t) - (omega[i] * ri + omega[j] * rj);
+        let (ec, tn) = strength(c);
+        let props = LinkProps {
+            // kn_ball_ball: 2 min(R) Ec / (R_i + R_j).
+            kn: 2.0 * rmin * ec * (dist * inv),
+            tn: if c.soil_base { mats.d * tn } else { tn },
+            mu: if c.soil_base {
+                mats.mu_base
+            } else {
+                mats.mu_soil
+            },
+        };
+        let lf = link_force(c.state, gap, c.gap_ref, vt * dt, c.fs, props);
+        breaks += (lf.state & (JUST_BROKE_TENSION | JUST_BROKE_SHEAR) != 0) as u32;
+        c.state = lf.state;
+        c.fnorm = lf.fnorm;
+        c.fs = lf.fs;
+        // Force on j: tension (fnorm > 0) pulls j back along -n; shear along t. Torque on
+        // either particle: lever R n (or -R n) crossed with the shear force on it gives
+        // -R fs for both.
+        *out = LinkLoad {
+            f: -lf.fnorm * n + lf.fs * t,
+            fs: lf.fs,
+        };
+    }
+    (breaks, overlap)
 }

@@ -110,8 +110,6 @@ pub struct Contact {
     pub fnorm: f64,
     /// Surface gap at which the bond carries no normal force, m.
     pub gap_ref: f64,
-    /// Total force on j this step (on i: the negative), N.
-    pub f: DVec2,
 }
 
 impl Contact {

@@ -545,6 +545,7 @@ fn analyse_sums_up_a_case() {
             particle_steps_per_s: 1.0,
             neighbour_rebuilds: 1,
             threads: 1,
+            packing_reused: false,
         },
         w_final_pct: 16.4,
         tensile: None,

@@ -191,3 +191,58 @@ fn evaporation_gradient_dries_the_top_faster() {
     // the mean there, so it shrinks more than that.
     assert!(end.top_strain < -0.081, "{}", end.top_strain);
 }
+
+/// A packing store in memory that keeps what it is given as JSON text, as a file store
+/// would, so the round trip through text is part of what is checked.
+#[derive(Default)]
+struct JsonStore {
+    entries: std::sync::Mutex<std::collections::HashMap<String, String>>,
+    loads: std::sync::atomic::AtomicUsize,
+}
+
+impl mudcrack_engine::run::PackingStore for JsonStore {
+    fn load(&self, key: &str) -> Option<mudcrack_engine::sample::Settled> {
+        let text = self.entries.lock().unwrap().get(key).cloned()?;
+        self.loads.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        Some(serde_json::from_str(&text).unwrap())
+    }
+    fn save(&self, key: &str, settled: &mudcrack_engine::sample::Settled) {
+        let text = serde_json::to_string(settled).unwrap();
+        self.entries.lock().unwrap().insert(key.to_string(), text);
+    }
+}
+
+#[test]
+fn a_stored_packing_gives_the_same_bits_as_a_fresh_deposition() {
+    let scene = small(&["drying.w_final_pct=23.0"]);
+    let fresh = run_with_threads(&scene, 1);
+    let store = JsonStore::default();
+    let ctrl = Control {
+        packings: Some(&store),
+        ..Control::default()
+    };
+    let first = run(&scene, &ctrl).unwrap();
+    assert!(!first.cost.packing_reused);
+    assert_eq!(store.entries.lock().unwrap().len(), 1);
+    // Another case on the same sample (a different interface strength) reuses it.
+    let other = scene.with("base.bond_factor", 2.0.into()).unwrap();
+    let reused = run(&other, &ctrl).unwrap();
+    assert!(reused.cost.packing_reused);
+    let again = run(&scene, &ctrl).unwrap();
+    assert!(again.cost.packing_reused);
+    assert_eq!(store.loads.load(std::sync::atomic::Ordering::SeqCst), 2);
+    for out in [&first, &again] {
+        assert_eq!(out.packing, fresh.packing);
+        assert_eq!(out.microcracks, fresh.microcracks);
+        assert_eq!(out.series, fresh.series);
+        assert_eq!(out.snapshots, fresh.snapshots);
+    }
+    // A different seed or base is a different packing.
+    run(&scene.with("seed", 7.into()).unwrap(), &ctrl).unwrap();
+    run(
+        &scene.with("base.particle_radius_mm", 0.2.into()).unwrap(),
+        &ctrl,
+    )
+    .unwrap();
+    assert_eq!(store.entries.lock().unwrap().len(), 3);
+}

@@ -3,9 +3,11 @@
 //! The `mudcrack` binary's commands are built on this library.
 
 pub mod api;
+pub mod bench;
 pub mod case;
 pub mod cases_table;
 pub mod events;
+pub mod packings;
 pub mod queue;
 pub mod results;
 pub mod serve;

@@ -9,8 +9,10 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use mudcrack::case::{self, Summary};
+use mudcrack::packings::PackingDir;
 use mudcrack_engine::cracks::Crack;
 use mudcrack_engine::render::RenderOptions;
+use mudcrack_engine::run::PackingStore;
 use mudcrack_engine::{Control, Progress, Scene, SceneError, Stage};
 
 #[derive(Debug, Parser)]
@@ -39,6 +41,9 @@ enum Command {
     /// Re-run the crack analysis of a finished run (other thresholds with --set cracks.NAME=V)
     /// and print its main cracks and case metrics as JSON; writes nothing.
     Analyse(AnalyseArgs),
+    /// Measure the drying step's throughput (particle-steps/s) at several thread counts and
+    /// sample sizes, on the real code path.
+    Bench(mudcrack::bench::BenchArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -110,6 +115,10 @@ struct RunArgs {
     /// Worker threads of the engine (results do not depend on it); default: all cores.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     threads: Option<u32>,
+    /// Keep settled packings in DIR and reuse them: cases that share the seed and the
+    /// sample (not the base radius) skip the deposition, with the same results.
+    #[arg(long, value_name = "DIR")]
+    packings: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -121,6 +130,8 @@ fn main() -> ExitCode {
         Command::Render(args) => render(&args),
         Command::ExportVtk(args) => export_vtk(&args),
         Command::Analyse(args) => analyse(&args),
+        Command::Bench(args) => scene_from(args.scene.as_deref(), &args.sets)
+            .and_then(|scene| mudcrack::bench::bench(&args, &scene).map(|_| ())),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -157,7 +168,12 @@ fn print_scene() -> anyhow::Result<()> {
 }
 
 fn load_scene(args: &RunArgs) -> anyhow::Result<Scene> {
-    let base = match &args.scene {
+    scene_from(args.scene.as_deref(), &args.sets)
+}
+
+/// The scene of a `--scene FILE` (default: the baseline) with `--set` overrides.
+fn scene_from(file: Option<&std::path::Path>, sets: &[String]) -> anyhow::Result<Scene> {
+    let base = match file {
         None => Scene::default(),
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -167,7 +183,7 @@ fn load_scene(args: &RunArgs) -> anyhow::Result<Scene> {
         }
     };
     let scene = base
-        .with_assignments(args.sets.iter().map(String::as_str))
+        .with_assignments(sets.iter().map(String::as_str))
         .map_err(|e| bad_input("invalid --set", e))?;
     Ok(scene)
 }
@@ -203,9 +219,11 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         bar.set_message(format!("{:.2} %  {} broken", p.w_pct, p.bonds_broken));
         bar.set_position((p.fraction.clamp(0.0, 1.0) * 1000.0) as u64);
     };
+    let packings = args.packings.as_ref().map(PackingDir::new);
     let ctrl = Control {
         cancel: None,
         progress: Some(&on_progress),
+        packings: packings.as_ref().map(|p| p as &dyn PackingStore),
     };
     let outcome = pool.install(|| mudcrack_engine::run(&scene, &ctrl));
     bar.finish_and_clear();

@@ -20,6 +20,7 @@ use serde_json::{Value, json};
 
 use crate::case::Summary;
 use crate::events::Events;
+use crate::packings::PackingDir;
 use crate::queue::{self, Completion, Db};
 
 /// How the pool runs.
@@ -253,9 +254,12 @@ impl Worker {
             progress.store(overall.to_bits(), Ordering::Relaxed);
             water.store(p.w_pct.to_bits(), Ordering::Relaxed);
         };
+        // The cases of a sweep that share a seed and a sample deposit once.
+        let packings = PackingDir::new(self.cfg.data_dir.join("packings"));
         let ctrl = Control {
             cancel: Some(&cancel),
             progress: Some(&on_progress),
+            packings: Some(&packings),
         };
         tracing::info!("running");
         let result = std::panic::catch_unwind(AssertUnwindSafe(|| {

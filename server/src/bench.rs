@@ -1,0 +1,152 @@
+//! `mudcrack bench`: throughput of the drying step on the real code path
+//! (`Desiccation::advance`), at several thread counts and sample sizes.
+//!
+//! Sizes are made from one settled packing of the scene (deposited once, then kept in the
+//! packing store): a fraction below 1 keeps the part of the sample at x < fraction *
+//! length, a whole number k lays k copies side by side. Every size has the scene's local
+//! structure (bonds per particle, contacts per particle), so the time per particle-step
+//! tells how the step scales with the particle count alone.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use mudcrack_engine::run::{Desiccation, PackingStore, desiccation_spec};
+use mudcrack_engine::sample::{self, DepositionInputs};
+use mudcrack_engine::{Control, Scene};
+use serde::Serialize;
+
+use crate::packings::PackingDir;
+
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Scene JSON file; default: the baseline scene.
+    #[arg(long, value_name = "FILE")]
+    pub scene: Option<PathBuf>,
+    /// Override one scene parameter, e.g. `numerics.skin_ratio=0.2`. Repeatable.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    pub sets: Vec<String>,
+    /// Thread counts to measure.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub threads: Vec<usize>,
+    /// Sample sizes, as multiples of the scene's sample length (below 1: a window of it).
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    pub sizes: Vec<f64>,
+    /// Particle-steps per timed repetition (the step count follows from the size).
+    #[arg(long, default_value_t = 5.0e7)]
+    pub work: f64,
+    /// Timed repetitions per measurement; the table gives the best and the median.
+    #[arg(long, default_value_t = 3)]
+    pub repeats: usize,
+    /// Where settled packings are kept (shared with `serve --data DIR`).
+    #[arg(long, value_name = "DIR", default_value = "data/packings")]
+    pub packings: PathBuf,
+    /// Also write the rows as JSON to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+/// One measurement.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchRow {
+    pub size: f64,
+    pub particles: usize,
+    pub contacts: usize,
+    pub threads: usize,
+    pub steps: u64,
+    /// Particle-steps per second: best repetition, and median.
+    pub best: f64,
+    pub median: f64,
+    /// Nanoseconds per particle-step at the median.
+    pub ns_per_particle_step: f64,
+}
+
+pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
+    let store = PackingDir::new(&args.packings);
+    let spec = desiccation_spec(scene);
+    let key = DepositionInputs::new(scene, &spec).key();
+    let settled = match store.load(&key) {
+        Some(s) => s,
+        None => {
+            eprintln!(
+                "depositing the packing once (kept in {})",
+                args.packings.display()
+            );
+            let (s, _) =
+                sample::deposit(&DepositionInputs::new(scene, &spec), &Control::default())?;
+            store.save(&key, &s);
+            s
+        }
+    };
+    let mut rows = Vec::new();
+    for &size in &args.sizes {
+        anyhow::ensure!(
+            size > 0.0 && (size < 1.0 || size.fract() == 0.0),
+            "--sizes: {size} is neither a fraction below 1 nor a whole number"
+        );
+        let (sized, length) = if size < 1.0 {
+            (settled.window(size * spec.length), size * spec.length)
+        } else {
+            (
+                settled.tiled(size as usize, spec.length),
+                size * spec.length,
+            )
+        };
+        let sized_scene = scene.with("sample.length_mm", (length * 1e3).into())?;
+        let prepared = sample::finish(&sized_scene, desiccation_spec(&sized_scene), sized);
+        for &threads in &args.threads {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .context("a thread pool")?;
+            let mut case =
+                Desiccation::from_prepared(&sized_scene, prepared.clone(), Instant::now());
+            let n = case.world.particles.n_free;
+            let steps = ((args.work / n as f64).ceil() as u64).max(10);
+            let mut rates = pool.install(|| -> anyhow::Result<Vec<f64>> {
+                // Warm-up: the first snapshot, the first rebuild, caches.
+                for _ in 0..20 {
+                    case.advance()?;
+                }
+                let mut rates = Vec::new();
+                for _ in 0..args.repeats.max(1) {
+                    let t = Instant::now();
+                    for _ in 0..steps {
+                        anyhow::ensure!(case.advance()?, "the drying ended inside the benchmark");
+                    }
+                    rates.push(n as f64 * steps as f64 / t.elapsed().as_secs_f64());
+                }
+                Ok(rates)
+            })?;
+            rates.sort_by(f64::total_cmp);
+            let median = rates[rates.len() / 2];
+            let row = BenchRow {
+                size,
+                particles: n,
+                contacts: case.world.contacts.len(),
+                threads,
+                steps,
+                best: *rates.last().expect("one repetition"),
+                median,
+                ns_per_particle_step: 1e9 / median,
+            };
+            println!(
+                "{:>6} x  {:>8} particles  {:>8} contacts  {} thread(s)  {:>6} steps  best {:>6.2} M/s  median {:>6.2} M/s  {:>6.1} ns/particle-step",
+                row.size,
+                row.particles,
+                row.contacts,
+                row.threads,
+                row.steps,
+                row.best / 1e6,
+                row.median / 1e6,
+                row.ns_per_particle_step
+            );
+            rows.push(row);
+        }
+    }
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_vec_pretty(&rows)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(rows)
+}
