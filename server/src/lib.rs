@@ -9,5 +9,6 @@ pub mod events;
 pub mod queue;
 pub mod results;
 pub mod serve;
+pub mod slurm;
 pub mod sweep;
 pub mod worker;

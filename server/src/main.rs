@@ -93,6 +93,8 @@ struct ServeArgs {
     /// directories, else the source tree's `web/`.
     #[arg(long, value_name = "DIR")]
     web: Option<PathBuf>,
+    #[command(flatten)]
+    executor: mudcrack::slurm::ExecutorArgs,
 }
 
 #[derive(Debug, clap::Args)]
@@ -236,6 +238,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     cfg.lease_secs = args.lease_secs;
     cfg.max_cases = args.max_cases;
     cfg.token = std::env::var("MUDCRACK_TOKEN").ok();
+    cfg.executor = args.executor.executor().map_err(anyhow::Error::msg)?;
     if let Some(web) = args.web {
         anyhow::ensure!(
             web.join("index.html").is_file(),

@@ -9,7 +9,34 @@ use std::time::Duration;
 use crate::api::{self, AppState};
 use crate::events::Events;
 use crate::queue;
+use crate::slurm::{SlurmConfig, SlurmExecutor};
 use crate::worker::{RunningCases, WorkerConfig, WorkerPool};
+
+/// Where cases run.
+#[derive(Debug, Clone, Default)]
+pub enum Executor {
+    /// The in-process worker pool (`workers` OS threads).
+    #[default]
+    Pool,
+    /// Job arrays on a Slurm cluster (see [`crate::slurm`]).
+    Slurm(SlurmConfig),
+}
+
+impl Executor {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Executor::Pool => "pool",
+            Executor::Slurm(_) => "slurm",
+        }
+    }
+}
+
+/// The started executor.
+#[derive(Debug)]
+enum Started {
+    Pool(WorkerPool),
+    Slurm(SlurmExecutor),
+}
 
 /// Everything `serve` needs; [`ServeConfig::new`] gives the defaults.
 #[derive(Debug, Clone)]
@@ -24,6 +51,7 @@ pub struct ServeConfig {
     pub poll: Duration,
     /// The dashboard's static files, served at `/`; `None` serves none.
     pub web: Option<PathBuf>,
+    pub executor: Executor,
 }
 
 impl ServeConfig {
@@ -37,6 +65,7 @@ impl ServeConfig {
             token: None,
             poll: Duration::from_millis(200),
             web: find_web_dir(),
+            executor: Executor::Pool,
         }
     }
 }
@@ -52,6 +81,8 @@ pub enum ServeError {
     Db(#[from] sqlx::Error),
     #[error("{0}")]
     Io(#[from] std::io::Error),
+    #[error(transparent)]
+    Slurm(#[from] crate::slurm::StartError),
 }
 
 /// A started service: its address; `stop` ends it gracefully.
@@ -81,17 +112,29 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
     let addr = listener.local_addr()?;
     let running = RunningCases::default();
     let (events, closer) = Events::start(db.clone());
-    let pool = WorkerPool::start(
-        db.clone(),
-        WorkerConfig {
-            workers: cfg.workers,
-            data_dir: cfg.data_dir.clone(),
-            lease_secs: cfg.lease_secs,
-            poll: cfg.poll,
-        },
-        running.clone(),
-        events.clone(),
-    )?;
+    let (executor, concurrency) = match &cfg.executor {
+        Executor::Pool => {
+            let pool = WorkerPool::start(
+                db.clone(),
+                WorkerConfig {
+                    workers: cfg.workers,
+                    data_dir: cfg.data_dir.clone(),
+                    lease_secs: cfg.lease_secs,
+                    poll: cfg.poll,
+                },
+                running.clone(),
+                events.clone(),
+            )?;
+            (Started::Pool(pool), cfg.workers)
+        }
+        Executor::Slurm(sc) => {
+            let ex =
+                SlurmExecutor::start(db.clone(), sc.clone(), cfg.data_dir.clone(), events.clone())
+                    .await?;
+            // The ETA's divisor: an array runs at most `throttle` tasks at once.
+            (Started::Slurm(ex), sc.throttle)
+        }
+    };
     let state = AppState {
         db: db.clone(),
         data_dir: cfg.data_dir.clone(),
@@ -102,7 +145,8 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
         } else {
             token.map(Arc::from)
         },
-        workers: cfg.workers.max(1),
+        workers: concurrency.max(1),
+        executor: cfg.executor.name(),
         running,
         events,
         web: cfg.web.clone(),
@@ -116,7 +160,10 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
                 closer.close();
             })
             .await?;
-        pool.shutdown().await;
+        match executor {
+            Started::Pool(pool) => pool.shutdown().await,
+            Started::Slurm(ex) => ex.shutdown().await,
+        }
         db.close().await;
         Ok(())
     });

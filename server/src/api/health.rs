@@ -18,6 +18,7 @@ async fn health(State(s): State<AppState>) -> Result<Json<Value>, ApiError> {
         "engine_version": mudcrack_engine::ENGINE_VERSION,
         "mudcrack_version": env!("CARGO_PKG_VERSION"),
         "workers": s.workers,
+        "executor": s.executor,
         "sweeps": sweeps,
         "cases": cases,
     })))

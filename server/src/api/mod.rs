@@ -42,6 +42,8 @@ pub struct AppState {
     /// When set, mutating routes need `Authorization: Bearer <token>`.
     pub token: Option<Arc<str>>,
     pub workers: usize,
+    /// Where cases run: `pool` or `slurm`.
+    pub executor: &'static str,
     /// Cancel flags of the engine runs of this process.
     pub running: crate::worker::RunningCases,
     /// Progress events of cases and sweeps, for `/api/events`.

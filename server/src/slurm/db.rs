@@ -1,0 +1,454 @@
+//! Every SQL statement of the Slurm executor (tables `slurm_arrays`, `slurm_tasks`, and its
+//! writes to `jobs`).
+//!
+//! A submitted case is held by its task: `jobs.lease_owner = "slurm:<array>:<task>"` with no
+//! lease expiry (the pool's reaper never touches it; Slurm, not a heartbeat, says whether it
+//! lives). Every write of a task's outcome to its case is fenced by that owner, as a
+//! worker's are by its lease, and marks the task settled in the same transaction: a task's
+//! end is applied once, and a cancelled or re-queued case ignores its old task.
+
+use serde::Serialize;
+use sqlx::Row;
+
+use crate::queue::{Db, backoff_secs};
+
+/// The `jobs.lease_owner` of a case held by task `task` of array row `array`.
+pub fn owner(array: i64, task: i64) -> String {
+    format!("slurm:{array}:{task}")
+}
+
+/// A job array the executor recorded.
+#[derive(Debug, Clone)]
+pub struct ArrayRow {
+    pub id: i64,
+    pub dir: String,
+    pub array_job_id: Option<i64>,
+    pub task_count: i64,
+}
+
+/// An unsettled task and what its case looks like now.
+#[derive(Debug, Clone)]
+pub struct OpenTask {
+    pub task_index: i64,
+    pub case_id: i64,
+    pub state: String,
+    /// The case is still held by this task (not cancelled, not re-queued).
+    pub still_owned: bool,
+}
+
+/// One task of a case, as `GET /api/cases/{id}` shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct TaskView {
+    pub array_job_id: Option<i64>,
+    pub task_index: i64,
+    /// `<array_job_id>_<task_index>`, as squeue and scancel name it.
+    pub job_id: Option<String>,
+    pub attempt: i64,
+    pub state: String,
+    pub slurm_state: Option<String>,
+    pub exit_code: Option<i64>,
+    pub started_at: Option<f64>,
+    pub ended_at: Option<f64>,
+}
+
+fn array_row(r: &sqlx::sqlite::SqliteRow) -> ArrayRow {
+    ArrayRow {
+        id: r.get("id"),
+        dir: r.get("dir"),
+        array_job_id: r.get("array_job_id"),
+        task_count: r.get("task_count"),
+    }
+}
+
+/// A claimed batch: its array row and `(task index, case id, scene JSON)` per task.
+#[derive(Debug)]
+pub struct Batch {
+    pub array: ArrayRow,
+    pub tasks: Vec<(i64, i64, String)>,
+}
+
+/// Claims up to `max` queued cases into a new array row whose directory is `dir`, in one
+/// transaction. A case whose identical twin (same scene hash) is already done reuses its
+/// result instead; one whose twin is in flight waits; of twins queued together one goes.
+/// Returns the batch (`None` when nothing was claimed) and the ids of the reused cases.
+pub async fn claim_batch(
+    db: &Db,
+    max: usize,
+    dir: &str,
+    now: f64,
+) -> Result<(Option<Batch>, Vec<i64>), sqlx::Error> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let rows = sqlx::query(
+        "SELECT j.id, j.scene, j.scene_hash FROM jobs j \
+         WHERE j.status = 'queued' AND j.lease_owner IS NULL AND j.run_after <= ?1 \
+           AND NOT EXISTS (SELECT 1 FROM jobs r WHERE r.scene_hash = j.scene_hash \
+                           AND r.id <> j.id AND (r.status = 'running' OR r.lease_owner IS NOT NULL)) \
+         ORDER BY j.priority DESC, j.id LIMIT ?2",
+    )
+    .bind(now)
+    // Twins and reuses are skipped below: look a little further than `max`.
+    .bind((max * 2 + 8) as i64)
+    .fetch_all(&mut *tx)
+    .await?;
+    let mut picked: Vec<(i64, String)> = Vec::new();
+    let mut hashes = std::collections::HashSet::new();
+    let mut reused = Vec::new();
+    for r in &rows {
+        if picked.len() >= max {
+            break;
+        }
+        let id: i64 = r.get("id");
+        let hash: String = r.get("scene_hash");
+        let twin = sqlx::query(
+            "SELECT id, result_dir, metrics, cost FROM jobs \
+             WHERE scene_hash = ? AND status = 'done' AND id <> ? AND result_dir IS NOT NULL \
+             ORDER BY id LIMIT 1",
+        )
+        .bind(&hash)
+        .bind(id)
+        .fetch_optional(&mut *tx)
+        .await?;
+        if let Some(t) = twin {
+            sqlx::query(
+                "UPDATE jobs SET status = 'done', attempts = attempts + 1, started_at = ?1, \
+                     finished_at = ?1, progress = 1, last_error = NULL, result_dir = ?2, \
+                     metrics = ?3, cost = ?4, reused_from = ?5 WHERE id = ?6",
+            )
+            .bind(now)
+            .bind(t.get::<String, _>("result_dir"))
+            .bind(t.get::<Option<String>, _>("metrics"))
+            .bind(t.get::<Option<String>, _>("cost"))
+            .bind(t.get::<i64, _>("id"))
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+            reused.push(id);
+            continue;
+        }
+        if hashes.insert(hash) {
+            picked.push((id, r.get("scene")));
+        }
+    }
+    if picked.is_empty() {
+        tx.commit().await?;
+        return Ok((None, reused));
+    }
+    let array_id: i64 = sqlx::query(
+        "INSERT INTO slurm_arrays (dir, task_count, created_at) VALUES (?, ?, ?) RETURNING id",
+    )
+    .bind(dir)
+    .bind(picked.len() as i64)
+    .bind(now)
+    .fetch_one(&mut *tx)
+    .await?
+    .get(0);
+    let mut tasks = Vec::new();
+    for (k, (id, scene)) in picked.into_iter().enumerate() {
+        let k = k as i64;
+        let attempt: i64 = sqlx::query(
+            "UPDATE jobs SET attempts = attempts + 1, lease_owner = ?1, lease_expires = NULL, \
+                 heartbeat_at = NULL, started_at = ?2, progress = 0 \
+             WHERE id = ?3 RETURNING attempts",
+        )
+        .bind(owner(array_id, k))
+        .bind(now)
+        .bind(id)
+        .fetch_one(&mut *tx)
+        .await?
+        .get(0);
+        sqlx::query(
+            "INSERT INTO slurm_tasks (array_id, task_index, case_id, attempt) VALUES (?, ?, ?, ?)",
+        )
+        .bind(array_id)
+        .bind(k)
+        .bind(id)
+        .bind(attempt)
+        .execute(&mut *tx)
+        .await?;
+        tasks.push((k, id, scene));
+    }
+    tx.commit().await?;
+    let array = ArrayRow {
+        id: array_id,
+        dir: dir.to_string(),
+        array_job_id: None,
+        task_count: tasks.len() as i64,
+    };
+    Ok((Some(Batch { array, tasks }), reused))
+}
+
+/// The scenes of an array's tasks, to (re)write its task directories.
+pub async fn array_scenes(db: &Db, array: i64) -> Result<Vec<(i64, String)>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT t.task_index, j.scene FROM slurm_tasks t JOIN jobs j ON j.id = t.case_id \
+         WHERE t.array_id = ? ORDER BY t.task_index",
+    )
+    .bind(array)
+    .fetch_all(db)
+    .await?;
+    Ok(rows
+        .iter()
+        .map(|r| (r.get("task_index"), r.get("scene")))
+        .collect())
+}
+
+pub async fn set_array_job_id(
+    db: &Db,
+    array: i64,
+    job_id: i64,
+    now: f64,
+) -> Result<(), sqlx::Error> {
+    sqlx::query("UPDATE slurm_arrays SET array_job_id = ?, submitted_at = ? WHERE id = ?")
+        .bind(job_id)
+        .bind(now)
+        .bind(array)
+        .execute(db)
+        .await?;
+    Ok(())
+}
+
+/// Arrays recorded but not known to be submitted (the service died around sbatch).
+pub async fn unsubmitted_arrays(db: &Db) -> Result<Vec<ArrayRow>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT id, dir, array_job_id, task_count FROM slurm_arrays \
+         WHERE array_job_id IS NULL \
+           AND EXISTS (SELECT 1 FROM slurm_tasks t WHERE t.array_id = slurm_arrays.id \
+                       AND t.settled = 0) \
+         ORDER BY id",
+    )
+    .fetch_all(db)
+    .await?;
+    Ok(rows.iter().map(array_row).collect())
+}
+
+/// Submitted arrays with a task whose end has not been applied yet.
+pub async fn open_arrays(db: &Db) -> Result<Vec<ArrayRow>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT a.id, a.dir, a.array_job_id, a.task_count FROM slurm_arrays a \
+         WHERE a.array_job_id IS NOT NULL \
+           AND EXISTS (SELECT 1 FROM slurm_tasks t WHERE t.array_id = a.id AND t.settled = 0) \
+         ORDER BY a.id",
+    )
+    .fetch_all(db)
+    .await?;
+    Ok(rows.iter().map(array_row).collect())
+}
+
+/// The unsettled tasks of an array, each with whether its case is still held by it.
+pub async fn open_tasks(db: &Db, array: i64) -> Result<Vec<OpenTask>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT t.task_index, t.case_id, t.state, j.lease_owner, j.status FROM slurm_tasks t \
+         JOIN jobs j ON j.id = t.case_id \
+         WHERE t.array_id = ? AND t.settled = 0 ORDER BY t.task_index",
+    )
+    .bind(array)
+    .fetch_all(db)
+    .await?;
+    Ok(rows
+        .iter()
+        .map(|r| {
+            let idx: i64 = r.get("task_index");
+            let lease: Option<String> = r.get("lease_owner");
+            let status: String = r.get("status");
+            OpenTask {
+                task_index: idx,
+                case_id: r.get("case_id"),
+                state: r.get("state"),
+                still_owned: lease.as_deref() == Some(owner(array, idx).as_str())
+                    && (status == "queued" || status == "running"),
+            }
+        })
+        .collect())
+}
+
+/// Records a live (pending or running) Slurm state of a task; when it first runs, its case
+/// turns `running` (started now). Returns whether the case changed.
+pub async fn note_live(
+    db: &Db,
+    array: i64,
+    task: i64,
+    case: i64,
+    state: &str,
+    slurm_state: &str,
+    now: f64,
+) -> Result<bool, sqlx::Error> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    sqlx::query(
+        "UPDATE slurm_tasks SET state = ?1, slurm_state = ?2, \
+             started_at = CASE WHEN ?1 = 'running' THEN coalesce(started_at, ?3) END \
+         WHERE array_id = ?4 AND task_index = ?5 AND settled = 0",
+    )
+    .bind(state)
+    .bind(slurm_state)
+    .bind(now)
+    .bind(array)
+    .bind(task)
+    .execute(&mut *tx)
+    .await?;
+    let mut changed = false;
+    if state == "running" {
+        changed = sqlx::query(
+            "UPDATE jobs SET status = 'running', started_at = ?1 \
+             WHERE id = ?2 AND lease_owner = ?3 AND status = 'queued'",
+        )
+        .bind(now)
+        .bind(case)
+        .bind(owner(array, task))
+        .execute(&mut *tx)
+        .await?
+        .rows_affected()
+            == 1;
+    }
+    tx.commit().await?;
+    Ok(changed)
+}
+
+/// What a task's end does to its case.
+#[derive(Debug, Clone)]
+pub enum Outcome<'a> {
+    /// Results ingested into `result_dir` (relative to the data directory).
+    Done {
+        result_dir: &'a str,
+        metrics: &'a str,
+        cost: &'a str,
+    },
+    /// The attempt failed: back to the queue after a backoff while attempts remain.
+    Failed { error: &'a str },
+    /// Cancelled in Slurm by someone else than the service: the case is cancelled.
+    Cancelled { error: &'a str },
+    /// The case no longer belongs to the task (cancelled or re-queued): only the task ends.
+    Orphaned,
+}
+
+/// Applies a task's end: the task is settled with `state` and `exit_code`, and its case
+/// updated as `outcome` says, fenced by the task's ownership, in one transaction. Returns
+/// whether the case changed (false: it had been cancelled or re-queued meanwhile).
+#[allow(clippy::too_many_arguments)]
+pub async fn settle(
+    db: &Db,
+    array: i64,
+    task: i64,
+    case: i64,
+    state: &str,
+    slurm_state: Option<&str>,
+    exit_code: Option<i64>,
+    outcome: Outcome<'_>,
+    now: f64,
+) -> Result<bool, sqlx::Error> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let settled = sqlx::query(
+        "UPDATE slurm_tasks SET settled = 1, state = ?1, slurm_state = coalesce(?2, slurm_state), \
+             exit_code = ?3, ended_at = ?4 \
+         WHERE array_id = ?5 AND task_index = ?6 AND settled = 0",
+    )
+    .bind(state)
+    .bind(slurm_state)
+    .bind(exit_code)
+    .bind(now)
+    .bind(array)
+    .bind(task)
+    .execute(&mut *tx)
+    .await?
+    .rows_affected();
+    if settled == 0 {
+        // Already applied (by an earlier tick): nothing more, ever.
+        tx.commit().await?;
+        return Ok(false);
+    }
+    let me = owner(array, task);
+    let fence = "WHERE id = ? AND lease_owner = ? AND status IN ('queued', 'running')";
+    let changed = match outcome {
+        Outcome::Done {
+            result_dir,
+            metrics,
+            cost,
+        } => {
+            let sql = format!(
+                "UPDATE jobs SET status = 'done', lease_owner = NULL, finished_at = ?, \
+                     progress = 1, last_error = NULL, result_dir = ?, metrics = ?, cost = ?, \
+                     reused_from = NULL {fence}"
+            );
+            sqlx::query(sqlx::AssertSqlSafe(sql))
+                .bind(now)
+                .bind(result_dir)
+                .bind(metrics)
+                .bind(cost)
+                .bind(case)
+                .bind(&me)
+                .execute(&mut *tx)
+                .await?
+        }
+        Outcome::Failed { error } => {
+            // The same backoff as the pool's: 2, 4, 8 ... s after attempt 1, 2, 3 ...
+            let attempts: i64 = sqlx::query("SELECT attempts FROM jobs WHERE id = ?")
+                .bind(case)
+                .fetch_one(&mut *tx)
+                .await?
+                .get(0);
+            sqlx::query(
+                "UPDATE jobs SET \
+                     status = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END, \
+                     finished_at = CASE WHEN attempts >= max_attempts THEN ?1 ELSE NULL END, \
+                     run_after = ?1 + ?2, progress = 0, lease_owner = NULL, last_error = ?3 \
+                 WHERE id = ?4 AND lease_owner = ?5 AND status IN ('queued', 'running')",
+            )
+            .bind(now)
+            .bind(backoff_secs(attempts))
+            .bind(error)
+            .bind(case)
+            .bind(&me)
+            .execute(&mut *tx)
+            .await?
+        }
+        Outcome::Cancelled { error } => {
+            let sql = format!(
+                "UPDATE jobs SET status = 'cancelled', lease_owner = NULL, finished_at = ?, \
+                     last_error = ? {fence}"
+            );
+            sqlx::query(sqlx::AssertSqlSafe(sql))
+                .bind(now)
+                .bind(error)
+                .bind(case)
+                .bind(&me)
+                .execute(&mut *tx)
+                .await?
+        }
+        Outcome::Orphaned => {
+            tx.commit().await?;
+            return Ok(false);
+        }
+    };
+    tx.commit().await?;
+    Ok(changed.rows_affected() == 1)
+}
+
+/// The Slurm tasks that ran (or run) a case, oldest first.
+pub async fn case_tasks(db: &Db, case: i64) -> Result<Vec<TaskView>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT a.array_job_id, t.task_index, t.attempt, t.state, t.slurm_state, t.exit_code, \
+             t.started_at, t.ended_at \
+         FROM slurm_tasks t JOIN slurm_arrays a ON a.id = t.array_id \
+         WHERE t.case_id = ? ORDER BY t.array_id, t.task_index",
+    )
+    .bind(case)
+    .fetch_all(db)
+    .await?;
+    Ok(rows
+        .iter()
+        .map(|r| {
+            let array_job_id: Option<i64> = r.get("array_job_id");
+            let task_index: i64 = r.get("task_index");
+            TaskView {
+                array_job_id,
+                task_index,
+                job_id: array_job_id.map(|a| format!("{a}_{task_index}")),
+                attempt: r.get("attempt"),
+                state: r.get("state"),
+                slurm_state: r.get("slurm_state"),
+                exit_code: r.get("exit_code"),
+                started_at: r.get("started_at"),
+                ended_at: r.get("ended_at"),
+            }
+        })
+        .collect())
+}

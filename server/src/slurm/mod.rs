@@ -1,0 +1,907 @@
+//! The Slurm executor (`mudcrack serve --executor slurm`): queued cases run on a cluster as
+//! `sbatch` job arrays instead of in the service's own worker pool.
+//!
+//! One async task loops every `poll`:
+//! 1. arrays recorded but never confirmed submitted (the service died around `sbatch`) are
+//!    found by their job name in `squeue`, or submitted again;
+//! 2. each submitted array with unsettled tasks is read with `scontrol show job`: a task
+//!    whose case was cancelled (or re-queued) is `scancel`led; pending and running tasks are
+//!    noted (a running task's case turns `running`); a finished task's end is applied to its
+//!    case once: results moved from the shared directory into `data/cases/<id>` and the case
+//!    marked done, or the attempt failed (exit code and stderr tail; retried while attempts
+//!    remain), timed out, or cancelled. A task Slurm has forgotten (purged after MinJobAge,
+//!    there being no accounting to ask) is judged by the `exit_code` file it left;
+//! 3. queued cases are claimed in batches of at most `array_size` and submitted as arrays of
+//!    at most `throttle` running tasks (`--array=0-N%k`).
+//!
+//! All of it is driven by what the database and the shared directory hold, never by memory,
+//! so a restarted service re-attaches to the arrays it had submitted. Tasks never write to
+//! SQLite: each one's scene is a file, and its results are files (see `mudcrack-task.sh`).
+//! This module must never run a shell or put a user's input on a command line.
+
+use std::collections::HashMap;
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use crate::events::Events;
+use crate::queue::{self, Db};
+
+pub mod cli;
+pub mod db;
+
+use cli::{CliError, TaskState};
+
+/// The job script template (written to `<shared-dir>/mudcrack-task.sh` at start).
+pub const JOB_SCRIPT: &str = include_str!("mudcrack-task.sh");
+
+/// The executor's configuration: `serve --slurm-*` flags.
+#[derive(Debug, Clone)]
+pub struct SlurmConfig {
+    /// `--partition`.
+    pub partition: String,
+    /// `--account`, when the cluster bills one.
+    pub account: Option<String>,
+    /// A directory every compute node and the service see at the same path: the tasks'
+    /// scenes and outputs. The service moves finished results into its data directory.
+    pub shared_dir: PathBuf,
+    /// Most tasks in one array (one `sbatch`); more queued cases make more arrays.
+    pub array_size: usize,
+    /// Most tasks of one array running at once (`%k` of `--array`).
+    pub throttle: usize,
+    /// `--time` of each task: minutes, or `[days-]hours:minutes:seconds` etc., as Slurm takes.
+    pub time_limit: String,
+    /// `--cpus-per-task`; the engine runs that many threads.
+    pub cpus_per_task: u32,
+    /// The `mudcrack` binary the tasks run: a path the compute nodes see.
+    pub binary: PathBuf,
+    /// A site's own job script instead of [`JOB_SCRIPT`] (same arguments, same files).
+    pub job_script: Option<PathBuf>,
+    /// Time between two looks at Slurm.
+    pub poll: Duration,
+    /// How long a finished task may lack its `exit_code` file (a shared filesystem's
+    /// attribute cache lags) before it counts as lost.
+    pub grace: Duration,
+}
+
+impl SlurmConfig {
+    pub fn new(partition: String, shared_dir: PathBuf, binary: PathBuf) -> Self {
+        SlurmConfig {
+            partition,
+            account: None,
+            shared_dir,
+            array_size: 100,
+            throttle: 8,
+            time_limit: "1:00:00".into(),
+            cpus_per_task: 1,
+            binary,
+            job_script: None,
+            poll: Duration::from_secs(5),
+            grace: Duration::from_secs(30),
+        }
+    }
+
+    /// Refuses a configuration Slurm would refuse later, naming the flag.
+    pub fn check(&self) -> Result<(), String> {
+        // Names Slurm accepts, and never an option (a leading '-').
+        let name_ok = |s: &str| {
+            !s.is_empty()
+                && !s.starts_with('-')
+                && s.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c))
+        };
+        if !name_ok(&self.partition) {
+            return Err(format!(
+                "--slurm-partition {:?}: letters, digits, '_', '-' and '.' only",
+                self.partition
+            ));
+        }
+        if let Some(a) = &self.account
+            && !name_ok(a)
+        {
+            return Err(format!(
+                "--slurm-account {a:?}: letters, digits, '_', '-' and '.' only"
+            ));
+        }
+        let t = &self.time_limit;
+        if t.is_empty()
+            || t.len() > 20
+            || !t
+                .chars()
+                .all(|c| c.is_ascii_digit() || c == ':' || c == '-')
+            || !t.starts_with(|c: char| c.is_ascii_digit())
+        {
+            return Err(format!(
+                "--slurm-time-limit {t:?}: minutes or [days-]hours:minutes:seconds"
+            ));
+        }
+        if !(1..=1_000_000).contains(&self.array_size) {
+            return Err("--slurm-array-size: 1 to 1000000 tasks".into());
+        }
+        if self.throttle == 0 {
+            return Err("--slurm-throttle: at least 1".into());
+        }
+        if self.cpus_per_task == 0 {
+            return Err("--slurm-cpus-per-task: at least 1".into());
+        }
+        if !self.binary.is_absolute() {
+            return Err(format!(
+                "--slurm-binary {}: must be an absolute path the compute nodes see",
+                self.binary.display()
+            ));
+        }
+        Ok(())
+    }
+
+    /// The arguments of `sbatch` for an array of `n` tasks in `dir` named `name`.
+    pub fn sbatch_args(&self, name: &str, n: usize, dir: &Path) -> Vec<OsString> {
+        let mut a: Vec<OsString> = vec![
+            "--parsable".into(),
+            format!("--job-name=mudcrack-{name}").into(),
+            format!("--array={}", cli::array_spec(n, self.throttle)).into(),
+            format!("--partition={}", self.partition).into(),
+        ];
+        if let Some(acc) = &self.account {
+            a.push(format!("--account={acc}").into());
+        }
+        a.extend([
+            format!("--time={}", self.time_limit).into(),
+            format!("--cpus-per-task={}", self.cpus_per_task).into(),
+            // The service retries failed attempts itself, counting them.
+            "--no-requeue".into(),
+            // The service's environment (MUDCRACK_TOKEN above all) stays out of the jobs.
+            "--export=NONE".into(),
+        ]);
+        let mut chdir = OsString::from("--chdir=");
+        chdir.push(dir);
+        a.push(chdir);
+        // Relative to --chdir, so a '%' in the shared directory's path is never expanded.
+        a.push("--output=slurm-%a.out".into());
+        a.push(self.shared_dir.join("mudcrack-task.sh").into());
+        a.push(dir.into());
+        a.push(self.binary.clone().into());
+        a
+    }
+}
+
+/// Where `mudcrack serve` runs its cases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum ExecutorKind {
+    /// The in-process worker pool (`--workers`).
+    #[default]
+    Pool,
+    /// Job arrays on a Slurm cluster (`--slurm-*`, `--shared-dir`).
+    Slurm,
+}
+
+/// The `serve` flags of the executor (flattened into the command's own).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ExecutorArgs {
+    /// Where cases run: the in-process pool, or Slurm job arrays (see docs/SLURM.md).
+    #[arg(long, value_enum, default_value_t = ExecutorKind::Pool)]
+    pub executor: ExecutorKind,
+    /// Slurm partition of the tasks (required with --executor slurm).
+    #[arg(long, value_name = "P")]
+    pub slurm_partition: Option<String>,
+    /// Directory the service and every compute node see at the same path: the tasks'
+    /// scenes and results (required with --executor slurm).
+    #[arg(long, value_name = "DIR")]
+    pub shared_dir: Option<PathBuf>,
+    /// Slurm account to bill, if the cluster wants one.
+    #[arg(long, value_name = "A")]
+    pub slurm_account: Option<String>,
+    /// Most tasks of one job array.
+    #[arg(long, value_name = "N", default_value_t = 100)]
+    pub slurm_array_size: usize,
+    /// Most tasks of one array running at once (`--array=0-N%K`).
+    #[arg(long, value_name = "K", default_value_t = 8)]
+    pub slurm_throttle: usize,
+    /// Time limit of a task, as sbatch --time takes it.
+    #[arg(long, value_name = "T", default_value = "1:00:00")]
+    pub slurm_time_limit: String,
+    /// CPUs of a task; the engine runs as many threads.
+    #[arg(long, value_name = "C", default_value_t = 1)]
+    pub slurm_cpus_per_task: u32,
+    /// The mudcrack binary the tasks run (a path the compute nodes see); default: this one.
+    #[arg(long, value_name = "PATH")]
+    pub slurm_binary: Option<PathBuf>,
+    /// A job script of your own instead of the built-in one (see docs/SLURM.md).
+    #[arg(long, value_name = "FILE")]
+    pub slurm_job_script: Option<PathBuf>,
+    /// Seconds between two looks at Slurm (squeue/scontrol).
+    #[arg(long, value_name = "SECS", default_value_t = 5.0)]
+    pub slurm_poll_secs: f64,
+}
+
+impl ExecutorArgs {
+    /// The executor these flags ask for, or what is wrong with them.
+    pub fn executor(&self) -> Result<crate::serve::Executor, String> {
+        if self.executor == ExecutorKind::Pool {
+            return Ok(crate::serve::Executor::Pool);
+        }
+        let partition = self
+            .slurm_partition
+            .clone()
+            .ok_or("--executor slurm needs --slurm-partition")?;
+        let shared = self
+            .shared_dir
+            .clone()
+            .ok_or("--executor slurm needs --shared-dir")?;
+        let shared = std::path::absolute(&shared)
+            .map_err(|e| format!("--shared-dir {}: {e}", shared.display()))?;
+        let binary = match &self.slurm_binary {
+            Some(b) => b.clone(),
+            None => std::env::current_exe()
+                .and_then(|e| e.canonicalize())
+                .map_err(|e| format!("cannot find this binary's path (--slurm-binary): {e}"))?,
+        };
+        if !(self.slurm_poll_secs.is_finite() && self.slurm_poll_secs > 0.0) {
+            return Err("--slurm-poll-secs must be positive".into());
+        }
+        let mut c = SlurmConfig::new(partition, shared, binary);
+        c.account = self.slurm_account.clone();
+        c.array_size = self.slurm_array_size;
+        c.throttle = self.slurm_throttle;
+        c.time_limit = self.slurm_time_limit.clone();
+        c.cpus_per_task = self.slurm_cpus_per_task;
+        c.job_script = self.slurm_job_script.clone();
+        c.poll = Duration::from_secs_f64(self.slurm_poll_secs);
+        c.check()?;
+        Ok(crate::serve::Executor::Slurm(c))
+    }
+}
+
+/// Why the executor cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("slurm executor: {0}")]
+    Config(String),
+    #[error("slurm executor: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("slurm executor: is Slurm installed and SLURM_CONF right? {0}")]
+    Cli(#[from] CliError),
+}
+
+/// The running executor; [`SlurmExecutor::shutdown`] stops watching, and leaves the arrays
+/// running: a restarted service picks them up.
+#[derive(Debug)]
+pub struct SlurmExecutor {
+    stop: tokio::sync::watch::Sender<bool>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl SlurmExecutor {
+    pub async fn start(
+        db: Db,
+        mut cfg: SlurmConfig,
+        data_dir: PathBuf,
+        events: Events,
+    ) -> Result<SlurmExecutor, StartError> {
+        cfg.check().map_err(StartError::Config)?;
+        std::fs::create_dir_all(cfg.shared_dir.join("arrays"))?;
+        std::fs::create_dir_all(data_dir.join("cases"))?;
+        cfg.shared_dir = cfg.shared_dir.canonicalize()?;
+        let script = match &cfg.job_script {
+            Some(p) => std::fs::read_to_string(p).map_err(|e| {
+                StartError::Config(format!("--slurm-job-script {}: {e}", p.display()))
+            })?,
+            None => JOB_SCRIPT.to_string(),
+        };
+        write_executable(&cfg.shared_dir.join("mudcrack-task.sh"), &script)?;
+        // Fail at start, not at the first case, when the clients are missing.
+        let version = cli::run("sbatch", &["--version".into()]).await?;
+        tracing::info!(
+            partition = %cfg.partition,
+            shared_dir = %cfg.shared_dir.display(),
+            array_size = cfg.array_size,
+            throttle = cfg.throttle,
+            "slurm executor started ({})",
+            version.trim()
+        );
+        let (stop, mut stopped) = tokio::sync::watch::channel(false);
+        let mut ex = Executor {
+            db,
+            cfg,
+            data_dir,
+            events,
+            ended_without_file: HashMap::new(),
+        };
+        let task = tokio::spawn(async move {
+            loop {
+                if let Err(e) = ex.tick().await {
+                    tracing::error!(error = %e, "slurm executor: a round failed; trying again");
+                }
+                tokio::select! {
+                    _ = tokio::time::sleep(ex.cfg.poll) => {}
+                    _ = stopped.changed() => break,
+                }
+                if *stopped.borrow() {
+                    break;
+                }
+            }
+        });
+        Ok(SlurmExecutor { stop, task })
+    }
+
+    /// Stops after the current round; submitted arrays keep running in Slurm.
+    pub async fn shutdown(self) {
+        let _ = self.stop.send(true);
+        let _ = self.task.await;
+        tracing::info!("slurm executor stopped; its arrays run on");
+    }
+}
+
+/// A round's failure (logged; the next round tries again).
+#[derive(Debug, thiserror::Error)]
+enum TickError {
+    #[error(transparent)]
+    Db(#[from] sqlx::Error),
+    #[error(transparent)]
+    Cli(#[from] CliError),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}
+
+struct Executor {
+    db: Db,
+    cfg: SlurmConfig,
+    data_dir: PathBuf,
+    events: Events,
+    /// Finished tasks whose `exit_code` file has not appeared yet, since when.
+    ended_without_file: HashMap<(i64, i64), Instant>,
+}
+
+/// What a finished task left in its directory.
+#[derive(Debug, Default)]
+struct TaskFiles {
+    exit_code: Option<i64>,
+    stderr_tail: String,
+}
+
+fn read_task_files(task_dir: &Path) -> TaskFiles {
+    let exit_code = std::fs::read_to_string(task_dir.join("exit_code"))
+        .ok()
+        .and_then(|s| s.trim().parse().ok());
+    TaskFiles {
+        exit_code,
+        stderr_tail: tail(&task_dir.join("stderr"), 10, 2000),
+    }
+}
+
+/// The last `lines` lines of a file, at most `max` bytes.
+fn tail(path: &Path, lines: usize, max: usize) -> String {
+    let Ok(bytes) = std::fs::read(path) else {
+        return String::new();
+    };
+    let start = bytes.len().saturating_sub(max);
+    let text = String::from_utf8_lossy(&bytes[start..]);
+    let all: Vec<&str> = text.lines().collect();
+    all[all.len().saturating_sub(lines)..].join("\n")
+}
+
+fn write_executable(path: &Path, text: &str) -> std::io::Result<()> {
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, text)?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&tmp, std::fs::Permissions::from_mode(0o755))?;
+    }
+    std::fs::rename(&tmp, path)
+}
+
+/// Writes each task's `scene.json` (under a temporary name, then renamed).
+fn write_scenes(dir: &Path, scenes: &[(i64, String)]) -> std::io::Result<()> {
+    for (k, scene) in scenes {
+        let d = dir.join(k.to_string());
+        std::fs::create_dir_all(&d)?;
+        let tmp = d.join(".scene.json.tmp");
+        std::fs::write(&tmp, scene)?;
+        std::fs::rename(&tmp, d.join("scene.json"))?;
+    }
+    Ok(())
+}
+
+/// Moves a task's `out/` to `data/cases/<id>` (renamed when on the same filesystem, else
+/// copied under a temporary name and renamed) and reads its summary. Re-running it after a
+/// crash between the move and the database write finds the results already in place.
+fn ingest_files(src: &Path, data_dir: &Path, case: i64) -> Result<crate::case::Summary, String> {
+    let rel = crate::worker::case_dir(case);
+    let target = data_dir.join(&rel);
+    if src.is_dir() {
+        match std::fs::remove_dir_all(&target) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e.to_string()),
+            _ => {}
+        }
+        if let Err(e) = std::fs::rename(src, &target) {
+            if e.kind() != std::io::ErrorKind::CrossesDevices {
+                return Err(format!("cannot move {}: {e}", src.display()));
+            }
+            let tmp = target.with_file_name(format!(".{case}.ingest.tmp"));
+            let _ = std::fs::remove_dir_all(&tmp);
+            copy_dir(src, &tmp).map_err(|e| format!("cannot copy {}: {e}", src.display()))?;
+            std::fs::rename(&tmp, &target).map_err(|e| e.to_string())?;
+            let _ = std::fs::remove_dir_all(src);
+        }
+    } else if !target.join("summary.json").is_file() {
+        return Err(format!("the task left no results in {}", src.display()));
+    }
+    crate::case::read_summary(&target).map_err(|e| format!("cannot read its summary: {e}"))
+}
+
+fn copy_dir(src: &Path, dst: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(dst)?;
+    for e in std::fs::read_dir(src)? {
+        let e = e?;
+        if e.file_type()?.is_dir() {
+            copy_dir(&e.path(), &dst.join(e.file_name()))?;
+        } else {
+            std::fs::copy(e.path(), dst.join(e.file_name()))?;
+        }
+    }
+    Ok(())
+}
+
+impl Executor {
+    async fn tick(&mut self) -> Result<(), TickError> {
+        // Cases an earlier in-process pool left running on this database go back to the
+        // queue when their lease runs out (Slurm's cases have none).
+        for id in queue::reap(&self.db, queue::now()).await? {
+            self.events.case(id);
+        }
+        for a in db::unsubmitted_arrays(&self.db).await? {
+            self.recover(&a).await?;
+        }
+        for a in db::open_arrays(&self.db).await? {
+            self.poll_array(&a).await?;
+        }
+        self.submit_queued().await
+    }
+
+    fn job_name(a: &db::ArrayRow) -> String {
+        Path::new(&a.dir)
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| a.id.to_string())
+    }
+
+    /// Writes an array's scenes, submits it and records its job id. A refusal by `sbatch`
+    /// (a wrong partition, say) fails the attempt of each of its cases, with the reason.
+    async fn submit(&self, a: &db::ArrayRow) -> Result<(), TickError> {
+        let dir = PathBuf::from(&a.dir);
+        let scenes = db::array_scenes(&self.db, a.id).await?;
+        let d = dir.clone();
+        tokio::task::spawn_blocking(move || write_scenes(&d, &scenes))
+            .await
+            .map_err(std::io::Error::other)??;
+        let args = self
+            .cfg
+            .sbatch_args(&Self::job_name(a), a.task_count as usize, &dir);
+        match cli::run("sbatch", &args).await {
+            Ok(out) => {
+                let Some(job) = cli::parse_sbatch(&out) else {
+                    return Err(CliError::Unexpected {
+                        program: "sbatch".into(),
+                        output: out,
+                    }
+                    .into());
+                };
+                db::set_array_job_id(&self.db, a.id, job, queue::now()).await?;
+                tracing::info!(
+                    array_job_id = job,
+                    tasks = a.task_count,
+                    "submitted {job}: --array={}",
+                    cli::array_spec(a.task_count as usize, self.cfg.throttle)
+                );
+                Ok(())
+            }
+            Err(e @ CliError::Failed { .. }) => {
+                let error = format!("sbatch refused the array: {e}");
+                tracing::error!(%error);
+                for t in db::open_tasks(&self.db, a.id).await? {
+                    let outcome = if t.still_owned {
+                        db::Outcome::Failed { error: &error }
+                    } else {
+                        db::Outcome::Orphaned
+                    };
+                    db::settle(
+                        &self.db,
+                        a.id,
+                        t.task_index,
+                        t.case_id,
+                        "failed",
+                        None,
+                        None,
+                        outcome,
+                        queue::now(),
+                    )
+                    .await?;
+                    self.events.case(t.case_id);
+                }
+                Ok(())
+            }
+            // Timed out or could not run: sbatch may or may not have submitted; the next
+            // round looks the array up by its name before submitting it again.
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    /// An array recorded without a job id: attach to it if Slurm has it, else submit it.
+    async fn recover(&self, a: &db::ArrayRow) -> Result<(), TickError> {
+        let name = format!("mudcrack-{}", Self::job_name(a));
+        let out = cli::run(
+            "squeue",
+            &[
+                "--noheader".into(),
+                "--me".into(),
+                "--states=all".into(),
+                format!("--name={name}").into(),
+                "--format=%F".into(),
+            ],
+        )
+        .await?;
+        match out.lines().find_map(|l| l.trim().parse::<i64>().ok()) {
+            Some(job) => {
+                tracing::warn!(array_job_id = job, "re-attached to array {name}");
+                db::set_array_job_id(&self.db, a.id, job, queue::now()).await?;
+                Ok(())
+            }
+            None => {
+                tracing::warn!("array {name} was never submitted: submitting it now");
+                self.submit(a).await
+            }
+        }
+    }
+
+    async fn submit_queued(&self) -> Result<(), TickError> {
+        loop {
+            let name = format!("{:x}-{}", (queue::now() * 1e6) as u64, std::process::id());
+            let dir = self.cfg.shared_dir.join("arrays").join(&name);
+            let (batch, reused) = db::claim_batch(
+                &self.db,
+                self.cfg.array_size,
+                &dir.to_string_lossy(),
+                queue::now(),
+            )
+            .await?;
+            for id in reused {
+                tracing::info!(case = id, "identical case already computed: reused");
+                self.events.case(id);
+            }
+            let Some(batch) = batch else {
+                return Ok(());
+            };
+            self.submit(&batch.array).await?;
+            for (_, id, _) in &batch.tasks {
+                self.events.case(*id);
+            }
+        }
+    }
+
+    async fn poll_array(&mut self, a: &db::ArrayRow) -> Result<(), TickError> {
+        let Some(job) = a.array_job_id else {
+            return Ok(());
+        };
+        let tasks = db::open_tasks(&self.db, a.id).await?;
+        // Cancelled or re-queued cases: end their tasks in Slurm.
+        let orphans: Vec<&db::OpenTask> = tasks.iter().filter(|t| !t.still_owned).collect();
+        if !orphans.is_empty() {
+            let ids: Vec<OsString> = orphans
+                .iter()
+                .map(|t| format!("{job}_{}", t.task_index).into())
+                .collect();
+            // A task that ended meanwhile makes scancel complain; it is over either way.
+            match cli::run("scancel", &ids).await {
+                Ok(_) => tracing::info!(?ids, "scancel of cancelled cases"),
+                Err(e) => tracing::warn!(error = %e, "scancel"),
+            }
+            for t in &orphans {
+                db::settle(
+                    &self.db,
+                    a.id,
+                    t.task_index,
+                    t.case_id,
+                    "cancelled",
+                    None,
+                    None,
+                    db::Outcome::Orphaned,
+                    queue::now(),
+                )
+                .await?;
+                self.events.case(t.case_id);
+            }
+        }
+        let shown = match cli::run(
+            "scontrol",
+            &[
+                "show".into(),
+                "job".into(),
+                "--oneliner".into(),
+                job.to_string().into(),
+            ],
+        )
+        .await
+        {
+            Ok(out) => cli::parse_scontrol(&out, job),
+            Err(e) if cli::is_unknown_job(&e) => HashMap::new(),
+            Err(e) => return Err(e.into()),
+        };
+        for t in tasks.iter().filter(|t| t.still_owned) {
+            let info = shown.get(&t.task_index);
+            let state = info.map(|i| TaskState::from_slurm(&i.state));
+            match (state, info) {
+                (Some(s), Some(i)) if s.is_live() => {
+                    if s.as_str() != t.state
+                        && db::note_live(
+                            &self.db,
+                            a.id,
+                            t.task_index,
+                            t.case_id,
+                            s.as_str(),
+                            &i.state,
+                            queue::now(),
+                        )
+                        .await?
+                    {
+                        self.events.case(t.case_id);
+                    }
+                }
+                (Some(s), Some(i)) => self.finish(a, job, t, Some(s), Some(i)).await?,
+                // Slurm has forgotten it: the files tell.
+                _ => self.finish(a, job, t, None, None).await?,
+            }
+        }
+        Ok(())
+    }
+
+    /// Applies the end of a task: `state` from Slurm, or `None` when Slurm no longer knows
+    /// the task and its `exit_code` file decides.
+    async fn finish(
+        &mut self,
+        a: &db::ArrayRow,
+        job: i64,
+        t: &db::OpenTask,
+        state: Option<TaskState>,
+        info: Option<&cli::TaskInfo>,
+    ) -> Result<(), TickError> {
+        let task_dir = Path::new(&a.dir).join(t.task_index.to_string());
+        let files = {
+            let d = task_dir.clone();
+            tokio::task::spawn_blocking(move || read_task_files(&d))
+                .await
+                .map_err(std::io::Error::other)?
+        };
+        let key = (a.id, t.task_index);
+        // A task that ran to its end wrote exit_code; allow the shared filesystem a moment.
+        let runs_script_end = matches!(
+            state,
+            None | Some(TaskState::Completed) | Some(TaskState::Failed)
+        );
+        if files.exit_code.is_none() && runs_script_end {
+            let since = *self
+                .ended_without_file
+                .entry(key)
+                .or_insert_with(Instant::now);
+            if since.elapsed() < self.cfg.grace {
+                return Ok(());
+            }
+        }
+        self.ended_without_file.remove(&key);
+        let slurm_state = info.map(|i| i.state.as_str());
+        let job_id = format!("{job}_{}", t.task_index);
+        let state = state.unwrap_or(match files.exit_code {
+            Some(0) => TaskState::Completed,
+            _ => TaskState::Failed,
+        });
+        let exit_code = files.exit_code.or(info.and_then(|i| i.exit_code));
+        let now = queue::now();
+        let failed = |what: String| {
+            let mut e = what;
+            if !files.stderr_tail.is_empty() {
+                e.push_str("; stderr: ");
+                e.push_str(&files.stderr_tail);
+            }
+            e
+        };
+        let (stored, error) = match state {
+            TaskState::Completed => {
+                let src = task_dir.join("out");
+                let data = self.data_dir.clone();
+                let case = t.case_id;
+                let ingested = tokio::task::spawn_blocking(move || ingest_files(&src, &data, case))
+                    .await
+                    .map_err(std::io::Error::other)?;
+                match ingested {
+                    Ok(summary) => {
+                        let (metrics, cost) = crate::worker::metrics_of(&summary);
+                        let rel = crate::worker::case_dir(t.case_id);
+                        let changed = db::settle(
+                            &self.db,
+                            a.id,
+                            t.task_index,
+                            t.case_id,
+                            "completed",
+                            slurm_state,
+                            Some(0),
+                            db::Outcome::Done {
+                                result_dir: &rel,
+                                metrics: &metrics.to_string(),
+                                cost: &cost.to_string(),
+                            },
+                            now,
+                        )
+                        .await?;
+                        tracing::info!(case = t.case_id, %job_id, changed, "done: results ingested");
+                        self.events.case(t.case_id);
+                        return Ok(());
+                    }
+                    Err(e) => ("failed", format!("Slurm task {job_id} completed but {e}")),
+                }
+            }
+            TaskState::TimedOut => (
+                "timed_out",
+                failed(format!(
+                    "Slurm task {job_id} timed out ({}; --slurm-time-limit {})",
+                    slurm_state.unwrap_or("TIMEOUT"),
+                    self.cfg.time_limit
+                )),
+            ),
+            TaskState::Cancelled => {
+                let error = format!(
+                    "Slurm task {job_id} was cancelled outside the service (scancel or an \
+                     administrator)"
+                );
+                db::settle(
+                    &self.db,
+                    a.id,
+                    t.task_index,
+                    t.case_id,
+                    "cancelled",
+                    slurm_state,
+                    exit_code,
+                    db::Outcome::Cancelled { error: &error },
+                    now,
+                )
+                .await?;
+                tracing::warn!(case = t.case_id, %error);
+                self.events.case(t.case_id);
+                return Ok(());
+            }
+            _ => {
+                let what = match (slurm_state, exit_code) {
+                    (Some(s), Some(c)) => format!("Slurm task {job_id} {s}: exit code {c}"),
+                    (Some(s), None) => format!("Slurm task {job_id} {s}"),
+                    (None, Some(c)) => format!("Slurm task {job_id}: exit code {c}"),
+                    (None, None) => format!(
+                        "Slurm task {job_id} ended without an exit status (killed, or its \
+                         node failed) and Slurm no longer knows it"
+                    ),
+                };
+                ("failed", failed(what))
+            }
+        };
+        db::settle(
+            &self.db,
+            a.id,
+            t.task_index,
+            t.case_id,
+            stored,
+            slurm_state,
+            exit_code,
+            db::Outcome::Failed { error: &error },
+            now,
+        )
+        .await?;
+        tracing::warn!(case = t.case_id, %error, "attempt failed");
+        self.events.case(t.case_id);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> SlurmConfig {
+        SlurmConfig::new(
+            "debug".into(),
+            PathBuf::from("/shared/mud"),
+            PathBuf::from("/opt/mudcrack/bin/mudcrack"),
+        )
+    }
+
+    #[test]
+    fn sbatch_gets_one_argument_per_option_and_the_script_last() {
+        let mut c = cfg();
+        c.account = Some("soil-lab".into());
+        c.throttle = 3;
+        c.cpus_per_task = 2;
+        c.time_limit = "0:30:00".into();
+        let args = c.sbatch_args("a1", 10, Path::new("/shared/mud/arrays/a1"));
+        let args: Vec<String> = args
+            .iter()
+            .map(|a| a.to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            args,
+            [
+                "--parsable",
+                "--job-name=mudcrack-a1",
+                "--array=0-9%3",
+                "--partition=debug",
+                "--account=soil-lab",
+                "--time=0:30:00",
+                "--cpus-per-task=2",
+                "--no-requeue",
+                "--export=NONE",
+                "--chdir=/shared/mud/arrays/a1",
+                "--output=slurm-%a.out",
+                "/shared/mud/mudcrack-task.sh",
+                "/shared/mud/arrays/a1",
+                "/opt/mudcrack/bin/mudcrack",
+            ]
+        );
+    }
+
+    #[test]
+    fn a_configuration_slurm_would_refuse_is_refused_naming_the_flag() {
+        assert_eq!(cfg().check(), Ok(()));
+        for (change, flag) in [
+            (
+                Box::new(|c: &mut SlurmConfig| c.partition = "--wrap=rm".into())
+                    as Box<dyn Fn(&mut SlurmConfig)>,
+                "--slurm-partition",
+            ),
+            (
+                Box::new(|c: &mut SlurmConfig| c.partition = "a b".into()),
+                "--slurm-partition",
+            ),
+            (
+                Box::new(|c: &mut SlurmConfig| c.account = Some(String::new())),
+                "--slurm-account",
+            ),
+            (
+                Box::new(|c: &mut SlurmConfig| c.time_limit = "1h".into()),
+                "--slurm-time-limit",
+            ),
+            (
+                Box::new(|c: &mut SlurmConfig| c.array_size = 0),
+                "--slurm-array-size",
+            ),
+            (
+                Box::new(|c: &mut SlurmConfig| c.throttle = 0),
+                "--slurm-throttle",
+            ),
+            (
+                Box::new(|c: &mut SlurmConfig| c.cpus_per_task = 0),
+                "--slurm-cpus-per-task",
+            ),
+            (
+                Box::new(|c: &mut SlurmConfig| c.binary = "mudcrack".into()),
+                "--slurm-binary",
+            ),
+        ] {
+            let mut c = cfg();
+            change(&mut c);
+            let e = c.check().unwrap_err();
+            assert!(e.starts_with(flag), "{flag}: {e}");
+        }
+        for ok in ["30", "1:00:00", "2-12", "2-12:30:00"] {
+            let mut c = cfg();
+            c.time_limit = ok.into();
+            assert_eq!(c.check(), Ok(()), "{ok}");
+        }
+    }
+
+    #[test]
+    fn the_stderr_tail_is_its_last_lines() {
+        let dir = std::env::temp_dir().join(format!("mudcrack-tail-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("stderr");
+        let text: String = (1..=30).map(|k| format!("line {k}\n")).collect();
+        std::fs::write(&p, text).unwrap();
+        assert_eq!(tail(&p, 2, 2000), "line 29\nline 30");
+        assert_eq!(tail(&dir.join("none"), 2, 2000), "");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
