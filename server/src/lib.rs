@@ -11,5 +11,6 @@ pub mod packings;
 pub mod queue;
 pub mod results;
 pub mod serve;
+pub mod slurm;
 pub mod sweep;
 pub mod worker;
