@@ -8,6 +8,7 @@ pub mod case;
 pub mod cases_table;
 pub mod events;
 pub mod packings;
+pub mod plot;
 pub mod queue;
 pub mod results;
 pub mod serve;
