@@ -57,6 +57,9 @@ const DEPOSITION_DAMPING: f64 = 0.7;
 /// `numerics.dt_safety` and `numerics.mass_scaling` act on the drying (or loading) alone, so
 /// cases that differ only in them start from the same packing.
 const DEPOSITION_DT_SAFETY: f64 = 0.8;
+/// Verlet skin of the deposition, as a fraction of radius_min (the drying uses
+/// `numerics.skin_ratio`).
+const DEPOSITION_SKIN_RATIO: f64 = 0.1;
 /// Deposition gives up after this many steps.
 const MAX_SETTLE_STEPS: u64 = 3_000_000;
 /// The settle criterion is evaluated every this many steps.
@@ -109,7 +112,7 @@ impl DepositionInputs {
             // Preparation is the same whatever the drying's numerics: undamped deposition
             // would never settle, so it takes at least PFC's default damping.
             damping: scene.numerics.damping.max(DEPOSITION_DAMPING),
-            skin_ratio: scene.numerics.skin_ratio,
+            skin_ratio: DEPOSITION_SKIN_RATIO,
             settle_ratio: scene.numerics.settle_ratio,
             w_initial_pct: w0,
             v_bound: crate::run::deposition_speed_bound(scene, spec.length.max(spec.height)),

@@ -123,3 +123,69 @@ fn tiny_sample_and_wide_radius_spread() {
     bounded_or_clear(&["sample.radius_min_mm=0.1", "sample.radius_max_mm=0.5"])
         .expect("a 0.1-0.5 mm spread is stable");
 }
+
+/// The critical time step the engine predicts against the one where runs go wrong: the bar
+/// dries with the step at `factor` times the estimate (past the scene's accepted range, so
+/// the drying is driven directly), with PFC damping and without. Printed as a table
+/// (`cargo test -p mudcrack-engine --test hard_cases critical -- --nocapture`); the numbers
+/// are in docs/PERFORMANCE.md.
+#[test]
+fn critical_step_predicted_against_observed() {
+    use mudcrack_engine::run::Desiccation;
+    let base = Scene::default()
+        .with_assignments([
+            "sample.length_mm=8",
+            "sample.height_mm=3",
+            "drying.w_final_pct=25.0",
+            "numerics.snapshot_w_pct=[26.2]",
+        ])
+        .unwrap();
+    println!("| damping | dt / estimate | first dt s | breaks | max speed m/s | outcome |");
+    println!("|---|---|---|---|---|---|");
+    let mut clean_at_one = true;
+    let mut fails_somewhere_undamped = false;
+    for damping in [0.7, 0.0] {
+        for factor in [0.5, 1.0, 1.2, 1.4, 1.6, 2.0, 2.5, 3.0] {
+            let mut scene = base.clone();
+            scene.numerics.damping = damping;
+            scene.numerics.dt_safety = factor;
+            let mut d = Desiccation::new(&scene, &Control::default()).unwrap();
+            let mut max_speed = 0.0f64;
+            let result = loop {
+                match d.advance() {
+                    Ok(true) => {
+                        let v = d.world.particles.vel[..d.world.particles.n_free]
+                            .iter()
+                            .map(|v| v.length())
+                            .fold(0.0, f64::max);
+                        max_speed = max_speed.max(v);
+                    }
+                    Ok(false) => break Ok(d.finish()),
+                    Err(e) => break Err(e),
+                }
+            };
+            let (dt, breaks, outcome) = match &result {
+                Ok(out) => (
+                    out.cost.dt_max_s,
+                    out.microcracks.len(),
+                    "bounded".to_string(),
+                ),
+                Err(e) => (f64::NAN, 0, format!("error: {e}")),
+            };
+            println!(
+                "| {damping} | {factor} | {dt:.3e} | {breaks} | {max_speed:.3e} | {outcome} |"
+            );
+            if damping > 0.0 && factor <= 1.0 {
+                clean_at_one &= result.as_ref().is_ok_and(|o| o.microcracks.len() <= 2);
+            }
+            if damping == 0.0 && (result.is_err() || breaks > 20) {
+                fails_somewhere_undamped = true;
+            }
+        }
+    }
+    assert!(clean_at_one, "the estimated step must be safe with damping");
+    assert!(
+        fails_somewhere_undamped,
+        "undamped, some step up to 3x the estimate should go wrong"
+    );
+}

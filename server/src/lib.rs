@@ -7,6 +7,7 @@ pub mod bench;
 pub mod case;
 pub mod cases_table;
 pub mod events;
+pub mod fidelity;
 pub mod packings;
 pub mod plot;
 pub mod queue;

@@ -44,6 +44,9 @@ enum Command {
     /// Measure the drying step's throughput (particle-steps/s) at several thread counts and
     /// sample sizes, on the real code path.
     Bench(mudcrack::bench::BenchArgs),
+    /// Speed against error of the numerics settings on the scene (default: the baseline),
+    /// over several seeds: a table, a JSON file and a PNG plot, and the chosen default.
+    Fidelity(mudcrack::fidelity::FidelityArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -134,6 +137,13 @@ fn main() -> ExitCode {
         Command::Analyse(args) => analyse(&args),
         Command::Bench(args) => scene_from(args.scene.as_deref(), &args.sets)
             .and_then(|scene| mudcrack::bench::bench(&args, &scene).map(|_| ())),
+        Command::Fidelity(args) => {
+            scene_from(args.scene.as_deref(), &args.sets).and_then(|scene| {
+                let report = mudcrack::fidelity::fidelity(&args, &scene)?;
+                print!("{}", mudcrack::fidelity::markdown(&report));
+                Ok(())
+            })
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,433 @@
+//! `mudcrack fidelity`: speed against error of the numerics knobs.
+//!
+//! Every setting (a set of `numerics.*` overrides) runs the scene with each seed; the
+//! errors are taken against the reference setting (conservative numerics) with the same
+//! seed, so the packing is the same and only the numerics differ. Beside each error the
+//! table gives the seed-to-seed spread of the reference, the noise a study sees anyway.
+//! The default fidelity is the fastest setting within the tolerances (see [`choose`]).
+//!
+//! Cases run `--jobs` at a time, one thread each, and are kept in `OUT/cases/LABEL/seedK`
+//! (a re-run reuses a case whose scene is unchanged). Deposition happens once per seed,
+//! before the cases (all settings share the packing: deposition is a fixed protocol), and
+//! is not counted in a setting's time.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use anyhow::Context;
+use mudcrack_engine::run::{PackingStore, desiccation_spec};
+use mudcrack_engine::sample::{self, DepositionInputs};
+use mudcrack_engine::{Control, Scene};
+use serde::Serialize;
+
+use crate::case::{self, Summary};
+use crate::packings::PackingDir;
+use crate::plot::{Chart, LegendAt, Marker, Scale, Series, Style};
+
+#[derive(Debug, clap::Args)]
+pub struct FidelityArgs {
+    /// Scene JSON file; default: the baseline scene.
+    #[arg(long, value_name = "FILE")]
+    pub scene: Option<PathBuf>,
+    /// Override one scene parameter for every setting. Repeatable.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    pub sets: Vec<String>,
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+    pub seeds: Vec<u64>,
+    /// Cases run at once, one thread each.
+    #[arg(long, default_value_t = 2)]
+    pub jobs: usize,
+    /// Output directory: the cases, fidelity.md, fidelity.json, fidelity.png.
+    #[arg(long, value_name = "DIR", default_value = "out/fidelity")]
+    pub out: PathBuf,
+    /// Where settled packings are kept.
+    #[arg(long, value_name = "DIR", default_value = "data/packings")]
+    pub packings: PathBuf,
+}
+
+/// The settings measured: a label and its overrides. The first is the reference.
+pub const SETTINGS: &[(&str, &[&str])] = &[
+    ("reference", &["numerics.dt_safety=0.4"]),
+    ("dt_safety=0.8", &["numerics.dt_safety=0.8"]),
+    ("dt_safety=1.0", &["numerics.dt_safety=1.0"]),
+    (
+        "skin_ratio=0.3",
+        &["numerics.dt_safety=0.8", "numerics.skin_ratio=0.3"],
+    ),
+    (
+        "mass_scaling=4",
+        &["numerics.dt_safety=0.8", "numerics.mass_scaling=4"],
+    ),
+    (
+        "drying_speedup=2",
+        &["numerics.dt_safety=0.8", "numerics.drying_speedup=2"],
+    ),
+    (
+        "drying_speedup=4",
+        &["numerics.dt_safety=0.8", "numerics.drying_speedup=4"],
+    ),
+    (
+        "drying_speedup=8",
+        &["numerics.dt_safety=0.8", "numerics.drying_speedup=8"],
+    ),
+];
+
+/// The metrics a study uses, with the tolerance the default must meet (None: only the
+/// seed-spread rule applies).
+pub const METRICS: &[(&str, Option<f64>)] = &[
+    ("main cracks", Some(1.0)),
+    ("mean |angle| deg", Some(10.0)),
+    ("initiation w %", Some(0.5)),
+    ("mean width mm", None),
+    ("bonds broken", None),
+];
+
+fn metric_values(s: &Summary) -> [f64; 5] {
+    let m = s.metrics.as_ref();
+    let cracks = m.map(|m| m.cracks.as_slice()).unwrap_or(&[]);
+    let angle = if cracks.is_empty() {
+        0.0
+    } else {
+        cracks.iter().map(|c| c.angle_deg.abs()).sum::<f64>() / cracks.len() as f64
+    };
+    [
+        m.map_or(0.0, |m| m.main_cracks as f64),
+        angle,
+        m.and_then(|m| m.first_microcrack_w_pct).unwrap_or(f64::NAN),
+        m.and_then(|m| m.mean_width_mm).unwrap_or(0.0),
+        s.microcracks.total as f64,
+    ]
+}
+
+/// One setting's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct SettingRow {
+    pub label: String,
+    pub overrides: Vec<String>,
+    /// Mean over seeds of the drying stage's wall seconds (one thread) and steps.
+    pub seconds: f64,
+    pub steps: f64,
+    /// Per metric: mean over seeds of |value - reference value| (same seed).
+    pub errors: Vec<f64>,
+    /// Per metric: mean over seeds of the value.
+    pub means: Vec<f64>,
+    /// Per seed: the metric values.
+    pub values: Vec<Vec<f64>>,
+    /// Within every tolerance and no error above the seed spread.
+    pub acceptable: bool,
+}
+
+/// The whole study.
+#[derive(Debug, Clone, Serialize)]
+pub struct FidelityReport {
+    pub seeds: Vec<u64>,
+    pub metrics: Vec<String>,
+    /// Per metric: the sample standard deviation over seeds at the reference.
+    pub seed_spread: Vec<f64>,
+    pub rows: Vec<SettingRow>,
+    pub chosen: Option<String>,
+    pub particles: u32,
+    pub deposition_seconds: Vec<f64>,
+}
+
+pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityReport> {
+    anyhow::ensure!(
+        args.seeds.len() >= 2,
+        "--seeds: at least two, to show the seed spread"
+    );
+    let store = PackingDir::new(&args.packings);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.jobs.max(1))
+        .build()?;
+
+    // One deposition per seed, in parallel, before any case.
+    let scenes: Vec<Scene> = args
+        .seeds
+        .iter()
+        .map(|&s| base.with("seed", s.into()))
+        .collect::<Result<_, _>>()?;
+    let deposition_seconds: Vec<f64> = pool.install(|| {
+        use rayon::prelude::*;
+        scenes
+            .par_iter()
+            .map(|scene| -> anyhow::Result<f64> {
+                let inputs = DepositionInputs::new(scene, &desiccation_spec(scene));
+                let key = inputs.key();
+                if store.load(&key).is_some() {
+                    return Ok(0.0);
+                }
+                let t = std::time::Instant::now();
+                let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+                let (settled, _) = one.install(|| sample::deposit(&inputs, &Control::default()))?;
+                store.save(&key, &settled);
+                eprintln!(
+                    "seed {}: deposited in {:.0} s",
+                    scene.seed,
+                    t.elapsed().as_secs_f64()
+                );
+                Ok(t.elapsed().as_secs_f64())
+            })
+            .collect::<anyhow::Result<_>>()
+    })?;
+
+    // Every (setting, seed) case.
+    let mut work = Vec::new();
+    for (label, sets) in SETTINGS {
+        for scene in &scenes {
+            let s = scene.with_assignments(sets.iter().copied())?;
+            work.push((label.to_string(), s));
+        }
+    }
+    let summaries: Mutex<Vec<Option<Summary>>> = Mutex::new(vec![None; work.len()]);
+    pool.install(|| {
+        use rayon::prelude::*;
+        work.par_iter()
+            .enumerate()
+            .try_for_each(|(k, (label, scene))| -> anyhow::Result<()> {
+                let dir = args
+                    .out
+                    .join("cases")
+                    .join(label)
+                    .join(format!("seed{}", scene.seed));
+                let summary = run_or_reuse(&dir, scene, &store)
+                    .with_context(|| format!("{label}, seed {}", scene.seed))?;
+                eprintln!(
+                    "{label:>18} seed {}: {:.0} s, {} main cracks",
+                    scene.seed,
+                    summary.cost.stage_seconds,
+                    summary.metrics.as_ref().map_or(0, |m| m.main_cracks)
+                );
+                summaries.lock().unwrap_or_else(|e| e.into_inner())[k] = Some(summary);
+                Ok(())
+            })
+    })?;
+    let summaries: Vec<Summary> = summaries
+        .into_inner()
+        .unwrap_or_else(|e| e.into_inner())
+        .into_iter()
+        .map(|s| s.expect("every case ran"))
+        .collect();
+    let report = tabulate(args, &summaries, deposition_seconds);
+    write_outputs(&args.out, &report)?;
+    Ok(report)
+}
+
+fn run_or_reuse(dir: &Path, scene: &Scene, store: &PackingDir) -> anyhow::Result<Summary> {
+    if let Ok(s) = case::read_summary(dir)
+        && s.content_hash == scene.content_hash()
+    {
+        return Ok(s);
+    }
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let ctrl = Control {
+        packings: Some(store as &dyn PackingStore),
+        ..Control::default()
+    };
+    let outcome = one.install(|| mudcrack_engine::run(scene, &ctrl))?;
+    Ok(case::write_case_dir(dir, scene, &outcome)?)
+}
+
+fn tabulate(
+    args: &FidelityArgs,
+    summaries: &[Summary],
+    deposition_seconds: Vec<f64>,
+) -> FidelityReport {
+    let n_seeds = args.seeds.len();
+    let values: Vec<[f64; 5]> = summaries.iter().map(metric_values).collect();
+    let reference = &values[..n_seeds];
+    let seed_spread: Vec<f64> = (0..METRICS.len())
+        .map(|m| {
+            // Over the seeds where the metric exists (no micro-crack: no initiation w).
+            let xs: Vec<f64> = reference
+                .iter()
+                .map(|v| v[m])
+                .filter(|x| !x.is_nan())
+                .collect();
+            if xs.len() < 2 {
+                return 0.0;
+            }
+            let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+            (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (xs.len() - 1) as f64).sqrt()
+        })
+        .collect();
+    let mut rows = Vec::new();
+    for (s, (label, sets)) in SETTINGS.iter().enumerate() {
+        let group = &values[s * n_seeds..(s + 1) * n_seeds];
+        let cases = &summaries[s * n_seeds..(s + 1) * n_seeds];
+        let errors: Vec<f64> = (0..METRICS.len())
+            .map(|m| {
+                group
+                    .iter()
+                    .zip(reference)
+                    .map(|(v, r)| difference(v[m], r[m]))
+                    .sum::<f64>()
+                    / n_seeds as f64
+            })
+            .collect();
+        let means = (0..METRICS.len())
+            .map(|m| {
+                let xs: Vec<f64> = group.iter().map(|v| v[m]).filter(|x| !x.is_nan()).collect();
+                xs.iter().sum::<f64>() / xs.len().max(1) as f64
+            })
+            .collect();
+        let acceptable =
+            errors
+                .iter()
+                .zip(METRICS)
+                .zip(&seed_spread)
+                .all(|((e, (_, tol)), spread)| {
+                    e.is_finite() && tol.is_none_or(|t| *e <= t) && *e <= *spread
+                });
+        rows.push(SettingRow {
+            label: label.to_string(),
+            overrides: sets.iter().map(|s| s.to_string()).collect(),
+            seconds: cases.iter().map(|c| c.cost.stage_seconds).sum::<f64>() / n_seeds as f64,
+            steps: cases.iter().map(|c| c.cost.steps as f64).sum::<f64>() / n_seeds as f64,
+            errors,
+            means,
+            values: group.iter().map(|v| v.to_vec()).collect(),
+            acceptable,
+        });
+    }
+    let chosen = choose(&rows).map(|r| r.label.clone());
+    FidelityReport {
+        seeds: args.seeds.clone(),
+        metrics: METRICS.iter().map(|m| m.0.to_string()).collect(),
+        seed_spread,
+        particles: summaries[0].cost.particles,
+        rows,
+        chosen,
+        deposition_seconds,
+    }
+}
+
+/// |a - b|, where a metric missing in both (NaN) agrees and missing in one is an infinite
+/// error.
+fn difference(a: f64, b: f64) -> f64 {
+    match (a.is_nan(), b.is_nan()) {
+        (true, true) => 0.0,
+        (false, false) => (a - b).abs(),
+        _ => f64::INFINITY,
+    }
+}
+
+/// The fastest acceptable setting other than the reference itself (which is acceptable by
+/// definition, with zero error); the reference only if nothing else is.
+pub fn choose(rows: &[SettingRow]) -> Option<&SettingRow> {
+    rows.iter()
+        .skip(1)
+        .filter(|r| r.acceptable)
+        .min_by(|a, b| a.seconds.total_cmp(&b.seconds))
+        .or_else(|| rows.first())
+}
+
+fn write_outputs(out: &Path, r: &FidelityReport) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out)?;
+    std::fs::write(out.join("fidelity.json"), serde_json::to_vec_pretty(r)?)?;
+    std::fs::write(out.join("fidelity.md"), markdown(r))?;
+    std::fs::write(out.join("fidelity.png"), chart(r).to_png()?)?;
+    Ok(())
+}
+
+/// The table: one row per setting, each error beside the seed spread.
+pub fn markdown(r: &FidelityReport) -> String {
+    let mut s = String::new();
+    s.push_str(&format!(
+        "Seeds {:?}; {} particles; errors are mean |setting - reference| over the seeds \
+         (same seed, same packing); the last row is the reference's seed-to-seed standard \
+         deviation.\n\n",
+        r.seeds, r.particles
+    ));
+    s.push_str("| setting | drying s (1 thread) | steps |");
+    for m in &r.metrics {
+        s.push_str(&format!(" {m} err |"));
+    }
+    s.push_str(" within |\n|---|---|---|");
+    for _ in &r.metrics {
+        s.push_str("---|");
+    }
+    s.push_str("---|\n");
+    for row in &r.rows {
+        s.push_str(&format!(
+            "| {} | {:.1} | {:.0} |",
+            row.label, row.seconds, row.steps
+        ));
+        for e in &row.errors {
+            s.push_str(&format!(" {e:.3} |"));
+        }
+        s.push_str(if row.acceptable {
+            " yes |\n"
+        } else {
+            " no |\n"
+        });
+    }
+    s.push_str("| seed spread (reference) | | |");
+    for e in &r.seed_spread {
+        s.push_str(&format!(" {e:.3} |"));
+    }
+    s.push_str(" |\n\nMeans over seeds:\n\n| setting |");
+    for m in &r.metrics {
+        s.push_str(&format!(" {m} |"));
+    }
+    s.push_str("\n|---|");
+    for _ in &r.metrics {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    for row in &r.rows {
+        s.push_str(&format!("| {} |", row.label));
+        for v in &row.means {
+            s.push_str(&format!(" {v:.3} |"));
+        }
+        s.push('\n');
+    }
+    s.push_str(&format!(
+        "\nChosen (fastest within crack count +-1, angle +-10 deg, initiation w +-0.5 %, and \
+         every error at most the seed spread): **{}**\n",
+        r.chosen.as_deref().unwrap_or("none")
+    ));
+    s
+}
+
+/// Error over the seed spread against wall time, one series per metric.
+pub fn chart(r: &FidelityReport) -> Chart {
+    let mut chart = Chart::new(
+        "speed against error (baseline)",
+        "drying wall time per case, s (1 thread)",
+        "error / seed-to-seed spread",
+    );
+    chart.x.scale = Scale::Log10;
+    chart.legend = LegendAt::TopRight;
+    let markers = [
+        Marker::Circle,
+        Marker::Square,
+        Marker::Triangle,
+        Marker::Cross,
+    ];
+    for (m, name) in r.metrics.iter().enumerate() {
+        let spread = r.seed_spread[m].max(1e-12);
+        let points = r
+            .rows
+            .iter()
+            .skip(1)
+            .map(|row| (row.seconds, row.errors[m] / spread))
+            .filter(|p| p.1.is_finite());
+        chart.series.push(
+            Series::new(name.clone(), Style::Markers)
+                .with_points(points)
+                .marker(markers[m % markers.len()]),
+        );
+    }
+    let (lo, hi) = r
+        .rows
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), row| {
+            (lo.min(row.seconds), hi.max(row.seconds))
+        });
+    chart.series.push(
+        Series::new("= seed spread", Style::Line)
+            .with_points([(lo, 1.0), (hi, 1.0)])
+            .dashed(),
+    );
+    chart
+}

@@ -1,0 +1,154 @@
+//! `mudcrack bench`, `mudcrack fidelity` and packing reuse, end to end through the binary on
+//! scenes of a few dozen particles.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use mudcrack::case;
+
+const TINY: [&str; 3] = [
+    "--set=sample.length_mm=6",
+    "--set=sample.height_mm=3",
+    "--set=drying.w_final_pct=25.0",
+];
+
+fn mudcrack(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+        .args(args)
+        .output()
+        .expect("the mudcrack binary runs");
+    assert!(
+        out.status.success(),
+        "mudcrack {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("mudcrack-performance")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn files_in(dir: &Path) -> usize {
+    std::fs::read_dir(dir).map_or(0, |d| d.count())
+}
+
+#[test]
+fn bench_measures_every_size_and_thread_count_from_one_deposition() {
+    let dir = scratch("bench");
+    let (packings, json) = (dir.join("packings"), dir.join("rows.json"));
+    let mut args = vec!["bench"];
+    args.extend(TINY);
+    let rest = [
+        "--sizes=0.5,1,3",
+        "--threads=1,2",
+        "--work=2e4",
+        "--repeats=1",
+        "--packings",
+        path(&packings),
+        "--json",
+        path(&json),
+    ];
+    args.extend(rest);
+    let first = mudcrack(&args);
+    assert!(String::from_utf8_lossy(&first.stderr).contains("depositing"));
+    assert_eq!(files_in(&packings), 1, "one packing for all sizes");
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(rows.len(), 6);
+    let particles = |k: usize| rows[k]["particles"].as_f64().unwrap();
+    // Three copies side by side hold three times the particles; half the length about half.
+    assert_eq!(particles(4), 3.0 * particles(2));
+    assert!((0.3..0.7).contains(&(particles(0) / particles(2))));
+    for r in &rows {
+        assert!(r["median"].as_f64().unwrap() > 0.0);
+        assert!(r["best"].as_f64().unwrap() >= r["median"].as_f64().unwrap());
+    }
+    // A second run finds the packing.
+    let second = mudcrack(&args);
+    assert!(!String::from_utf8_lossy(&second.stderr).contains("depositing"));
+}
+
+#[test]
+fn run_with_packings_reuses_the_deposition_with_the_same_results() {
+    let dir = scratch("packings");
+    let packings = dir.join("packings");
+    let run = |name: &str, extra: &[&str], store: bool| {
+        let out = dir.join(name);
+        let mut args = vec!["run", "--threads=1", "--out", path(&out)];
+        args.extend(TINY);
+        args.extend(extra);
+        if store {
+            args.extend(["--packings", path(&packings)]);
+        }
+        mudcrack(&args);
+        case::read_summary(&out).unwrap()
+    };
+    let plain = run("plain", &[], false);
+    let first = run("first", &[], true);
+    let other = run("other", &["--set=base.bond_factor=2"], true);
+    let again = run("again", &[], true);
+    assert!(!first.cost.packing_reused);
+    assert!(other.cost.packing_reused && again.cost.packing_reused);
+    assert_eq!(files_in(&packings), 1);
+    for s in [&first, &again] {
+        assert_eq!(s.packing, plain.packing);
+        assert_eq!(s.microcracks, plain.microcracks);
+        assert_eq!(s.cost.steps, plain.cost.steps);
+    }
+}
+
+#[test]
+fn fidelity_writes_the_table_the_plot_and_a_choice() {
+    let dir = scratch("fidelity");
+    let (out, packings) = (dir.join("out"), dir.join("packings"));
+    let mut args = vec!["fidelity", "--seeds=1,2", "--jobs=2"];
+    // Dried further than the other tests, so that bonds break and the errors mean something.
+    args.extend(&TINY[..2]);
+    args.push("--set=drying.w_final_pct=21");
+    args.extend(["--out", path(&out), "--packings", path(&packings)]);
+    let printed = mudcrack(&args);
+    let table = std::fs::read_to_string(out.join("fidelity.md")).unwrap();
+    assert_eq!(String::from_utf8_lossy(&printed.stdout), table);
+    for (label, _) in mudcrack::fidelity::SETTINGS {
+        assert!(table.contains(&format!("| {label} |")), "{label} missing");
+    }
+    assert!(table.contains("Chosen"));
+    let png = std::fs::read(out.join("fidelity.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG"));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
+    let rows = report["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), mudcrack::fidelity::SETTINGS.len());
+    // The reference has no error against itself; a faster setting takes fewer steps.
+    assert!(
+        rows[0]["errors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|e| e == 0.0)
+    );
+    let steps = |k: usize| rows[k]["steps"].as_f64().unwrap();
+    assert!(steps(0) > steps(1) && steps(1) > steps(7));
+    assert_eq!(files_in(&packings), 2, "one deposition per seed");
+    let broken = rows[0]["means"][4].as_f64().unwrap();
+    assert!(broken > 0.0, "the reference breaks bonds");
+    // A re-run reuses every case (and deposits nothing): the same rows, bit for bit.
+    let again = mudcrack(&args);
+    let report2: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
+    assert!(
+        report2["rows"] == report["rows"],
+        "a re-run changed the rows"
+    );
+    assert!(!String::from_utf8_lossy(&again.stderr).contains("deposited"));
+}
