@@ -6,6 +6,7 @@ pub mod api;
 pub mod case;
 pub mod cases_table;
 pub mod events;
+pub mod plot;
 pub mod queue;
 pub mod results;
 pub mod serve;
