@@ -8,6 +8,7 @@ pub mod cases_table;
 pub mod events;
 pub mod plot;
 pub mod queue;
+pub mod report;
 pub mod results;
 pub mod serve;
 pub mod sweep;

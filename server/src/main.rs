@@ -39,6 +39,9 @@ enum Command {
     /// Re-run the crack analysis of a finished run (other thresholds with --set cracks.NAME=V)
     /// and print its main cracks and case metrics as JSON; writes nothing.
     Analyse(AnalyseArgs),
+    /// Write docs/REPRODUCTION.md and its pictures from the studies that
+    /// examples/reproduce.sh collected.
+    Report(mudcrack::report::ReportArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -121,6 +124,7 @@ fn main() -> ExitCode {
         Command::Render(args) => render(&args),
         Command::ExportVtk(args) => export_vtk(&args),
         Command::Analyse(args) => analyse(&args),
+        Command::Report(args) => report_cmd(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -285,6 +289,16 @@ fn analyse(args: &AnalyseArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot analyse the case in {}", args.dir.display()))?;
     print!("{}", crack_table(&m.cracks));
     println!("{}", serde_json::to_string_pretty(&m)?);
+    Ok(())
+}
+
+fn report_cmd(args: &mudcrack::report::ReportArgs) -> anyhow::Result<()> {
+    let out = mudcrack::report::run(args)?;
+    for (study, v) in &out.verdicts {
+        println!("{study}: {}", v.text());
+    }
+    println!("wrote {}", out.markdown.display());
+    print_paths(&out.images);
     Ok(())
 }
 

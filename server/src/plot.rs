@@ -313,7 +313,7 @@ impl Chart {
         let clip = Rect::from_ltrb(area.x0, area.y0, area.x1, area.y1);
         for (k, s) in self.series.iter().enumerate() {
             let rgb = s.color.unwrap_or(PALETTE[k % PALETTE.len()]);
-            let pts: Vec<(f32, f32, Option<(f32, f32)>)> = s
+            let pts: Vec<PxPoint> = s
                 .points
                 .iter()
                 .filter_map(|p| {
@@ -362,6 +362,9 @@ impl Chart {
     }
 }
 
+/// A point in pixels with its error bar's ends (y of low, y of high).
+type PxPoint = (f32, f32, Option<(f32, f32)>);
+
 /// The plot area in pixels and the value ranges it shows.
 struct Area {
     x0: f32,
@@ -381,7 +384,7 @@ impl Area {
             Scale::Log10 => (v > 0.0).then(|| v.log10()),
         };
         let (a, b, v) = (t(r.0)?, t(r.1)?, t(v)?);
-        (v.is_finite()).then(|| (v - a) / (b - a))
+        v.is_finite().then(|| (v - a) / (b - a))
     }
     fn try_x(&self, v: f64) -> Option<f32> {
         Area::frac(self.xs, self.xr, v).map(|f| self.x0 + (f as f32) * (self.x1 - self.x0))
@@ -547,7 +550,7 @@ fn legend(c: &mut Canvas, area: &Area, series: &[Series], at: LegendAt) {
         _ => (area.x1 - pad - bw, area.y0 + pad),
     };
     if let Some(r) = Rect::from_xywh(bx, by, bw, bh) {
-        c.fill(PathBuilder::from_rect(r).into(), WHITE, 235);
+        c.fill(PathBuilder::from_rect(r), WHITE, 235);
         c.stroke(rect_path(r), INK, 0.5 * g, false);
     }
     for (k, s) in series.iter().enumerate() {
@@ -848,12 +851,13 @@ mod tests {
             "{x0}..{x1} {y0}..{y1}"
         );
         let (cx, cy) = ((x0 + x1) as f32 / 2.0, (y0 + y1) as f32 / 2.0);
-        // The frame is black: scan left from the marker to the first black pixel (the y
-        // axis) and right to the right edge; the marker sits halfway.
+        // The frame is black (anti-aliased: dark grey at least): scan left from the marker
+        // to the first dark pixel (the y axis) and right to the right edge; the marker sits
+        // halfway. Grid lines are light grey and do not count.
         let row = cy.round() as u32;
         let dark = |x: u32| {
             let p = pm.pixel(x, row).unwrap();
-            p.red() < 60 && p.green() < 60 && p.blue() < 60
+            p.red() < 150 && p.green() < 150 && p.blue() < 150
         };
         let left = (0..cx as u32).rev().find(|&x| dark(x)).unwrap();
         let right = (cx as u32..pm.width()).find(|&x| dark(x)).unwrap();

@@ -1,0 +1,286 @@
+//! The reproduction chain end to end on tiny scenes: the real `mudcrack serve` binary on a
+//! loopback port, `examples/reproduce.sh --small` submitting all eight studies with curl,
+//! waiting and collecting, then `mudcrack report` writing the Markdown and its PNGs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use mudcrack::report::STUDIES;
+
+/// Kills the service when the test ends, passed or not.
+struct Service(Child);
+
+impl Drop for Service {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("mudcrack-reproduction")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn spawn_service(data: &Path) -> (Service, String) {
+    use std::io::BufRead;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--workers", "2"])
+        .arg("--data")
+        .arg(data)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the mudcrack binary starts");
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_string();
+    (Service(child), format!("http://{addr}"))
+}
+
+/// The image links of a Markdown document, resolved against its directory.
+fn image_links(md: &str, dir: &Path) -> Vec<PathBuf> {
+    md.match_indices("](")
+        .filter(|(i, _)| {
+            md[..*i]
+                .rfind("![")
+                .is_some_and(|j| !md[j..*i].contains('\n'))
+        })
+        .map(|(i, _)| {
+            let rest = &md[i + 2..];
+            let end = rest.find(')').unwrap();
+            let p = Path::new(&rest[..end]);
+            if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                dir.join(p)
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn small_studies_run_through_the_service_script_and_report() {
+    let root = scratch("chain");
+    let (service, url) = spawn_service(&root.join("data"));
+    let out = root.join("collected");
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+
+    // Smaller than the script's own small mode, so the whole chain (about 40 cases) stays
+    // within a minute or two of CPU: a 6 x 3 mm bar still forms main cracks often enough to
+    // exercise the crack tables, and a 5 x 3 mm tensile specimen still peaks and fails.
+    let small_base = r#""sample.length_mm": 6, "sample.height_mm": 3, "numerics.drying_speedup": 20, "tensile.length_mm": 5, "tensile.width_mm": 3, "tensile.grip_mm": 1"#;
+    let status = Command::new("bash")
+        .arg(repo.join("examples/reproduce.sh"))
+        .arg("--small")
+        .arg("--out")
+        .arg(&out)
+        .arg(&url)
+        .env("MUDCRACK_SMALL_BASE", small_base)
+        .env("MUDCRACK_SMALL_REPLICATES", "2")
+        .env("MUDCRACK_TIMEOUT_SECS", "900")
+        .status()
+        .expect("bash runs");
+    assert!(status.success(), "reproduce.sh failed: {status:?}");
+    drop(service);
+
+    // What the script collected.
+    for def in STUDIES {
+        let d = out.join(def.key);
+        for f in [
+            "study.json",
+            "sweep.json",
+            "cases.json",
+            "results.parquet",
+            "sweep_id",
+        ] {
+            assert!(d.join(f).is_file(), "{}: no {f}", d.display());
+        }
+        let study = std::fs::read_to_string(d.join("study.json")).unwrap();
+        assert!(study.contains("\"replicates\": 2"), "{study}");
+        assert!(study.contains("\"sample.length_mm\": 6"), "{study}");
+        let cases: Vec<PathBuf> = std::fs::read_dir(d.join("cases"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        assert!(!cases.is_empty());
+        for c in &cases {
+            assert!(c.join("case.json").is_file());
+            if def.key != "calibration" {
+                assert!(c.join("cracks.json").is_file(), "{}", c.display());
+                assert!(c.join("final_cracks.png").is_file(), "{}", c.display());
+            }
+        }
+    }
+    // The sequence pictures of the baseline's first seed.
+    let seq = std::fs::read_dir(out.join("baseline/cases"))
+        .unwrap()
+        .flat_map(|e| std::fs::read_dir(e.unwrap().path()).unwrap())
+        .filter(|e| {
+            let n = e.as_ref().unwrap().file_name();
+            n.to_string_lossy().starts_with("forces_w")
+        })
+        .count();
+    assert!(seq >= 2, "{seq} force pictures");
+
+    // The report.
+    let docs = root.join("docs");
+    let md_path = docs.join("REPRODUCTION.md");
+    let run = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+        .arg("report")
+        .arg("--input")
+        .arg(&out)
+        .arg("--out")
+        .arg(&md_path)
+        .env("SOURCE_DATE_EPOCH", "1767225600")
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let md = std::fs::read_to_string(&md_path).unwrap();
+    assert!(
+        md.contains("**Small scenes.**"),
+        "small runs must be flagged"
+    );
+    assert!(md.contains("report date: 2026-01-01 00:00 UTC"), "{md}");
+    assert!(md.contains("mode: small"));
+    assert!(md.contains("### The verdict rule"));
+    // Every study: its section, a numbers table with numbers, and a verdict with reasons.
+    let starts: Vec<usize> = STUDIES
+        .iter()
+        .enumerate()
+        .map(|(k, def)| {
+            let h = format!("## {}. {}", k + 1, def.title);
+            md.find(&h).unwrap_or_else(|| panic!("no section {h}"))
+        })
+        .collect();
+    for (k, def) in STUDIES.iter().enumerate() {
+        let end = starts.get(k + 1).copied().unwrap_or(md.len());
+        let sec = &md[starts[k]..end];
+        let verdict = sec
+            .lines()
+            .find(|l| l.starts_with("**Verdict: "))
+            .unwrap_or_else(|| panic!("{}: no verdict", def.key));
+        assert!(
+            ["reproduced", "partly reproduced", "not reproduced"]
+                .iter()
+                .any(|v| verdict.starts_with(&format!("**Verdict: {v}."))),
+            "{}: {verdict}",
+            def.key
+        );
+        // One reason line per claim, each with its level.
+        let reasons = sec
+            .lines()
+            .filter(|l| {
+                [
+                    "- holds: ",
+                    "- in the means only: ",
+                    "- fails: ",
+                    "- no data: ",
+                ]
+                .iter()
+                .any(|p| l.starts_with(p))
+            })
+            .count();
+        assert_eq!(reasons, def.claims.len(), "{}", def.key);
+        // The table: a row per point whose cells carry numbers (mean +- sd with 2 seeds).
+        let rows: Vec<&str> = sec
+            .lines()
+            .filter(|l| l.starts_with("| ") && l.contains("2/2"))
+            .collect();
+        assert!(!rows.is_empty(), "{}: no numbers table\n{sec}", def.key);
+        assert!(
+            rows.iter().any(|r| r.contains(" +- ")),
+            "{}: no spread in {rows:?}",
+            def.key
+        );
+        assert!(sec.contains("**The paper.**"), "{}", def.key);
+    }
+    assert!(md.contains("Table 2 beside"));
+    for name in ["Particle density", "Bond strength (N)", "Effective modulus"] {
+        assert!(md.contains(name), "Table 2 lacks {name}");
+    }
+    // Every picture the report links exists and decodes; the ones the brief asks for are
+    // among them.
+    let links = image_links(&md, &docs);
+    assert!(links.len() >= 10, "{links:?}");
+    for p in &links {
+        let pm = tiny_skia::Pixmap::load_png(p)
+            .unwrap_or_else(|e| panic!("{} does not decode: {e}", p.display()));
+        assert!(pm.width() >= 100 && pm.height() >= 50, "{}", p.display());
+    }
+    let names: Vec<String> = links
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    for want in [
+        "calibration_sigma_t.png",
+        "calibration_e.png",
+        "baseline.png",
+        "baseline_sequence.png",
+        "side-walls_sequence.png",
+        "basal-radius.png",
+        "shrinkage-alpha_trend.png",
+    ] {
+        assert!(names.iter().any(|n| n == want), "no {want} in {names:?}");
+    }
+
+    // The same input gives the same document and pictures.
+    let again = docs.join("again.md");
+    let run2 = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+        .arg("report")
+        .arg("--input")
+        .arg(&out)
+        .arg("--out")
+        .arg(&again)
+        .arg("--images")
+        .arg(docs.join("reproduction"))
+        .env("SOURCE_DATE_EPOCH", "1767225600")
+        .output()
+        .unwrap();
+    assert!(run2.status.success());
+    let md2 = std::fs::read_to_string(&again).unwrap();
+    // Only the recorded command line differs (the output file's name).
+    let strip = |s: &str| {
+        s.lines()
+            .filter(|l| !l.starts_with("- report: "))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(strip(&md), strip(&md2));
+}
+
+#[test]
+fn reproduce_sh_stops_with_a_message_when_no_service_answers() {
+    let root = scratch("noservice");
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    // Port 9 (discard) on loopback: nothing listens there in a test environment.
+    let out = Command::new("bash")
+        .arg(repo.join("examples/reproduce.sh"))
+        .arg("--small")
+        .arg("--out")
+        .arg(root.join("o"))
+        .arg("http://127.0.0.1:9")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no mudcrack service at http://127.0.0.1:9"),
+        "{err}"
+    );
+}
