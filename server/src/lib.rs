@@ -3,13 +3,16 @@
 //! The `mudcrack` binary's commands are built on this library.
 
 pub mod api;
+pub mod bench;
 pub mod case;
 pub mod cases_table;
 pub mod events;
+pub mod packings;
 pub mod plot;
 pub mod queue;
 pub mod report;
 pub mod results;
 pub mod serve;
+pub mod slurm;
 pub mod sweep;
 pub mod worker;
