@@ -189,3 +189,58 @@ fn critical_step_predicted_against_observed() {
         "undamped, some step up to 3x the estimate should go wrong"
     );
 }
+
+/// A very large sample (64 copies of a settled 20 x 5 mm bar side by side: about 20,000
+/// particles over 1.28 m, many parallel chunks): the first drying steps stay bounded and
+/// finite, and give the same bits with one and with two threads (the small cases above fit
+/// in one chunk, so only a sample this size exercises the parallel sums across chunks).
+#[test]
+fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
+    use mudcrack_engine::run::{Desiccation, desiccation_spec};
+    use mudcrack_engine::sample::{self, DepositionInputs};
+    let bar = Scene::default()
+        .with_assignments(["sample.length_mm=20", "sample.height_mm=5"])
+        .unwrap();
+    let spec = desiccation_spec(&bar);
+    let (settled, _) =
+        sample::deposit(&DepositionInputs::new(&bar, &spec), &Control::default()).unwrap();
+    let copies = 64;
+    let long = bar
+        .with("sample.length_mm", (20.0 * copies as f64).into())
+        .unwrap();
+    let prepared = sample::finish(
+        &long,
+        desiccation_spec(&long),
+        settled.tiled(copies, spec.length),
+    );
+    assert!(prepared.world.particles.n_free > 15_000);
+    let dry = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let mut d = Desiccation::from_prepared(&long, prepared.clone(), std::time::Instant::now());
+        pool.install(|| {
+            for _ in 0..300 {
+                assert!(d.advance().expect("bounded"));
+            }
+        });
+        d.world
+    };
+    let (one, two) = (dry(1), dry(2));
+    let n = one.particles.n_free;
+    let bound = speed_bound(&long, 0.02);
+    for k in 0..n {
+        let (a, b) = (one.particles.pos[k], two.particles.pos[k]);
+        assert!(a.is_finite() && one.particles.vel[k].length() < bound);
+        assert_eq!(
+            (a.x.to_bits(), a.y.to_bits()),
+            (b.x.to_bits(), b.y.to_bits()),
+            "particle {k}"
+        );
+        assert_eq!(
+            one.particles.omega[k].to_bits(),
+            two.particles.omega[k].to_bits()
+        );
+    }
+}

@@ -95,31 +95,11 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
         let sized_scene = scene.with("sample.length_mm", (length * 1e3).into())?;
         let prepared = sample::finish(&sized_scene, desiccation_spec(&sized_scene), sized);
         for &threads in &args.threads {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .context("a thread pool")?;
-            let mut case =
-                Desiccation::from_prepared(&sized_scene, prepared.clone(), Instant::now());
+            let (rates, case) =
+                throughput(&sized_scene, &prepared, threads, args.work, args.repeats)?;
+            let median = rates[rates.len() / 2];
             let n = case.world.particles.n_free;
             let steps = ((args.work / n as f64).ceil() as u64).max(10);
-            let mut rates = pool.install(|| -> anyhow::Result<Vec<f64>> {
-                // Warm-up: the first snapshot, the first rebuild, caches.
-                for _ in 0..20 {
-                    case.advance()?;
-                }
-                let mut rates = Vec::new();
-                for _ in 0..args.repeats.max(1) {
-                    let t = Instant::now();
-                    for _ in 0..steps {
-                        anyhow::ensure!(case.advance()?, "the drying ended inside the benchmark");
-                    }
-                    rates.push(n as f64 * steps as f64 / t.elapsed().as_secs_f64());
-                }
-                Ok(rates)
-            })?;
-            rates.sort_by(f64::total_cmp);
-            let median = rates[rates.len() / 2];
             let row = BenchRow {
                 size,
                 particles: n,
@@ -149,4 +129,40 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(rows)
+}
+
+/// Particle-steps per second of the drying of `prepared` (for `scene`) on `threads`
+/// threads: `repeats` timed runs of about `work` particle-steps each after a warm-up,
+/// sorted; and the case as it was left.
+pub fn throughput<'a>(
+    scene: &'a Scene,
+    prepared: &sample::Prepared,
+    threads: usize,
+    work: f64,
+    repeats: usize,
+) -> anyhow::Result<(Vec<f64>, Desiccation<'a>)> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("a thread pool")?;
+    let mut case = Desiccation::from_prepared(scene, prepared.clone(), Instant::now());
+    let n = case.world.particles.n_free;
+    let steps = ((work / n as f64).ceil() as u64).max(10);
+    let mut rates = pool.install(|| -> anyhow::Result<Vec<f64>> {
+        // Warm-up: the first snapshot, the first rebuild, caches.
+        for _ in 0..20 {
+            case.advance()?;
+        }
+        let mut rates = Vec::new();
+        for _ in 0..repeats.max(1) {
+            let t = Instant::now();
+            for _ in 0..steps {
+                anyhow::ensure!(case.advance()?, "the drying ended inside the benchmark");
+            }
+            rates.push(n as f64 * steps as f64 / t.elapsed().as_secs_f64());
+        }
+        Ok(rates)
+    })?;
+    rates.sort_by(f64::total_cmp);
+    Ok((rates, case))
 }

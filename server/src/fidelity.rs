@@ -7,12 +7,14 @@
 //! The default fidelity is the fastest setting within the tolerances (see [`choose`]).
 //!
 //! Cases run `--jobs` at a time, one thread each, and are kept in `OUT/cases/LABEL/seedK`
-//! (a re-run reuses a case whose scene is unchanged). Deposition happens once per seed,
+//! (a re-run reuses a case whose scene is unchanged, unless `--rerun`). A case's time is its
+//! drying stage's wall time on one core; with `--jobs 2` on two cores each case has a core. Deposition happens once per seed,
 //! before the cases (all settings share the packing: deposition is a fixed protocol), and
 //! is not counted in a setting's time.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::Context;
 use mudcrack_engine::run::{PackingStore, desiccation_spec};
@@ -43,7 +45,16 @@ pub struct FidelityArgs {
     /// Where settled packings are kept.
     #[arg(long, value_name = "DIR", default_value = "data/packings")]
     pub packings: PathBuf,
+    /// Run every case again even if OUT holds it.
+    #[arg(long)]
+    pub rerun: bool,
+    /// Particle-steps per timed repetition when measuring each setting's time per step.
+    #[arg(long, default_value_t = 2.0e7)]
+    pub work: f64,
 }
+
+/// Turns of the per-step timing (see [`fidelity`]).
+const TIMING_ROUNDS: usize = 5;
 
 /// The settings measured: a label and its overrides. The first is the reference.
 pub const SETTINGS: &[(&str, &[&str])] = &[
@@ -104,9 +115,14 @@ fn metric_values(s: &Summary) -> [f64; 5] {
 pub struct SettingRow {
     pub label: String,
     pub overrides: Vec<String>,
-    /// Mean over seeds of the drying stage's wall seconds (one thread) and steps.
+    /// The drying's time on one core: mean steps over seeds times the measured time per
+    /// step (`step_us`, one thread, the first seed's sample).
     pub seconds: f64,
+    pub step_us: f64,
     pub steps: f64,
+    /// Mean over seeds of the drying stage's wall seconds as the cases ran (`--jobs` at a
+    /// time).
+    pub case_seconds: f64,
     /// Per metric: mean over seeds of |value - reference value| (same seed).
     pub errors: Vec<f64>,
     /// Per metric: mean over seeds of the value.
@@ -136,38 +152,27 @@ pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityRep
         "--seeds: at least two, to show the seed spread"
     );
     let store = PackingDir::new(&args.packings);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.jobs.max(1))
-        .build()?;
-
     // One deposition per seed, in parallel, before any case.
     let scenes: Vec<Scene> = args
         .seeds
         .iter()
         .map(|&s| base.with("seed", s.into()))
         .collect::<Result<_, _>>()?;
-    let deposition_seconds: Vec<f64> = pool.install(|| {
-        use rayon::prelude::*;
-        scenes
-            .par_iter()
-            .map(|scene| -> anyhow::Result<f64> {
-                let inputs = DepositionInputs::new(scene, &desiccation_spec(scene));
-                let key = inputs.key();
-                if store.load(&key).is_some() {
-                    return Ok(0.0);
-                }
-                let t = std::time::Instant::now();
-                let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
-                let (settled, _) = one.install(|| sample::deposit(&inputs, &Control::default()))?;
-                store.save(&key, &settled);
-                eprintln!(
-                    "seed {}: deposited in {:.0} s",
-                    scene.seed,
-                    t.elapsed().as_secs_f64()
-                );
-                Ok(t.elapsed().as_secs_f64())
-            })
-            .collect::<anyhow::Result<_>>()
+    let deposition_seconds = on_workers(args.jobs, &scenes, |scene| -> anyhow::Result<f64> {
+        let inputs = DepositionInputs::new(scene, &desiccation_spec(scene));
+        let key = inputs.key();
+        if store.load(&key).is_some() {
+            return Ok(0.0);
+        }
+        let t = std::time::Instant::now();
+        let (settled, _) = sample::deposit(&inputs, &Control::default())?;
+        store.save(&key, &settled);
+        eprintln!(
+            "seed {}: deposited in {:.0} s",
+            scene.seed,
+            t.elapsed().as_secs_f64()
+        );
+        Ok(t.elapsed().as_secs_f64())
     })?;
 
     // Every (setting, seed) case.
@@ -178,52 +183,117 @@ pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityRep
             work.push((label.to_string(), s));
         }
     }
-    let summaries: Mutex<Vec<Option<Summary>>> = Mutex::new(vec![None; work.len()]);
-    pool.install(|| {
-        use rayon::prelude::*;
-        work.par_iter()
-            .enumerate()
-            .try_for_each(|(k, (label, scene))| -> anyhow::Result<()> {
-                let dir = args
-                    .out
-                    .join("cases")
-                    .join(label)
-                    .join(format!("seed{}", scene.seed));
-                let summary = run_or_reuse(&dir, scene, &store)
-                    .with_context(|| format!("{label}, seed {}", scene.seed))?;
-                eprintln!(
-                    "{label:>18} seed {}: {:.0} s, {} main cracks",
-                    scene.seed,
-                    summary.cost.stage_seconds,
-                    summary.metrics.as_ref().map_or(0, |m| m.main_cracks)
-                );
-                summaries.lock().unwrap_or_else(|e| e.into_inner())[k] = Some(summary);
-                Ok(())
-            })
-    })?;
-    let summaries: Vec<Summary> = summaries
-        .into_inner()
-        .unwrap_or_else(|e| e.into_inner())
-        .into_iter()
-        .map(|s| s.expect("every case ran"))
+    let summaries = on_workers(
+        args.jobs,
+        &work,
+        |(label, scene)| -> anyhow::Result<Summary> {
+            let dir = args
+                .out
+                .join("cases")
+                .join(label)
+                .join(format!("seed{}", scene.seed));
+            let summary = run_or_reuse(&dir, scene, &store, args.rerun)
+                .with_context(|| format!("{label}, seed {}", scene.seed))?;
+            eprintln!(
+                "{label:>18} seed {}: {:.1} s, {} main cracks",
+                scene.seed,
+                summary.cost.stage_seconds,
+                summary.metrics.as_ref().map_or(0, |m| m.main_cracks)
+            );
+            Ok(summary)
+        },
+    )?;
+    // The time of a setting: its steps times its cost per step, measured on one thread with
+    // nothing else running (the cases themselves run two at a time, and their own wall
+    // times are kept beside it).
+    // Settings take turns, `TIMING_ROUNDS` times, and each keeps its median: the machine's
+    // speed drifts (by up to a third within minutes here), and turns spread the drift over
+    // all of them alike.
+    let first = &scenes[0];
+    let key = DepositionInputs::new(first, &desiccation_spec(first)).key();
+    let settled = store.load(&key).context("the first seed's packing")?;
+    let mut cases = Vec::new();
+    for (_, sets) in SETTINGS {
+        let scene = first.with_assignments(sets.iter().copied())?;
+        let prepared = sample::finish(&scene, desiccation_spec(&scene), settled.clone());
+        cases.push((scene, prepared));
+    }
+    let mut per_step: Vec<Vec<f64>> = vec![Vec::new(); SETTINGS.len()];
+    for _ in 0..TIMING_ROUNDS {
+        for (k, (scene, prepared)) in cases.iter().enumerate() {
+            let (rates, case) = crate::bench::throughput(scene, prepared, 1, args.work, 1)?;
+            per_step[k].push(case.world.particles.n_free as f64 / rates[0]);
+        }
+    }
+    let step_seconds: Vec<f64> = per_step
+        .iter_mut()
+        .zip(SETTINGS)
+        .map(|(times, (label, _))| {
+            times.sort_by(f64::total_cmp);
+            let median = times[times.len() / 2];
+            eprintln!("{label:>18}: {:.1} us per step", median * 1e6);
+            median
+        })
         .collect();
-    let report = tabulate(args, &summaries, deposition_seconds);
+    let report = tabulate(args, &summaries, deposition_seconds, &step_seconds);
     write_outputs(&args.out, &report)?;
     Ok(report)
 }
 
-fn run_or_reuse(dir: &Path, scene: &Scene, store: &PackingDir) -> anyhow::Result<Summary> {
-    if let Ok(s) = case::read_summary(dir)
+/// Runs `f` on every item, `jobs` items at a time, each on an OS thread of its own with a
+/// one-thread rayon pool (so a case's wall time is one core's, and cases never nest inside
+/// each other's pools); results in item order.
+fn on_workers<T: Sync, R: Send>(
+    jobs: usize,
+    items: &[T],
+    f: impl Fn(&T) -> anyhow::Result<R> + Sync,
+) -> anyhow::Result<Vec<R>> {
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<anyhow::Result<R>>>> =
+        Mutex::new((0..items.len()).map(|_| None).collect());
+    std::thread::scope(|s| {
+        for _ in 0..jobs.clamp(1, items.len().max(1)) {
+            s.spawn(|| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(1)
+                    .build()
+                    .expect("a one-thread pool");
+                loop {
+                    let k = next.fetch_add(1, Ordering::SeqCst);
+                    if k >= items.len() {
+                        break;
+                    }
+                    let r = pool.install(|| f(&items[k]));
+                    results.lock().unwrap_or_else(|e| e.into_inner())[k] = Some(r);
+                }
+            });
+        }
+    });
+    results
+        .into_inner()
+        .unwrap_or_else(|e| e.into_inner())
+        .into_iter()
+        .map(|r| r.expect("every item ran"))
+        .collect()
+}
+
+fn run_or_reuse(
+    dir: &Path,
+    scene: &Scene,
+    store: &PackingDir,
+    rerun: bool,
+) -> anyhow::Result<Summary> {
+    if !rerun
+        && let Ok(s) = case::read_summary(dir)
         && s.content_hash == scene.content_hash()
     {
         return Ok(s);
     }
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     let ctrl = Control {
         packings: Some(store as &dyn PackingStore),
         ..Control::default()
     };
-    let outcome = one.install(|| mudcrack_engine::run(scene, &ctrl))?;
+    let outcome = mudcrack_engine::run(scene, &ctrl)?;
     Ok(case::write_case_dir(dir, scene, &outcome)?)
 }
 
@@ -231,6 +301,7 @@ fn tabulate(
     args: &FidelityArgs,
     summaries: &[Summary],
     deposition_seconds: Vec<f64>,
+    step_seconds: &[f64],
 ) -> FidelityReport {
     let n_seeds = args.seeds.len();
     let values: Vec<[f64; 5]> = summaries.iter().map(metric_values).collect();
@@ -281,8 +352,10 @@ fn tabulate(
         rows.push(SettingRow {
             label: label.to_string(),
             overrides: sets.iter().map(|s| s.to_string()).collect(),
-            seconds: cases.iter().map(|c| c.cost.stage_seconds).sum::<f64>() / n_seeds as f64,
-            steps: cases.iter().map(|c| c.cost.steps as f64).sum::<f64>() / n_seeds as f64,
+            seconds: step_seconds[s] * steps_mean(cases),
+            case_seconds: cases.iter().map(|c| c.cost.stage_seconds).sum::<f64>() / n_seeds as f64,
+            step_us: step_seconds[s] * 1e6,
+            steps: steps_mean(cases),
             errors,
             means,
             values: group.iter().map(|v| v.to_vec()).collect(),
@@ -299,6 +372,10 @@ fn tabulate(
         chosen,
         deposition_seconds,
     }
+}
+
+fn steps_mean(cases: &[Summary]) -> f64 {
+    cases.iter().map(|c| c.cost.steps as f64).sum::<f64>() / cases.len() as f64
 }
 
 /// |a - b|, where a metric missing in both (NaN) agrees and missing in one is an infinite
@@ -335,22 +412,23 @@ pub fn markdown(r: &FidelityReport) -> String {
     s.push_str(&format!(
         "Seeds {:?}; {} particles; errors are mean |setting - reference| over the seeds \
          (same seed, same packing); the last row is the reference's seed-to-seed standard \
-         deviation.\n\n",
+         deviation. Drying s = mean steps x the time per step measured on one thread alone; \
+         'as run' = the cases' own drying wall time, run several at a time.\n\n",
         r.seeds, r.particles
     ));
-    s.push_str("| setting | drying s (1 thread) | steps |");
+    s.push_str("| setting | drying s (1 core) | us/step | steps | as run s |");
     for m in &r.metrics {
         s.push_str(&format!(" {m} err |"));
     }
-    s.push_str(" within |\n|---|---|---|");
+    s.push_str(" within |\n|---|---|---|---|---|");
     for _ in &r.metrics {
         s.push_str("---|");
     }
     s.push_str("---|\n");
     for row in &r.rows {
         s.push_str(&format!(
-            "| {} | {:.1} | {:.0} |",
-            row.label, row.seconds, row.steps
+            "| {} | {:.1} | {:.0} | {:.0} | {:.0} |",
+            row.label, row.seconds, row.step_us, row.steps, row.case_seconds
         ));
         for e in &row.errors {
             s.push_str(&format!(" {e:.3} |"));
@@ -361,7 +439,7 @@ pub fn markdown(r: &FidelityReport) -> String {
             " no |\n"
         });
     }
-    s.push_str("| seed spread (reference) | | |");
+    s.push_str("| seed spread (reference) | | | | |");
     for e in &r.seed_spread {
         s.push_str(&format!(" {e:.3} |"));
     }
