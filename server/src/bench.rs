@@ -95,8 +95,14 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
         let sized_scene = scene.with("sample.length_mm", (length * 1e3).into())?;
         let prepared = sample::finish(&sized_scene, desiccation_spec(&sized_scene), sized);
         for &threads in &args.threads {
-            let (rates, case) =
-                throughput(&sized_scene, &prepared, threads, args.work, args.repeats)?;
+            let (rates, case) = throughput(
+                &sized_scene,
+                &prepared,
+                threads,
+                args.work,
+                args.repeats,
+                u64::MAX,
+            )?;
             let median = rates[rates.len() / 2];
             let n = case.world.particles.n_free;
             let steps = ((args.work / n as f64).ceil() as u64).max(10);
@@ -132,14 +138,15 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
 }
 
 /// Particle-steps per second of the drying of `prepared` (for `scene`) on `threads`
-/// threads: `repeats` timed runs of about `work` particle-steps each after a warm-up,
-/// sorted; and the case as it was left.
+/// threads: `repeats` timed runs of about `work` particle-steps each (at most `max_steps`
+/// steps) after a warm-up, sorted; and the case as it was left.
 pub fn throughput<'a>(
     scene: &'a Scene,
     prepared: &sample::Prepared,
     threads: usize,
     work: f64,
     repeats: usize,
+    max_steps: u64,
 ) -> anyhow::Result<(Vec<f64>, Desiccation<'a>)> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -147,7 +154,7 @@ pub fn throughput<'a>(
         .context("a thread pool")?;
     let mut case = Desiccation::from_prepared(scene, prepared.clone(), Instant::now());
     let n = case.world.particles.n_free;
-    let steps = ((work / n as f64).ceil() as u64).max(10);
+    let steps = ((work / n as f64).ceil() as u64).clamp(10, max_steps.max(10));
     let mut rates = pool.install(|| -> anyhow::Result<Vec<f64>> {
         // Warm-up: the first snapshot, the first rebuild, caches.
         for _ in 0..20 {

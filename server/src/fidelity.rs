@@ -221,7 +221,10 @@ pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityRep
     let mut per_step: Vec<Vec<f64>> = vec![Vec::new(); SETTINGS.len()];
     for _ in 0..TIMING_ROUNDS {
         for (k, (scene, prepared)) in cases.iter().enumerate() {
-            let (rates, case) = crate::bench::throughput(scene, prepared, 1, args.work, 1)?;
+            // At most half of the setting's drying, so a small scene's run never ends inside.
+            let max_steps = summaries[k * scenes.len()].cost.steps / 2;
+            let (rates, case) =
+                crate::bench::throughput(scene, prepared, 1, args.work, 1, max_steps)?;
             per_step[k].push(case.world.particles.n_free as f64 / rates[0]);
         }
     }

@@ -142,13 +142,15 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
     assert_eq!(files_in(&packings), 2, "one deposition per seed");
     let broken = rows[0]["means"][4].as_f64().unwrap();
     assert!(broken > 0.0, "the reference breaks bonds");
-    // A re-run reuses every case (and deposits nothing): the same rows, bit for bit.
+    // A re-run reuses every case (and deposits nothing): the same results, bit for bit (the
+    // time per step is measured afresh).
     let again = mudcrack(&args);
     let report2: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
-    assert!(
-        report2["rows"] == report["rows"],
-        "a re-run changed the rows"
-    );
+    for (a, b) in rows.iter().zip(report2["rows"].as_array().unwrap()) {
+        for field in ["values", "errors", "means", "steps", "case_seconds", "acceptable"] {
+            assert!(a[field] == b[field], "a re-run changed {field} of {}", a["label"]);
+        }
+    }
     assert!(!String::from_utf8_lossy(&again.stderr).contains("deposited"));
 }
