@@ -148,8 +148,19 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
     let report2: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
     for (a, b) in rows.iter().zip(report2["rows"].as_array().unwrap()) {
-        for field in ["values", "errors", "means", "steps", "case_seconds", "acceptable"] {
-            assert!(a[field] == b[field], "a re-run changed {field} of {}", a["label"]);
+        for field in [
+            "values",
+            "errors",
+            "means",
+            "steps",
+            "case_seconds",
+            "acceptable",
+        ] {
+            assert!(
+                a[field] == b[field],
+                "a re-run changed {field} of {}",
+                a["label"]
+            );
         }
     }
     assert!(!String::from_utf8_lossy(&again.stderr).contains("deposited"));
