@@ -1883,7 +1883,8 @@ fn sequence(images: &Path, key: &str, c: &CaseData) -> anyhow::Result<Option<Pat
         })
         .collect();
     let path = images.join(format!("{key}_sequence.png"));
-    composite(&rows, 900, &path)?;
+    // Half-width cells: 7 snapshots x 2 pictures of force chains at full width made a 5 MB PNG.
+    composite(&rows, 480, &path)?;
     Ok(Some(path))
 }
 
