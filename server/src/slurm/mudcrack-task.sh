@@ -25,9 +25,13 @@ task="$array_dir/$SLURM_ARRAY_TASK_ID"
 # The engine's threads: the CPUs Slurm gave the task (results do not depend on it).
 threads="${SLURM_CPUS_PER_TASK:-1}"
 
+# Settled packings live in <shared-dir>/packings, shared by every task: a case whose seed and
+# sample were settled before (by any task) skips its deposition, with the same results.
+packings="$(dirname "$(dirname "$array_dir")")/packings"
+
 rm -rf "$task/out.tmp" "$task/exit_code.tmp"
 "$mudcrack" run --scene "$task/scene.json" --out "$task/out.tmp" --threads "$threads" \
-    >"$task/stdout" 2>"$task/stderr"
+    --packings "$packings" >"$task/stdout" 2>"$task/stderr"
 code=$?
 if [ "$code" -eq 0 ]; then
     rm -rf "$task/out"
