@@ -95,7 +95,7 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
         let sized_scene = scene.with("sample.length_mm", (length * 1e3).into())?;
         let prepared = sample::finish(&sized_scene, desiccation_spec(&sized_scene), sized);
         for &threads in &args.threads {
-            let (rates, case) = throughput(
+            let (rates, case, steps) = throughput(
                 &sized_scene,
                 &prepared,
                 threads,
@@ -105,7 +105,6 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
             )?;
             let median = rates[rates.len() / 2];
             let n = case.world.particles.n_free;
-            let steps = ((args.work / n as f64).ceil() as u64).max(10);
             let row = BenchRow {
                 size,
                 particles: n,
@@ -139,7 +138,7 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
 
 /// Particle-steps per second of the drying of `prepared` (for `scene`) on `threads`
 /// threads: `repeats` timed runs of about `work` particle-steps each (at most `max_steps`
-/// steps) after a warm-up, sorted; and the case as it was left.
+/// steps) after a warm-up, sorted; the case as it was left; and the steps per run.
 pub fn throughput<'a>(
     scene: &'a Scene,
     prepared: &sample::Prepared,
@@ -147,7 +146,7 @@ pub fn throughput<'a>(
     work: f64,
     repeats: usize,
     max_steps: u64,
-) -> anyhow::Result<(Vec<f64>, Desiccation<'a>)> {
+) -> anyhow::Result<(Vec<f64>, Desiccation<'a>, u64)> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -171,5 +170,5 @@ pub fn throughput<'a>(
         Ok(rates)
     })?;
     rates.sort_by(f64::total_cmp);
-    Ok((rates, case))
+    Ok((rates, case, steps))
 }
