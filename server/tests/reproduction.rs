@@ -2,6 +2,8 @@
 //! loopback port, `examples/reproduce.sh --small` submitting all eight studies with curl,
 //! waiting and collecting, then `mudcrack report` writing the Markdown and its PNGs.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
@@ -27,25 +29,13 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn spawn_service(data: &Path) -> (Service, String) {
-    use std::io::BufRead;
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
-        .args(["serve", "--bind", "127.0.0.1:0", "--workers", "2"])
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_mudcrack"));
+    cmd.args(["serve", "--bind", "127.0.0.1:0", "--workers", "2"])
         .arg("--data")
         .arg(data)
         .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("the mudcrack binary starts");
-    let mut line = String::new();
-    std::io::BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-        .to_string();
+        .stderr(Stdio::null());
+    let (child, addr) = common::start_binary(cmd);
     (Service(child), format!("http://{addr}"))
 }
 

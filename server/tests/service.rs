@@ -441,38 +441,24 @@ async fn off_loopback_the_service_needs_a_token() {
 
 /// Starts the real binary on port 0 and returns it with the address it printed.
 fn spawn_binary(dir: &Path) -> (std::process::Child, SocketAddr) {
-    use std::io::BufRead;
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"))
-        .args([
-            "serve",
-            "--bind",
-            "127.0.0.1:0",
-            "--workers",
-            "1",
-            // Short enough that a killed worker's case is reaped soon after the restart,
-            // long enough that a heartbeat delayed on a loaded 2-core CI machine (engine
-            // threads busy) does not lose the lease and burn the case's attempts.
-            "--lease-secs",
-            "3",
-        ])
-        .arg("--data")
-        .arg(dir)
-        .env("RUST_LOG", "warn")
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("the mudcrack binary starts");
-    let mut line = String::new();
-    std::io::BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-        .parse()
-        .unwrap();
-    (child, addr)
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
+    cmd.args([
+        "serve",
+        "--bind",
+        "127.0.0.1:0",
+        "--workers",
+        "1",
+        // Short enough that a killed worker's case is reaped soon after the restart,
+        // long enough that a heartbeat delayed on a loaded 2-core CI machine (engine
+        // threads busy) does not lose the lease and burn the case's attempts.
+        "--lease-secs",
+        "3",
+    ])
+    .arg("--data")
+    .arg(dir)
+    .env("RUST_LOG", "warn")
+    .stderr(std::process::Stdio::null());
+    start_binary(cmd)
 }
 
 /// Starts the real binary on `scratch(name)`, submits an eight-case tiny sweep and waits

@@ -326,10 +326,9 @@ async fn cancelling_a_running_case_cancels_its_slurm_task() {
 
 /// Starts `mudcrack serve --executor slurm` on `dir`; returns it and its address.
 fn spawn_slurm_binary(dir: &Path, log: &str) -> (std::process::Child, SocketAddr) {
-    use std::io::BufRead;
     let log = std::fs::File::create(dir.join(log)).unwrap();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"))
-        .args(["serve", "--bind", "127.0.0.1:0", "--executor", "slurm"])
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
+    cmd.args(["serve", "--bind", "127.0.0.1:0", "--executor", "slurm"])
         .args(["--slurm-partition", &partition()])
         .arg("--shared-dir")
         .arg(dir.join("shared"))
@@ -339,21 +338,8 @@ fn spawn_slurm_binary(dir: &Path, log: &str) -> (std::process::Child, SocketAddr
         .arg("--data")
         .arg(dir)
         .env("RUST_LOG", "info,sqlx=warn")
-        .stdout(std::process::Stdio::piped())
-        .stderr(log)
-        .spawn()
-        .expect("the mudcrack binary starts");
-    let mut line = String::new();
-    std::io::BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-        .parse()
-        .unwrap();
-    (child, addr)
+        .stderr(log);
+    start_binary(cmd)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

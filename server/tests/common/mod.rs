@@ -27,6 +27,27 @@ pub fn scratch(name: &str) -> PathBuf {
     d
 }
 
+/// Starts `mudcrack` as `cmd` describes (a `serve` on port 0, stdout left to this function)
+/// and returns it with the address from its first line, `listening on ADDR`.
+pub fn start_binary(mut cmd: std::process::Command) -> (std::process::Child, SocketAddr) {
+    use std::io::BufRead;
+    let mut child = cmd
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("the mudcrack binary starts");
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .parse()
+        .unwrap();
+    (child, addr)
+}
+
 pub fn config(dir: &Path, workers: usize) -> ServeConfig {
     let mut cfg = ServeConfig::new(dir.to_path_buf());
     cfg.bind = "127.0.0.1:0".parse().unwrap();
