@@ -722,7 +722,14 @@ fn contact_kernel<S>(
 where
     S: Fn(&Contact) -> (f64, f64),
 {
-    let (pos, vel, omega, radius) = (&parts.pos, &parts.vel, &parts.omega, &parts.radius);
+    // Slices, not `&Vec`s: the loop then keeps each array's pointer and length in
+    // registers instead of reloading them through the `Particles` at every contact.
+    let (pos, vel, omega, radius) = (
+        &parts.pos[..],
+        &parts.vel[..],
+        &parts.omega[..],
+        &parts.radius[..],
+    );
     let mut breaks = 0u32;
     let mut overlap = false;
     for (c, out) in contacts.iter_mut().zip(force.iter_mut()) {
