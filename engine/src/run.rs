@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use glam::DVec2;
+use rayon::prelude::*;
 
 use crate::laws::Material;
 use crate::outcome::*;
@@ -348,16 +349,31 @@ impl<'a> Desiccation<'a> {
                 self.scene.numerics.mass_scaling,
                 self.scene.numerics.gravity,
             );
-            for (k, &rk) in self.rates.iter().enumerate() {
-                let wk = mat.w0 - rk * self.world.time;
-                let r = parts.r0[k] * mat.radius_factor(wk);
-                let m = mat.density(wk) * std::f64::consts::PI * r * r;
-                parts.w[k] = wk;
-                parts.radius[k] = r;
-                parts.inv_mass[k] = 1.0 / (m * ms);
-                parts.inv_inertia[k] = 2.0 / (m * r * r * ms);
-                parts.weight[k] = m * g;
-            }
+            // In parallel: two exponentials per particle per step make this loop as long
+            // as the contact kernel. Each particle's values depend on its own inputs only.
+            let time = self.world.time;
+            let n = self.rates.len();
+            self.rates
+                .par_iter()
+                .zip(&parts.r0[..n])
+                .zip(&mut parts.w[..n])
+                .zip(&mut parts.radius[..n])
+                .zip(&mut parts.inv_mass[..n])
+                .zip(&mut parts.inv_inertia[..n])
+                .zip(&mut parts.weight[..n])
+                .with_min_len(1024)
+                .for_each(
+                    |((((((&rk, &r0), w), radius), inv_mass), inv_inertia), weight)| {
+                        let wk = mat.w0 - rk * time;
+                        let r = r0 * mat.radius_factor(wk);
+                        let m = mat.density(wk) * std::f64::consts::PI * r * r;
+                        *w = wk;
+                        *radius = r;
+                        *inv_mass = 1.0 / (m * ms);
+                        *inv_inertia = 2.0 / (m * r * r * ms);
+                        *weight = m * g;
+                    },
+                );
             (Strength::PerParticle(mat), MassScale::ONE)
         };
 
