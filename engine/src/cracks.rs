@@ -14,8 +14,23 @@
 //!   own, never clustered.
 //! - Two micro-cracks are connected when they share a particle or their points lie within
 //!   `CrackRules::link_diameters` D (DESIGN.md: in a packing of about 4 bonds per particle a
-//!   crack crosses unbonded gaps wider than one diameter). Connected components (union-find
-//!   over a cell grid of that size, so O(n) for the 10^4 breaks of a run) are the clusters.
+//!   crack crosses unbonded gaps wider than one diameter). A cell grid of that size finds the
+//!   close pairs, so clustering is O(n) for the 10^4 breaks of a run.
+//! - Clusters are cut at the basal band: the layer within `CrackRules::base_band_diameters` D
+//!   above the base top (y = 0); a micro-crack is in the band when its point is. Under a
+//!   strong interface (d >= 1) the bottom soil layer breaks all along the bar, and through
+//!   those breaks every crack standing on the base would connect to its neighbours: the
+//!   connected components would be a few long, nearly horizontal clusters instead of the
+//!   vertical cracks. So the clusters are built in three steps:
+//!   1. the micro-cracks above the band cluster into connected components;
+//!   2. each band micro-crack joins the above-band cluster it is connected to (the one whose
+//!      connected micro-crack is nearest when there are several; ties: the cluster whose
+//!      first micro-crack comes first in the log). Band micro-cracks are not connected
+//!      through each other in this step, so a row of them cannot join two clusters. A
+//!      crack's foot in the band, where a bottom-initiated crack starts, stays with it as
+//!      far as it connects to the crack's part above the band directly; band micro-cracks
+//!      reached only through other band micro-cracks are left to step 3;
+//!   3. the band micro-cracks left over cluster among themselves: basal damage.
 //! - Geometry is measured in the snapshot analysed: a micro-crack's point is the point between
 //!   its two particles there (as the engine logs it: on the line of centres, mid-gap), so a
 //!   crack's outline matches the picture of that snapshot and its widths. If either particle is
@@ -23,11 +38,14 @@
 //!   after the snapshot's time are ignored: analysing an earlier snapshot gives the cracks as
 //!   they were then.
 //! - A cluster is a main crack when its extent along its principal axis is at least
-//!   `CrackRules::main_min_length_diameters` D and it rises at least
-//!   `CrackRules::main_min_rise_diameters` D (highest minus lowest point). The rise rule keeps
-//!   a run of short breaks along the bottom soil layer (each bottom particle pulled off its
-//!   neighbours: basal damage beside the debonding, reading close to +-90 deg) from counting
-//!   as a crack; such bands are counted with the minor clusters.
+//!   `CrackRules::main_min_length_diameters` D, it rises at least
+//!   `CrackRules::main_min_rise_diameters` D (highest minus lowest point), and it reaches
+//!   above the basal band. The rise rule keeps a run of short breaks along the bottom soil
+//!   layers (each bottom particle pulled off its neighbours: basal damage beside the
+//!   debonding, reading close to +-90 deg) from counting as a crack; the band rule says the
+//!   same of the band's own clusters whatever the thresholds (with the defaults, rise 3 D >
+//!   band 2 D, the rise rule alone already does). Such clusters are counted with the minor
+//!   clusters.
 //! - The principal axis is the total-least-squares line through the points (the major
 //!   eigenvector of their covariance). Its angle is measured from +y, positive when the crack
 //!   leans to the right going up (the paper's Fig. 11: edge cracks -61 and 57.5 deg, the middle
@@ -40,6 +58,8 @@
 //! - Soil particles are the snapshot's particles that are not `fixed` (base particles are;
 //!   in a tensile test so are the grips).
 //!
+use std::collections::HashMap;
+
 use serde::{Deserialize, Serialize};
 
 use crate::Outcome;
@@ -288,7 +308,8 @@ pub fn find_cracks(
 
     let view = SnapshotView::new(snapshot);
     let points: Vec<[f64; 2]> = items.iter().map(|&k| view.point(&log[k])).collect();
-    let clusters = cluster(&items, &points, log, rules.link_diameters * d);
+    let band_top = rules.base_band_diameters * d;
+    let clusters = clusters_cut_at_band(&items, &points, log, rules.link_diameters * d, band_top);
 
     // Thickness now: the nominal height shrinks with the mean radius (free vertically).
     let shrink = match view.mean_soil_radius() {
@@ -308,6 +329,7 @@ pub fn find_cracks(
             });
         if axis.length < rules.main_min_length_diameters * d
             || y_hi - y_lo < rules.main_min_rise_diameters * d
+            || y_hi <= band_top
         {
             set.minor_clusters += 1;
             continue;
@@ -332,7 +354,7 @@ pub fn find_cracks(
             initiation_w_pct: m0.w_pct,
             initiation_x_m: m0.x_m,
             initiation_y_m: m0.y_m,
-            bottom_initiated: m0.y_m <= rules.base_band_diameters * d,
+            bottom_initiated: m0.y_m <= band_top,
             angle_deg: axis.angle_deg,
             height_fraction: if thickness > 0.0 {
                 (y_max / thickness).min(1.0)
@@ -371,16 +393,101 @@ pub fn find_cracks(
     set
 }
 
-/// Clusters of soil-soil micro-cracks (each a list of indices into `items`), ordered by
-/// their first member. Two items join when they share a particle or their points lie within
-/// `link` (a cell grid of that size finds the close pairs).
-fn cluster(items: &[usize], points: &[[f64; 2]], log: &[MicroCrack], link: f64) -> Vec<Vec<usize>> {
-    let n = items.len();
-    let mut uf = UnionFind::new(n);
-    // Shared particle: the first item seen at each particle id.
-    let mut seen: std::collections::HashMap<ParticleId, usize> = Default::default();
-    for (q, &k) in items.iter().enumerate() {
-        for p in [log[k].i, log[k].j] {
+/// Clusters of soil-soil micro-cracks (each a sorted list of indices into `items`), ordered
+/// by their first member, cut at the basal band (the module documentation gives the rule):
+/// the micro-cracks above `band_top` cluster among themselves, each band micro-crack joins
+/// the nearest above-band cluster it connects to, and the rest of the band clusters alone.
+fn clusters_cut_at_band(
+    items: &[usize],
+    points: &[[f64; 2]],
+    log: &[MicroCrack],
+    link: f64,
+    band_top: f64,
+) -> Vec<Vec<usize>> {
+    let (band, above): (Vec<usize>, Vec<usize>) =
+        (0..items.len()).partition(|&q| points[q][1] <= band_top);
+    let mut clusters = cluster(&above, items, points, log, link);
+    let mut lone = Vec::new();
+    for (q, home) in band
+        .iter()
+        .zip(attach(&band, &above, &clusters, items, points, log, link))
+    {
+        match home {
+            Some(c) => clusters[c].push(*q),
+            None => lone.push(*q),
+        }
+    }
+    clusters.extend(cluster(&lone, items, points, log, link));
+    for c in &mut clusters {
+        c.sort_unstable();
+    }
+    clusters.sort_by_key(|c| c[0]);
+    clusters
+}
+
+/// For each of `band`: the index in `clusters` (clusters of `above`) of the cluster it
+/// connects to (a shared particle, or points within `link`), the nearest one by point
+/// distance when it connects to several (ties: the lower index); `None` when it connects
+/// to none. Band micro-cracks do not connect through one another: a band row touching two
+/// clusters must not become a bridge between them.
+fn attach(
+    band: &[usize],
+    above: &[usize],
+    clusters: &[Vec<usize>],
+    items: &[usize],
+    points: &[[f64; 2]],
+    log: &[MicroCrack],
+    link: f64,
+) -> Vec<Option<usize>> {
+    let mut cluster_of = vec![usize::MAX; items.len()];
+    for (c, members) in clusters.iter().enumerate() {
+        for &q in members {
+            cluster_of[q] = c;
+        }
+    }
+    let mut at_particle: HashMap<ParticleId, Vec<usize>> = HashMap::new();
+    for &q in above {
+        let m = &log[items[q]];
+        for p in [m.i, m.j] {
+            at_particle.entry(p).or_default().push(q);
+        }
+    }
+    let grid = PointGrid::new(above, points, link);
+    band.iter()
+        .map(|&q| {
+            let m = &log[items[q]];
+            let sharing = [m.i, m.j]
+                .into_iter()
+                .flat_map(|p| at_particle.get(&p).into_iter().flatten().copied());
+            sharing
+                .chain(grid.near(points[q]))
+                .map(|r| (distance(points[q], points[r]), cluster_of[r]))
+                .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
+                .map(|(_, c)| c)
+        })
+        .collect()
+}
+
+fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// Connected components of `subset` (indices into `items`), each in increasing order, in
+/// order of their first member. Two micro-cracks connect when they share a particle or
+/// their points lie within `link`.
+fn cluster(
+    subset: &[usize],
+    items: &[usize],
+    points: &[[f64; 2]],
+    log: &[MicroCrack],
+    link: f64,
+) -> Vec<Vec<usize>> {
+    let mut uf = UnionFind::new(items.len());
+    // Shared particle: the first micro-crack seen at each particle id.
+    let mut seen: HashMap<ParticleId, usize> = HashMap::new();
+    for &q in subset {
+        let m = &log[items[q]];
+        for p in [m.i, m.j] {
             match seen.get(&p) {
                 Some(&first) => uf.union(first, q),
                 None => {
@@ -389,44 +496,76 @@ fn cluster(items: &[usize], points: &[[f64; 2]], log: &[MicroCrack], link: f64) 
             }
         }
     }
-    // Close points, over a grid of cells of size `link`.
-    if link > 0.0 && link.is_finite() {
-        let cell = |p: &[f64; 2]| ((p[0] / link).floor() as i64, (p[1] / link).floor() as i64);
-        let mut grid: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
-        for (q, p) in points.iter().enumerate() {
-            if p[0].is_finite() && p[1].is_finite() {
-                grid.entry(cell(p)).or_default().push(q);
-            }
+    let grid = PointGrid::new(subset, points, link);
+    for &q in subset {
+        for r in grid.near(points[q]) {
+            uf.union(q, r);
         }
-        for (q, p) in points.iter().enumerate() {
-            if !(p[0].is_finite() && p[1].is_finite()) {
-                continue;
-            }
-            let (cx, cy) = cell(p);
-            for gx in cx - 1..=cx + 1 {
-                for gy in cy - 1..=cy + 1 {
-                    for &r in grid.get(&(gx, gy)).map_or(&[][..], |v| &v[..]) {
-                        let (dx, dy) = (points[r][0] - p[0], points[r][1] - p[1]);
-                        if r > q && dx * dx + dy * dy <= link * link {
-                            uf.union(q, r);
-                        }
-                    }
+    }
+    let mut sorted = subset.to_vec();
+    sorted.sort_unstable();
+    let mut slot_of_root: HashMap<usize, usize> = HashMap::new();
+    let mut out: Vec<Vec<usize>> = Vec::new();
+    for q in sorted {
+        let root = uf.find(q);
+        let slot = *slot_of_root.entry(root).or_insert_with(|| {
+            out.push(Vec::new());
+            out.len() - 1
+        });
+        out[slot].push(q);
+    }
+    out
+}
+
+/// The points of some micro-cracks on a grid of cells of size `link`, to find the ones
+/// within `link` of a point in O(1). Non-finite points are left out (they are near
+/// nothing), as is everything when `link` is not a positive finite length.
+struct PointGrid<'a> {
+    points: &'a [[f64; 2]],
+    link: f64,
+    cells: HashMap<(i64, i64), Vec<usize>>,
+}
+
+impl<'a> PointGrid<'a> {
+    fn new(subset: &[usize], points: &'a [[f64; 2]], link: f64) -> Self {
+        let mut grid = PointGrid {
+            points,
+            link,
+            cells: HashMap::new(),
+        };
+        if link > 0.0 && link.is_finite() {
+            for &q in subset {
+                if let Some(cell) = grid.cell(points[q]) {
+                    grid.cells.entry(cell).or_default().push(q);
                 }
             }
         }
+        grid
     }
-    // Components, in order of their first item.
-    let mut slot_of_root = vec![usize::MAX; n];
-    let mut out: Vec<Vec<usize>> = Vec::new();
-    for q in 0..n {
-        let root = uf.find(q);
-        if slot_of_root[root] == usize::MAX {
-            slot_of_root[root] = out.len();
-            out.push(Vec::new());
-        }
-        out[slot_of_root[root]].push(q);
+
+    fn cell(&self, p: [f64; 2]) -> Option<(i64, i64)> {
+        (p[0].is_finite() && p[1].is_finite()).then(|| {
+            (
+                (p[0] / self.link).floor() as i64,
+                (p[1] / self.link).floor() as i64,
+            )
+        })
     }
-    out
+
+    /// The gridded micro-crack indices whose points lie within `link` of `p`.
+    fn near(&self, p: [f64; 2]) -> impl Iterator<Item = usize> + '_ {
+        let around = self.cell(p).into_iter().flat_map(|(cx, cy)| {
+            (cx - 1..=cx + 1).flat_map(move |gx| (cy - 1..=cy + 1).map(move |gy| (gx, gy)))
+        });
+        around
+            .filter_map(|c| self.cells.get(&c))
+            .flatten()
+            .copied()
+            .filter(move |&r| {
+                let (dx, dy) = (self.points[r][0] - p[0], self.points[r][1] - p[1]);
+                dx * dx + dy * dy <= self.link * self.link
+            })
+    }
 }
 
 /// Disjoint sets with path halving and union by size.
@@ -520,7 +659,7 @@ struct SnapshotView<'a> {
     snapshot: &'a Snapshot,
     /// Index into `snapshot.particles` by particle id.
     index: Vec<Option<u32>>,
-    broken: std::collections::HashMap<(ParticleId, ParticleId), f64>,
+    broken: HashMap<(ParticleId, ParticleId), f64>,
 }
 
 impl<'a> SnapshotView<'a> {

@@ -185,7 +185,8 @@ pub struct CrackRules {
     /// that a horizontal band of basal damage is not a crack. Default 3.0.
     pub main_min_rise_diameters: f64,
     /// A crack is bottom-initiated when its first micro-crack lies within this many
-    /// diameters of the base. Default 2.0.
+    /// diameters of the base. The same basal band is where clusters are cut, so that breaks
+    /// along the bottom soil layer do not join neighbouring cracks (`cracks.rs`). Default 2.0.
     pub base_band_diameters: f64,
 }
 

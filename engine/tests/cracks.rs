@@ -162,10 +162,11 @@ fn vertical_line_is_one_crack_at_zero_degrees() {
 #[test]
 fn inclined_lines_have_signed_angles() {
     // +60: going up the line moves right (top end right of the bottom end), as the paper's
-    // right edge crack (57.5); -60 leans left like its left edge crack (-61).
+    // right edge crack (57.5); -60 leans left like its left edge crack (-61). The lines
+    // start above the basal band (the next test has one starting in it).
     for angle in [60.0, -60.0, 30.0, -15.0] {
         let mut s = Synth::new();
-        s.line(45.0, 0.3, angle, 20, 0.5, 0.0);
+        s.line(45.0, 1.5, angle, 20, 0.5, 0.0);
         let set = s.run();
         assert_eq!(set.cracks.len(), 1, "{angle}");
         let c = &set.cracks[0];
@@ -173,6 +174,26 @@ fn inclined_lines_have_signed_angles() {
         assert_eq!(c.top_x_m > c.bottom_x_m, angle > 0.0);
         assert!(close(c.length_mm, 9.5, 1e-9));
     }
+}
+
+#[test]
+fn an_inclined_crack_keeps_the_band_breaks_it_reaches_directly() {
+    // A line at 60 deg from y = 0.3 mm, 0.5 mm apart, climbs 0.25 mm a break: its breaks at
+    // 0.3, 0.55, 0.8 and 1.05 mm lie in the 1.2 mm band. The last two are within the link
+    // (1.2 mm) of its break at 1.3 mm and join it; the first two reach it only through band
+    // breaks (2.0 and 1.5 mm from the nearest break above the band) and stay basal damage.
+    let mut s = Synth::new();
+    s.line(45.0, 0.3, 60.0, 20, 0.5, 0.0);
+    let set = s.run();
+    assert_eq!((set.cracks.len(), set.minor_clusters), (1, 1));
+    let c = &set.cracks[0];
+    assert_eq!(c.microcracks, 18);
+    assert!(close(c.length_mm, 8.5, 1e-9), "{}", c.length_mm);
+    assert!(close(c.angle_deg, 60.0, 1e-6), "{}", c.angle_deg);
+    // Still bottom-initiated, from its lowest break that joined: 0.8 mm.
+    assert!(c.bottom_initiated);
+    assert!(close(c.initiation_y_m, 0.8 * MM, 1e-12));
+    assert_eq!(&set.crack_of[..3], &[None, None, Some(1)]);
 }
 
 #[test]
@@ -187,6 +208,104 @@ fn horizontal_band_is_not_a_main_crack_but_reads_ninety() {
     // And the axis helper directly: a line along -x still reads +90, in (-90, 90].
     let a = principal_axis(&[[1.0, 0.0], [0.0, 0.0], [-1.0, 0.0]]);
     assert!(close(a.angle_deg, 90.0, 1e-9) && close(a.length, 2.0, 1e-12));
+}
+
+/// Rules with `base_band_diameters` changed.
+fn band(diameters: f64) -> CrackRules {
+    CrackRules {
+        base_band_diameters: diameters,
+        ..CrackRules::default()
+    }
+}
+
+#[test]
+fn a_band_row_does_not_join_two_vertical_cracks() {
+    // Two vertical lines from y = 0.3 mm at x = 30 and 50 mm (their breaks at 0.3 and 0.8 mm
+    // lie in the 1.2 mm band), and the bottom layer broken between them along y = 0.3 mm,
+    // 0.5 mm apart, after the lines: the row connects both lines.
+    let mut s = Synth::new();
+    s.line(30.0, 0.3, 0.0, 20, 0.5, 0.0);
+    s.line(50.0, 0.3, 0.0, 20, 0.5, 0.5);
+    let row_start = s.log.len();
+    for k in 0..39 {
+        let x = 30.5 + 0.5 * k as f64;
+        s.bond(x, 0.3, 90.0, 0.05, 1.0 + 0.01 * k as f64, BreakMode::Shear);
+    }
+    // Without a band (everything above it) the row chains the lines into one flat cluster.
+    let merged = find_cracks(&s.log, &s.snap, &packing(), &band(0.0));
+    assert_eq!(merged.cracks.len(), 1, "{:?}", merged.cracks);
+    assert!(merged.cracks[0].angle_deg.abs() > 80.0);
+
+    let set = s.run();
+    assert_eq!(set.cracks.len(), 2, "{:?}", set.cracks);
+    for (c, x) in set.cracks.iter().zip([30.0, 50.0]) {
+        // Each line keeps its own two band breaks and the row's break next to its foot
+        // (30.5 or 49.5 mm: 1.12 mm from the line's break at 1.3 mm), which tilts it a little.
+        assert_eq!(c.microcracks, 21, "{c:?}");
+        assert!(c.angle_deg.abs() < 5.0, "{}", c.angle_deg);
+        assert!(c.bottom_initiated);
+        assert!(close(c.initiation_x_m, x * MM, 1e-12));
+        assert!(close(c.initiation_y_m, 0.3 * MM, 1e-12));
+    }
+    // The rest of the row is basal damage: one minor cluster, in no crack.
+    assert_eq!(set.minor_clusters, 1);
+    let row = &set.crack_of[row_start..];
+    assert_eq!(row.iter().filter(|c| c.is_none()).count(), 37);
+    assert_eq!((row[0], row[38]), (Some(1), Some(2)));
+}
+
+#[test]
+fn a_band_micro_crack_joins_the_nearest_cluster() {
+    // Two vertical lines from y = 1.5 mm (above the band), 1.5 mm apart (> 1.2 mm: two
+    // cracks), and one break in the band at (40.5, 0.9) mm: 0.78 mm from the left line's
+    // lowest break and 1.17 mm from the right one's, within the link of both.
+    let mut s = Synth::new();
+    s.line(40.0, 1.5, 0.0, 12, 0.5, 0.0);
+    s.line(41.5, 1.5, 0.0, 12, 0.5, 0.5);
+    s.bond(40.5, 0.9, 0.0, 0.05, 2.0, BreakMode::Tension);
+    let set = s.run();
+    assert_eq!(set.cracks.len(), 2);
+    assert_eq!(set.crack_of[24], Some(1));
+    assert_eq!(
+        (set.cracks[0].microcracks, set.cracks[1].microcracks),
+        (13, 12)
+    );
+}
+
+#[test]
+fn a_lone_band_row_stays_a_minor_cluster() {
+    // 20 breaks 0.5 mm apart zigzagging between y = 0.3 and 1.1 mm: 9.5 mm long, rising
+    // 0.8 mm, all in the 1.2 mm band. Minor under the default rules (rise < 3 D), and still
+    // minor when the rise rule would pass it (1 D = 0.6 mm): it never leaves the band.
+    let zigzag = |y0: f64| {
+        let mut s = Synth::new();
+        for k in 0..20 {
+            let y = y0 + if k % 2 == 0 { 0.0 } else { 0.8 };
+            s.bond(
+                10.0 + 0.5 * k as f64,
+                y,
+                90.0,
+                0.05,
+                0.01 * k as f64,
+                BreakMode::Shear,
+            );
+        }
+        s
+    };
+    let low_rise = CrackRules {
+        main_min_rise_diameters: 1.0,
+        ..CrackRules::default()
+    };
+    let s = zigzag(0.3);
+    for rules in [CrackRules::default(), low_rise.clone()] {
+        let set = find_cracks(&s.log, &s.snap, &packing(), &rules);
+        assert!(set.cracks.is_empty(), "{:?}", set.cracks);
+        assert_eq!(set.minor_clusters, 1);
+    }
+    // The same zigzag above the band is a main crack under that rise rule.
+    let s = zigzag(2.3);
+    let set = find_cracks(&s.log, &s.snap, &packing(), &low_rise);
+    assert_eq!((set.cracks.len(), set.minor_clusters), (1, 0));
 }
 
 #[test]
