@@ -298,6 +298,9 @@ pub struct Completion<'a> {
 }
 
 /// Marks a case done, fenced by its lease; `false` (and nothing written) if the lease is lost.
+/// A case reusing another's result takes that case's metrics and cost as they are now (so
+/// a `mudcrack reanalyse` since the twin was looked up is not undone), falling back to
+/// those of `done`.
 pub async fn complete(
     db: &Db,
     id: i64,
@@ -307,8 +310,10 @@ pub async fn complete(
 ) -> Result<bool, sqlx::Error> {
     let r = sqlx::query(
         "UPDATE jobs SET status = 'done', lease_owner = NULL, lease_expires = NULL, \
-             finished_at = ?1, progress = 1, last_error = NULL, result_dir = ?2, metrics = ?3, \
-             cost = ?4, reused_from = ?5 \
+             finished_at = ?1, progress = 1, last_error = NULL, result_dir = ?2, \
+             metrics = coalesce((SELECT t.metrics FROM jobs t WHERE t.id = ?5), ?3), \
+             cost = coalesce((SELECT t.cost FROM jobs t WHERE t.id = ?5), ?4), \
+             reused_from = ?5 \
          WHERE id = ?6 AND lease_owner = ?7 AND status = 'running'",
     )
     .bind(now)
@@ -321,6 +326,79 @@ pub async fn complete(
     .execute(db)
     .await?;
     Ok(r.rows_affected() == 1)
+}
+
+/// A done case's stored result, as `mudcrack reanalyse` reads it.
+#[derive(Debug, Clone)]
+pub struct DoneResult {
+    pub id: i64,
+    pub scene: String,
+    pub result_dir: String,
+    pub reused_from: Option<i64>,
+}
+
+/// Every done case with a result directory, by id.
+pub async fn done_results(db: &Db) -> Result<Vec<DoneResult>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT id, scene, result_dir, reused_from FROM jobs \
+         WHERE status = 'done' AND result_dir IS NOT NULL ORDER BY id",
+    )
+    .fetch_all(db)
+    .await?;
+    Ok(rows
+        .iter()
+        .map(|r| DoneResult {
+            id: r.get("id"),
+            scene: r.get("scene"),
+            result_dir: r.get("result_dir"),
+            reused_from: r.get("reused_from"),
+        })
+        .collect())
+}
+
+/// A case whose metrics [`set_result_metrics`] changed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MetricsChange {
+    pub id: i64,
+    pub reused_from: Option<i64>,
+    /// The metrics it held before.
+    pub before: Option<String>,
+}
+
+/// Stores `metrics` on every done case whose results are in `result_dir` (the case that
+/// computed them and those that reuse them), in one transaction. Returns the cases whose
+/// metrics changed; a case that already holds `metrics` is not written.
+pub async fn set_result_metrics(
+    db: &Db,
+    result_dir: &str,
+    metrics: &str,
+) -> Result<Vec<MetricsChange>, sqlx::Error> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let rows = sqlx::query(
+        "SELECT id, reused_from, metrics FROM jobs \
+         WHERE result_dir = ?1 AND status = 'done' AND metrics IS NOT ?2 ORDER BY id",
+    )
+    .bind(result_dir)
+    .bind(metrics)
+    .fetch_all(&mut *tx)
+    .await?;
+    sqlx::query(
+        "UPDATE jobs SET metrics = ?2 \
+         WHERE result_dir = ?1 AND status = 'done' AND metrics IS NOT ?2",
+    )
+    .bind(result_dir)
+    .bind(metrics)
+    .execute(&mut *tx)
+    .await?;
+    tx.commit().await?;
+    Ok(rows
+        .iter()
+        .map(|r| MetricsChange {
+            id: r.get("id"),
+            reused_from: r.get("reused_from"),
+            before: r.get("metrics"),
+        })
+        .collect())
 }
 
 /// Backoff before retry `attempts` (1-based): 2, 4, 8 ... s, at most 60 s.
@@ -677,6 +755,43 @@ mod tests {
         assert_eq!(retry_failed(&db, sweep).await.unwrap(), 1);
         assert_eq!(retry_failed(&db, sweep).await.unwrap(), 0);
         assert_eq!(row_counts(&db).await.unwrap(), (2, 2));
+    }
+
+    #[tokio::test]
+    async fn a_reused_case_takes_its_twins_metrics_as_they_are_when_it_completes() {
+        let db = temp_db("reuse").await;
+        one_case_sweep(&db, 0.3).await;
+        one_case_sweep(&db, 0.3).await;
+        let (old, new) = (r#"{"main_cracks":1}"#, r#"{"main_cracks":2}"#);
+        let a = claim(&db, "w", 10.0, 0.0).await.unwrap().unwrap();
+        let first = Completion {
+            metrics: old,
+            ..done()
+        };
+        assert!(complete(&db, a.id, "w", &first, 1.0).await.unwrap());
+        let b = claim(&db, "w", 10.0, 2.0).await.unwrap().unwrap();
+        let (twin, dir, metrics, cost) =
+            done_twin(&db, &b.scene_hash, b.id).await.unwrap().unwrap();
+        assert_eq!((twin, metrics.as_deref()), (a.id, Some(old)));
+        // `mudcrack reanalyse` stores new metrics between the lookup and the completion.
+        let changed = set_result_metrics(&db, &dir, new).await.unwrap();
+        let before = MetricsChange {
+            id: a.id,
+            reused_from: None,
+            before: Some(old.to_string()),
+        };
+        assert_eq!(changed, vec![before]);
+        let reused = Completion {
+            result_dir: &dir,
+            metrics: metrics.as_deref().unwrap(),
+            cost: cost.as_deref().unwrap(),
+            reused_from: Some(twin),
+        };
+        assert!(complete(&db, b.id, "w", &reused, 3.0).await.unwrap());
+        let (row, _) = get_case(&db, b.id).await.unwrap().unwrap();
+        assert_eq!(row.metrics, Some(json!({"main_cracks": 2})));
+        // Both hold them now: storing them again changes nothing.
+        assert!(set_result_metrics(&db, &dir, new).await.unwrap().is_empty());
     }
 
     #[tokio::test]
