@@ -203,16 +203,14 @@ pub fn write_case_dir(
     names.extend(pictures);
     names.extend(summary_name);
     let summary = Summary::new(scene, outcome, metrics, names);
-    let path = dir.join(SUMMARY);
-    let json = serde_json::to_vec_pretty(&summary).expect("a Summary always serialises");
-    results::write_atomic(&path, |mut file| {
-        use std::io::Write;
-        file.write_all(&json).map_err(|e| ResultsError::Io {
-            path: path.clone(),
-            source: e,
-        })
-    })?;
+    write_summary(dir, &summary)?;
     Ok(summary)
+}
+
+/// Writes `summary.json` into `dir` (to a temporary name, then renamed).
+fn write_summary(dir: &Path, summary: &Summary) -> Result<(), ResultsError> {
+    let json = serde_json::to_vec_pretty(summary).expect("a Summary always serialises");
+    results::write_bytes(&dir.join(SUMMARY), &json)
 }
 
 /// Removes `path` if it exists.
@@ -307,6 +305,55 @@ pub fn read_case_files(dir: &Path) -> Result<CaseFiles, ResultsError> {
 /// case's scene changed by `assignments` (e.g. `cracks.link_diameters=3`), so a study can
 /// try other crack thresholds without re-running the DEM. Writes nothing.
 pub fn reanalyse(dir: &Path, scene: &Scene) -> Result<CaseMetrics, ResultsError> {
+    let (_, outcome) = read_outcome(dir)?;
+    Ok(cracks::analyse(scene, &outcome))
+}
+
+/// A case whose stored analysis was brought up to date by [`store_reanalysis`].
+#[derive(Debug, Clone)]
+pub struct Reanalysed {
+    /// The metrics `summary.json` held before.
+    pub before: Option<CaseMetrics>,
+    /// The summary as stored now.
+    pub summary: Summary,
+    /// Whether a file was rewritten (`false`: they already held this analysis).
+    pub wrote: bool,
+}
+
+/// Re-runs the crack analysis of a finished desiccation case with `scene` and stores it in
+/// the case's own files: `cracks.parquet`, then the `metrics` of `summary.json`, each to a
+/// temporary name and renamed over the old file (a reader sees one or the other, whole). A
+/// file that already holds this analysis is left alone, so a second call writes nothing.
+pub fn store_reanalysis(dir: &Path, scene: &Scene) -> Result<Reanalysed, ResultsError> {
+    let (mut summary, outcome) = read_outcome(dir)?;
+    let metrics = cracks::analyse(scene, &outcome);
+    let mut wrote = false;
+    let cracks_path = dir.join(results::CRACKS);
+    let stored_cracks = results::read_cracks(&cracks_path).ok();
+    if !same_json(&stored_cracks.as_ref(), &Some(&metrics.cracks)) {
+        results::write_cracks(&cracks_path, &metrics.cracks)?;
+        wrote = true;
+    }
+    let before = summary.metrics.replace(metrics);
+    if !same_json(&before, &summary.metrics) {
+        write_summary(dir, &summary)?;
+        wrote = true;
+    }
+    Ok(Reanalysed {
+        before,
+        summary,
+        wrote,
+    })
+}
+
+/// Equal as JSON: how the values are stored, and NaN (stored as null) equals itself.
+fn same_json<T: Serialize>(a: &T, b: &T) -> bool {
+    serde_json::to_value(a).ok() == serde_json::to_value(b).ok()
+}
+
+/// A finished case read back from its directory: its summary and the outcome the crack
+/// analysis needs (the tables, the packing, the cost; no tensile result).
+fn read_outcome(dir: &Path) -> Result<(Summary, Outcome), ResultsError> {
     let c = read_case_files(dir)?;
     let series = results::read_timeseries(&dir.join(results::TIMESERIES))?;
     let outcome = Outcome {
@@ -318,7 +365,7 @@ pub fn reanalyse(dir: &Path, scene: &Scene) -> Result<CaseMetrics, ResultsError>
         w_final_pct: c.summary.w_final_pct,
         tensile: None,
     };
-    Ok(cracks::analyse(scene, &outcome))
+    Ok((c.summary, outcome))
 }
 
 /// Redraws the pictures of a finished case from its files: the snapshot nearest to `w`
