@@ -11,6 +11,7 @@ pub mod fidelity;
 pub mod packings;
 pub mod plot;
 pub mod queue;
+pub mod reanalyse;
 pub mod report;
 pub mod results;
 pub mod serve;

@@ -15,6 +15,9 @@ use mudcrack_engine::render::RenderOptions;
 use mudcrack_engine::run::PackingStore;
 use mudcrack_engine::{Control, Progress, Scene, SceneError, Stage};
 
+/// The data directory of `serve` and `reanalyse` unless `--data` says otherwise.
+const DEFAULT_DATA_DIR: &str = "data";
+
 #[derive(Debug, Parser)]
 #[command(
     name = "mudcrack",
@@ -41,6 +44,11 @@ enum Command {
     /// Re-run the crack analysis of a finished run (other thresholds with --set cracks.NAME=V)
     /// and print its main cracks and case metrics as JSON; writes nothing.
     Analyse(AnalyseArgs),
+    /// Apply the current crack analysis to every finished desiccation case of a data
+    /// directory: rewrites each case's summary.json metrics and cracks.parquet and the
+    /// metrics in the database (reused cases too). Safe while `serve` runs; a second run
+    /// changes nothing.
+    Reanalyse(ReanalyseArgs),
     /// Write docs/REPRODUCTION.md and its pictures from the studies that
     /// examples/reproduce.sh collected.
     Report(mudcrack::report::ReportArgs),
@@ -60,6 +68,13 @@ struct AnalyseArgs {
     /// Change a scene parameter (in practice a `cracks.*` threshold) before analysing.
     #[arg(long = "set", value_name = "NAME=VALUE")]
     sets: Vec<String>,
+}
+
+#[derive(Debug, clap::Args)]
+struct ReanalyseArgs {
+    /// Data directory of the service (its SQLite database and case directories).
+    #[arg(long, value_name = "DIR", default_value = DEFAULT_DATA_DIR)]
+    data: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -85,7 +100,7 @@ struct ExportVtkArgs {
 #[derive(Debug, clap::Args)]
 struct ServeArgs {
     /// Data directory: the SQLite database and each case's results (created if missing).
-    #[arg(long, value_name = "DIR", default_value = "data")]
+    #[arg(long, value_name = "DIR", default_value = DEFAULT_DATA_DIR)]
     data: PathBuf,
     /// Address to listen on. Anything but loopback needs MUDCRACK_TOKEN.
     #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
@@ -138,6 +153,7 @@ fn main() -> ExitCode {
         Command::Render(args) => render(&args),
         Command::ExportVtk(args) => export_vtk(&args),
         Command::Analyse(args) => analyse(&args),
+        Command::Reanalyse(args) => reanalyse(&args),
         Command::Report(args) => report_cmd(&args),
         Command::Bench(args) => scene_from(args.scene.as_deref(), &args.sets)
             .and_then(|scene| mudcrack::bench::bench(&args, &scene).map(|_| ())),
@@ -320,6 +336,46 @@ fn analyse(args: &AnalyseArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot analyse the case in {}", args.dir.display()))?;
     print!("{}", crack_table(&m.cracks));
     println!("{}", serde_json::to_string_pretty(&m)?);
+    Ok(())
+}
+
+fn reanalyse(args: &ReanalyseArgs) -> anyhow::Result<()> {
+    // Opening creates a missing database: a mistyped --data must not leave an empty one.
+    let db_file = args.data.join(mudcrack::queue::DB_FILE);
+    if !db_file.is_file() {
+        return Err(BadInput(format!("--data: no database {}", db_file.display())).into());
+    }
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let db = rt
+        .block_on(mudcrack::queue::open(&args.data))
+        .context("cannot open the database")?;
+    let totals = mudcrack::reanalyse::reanalyse_all(
+        &rt,
+        &db,
+        &args.data,
+        |c| {
+            let before = c.before.map_or_else(|| "-".to_string(), |n| n.to_string());
+            let reuse = c
+                .reused_from
+                .map_or_else(String::new, |twin| format!(" (reuses case {twin})"));
+            println!("case {}: main cracks {before} -> {}{reuse}", c.job, c.after);
+        },
+        |dir, e| eprintln!("error: cannot reanalyse {dir}: {e:#}"),
+    )
+    .context("cannot read the cases")?;
+    rt.block_on(db.close());
+    println!(
+        "{} done cases: {} changed, {} unchanged, {} tensile skipped, {} failed",
+        totals.done, totals.changed, totals.unchanged, totals.tensile_skipped, totals.failed
+    );
+    anyhow::ensure!(
+        totals.failed == 0,
+        "{} cases could not be reanalysed",
+        totals.failed
+    );
     Ok(())
 }
 
