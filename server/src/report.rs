@@ -990,10 +990,16 @@ fn num(v: f64) -> String {
     }
 }
 
+/// A point's label; for a point with no data, the label the claim asked for.
 fn at_text(at: At, study: &StudyData) -> String {
-    study
-        .at(at)
-        .map_or_else(|| format!("{at:?}"), |p| p.label.clone())
+    study.at(at).map_or_else(
+        || match at {
+            At::Label(l) => l.to_string(),
+            At::First => "the first point".to_string(),
+            At::Last => "the last point".to_string(),
+        },
+        |p| p.label.clone(),
+    )
 }
 
 /// The main cracks of every done case of the study's first point, with the bar's length.
