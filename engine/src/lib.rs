@@ -10,6 +10,7 @@ pub mod contact;
 pub mod cracks;
 pub mod laws;
 pub mod outcome;
+pub mod phases;
 pub mod render;
 pub mod rng;
 pub mod run;

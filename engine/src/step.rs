@@ -1,19 +1,23 @@
 //! One explicit time step, in a fixed order of stages:
-//! neighbours (rebuilt only when a particle has moved half the Verlet skin) -> contact and
-//! bond forces (in parallel, one contact at a time) -> wall forces (serial, few) -> per-
-//! particle sum in a fixed order, damping and integration (in parallel over particles).
+//! neighbours (rebuilt only when a particle has moved half the Verlet skin) -> wall forces
+//! (serial, few; they read only positions and velocities) -> contact and bond forces (in
+//! parallel, one contact at a time) -> per-particle sum in a fixed order, damping and
+//! integration (in parallel over particles). The last two stages are the two phases of one
+//! parallel region per step (`crate::phases`).
 //!
 //! Determinism: every parallel stage writes only its own slots and reduces only with
-//! order-free operations (integer sums, max, or), so the bits do not depend on the thread
-//! count. No allocation happens outside neighbour rebuilds.
+//! order-free operations (integer sums, max, min, or), so the bits do not depend on the
+//! thread count. No allocation happens outside neighbour rebuilds.
 
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::DVec2;
-use rayon::prelude::*;
 
 use crate::contact::{LinkProps, link_force};
 use crate::laws::{Material, kn_ball_ball, kn_ball_wall};
+use crate::phases;
 use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, World};
 
 const CONTACT_CHUNK: usize = 2048;
@@ -169,20 +173,32 @@ impl Stepper {
         let t0 = Instant::now();
         self.ensure_neighbours(world);
         let t1 = Instant::now();
-        let mut breaks = contact_forces(world, &mut self.force, p)?;
-        let t2 = Instant::now();
+        let mut breaks = 0;
         if !world.walls.is_empty() {
             breaks += self.wall_forces(world, p);
         }
-        let t3 = Instant::now();
-        let (max_disp2, max_speed) = self.integrate(world, p)?;
+        let t2 = Instant::now();
+        let motion = self.forces_and_motion(world, p);
         let t4 = Instant::now();
         let st = &mut self.stats;
         st.steps += 1;
         st.rebuild_s += (t1 - t0).as_secs_f64();
-        st.contacts_s += (t2 - t1).as_secs_f64();
-        st.walls_s += (t3 - t2).as_secs_f64();
+        st.walls_s += (t2 - t1).as_secs_f64();
+        // The calling thread's view of the two phases (it ends the first when all of the
+        // first phase's chunks are done).
+        let t3 = motion.contacts_done.unwrap_or(t2);
+        st.contacts_s += (t3 - t2).as_secs_f64();
         st.integrate_s += (t4 - t3).as_secs_f64();
+        if let Some(k) = motion.first_overlap {
+            let c = world.contacts[k];
+            return Err(StepFault::Overlap { i: c.i, j: c.j });
+        }
+        if let Some((particle, speed)) = motion.fault {
+            return Err(StepFault::Velocity { particle, speed });
+        }
+        breaks += motion.breaks;
+        let max_disp2 = motion.max_disp2;
+        let max_speed = motion.max_v2.sqrt();
         world.time += p.dt;
         world.step += 1;
         let half_skin = 0.5 * self.skin;
@@ -391,99 +407,122 @@ impl Stepper {
         breaks
     }
 
-    /// Sums each free particle's contact forces in adjacency order, applies gravity and
-    /// local non-viscous damping, and integrates (central differences). Returns the largest
-    /// squared displacement since the last rebuild and the largest speed.
-    fn integrate(&mut self, world: &mut World, p: &StepParams) -> Result<(f64, f64), StepFault> {
+    /// The contact forces, then each free particle's sum of them in adjacency order, gravity,
+    /// local non-viscous damping and the integration (central differences): the two phases
+    /// of one parallel region (see `crate::phases`). Kinematic particles then move with their
+    /// prescribed velocity.
+    fn forces_and_motion(&mut self, world: &mut World, p: &StepParams) -> Motion {
         let World {
             particles: parts,
+            contacts,
             walls,
+            friction_soil,
+            friction_base,
+            base_bond_factor,
             ..
         } = world;
-        let n_free = parts.n_free;
-        let has_walls = !walls.is_empty();
-        let (dt, alpha) = (p.dt, p.damping);
-        let scale = p.scale;
-        let bound2 = p.v_bound * p.v_bound;
-        let force = &self.force[..];
-        let i_start = &self.i_start[..];
-        let j_start = &self.j_start[..];
-        let j_list = &self.j_list[..];
-        let ext_force = &self.ext_force;
-        let ext_torque = &self.ext_torque;
-        let pos_at_build = &self.pos_at_build;
-        let radius = &parts.radius;
-        let inv_mass = &parts.inv_mass;
-        let inv_inertia = &parts.inv_inertia;
-        let weight = &parts.weight;
-
-        let (pos_free, pos_fixed) = parts.pos.split_at_mut(n_free);
-        let (vel_free, vel_fixed) = parts.vel.split_at_mut(n_free);
-        let result = pos_free
-            .par_chunks_mut(PARTICLE_CHUNK)
-            .zip(vel_free.par_chunks_mut(PARTICLE_CHUNK))
-            .zip(parts.omega[..n_free].par_chunks_mut(PARTICLE_CHUNK))
-            .enumerate()
-            .map(|(chunk, ((pos, vel), omega))| {
-                let base = chunk * PARTICLE_CHUNK;
-                let len = pos.len();
-                // The chunk's own slices, all of its length, so the loop indexes without
-                // bounds checks.
-                let r = base..base + len;
-                let (radius, inv_mass, inv_inertia) = (
-                    &radius[r.clone()],
-                    &inv_mass[r.clone()],
-                    &inv_inertia[r.clone()],
-                );
-                let (weight, at_build) = (&weight[r.clone()], &pos_at_build[r.clone()]);
-                let (i_start, j_start) = (&i_start[base..=base + len], &j_start[base..=base + len]);
-                let (vel, omega) = (&mut vel[..len], &mut omega[..len]);
-                let mut max_disp2 = 0.0f64;
-                let mut max_v2 = 0.0f64;
-                let mut fault: Option<(u32, f64)> = None;
-                for k in 0..len {
-                    let (f, shear_sum) = load_sum(force, i_start, j_start, j_list, k);
-                    let mut f = f + DVec2::new(0.0, -weight[k] * scale.weight);
-                    // Both ends of a contact feel the torque -R fs (see contact_forces).
-                    let mut torque = -radius[k] * shear_sum;
-                    if has_walls {
-                        f += ext_force[base + k];
-                        torque += ext_torque[base + k];
+        let crate::world::Particles {
+            pos,
+            vel,
+            omega,
+            radius,
+            inv_mass,
+            inv_inertia,
+            weight,
+            w,
+            is_base,
+            n_free,
+            ..
+        } = parts;
+        let n_free = *n_free;
+        let n_contacts = contacts.len();
+        let mats = Interface {
+            mu_soil: *friction_soil,
+            mu_base: *friction_base,
+            d: *base_bond_factor,
+        };
+        let ctx = MotionContext {
+            dt: p.dt,
+            alpha: p.damping,
+            scale: p.scale,
+            bound2: p.v_bound * p.v_bound,
+            has_walls: !walls.is_empty(),
+            ext_force: &self.ext_force,
+            ext_torque: &self.ext_torque,
+            pos_at_build: &self.pos_at_build,
+            radius,
+            inv_mass,
+            inv_inertia,
+            weight,
+            i_start: &self.i_start,
+            j_start: &self.j_start,
+            j_list: &self.j_list,
+        };
+        let (w, is_base, radius) = (&w[..], &is_base[..], &radius[..]);
+        let breaks = AtomicU32::new(0);
+        let first_overlap = AtomicUsize::new(usize::MAX);
+        let contacts_done = Mutex::new(None);
+        let reduced = Mutex::new((0.0f64, 0.0f64, None));
+        phases::two_phases(
+            (pos, vel, omega),
+            n_free,
+            PARTICLE_CHUNK,
+            (contacts, &mut self.force[..n_contacts]),
+            n_contacts,
+            CONTACT_CHUNK,
+            |(pos, vel, omega), r, (cs, out)| {
+                let kin = Kinematics {
+                    pos,
+                    vel,
+                    omega,
+                    radius,
+                };
+                // One kernel per strength mode, so the inner loop has no mode branch.
+                let (b, overlap) = match p.strength {
+                    Strength::Uniform { ec, tn } => {
+                        contact_kernel(&kin, cs, out, p.dt, mats, &|_| (ec, tn))
                     }
-                    let v = vel[k];
-                    let fd = DVec2::new(damp(f.x, v.x, alpha), damp(f.y, v.y, alpha));
-                    let td = damp(torque, omega[k], alpha);
-                    let vn = v + fd * (inv_mass[k] * scale.inv_mass * dt);
-                    vel[k] = vn;
-                    pos[k] += vn * dt;
-                    omega[k] += td * (inv_inertia[k] * scale.inv_inertia * dt);
-                    let v2 = vn.length_squared();
-                    // NaN fails every comparison: it must count as beyond the bound.
-                    let within = v2 <= bound2;
-                    if !within && fault.is_none() {
-                        fault = Some(((base + k) as u32, v2.sqrt()));
-                    }
-                    max_v2 = max_v2.max(v2);
-                    max_disp2 = max_disp2.max((pos[k] - at_build[k]).length_squared());
+                    Strength::PerParticle(m) => contact_kernel(&kin, cs, out, p.dt, mats, &|c| {
+                        let w = bond_w(w, is_base, c);
+                        (m.ec(w), m.tn(w))
+                    }),
+                };
+                breaks.fetch_add(b, Ordering::Relaxed);
+                if overlap {
+                    // Rare: the first offending pair of the chunk, for the message.
+                    let k = cs.iter().position(|c| kin.overlapping(c));
+                    let k = k.expect("an overlapping pair was seen");
+                    first_overlap.fetch_min(r.start + k, Ordering::Relaxed);
                 }
-                (max_disp2, max_v2, fault)
-            })
-            .reduce(
-                || (0.0, 0.0, None),
-                |a, b| (a.0.max(b.0), a.1.max(b.1), lowest_id(a.2, b.2)),
-            );
-        let (mut max_disp2, max_v2, fault) = result;
-        if let Some((particle, speed)) = fault {
-            return Err(StepFault::Velocity { particle, speed });
-        }
+            },
+            |(_, force), r, (pos, vel, omega)| {
+                let mut done = contacts_done.lock().expect("no panic holds the lock");
+                done.get_or_insert_with(Instant::now);
+                drop(done);
+                let m = ctx.integrate_chunk(r.start, force, pos, vel, omega);
+                let mut red = reduced.lock().expect("no panic holds the lock");
+                *red = (red.0.max(m.0), red.1.max(m.1), lowest_id(red.2, m.2));
+            },
+        );
+
+        let (mut max_disp2, max_v2, fault) = reduced.into_inner().expect("no panic");
         // Kinematic particles (base: at rest; tensile grips: prescribed velocity).
-        for (k, (x, v)) in pos_fixed.iter_mut().zip(vel_fixed.iter()).enumerate() {
+        let (pos_fixed, vel_fixed) = (&mut pos[n_free..], &vel[n_free..]);
+        for (k, (x, v)) in pos_fixed.iter_mut().zip(vel_fixed).enumerate() {
             if *v != DVec2::ZERO {
-                *x += *v * dt;
-                max_disp2 = max_disp2.max((*x - pos_at_build[n_free + k]).length_squared());
+                *x += *v * p.dt;
+                max_disp2 = max_disp2.max((*x - self.pos_at_build[n_free + k]).length_squared());
             }
         }
-        Ok((max_disp2, max_v2.sqrt()))
+        let first_overlap = first_overlap.into_inner();
+        Motion {
+            breaks: breaks.into_inner(),
+            first_overlap: (first_overlap != usize::MAX).then_some(first_overlap),
+            max_disp2,
+            max_v2,
+            fault,
+            contacts_done: contacts_done.into_inner().expect("no panic"),
+        }
     }
 
     /// Critical time step estimate (PFC style): min over free particles of
@@ -499,7 +538,7 @@ impl Stepper {
         ktot.resize(parts.n_free, 0.0);
         let ec_of = |c: &Contact| match strength {
             Strength::Uniform { ec, .. } => ec,
-            Strength::PerParticle(m) => m.ec(bond_w(parts, c)),
+            Strength::PerParticle(m) => m.ec(bond_w(&parts.w, &parts.is_base, c)),
         };
         for c in &world.contacts {
             let kn = kn_ball_ball(
@@ -623,60 +662,125 @@ fn fresh_contact(parts: &crate::world::Particles, i: u32, j: u32) -> Contact {
 /// Water content of a bond under an evaporation gradient: the mean of its two particles,
 /// or the soil particle's own for a soil-base bond.
 #[inline(always)]
-fn bond_w(parts: &crate::world::Particles, c: &Contact) -> f64 {
-    let (wi, wj) = (parts.w[c.i as usize], parts.w[c.j as usize]);
+fn bond_w(w: &[f64], is_base: &[bool], c: &Contact) -> f64 {
+    let (wi, wj) = (w[c.i as usize], w[c.j as usize]);
     if c.soil_base {
-        if parts.is_base[c.i as usize] { wj } else { wi }
+        if is_base[c.i as usize] { wj } else { wi }
     } else {
         0.5 * (wi + wj)
     }
 }
 
-/// Force of every contact (parallel over fixed-size chunks) into `force`. Returns the
-/// number of bonds that broke.
-fn contact_forces(
-    world: &mut World,
-    force: &mut [LinkLoad],
-    p: &StepParams,
-) -> Result<u32, StepFault> {
-    let World {
-        particles: parts,
-        contacts,
-        friction_soil,
-        friction_base,
-        base_bond_factor,
-        ..
-    } = world;
-    let mats = Interface {
-        mu_soil: *friction_soil,
-        mu_base: *friction_base,
-        d: *base_bond_factor,
-    };
-    let parts = &*parts;
-    let dt = p.dt;
-    // One kernel per strength mode, so the inner loop has no mode branch.
-    let (breaks, overlap) = match p.strength {
-        Strength::Uniform { ec, tn } => {
-            chunked_kernel(parts, contacts, force, dt, mats, |_| (ec, tn))
-        }
-        Strength::PerParticle(m) => chunked_kernel(parts, contacts, force, dt, mats, |c| {
-            let w = bond_w(parts, c);
-            (m.ec(w), m.tn(w))
-        }),
-    };
-    if overlap {
-        // Rare: find the first offending pair, in contact order, for the message.
-        let c = contacts
-            .iter()
-            .find(|c| {
-                let (i, j) = (c.i as usize, c.j as usize);
-                let (ri, rj) = (parts.radius[i], parts.radius[j]);
-                (parts.pos[j] - parts.pos[i]).length() - ri - rj < -0.5 * ri.min(rj)
-            })
-            .expect("an overlapping pair was seen");
-        return Err(StepFault::Overlap { i: c.i, j: c.j });
+/// What the contact kernel reads of the particles: slices, not `&Vec`s, so the loop keeps
+/// each array's pointer and length in registers instead of reloading them at every contact.
+struct Kinematics<'a> {
+    pos: &'a [DVec2],
+    vel: &'a [DVec2],
+    omega: &'a [f64],
+    radius: &'a [f64],
+}
+
+impl Kinematics<'_> {
+    /// The two particles overlap by more than half the smaller radius (the kernel's test).
+    fn overlapping(&self, c: &Contact) -> bool {
+        let (i, j) = (c.i as usize, c.j as usize);
+        let (ri, rj) = (self.radius[i], self.radius[j]);
+        (self.pos[j] - self.pos[i]).length() - ri - rj < -0.5 * ri.min(rj)
     }
-    Ok(breaks)
+}
+
+/// What the two phases of a step found.
+struct Motion {
+    breaks: u32,
+    /// Index of the first contact (in contact order) whose particles overlap too much.
+    first_overlap: Option<usize>,
+    /// Largest squared displacement since the last rebuild, and largest squared speed.
+    max_disp2: f64,
+    max_v2: f64,
+    /// The lowest particle beyond the speed bound, with its speed.
+    fault: Option<(u32, f64)>,
+    /// When the calling thread saw the contact phase done.
+    contacts_done: Option<Instant>,
+}
+
+/// The read-only inputs of the integration phase.
+struct MotionContext<'a> {
+    dt: f64,
+    alpha: f64,
+    scale: MassScale,
+    bound2: f64,
+    has_walls: bool,
+    ext_force: &'a [DVec2],
+    ext_torque: &'a [f64],
+    pos_at_build: &'a [DVec2],
+    radius: &'a [f64],
+    inv_mass: &'a [f64],
+    inv_inertia: &'a [f64],
+    weight: &'a [f64],
+    i_start: &'a [u32],
+    j_start: &'a [u32],
+    j_list: &'a [u32],
+}
+
+impl MotionContext<'_> {
+    /// Integrates the free particles `base..base + pos.len()` (their positions, velocities
+    /// and spins are the slices given). Returns the chunk's largest squared displacement
+    /// since the last rebuild, largest squared speed, and first particle beyond the bound.
+    #[inline(always)]
+    fn integrate_chunk(
+        &self,
+        base: usize,
+        force: &[LinkLoad],
+        pos: &mut [DVec2],
+        vel: &mut [DVec2],
+        omega: &mut [f64],
+    ) -> (f64, f64, Option<(u32, f64)>) {
+        let (dt, alpha, scale, bound2) = (self.dt, self.alpha, self.scale, self.bound2);
+        let len = pos.len();
+        // The chunk's own slices, all of its length, so the loop indexes without bounds
+        // checks.
+        let r = base..base + len;
+        let (radius, inv_mass, inv_inertia) = (
+            &self.radius[r.clone()],
+            &self.inv_mass[r.clone()],
+            &self.inv_inertia[r.clone()],
+        );
+        let (weight, at_build) = (&self.weight[r.clone()], &self.pos_at_build[r.clone()]);
+        let (i_start, j_start) = (
+            &self.i_start[base..=base + len],
+            &self.j_start[base..=base + len],
+        );
+        let (vel, omega) = (&mut vel[..len], &mut omega[..len]);
+        let mut max_disp2 = 0.0f64;
+        let mut max_v2 = 0.0f64;
+        let mut fault: Option<(u32, f64)> = None;
+        for k in 0..len {
+            let (f, shear_sum) = load_sum(force, i_start, j_start, self.j_list, k);
+            let mut f = f + DVec2::new(0.0, -weight[k] * scale.weight);
+            // Both ends of a contact feel the torque -R fs (see contact_kernel).
+            let mut torque = -radius[k] * shear_sum;
+            if self.has_walls {
+                f += self.ext_force[base + k];
+                torque += self.ext_torque[base + k];
+            }
+            let v = vel[k];
+            let fd = DVec2::new(damp(f.x, v.x, alpha), damp(f.y, v.y, alpha));
+            let td = damp(torque, omega[k], alpha);
+            let vn = v + fd * (inv_mass[k] * scale.inv_mass * dt);
+            vel[k] = vn;
+            pos[k] += vn * dt;
+            omega[k] += td * (inv_inertia[k] * scale.inv_inertia * dt);
+            let v2 = vn.length_squared();
+            // NaN fails every comparison: it must count as beyond the bound.
+            let within = v2 <= bound2;
+            if !within && fault.is_none() {
+                fault = Some(((base + k) as u32, v2.sqrt()));
+            }
+            max_v2 = max_v2.max(v2);
+            max_disp2 = max_disp2.max((pos[k] - at_build[k]).length_squared());
+        }
+        (max_disp2, max_v2, fault)
+    }
 }
 
 /// Friction and strength factor of the soil-soil and soil-base contacts.
@@ -687,32 +791,12 @@ struct Interface {
     d: f64,
 }
 
-/// Runs [`contact_kernel`] over fixed-size chunks in parallel: (breaks, any overlap).
-#[inline(always)]
-fn chunked_kernel<S>(
-    parts: &crate::world::Particles,
-    contacts: &mut [Contact],
-    force: &mut [LinkLoad],
-    dt: f64,
-    mats: Interface,
-    strength: S,
-) -> (u32, bool)
-where
-    S: Fn(&Contact) -> (f64, f64) + Sync,
-{
-    contacts
-        .par_chunks_mut(CONTACT_CHUNK)
-        .zip(force.par_chunks_mut(CONTACT_CHUNK))
-        .map(|(cs, fs)| contact_kernel(parts, cs, fs, dt, mats, &strength))
-        .reduce(|| (0, false), |a, b| (a.0 + b.0, a.1 | b.1))
-}
-
 /// The force-displacement law on a run of contacts; `strength` gives (Ec, Tn) of a
 /// contact. Returns the breaks and whether two particles overlapped by more than half the
 /// smaller radius.
 #[inline(always)]
 fn contact_kernel<S>(
-    parts: &crate::world::Particles,
+    kin: &Kinematics,
     contacts: &mut [Contact],
     force: &mut [LinkLoad],
     dt: f64,
@@ -722,14 +806,7 @@ fn contact_kernel<S>(
 where
     S: Fn(&Contact) -> (f64, f64),
 {
-    // Slices, not `&Vec`s: the loop then keeps each array's pointer and length in
-    // registers instead of reloading them through the `Particles` at every contact.
-    let (pos, vel, omega, radius) = (
-        &parts.pos[..],
-        &parts.vel[..],
-        &parts.omega[..],
-        &parts.radius[..],
-    );
+    let (pos, vel, omega, radius) = (kin.pos, kin.vel, kin.omega, kin.radius);
     let mut breaks = 0u32;
     let mut overlap = false;
     for (c, out) in contacts.iter_mut().zip(force.iter_mut()) {

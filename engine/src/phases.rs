@@ -1,0 +1,269 @@
+//! One parallel region per time step, in phases.
+//!
+//! A step has two parallel stages, the contact forces and the integration, and the second
+//! needs all of the first. As two rayon fork-joins, every step woke the sleeping worker
+//! twice (a futex and, in a VM, an interprocessor interrupt): on the 2-core machine 18 % of
+//! the two cores sat idle and 9 % went to the kernel (docs/PERFORMANCE.md). Here the threads
+//! of one region take fixed-size chunks of a phase from a counter, and a thread that runs out
+//! of chunks spins until every chunk of the phase is done before it starts on the next
+//! phase.
+//!
+//! No deadlock, whatever the pool is doing: a thread waits only for chunks that another
+//! thread has already claimed and is working on, so a task that starts late (or never, if
+//! the pool is busy elsewhere) finds the phase done and moves on; the region's owner alone
+//! can do all the work.
+//!
+//! Determinism: a chunk's result depends only on the chunk, never on the thread that
+//! computed it; what the chunks share is reduced with order-free operations (integer sums,
+//! max, min).
+//!
+//! The phases read whole what the other phase writes in parts, which Rust's borrows cannot
+//! express across the spin. [`two_phases`] is the safe interface: it alone hands out the
+//! views, each in the phase where it is exclusive. This module is the only place in the
+//! project that uses `unsafe`.
+#![allow(unsafe_code)]
+
+use std::marker::PhantomData;
+use std::ops::Range;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Spins of [`Phase::wait`] before it yields: about 20-50 us on current x86 cores, a few
+/// times the usual imbalance between two threads at the end of a phase.
+const SPINS_BEFORE_YIELD: u32 = 1 << 14;
+
+/// The chunks of one phase: claimed one at a time, counted when done.
+#[derive(Debug)]
+struct Phase {
+    next: AtomicUsize,
+    done: AtomicUsize,
+    chunk: usize,
+    len: usize,
+}
+
+impl Phase {
+    /// A phase over `len` items in chunks of `chunk`.
+    fn new(len: usize, chunk: usize) -> Self {
+        Phase {
+            next: AtomicUsize::new(0),
+            done: AtomicUsize::new(0),
+            chunk,
+            len,
+        }
+    }
+
+    fn chunks(&self) -> usize {
+        self.len.div_ceil(self.chunk)
+    }
+
+    /// The items of the next unclaimed chunk, or `None` when all are claimed.
+    fn claim(&self) -> Option<Range<usize>> {
+        let c = self.next.fetch_add(1, Ordering::Relaxed);
+        (c < self.chunks()).then(|| c * self.chunk..((c + 1) * self.chunk).min(self.len))
+    }
+
+    /// Marks one claimed chunk done; its writes happen before [`Phase::wait`] returns.
+    fn finish(&self) {
+        self.done.fetch_add(1, Ordering::Release);
+    }
+
+    /// Waits until every chunk is done. Each chunk not yet done is claimed by a thread that is
+    /// working on it, so this ends. It spins first (the usual wait is a few microseconds,
+    /// far shorter than a sleep and a wake-up), then yields the core, in case the thread it
+    /// waits for shares the core with other work.
+    fn wait(&self) {
+        let chunks = self.chunks();
+        let mut spins = 0u32;
+        while self.done.load(Ordering::Acquire) < chunks {
+            if spins < SPINS_BEFORE_YIELD {
+                spins += 1;
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
+        }
+    }
+}
+
+/// A slice lent to [`two_phases`]: the region's tasks read it whole in one phase and write it
+/// in disjoint chunks in the other. It keeps the slice mutably borrowed for `'a`.
+#[derive(Debug)]
+struct Shared<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    _borrow: PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: a `Shared` is only a pointer; every access goes through the unsafe methods below,
+// whose callers guarantee that no element is written while it is read or written elsewhere.
+unsafe impl<T: Send> Send for Shared<'_, T> {}
+unsafe impl<T: Send + Sync> Sync for Shared<'_, T> {}
+
+impl<'a, T> Shared<'a, T> {
+    fn new(s: &'a mut [T]) -> Self {
+        Shared {
+            ptr: s.as_mut_ptr(),
+            len: s.len(),
+            _borrow: PhantomData,
+        }
+    }
+
+    /// The whole slice, to read.
+    ///
+    /// # Safety
+    /// No element may be written, through [`Shared::part`] or otherwise, while the returned
+    /// borrow lives.
+    unsafe fn whole(&self) -> &[T] {
+        // SAFETY: the pointer and length come from a slice borrowed for 'a; nothing writes.
+        unsafe { std::slice::from_raw_parts(self.ptr, self.len) }
+    }
+
+    /// The elements of `r`, to write.
+    ///
+    /// # Safety
+    /// No other borrow of these elements (from [`Shared::whole`] or another `part`) may live
+    /// while the returned one does.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn part(&self, r: Range<usize>) -> &mut [T] {
+        assert!(
+            r.start <= r.end && r.end <= self.len,
+            "a chunk within the slice"
+        );
+        // SAFETY: in bounds (checked), exclusive (caller).
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(r.start), r.end - r.start) }
+    }
+}
+
+/// Runs two phases as one parallel region on the current rayon pool.
+///
+/// `a` is three slices of one length, `b` two. Phase 1 goes over the items `0..len_b` of `b`
+/// in chunks of `chunk_b`: `first(a, r, b_r)` reads all of `a` and writes chunk `r` of `b`.
+/// Once every chunk of phase 1 is done, phase 2 goes over `0..len_a` of `a` in chunks of
+/// `chunk_a`: `second(b, r, a_r)` reads all of `b` and writes chunk `r` of `a`. `len_a` and
+/// `len_b` may be shorter than the slices (the rest is read, never written). The views live
+/// only for one call of `first` or `second`.
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+pub fn two_phases<A1, A2, A3, B1, B2, F1, F2>(
+    a: (&mut [A1], &mut [A2], &mut [A3]),
+    len_a: usize,
+    chunk_a: usize,
+    b: (&mut [B1], &mut [B2]),
+    len_b: usize,
+    chunk_b: usize,
+    first: F1,
+    second: F2,
+) where
+    A1: Send + Sync,
+    A2: Send + Sync,
+    A3: Send + Sync,
+    B1: Send + Sync,
+    B2: Send + Sync,
+    F1: for<'s> Fn((&'s [A1], &'s [A2], &'s [A3]), Range<usize>, (&'s mut [B1], &'s mut [B2]))
+        + Sync,
+    F2: for<'s> Fn((&'s [B1], &'s [B2]), Range<usize>, (&'s mut [A1], &'s mut [A2], &'s mut [A3]))
+        + Sync,
+{
+    let n_a = a.0.len();
+    let n_b = b.0.len();
+    assert!(
+        a.1.len() == n_a && a.2.len() == n_a && b.1.len() == n_b,
+        "slices of one length"
+    );
+    assert!(len_a <= n_a && len_b <= n_b, "phases within the slices");
+    let a = (Shared::new(a.0), Shared::new(a.1), Shared::new(a.2));
+    let b = (Shared::new(b.0), Shared::new(b.1));
+    let phase_b = Phase::new(len_b, chunk_b);
+    let phase_a = Phase::new(len_a, chunk_a);
+    let work = || {
+        while let Some(r) = phase_b.claim() {
+            // SAFETY: `a` is written only in phase 2, which no thread starts before every
+            // chunk of phase 1 is done (the wait below); chunk r of `b` is this thread's
+            // alone (claimed once). The views do not outlive this call of `first` (its
+            // signature), and the slices are borrowed for the whole of `two_phases`.
+            unsafe {
+                first(
+                    (a.0.whole(), a.1.whole(), a.2.whole()),
+                    r.clone(),
+                    (b.0.part(r.clone()), b.1.part(r)),
+                );
+            }
+            phase_b.finish();
+        }
+        phase_b.wait();
+        while let Some(r) = phase_a.claim() {
+            // SAFETY: phase 1 is over, so `b` is only read and nothing reads `a`; chunk r of
+            // `a` is this thread's alone.
+            unsafe {
+                second(
+                    (b.0.whole(), b.1.whole()),
+                    r.clone(),
+                    (a.0.part(r.clone()), a.1.part(r.clone()), a.2.part(r)),
+                );
+            }
+            phase_a.finish();
+        }
+    };
+    // One task per thread at most, and none beyond the chunks there are.
+    let tasks = rayon::current_num_threads()
+        .min(phase_a.chunks().max(phase_b.chunks()))
+        .max(1);
+    rayon::scope(|s| {
+        for _ in 1..tasks {
+            s.spawn(|_| work());
+        }
+        work();
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chunks_cover_the_items_once() {
+        let p = Phase::new(10, 4);
+        assert_eq!(p.chunks(), 3);
+        assert_eq!(p.claim(), Some(0..4));
+        assert_eq!(p.claim(), Some(4..8));
+        assert_eq!(p.claim(), Some(8..10));
+        assert_eq!(p.claim(), None);
+        assert_eq!(Phase::new(0, 4).claim(), None);
+    }
+
+    #[test]
+    fn the_second_phase_sees_all_of_the_first_on_any_thread_count() {
+        // Phase 1 writes chunks of `b` from all of `a`; phase 2 writes chunks of `a` from all
+        // of `b`. With the spin between them every element must see the whole of phase 1.
+        for threads in [1, 2, 4] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let n = 10_000;
+            let mut a: Vec<u64> = (0..n as u64).collect();
+            let (mut a2, mut a3) = (vec![0u8; n], vec![0u8; n]);
+            let (mut b, mut b2) = (vec![0u64; n / 2], vec![0u8; n / 2]);
+            pool.install(|| {
+                two_phases(
+                    (&mut a, &mut a2, &mut a3),
+                    n,
+                    64,
+                    (&mut b, &mut b2),
+                    n / 2,
+                    48,
+                    |(a, _, _), r, (b, _)| {
+                        for (k, x) in b.iter_mut().enumerate() {
+                            let q = 2 * (r.start + k);
+                            *x = a[q] + a[q + 1];
+                        }
+                    },
+                    |(b, _), _, (a, _, _)| {
+                        let sum: u64 = b.iter().sum();
+                        a.iter_mut().for_each(|x| *x = sum);
+                    },
+                )
+            });
+            let total = (n as u64 - 1) * n as u64 / 2;
+            assert!(a.iter().all(|&x| x == total), "{threads} threads");
+        }
+    }
+}
