@@ -11,7 +11,10 @@
 //! No deadlock, whatever the pool is doing: a thread waits only for chunks that another
 //! thread has already claimed and is working on, so a task that starts late (or never, if
 //! the pool is busy elsewhere) finds the phase done and moves on; the region's owner alone
-//! can do all the work.
+//! can do all the work. This holds as long as the phase closures do not themselves block on
+//! rayon (`join`, parallel iterators): a thread blocked there may steal its own region's
+//! other task and then wait for the chunk it is itself working on. A panic in a phase stops
+//! the waiting (see [`Poison`]) and reaches the caller.
 //!
 //! Determinism: a chunk's result depends only on the chunk, never on the thread that
 //! computed it; what the chunks share is reduced with order-free operations (integer sums,
@@ -25,7 +28,8 @@
 
 use std::marker::PhantomData;
 use std::ops::Range;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Instant;
 
 /// Spins of [`Phase::wait`] before it yields: about 20-50 us on current x86 cores, a few
 /// times the usual imbalance between two threads at the end of a phase.
@@ -58,7 +62,11 @@ impl Phase {
     /// The items of the next unclaimed chunk, or `None` when all are claimed.
     fn claim(&self) -> Option<Range<usize>> {
         let c = self.next.fetch_add(1, Ordering::Relaxed);
-        (c < self.chunks()).then(|| c * self.chunk..((c + 1) * self.chunk).min(self.len))
+        (c < self.chunks()).then(|| {
+            // c * chunk < len here, so neither sum overflows.
+            let start = c * self.chunk;
+            start..start + self.chunk.min(self.len - start)
+        })
     }
 
     /// Marks one claimed chunk done; its writes happen before [`Phase::wait`] returns.
@@ -70,16 +78,34 @@ impl Phase {
     /// working on it, so this ends. It spins first (the usual wait is a few microseconds,
     /// far shorter than a sleep and a wake-up), then yields the core, in case the thread it
     /// waits for shares the core with other work.
-    fn wait(&self) {
+    /// Returns early when `poisoned` is set: a chunk's thread panicked and will never finish
+    /// it.
+    fn wait(&self, poisoned: &AtomicBool) {
         let chunks = self.chunks();
         let mut spins = 0u32;
         while self.done.load(Ordering::Acquire) < chunks {
+            if poisoned.load(Ordering::Relaxed) {
+                return;
+            }
             if spins < SPINS_BEFORE_YIELD {
                 spins += 1;
                 std::hint::spin_loop();
             } else {
                 std::thread::yield_now();
             }
+        }
+    }
+}
+
+/// Sets its flag if dropped while its thread unwinds from a panic, so that the threads
+/// waiting for that thread's chunk stop waiting (the panic then reaches the caller through
+/// `rayon::scope`).
+struct Poison<'a>(&'a AtomicBool);
+
+impl Drop for Poison<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.store(true, Ordering::Relaxed);
         }
     }
 }
@@ -140,7 +166,9 @@ impl<'a, T> Shared<'a, T> {
 /// Once every chunk of phase 1 is done, phase 2 goes over `0..len_a` of `a` in chunks of
 /// `chunk_a`: `second(b, r, a_r)` reads all of `b` and writes chunk `r` of `a`. `len_a` and
 /// `len_b` may be shorter than the slices (the rest is read, never written). The views live
-/// only for one call of `first` or `second`.
+/// only for one call of `first` or `second`, which must not block on rayon (module
+/// documentation). Returns when the calling thread saw phase 1 done (`None` if a panic cut
+/// it short), for the step's timings.
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 pub fn two_phases<A1, A2, A3, B1, B2, F1, F2>(
     a: (&mut [A1], &mut [A2], &mut [A3]),
@@ -151,7 +179,8 @@ pub fn two_phases<A1, A2, A3, B1, B2, F1, F2>(
     chunk_b: usize,
     first: F1,
     second: F2,
-) where
+) -> Option<Instant>
+where
     A1: Send + Sync,
     A2: Send + Sync,
     A3: Send + Sync,
@@ -173,7 +202,9 @@ pub fn two_phases<A1, A2, A3, B1, B2, F1, F2>(
     let b = (Shared::new(b.0), Shared::new(b.1));
     let phase_b = Phase::new(len_b, chunk_b);
     let phase_a = Phase::new(len_a, chunk_a);
-    let work = || {
+    let poisoned = AtomicBool::new(false);
+    let work = || -> Option<Instant> {
+        let _poison = Poison(&poisoned);
         while let Some(r) = phase_b.claim() {
             // SAFETY: `a` is written only in phase 2, which no thread starts before every
             // chunk of phase 1 is done (the wait below); chunk r of `b` is this thread's
@@ -188,7 +219,11 @@ pub fn two_phases<A1, A2, A3, B1, B2, F1, F2>(
             }
             phase_b.finish();
         }
-        phase_b.wait();
+        phase_b.wait(&poisoned);
+        if poisoned.load(Ordering::Relaxed) {
+            return None;
+        }
+        let first_done = Instant::now();
         while let Some(r) = phase_a.claim() {
             // SAFETY: phase 1 is over, so `b` is only read and nothing reads `a`; chunk r of
             // `a` is this thread's alone.
@@ -201,6 +236,7 @@ pub fn two_phases<A1, A2, A3, B1, B2, F1, F2>(
             }
             phase_a.finish();
         }
+        Some(first_done)
     };
     // One task per thread at most, and none beyond the chunks there are.
     let tasks = rayon::current_num_threads()
@@ -208,10 +244,12 @@ pub fn two_phases<A1, A2, A3, B1, B2, F1, F2>(
         .max(1);
     rayon::scope(|s| {
         for _ in 1..tasks {
-            s.spawn(|_| work());
+            s.spawn(|_| {
+                work();
+            });
         }
-        work();
-    });
+        work()
+    })
 }
 
 #[cfg(test)]
@@ -227,6 +265,31 @@ mod tests {
         assert_eq!(p.claim(), Some(8..10));
         assert_eq!(p.claim(), None);
         assert_eq!(Phase::new(0, 4).claim(), None);
+    }
+
+    #[test]
+    fn a_panic_in_the_first_phase_reaches_the_caller_instead_of_hanging() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let (mut a, mut a2, mut a3) = (vec![0u8; 64], vec![0u8; 64], vec![0u8; 64]);
+        let (mut b, mut b2) = (vec![0u8; 64], vec![0u8; 64]);
+        let r = pool.install(|| {
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                two_phases(
+                    (&mut a, &mut a2, &mut a3),
+                    64,
+                    8,
+                    (&mut b, &mut b2),
+                    64,
+                    8,
+                    |_, r, _| assert!(r.start != 24, "chunk 3 fails"),
+                    |_, _, _| {},
+                )
+            }))
+        });
+        assert!(r.is_err());
     }
 
     #[test]

@@ -461,9 +461,8 @@ impl Stepper {
         let (w, is_base, radius) = (&w[..], &is_base[..], &radius[..]);
         let breaks = AtomicU32::new(0);
         let first_overlap = AtomicUsize::new(usize::MAX);
-        let contacts_done = Mutex::new(None);
         let reduced = Mutex::new((0.0f64, 0.0f64, None));
-        phases::two_phases(
+        let contacts_done = phases::two_phases(
             (pos, vel, omega),
             n_free,
             PARTICLE_CHUNK,
@@ -488,17 +487,11 @@ impl Stepper {
                     }),
                 };
                 breaks.fetch_add(b, Ordering::Relaxed);
-                if overlap {
-                    // Rare: the first offending pair of the chunk, for the message.
-                    let k = cs.iter().position(|c| kin.overlapping(c));
-                    let k = k.expect("an overlapping pair was seen");
+                if let Some(k) = overlap {
                     first_overlap.fetch_min(r.start + k, Ordering::Relaxed);
                 }
             },
             |(_, force), r, (pos, vel, omega)| {
-                let mut done = contacts_done.lock().expect("no panic holds the lock");
-                done.get_or_insert_with(Instant::now);
-                drop(done);
                 let m = ctx.integrate_chunk(r.start, force, pos, vel, omega);
                 let mut red = reduced.lock().expect("no panic holds the lock");
                 *red = (red.0.max(m.0), red.1.max(m.1), lowest_id(red.2, m.2));
@@ -521,7 +514,7 @@ impl Stepper {
             max_disp2,
             max_v2,
             fault,
-            contacts_done: contacts_done.into_inner().expect("no panic"),
+            contacts_done,
         }
     }
 
@@ -680,15 +673,6 @@ struct Kinematics<'a> {
     radius: &'a [f64],
 }
 
-impl Kinematics<'_> {
-    /// The two particles overlap by more than half the smaller radius (the kernel's test).
-    fn overlapping(&self, c: &Contact) -> bool {
-        let (i, j) = (c.i as usize, c.j as usize);
-        let (ri, rj) = (self.radius[i], self.radius[j]);
-        (self.pos[j] - self.pos[i]).length() - ri - rj < -0.5 * ri.min(rj)
-    }
-}
-
 /// What the two phases of a step found.
 struct Motion {
     breaks: u32,
@@ -699,7 +683,7 @@ struct Motion {
     max_v2: f64,
     /// The lowest particle beyond the speed bound, with its speed.
     fault: Option<(u32, f64)>,
-    /// When the calling thread saw the contact phase done.
+    /// When the calling thread saw the contact phase done (`crate::phases::two_phases`).
     contacts_done: Option<Instant>,
 }
 
@@ -792,8 +776,8 @@ struct Interface {
 }
 
 /// The force-displacement law on a run of contacts; `strength` gives (Ec, Tn) of a
-/// contact. Returns the breaks and whether two particles overlapped by more than half the
-/// smaller radius.
+/// contact. Returns the breaks and the index (in `contacts`) of the first contact whose
+/// particles overlap by more than half the smaller radius.
 #[inline(always)]
 fn contact_kernel<S>(
     kin: &Kinematics,
@@ -802,14 +786,14 @@ fn contact_kernel<S>(
     dt: f64,
     mats: Interface,
     strength: &S,
-) -> (u32, bool)
+) -> (u32, Option<usize>)
 where
     S: Fn(&Contact) -> (f64, f64),
 {
     let (pos, vel, omega, radius) = (kin.pos, kin.vel, kin.omega, kin.radius);
     let mut breaks = 0u32;
-    let mut overlap = false;
-    for (c, out) in contacts.iter_mut().zip(force.iter_mut()) {
+    let mut overlap = None;
+    for (k, (c, out)) in contacts.iter_mut().zip(force.iter_mut()).enumerate() {
         let (i, j) = (c.i as usize, c.j as usize);
         let d_ij = pos[j] - pos[i];
         let (ri, rj) = (radius[i], radius[j]);
@@ -828,7 +812,9 @@ where
         let t = DVec2::new(-n.y, n.x);
         let gap = dist - rsum;
         let rmin = ri.min(rj);
-        overlap |= gap < -0.5 * rmin;
+        if gap < -0.5 * rmin && overlap.is_none() {
+            overlap = Some(k);
+        }
         // Tangential velocity of j's contact point relative to i's: for i the point is at
         // +R_i n and moves with omega_i R_i t; for j at -R_j n, -omega_j R_j t.
         let vt = (vel[j] - vel[i]).dot(t) - (omega[i] * ri + omega[j] * rj);
