@@ -28,17 +28,22 @@
 
 use std::marker::PhantomData;
 use std::ops::Range;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::Instant;
 
 /// Spins of [`Phase::wait`] before it yields: about 20-50 us on current x86 cores, a few
 /// times the usual imbalance between two threads at the end of a phase.
 const SPINS_BEFORE_YIELD: u32 = 1 << 14;
 
-/// The chunks of one phase: claimed one at a time, counted when done.
+/// The chunks of one phase: claimed one at a time, counted when done. The region's owner
+/// claims from the front, the other tasks from the back, so that from one step to the next
+/// each thread works on much the same chunks in both phases: particles and contacts are
+/// both in memory (Morton) order, so the chunks a thread integrates are mostly those whose
+/// forces it computed, and their data stays in that core's cache.
 #[derive(Debug)]
 struct Phase {
-    next: AtomicUsize,
+    /// Unclaimed chunks are `front..back`: `front` in the low 32 bits, `back` in the high.
+    span: AtomicU64,
     done: AtomicUsize,
     chunk: usize,
     len: usize,
@@ -47,8 +52,10 @@ struct Phase {
 impl Phase {
     /// A phase over `len` items in chunks of `chunk`.
     fn new(len: usize, chunk: usize) -> Self {
+        let chunks = len.div_ceil(chunk);
+        assert!(chunks < 1 << 32, "fewer than 2^32 chunks");
         Phase {
-            next: AtomicUsize::new(0),
+            span: AtomicU64::new((chunks as u64) << 32),
             done: AtomicUsize::new(0),
             chunk,
             len,
@@ -59,14 +66,32 @@ impl Phase {
         self.len.div_ceil(self.chunk)
     }
 
-    /// The items of the next unclaimed chunk, or `None` when all are claimed.
-    fn claim(&self) -> Option<Range<usize>> {
-        let c = self.next.fetch_add(1, Ordering::Relaxed);
-        (c < self.chunks()).then(|| {
-            // c * chunk < len here, so neither sum overflows.
-            let start = c * self.chunk;
-            start..start + self.chunk.min(self.len - start)
-        })
+    /// The items of the first (`from_front`) or last unclaimed chunk, or `None` when all
+    /// are claimed.
+    fn claim(&self, from_front: bool) -> Option<Range<usize>> {
+        let mut span = self.span.load(Ordering::Relaxed);
+        loop {
+            let (front, back) = (span & 0xffff_ffff, span >> 32);
+            if front >= back {
+                return None;
+            }
+            let (c, next) = if from_front {
+                (front, span + 1)
+            } else {
+                (back - 1, span - (1 << 32))
+            };
+            match self
+                .span
+                .compare_exchange_weak(span, next, Ordering::Relaxed, Ordering::Relaxed)
+            {
+                Ok(_) => {
+                    // c * chunk < len here, so neither sum overflows.
+                    let start = c as usize * self.chunk;
+                    return Some(start..start + self.chunk.min(self.len - start));
+                }
+                Err(now) => span = now,
+            }
+        }
     }
 
     /// Marks one claimed chunk done; its writes happen before [`Phase::wait`] returns.
@@ -203,9 +228,9 @@ where
     let phase_b = Phase::new(len_b, chunk_b);
     let phase_a = Phase::new(len_a, chunk_a);
     let poisoned = AtomicBool::new(false);
-    let work = || -> Option<Instant> {
+    let work = |owner: bool| -> Option<Instant> {
         let _poison = Poison(&poisoned);
-        while let Some(r) = phase_b.claim() {
+        while let Some(r) = phase_b.claim(owner) {
             // SAFETY: `a` is written only in phase 2, which no thread starts before every
             // chunk of phase 1 is done (the wait below); chunk r of `b` is this thread's
             // alone (claimed once). The views do not outlive this call of `first` (its
@@ -224,7 +249,7 @@ where
             return None;
         }
         let first_done = Instant::now();
-        while let Some(r) = phase_a.claim() {
+        while let Some(r) = phase_a.claim(owner) {
             // SAFETY: phase 1 is over, so `b` is only read and nothing reads `a`; chunk r of
             // `a` is this thread's alone.
             unsafe {
@@ -245,10 +270,10 @@ where
     rayon::scope(|s| {
         for _ in 1..tasks {
             s.spawn(|_| {
-                work();
+                work(false);
             });
         }
-        work()
+        work(true)
     })
 }
 
@@ -260,11 +285,12 @@ mod tests {
     fn chunks_cover_the_items_once() {
         let p = Phase::new(10, 4);
         assert_eq!(p.chunks(), 3);
-        assert_eq!(p.claim(), Some(0..4));
-        assert_eq!(p.claim(), Some(4..8));
-        assert_eq!(p.claim(), Some(8..10));
-        assert_eq!(p.claim(), None);
-        assert_eq!(Phase::new(0, 4).claim(), None);
+        assert_eq!(p.claim(true), Some(0..4));
+        assert_eq!(p.claim(false), Some(8..10));
+        assert_eq!(p.claim(false), Some(4..8));
+        assert_eq!(p.claim(true), None);
+        assert_eq!(p.claim(false), None);
+        assert_eq!(Phase::new(0, 4).claim(true), None);
     }
 
     #[test]

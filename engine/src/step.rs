@@ -20,8 +20,12 @@ use crate::laws::{Material, kn_ball_ball, kn_ball_wall};
 use crate::phases;
 use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, World};
 
-const CONTACT_CHUNK: usize = 2048;
-const PARTICLE_CHUNK: usize = 1024;
+// Chunks of the two phases of a step (`crate::phases`): a thread that finishes its last
+// chunk waits for the others' last ones, so a chunk should be a few microseconds of work
+// (512 contacts or 256 particles: about 5 us), far more than the two atomic operations
+// that claim and count it. Sizes do not change the results.
+const CONTACT_CHUNK: usize = 512;
+const PARTICLE_CHUNK: usize = 256;
 
 /// The load one contact puts on its `j` particle this step: the force (on `i` it is the
 /// negative) and the shear force, whose torque is -R fs on either particle.
