@@ -324,6 +324,7 @@ pub struct Reanalysed {
 /// the case's own files: `cracks.parquet`, then the `metrics` of `summary.json`, each to a
 /// temporary name and renamed over the old file (a reader sees one or the other, whole). A
 /// file that already holds this analysis is left alone, so a second call writes nothing.
+/// When a file changed, the case's pictures are redrawn (they outline the main cracks).
 pub fn store_reanalysis(dir: &Path, scene: &Scene) -> Result<Reanalysed, ResultsError> {
     let (mut summary, outcome) = read_outcome(dir)?;
     let metrics = cracks::analyse(scene, &outcome);
@@ -338,6 +339,10 @@ pub fn store_reanalysis(dir: &Path, scene: &Scene) -> Result<Reanalysed, Results
     if !same_json(&before, &summary.metrics) {
         write_summary(dir, &summary)?;
         wrote = true;
+    }
+    if wrote {
+        // The crack pictures outline the main cracks: redraw them with the new analysis.
+        render_pictures(dir, None, &RenderOptions::default())?;
     }
     Ok(Reanalysed {
         before,

@@ -105,6 +105,18 @@ async fn reanalyse_restores_stale_metrics_and_a_second_run_changes_nothing() {
     spoilt["metrics"]["cracks"] = json!([]);
     std::fs::write(case_dir.join(case::SUMMARY), spoilt.to_string()).unwrap();
     std::fs::write(&cracks_path, b"not parquet").unwrap();
+    // The crack pictures outline the main cracks, so they are redrawn too.
+    let picture = std::fs::read_dir(&case_dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("cracks_w")
+        })
+        .expect("a crack picture");
+    std::fs::remove_file(&picture).unwrap();
 
     // While the service runs: each desiccation case is reported and restored.
     let out = reanalyse(&data).await;
@@ -121,6 +133,7 @@ async fn reanalyse_restores_stale_metrics_and_a_second_run_changes_nothing() {
     );
     assert_eq!(case::read_summary(&case_dir).unwrap(), summary);
     assert_eq!(results::read_cracks(&cracks_path).unwrap(), cracks);
+    assert!(picture.is_file(), "{} redrawn", picture.display());
     assert_eq!(stored_metrics(addr, a).await, first["metrics"]);
     assert_eq!(stored_metrics(addr, b).await, first["metrics"]);
     // The tensile case is not touched (it has no crack metrics to recompute).
