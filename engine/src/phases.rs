@@ -4,9 +4,9 @@
 //! needs all of the first. As two rayon fork-joins, every step woke the sleeping worker
 //! twice (a futex and, in a VM, an interprocessor interrupt): on the 2-core machine 18 % of
 //! the two cores sat idle and 9 % went to the kernel (docs/PERFORMANCE.md). Here the threads
-//! of one region take fixed-size chunks of a phase from a counter, and a thread that runs out
-//! of chunks spins until every chunk of the phase is done before it starts on the next
-//! phase.
+//! of one region claim fixed-size chunks of a phase (the owner from the front, the other
+//! task from the back), and a thread that runs out of chunks spins until every chunk of the
+//! phase is done before it starts on the next phase.
 //!
 //! No deadlock, whatever the pool is doing: a thread waits only for chunks that another
 //! thread has already claimed and is working on, so a task that starts late (or never, if
@@ -31,8 +31,10 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::Instant;
 
-/// Spins of [`Phase::wait`] before it yields: about 20-50 us on current x86 cores, a few
-/// times the usual imbalance between two threads at the end of a phase.
+/// Spins of [`Phase::wait`] before it yields. A spin (x86 PAUSE) is about 40-140 cycles
+/// depending on the core, so this is roughly 0.3-0.9 ms at 2.6 GHz (an estimate, not
+/// measured): far longer than the usual wait at the end of a phase (about one chunk, a few
+/// microseconds), and short against a scheduler time slice.
 const SPINS_BEFORE_YIELD: u32 = 1 << 14;
 
 /// The chunks of one phase: claimed one at a time, counted when done. The region's owner
@@ -47,6 +49,7 @@ struct Phase {
     done: AtomicUsize,
     chunk: usize,
     len: usize,
+    chunks: usize,
 }
 
 impl Phase {
@@ -59,11 +62,8 @@ impl Phase {
             done: AtomicUsize::new(0),
             chunk,
             len,
+            chunks,
         }
-    }
-
-    fn chunks(&self) -> usize {
-        self.len.div_ceil(self.chunk)
     }
 
     /// The items of the first (`from_front`) or last unclaimed chunk, or `None` when all
@@ -102,13 +102,11 @@ impl Phase {
     /// Waits until every chunk is done. Each chunk not yet done is claimed by a thread that is
     /// working on it, so this ends. It spins first (the usual wait is a few microseconds,
     /// far shorter than a sleep and a wake-up), then yields the core, in case the thread it
-    /// waits for shares the core with other work.
-    /// Returns early when `poisoned` is set: a chunk's thread panicked and will never finish
-    /// it.
+    /// waits for shares the core with other work. It returns early when `poisoned` is set:
+    /// a chunk's thread panicked and will never finish it.
     fn wait(&self, poisoned: &AtomicBool) {
-        let chunks = self.chunks();
         let mut spins = 0u32;
-        while self.done.load(Ordering::Acquire) < chunks {
+        while self.done.load(Ordering::Acquire) < self.chunks {
             if poisoned.load(Ordering::Relaxed) {
                 return;
             }
@@ -265,7 +263,7 @@ where
     };
     // One task per thread at most, and none beyond the chunks there are.
     let tasks = rayon::current_num_threads()
-        .min(phase_a.chunks().max(phase_b.chunks()))
+        .min(phase_a.chunks.max(phase_b.chunks))
         .max(1);
     rayon::scope(|s| {
         for _ in 1..tasks {
@@ -284,7 +282,7 @@ mod tests {
     #[test]
     fn chunks_cover_the_items_once() {
         let p = Phase::new(10, 4);
-        assert_eq!(p.chunks(), 3);
+        assert_eq!(p.chunks, 3);
         assert_eq!(p.claim(true), Some(0..4));
         assert_eq!(p.claim(false), Some(8..10));
         assert_eq!(p.claim(false), Some(4..8));

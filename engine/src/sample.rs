@@ -6,7 +6,7 @@ use glam::DVec2;
 
 use crate::outcome::{PackingInfo, WallId};
 use crate::rng::Rng;
-use crate::run::{Control, EngineError, Stage};
+use crate::run::{Control, EngineError, PackingStore, Stage};
 use crate::scene::Scene;
 use crate::step::{MassScale, StepParams, Stepper, Strength};
 use crate::world::{BONDED, Particles, Wall, World};
@@ -194,26 +194,36 @@ impl Settled {
 
 pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepared, EngineError> {
     let inputs = DepositionInputs::new(scene, &spec);
-    let key = inputs.key();
-    let stored = ctrl.packings.and_then(|store| store.load(&key));
-    let prepared = match stored {
-        Some(settled) => Prepared {
-            reused: true,
-            ..finish(scene, spec, settled)
-        },
-        None => {
-            let (settled, deposition) = deposit(&inputs, ctrl)?;
-            if let Some(store) = ctrl.packings {
-                store.save(&key, &settled);
-            }
-            let mut p = finish(scene, spec, settled);
+    let (settled, deposition) = load_or_deposit(&inputs, ctrl.packings, ctrl)?;
+    let mut p = finish(scene, spec, settled);
+    match deposition {
+        None => p.reused = true,
+        Some(deposition) => {
             // The case's cost counts the deposition it did.
             p.stepper.rebuilds += deposition.rebuilds;
             p.stepper.stats = deposition.stats;
-            p
         }
-    };
-    Ok(prepared)
+    }
+    Ok(p)
+}
+
+/// The settled packing of `inputs`: the one in `store` when it has it (then no stepper),
+/// else deposited now, saved to `store`, and returned with the deposition's stepper (its
+/// rebuilds and stage times).
+pub fn load_or_deposit(
+    inputs: &DepositionInputs,
+    store: Option<&dyn PackingStore>,
+    ctrl: &Control,
+) -> Result<(Settled, Option<Stepper>), EngineError> {
+    let key = inputs.key();
+    if let Some(settled) = store.and_then(|s| s.load(&key)) {
+        return Ok((settled, None));
+    }
+    let (settled, deposition) = deposit(inputs, ctrl)?;
+    if let Some(store) = store {
+        store.save(&key, &settled);
+    }
+    Ok((settled, Some(deposition)))
 }
 
 /// Generates particles on a jittered grid and lets them settle under gravity until the

@@ -22,7 +22,8 @@ use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER,
 
 // Chunks of the two phases of a step (`crate::phases`): a thread that finishes its last
 // chunk waits for the others' last ones, so a chunk should be a few microseconds of work
-// (512 contacts or 256 particles: about 5 us), far more than the two atomic operations
+// (512 contacts or 256 particles: about 5 us at the measured 10-20 ns per contact or
+// particle), far more than the two atomic operations
 // that claim and count it. Sizes do not change the results.
 const CONTACT_CHUNK: usize = 512;
 const PARTICLE_CHUNK: usize = 256;

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use mudcrack_engine::run::{Desiccation, PackingStore, desiccation_spec};
+use mudcrack_engine::run::{Desiccation, desiccation_spec};
 use mudcrack_engine::sample::{self, DepositionInputs};
 use mudcrack_engine::{Control, Scene};
 use serde::Serialize;
@@ -64,20 +64,19 @@ pub struct BenchRow {
 pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
     let store = PackingDir::new(&args.packings);
     let spec = desiccation_spec(scene);
-    let key = DepositionInputs::new(scene, &spec).key();
-    let settled = match store.load(&key) {
-        Some(s) => s,
-        None => {
-            eprintln!(
-                "depositing the packing once (kept in {})",
-                args.packings.display()
-            );
-            let (s, _) =
-                sample::deposit(&DepositionInputs::new(scene, &spec), &Control::default())?;
-            store.save(&key, &s);
-            s
-        }
-    };
+    let t = Instant::now();
+    let (settled, deposition) = sample::load_or_deposit(
+        &DepositionInputs::new(scene, &spec),
+        Some(&store),
+        &Control::default(),
+    )?;
+    if deposition.is_some() {
+        eprintln!(
+            "depositing the packing took {:.0} s (kept in {} for the next run)",
+            t.elapsed().as_secs_f64(),
+            args.packings.display()
+        );
+    }
     let mut rows = Vec::new();
     for &size in &args.sizes {
         anyhow::ensure!(

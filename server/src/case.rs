@@ -342,7 +342,16 @@ pub fn store_reanalysis(dir: &Path, scene: &Scene) -> Result<Reanalysed, Results
     }
     if wrote {
         // The crack pictures outline the main cracks: redraw them with the new analysis.
-        render_pictures(dir, None, &RenderOptions::default())?;
+        let all: Vec<usize> = (0..outcome.snapshots.len()).collect();
+        write_pictures(
+            dir,
+            scene,
+            &outcome.packing,
+            &outcome.microcracks,
+            &outcome.snapshots,
+            &all,
+            &RenderOptions::default(),
+        )?;
     }
     Ok(Reanalysed {
         before,

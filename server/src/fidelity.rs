@@ -160,13 +160,11 @@ pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityRep
         .collect::<Result<_, _>>()?;
     let deposition_seconds = on_workers(args.jobs, &scenes, |scene| -> anyhow::Result<f64> {
         let inputs = DepositionInputs::new(scene, &desiccation_spec(scene));
-        let key = inputs.key();
-        if store.load(&key).is_some() {
+        let t = std::time::Instant::now();
+        let (_, deposition) = sample::load_or_deposit(&inputs, Some(&store), &Control::default())?;
+        if deposition.is_none() {
             return Ok(0.0);
         }
-        let t = std::time::Instant::now();
-        let (settled, _) = sample::deposit(&inputs, &Control::default())?;
-        store.save(&key, &settled);
         eprintln!(
             "seed {}: deposited in {:.0} s",
             scene.seed,
