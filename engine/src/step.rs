@@ -762,11 +762,18 @@ impl MotionContext<'_> {
             let v2 = vn.length_squared();
             // NaN fails every comparison: it must count as beyond the bound.
             let within = v2 <= bound2;
-            if !within && fault.is_none() {
-                fault = Some(((base + k) as u32, v2.sqrt()));
+            if !within {
+                first_fault(&mut fault, (base + k) as u32, v2);
             }
-            max_v2 = max_v2.max(v2);
-            max_disp2 = max_disp2.max((pos[k] - at_build[k]).length_squared());
+            // Plain comparisons, not `f64::max`: the same result (a NaN never replaces the
+            // running maximum, which starts at 0) without its NaN handling.
+            if v2 > max_v2 {
+                max_v2 = v2;
+            }
+            let disp2 = (pos[k] - at_build[k]).length_squared();
+            if disp2 > max_disp2 {
+                max_disp2 = disp2;
+            }
         }
         (max_disp2, max_v2, fault)
     }
@@ -778,6 +785,27 @@ struct Interface {
     mu_soil: f64,
     mu_base: f64,
     d: f64,
+}
+
+// The step's rare events, out of line: as a predicted-not-taken branch they cost the
+// loop two instructions each, where the compiler's branch-free form cost a dozen and a
+// spilled register.
+#[cold]
+#[inline(never)]
+fn first_overlap(overlap: &mut Option<usize>, k: usize) {
+    overlap.get_or_insert(k);
+}
+
+#[cold]
+#[inline(never)]
+fn first_fault(fault: &mut Option<(u32, f64)>, particle: u32, v2: f64) {
+    fault.get_or_insert((particle, v2.sqrt()));
+}
+
+#[cold]
+#[inline(never)]
+fn count_break(breaks: &mut u32) {
+    *breaks += 1;
 }
 
 /// The force-displacement law on a run of contacts; `strength` gives (Ec, Tn) of a
@@ -795,11 +823,15 @@ fn contact_kernel<S>(
 where
     S: Fn(&Contact) -> (f64, f64),
 {
-    let (pos, vel, omega, radius) = (kin.pos, kin.vel, kin.omega, kin.radius);
+    // All four arrays cut to one length, so that the one check of i and j below lets the
+    // compiler drop the eight bounds checks of the loads (about 13 instructions a contact).
+    let n = kin.pos.len();
+    let (pos, vel, omega, radius) = (kin.pos, &kin.vel[..n], &kin.omega[..n], &kin.radius[..n]);
     let mut breaks = 0u32;
     let mut overlap = None;
     for (k, (c, out)) in contacts.iter_mut().zip(force.iter_mut()).enumerate() {
         let (i, j) = (c.i as usize, c.j as usize);
+        assert!(i < n && j < n, "contact {k} names a particle beyond {n}");
         let d_ij = pos[j] - pos[i];
         let (ri, rj) = (radius[i], radius[j]);
         let rsum = ri + rj;
@@ -816,9 +848,10 @@ where
         let n = d_ij * (rsum * inv);
         let t = DVec2::new(-n.y, n.x);
         let gap = dist - rsum;
-        let rmin = ri.min(rj);
-        if gap < -0.5 * rmin && overlap.is_none() {
-            overlap = Some(k);
+        // Not `f64::min`: radii are never NaN, and its NaN handling costs five instructions.
+        let rmin = if ri < rj { ri } else { rj };
+        if gap < -0.5 * rmin {
+            first_overlap(&mut overlap, k);
         }
         // Tangential velocity of j's contact point relative to i's: for i the point is at
         // +R_i n and moves with omega_i R_i t; for j at -R_j n, -omega_j R_j t.
@@ -835,7 +868,9 @@ where
             },
         };
         let lf = link_force(c.state, gap, c.gap_ref, vt * dt, c.fs, props);
-        breaks += (lf.state & (JUST_BROKE_TENSION | JUST_BROKE_SHEAR) != 0) as u32;
+        if lf.state & (JUST_BROKE_TENSION | JUST_BROKE_SHEAR) != 0 {
+            count_break(&mut breaks);
+        }
         c.state = lf.state;
         c.fnorm = lf.fnorm;
         c.fs = lf.fs;
