@@ -159,6 +159,10 @@ pub struct StudyDef {
     pub finding: &'static str,
     /// What mudcrack holds fixed or chose where the paper is silent.
     pub setup: &'static str,
+    /// What the results say where they disagree with the paper, and the likely cause
+    /// (written after reading them; stated so that it does not quote numbers that a re-run
+    /// would change); empty when there is nothing to add to the claims.
+    pub reading: &'static str,
     pub claims: &'static [Claim],
     /// Columns of the numbers table.
     pub columns: &'static [Metric],
@@ -192,6 +196,7 @@ pub const STUDIES: &[StudyDef] = &[
         setup: "`kind = tensile_test` at constant w from 16.4 % to 26.2 % in five steps (the paper \
             does not list the water contents of Fig. 7). Specimen, grips, strain rate and how \
             sigma_t and E are read off the curve: docs/MODEL.md, \"Direct tensile test\".",
+        reading: "",
         claims: &[
             Claim::MatchesEquation {
                 metric: Metric::Column("metrics.sigma_t_kpa"),
@@ -236,6 +241,7 @@ pub const STUDIES: &[StudyDef] = &[
         setup: "The default scene (Table 2). Crack angles are measured from vertical, positive \
             leaning right going up, as in Fig. 11. The paper ran one sample; here every point \
             has several seeds (packing and radii drawn anew).",
+        reading: "",
         claims: &[
             Claim::BottomInitiatedShare {
                 strong: 0.9,
@@ -288,6 +294,7 @@ pub const STUDIES: &[StudyDef] = &[
             the same factor d = 1 (the paper says only that the sample is \"in direct contact \
             with the flat surface\"; docs/MODEL.md). The report reads \"increased\" as \
             0 < 0.1 < 0.3 in crack count.",
+        reading: "",
         claims: &[
             Claim::Zero {
                 metric: MAIN,
@@ -321,6 +328,7 @@ pub const STUDIES: &[StudyDef] = &[
             is not sensitive to it.",
         setup: "Everything else as the baseline (bonded base, d = 1: friction acts only where a \
             soil-base bond has broken).",
+        reading: "",
         claims: &[Claim::Same { metric: MAIN }],
         columns: CRACK_COLUMNS,
     },
@@ -337,6 +345,7 @@ pub const STUDIES: &[StudyDef] = &[
         setup: "Everything else as the baseline. The report tests 0.1 < 1 and 0.1 < 10 in crack \
             count, not 1 < 10, and reads Fig. 17's \"micro-cracks first initiated in samples \
             of lower d\" as the first soil-base break coming at a higher w for d = 0.1.",
+        reading: "",
         claims: &[
             Claim::Zero {
                 metric: MAIN,
@@ -386,6 +395,7 @@ pub const STUDIES: &[StudyDef] = &[
         setup: "The paper gives no wall bond strength or friction: mudcrack bonds the walls with \
             the soil's own strength (bond factor 1) and friction 0.25, like the soil-base \
             interface. Everything else as the baseline.",
+        reading: "",
         claims: &[
             Claim::Positive {
                 metric: Metric::Column("metrics.wall_debonding"),
@@ -419,6 +429,15 @@ pub const STUDIES: &[StudyDef] = &[
         setup: "Gradient as in docs/MODEL.md: loss rate linear in height, mean rate as the \
             schedule, the case ends when the mean reaches 16.4 %. Bottom and top shrinkage \
             are minus the horizontal strain of the bottom and top particle layers at the end.",
+        reading: "The crack count falls with the gradient, as in the paper. \
+            The bottom-shrinkage claims fail because of what is measured: the table's bottom \
+            shrinkage is the strain the bottom layer undergoes, and the bonded base holds that \
+            layer to about the same strain at every gradient. Its free shrinkage, what its water \
+            content alone would give, does fall with the gradient (the bottom ends wetter than \
+            the mean; docs/MODEL.md, \"evaporation gradient\"), and so does the restraint \
+            stress that drives the bottom cracks. The paper's \"bottom shrinkage was relatively \
+            small\" most likely means that free shrinkage; mudcrack does not report it as a \
+            metric. The top, which dries faster, shrinks more at a steeper gradient.",
         claims: &[
             Claim::Less {
                 metric: MAIN,
@@ -459,9 +478,17 @@ pub const STUDIES: &[StudyDef] = &[
         param_label: "alpha",
         finding: "With the final water content 16.4 % in all three, a larger shrinkage parameter \
             (0.065, 0.085, 0.105) gives more cracks and wider cracks: tension concentrates \
-            more and the sample deforms more.",
+            more and the sample deforms more. The conclusions (3) add that a larger alpha \
+            leads to \"a greater extent of crack propagation\", read here as the main \
+            cracks' height over the sample's thickness.",
         setup: "alpha set directly (Eq. 8), overriding Eqs. 10 and 12 (which give 0.0848 at the \
             baseline); the density still follows Eq. 11. Everything else as the baseline.",
+        reading: "Crack width grows with alpha in the means at every step, and the \
+            first soil-soil break comes at a higher water content (a larger alpha shrinks the \
+            particles more per percent of water lost, so the restrained strain reaches the \
+            bonds' limit earlier). The crack counts' spread over seeds is larger than the \
+            differences of their means: with five seeds a difference of about one crack cannot \
+            be told from seed noise.",
         claims: &[
             Claim::Less {
                 metric: MAIN,
@@ -483,8 +510,23 @@ pub const STUDIES: &[StudyDef] = &[
                 lo: At::Label("0.085"),
                 hi: At::Label("0.105"),
             },
+            Claim::Less {
+                metric: Metric::MeanHeight,
+                lo: At::Label("0.065"),
+                hi: At::Label("0.105"),
+            },
         ],
-        columns: CRACK_COLUMNS,
+        columns: &[
+            Metric::Column("metrics.main_cracks"),
+            Metric::Column("metrics.bottom_initiated_cracks"),
+            Metric::Column("metrics.first_microcrack_w_pct"),
+            Metric::FirstMainCrackW,
+            Metric::MeanAbsAngle,
+            Metric::Column("metrics.mean_width_mm"),
+            Metric::MeanHeight,
+            Metric::Column("metrics.microcracks"),
+            Metric::Column("metrics.debonding"),
+        ],
     },
 ];
 
@@ -1609,6 +1651,9 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
             let _ = writeln!(body, "- {}: {}", r.level.text(), r.text);
         }
         let _ = writeln!(body);
+        if !def.reading.is_empty() {
+            let _ = writeln!(body, "**Reading.** {}\n", def.reading);
+        }
         let holds = results.iter().filter(|r| r.level == Level::Holds).count();
         let means = results.iter().filter(|r| r.level == Level::Means).count();
         let fails = results.iter().filter(|r| r.level == Level::Fails).count();

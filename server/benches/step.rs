@@ -1,0 +1,61 @@
+//! Throughput of the drying step on the paper's bonded baseline (about 8,000 disks), with
+//! one and two threads: the criterion form of `mudcrack bench`. Each iteration advances the
+//! real drying loop by 100 steps (water content, shrinkage, forces, integration, break
+//! logging, neighbour rebuilds). Throughput is reported in particle-steps.
+//!
+//! `cargo bench -p mudcrack --bench step`
+//!
+//! The settled packing comes from `data/packings/` (the service's and `mudcrack bench`'s
+//! store), so only the first run on a machine deposits it (about two minutes).
+
+use std::path::Path;
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use mudcrack::packings::PackingDir;
+use mudcrack_engine::run::{Desiccation, desiccation_spec};
+use mudcrack_engine::sample::{self, DepositionInputs};
+use mudcrack_engine::{Control, Scene};
+
+const STEPS: u64 = 100;
+
+fn baseline(c: &mut Criterion) {
+    let scene = Scene::default();
+    let store = PackingDir::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/packings"));
+    let spec = desiccation_spec(&scene);
+    let (settled, _) = sample::load_or_deposit(
+        &DepositionInputs::new(&scene, &spec),
+        Some(&store),
+        &Control::default(),
+    )
+    .expect("the baseline deposits");
+    let prepared = sample::finish(&scene, spec, settled);
+    let mut group = c.benchmark_group("drying_step");
+    group.sample_size(20);
+    for threads in [1usize, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a thread pool");
+        // Each thread count starts from a copy of the same prepared case.
+        let mut case =
+            Desiccation::from_prepared(&scene, prepared.clone(), std::time::Instant::now());
+        let particles = case.world.particles.n_free as u64;
+        group.throughput(Throughput::Elements(particles * STEPS));
+        group.bench_function(
+            BenchmarkId::new("baseline_8k", format!("{threads}threads")),
+            |b| {
+                b.iter(|| {
+                    pool.install(|| {
+                        for _ in 0..STEPS {
+                            case.advance().expect("a stable step");
+                        }
+                    })
+                })
+            },
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(benches, baseline);
+criterion_main!(benches);
