@@ -241,7 +241,15 @@ pub const STUDIES: &[StudyDef] = &[
         setup: "The default scene (Table 2). Crack angles are measured from vertical, positive \
             leaning right going up, as in Fig. 11. The paper ran one sample; here every point \
             has several seeds (packing and radii drawn anew).",
-        reading: "",
+        reading: "The first soil-soil bonds break at the bottom edges at about the same water \
+            content in every seed, and the first main crack follows within about half a percent \
+            of w: earlier than the 24.5 % at which the paper's one run shows Crack 1. The \
+            paper's Crack 1 is first \"not obvious on the macroscopic level\", so its water \
+            content depends on when a cluster of breaks is called a crack; mudcrack calls it one \
+            at 5 mean diameters of extent and 3 of rise (docs/MODEL.md, crack rules), and a \
+            stricter rule would move the first main crack later. The rules were not changed to \
+            match. mudcrack's count of main cracks is higher than the paper's 3 on average and \
+            spreads widely over seeds; the paper gives one run, which the seeds' range contains.",
         claims: &[
             Claim::BottomInitiatedShare {
                 strong: 0.9,

@@ -187,6 +187,13 @@ fn small_studies_run_through_the_service_script_and_report() {
             })
             .count();
         assert_eq!(reasons, def.claims.len(), "{}", def.key);
+        // A study's reading of its disagreements follows its verdict.
+        assert_eq!(
+            sec.contains("**Reading.** "),
+            !def.reading.is_empty(),
+            "{}",
+            def.key
+        );
         // The table: a row per point whose cells carry numbers (mean +- sd with 2 seeds).
         let rows: Vec<&str> = sec
             .lines()
