@@ -181,7 +181,8 @@ const CRACK_COLUMNS: &[Metric] = &[
 
 const MAIN: Metric = Metric::Column("metrics.main_cracks");
 
-/// The eight studies of issue 7, in the report's order.
+/// The eight studies of issue 7, in the report's order, and one that shows both sides of a
+/// choice the paper leaves open.
 pub const STUDIES: &[StudyDef] = &[
     StudyDef {
         key: "calibration",
@@ -532,6 +533,37 @@ pub const STUDIES: &[StudyDef] = &[
             Metric::MeanAbsAngle,
             Metric::Column("metrics.mean_width_mm"),
             Metric::MeanHeight,
+            Metric::Column("metrics.microcracks"),
+            Metric::Column("metrics.debonding"),
+        ],
+    },
+    StudyDef {
+        key: "flat-base",
+        title: "The flat base's bond (rb = 0, a choice the paper leaves open)",
+        param: Some("base.bond_factor"),
+        param_label: "d at rb = 0",
+        finding: "With no base particles (rb = 0) the sample is \"in direct contact with the \
+            flat surface\" and no crack forms (Fig. 14a). The paper does not say whether that \
+            surface is bonded to the soil.",
+        setup: "rb = 0 everywhere. d = 1 is the basal-radius study's choice (a flat wall \
+            bonded like the rough base; the same cases, computed once); d = 0 is a flat wall \
+            with no bonds, friction 0.25 only. Everything else as the baseline.",
+        reading: "",
+        claims: &[
+            Claim::Zero {
+                metric: MAIN,
+                at: At::Label("1"),
+            },
+            Claim::Zero {
+                metric: MAIN,
+                at: At::Label("0"),
+            },
+        ],
+        columns: &[
+            Metric::Column("metrics.main_cracks"),
+            Metric::Column("metrics.bottom_initiated_cracks"),
+            Metric::Column("metrics.first_microcrack_w_pct"),
+            Metric::Column("metrics.mean_width_mm"),
             Metric::Column("metrics.microcracks"),
             Metric::Column("metrics.debonding"),
         ],
