@@ -197,7 +197,24 @@ pub const STUDIES: &[StudyDef] = &[
         setup: "`kind = tensile_test` at constant w from 16.4 % to 26.2 % in five steps (the paper \
             does not list the water contents of Fig. 7). Specimen, grips, strain rate and how \
             sigma_t and E are read off the curve: docs/MODEL.md, \"Direct tensile test\".",
-        reading: "",
+        reading: "The tensile strength is far below Eq. 13, by about the same factor at every \
+            water content (Eqs. 13 and 15 share the exponent -0.124 w, so the ratio of \
+            macroscopic to bond strength is a property of the packing). A hand estimate says \
+            that the paper's pairing of Eq. 15 with Eq. 13 cannot hold for disks of unit \
+            thickness t (1 m, PFC2D's default, as here). Take a perfect hexagonal packing of \
+            disks of diameter D = 0.6 mm pulled along a row, with ks = kn: its Poisson ratio \
+            (kn - ks) / (3 kn + ks) is 0, a row spacing sqrt(3) D / 2 carries the bond along \
+            the row (kn D eps) and an inclined bond's share (kn D eps / 8 normal, 3 ks D eps / 8 \
+            shear), 1.5 kn D eps in all, so sigma = sqrt(3) kn eps / t. The row's bond breaks \
+            first, at kn D eps = Tn: sigma_t = sqrt(3) Tn / (D t), 57 kPa at w = 16.4 % \
+            (Tn = 19.7 N by Eq. 15), where Eq. 13 gives 89 kPa. A random packing, with fewer \
+            bonds per particle and weaker paths, carries less. The paper's Fig. 7 thus implies \
+            a thickness, a bond density or a stress definition it does not state (its specimen \
+            is \"a composite of two wedges\", not described further). The modulus is closer: \
+            the same lattice has E = sqrt(3) Ec (kn = Ec t for equal disks), Eq. 14 over Eq. 16 \
+            is 1.2-1.4, and mudcrack's random packing (about 3.8 bonds per particle) gives less \
+            than either. Every study uses Eqs. 15-16 as the paper gives them; they were not \
+            recalibrated to Eq. 13.",
         claims: &[
             Claim::MatchesEquation {
                 metric: Metric::Column("metrics.sigma_t_kpa"),
