@@ -2,7 +2,7 @@
 # Runs the paper's studies (examples/studies/*.json) on a running `mudcrack serve`, waits for
 # them, and collects each study's results into OUT/<study>/ for `mudcrack report`.
 #
-#   examples/reproduce.sh [--small] [--resume] [--out DIR] [--only a,b,...] [URL]
+#   examples/reproduce.sh [--small] [--resume] [--no-wait] [--out DIR] [--only a,b,...] [URL]
 #
 #   URL        the service (default $MUDCRACK_URL, else http://127.0.0.1:8080, serve's default)
 #   --small    shrink every scene and use fewer seeds, to test the chain in minutes; the
@@ -10,6 +10,8 @@
 #   --resume   reuse the sweep ids in OUT/<study>/sweep_id instead of submitting again (after
 #              an interrupted wait; resubmitting is cheap too: the service reuses the result
 #              of every case it has already computed)
+#   --no-wait  collect what is done now instead of waiting for every case (with --resume:
+#              a look at studies still running; the report counts the cases not done)
 #   --out DIR  where to collect (default $MUDCRACK_OUT, else out/reproduction)
 #   --only L   only these studies (comma-separated file names without .json)
 #
@@ -35,6 +37,7 @@ url=${MUDCRACK_URL:-http://127.0.0.1:8080}
 out=${MUDCRACK_OUT:-out/reproduction}
 small=${MUDCRACK_SMALL:-0}
 resume=0
+nowait=0
 only=""
 SEQUENCE_STUDIES="baseline side-walls"
 
@@ -42,11 +45,12 @@ while [ $# -gt 0 ]; do
     case "$1" in
         --small) small=1 ;;
         --resume) resume=1 ;;
+        --no-wait) nowait=1 ;;
         --out) out=$2; shift ;;
         --out=*) out=${1#--out=} ;;
         --only) only=$2; shift ;;
         --only=*) only=${1#--only=} ;;
-        -h|--help) sed -n '2,30p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,31p' "$0"; exit 0 ;;
         -*) echo "unknown option $1 (see --help)" >&2; exit 2 ;;
         *) url=$1 ;;
     esac
@@ -151,6 +155,7 @@ while :; do
     done
     say "[$(( $(date +%s) - t0 )) s]$line"
     [ "$pending" = 0 ] && break
+    [ "$nowait" = 1 ] && say "not waiting: $pending studies still running" && break
     if [ "$timeout" != 0 ] && [ $(( $(date +%s) - t0 )) -ge "$timeout" ]; then
         die "gave up after $timeout s; re-run with --resume to keep waiting"
     fi
