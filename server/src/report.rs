@@ -320,7 +320,14 @@ pub const STUDIES: &[StudyDef] = &[
             the same factor d = 1 (the paper says only that the sample is \"in direct contact \
             with the flat surface\"; docs/MODEL.md). The report reads \"increased\" as \
             0 < 0.1 < 0.3 in crack count.",
-        reading: "",
+        reading: "A flat base gives far fewer cracks than any rough one, as in the paper, but \
+            not none: bonded like the rough base (this study's choice), the flat wall cracks in \
+            some seeds. Section 9 runs the unbonded alternative. From rb = 0.1 to 0.3 the count \
+            does not change. While bonded (d = 1), the base restrains the soil through its bonds \
+            whatever the size of its particles. Roughness acts through friction only where a \
+            bond has broken, and the interfacial friction study finds no effect of friction at \
+            d = 1 either. At rb = 0.5, in the means, fewer soil-base bonds break and fewer \
+            cracks start at the base than at 0.3.",
         claims: &[
             Claim::Zero {
                 metric: MAIN,
