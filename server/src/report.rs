@@ -572,7 +572,12 @@ pub const STUDIES: &[StudyDef] = &[
         setup: "rb = 0 everywhere. d = 1 is the basal-radius study's choice (a flat wall \
             bonded like the rough base; the same cases, computed once); d = 0 is a flat wall \
             with no bonds, friction 0.25 only. Everything else as the baseline.",
-        reading: "",
+        reading: "The choice decides the result. Unbonded, the sample slides on the flat base \
+            and breaks no bond at all in any seed: the paper's crack-free flat base. Bonded \
+            like the rough base, the flat wall holds the soil back and some seeds crack, so \
+            the paper's Fig. 14a fits an unbonded flat surface. The basal-radius study keeps \
+            its bonded flat base (one rule for every rb); its rb = 0 point reads as this \
+            study's d = 1.",
         claims: &[
             Claim::Zero {
                 metric: MAIN,
