@@ -787,9 +787,9 @@ struct Interface {
     d: f64,
 }
 
-// The step's rare events, out of line: as a predicted-not-taken branch they cost the
-// loop two instructions each, where the compiler's branch-free form cost a dozen and a
-// spilled register.
+// The step's rare events, out of line: a branch that is never taken, where the compiler's
+// branch-free form cost a dozen instructions and a spilled register per contact (the two
+// in the kernel, with `rmin` below, saved 29 instructions per particle-step, callgrind).
 #[cold]
 #[inline(never)]
 fn first_overlap(overlap: &mut Option<usize>, k: usize) {
@@ -824,7 +824,7 @@ where
     S: Fn(&Contact) -> (f64, f64),
 {
     // All four arrays cut to one length, so that the one check of i and j below lets the
-    // compiler drop the eight bounds checks of the loads (about 13 instructions a contact).
+    // compiler drop the eight bounds checks of the loads (25 instructions per particle-step, about 11 a contact, callgrind).
     let n = kin.pos.len();
     let (pos, vel, omega, radius) = (kin.pos, &kin.vel[..n], &kin.omega[..n], &kin.radius[..n]);
     let mut breaks = 0u32;

@@ -174,16 +174,7 @@ pub fn write_case_dir(
     };
     remove_pictures(dir)?;
     let pictures = if metrics.is_some() {
-        let all: Vec<usize> = (0..outcome.snapshots.len()).collect();
-        write_pictures(
-            dir,
-            scene,
-            &outcome.packing,
-            &outcome.microcracks,
-            &outcome.snapshots,
-            &all,
-            &RenderOptions::default(),
-        )?
+        write_all_pictures(dir, scene, outcome)?
     } else {
         Vec::new()
     };
@@ -241,6 +232,24 @@ fn remove_pictures(dir: &Path) -> Result<(), ResultsError> {
         }
     }
     Ok(())
+}
+
+/// `write_pictures` of every snapshot of a case's outcome, with the default rendering.
+fn write_all_pictures(
+    dir: &Path,
+    scene: &Scene,
+    outcome: &Outcome,
+) -> Result<Vec<String>, ResultsError> {
+    let all: Vec<usize> = (0..outcome.snapshots.len()).collect();
+    write_pictures(
+        dir,
+        scene,
+        &outcome.packing,
+        &outcome.microcracks,
+        &outcome.snapshots,
+        &all,
+        &RenderOptions::default(),
+    )
 }
 
 /// Draws both pictures of each snapshot of `which` (indices into `snapshots`) into `dir`,
@@ -342,16 +351,7 @@ pub fn store_reanalysis(dir: &Path, scene: &Scene) -> Result<Reanalysed, Results
     }
     if wrote {
         // The crack pictures outline the main cracks: redraw them with the new analysis.
-        let all: Vec<usize> = (0..outcome.snapshots.len()).collect();
-        write_pictures(
-            dir,
-            scene,
-            &outcome.packing,
-            &outcome.microcracks,
-            &outcome.snapshots,
-            &all,
-            &RenderOptions::default(),
-        )?;
+        write_all_pictures(dir, scene, &outcome)?;
     }
     Ok(Reanalysed {
         before,
