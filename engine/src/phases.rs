@@ -22,8 +22,8 @@
 //!
 //! The phases read whole what the other phase writes in parts, which Rust's borrows cannot
 //! express across the spin. [`two_phases`] is the safe interface: it alone hands out the
-//! views, each in the phase where it is exclusive. This module is the only place in the
-//! project that uses `unsafe`.
+//! views, each in the phase where it is exclusive. This module and `step::avx2` (vector loads
+//! and stores) are the only places in the project that use `unsafe`.
 #![allow(unsafe_code)]
 
 use std::marker::PhantomData;

@@ -20,6 +20,9 @@ use crate::laws::{Material, kn_ball_ball, kn_ball_wall};
 use crate::phases;
 use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, World};
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
 // Chunks of the two phases of a step (`crate::phases`): a thread that finishes its last
 // chunk waits for the others' last ones, so a chunk should be a few microseconds of work
 // (512 contacts or 256 particles: about 5 us at the measured 10-20 ns per contact or
@@ -31,6 +34,7 @@ const PARTICLE_CHUNK: usize = 256;
 /// The load one contact puts on its `j` particle this step: the force (on `i` it is the
 /// negative) and the shear force, whose torque is -R fs on either particle.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C)]
 pub struct LinkLoad {
     pub f: DVec2,
     pub fs: f64,
@@ -484,9 +488,9 @@ impl Stepper {
                 // One kernel per strength mode, so the inner loop has no mode branch.
                 let (b, overlap) = match p.strength {
                     Strength::Uniform { ec, tn } => {
-                        contact_kernel(&kin, cs, out, p.dt, mats, &|_| (ec, tn))
+                        fastest_kernel(&kin, cs, out, p.dt, mats, &|_| (ec, tn))
                     }
-                    Strength::PerParticle(m) => contact_kernel(&kin, cs, out, p.dt, mats, &|c| {
+                    Strength::PerParticle(m) => fastest_kernel(&kin, cs, out, p.dt, mats, &|c| {
                         let w = bond_w(w, is_base, c);
                         (m.ec(w), m.tn(w))
                     }),
@@ -497,7 +501,7 @@ impl Stepper {
                 }
             },
             |(_, force), r, (pos, vel, omega)| {
-                let m = ctx.integrate_chunk(r.start, force, pos, vel, omega);
+                let m = ctx.fastest_integrate_chunk(r.start, force, pos, vel, omega);
                 let mut red = reduced.lock().expect("no panic holds the lock");
                 *red = (red.0.max(m.0), red.1.max(m.1), lowest_id(red.2, m.2));
             },
@@ -712,6 +716,24 @@ struct MotionContext<'a> {
 }
 
 impl MotionContext<'_> {
+    /// `integrate_chunk`, four particles at a time where the CPU has AVX2 (`avx2`); both
+    /// give the same bits.
+    #[inline(always)]
+    fn fastest_integrate_chunk(
+        &self,
+        base: usize,
+        force: &[LinkLoad],
+        pos: &mut [DVec2],
+        vel: &mut [DVec2],
+        omega: &mut [f64],
+    ) -> (f64, f64, Option<(u32, f64)>) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2::available() {
+            return avx2::integrate_chunk(self, base, force, pos, vel, omega);
+        }
+        self.integrate_chunk(base, force, pos, vel, omega)
+    }
+
     /// Integrates the free particles `base..base + pos.len()` (their positions, velocities
     /// and spins are the slices given). Returns the chunk's largest squared displacement
     /// since the last rebuild, largest squared speed, and first particle beyond the bound.
@@ -806,6 +828,27 @@ fn first_fault(fault: &mut Option<(u32, f64)>, particle: u32, v2: f64) {
 #[inline(never)]
 fn count_break(breaks: &mut u32) {
     *breaks += 1;
+}
+
+/// The contact kernel, four contacts at a time where the CPU has AVX2 (`avx2`), else
+/// one at a time; both give the same bits.
+#[inline(always)]
+fn fastest_kernel<S>(
+    kin: &Kinematics,
+    contacts: &mut [Contact],
+    force: &mut [LinkLoad],
+    dt: f64,
+    mats: Interface,
+    strength: &S,
+) -> (u32, Option<usize>)
+where
+    S: Fn(&Contact) -> (f64, f64),
+{
+    #[cfg(target_arch = "x86_64")]
+    if avx2::available() {
+        return avx2::contact_kernel(kin, contacts, force, dt, mats, strength);
+    }
+    contact_kernel(kin, contacts, force, dt, mats, strength)
 }
 
 /// The force-displacement law on a run of contacts; `strength` gives (Ec, Tn) of a
