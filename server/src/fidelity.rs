@@ -54,7 +54,7 @@ pub struct FidelityArgs {
 }
 
 /// Turns of the per-step timing (see [`fidelity`]).
-const TIMING_ROUNDS: usize = 5;
+const TIMING_ROUNDS: usize = 7;
 
 /// The settings measured: a label and its overrides. The first is the reference.
 pub const SETTINGS: &[(&str, &[&str])] = &[
@@ -204,9 +204,11 @@ pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityRep
     // The time of a setting: its steps times its cost per step, measured on one thread with
     // nothing else running (the cases themselves run two at a time, and their own wall
     // times are kept beside it).
-    // Settings take turns, `TIMING_ROUNDS` times, and each keeps its median: the machine's
-    // speed drifts (by up to a third within minutes here), and turns spread the drift over
-    // all of them alike.
+    // Settings take turns, `TIMING_ROUNDS` times, and each keeps its fastest turn: the
+    // machine's speed drifts (by up to a half within minutes here), and the drift only ever
+    // slows a run, so the fastest turn is the closest to the setting's own cost; the turns
+    // give every setting the same chances at the machine's fast moments. (The median, used
+    // before, moved by a quarter between two settings that are the same computation.)
     let first = &scenes[0];
     let key = DepositionInputs::new(first, &desiccation_spec(first)).key();
     let settled = store.load(&key).context("the first seed's packing")?;
@@ -230,10 +232,9 @@ pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityRep
         .iter_mut()
         .zip(SETTINGS)
         .map(|(times, (label, _))| {
-            times.sort_by(f64::total_cmp);
-            let median = times[times.len() / 2];
-            eprintln!("{label:>18}: {:.1} us per step", median * 1e6);
-            median
+            let fastest = times.iter().copied().fold(f64::INFINITY, f64::min);
+            eprintln!("{label:>18}: {:.1} us per step", fastest * 1e6);
+            fastest
         })
         .collect();
     let report = tabulate(args, &summaries, deposition_seconds, &step_seconds);
@@ -413,8 +414,9 @@ pub fn markdown(r: &FidelityReport) -> String {
     s.push_str(&format!(
         "Seeds {:?}; {} particles; errors are mean |setting - reference| over the seeds \
          (same seed, same packing); the last row is the reference's seed-to-seed standard \
-         deviation. Drying s = mean steps x the time per step measured on one thread alone; \
-         'as run' = the cases' own drying wall time, run several at a time.\n\n",
+         deviation. Drying s = mean steps x the time per step measured on one thread alone \
+         (the fastest of seven turns over all settings); 'as run' = the cases' own drying \
+         wall time, run several at a time.\n\n",
         r.seeds, r.particles
     ));
     s.push_str("| setting | drying s (1 core) | us/step | steps | as run s |");
