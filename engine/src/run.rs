@@ -726,28 +726,47 @@ fn snapshot(world: &World, w: f64) -> Snapshot {
 /// The direct tensile test of Fig. 5: a bonded specimen at constant water content, its end
 /// regions (grips) pulled apart at a constant rate, without gravity. The stress is the
 /// force the specimen exerts on the right grip over the width times the unit thickness.
+/// The specimen of a tensile test (Fig. 5): deposited on a flat wall, unbonded to it, with
+/// a grip of kinematic particles at either end.
+pub fn tensile_spec(scene: &Scene) -> SampleSpec {
+    let t = &scene.tensile;
+    SampleSpec {
+        length: t.length_mm * 1e-3,
+        height: t.width_mm * 1e-3,
+        bottom: Bottom::Wall,
+        bond_bottom: None,
+        side_walls: None,
+        grips: Some(t.grip_mm * 1e-3),
+    }
+}
+
 fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
     let started = Instant::now();
+    let prepared = prepare(scene, tensile_spec(scene), ctrl)?;
+    pull(scene, prepared, ctrl, started)
+}
+
+/// The tensile test on a prepared specimen (`tensile_spec`; a test may hand it a packing of
+/// its own): the grips move apart at the scene's strain rate until the stress has fallen
+/// well below its peak. `started` is when the case began, for its cost.
+pub fn pull(
+    scene: &Scene,
+    prepared: Prepared,
+    ctrl: &Control,
+    started: Instant,
+) -> Result<Outcome, EngineError> {
     let mat = Material::new(scene);
     let t = &scene.tensile;
     let length = t.length_mm * 1e-3;
     let width = t.width_mm * 1e-3;
     let grip = t.grip_mm * 1e-3;
-    let spec = SampleSpec {
-        length,
-        height: width,
-        bottom: Bottom::Wall,
-        bond_bottom: None,
-        side_walls: None,
-        grips: Some(grip),
-    };
     let Prepared {
         mut world,
         mut stepper,
         info,
         right_grip_start,
         reused,
-    } = prepare(scene, spec, ctrl)?;
+    } = prepared;
     let stage_started = Instant::now();
     let w = scene.drying.w_initial_pct;
     let gauge = length - 2.0 * grip;

@@ -213,8 +213,14 @@ pub const STUDIES: &[StudyDef] = &[
             is \"a composite of two wedges\", not described further). The modulus is closer: \
             the same lattice has E = sqrt(3) Ec (kn = Ec t for equal disks), Eq. 14 over Eq. 16 \
             is 1.2-1.4, and mudcrack's random packing (about 3.8 bonds per particle) gives less \
-            than either. Every study uses Eqs. 15-16 as the paper gives them; they were not \
-            recalibrated to Eq. 13.",
+            than either. The engine test `tensile_lattice` pulls such a lattice (equal 0.3 mm \
+            disks, 12 x 5.2 mm, w = 20 %) with this study's protocol: it reads 31.3 kPa \
+            against the uniform lattice's 36.4, the grips' staggered edges concentrating the \
+            strain where the first bonds break, and E = 2.17 MPa, inside the 2.15-2.28 that \
+            the rows' spans between the rigid grips predict for sqrt(3) Ec. So the protocol \
+            reads a packing's strength to within about 15 %; the factor of five is the \
+            packing and the inputs, not the measurement. Every study uses Eqs. 15-16 as the \
+            paper gives them; they were not recalibrated to Eq. 13.",
         claims: &[
             Claim::MatchesEquation {
                 metric: Metric::Column("metrics.sigma_t_kpa"),
