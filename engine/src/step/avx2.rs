@@ -12,8 +12,9 @@
 //! arithmetic for every contact; four lanes share the arithmetic, and the bond law's rare
 //! events (a break, an overlap) leave the vector path through a mask test.
 //!
-//! The only `unsafe` is calling the `#[target_feature]` function, after checking at run
-//! time that the CPU has AVX2.
+//! `unsafe` is used for two things only: calling the `#[target_feature]` functions, after
+//! checking at run time that the CPU has AVX2, and unaligned vector loads and stores of
+//! `f64` arrays whose length is checked (or fixed by a type) just before.
 #![allow(unsafe_code)]
 
 use std::arch::x86_64::*;
