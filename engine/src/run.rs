@@ -723,9 +723,6 @@ fn snapshot(world: &World, w: f64) -> Snapshot {
     }
 }
 
-/// The direct tensile test of Fig. 5: a bonded specimen at constant water content, its end
-/// regions (grips) pulled apart at a constant rate, without gravity. The stress is the
-/// force the specimen exerts on the right grip over the width times the unit thickness.
 /// The specimen of a tensile test (Fig. 5): deposited on a flat wall, unbonded to it, with
 /// a grip of kinematic particles at either end.
 pub fn tensile_spec(scene: &Scene) -> SampleSpec {
@@ -740,6 +737,9 @@ pub fn tensile_spec(scene: &Scene) -> SampleSpec {
     }
 }
 
+/// The direct tensile test of Fig. 5: a bonded specimen at constant water content, its end
+/// regions (grips) pulled apart at a constant rate, without gravity. The stress is the
+/// force the specimen exerts on the right grip over the width times the unit thickness.
 fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
     let started = Instant::now();
     let prepared = prepare(scene, tensile_spec(scene), ctrl)?;

@@ -867,7 +867,8 @@ where
     S: Fn(&Contact) -> (f64, f64),
 {
     // All four arrays cut to one length, so that the one check of i and j below lets the
-    // compiler drop the eight bounds checks of the loads (25 instructions per particle-step, about 11 a contact, callgrind).
+    // compiler drop the eight bounds checks of the loads (25 instructions per particle-step,
+    // about 11 a contact, callgrind).
     let n = kin.pos.len();
     let (pos, vel, omega, radius) = (kin.pos, &kin.vel[..n], &kin.omega[..n], &kin.radius[..n]);
     let mut breaks = 0u32;

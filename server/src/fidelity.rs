@@ -229,7 +229,7 @@ pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityRep
         }
     }
     let step_seconds: Vec<f64> = per_step
-        .iter_mut()
+        .iter()
         .zip(SETTINGS)
         .map(|(times, (label, _))| {
             let fastest = times.iter().copied().fold(f64::INFINITY, f64::min);
@@ -415,8 +415,8 @@ pub fn markdown(r: &FidelityReport) -> String {
         "Seeds {:?}; {} particles; errors are mean |setting - reference| over the seeds \
          (same seed, same packing); the last row is the reference's seed-to-seed standard \
          deviation. Drying s = mean steps x the time per step measured on one thread alone \
-         (the fastest of seven turns over all settings); 'as run' = the cases' own drying \
-         wall time, run several at a time.\n\n",
+         (the fastest of {TIMING_ROUNDS} turns over all settings); 'as run' = the cases' own \
+         drying wall time, run several at a time.\n\n",
         r.seeds, r.particles
     ));
     s.push_str("| setting | drying s (1 core) | us/step | steps | as run s |");

@@ -388,15 +388,14 @@ fn integrate(
     for k in (0..full).step_by(4) {
         let sums = each!(l => super::load_sum(force, i_start, j_start, ctx.j_list, k + l));
         // f + (0, -weight * scale): the x component gets + 0.0 too (it turns -0 into +0).
-        let fx = _mm256_add_pd(lanes!(l => sums[l].0.x), zero);
+        let mut fx = _mm256_add_pd(lanes!(l => sums[l].0.x), zero);
         let w = lanes!(l => weight[k + l]);
-        let fy = _mm256_add_pd(
+        let mut fy = _mm256_add_pd(
             lanes!(l => sums[l].0.y),
             _mm256_mul_pd(_mm256_xor_pd(w, sign), s_weight),
         );
         let rad = lanes!(l => radius[k + l]);
         let mut torque = _mm256_mul_pd(_mm256_xor_pd(rad, sign), lanes!(l => sums[l].1));
-        let (mut fx, mut fy) = (fx, fy);
         if ctx.has_walls {
             fx = _mm256_add_pd(fx, lanes!(l => ctx.ext_force[base + k + l].x));
             fy = _mm256_add_pd(fy, lanes!(l => ctx.ext_force[base + k + l].y));
@@ -430,7 +429,7 @@ fn integrate(
         // Beyond the bound, NaN included (NLE is true for unordered).
         let beyond = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NLE_UQ>(v2, bound2));
         if beyond != 0 {
-            let v2 = each!(l => lane(v2, l));
+            let v2 = to_array(v2);
             for (l, &v2) in v2.iter().enumerate() {
                 if beyond & (1 << l) != 0 {
                     super::first_fault(&mut fault, (base + k + l) as u32, v2);
@@ -474,17 +473,17 @@ fn damp(f: __m256d, v: __m256d, alpha: __m256d) -> __m256d {
 /// The largest of `tail` and the four lanes of `v`, by the scalar running maximum's rule.
 #[target_feature(enable = "avx2")]
 fn most(v: __m256d, tail: f64) -> f64 {
-    each!(l => lane(v, l))
+    to_array(v)
         .into_iter()
         .fold(tail, |m, x| if x > m { x } else { m })
 }
 
-/// Lane `l` of `v`.
+/// The four lanes of `v`, lane 0 first.
 #[target_feature(enable = "avx2")]
-fn lane(v: __m256d, l: usize) -> f64 {
+fn to_array(v: __m256d) -> [f64; 4] {
     let mut a = [0.0; 4];
     store(&mut a, v);
-    a[l]
+    a
 }
 
 /// Four f64 from the front of `s` (at least four long).
