@@ -285,10 +285,25 @@ impl Canvas {
         Ok(Canvas { frame, pixmap })
     }
 
+    /// The picture as PNG: deflate level 3 on the `Up` filter. tiny-skia's own `encode_png`
+    /// (png's default, about level 6 on adaptive filters) spent 160-250 ms on each 1800 px
+    /// baseline picture, most of a case's 4 s of drawing; level 3 on `Up` spends 40-75 ms
+    /// for files within 6 % of that size (measured on one cracks and one forces picture;
+    /// fdeflate's fastest mode was faster still but made files 1.2-3 times larger).
     fn png(&self) -> Result<Vec<u8>, RenderError> {
-        self.pixmap
-            .encode_png()
-            .map_err(|e| RenderError::Encode(e.to_string()))
+        let encode = |e: png::EncodingError| RenderError::Encode(e.to_string());
+        // The pixmap stores premultiplied colour; PNG wants it straight.
+        let rgba = self.pixmap.clone().take_demultiplied();
+        let mut out = Vec::new();
+        let mut encoder = png::Encoder::new(&mut out, self.pixmap.width(), self.pixmap.height());
+        encoder.set_color(png::ColorType::Rgba);
+        encoder.set_depth(png::BitDepth::Eight);
+        encoder.set_deflate_compression(png::DeflateCompression::Level(3));
+        encoder.set_filter(png::Filter::Up);
+        let mut writer = encoder.write_header().map_err(encode)?;
+        writer.write_image_data(&rgba).map_err(encode)?;
+        writer.finish().map_err(encode)?;
+        Ok(out)
     }
 
     fn fill(&mut self, pb: PathBuilder, rgb: [u8; 3], alpha: u8, anti_alias: bool) {

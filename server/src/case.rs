@@ -13,6 +13,7 @@ use mudcrack_engine::outcome::{
 };
 use mudcrack_engine::render::{self, RenderOptions};
 use mudcrack_engine::{ENGINE_VERSION, Kind, Outcome, Scene};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::results::{self, ImageKind, ResultsError};
@@ -252,6 +253,9 @@ fn write_all_pictures(
     )
 }
 
+/// One picture drawn in memory: its file name and its PNG bytes.
+type Drawn = (String, Result<Vec<u8>, render::RenderError>);
+
 /// Draws both pictures of each snapshot of `which` (indices into `snapshots`) into `dir`,
 /// its main cracks found in that snapshot; returns the file names written.
 pub fn write_pictures(
@@ -265,24 +269,36 @@ pub fn write_pictures(
 ) -> Result<Vec<String>, ResultsError> {
     let ws: Vec<f64> = snapshots.iter().map(|s| s.w_pct).collect();
     let tags = results::snapshot_tags(&ws);
+    // Each picture is drawn on its own (a baseline case has 14, 0.1-0.3 s each), so they
+    // are drawn in parallel; the files are written in order afterwards.
+    let drawn: Vec<Vec<Drawn>> = which
+        .par_iter()
+        .map(|&k| {
+            let snap = &snapshots[k];
+            let found = cracks::find_cracks(log, snap, packing, &scene.cracks);
+            ImageKind::ALL
+                .par_iter()
+                .map(|kind| {
+                    let png = match kind {
+                        ImageKind::Cracks => {
+                            render::render_cracks(snap, packing, &found.cracks, opts)
+                        }
+                        ImageKind::Forces => render::render_forces(snap, packing, opts),
+                    };
+                    (kind.file_name(&tags[k]), png)
+                })
+                .collect()
+        })
+        .collect();
     let mut names = Vec::new();
-    for &k in which {
-        let snap = &snapshots[k];
-        let found = cracks::find_cracks(log, snap, packing, &scene.cracks);
-        for kind in ImageKind::ALL {
-            let name = kind.file_name(&tags[k]);
-            let path = dir.join(&name);
-            let png = match kind {
-                ImageKind::Cracks => render::render_cracks(snap, packing, &found.cracks, opts),
-                ImageKind::Forces => render::render_forces(snap, packing, opts),
-            }
-            .map_err(|e| ResultsError::Format {
-                path: path.clone(),
-                reason: e.to_string(),
-            })?;
-            results::write_bytes(&path, &png)?;
-            names.push(name);
-        }
+    for (name, png) in drawn.into_iter().flatten() {
+        let path = dir.join(&name);
+        let png = png.map_err(|e| ResultsError::Format {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+        results::write_bytes(&path, &png)?;
+        names.push(name);
     }
     Ok(names)
 }
