@@ -184,7 +184,7 @@ impl<'a, T> Shared<'a, T> {
 
 /// Runs two phases as one parallel region on the current rayon pool.
 ///
-/// `a` is three slices of one length, `b` two. Phase 1 goes over the items `0..len_b` of `b`
+/// `a` is four slices of one length, `b` two. Phase 1 goes over the items `0..len_b` of `b`
 /// in chunks of `chunk_b`: `first(a, r, b_r)` reads all of `a` and writes chunk `r` of `b`.
 /// Once every chunk of phase 1 is done, phase 2 goes over `0..len_a` of `a` in chunks of
 /// `chunk_a`: `second(b, r, a_r)` reads all of `b` and writes chunk `r` of `a`. `len_a` and
@@ -193,8 +193,8 @@ impl<'a, T> Shared<'a, T> {
 /// documentation). Returns when the calling thread saw phase 1 done (`None` if a panic cut
 /// it short), for the step's timings.
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
-pub fn two_phases<A1, A2, A3, B1, B2, F1, F2>(
-    a: (&mut [A1], &mut [A2], &mut [A3]),
+pub fn two_phases<A1, A2, A3, A4, B1, B2, F1, F2>(
+    a: (&mut [A1], &mut [A2], &mut [A3], &mut [A4]),
     len_a: usize,
     chunk_a: usize,
     b: (&mut [B1], &mut [B2]),
@@ -207,21 +207,33 @@ where
     A1: Send + Sync,
     A2: Send + Sync,
     A3: Send + Sync,
+    A4: Send + Sync,
     B1: Send + Sync,
     B2: Send + Sync,
-    F1: for<'s> Fn((&'s [A1], &'s [A2], &'s [A3]), Range<usize>, (&'s mut [B1], &'s mut [B2]))
-        + Sync,
-    F2: for<'s> Fn((&'s [B1], &'s [B2]), Range<usize>, (&'s mut [A1], &'s mut [A2], &'s mut [A3]))
-        + Sync,
+    F1: for<'s> Fn(
+            (&'s [A1], &'s [A2], &'s [A3], &'s [A4]),
+            Range<usize>,
+            (&'s mut [B1], &'s mut [B2]),
+        ) + Sync,
+    F2: for<'s> Fn(
+            (&'s [B1], &'s [B2]),
+            Range<usize>,
+            (&'s mut [A1], &'s mut [A2], &'s mut [A3], &'s mut [A4]),
+        ) + Sync,
 {
     let n_a = a.0.len();
     let n_b = b.0.len();
     assert!(
-        a.1.len() == n_a && a.2.len() == n_a && b.1.len() == n_b,
+        a.1.len() == n_a && a.2.len() == n_a && a.3.len() == n_a && b.1.len() == n_b,
         "slices of one length"
     );
     assert!(len_a <= n_a && len_b <= n_b, "phases within the slices");
-    let a = (Shared::new(a.0), Shared::new(a.1), Shared::new(a.2));
+    let a = (
+        Shared::new(a.0),
+        Shared::new(a.1),
+        Shared::new(a.2),
+        Shared::new(a.3),
+    );
     let b = (Shared::new(b.0), Shared::new(b.1));
     let phase_b = Phase::new(len_b, chunk_b);
     let phase_a = Phase::new(len_a, chunk_a);
@@ -235,7 +247,7 @@ where
             // signature), and the slices are borrowed for the whole of `two_phases`.
             unsafe {
                 first(
-                    (a.0.whole(), a.1.whole(), a.2.whole()),
+                    (a.0.whole(), a.1.whole(), a.2.whole(), a.3.whole()),
                     r.clone(),
                     (b.0.part(r.clone()), b.1.part(r)),
                 );
@@ -254,7 +266,12 @@ where
                 second(
                     (b.0.whole(), b.1.whole()),
                     r.clone(),
-                    (a.0.part(r.clone()), a.1.part(r.clone()), a.2.part(r)),
+                    (
+                        a.0.part(r.clone()),
+                        a.1.part(r.clone()),
+                        a.2.part(r.clone()),
+                        a.3.part(r),
+                    ),
                 );
             }
             phase_a.finish();
@@ -297,12 +314,13 @@ mod tests {
             .num_threads(2)
             .build()
             .unwrap();
-        let (mut a, mut a2, mut a3) = (vec![0u8; 64], vec![0u8; 64], vec![0u8; 64]);
+        let (mut a, mut a2, mut a3, mut a4) =
+            (vec![0u8; 64], vec![0u8; 64], vec![0u8; 64], vec![0u8; 64]);
         let (mut b, mut b2) = (vec![0u8; 64], vec![0u8; 64]);
         let r = pool.install(|| {
             std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 two_phases(
-                    (&mut a, &mut a2, &mut a3),
+                    (&mut a, &mut a2, &mut a3, &mut a4),
                     64,
                     8,
                     (&mut b, &mut b2),
@@ -327,23 +345,23 @@ mod tests {
                 .unwrap();
             let n = 10_000;
             let mut a: Vec<u64> = (0..n as u64).collect();
-            let (mut a2, mut a3) = (vec![0u8; n], vec![0u8; n]);
+            let (mut a2, mut a3, mut a4) = (vec![0u8; n], vec![0u8; n], vec![0u8; n]);
             let (mut b, mut b2) = (vec![0u64; n / 2], vec![0u8; n / 2]);
             pool.install(|| {
                 two_phases(
-                    (&mut a, &mut a2, &mut a3),
+                    (&mut a, &mut a2, &mut a3, &mut a4),
                     n,
                     64,
                     (&mut b, &mut b2),
                     n / 2,
                     48,
-                    |(a, _, _), r, (b, _)| {
+                    |(a, _, _, _), r, (b, _)| {
                         for (k, x) in b.iter_mut().enumerate() {
                             let q = 2 * (r.start + k);
                             *x = a[q] + a[q + 1];
                         }
                     },
-                    |(b, _), _, (a, _, _)| {
+                    |(b, _), _, (a, _, _, _)| {
                         let sum: u64 = b.iter().sum();
                         a.iter_mut().for_each(|x| *x = sum);
                     },

@@ -238,6 +238,10 @@ pub struct Desiccation<'a> {
     dt_max: f64,
     broken: Broken,
     last_rebuilds: u64,
+    /// Uniform drying: the factor s of the free particles' radii now (r = r0 s). Each step
+    /// sets the radii of the next one (`StepParams::next_radius_factor`), so after a step
+    /// they match the world's clock and the serial pass over them is skipped.
+    radius_factor: Option<f64>,
     started: Instant,
     stage_started: Instant,
 }
@@ -305,6 +309,7 @@ impl<'a> Desiccation<'a> {
             dt_max: 0.0,
             broken: Broken::default(),
             last_rebuilds: u64::MAX,
+            radius_factor: None,
             started,
             stage_started: Instant::now(),
         }
@@ -325,11 +330,14 @@ impl<'a> Desiccation<'a> {
         let n_free = self.world.particles.n_free;
         // Shrinkage (Eq. 8) and density (Eq. 11) follow the water content. Uniform drying
         // scales all masses alike, so one factor replaces per-particle updates.
-        let (strength, scale) = if self.rates.is_empty() {
+        let (strength, scale, step_radius_factor) = if self.rates.is_empty() {
             let s = mat.radius_factor(w);
-            let parts = &mut self.world.particles;
-            for k in 0..n_free {
-                parts.radius[k] = parts.r0[k] * s;
+            if self.radius_factor != Some(s) {
+                let parts = &mut self.world.particles;
+                for k in 0..n_free {
+                    parts.radius[k] = parts.r0[k] * s;
+                }
+                self.radius_factor = Some(s);
             }
             let q = mat.density(w) / self.rho0 * s * s;
             (
@@ -342,6 +350,7 @@ impl<'a> Desiccation<'a> {
                     inv_inertia: 1.0 / (q * s * s),
                     weight: q,
                 },
+                Some(s),
             )
         } else {
             let parts = &mut self.world.particles;
@@ -374,7 +383,7 @@ impl<'a> Desiccation<'a> {
                         *weight = m * g;
                     },
                 );
-            (Strength::PerParticle(mat), MassScale::ONE)
+            (Strength::PerParticle(mat), MassScale::ONE, None)
         };
 
         if w <= self.next_series + 1e-12 {
@@ -414,19 +423,29 @@ impl<'a> Desiccation<'a> {
             self.dt_min = self.dt_min.min(self.dt);
             self.dt_max = self.dt_max.max(self.dt);
         }
+        // The water content after this step, from the clock as the next call computes it
+        // (the step adds dt to the time), so its factor is the same bits.
+        let next_radius_factor = step_radius_factor
+            .map(|_| mat.radius_factor((mat.w0 - rate * (self.world.time + self.dt)).max(mat.wf)));
         let params = StepParams {
             dt: self.dt,
             damping: self.scene.numerics.damping,
             strength,
             v_bound: self.v_bound,
             scale,
+            next_radius_factor,
         };
-        let report = self
-            .stepper
-            .step(&mut self.world, &params)
-            .map_err(|f| EngineError::unstable(&self.world, w, f.to_string()))?;
+        let stepped = self.stepper.step(&mut self.world, &params);
+        self.radius_factor = stepped.as_ref().ok().and(next_radius_factor);
+        let report = stepped.map_err(|f| EngineError::unstable(&self.world, w, f.to_string()))?;
         if report.breaks > 0 {
-            log_breaks(&mut self.world, w, &mut self.log, &mut self.broken);
+            log_breaks(
+                &mut self.world,
+                w,
+                step_radius_factor,
+                &mut self.log,
+                &mut self.broken,
+            );
         }
         Ok(true)
     }
@@ -501,8 +520,21 @@ struct Broken {
 }
 
 /// Moves the bonds that broke this step into the micro-crack log.
-fn log_breaks(world: &mut World, w: f64, log: &mut Vec<MicroCrack>, broken: &mut Broken) {
+/// Logs the bonds that broke in the last step, at the geometry of its end: the positions
+/// it reached and the radii it used. `step_radius_factor` is that step's s if the drying is
+/// uniform (the step has already set the free particles' radii for the next one).
+fn log_breaks(
+    world: &mut World,
+    w: f64,
+    step_radius_factor: Option<f64>,
+    log: &mut Vec<MicroCrack>,
+    broken: &mut Broken,
+) {
     let parts = &world.particles;
+    let radius = |k: usize| match step_radius_factor {
+        Some(s) if k < parts.n_free => parts.r0[k] * s,
+        _ => parts.radius[k],
+    };
     let just = JUST_BROKE_TENSION | JUST_BROKE_SHEAR;
     let mode_of = |s: u8| {
         if s & JUST_BROKE_TENSION != 0 {
@@ -517,8 +549,9 @@ fn log_breaks(world: &mut World, w: f64, log: &mut Vec<MicroCrack>, broken: &mut
         let d = parts.pos[j] - parts.pos[i];
         let dist = d.length();
         let n = d / dist;
-        let gap = dist - parts.radius[i] - parts.radius[j];
-        let point = parts.pos[i] + n * (parts.radius[i] + 0.5 * gap);
+        let (ri, rj) = (radius(i), radius(j));
+        let gap = dist - ri - rj;
+        let point = parts.pos[i] + n * (ri + 0.5 * gap);
         let w_bond = if c.soil_base {
             if parts.is_base[i] { w_of(j) } else { w_of(i) }
         } else {
@@ -547,7 +580,7 @@ fn log_breaks(world: &mut World, w: f64, log: &mut Vec<MicroCrack>, broken: &mut
     {
         let wall = &world.walls[wc.wall as usize];
         let k = wc.p as usize;
-        let point = parts.pos[k] - wall.normal * parts.radius[k];
+        let point = parts.pos[k] - wall.normal * radius(k);
         let kind = wall.kind();
         log.push(MicroCrack {
             time_s: world.time,
@@ -814,12 +847,13 @@ pub fn pull(
             strength,
             v_bound,
             scale: MassScale::ONE,
+            next_radius_factor: None,
         };
         let report = stepper
             .step(&mut world, &params)
             .map_err(|f| EngineError::unstable(&world, w, f.to_string()))?;
         if report.breaks > 0 {
-            log_breaks(&mut world, w, &mut log, &mut broken);
+            log_breaks(&mut world, w, None, &mut log, &mut broken);
         }
         let strain = speed * world.time / gauge;
         if strain >= curve.last().map_or(0.0, |c| c.0) + strain_step {

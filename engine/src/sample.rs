@@ -313,6 +313,7 @@ pub fn deposit(inp: &DepositionInputs, ctrl: &Control) -> Result<(Settled, Stepp
             strength,
             v_bound: inp.v_bound,
             scale: MassScale::ONE,
+            next_radius_factor: None,
         };
         stepper
             .step(&mut world, &params)

@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::DVec2;
+use rayon::prelude::*;
 
 use crate::contact::{LinkProps, link_force};
 use crate::laws::{Material, kn_ball_ball, kn_ball_wall};
@@ -30,6 +31,9 @@ mod avx2;
 // that claim and count it. Sizes do not change the results.
 const CONTACT_CHUNK: usize = 512;
 const PARTICLE_CHUNK: usize = 256;
+// Particles per parallel task of the neighbour search in a rebuild (about 30 us of work
+// each; sizes do not change the results).
+const REBUILD_BLOCK: usize = 512;
 
 /// The load one contact puts on its `j` particle this step: the force (on `i` it is the
 /// negative) and the shear force, whose torque is -R fs on either particle.
@@ -61,6 +65,10 @@ pub struct StepParams<'a> {
     /// Uniform drying scales every soil particle's mass alike; the factors apply to the
     /// stored per-particle values (1 when those are updated per particle).
     pub scale: MassScale,
+    /// Uniform drying: the radius factor s of the next step. The integration, once it has
+    /// used a free particle's radius, sets it to r0 s, so the radii are current when the
+    /// next step starts without a serial pass over them (`None`: radii stay as they are).
+    pub next_radius_factor: Option<f64>,
 }
 
 /// Factors on the stored inverse mass, inverse inertia and weight of every free particle.
@@ -134,7 +142,6 @@ pub struct Stepper {
     pos_at_build: Vec<DVec2>,
     cell_start: Vec<u32>,
     cell_items: Vec<u32>,
-    candidates: Vec<u32>,
     new_contacts: Vec<Contact>,
     /// Force of every contact this step, in contact order (the contact kernel's output).
     force: Vec<LinkLoad>,
@@ -261,44 +268,70 @@ impl Stepper {
             *slot += 1;
         }
 
+        // The candidates j > i of every free particle i, sorted, in parallel by blocks of
+        // particles: each list depends only on the grid, so the split changes nothing.
+        let (cell_start, cell_items) = (&self.cell_start, &self.cell_items);
+        let candidates_of = |i: usize, out: &mut Vec<u32>| {
+            let start = out.len();
+            let xi = parts.pos[i];
+            let ri = parts.radius[i];
+            let (cx, cy) = cell_of(xi);
+            for yy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
+                for xx in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
+                    let c = yy * nx + xx;
+                    let (a, b) = (cell_start[c] as usize, cell_start[c + 1] as usize);
+                    for &j in &cell_items[a..b] {
+                        let j = j as usize;
+                        if j <= i {
+                            continue;
+                        }
+                        let reach = ri + parts.radius[j] + skin;
+                        if (parts.pos[j] - xi).length_squared() < reach * reach {
+                            out.push(j as u32);
+                        }
+                    }
+                }
+            }
+            out[start..].sort_unstable();
+        };
+        // Each block's candidates, and where each of its particles' lists ends.
+        let blocks: Vec<(Vec<u32>, Vec<u32>)> = (0..n_free.div_ceil(REBUILD_BLOCK))
+            .into_par_iter()
+            .map(|b| {
+                let range = b * REBUILD_BLOCK..((b + 1) * REBUILD_BLOCK).min(n_free);
+                let mut found = Vec::with_capacity(8 * range.len());
+                let mut ends = Vec::with_capacity(range.len());
+                for i in range {
+                    candidates_of(i, &mut found);
+                    ends.push(found.len() as u32);
+                }
+                (found, ends)
+            })
+            .collect();
+
         // New list in (i, j) order, merged with the old one.
         let old = std::mem::take(&mut world.contacts);
         self.new_contacts.clear();
         let mut o = 0usize;
         for i in 0..n {
-            self.candidates.clear();
-            if i < n_free {
-                let xi = parts.pos[i];
-                let ri = parts.radius[i];
-                let (cx, cy) = cell_of(xi);
-                for yy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
-                    for xx in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
-                        let c = yy * nx + xx;
-                        let (a, b) = (self.cell_start[c] as usize, self.cell_start[c + 1] as usize);
-                        for &j in &self.cell_items[a..b] {
-                            let j = j as usize;
-                            if j <= i {
-                                continue;
-                            }
-                            let reach = ri + parts.radius[j] + skin;
-                            if (parts.pos[j] - xi).length_squared() < reach * reach {
-                                self.candidates.push(j as u32);
-                            }
-                        }
-                    }
-                }
-                self.candidates.sort_unstable();
-            }
+            let candidates = if i < n_free {
+                let (found, ends) = &blocks[i / REBUILD_BLOCK];
+                let k = i % REBUILD_BLOCK;
+                let start = if k == 0 { 0 } else { ends[k - 1] as usize };
+                &found[start..ends[k] as usize]
+            } else {
+                &[][..]
+            };
             // Merge old contacts of i (sorted by j) with the candidates.
             let mut k = 0usize;
             while o < old.len() && old[o].i as usize == i {
                 let oc = old[o];
-                while k < self.candidates.len() && self.candidates[k] < oc.j {
+                while k < candidates.len() && candidates[k] < oc.j {
                     self.new_contacts
-                        .push(fresh_contact(parts, i as u32, self.candidates[k]));
+                        .push(fresh_contact(parts, i as u32, candidates[k]));
                     k += 1;
                 }
-                let in_candidates = k < self.candidates.len() && self.candidates[k] == oc.j;
+                let in_candidates = k < candidates.len() && candidates[k] == oc.j;
                 if in_candidates {
                     k += 1;
                 }
@@ -307,7 +340,7 @@ impl Stepper {
                 }
                 o += 1;
             }
-            for &j in &self.candidates[k..] {
+            for &j in &candidates[k..] {
                 self.new_contacts.push(fresh_contact(parts, i as u32, j));
             }
         }
@@ -434,6 +467,7 @@ impl Stepper {
             pos,
             vel,
             omega,
+            r0,
             radius,
             inv_mass,
             inv_inertia,
@@ -459,7 +493,8 @@ impl Stepper {
             ext_force: &self.ext_force,
             ext_torque: &self.ext_torque,
             pos_at_build: &self.pos_at_build,
-            radius,
+            r0,
+            next_radius_factor: p.next_radius_factor,
             inv_mass,
             inv_inertia,
             weight,
@@ -467,18 +502,18 @@ impl Stepper {
             j_start: &self.j_start,
             j_list: &self.j_list,
         };
-        let (w, is_base, radius) = (&w[..], &is_base[..], &radius[..]);
+        let (w, is_base) = (&w[..], &is_base[..]);
         let breaks = AtomicU32::new(0);
         let first_overlap = AtomicUsize::new(usize::MAX);
         let reduced = Mutex::new((0.0f64, 0.0f64, None));
         let contacts_done = phases::two_phases(
-            (pos, vel, omega),
+            (pos, vel, omega, radius),
             n_free,
             PARTICLE_CHUNK,
             (contacts, &mut self.force[..n_contacts]),
             n_contacts,
             CONTACT_CHUNK,
-            |(pos, vel, omega), r, (cs, out)| {
+            |(pos, vel, omega, radius), r, (cs, out)| {
                 let kin = Kinematics {
                     pos,
                     vel,
@@ -500,8 +535,8 @@ impl Stepper {
                     first_overlap.fetch_min(r.start + k, Ordering::Relaxed);
                 }
             },
-            |(_, force), r, (pos, vel, omega)| {
-                let m = ctx.fastest_integrate_chunk(r.start, force, pos, vel, omega);
+            |(_, force), r, (pos, vel, omega, radius)| {
+                let m = ctx.fastest_integrate_chunk(r.start, force, pos, vel, omega, radius);
                 let mut red = reduced.lock().expect("no panic holds the lock");
                 *red = (red.0.max(m.0), red.1.max(m.1), lowest_id(red.2, m.2));
             },
@@ -706,7 +741,8 @@ struct MotionContext<'a> {
     ext_force: &'a [DVec2],
     ext_torque: &'a [f64],
     pos_at_build: &'a [DVec2],
-    radius: &'a [f64],
+    r0: &'a [f64],
+    next_radius_factor: Option<f64>,
     inv_mass: &'a [f64],
     inv_inertia: &'a [f64],
     weight: &'a [f64],
@@ -717,7 +753,9 @@ struct MotionContext<'a> {
 
 impl MotionContext<'_> {
     /// `integrate_chunk`, four particles at a time where the CPU has AVX2 (`avx2`); both
-    /// give the same bits.
+    /// give the same bits. Then the chunk's radii for the next step, if the drying is
+    /// uniform (`StepParams::next_radius_factor`): the same product r0 s, in the same
+    /// bits, as a serial pass between the steps, while the chunk is in this core's cache.
     #[inline(always)]
     fn fastest_integrate_chunk(
         &self,
@@ -726,17 +764,28 @@ impl MotionContext<'_> {
         pos: &mut [DVec2],
         vel: &mut [DVec2],
         omega: &mut [f64],
+        radius: &mut [f64],
     ) -> (f64, f64, Option<(u32, f64)>) {
-        #[cfg(target_arch = "x86_64")]
-        if avx2::available() {
-            return avx2::integrate_chunk(self, base, force, pos, vel, omega);
+        let found = 'integrate: {
+            #[cfg(target_arch = "x86_64")]
+            if avx2::available() {
+                break 'integrate avx2::integrate_chunk(self, base, force, pos, vel, omega, radius);
+            }
+            self.integrate_chunk(base, force, pos, vel, omega, radius)
+        };
+        if let Some(s) = self.next_radius_factor {
+            let r0 = &self.r0[base..base + radius.len()];
+            for (r, &r0) in radius.iter_mut().zip(r0) {
+                *r = r0 * s;
+            }
         }
-        self.integrate_chunk(base, force, pos, vel, omega)
+        found
     }
 
-    /// Integrates the free particles `base..base + pos.len()` (their positions, velocities
-    /// and spins are the slices given). Returns the chunk's largest squared displacement
-    /// since the last rebuild, largest squared speed, and first particle beyond the bound.
+    /// Integrates the free particles `base..base + pos.len()` (their positions, velocities,
+    /// spins and radii are the slices given). Returns the chunk's largest squared
+    /// displacement since the last rebuild, largest squared speed, and first particle beyond
+    /// the bound.
     #[inline(always)]
     fn integrate_chunk(
         &self,
@@ -745,6 +794,7 @@ impl MotionContext<'_> {
         pos: &mut [DVec2],
         vel: &mut [DVec2],
         omega: &mut [f64],
+        radius: &[f64],
     ) -> (f64, f64, Option<(u32, f64)>) {
         let (dt, alpha, scale, bound2) = (self.dt, self.alpha, self.scale, self.bound2);
         let len = pos.len();
@@ -752,7 +802,7 @@ impl MotionContext<'_> {
         // checks.
         let r = base..base + len;
         let (radius, inv_mass, inv_inertia) = (
-            &self.radius[r.clone()],
+            &radius[..len],
             &self.inv_mass[r.clone()],
             &self.inv_inertia[r.clone()],
         );

@@ -42,6 +42,7 @@ fn params(dt: f64, damping: f64) -> StepParams<'static> {
         strength: Strength::Uniform { ec: EC, tn: TN },
         v_bound: 1e3,
         scale: MassScale::ONE,
+        next_radius_factor: None,
     }
 }
 
@@ -193,4 +194,76 @@ fn unstable_step_is_reported_not_integrated_silently() {
     p.v_bound = 10.0;
     let err = (0..10_000).find_map(|_| st.step(&mut w, &p).err());
     assert!(err.is_some(), "no fault after 10,000 unstable steps");
+}
+
+#[test]
+fn next_radius_factor_sets_the_radii_only_after_the_step_used_them() {
+    // A bonded row of nine free disks of slightly different radii (two four-lane groups of
+    // the vector integration and a scalar tail) beside a fixed one, sliding and spinning, so
+    // that every disk feels a shear force and its torque -R fs. The step with
+    // `next_radius_factor` must give the bits of a step without it followed by the serial
+    // update r = r0 s: a radius set before the torque used it would change the spins.
+    const N: usize = 9;
+    let build = || {
+        let mut w = World {
+            friction_soil: 0.25,
+            friction_base: 0.25,
+            base_bond_factor: 1.0,
+            ..Default::default()
+        };
+        let radius = |k: usize| R * (1.0 + 0.02 * k as f64);
+        let mut x = 0.0;
+        for k in 0..=N {
+            w.particles.push(DVec2::new(x, 0.0), radius(k), false);
+            x += radius(k) + radius(k + 1);
+        }
+        // The last one is kinematic: it keeps its radius whatever the factor.
+        w.particles.n_free = N;
+        w.particles.set_masses(&|_| RHO, 1.0, 0.0);
+        for k in 0..N {
+            w.particles.vel[k] = DVec2::new(0.0, 1e-3 * (k as f64 - 4.0));
+            w.particles.omega[k] = if k % 2 == 0 { 0.5 } else { -0.3 };
+        }
+        let mut stepper = Stepper::new(0.1 * R);
+        stepper.ensure_neighbours(&mut w);
+        assert_eq!(w.contacts.len(), N, "each neighbour pair touches");
+        for c in &mut w.contacts {
+            c.state = BONDED;
+        }
+        (w, stepper)
+    };
+    let ((mut folded, mut sf), (mut serial, mut ss)) = (build(), build());
+    let factor = |n: usize| 1.0 - 1e-3 * n as f64;
+    for n in 0..4 {
+        let mut p = params(1e-6, 0.7);
+        p.next_radius_factor = Some(factor(n + 1));
+        sf.step(&mut folded, &p).unwrap();
+        ss.step(&mut serial, &params(1e-6, 0.7)).unwrap();
+        let s = factor(n + 1);
+        for k in 0..N {
+            serial.particles.radius[k] = serial.particles.r0[k] * s;
+        }
+        let (a, b) = (&folded.particles, &serial.particles);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let xy = |v: &[DVec2]| v.iter().flat_map(|p| [p.x, p.y]).collect::<Vec<_>>();
+        assert_eq!(bits(&a.radius), bits(&b.radius), "radii after step {n}");
+        assert_eq!(bits(&a.omega), bits(&b.omega), "spins after step {n}");
+        assert_eq!(
+            bits(&xy(&a.vel)),
+            bits(&xy(&b.vel)),
+            "velocities after step {n}"
+        );
+        assert_eq!(
+            bits(&xy(&a.pos)),
+            bits(&xy(&b.pos)),
+            "positions after step {n}"
+        );
+    }
+    let p = &folded.particles;
+    assert_eq!(p.radius[N], p.r0[N], "the kinematic disk keeps its radius");
+    assert!(p.radius[..N].iter().zip(&p.r0).all(|(r, r0)| r < r0));
+    assert!(
+        folded.contacts.iter().all(|c| c.fs != 0.0),
+        "every bond carries shear, so the torques use the radii"
+    );
 }

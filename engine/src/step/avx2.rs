@@ -321,10 +321,11 @@ pub(super) fn integrate_chunk(
     pos: &mut [DVec2],
     vel: &mut [DVec2],
     omega: &mut [f64],
+    radius: &[f64],
 ) -> (f64, f64, Option<(u32, f64)>) {
     assert!(available(), "the four-lane integration needs AVX2");
     // SAFETY: the CPU has AVX2 (checked above), the one requirement of `integrate`.
-    unsafe { integrate(ctx, base, force, pos, vel, omega) }
+    unsafe { integrate(ctx, base, force, pos, vel, omega, radius) }
 }
 
 /// Four `DVec2`s (two 256-bit rows) as columns x and y.
@@ -357,12 +358,13 @@ fn integrate(
     pos: &mut [DVec2],
     vel: &mut [DVec2],
     omega: &mut [f64],
+    radius: &[f64],
 ) -> (f64, f64, Option<(u32, f64)>) {
     let len = pos.len();
     let full = len - len % 4;
     let r = base..base + len;
     let (radius, inv_mass, inv_inertia) = (
-        &ctx.radius[r.clone()],
+        &radius[..len],
         &ctx.inv_mass[r.clone()],
         &ctx.inv_inertia[r.clone()],
     );
@@ -451,6 +453,7 @@ fn integrate(
         &mut pos[full..],
         &mut vel[full..],
         &mut omega[full..],
+        &radius[full..],
     );
     (
         most(max_disp2, tail_disp2),
@@ -713,7 +716,8 @@ mod tests {
                 ext_force: &ext_force,
                 ext_torque: &ext_torque,
                 pos_at_build: &at_build,
-                radius: &parts.radius,
+                r0: &parts.r0,
+                next_radius_factor: None,
                 inv_mass: &parts.inv_mass,
                 inv_inertia: &parts.inv_inertia,
                 weight: &parts.weight,
@@ -732,6 +736,7 @@ mod tests {
                 &mut pa[base..],
                 &mut va[base..],
                 &mut oa[base..],
+                &parts.radius[base..],
             );
             let rb = integrate_chunk(
                 &ctx,
@@ -740,6 +745,7 @@ mod tests {
                 &mut pb[base..],
                 &mut vb[base..],
                 &mut ob[base..],
+                &parts.radius[base..],
             );
             assert!(
                 same_bits(ra.0, rb.0) && same_bits(ra.1, rb.1),
