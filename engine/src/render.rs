@@ -286,7 +286,7 @@ impl Canvas {
     }
 
     /// The picture as PNG: deflate level 3 on the `Up` filter. tiny-skia's own `encode_png`
-    /// (png's default, about level 6 on adaptive filters) spent 160-250 ms on each 1800 px
+    /// (png's `Balanced`, deflate level 6) spent 160-250 ms on each 1800 px
     /// baseline picture, most of a case's 4 s of drawing; level 3 on `Up` spends 40-75 ms
     /// for files within 6 % of that size (measured on one cracks and one forces picture;
     /// fdeflate's fastest mode was faster still but made files 1.2-3 times larger).

@@ -216,6 +216,8 @@ pub fn desiccation_spec(scene: &Scene) -> SampleSpec {
 pub struct Desiccation<'a> {
     scene: &'a Scene,
     mat: Material,
+    /// Between two calls of `advance` the radii are those of the world's clock: under
+    /// uniform drying each step sets them for the next one.
     pub world: World,
     pub stepper: Stepper,
     info: PackingInfo,

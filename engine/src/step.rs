@@ -31,8 +31,8 @@ mod avx2;
 // that claim and count it. Sizes do not change the results.
 const CONTACT_CHUNK: usize = 512;
 const PARTICLE_CHUNK: usize = 256;
-// Particles per parallel task of the neighbour search in a rebuild (about 30 us of work
-// each; sizes do not change the results).
+// Particles per parallel task of the neighbour search in a rebuild (the baseline's 8,034
+// particles make 16 tasks, enough for two cores to share; sizes do not change the results).
 const REBUILD_BLOCK: usize = 512;
 
 /// The load one contact puts on its `j` particle this step: the force (on `i` it is the
