@@ -322,17 +322,22 @@ impl<'a> Desiccation<'a> {
         self.w
     }
 
+    /// Mean water content at `time`, % (the drying schedule, down to the final one).
+    fn w_at(&self, time: f64) -> f64 {
+        let rate = self.scene.drying.rate_pct_per_s * self.scene.numerics.drying_speedup;
+        (self.mat.w0 - rate * time).max(self.mat.wf)
+    }
+
     /// Updates the water-content-dependent state, records what is due, and takes one
     /// step. Returns false (without stepping) once the final water content is reached.
     pub fn advance(&mut self) -> Result<bool, EngineError> {
+        let w = self.w_at(self.world.time);
         let mat = &self.mat;
-        let rate = self.scene.drying.rate_pct_per_s * self.scene.numerics.drying_speedup;
-        let w = (mat.w0 - rate * self.world.time).max(mat.wf);
         self.w = w;
         let n_free = self.world.particles.n_free;
         // Shrinkage (Eq. 8) and density (Eq. 11) follow the water content. Uniform drying
         // scales all masses alike, so one factor replaces per-particle updates.
-        let (strength, scale, step_radius_factor) = if self.rates.is_empty() {
+        let (strength, scale) = if self.rates.is_empty() {
             let s = mat.radius_factor(w);
             if self.radius_factor != Some(s) {
                 let parts = &mut self.world.particles;
@@ -352,7 +357,6 @@ impl<'a> Desiccation<'a> {
                     inv_inertia: 1.0 / (q * s * s),
                     weight: q,
                 },
-                Some(s),
             )
         } else {
             let parts = &mut self.world.particles;
@@ -385,7 +389,7 @@ impl<'a> Desiccation<'a> {
                         *weight = m * g;
                     },
                 );
-            (Strength::PerParticle(mat), MassScale::ONE, None)
+            (Strength::PerParticle(mat), MassScale::ONE)
         };
 
         if w <= self.next_series + 1e-12 {
@@ -425,10 +429,11 @@ impl<'a> Desiccation<'a> {
             self.dt_min = self.dt_min.min(self.dt);
             self.dt_max = self.dt_max.max(self.dt);
         }
-        // The water content after this step, from the clock as the next call computes it
-        // (the step adds dt to the time), so its factor is the same bits.
+        // Uniform drying: the radius factor of this step, and of the next from the clock as
+        // the next call computes it (the step adds dt to the time), so the same bits.
+        let step_radius_factor = self.radius_factor;
         let next_radius_factor = step_radius_factor
-            .map(|_| mat.radius_factor((mat.w0 - rate * (self.world.time + self.dt)).max(mat.wf)));
+            .map(|_| self.mat.radius_factor(self.w_at(self.world.time + self.dt)));
         let params = StepParams {
             dt: self.dt,
             damping: self.scene.numerics.damping,
@@ -521,9 +526,8 @@ struct Broken {
     base: u64,
 }
 
-/// Moves the bonds that broke this step into the micro-crack log.
-/// Logs the bonds that broke in the last step, at the geometry of its end: the positions
-/// it reached and the radii it used. `step_radius_factor` is that step's s if the drying is
+/// Moves the bonds that broke in the last step into the micro-crack log, at the geometry of
+/// its end: the positions it reached and the radii it used. `step_radius_factor` is that step's s if the drying is
 /// uniform (the step has already set the free particles' radii for the next one).
 fn log_breaks(
     world: &mut World,

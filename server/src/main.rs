@@ -261,7 +261,9 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let outcome = outcome.context("the case failed")?;
 
-    let summary = case::write_case_dir(&args.out, &scene, &outcome)
+    // The pictures are drawn in parallel, on the case's threads too.
+    let summary = pool
+        .install(|| case::write_case_dir(&args.out, &scene, &outcome))
         .with_context(|| format!("cannot write results into {}", args.out.display()))?;
     report(&summary, &args.out);
     Ok(())

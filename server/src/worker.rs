@@ -307,6 +307,7 @@ impl Worker {
                     )
                 };
                 match write_dir(
+                    pool,
                     &self.cfg.data_dir,
                     &rel,
                     &self.owner,
@@ -440,7 +441,10 @@ fn remove_stale_temporaries(cases: &Path, lease_secs: f64) {
 
 /// Writes the case directory under a temporary name and renames it to `data/rel` if
 /// `still_mine()` (the lease is still held) after the write; `None` if not (nothing kept).
+/// The files are drawn and written on the worker's own engine thread (`pool`), as one
+/// case per core, not on rayon's global pool beside the other workers' cases.
 fn write_dir(
+    pool: &rayon::ThreadPool,
     data: &Path,
     rel: &str,
     owner: &str,
@@ -456,7 +460,9 @@ fn write_dir(
         .to_string();
     let tmp = target.with_file_name(format!(".{name}.{owner}.tmp"));
     let _ = std::fs::remove_dir_all(&tmp);
-    let summary = crate::case::write_case_dir(&tmp, scene, outcome).map_err(|e| e.to_string())?;
+    let summary = pool
+        .install(|| crate::case::write_case_dir(&tmp, scene, outcome))
+        .map_err(|e| e.to_string())?;
     if !still_mine() {
         let _ = std::fs::remove_dir_all(&tmp);
         return Ok(None);
