@@ -223,11 +223,14 @@ pub struct Cost {
     pub neighbour_rebuilds: u64,
     pub threads: u32,
     /// Wall seconds per stage of the step pipeline, deposition included: neighbour
-    /// rebuilds, contact forces, wall forces, summation and integration.
+    /// rebuilds, contact forces, wall forces, summation and integration, and the
+    /// time-skewed blocks of steps (contacts and integration together, on one thread).
     pub rebuild_seconds: f64,
     pub contact_seconds: f64,
     pub wall_force_seconds: f64,
     pub integrate_seconds: f64,
+    #[serde(default)]
+    pub block_seconds: f64,
     /// The settled packing was taken from a store, not deposited by this run.
     #[serde(default)]
     pub packing_reused: bool,

@@ -40,7 +40,7 @@ const SPINS_BEFORE_YIELD: u32 = 1 << 14;
 /// The chunks of one phase: claimed one at a time, counted when done. The region's owner
 /// claims from the front, the other tasks from the back, so that from one step to the next
 /// each thread works on much the same chunks in both phases: particles and contacts are
-/// both in memory (Morton) order, so the chunks a thread integrates are mostly those whose
+/// both in memory (column) order, so the chunks a thread integrates are mostly those whose
 /// forces it computed, and their data stays in that core's cache.
 #[derive(Debug)]
 struct Phase {

@@ -12,9 +12,12 @@ use crate::laws::Material;
 use crate::outcome::*;
 use crate::sample::{Bottom, Prepared, SampleSpec, Settled, prepare};
 use crate::scene::{Kind, Scene, SceneError, SideWalls};
-use crate::step::{MassScale, StepParams, Stepper, Strength};
+use crate::step::{
+    BlockBreak, BlockCommon, BlockOutcome, BlockStep, MassScale, StepParams, Stepper, Strength,
+};
 use crate::world::{
-    BONDED, BROKEN, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, STATE_MASK, World,
+    BONDED, BROKEN, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, Particles, STATE_MASK,
+    World,
 };
 
 /// Why a case did not finish.
@@ -176,8 +179,11 @@ pub fn run(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
 
 fn dry(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
     let mut d = Desiccation::new(scene, ctrl)?;
+    let mut reported = 0;
     while d.advance()? {
-        if d.world.step.is_multiple_of(1000) {
+        // Every thousand steps (a block of steps may pass the multiple).
+        if d.world.step / 1000 != reported {
+            reported = d.world.step / 1000;
             ctrl.check_cancel()?;
             let f = (d.mat.w0 - d.w) / (d.mat.w0 - d.mat.wf);
             ctrl.report(Stage::Drying, f, d.w, &d.world, d.broken.all);
@@ -244,8 +250,23 @@ pub struct Desiccation<'a> {
     /// sets the radii of the next one (`StepParams::next_radius_factor`), so after a step
     /// they match the world's clock and the serial pass over them is skipped.
     radius_factor: Option<f64>,
+    /// Steps to take one at a time before the next block (after a block was undone).
+    plain_steps: usize,
+    /// Reused buffers of `advance_block`.
+    block_plan: Vec<PlannedStep>,
+    block_breaks: Vec<BlockBreak>,
     started: Instant,
     stage_started: Instant,
+}
+
+/// One step of a planned block, with what its records need.
+#[derive(Debug, Clone, Copy)]
+struct PlannedStep {
+    step: BlockStep,
+    w: f64,
+    radius_factor: f64,
+    /// The world's clock after the step.
+    time_after: f64,
 }
 
 impl<'a> Desiccation<'a> {
@@ -312,6 +333,9 @@ impl<'a> Desiccation<'a> {
             broken: Broken::default(),
             last_rebuilds: u64::MAX,
             radius_factor: None,
+            plain_steps: 0,
+            block_plan: Vec::new(),
+            block_breaks: Vec::new(),
             started,
             stage_started: Instant::now(),
         }
@@ -329,16 +353,23 @@ impl<'a> Desiccation<'a> {
     }
 
     /// Updates the water-content-dependent state, records what is due, and takes one
-    /// step. Returns false (without stepping) once the final water content is reached.
+    /// step, or several (a time-skewed block, `Stepper::step_block`) where they give the
+    /// same bits faster. Returns false (without stepping) once the final water content is
+    /// reached.
     pub fn advance(&mut self) -> Result<bool, EngineError> {
+        self.advance_until(u64::MAX)
+    }
+
+    /// As [`Self::advance`], never beyond step `last_step` (the world's step count after the
+    /// call is at most `last_step`, and one step is taken if the count is below it).
+    pub fn advance_until(&mut self, last_step: u64) -> Result<bool, EngineError> {
         let w = self.w_at(self.world.time);
-        let mat = &self.mat;
         self.w = w;
         let n_free = self.world.particles.n_free;
         // Shrinkage (Eq. 8) and density (Eq. 11) follow the water content. Uniform drying
         // scales all masses alike, so one factor replaces per-particle updates.
-        let (strength, scale) = if self.rates.is_empty() {
-            let s = mat.radius_factor(w);
+        let (uniform, scale) = if self.rates.is_empty() {
+            let (s, strength, scale) = self.uniform_state(w);
             if self.radius_factor != Some(s) {
                 let parts = &mut self.world.particles;
                 for k in 0..n_free {
@@ -346,51 +377,12 @@ impl<'a> Desiccation<'a> {
                 }
                 self.radius_factor = Some(s);
             }
-            let q = mat.density(w) / self.rho0 * s * s;
-            (
-                Strength::Uniform {
-                    ec: mat.ec(w),
-                    tn: mat.tn(w),
-                },
-                MassScale {
-                    inv_mass: 1.0 / q,
-                    inv_inertia: 1.0 / (q * s * s),
-                    weight: q,
-                },
-            )
+            (Some(strength), scale)
         } else {
-            let parts = &mut self.world.particles;
-            let (ms, g) = (
-                self.scene.numerics.mass_scaling,
-                self.scene.numerics.gravity,
-            );
-            // In parallel: two exponentials per particle per step make this loop as long
-            // as the contact kernel. Each particle's values depend on its own inputs only.
-            let time = self.world.time;
-            let n = self.rates.len();
-            self.rates
-                .par_iter()
-                .zip(&parts.r0[..n])
-                .zip(&mut parts.w[..n])
-                .zip(&mut parts.radius[..n])
-                .zip(&mut parts.inv_mass[..n])
-                .zip(&mut parts.inv_inertia[..n])
-                .zip(&mut parts.weight[..n])
-                .with_min_len(1024)
-                .for_each(
-                    |((((((&rk, &r0), w), radius), inv_mass), inv_inertia), weight)| {
-                        let wk = mat.w0 - rk * time;
-                        let r = r0 * mat.radius_factor(wk);
-                        let m = mat.density(wk) * std::f64::consts::PI * r * r;
-                        *w = wk;
-                        *radius = r;
-                        *inv_mass = 1.0 / (m * ms);
-                        *inv_inertia = 2.0 / (m * r * r * ms);
-                        *weight = m * g;
-                    },
-                );
-            (Strength::PerParticle(mat), MassScale::ONE)
+            self.update_particles_for_gradient();
+            (None, MassScale::ONE)
         };
+        let strength = uniform.unwrap_or(Strength::PerParticle(&self.mat));
 
         if w <= self.next_series + 1e-12 {
             let row = series_row(&self.world, &self.layers, w, self.dt, &self.broken, scale);
@@ -408,7 +400,7 @@ impl<'a> Desiccation<'a> {
             self.snapshots.push(snapshot(&self.world, w));
             self.next_snapshot += 1;
         }
-        if w <= mat.wf {
+        if w <= self.mat.wf {
             // The end of drying is always in the series.
             if self.series.last().is_none_or(|r| r.step != self.world.step) {
                 let row = series_row(&self.world, &self.layers, w, self.dt, &self.broken, scale);
@@ -429,6 +421,17 @@ impl<'a> Desiccation<'a> {
             self.dt_min = self.dt_min.min(self.dt);
             self.dt_max = self.dt_max.max(self.dt);
         }
+        // A block runs on one thread: with more, the plain step shares each step between
+        // them instead. Both give the same bits.
+        if self.plain_steps == 0
+            && self.radius_factor.is_some()
+            && rayon::current_num_threads() == 1
+            && self.advance_block(w, last_step)?
+        {
+            return Ok(true);
+        }
+        self.plain_steps = self.plain_steps.saturating_sub(1);
+        let strength = uniform.unwrap_or(Strength::PerParticle(&self.mat));
         // Uniform drying: the radius factor of this step, and of the next from the clock as
         // the next call computes it (the step adds dt to the time), so the same bits.
         let step_radius_factor = self.radius_factor;
@@ -455,6 +458,167 @@ impl<'a> Desiccation<'a> {
             );
         }
         Ok(true)
+    }
+
+    /// Uniform drying at water content `w`: the radius factor s, the bonds' Ec and Tn, and
+    /// the factors on the stored masses (density times area, relative to the start).
+    fn uniform_state(&self, w: f64) -> (f64, Strength<'static>, MassScale) {
+        let mat = &self.mat;
+        let s = mat.radius_factor(w);
+        let q = mat.density(w) / self.rho0 * s * s;
+        (
+            s,
+            Strength::Uniform {
+                ec: mat.ec(w),
+                tn: mat.tn(w),
+            },
+            MassScale {
+                inv_mass: 1.0 / q,
+                inv_inertia: 1.0 / (q * s * s),
+                weight: q,
+            },
+        )
+    }
+
+    /// Evaporation gradient: each particle's water content, radius and masses at the
+    /// world's time.
+    fn update_particles_for_gradient(&mut self) {
+        let mat = &self.mat;
+        let parts = &mut self.world.particles;
+        let (ms, g) = (
+            self.scene.numerics.mass_scaling,
+            self.scene.numerics.gravity,
+        );
+        // In parallel: two exponentials per particle per step make this loop as long
+        // as the contact kernel. Each particle's values depend on its own inputs only.
+        let time = self.world.time;
+        let n = self.rates.len();
+        self.rates
+            .par_iter()
+            .zip(&parts.r0[..n])
+            .zip(&mut parts.w[..n])
+            .zip(&mut parts.radius[..n])
+            .zip(&mut parts.inv_mass[..n])
+            .zip(&mut parts.inv_inertia[..n])
+            .zip(&mut parts.weight[..n])
+            .with_min_len(1024)
+            .for_each(
+                |((((((&rk, &r0), w), radius), inv_mass), inv_inertia), weight)| {
+                    let wk = mat.w0 - rk * time;
+                    let r = r0 * mat.radius_factor(wk);
+                    let m = mat.density(wk) * std::f64::consts::PI * r * r;
+                    *w = wk;
+                    *radius = r;
+                    *inv_mass = 1.0 / (m * ms);
+                    *inv_inertia = 2.0 / (m * r * r * ms);
+                    *weight = m * g;
+                },
+            );
+    }
+
+    /// Under uniform drying, takes the steps from this one (whose water content is `w`,
+    /// whose records are done and whose dt is set) up to, not including, the next step
+    /// that has something else to do: a record (series row, snapshot, the end), a dt
+    /// estimate, the step limit or `last_step`; at most `Stepper::block_steps`. Each
+    /// step's values are computed as `advance` computes them, from the same clock. Returns
+    /// false, having changed nothing, if there is no room for two steps or the block was
+    /// undone (then the next `plain_steps` steps are taken one at a time).
+    fn advance_block(&mut self, w: f64, last_step: u64) -> Result<bool, EngineError> {
+        let most = self.stepper.block_steps(&self.world);
+        let (dt, step0) = (self.dt, self.world.step);
+        let mut plan = std::mem::take(&mut self.block_plan);
+        plan.clear();
+        let mut time = self.world.time;
+        let mut w_s = w;
+        while plan.len() < most {
+            let step = step0 + plan.len() as u64;
+            if !plan.is_empty() {
+                let due_snapshot = self.next_snapshot < self.snapshot_targets.len()
+                    && w_s <= self.snapshot_targets[self.next_snapshot] + 1e-12;
+                if w_s <= self.next_series + 1e-12
+                    || due_snapshot
+                    || w_s <= self.mat.wf
+                    || step >= self.scene.numerics.max_steps
+                    || step.is_multiple_of(100)
+                {
+                    break;
+                }
+            }
+            if step >= last_step {
+                break;
+            }
+            let (s, strength, scale) = self.uniform_state(w_s);
+            let Strength::Uniform { ec, tn } = strength else {
+                unreachable!("uniform drying")
+            };
+            let next_time = time + dt;
+            plan.push(PlannedStep {
+                step: BlockStep {
+                    ec,
+                    tn,
+                    scale,
+                    next_radius_factor: self.mat.radius_factor(self.w_at(next_time)),
+                },
+                w: w_s,
+                radius_factor: s,
+                time_after: next_time,
+            });
+            time = next_time;
+            w_s = self.w_at(time);
+        }
+        let done = plan.len() >= 2 && self.run_block(&plan);
+        self.block_plan = plan;
+        Ok(done)
+    }
+
+    /// Runs the planned block; logs its breaks. False if it was undone.
+    fn run_block(&mut self, plan: &[PlannedStep]) -> bool {
+        let common = BlockCommon {
+            dt: self.dt,
+            damping: self.scene.numerics.damping,
+            v_bound: self.v_bound,
+        };
+        let steps: Vec<BlockStep> = plan.iter().map(|p| p.step).collect();
+        let mut broke = std::mem::take(&mut self.block_breaks);
+        broke.clear();
+        let outcome = self
+            .stepper
+            .step_block(&mut self.world, common, &steps, &mut broke);
+        let done = match outcome {
+            BlockOutcome::Undone { plain_steps } => {
+                self.plain_steps = plain_steps;
+                false
+            }
+            BlockOutcome::Done { breaks } => {
+                for b in &broke {
+                    let p = &plan[b.step];
+                    self.log.push(micro_crack(
+                        &self.world.particles,
+                        &b.contact,
+                        (b.pos_i, b.pos_j),
+                        Some(p.radius_factor),
+                        p.w,
+                        p.time_after,
+                    ));
+                    self.broken.count(&b.contact);
+                }
+                let last = plan.last().expect("a block has steps");
+                self.w = last.w;
+                self.radius_factor = Some(last.step.next_radius_factor);
+                if breaks > 0 {
+                    log_breaks(
+                        &mut self.world,
+                        last.w,
+                        Some(last.radius_factor),
+                        &mut self.log,
+                        &mut self.broken,
+                    );
+                }
+                true
+            }
+        };
+        self.block_breaks = broke;
+        done
     }
 
     /// The outcome, with a final snapshot.
@@ -515,6 +679,7 @@ fn cost(
         contact_seconds: stepper.stats.contacts_s,
         wall_force_seconds: stepper.stats.walls_s,
         integrate_seconds: stepper.stats.integrate_s,
+        block_seconds: stepper.stats.blocks_s,
         packing_reused: false,
     }
 }
@@ -526,9 +691,68 @@ struct Broken {
     base: u64,
 }
 
-/// Moves the bonds that broke in the last step into the micro-crack log, at the geometry of
-/// its end: the positions it reached and the radii it used. `step_radius_factor` is that step's s if the drying is
-/// uniform (the step has already set the free particles' radii for the next one).
+impl Broken {
+    fn count(&mut self, c: &Contact) {
+        self.all += 1;
+        self.base += c.soil_base as u64;
+    }
+}
+
+/// The mode of a bond that just broke, from its JUST_BROKE bits.
+fn break_mode(state: u8) -> BreakMode {
+    if state & JUST_BROKE_TENSION != 0 {
+        BreakMode::Tension
+    } else {
+        BreakMode::Shear
+    }
+}
+
+/// The micro-crack of ball-ball bond `c` that just broke, at the end of its step (time
+/// `time`, mean water content `w`): its particles at `pos` (i's, j's), with the radii
+/// that step used (`step_radius_factor`: see `log_breaks`).
+fn micro_crack(
+    parts: &Particles,
+    c: &Contact,
+    (pos_i, pos_j): (DVec2, DVec2),
+    step_radius_factor: Option<f64>,
+    w: f64,
+    time: f64,
+) -> MicroCrack {
+    let radius = |k: usize| match step_radius_factor {
+        Some(s) if k < parts.n_free => parts.r0[k] * s,
+        _ => parts.radius[k],
+    };
+    let w_of = |k: usize| parts.w.get(k).copied().unwrap_or(w);
+    let (i, j) = (c.i as usize, c.j as usize);
+    let d = pos_j - pos_i;
+    let dist = d.length();
+    let n = d / dist;
+    let (ri, rj) = (radius(i), radius(j));
+    let gap = dist - ri - rj;
+    let point = pos_i + n * (ri + 0.5 * gap);
+    let w_bond = if c.soil_base {
+        if parts.is_base[i] { w_of(j) } else { w_of(i) }
+    } else {
+        0.5 * (w_of(i) + w_of(j))
+    };
+    MicroCrack {
+        time_s: time,
+        w_pct: w,
+        w_bond_pct: w_bond,
+        x_m: point.x,
+        y_m: point.y,
+        bond_angle_rad: n.y.atan2(n.x),
+        mode: break_mode(c.state),
+        kind: c.kind(),
+        i: c.i,
+        j: c.j,
+    }
+}
+
+/// Moves the bonds that broke in the last step into the micro-crack log, at the geometry
+/// of its end: the positions it reached and the radii it used. `step_radius_factor` is
+/// that step's s if the drying is uniform (the step has already set the free particles'
+/// radii for the next one).
 fn log_breaks(
     world: &mut World,
     w: f64,
@@ -537,48 +761,25 @@ fn log_breaks(
     broken: &mut Broken,
 ) {
     let parts = &world.particles;
+    let just = JUST_BROKE_TENSION | JUST_BROKE_SHEAR;
+    for c in world.contacts.iter_mut().filter(|c| c.state & just != 0) {
+        let pos = (parts.pos[c.i as usize], parts.pos[c.j as usize]);
+        log.push(micro_crack(
+            parts,
+            c,
+            pos,
+            step_radius_factor,
+            w,
+            world.time,
+        ));
+        broken.count(c);
+        c.state &= STATE_MASK;
+    }
     let radius = |k: usize| match step_radius_factor {
         Some(s) if k < parts.n_free => parts.r0[k] * s,
         _ => parts.radius[k],
     };
-    let just = JUST_BROKE_TENSION | JUST_BROKE_SHEAR;
-    let mode_of = |s: u8| {
-        if s & JUST_BROKE_TENSION != 0 {
-            BreakMode::Tension
-        } else {
-            BreakMode::Shear
-        }
-    };
     let w_of = |k: usize| parts.w.get(k).copied().unwrap_or(w);
-    for c in world.contacts.iter_mut().filter(|c| c.state & just != 0) {
-        let (i, j) = (c.i as usize, c.j as usize);
-        let d = parts.pos[j] - parts.pos[i];
-        let dist = d.length();
-        let n = d / dist;
-        let (ri, rj) = (radius(i), radius(j));
-        let gap = dist - ri - rj;
-        let point = parts.pos[i] + n * (ri + 0.5 * gap);
-        let w_bond = if c.soil_base {
-            if parts.is_base[i] { w_of(j) } else { w_of(i) }
-        } else {
-            0.5 * (w_of(i) + w_of(j))
-        };
-        log.push(MicroCrack {
-            time_s: world.time,
-            w_pct: w,
-            w_bond_pct: w_bond,
-            x_m: point.x,
-            y_m: point.y,
-            bond_angle_rad: n.y.atan2(n.x),
-            mode: mode_of(c.state),
-            kind: c.kind(),
-            i: c.i,
-            j: c.j,
-        });
-        broken.all += 1;
-        broken.base += c.soil_base as u64;
-        c.state &= STATE_MASK;
-    }
     for wc in world
         .wall_contacts
         .iter_mut()
@@ -595,7 +796,7 @@ fn log_breaks(
             x_m: point.x,
             y_m: point.y,
             bond_angle_rad: wall.normal.y.atan2(wall.normal.x),
-            mode: mode_of(wc.state),
+            mode: break_mode(wc.state),
             kind,
             i: wc.p,
             j: wall.id as u32,

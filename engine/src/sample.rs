@@ -1,6 +1,6 @@
 //! Sample preparation: the grid method (particles of random radius on a jittered grid),
 //! gravity deposition in a container until quasi-static, trimming to the sample height,
-//! memory ordering along a Morton curve, and bonding of the touching pairs.
+//! memory ordering by columns, and bonding of the touching pairs.
 
 use glam::DVec2;
 
@@ -361,10 +361,15 @@ pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
     let mut stepper = Stepper::new(scene.numerics.skin_ratio * rmin);
 
     // Trim to the sample height (particle centres at most `height` above the base) and
-    // order: free soil along a Morton curve, then grips, then base particles.
+    // order: free soil by columns of 2 R_max cells, left to right and each column bottom
+    // to top; then grips, then base particles. In a layer much longer than it is thick,
+    // this keeps every contact's two particles within about two columns of each other in
+    // memory (the baseline: at most 84-116 places apart, where a Morton curve gave up to
+    // 3,795), which is what the time-skewed steps need (`step::Stepper::step_block`); a
+    // neighbour's data is as near in memory as along a Morton curve.
     let parts = &world.particles;
-    let morton_cell = 2.0 * rmax;
-    let mut keyed: Vec<(u8, u64, usize)> = (0..parts.len())
+    let column_cell = 2.0 * rmax;
+    let mut keyed: Vec<(u8, (u32, u32), usize)> = (0..parts.len())
         .filter(|&k| parts.is_base[k] || parts.pos[k].y <= height)
         .map(|k| {
             let x = parts.pos[k];
@@ -377,9 +382,9 @@ pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
                     _ => 0,
                 }
             };
-            let cx = (x.x / morton_cell).max(0.0) as u32;
-            let cy = ((x.y + 2.0 * rmax) / morton_cell).max(0.0) as u32;
-            (group, morton(cx, cy), k)
+            let cx = (x.x / column_cell).max(0.0) as u32;
+            let cy = ((x.y + 2.0 * rmax) / column_cell).max(0.0) as u32;
+            (group, (cx, cy), k)
         })
         .collect();
     keyed.sort_unstable();
@@ -511,18 +516,4 @@ pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
         right_grip_start,
         reused: false,
     }
-}
-
-/// Interleaves the bits of x and y (Z-order), for memory locality of neighbours.
-fn morton(x: u32, y: u32) -> u64 {
-    fn spread(v: u32) -> u64 {
-        let mut v = v as u64;
-        v = (v | (v << 16)) & 0x0000_ffff_0000_ffff;
-        v = (v | (v << 8)) & 0x00ff_00ff_00ff_00ff;
-        v = (v | (v << 4)) & 0x0f0f_0f0f_0f0f_0f0f;
-        v = (v | (v << 2)) & 0x3333_3333_3333_3333;
-        v = (v | (v << 1)) & 0x5555_5555_5555_5555;
-        v
-    }
-    spread(x) | (spread(y) << 1)
 }

@@ -23,6 +23,9 @@ use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER,
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+mod skewed;
+
+pub use skewed::{BlockBreak, BlockCommon, BlockOutcome, BlockShape, BlockStats, BlockStep};
 
 // Chunks of the two phases of a step (`crate::phases`): a thread that finishes its last
 // chunk waits for the others' last ones, so a chunk should be a few microseconds of work
@@ -128,6 +131,9 @@ pub struct StepStats {
     pub contacts_s: f64,
     pub walls_s: f64,
     pub integrate_s: f64,
+    /// Time-skewed blocks (`step_block`), their contacts and integration together.
+    #[serde(default)]
+    pub blocks_s: f64,
 }
 
 /// Reusable buffers of the step pipeline. Never serialised; a `World` plus a fresh
@@ -138,7 +144,15 @@ pub struct Stepper {
     pub skin: f64,
     pub rebuilds: u64,
     pub stats: StepStats,
+    /// Tiles and steps of a time-skewed block (`step_block`), and how blocks went.
+    pub block: BlockShape,
+    pub block_stats: BlockStats,
     needs_rebuild: bool,
+    /// The largest j - i of a contact between two free particles (`step_block`).
+    skew: usize,
+    /// The state before a block, and each of its steps' reductions.
+    snapshot: skewed::Snapshot,
+    found: Vec<skewed::StepFound>,
     pos_at_build: Vec<DVec2>,
     cell_start: Vec<u32>,
     cell_items: Vec<u32>,
@@ -405,6 +419,7 @@ impl Stepper {
         self.force.resize(contacts.len(), LinkLoad::default());
         self.pos_at_build.clear();
         self.pos_at_build.extend_from_slice(&parts.pos);
+        self.skew = skewed::skew_of(contacts, n_free);
     }
 
     fn wall_forces(&mut self, world: &mut World, p: &StepParams) -> u32 {

@@ -654,6 +654,7 @@ fn analyse_sums_up_a_case() {
             contact_seconds: 0.0,
             wall_force_seconds: 0.0,
             integrate_seconds: 0.0,
+            block_seconds: 0.0,
             particles: 36,
             bonds: 50,
             steps: 1000,

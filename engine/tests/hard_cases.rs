@@ -221,8 +221,8 @@ fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
             .unwrap();
         let mut d = Desiccation::from_prepared(&long, prepared.clone(), std::time::Instant::now());
         pool.install(|| {
-            for _ in 0..300 {
-                assert!(d.advance().expect("bounded"));
+            while d.world.step < 300 {
+                assert!(d.advance_until(300).expect("bounded"));
             }
         });
         d.world

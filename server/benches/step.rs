@@ -46,8 +46,9 @@ fn baseline(c: &mut Criterion) {
             |b| {
                 b.iter(|| {
                     pool.install(|| {
-                        for _ in 0..STEPS {
-                            case.advance().expect("a stable step");
+                        let last = case.world.step + STEPS;
+                        while case.world.step < last {
+                            case.advance_until(last).expect("a stable step");
                         }
                     })
                 })

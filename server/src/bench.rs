@@ -13,6 +13,7 @@ use std::time::Instant;
 use anyhow::Context;
 use mudcrack_engine::run::{Desiccation, desiccation_spec};
 use mudcrack_engine::sample::{self, DepositionInputs};
+use mudcrack_engine::step::BlockShape;
 use mudcrack_engine::{Control, Scene};
 use serde::Serialize;
 
@@ -41,6 +42,10 @@ pub struct BenchArgs {
     /// Where settled packings are kept (shared with `serve --data DIR`).
     #[arg(long, value_name = "DIR", default_value = "data/packings")]
     pub packings: PathBuf,
+    /// Particles per tile and steps per block of the time-skewed steps on one thread
+    /// (`TILE,STEPS`; STEPS 0 takes one step at a time); default: the engine's.
+    #[arg(long, value_delimiter = ',', num_args = 2, value_names = ["TILE", "STEPS"])]
+    pub block: Option<Vec<usize>>,
     /// Also write the rows as JSON to FILE.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -59,10 +64,16 @@ pub struct BenchRow {
     pub median: f64,
     /// Nanoseconds per particle-step at the median.
     pub ns_per_particle_step: f64,
+    /// Steps taken in time-skewed blocks, of all steps of the case so far.
+    pub blocked_fraction: f64,
 }
 
 pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
     let store = PackingDir::new(&args.packings);
+    let block = args.block.as_ref().map(|b| BlockShape {
+        tile: b[0],
+        steps: b[1],
+    });
     let spec = desiccation_spec(scene);
     let t = Instant::now();
     let (settled, deposition) = sample::load_or_deposit(
@@ -101,6 +112,7 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
                 args.work,
                 args.repeats,
                 u64::MAX,
+                block,
             )?;
             let median = rates[rates.len() / 2];
             let n = case.world.particles.n_free;
@@ -113,9 +125,11 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
                 best: *rates.last().expect("one repetition"),
                 median,
                 ns_per_particle_step: 1e9 / median,
+                blocked_fraction: case.stepper.block_stats.steps as f64
+                    / case.world.step.max(1) as f64,
             };
             println!(
-                "{:>6} x  {:>8} particles  {:>8} contacts  {} thread(s)  {:>6} steps  best {:>6.2} M/s  median {:>6.2} M/s  {:>6.1} ns/particle-step",
+                "{:>6} x  {:>8} particles  {:>8} contacts  {} thread(s)  {:>6} steps  best {:>6.2} M/s  median {:>6.2} M/s  {:>6.1} ns/particle-step  {:>3.0} % in blocks",
                 row.size,
                 row.particles,
                 row.contacts,
@@ -123,7 +137,8 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
                 row.steps,
                 row.best / 1e6,
                 row.median / 1e6,
-                row.ns_per_particle_step
+                row.ns_per_particle_step,
+                100.0 * row.blocked_fraction
             );
             rows.push(row);
         }
@@ -137,7 +152,8 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
 
 /// Particle-steps per second of the drying of `prepared` (for `scene`) on `threads`
 /// threads: `repeats` timed runs of about `work` particle-steps each (at most `max_steps`
-/// steps) after a warm-up, sorted; the case as it was left; and the steps per run.
+/// steps) after a warm-up, sorted; the case as it was left; and the steps per run. `block`
+/// replaces the engine's shape of time-skewed blocks.
 pub fn throughput<'a>(
     scene: &'a Scene,
     prepared: &sample::Prepared,
@@ -145,25 +161,35 @@ pub fn throughput<'a>(
     work: f64,
     repeats: usize,
     max_steps: u64,
+    block: Option<BlockShape>,
 ) -> anyhow::Result<(Vec<f64>, Desiccation<'a>, u64)> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .context("a thread pool")?;
     let mut case = Desiccation::from_prepared(scene, prepared.clone(), Instant::now());
+    if let Some(block) = block {
+        case.stepper.block = block;
+    }
     let n = case.world.particles.n_free;
     let steps = ((work / n as f64).ceil() as u64).clamp(10, max_steps.max(10));
     let mut rates = pool.install(|| -> anyhow::Result<Vec<f64>> {
         // Warm-up: the first snapshot, the first rebuild, caches.
-        for _ in 0..20 {
-            case.advance()?;
-        }
+        let mut take = |count: u64| -> anyhow::Result<()> {
+            let last = case.world.step + count;
+            while case.world.step < last {
+                anyhow::ensure!(
+                    case.advance_until(last)?,
+                    "the drying ended inside the benchmark"
+                );
+            }
+            Ok(())
+        };
+        take(20)?;
         let mut rates = Vec::new();
         for _ in 0..repeats.max(1) {
             let t = Instant::now();
-            for _ in 0..steps {
-                anyhow::ensure!(case.advance()?, "the drying ended inside the benchmark");
-            }
+            take(steps)?;
             rates.push(n as f64 * steps as f64 / t.elapsed().as_secs_f64());
         }
         Ok(rates)

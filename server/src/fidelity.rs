@@ -224,7 +224,7 @@ pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityRep
             // At most half of the setting's drying, so a small scene's run never ends inside.
             let max_steps = summaries[k * scenes.len()].cost.steps / 2;
             let (rates, case, _) =
-                crate::bench::throughput(scene, prepared, 1, args.work, 1, max_steps)?;
+                crate::bench::throughput(scene, prepared, 1, args.work, 1, max_steps, None)?;
             per_step[k].push(case.world.particles.n_free as f64 / rates[0]);
         }
     }

@@ -1,0 +1,386 @@
+//! Several steps in one pass over the sample (time skewing), on one thread, with the bits
+//! of the same steps taken one at a time.
+//!
+//! Why: once a sample's state (about 560 bytes per particle) outgrows the caches, a step
+//! streams all of it from memory and costs 2.7x as much per particle as in a small sample
+//! (docs/PERFORMANCE.md). A block of K steps walks the sample in tiles of particles instead,
+//! and takes each tile through all K steps while it is in cache, so the state streams once
+//! per K steps.
+//!
+//! The schedule. Particles are in column order, so every contact (i, j), i < j, between
+//! two free particles has j - i <= `skew` (measured at each rebuild). Step s of tile t
+//! integrates the particles `hi(t - 1, s)..hi(t, s)` with `hi(t, s) = (t + 1) L - s skew`
+//! (clamped to the free particles; the last tile reaches their end), after the contact
+//! kernel of the contacts whose i is in that range. This order is valid, with one copy of
+//! the state:
+//! - a contact's step-s kernel needs both particles after step s - 1: i < hi(t, s) <=
+//!   hi(t, s - 1), and j <= i + skew < hi(t, s - 1), so tiles up to t have done both;
+//! - and before step s: both are in this tile's step-s range or a later tile's, integrated
+//!   after this kernel;
+//! - a particle's step-s integration needs all of its contacts' step-s loads: those where
+//!   it is i are this tile's, those where it is j have a smaller i, in this tile or an
+//!   earlier one; and a contact's load slot is overwritten at step s only after both of its
+//!   particles have used it at step s - 1.
+//!
+//! Every contact and every particle goes through the same operations on the same inputs as
+//! in `Stepper::step`, so the bits are the same; only the order between different contacts
+//! and particles changes. The per-step reductions (largest displacement and speed, the
+//! first fault and overlap) are max/min, order-free. A bond that breaks at step s is seen,
+//! with its particles' positions after step s, by its own step-s + 1 kernel pass (the
+//! positions are those until then), and handed to the caller as `step::BlockBreak`.
+//!
+//! What a block cannot know until its end is whether a step would have asked for a rebuild
+//! (a particle past half the skin) or failed. So the block keeps a copy of the state it
+//! changes, and if step s would have done either, it puts the state back and tells the
+//! caller to take steps 0..=s one at a time (`BlockOutcome::Undone`).
+
+use std::time::Instant;
+
+use glam::DVec2;
+
+use super::{Interface, Kinematics, MassScale, MotionContext, Stepper, fastest_kernel, lowest_id};
+use crate::world::{Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK, World};
+
+/// Particles per tile and steps per block: a tile and the `steps * skew` particles behind
+/// it (about 3,000 particles, 1.7 MB at about 560 bytes each) fit one core's 2 MB L2 cache.
+/// The sizes do not change the results.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlockShape {
+    pub tile: usize,
+    pub steps: usize,
+}
+
+impl Default for BlockShape {
+    fn default() -> Self {
+        BlockShape {
+            tile: 2048,
+            steps: 8,
+        }
+    }
+}
+
+/// Counts of blocks: taken, undone (`BlockOutcome::Undone`), their steps, and the breaks
+/// handed over inside them.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct BlockStats {
+    pub done: u64,
+    pub undone: u64,
+    pub steps: u64,
+    pub breaks_handed_over: u64,
+}
+
+/// What changes from one step of a block to the next under uniform drying.
+#[derive(Debug, Clone, Copy)]
+pub struct BlockStep {
+    /// Bond stiffness Ec (Pa) and soil-soil strength Tn (N) at this step's water content.
+    pub ec: f64,
+    pub tn: f64,
+    pub scale: MassScale,
+    /// The radius factor of the next step (`StepParams::next_radius_factor`).
+    pub next_radius_factor: f64,
+}
+
+/// What every step of a block shares.
+#[derive(Debug, Clone, Copy)]
+pub struct BlockCommon {
+    pub dt: f64,
+    pub damping: f64,
+    pub v_bound: f64,
+}
+
+/// A bond that broke at step `step` of a block (not its last): the contact as the step
+/// left it (with its JUST_BROKE bit), its index, and its particles' positions after the
+/// step. The contact itself has had the bit cleared, as `run` does after a plain step.
+#[derive(Debug, Clone, Copy)]
+pub struct BlockBreak {
+    pub step: usize,
+    pub index: usize,
+    pub contact: Contact,
+    pub pos_i: DVec2,
+    pub pos_j: DVec2,
+}
+
+/// How a block ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BlockOutcome {
+    /// All its steps are done. Bonds that broke at the last step carry their JUST_BROKE
+    /// bits (`breaks` of them), as after `Stepper::step`.
+    Done { breaks: u32 },
+    /// Step `plain_steps - 1` would have needed a rebuild before the next step, or failed:
+    /// the world is as before the block; take `plain_steps` steps one at a time.
+    Undone { plain_steps: usize },
+}
+
+/// The part of the state a block changes, as it was before the block.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Snapshot {
+    pos: Vec<DVec2>,
+    vel: Vec<DVec2>,
+    omega: Vec<f64>,
+    radius: Vec<f64>,
+    contacts: Vec<Contact>,
+}
+
+impl Snapshot {
+    fn take(&mut self, world: &World) {
+        let p = &world.particles;
+        let n = p.n_free;
+        copy_into(&mut self.pos, &p.pos[..n]);
+        copy_into(&mut self.vel, &p.vel[..n]);
+        copy_into(&mut self.omega, &p.omega[..n]);
+        copy_into(&mut self.radius, &p.radius[..n]);
+        copy_into(&mut self.contacts, &world.contacts);
+    }
+
+    fn restore(&self, world: &mut World) {
+        let p = &mut world.particles;
+        let n = p.n_free;
+        p.pos[..n].copy_from_slice(&self.pos);
+        p.vel[..n].copy_from_slice(&self.vel);
+        p.omega[..n].copy_from_slice(&self.omega);
+        p.radius[..n].copy_from_slice(&self.radius);
+        world.contacts.copy_from_slice(&self.contacts);
+    }
+}
+
+/// `dst` becomes a copy of `src`, reusing its allocation.
+fn copy_into<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
+    dst.clear();
+    dst.extend_from_slice(src);
+}
+
+/// One step's reductions over all tiles.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct StepFound {
+    max_disp2: f64,
+    fault: Option<(u32, f64)>,
+    first_overlap: Option<usize>,
+    breaks: u32,
+    /// Breaks of this step already handed over as `BlockBreak`s.
+    seen: u32,
+}
+
+impl Stepper {
+    /// The most steps a block may take now (0: none). Blocks need a scene without walls
+    /// (their forces are a serial stage of `step`), kinematic particles at rest, a current
+    /// contact list, and a sample long enough that tiles pay: at least four tiles, each
+    /// longer than the skew of a whole block.
+    pub fn block_steps(&self, world: &World) -> usize {
+        let parts = &world.particles;
+        let BlockShape { tile, steps } = self.block;
+        let fits = !self.needs_rebuild
+            && world.walls.is_empty()
+            && steps >= 2
+            && parts.n_free >= 4 * tile
+            && self.skew * steps <= tile;
+        if fits && parts.vel[parts.n_free..].iter().all(|&v| v == DVec2::ZERO) {
+            steps
+        } else {
+            0
+        }
+    }
+
+    /// Takes `steps.len()` steps of uniform drying (at most `block_steps`) in tiles, on the
+    /// calling thread; see the module comment. Bonds that break before the last step are
+    /// appended to `broke`, by step and then in contact order (the order `run` logs them
+    /// in after plain steps).
+    pub fn step_block(
+        &mut self,
+        world: &mut World,
+        common: BlockCommon,
+        steps: &[BlockStep],
+        broke: &mut Vec<BlockBreak>,
+    ) -> BlockOutcome {
+        assert!(
+            (1..=self.block_steps(world)).contains(&steps.len()),
+            "a block of {} steps where {} are possible",
+            steps.len(),
+            self.block_steps(world)
+        );
+        let t0 = Instant::now();
+        self.snapshot.take(world);
+        let broke_before = broke.len();
+        self.found.clear();
+        self.found.resize(steps.len(), StepFound::default());
+        self.run_tiles(world, common, steps, broke);
+
+        // The first step that would have failed, or asked for a rebuild before the next.
+        let half_skin = 0.5 * self.skin;
+        let last = steps.len() - 1;
+        let stop = self.found.iter().enumerate().find(|(s, f)| {
+            f.fault.is_some()
+                || f.first_overlap.is_some()
+                || (*s < last && f.max_disp2 > half_skin * half_skin)
+        });
+        self.stats.blocks_s += t0.elapsed().as_secs_f64();
+        if let Some((s, _)) = stop {
+            self.snapshot.restore(world);
+            broke.truncate(broke_before);
+            self.block_stats.undone += 1;
+            return BlockOutcome::Undone { plain_steps: s + 1 };
+        }
+        broke[broke_before..].sort_by_key(|b| (b.step, b.index));
+        let stats = &mut self.block_stats;
+        stats.done += 1;
+        stats.steps += steps.len() as u64;
+        stats.breaks_handed_over += (broke.len() - broke_before) as u64;
+        for _ in steps {
+            world.time += common.dt;
+        }
+        world.step += steps.len() as u64;
+        self.stats.steps += steps.len() as u64;
+        if self.found[last].max_disp2 > half_skin * half_skin {
+            self.needs_rebuild = true;
+        }
+        BlockOutcome::Done {
+            breaks: self.found[last].breaks,
+        }
+    }
+
+    /// The tiles of one block, each through all of its steps.
+    fn run_tiles(
+        &mut self,
+        world: &mut World,
+        common: BlockCommon,
+        steps: &[BlockStep],
+        broke: &mut Vec<BlockBreak>,
+    ) {
+        let World {
+            particles: parts,
+            contacts,
+            friction_soil,
+            friction_base,
+            base_bond_factor,
+            ..
+        } = world;
+        let mats = Interface {
+            mu_soil: *friction_soil,
+            mu_base: *friction_base,
+            d: *base_bond_factor,
+        };
+        let n = parts.n_free;
+        let n_contacts = contacts.len();
+        let (tile, skew) = (self.block.tile, self.skew);
+        let tiles = (n + (steps.len() - 1) * skew).div_ceil(tile);
+        // The end of tile t's particles at step s.
+        let hi = |t: usize, s: usize| {
+            if t + 1 >= tiles {
+                n
+            } else {
+                ((t + 1) * tile).saturating_sub(s * skew).min(n)
+            }
+        };
+        let found = &mut self.found;
+        let force = &mut self.force[..n_contacts];
+        for t in 0..tiles {
+            for (s, step) in steps.iter().enumerate() {
+                let (lo, end) = (if t == 0 { 0 } else { hi(t - 1, s) }, hi(t, s));
+                let first = self.i_start[lo] as usize;
+                // The last tile also takes the contacts between kinematic particles.
+                let beyond = if t + 1 == tiles {
+                    n_contacts
+                } else {
+                    self.i_start[end] as usize
+                };
+                if first == beyond && lo == end {
+                    continue;
+                }
+                if s > 0 && found[s - 1].seen < found[s - 1].breaks {
+                    let seen = hand_over_breaks(&parts.pos, contacts, first..beyond, s - 1, broke);
+                    found[s - 1].seen += seen;
+                }
+                let kin = Kinematics {
+                    pos: &parts.pos,
+                    vel: &parts.vel,
+                    omega: &parts.omega,
+                    radius: &parts.radius,
+                };
+                let (ec, tn) = (step.ec, step.tn);
+                let (breaks, overlap) = fastest_kernel(
+                    &kin,
+                    &mut contacts[first..beyond],
+                    &mut force[first..beyond],
+                    common.dt,
+                    mats,
+                    &|_| (ec, tn),
+                );
+                let f = &mut found[s];
+                f.breaks += breaks;
+                if let Some(k) = overlap {
+                    let k = first + k;
+                    f.first_overlap = Some(f.first_overlap.map_or(k, |o| o.min(k)));
+                }
+                if lo == end {
+                    continue;
+                }
+                let ctx = MotionContext {
+                    dt: common.dt,
+                    alpha: common.damping,
+                    scale: step.scale,
+                    bound2: common.v_bound * common.v_bound,
+                    has_walls: false,
+                    ext_force: &[],
+                    ext_torque: &[],
+                    pos_at_build: &self.pos_at_build,
+                    r0: &parts.r0,
+                    next_radius_factor: Some(step.next_radius_factor),
+                    inv_mass: &parts.inv_mass,
+                    inv_inertia: &parts.inv_inertia,
+                    weight: &parts.weight,
+                    i_start: &self.i_start,
+                    j_start: &self.j_start,
+                    j_list: &self.j_list,
+                };
+                let (disp2, _, fault) = ctx.fastest_integrate_chunk(
+                    lo,
+                    force,
+                    &mut parts.pos[lo..end],
+                    &mut parts.vel[lo..end],
+                    &mut parts.omega[lo..end],
+                    &mut parts.radius[lo..end],
+                );
+                f.max_disp2 = f.max_disp2.max(disp2);
+                f.fault = lowest_id(f.fault, fault);
+            }
+        }
+    }
+}
+
+/// Hands over the contacts in `range` that broke at step `step` (their particles are
+/// after that step and before the next), clearing their JUST_BROKE bits. Returns how many.
+#[cold]
+#[inline(never)]
+fn hand_over_breaks(
+    pos: &[DVec2],
+    contacts: &mut [Contact],
+    range: std::ops::Range<usize>,
+    step: usize,
+    broke: &mut Vec<BlockBreak>,
+) -> u32 {
+    let mut seen = 0;
+    for index in range {
+        let c = &mut contacts[index];
+        if c.state & (JUST_BROKE_TENSION | JUST_BROKE_SHEAR) != 0 {
+            broke.push(BlockBreak {
+                step,
+                index,
+                contact: *c,
+                pos_i: pos[c.i as usize],
+                pos_j: pos[c.j as usize],
+            });
+            c.state &= STATE_MASK;
+            seen += 1;
+        }
+    }
+    seen
+}
+
+/// The largest j - i of the contacts between two free particles.
+pub(super) fn skew_of(contacts: &[Contact], n_free: usize) -> usize {
+    contacts
+        .iter()
+        .filter(|c| (c.j as usize) < n_free)
+        .map(|c| (c.j - c.i) as usize)
+        .max()
+        .unwrap_or(0)
+}

@@ -1,0 +1,81 @@
+//! Time-skewed blocks of steps (`Stepper::step_block`) give the bits of the same steps taken
+//! one at a time, through a whole drying: bonds that break inside a block, blocks undone
+//! because a step would have needed a rebuild, and the records (series, snapshots,
+//! micro-cracks) that cut blocks short.
+
+use mudcrack_engine::run::Desiccation;
+use mudcrack_engine::step::{BlockShape, BlockStats};
+use mudcrack_engine::{Control, Scene};
+
+/// The whole drying of `scene` on one thread with tiles and steps `block` (steps 0: one
+/// step at a time): everything it records and its final state, as JSON (exact for f64:
+/// serde_json writes the shortest text that reads back to the same bits, and keeps -0), and
+/// how its blocks went.
+fn dry(scene: &Scene, block: BlockShape) -> (String, String, BlockStats, u64, usize) {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let mut d = Desiccation::new(scene, &Control::default()).unwrap();
+        d.stepper.block = block;
+        while d.advance().expect("a stable drying") {}
+        let world = serde_json::to_string(&d.world).unwrap();
+        let (stats, rebuilds) = (d.stepper.block_stats, d.stepper.rebuilds);
+        let out = d.finish();
+        let records = serde_json::to_string(&(
+            &out.microcracks,
+            &out.series,
+            &out.snapshots,
+            out.w_final_pct,
+        ))
+        .unwrap();
+        (records, world, stats, rebuilds, out.microcracks.len())
+    })
+}
+
+#[test]
+fn blocks_of_steps_give_the_bits_of_single_steps_through_a_whole_drying() {
+    // A bar 4 mm thick: its columns of 0.66 mm cells hold about 10 particles, so contacts
+    // are at most about 30 places apart and blocks of 4 steps fit tiles of 128 particles;
+    // 48 mm long, it has about 600 free particles, five tiles. Drying to 16.4 % cracks it.
+    let scene = Scene::default()
+        .with_assignments([
+            "sample.length_mm=48",
+            "sample.height_mm=4",
+            "drying.w_final_pct=16.4",
+            "numerics.snapshot_w_pct=[26.2, 20]",
+        ])
+        .unwrap();
+    let plain = dry(
+        &scene,
+        BlockShape {
+            tile: 128,
+            steps: 0,
+        },
+    );
+    let blocked = dry(
+        &scene,
+        BlockShape {
+            tile: 128,
+            steps: 4,
+        },
+    );
+    assert_eq!(plain.2, BlockStats::default(), "steps 0 takes no block");
+    let stats = blocked.2;
+    println!(
+        "{stats:?}; rebuilds {} and {}; micro-cracks {}",
+        plain.3, blocked.3, plain.4
+    );
+    // The test means something only if every path of a block was taken.
+    assert!(stats.done > 1000, "blocks were taken: {stats:?}");
+    assert!(stats.undone > 0, "a block was undone: {stats:?}");
+    assert!(
+        stats.breaks_handed_over > 0,
+        "bonds broke inside blocks: {stats:?}"
+    );
+    assert_eq!(plain.3, blocked.3, "the same rebuilds");
+    assert!(plain.4 > 0, "bonds broke");
+    assert!(plain.0 == blocked.0, "the records differ");
+    assert!(plain.1 == blocked.1, "the final states differ");
+}
