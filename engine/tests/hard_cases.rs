@@ -192,7 +192,7 @@ fn critical_step_predicted_against_observed() {
 
 /// A very large sample (64 copies of a settled 20 x 5 mm bar side by side: about 20,000
 /// particles over 1.28 m, many parallel chunks): the first drying steps stay bounded and
-/// finite, and give the same bits with one and with two threads (the small cases above fit
+/// finite, and give the same bits with one thread (time-skewed blocks) and with two (the small cases above fit
 /// in one chunk, so only a sample this size exercises the parallel sums across chunks).
 #[test]
 fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
@@ -225,9 +225,14 @@ fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
                 assert!(d.advance_until(300).expect("bounded"));
             }
         });
-        d.world
+        (d.world, d.stepper.block_stats.steps)
     };
-    let (one, two) = (dry(1), dry(2));
+    // One thread takes time-skewed blocks of steps, two share each single step.
+    let ((one, blocked), (two, _)) = (dry(1), dry(2));
+    assert!(
+        blocked > 200,
+        "{blocked} of 300 steps in blocks on one thread"
+    );
     let n = one.particles.n_free;
     let bound = speed_bound(&long, 0.02);
     for k in 0..n {

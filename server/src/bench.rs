@@ -44,7 +44,7 @@ pub struct BenchArgs {
     pub packings: PathBuf,
     /// Particles per tile and steps per block of the time-skewed steps on one thread
     /// (`TILE,STEPS`; STEPS 0 takes one step at a time); default: the engine's.
-    #[arg(long, value_delimiter = ',', num_args = 2, value_names = ["TILE", "STEPS"])]
+    #[arg(long, value_delimiter = ',', value_name = "TILE,STEPS")]
     pub block: Option<Vec<usize>>,
     /// Also write the rows as JSON to FILE.
     #[arg(long, value_name = "FILE")]
@@ -70,10 +70,11 @@ pub struct BenchRow {
 
 pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
     let store = PackingDir::new(&args.packings);
-    let block = args.block.as_ref().map(|b| BlockShape {
-        tile: b[0],
-        steps: b[1],
-    });
+    let block = match args.block.as_deref() {
+        None => None,
+        Some(&[tile, steps]) => Some(BlockShape { tile, steps }),
+        Some(other) => anyhow::bail!("--block: TILE,STEPS, two numbers, not {other:?}"),
+    };
     let spec = desiccation_spec(scene);
     let t = Instant::now();
     let (settled, deposition) = sample::load_or_deposit(

@@ -41,9 +41,12 @@ use glam::DVec2;
 use super::{Interface, Kinematics, MassScale, MotionContext, Stepper, fastest_kernel, lowest_id};
 use crate::world::{Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK, World};
 
-/// Particles per tile and steps per block: a tile and the `steps * skew` particles behind
-/// it (about 3,000 particles, 1.7 MB at about 560 bytes each) fit one core's 2 MB L2 cache.
-/// The sizes do not change the results.
+/// Particles per tile and the most steps per block. A tile and the `steps * skew` particles
+/// behind it (in the baseline's columns, 2,048 + 16 x 116: about 3,900 particles, 2.2 MB at
+/// about 560 bytes each) stay in one core's L2 and the cache behind it while the tile takes
+/// its steps. Measured on this machine (`mudcrack bench --sizes 0.25,1,4,16,64 --threads 1
+/// --block TILE,STEPS`, docs/PERFORMANCE.md): 2,048 x 16 was the fastest of 1,024-4,096
+/// particles and 8-32 steps. The sizes do not change the results.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BlockShape {
     pub tile: usize,
@@ -54,7 +57,7 @@ impl Default for BlockShape {
     fn default() -> Self {
         BlockShape {
             tile: 2048,
-            steps: 8,
+            steps: 16,
         }
     }
 }
@@ -161,18 +164,16 @@ pub(super) struct StepFound {
 }
 
 impl Stepper {
-    /// The most steps a block may take now (0: none). Blocks need a scene without walls
-    /// (their forces are a serial stage of `step`), kinematic particles at rest, a current
-    /// contact list, and a sample long enough that tiles pay: at least four tiles, each
-    /// longer than the skew of a whole block.
+    /// The most steps a block may take now (0: none): `block.steps`, fewer if the skew of a
+    /// whole block would outgrow a tile (a taller sample has longer columns). Blocks need a
+    /// scene without walls (their forces are a serial stage of `step`), kinematic particles
+    /// at rest, a current contact list, and a sample of at least four tiles.
     pub fn block_steps(&self, world: &World) -> usize {
         let parts = &world.particles;
         let BlockShape { tile, steps } = self.block;
-        let fits = !self.needs_rebuild
-            && world.walls.is_empty()
-            && steps >= 2
-            && parts.n_free >= 4 * tile
-            && self.skew * steps <= tile;
+        let steps = steps.min(tile / self.skew.max(1));
+        let fits =
+            !self.needs_rebuild && world.walls.is_empty() && steps >= 2 && parts.n_free >= 4 * tile;
         if fits && parts.vel[parts.n_free..].iter().all(|&v| v == DVec2::ZERO) {
             steps
         } else {
