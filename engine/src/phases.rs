@@ -48,19 +48,29 @@ struct Phase {
     span: AtomicU64,
     done: AtomicUsize,
     chunk: usize,
+    /// The items are `start..start + len`.
+    start: usize,
     len: usize,
     chunks: usize,
 }
 
 impl Phase {
     /// A phase over `len` items in chunks of `chunk`.
+    #[cfg(test)]
     fn new(len: usize, chunk: usize) -> Self {
+        Phase::over(0..len, chunk)
+    }
+
+    /// A phase over the items `items` in chunks of `chunk` (from its start).
+    fn over(items: Range<usize>, chunk: usize) -> Self {
+        let len = items.end.saturating_sub(items.start);
         let chunks = len.div_ceil(chunk);
         assert!(chunks < 1 << 32, "fewer than 2^32 chunks");
         Phase {
             span: AtomicU64::new((chunks as u64) << 32),
             done: AtomicUsize::new(0),
             chunk,
+            start: items.start,
             len,
             chunks,
         }
@@ -87,7 +97,8 @@ impl Phase {
                 Ok(_) => {
                     // c * chunk < len here, so neither sum overflows.
                     let start = c as usize * self.chunk;
-                    return Some(start..start + self.chunk.min(self.len - start));
+                    let end = start + self.chunk.min(self.len - start);
+                    return Some(self.start + start..self.start + end);
                 }
                 Err(now) => span = now,
             }
@@ -221,13 +232,67 @@ where
             (&'s mut [A1], &'s mut [A2], &'s mut [A3], &'s mut [A4]),
         ) + Sync,
 {
+    phase_pairs(
+        a,
+        chunk_a,
+        b,
+        chunk_b,
+        &[(0..len_b, 0..len_a)],
+        |a, r, b, _| first(a, r, b),
+        |b, r, a, _| second(b, r, a),
+    )
+}
+
+/// Runs pairs of phases, one pair after the other, as one parallel region on the current
+/// rayon pool: for each stage `k`, `(items_b, items_a) = stages[k]`, phase 1 goes over the
+/// items `items_b` of `b` in chunks of `chunk_b` (`first(a, r, b_r, k)` reads all of `a`
+/// and writes chunk `r` of `b`); once all of it is done, phase 2 goes over `items_a` of `a`
+/// in chunks of `chunk_a` (`second(b, r, a_r, k)` reads all of `b` and writes chunk `r` of
+/// `a`); and once all of that is done, the next stage starts. So every stage sees all of
+/// the stages before it, in order, as on one thread. As [`two_phases`] otherwise.
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+pub fn phase_pairs<A1, A2, A3, A4, B1, B2, F1, F2>(
+    a: (&mut [A1], &mut [A2], &mut [A3], &mut [A4]),
+    chunk_a: usize,
+    b: (&mut [B1], &mut [B2]),
+    chunk_b: usize,
+    stages: &[(Range<usize>, Range<usize>)],
+    first: F1,
+    second: F2,
+) -> Option<Instant>
+where
+    A1: Send + Sync,
+    A2: Send + Sync,
+    A3: Send + Sync,
+    A4: Send + Sync,
+    B1: Send + Sync,
+    B2: Send + Sync,
+    F1: for<'s> Fn(
+            (&'s [A1], &'s [A2], &'s [A3], &'s [A4]),
+            Range<usize>,
+            (&'s mut [B1], &'s mut [B2]),
+            usize,
+        ) + Sync,
+    F2: for<'s> Fn(
+            (&'s [B1], &'s [B2]),
+            Range<usize>,
+            (&'s mut [A1], &'s mut [A2], &'s mut [A3], &'s mut [A4]),
+            usize,
+        ) + Sync,
+{
     let n_a = a.0.len();
     let n_b = b.0.len();
     assert!(
         a.1.len() == n_a && a.2.len() == n_a && a.3.len() == n_a && b.1.len() == n_b,
         "slices of one length"
     );
-    assert!(len_a <= n_a && len_b <= n_b, "phases within the slices");
+    assert!(
+        stages.iter().all(|(rb, ra)| rb.start <= rb.end
+            && rb.end <= n_b
+            && ra.start <= ra.end
+            && ra.end <= n_a),
+        "phases within the slices"
+    );
     let a = (
         Shared::new(a.0),
         Shared::new(a.1),
@@ -235,53 +300,74 @@ where
         Shared::new(a.3),
     );
     let b = (Shared::new(b.0), Shared::new(b.1));
-    let phase_b = Phase::new(len_b, chunk_b);
-    let phase_a = Phase::new(len_a, chunk_a);
+    let phases: Vec<(Phase, Phase)> = stages
+        .iter()
+        .map(|(rb, ra)| {
+            (
+                Phase::over(rb.clone(), chunk_b),
+                Phase::over(ra.clone(), chunk_a),
+            )
+        })
+        .collect();
     let poisoned = AtomicBool::new(false);
     let work = |owner: bool| -> Option<Instant> {
         let _poison = Poison(&poisoned);
-        while let Some(r) = phase_b.claim(owner) {
-            // SAFETY: `a` is written only in phase 2, which no thread starts before every
-            // chunk of phase 1 is done (the wait below); chunk r of `b` is this thread's
-            // alone (claimed once). The views do not outlive this call of `first` (its
-            // signature), and the slices are borrowed for the whole of `two_phases`.
-            unsafe {
-                first(
-                    (a.0.whole(), a.1.whole(), a.2.whole(), a.3.whole()),
-                    r.clone(),
-                    (b.0.part(r.clone()), b.1.part(r)),
-                );
+        let mut first_done = None;
+        for (k, (phase_b, phase_a)) in phases.iter().enumerate() {
+            while let Some(r) = phase_b.claim(owner) {
+                // SAFETY: `a` is written only in phase 2 of a stage, which no thread starts
+                // before every chunk of the stage's phase 1 is done (the wait below), and
+                // phase 1 of the next stage starts only once all of that phase 2 is done;
+                // chunk r of `b` is this thread's alone (claimed once). The views do not
+                // outlive this call of `first` (its signature), and the slices are borrowed
+                // for the whole of `phase_pairs`.
+                unsafe {
+                    first(
+                        (a.0.whole(), a.1.whole(), a.2.whole(), a.3.whole()),
+                        r.clone(),
+                        (b.0.part(r.clone()), b.1.part(r)),
+                        k,
+                    );
+                }
+                phase_b.finish();
             }
-            phase_b.finish();
-        }
-        phase_b.wait(&poisoned);
-        if poisoned.load(Ordering::Relaxed) {
-            return None;
-        }
-        let first_done = Instant::now();
-        while let Some(r) = phase_a.claim(owner) {
-            // SAFETY: phase 1 is over, so `b` is only read and nothing reads `a`; chunk r of
-            // `a` is this thread's alone.
-            unsafe {
-                second(
-                    (b.0.whole(), b.1.whole()),
-                    r.clone(),
-                    (
-                        a.0.part(r.clone()),
-                        a.1.part(r.clone()),
-                        a.2.part(r.clone()),
-                        a.3.part(r),
-                    ),
-                );
+            phase_b.wait(&poisoned);
+            if poisoned.load(Ordering::Relaxed) {
+                return None;
             }
-            phase_a.finish();
+            first_done.get_or_insert_with(Instant::now);
+            while let Some(r) = phase_a.claim(owner) {
+                // SAFETY: this stage's phase 1 is over, so `b` is only read and nothing
+                // reads `a`; chunk r of `a` is this thread's alone.
+                unsafe {
+                    second(
+                        (b.0.whole(), b.1.whole()),
+                        r.clone(),
+                        (
+                            a.0.part(r.clone()),
+                            a.1.part(r.clone()),
+                            a.2.part(r.clone()),
+                            a.3.part(r),
+                        ),
+                        k,
+                    );
+                }
+                phase_a.finish();
+            }
+            phase_a.wait(&poisoned);
+            if poisoned.load(Ordering::Relaxed) {
+                return None;
+            }
         }
-        Some(first_done)
+        first_done
     };
     // One task per thread at most, and none beyond the chunks there are.
-    let tasks = rayon::current_num_threads()
-        .min(phase_a.chunks.max(phase_b.chunks))
-        .max(1);
+    let most_chunks = phases
+        .iter()
+        .map(|(pb, pa)| pa.chunks.max(pb.chunks))
+        .max()
+        .unwrap_or(0);
+    let tasks = rayon::current_num_threads().min(most_chunks).max(1);
     rayon::scope(|s| {
         for _ in 1..tasks {
             s.spawn(|_| {

@@ -421,11 +421,8 @@ impl<'a> Desiccation<'a> {
             self.dt_min = self.dt_min.min(self.dt);
             self.dt_max = self.dt_max.max(self.dt);
         }
-        // A block runs on one thread: with more, the plain step shares each step between
-        // them instead. Both give the same bits.
         if self.plain_steps == 0
             && self.radius_factor.is_some()
-            && rayon::current_num_threads() == 1
             && self.advance_block(w, last_step)?
         {
             return Ok(true);

@@ -153,6 +153,9 @@ pub struct Stepper {
     /// The state before a block, and each of its steps' reductions.
     snapshot: skewed::Snapshot,
     found: Vec<skewed::StepFound>,
+    /// A block's stages (contacts, particles) and the step of each.
+    stages: Vec<(std::ops::Range<usize>, std::ops::Range<usize>)>,
+    stage_step: Vec<usize>,
     pos_at_build: Vec<DVec2>,
     cell_start: Vec<u32>,
     cell_items: Vec<u32>,

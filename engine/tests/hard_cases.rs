@@ -192,12 +192,14 @@ fn critical_step_predicted_against_observed() {
 
 /// A very large sample (64 copies of a settled 20 x 5 mm bar side by side: about 20,000
 /// particles over 1.28 m, many parallel chunks): the first drying steps stay bounded and
-/// finite, and give the same bits with one thread (time-skewed blocks) and with two (the small cases above fit
-/// in one chunk, so only a sample this size exercises the parallel sums across chunks).
+/// finite, and give the same bits in time-skewed blocks on one and two threads and in single
+/// steps on two (the small cases above fit in one chunk, so only a sample this size exercises
+/// the parallel sums across chunks).
 #[test]
 fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
     use mudcrack_engine::run::{Desiccation, desiccation_spec};
     use mudcrack_engine::sample::{self, DepositionInputs};
+    use mudcrack_engine::step::BlockShape;
     let bar = Scene::default()
         .with_assignments(["sample.length_mm=20", "sample.height_mm=5"])
         .unwrap();
@@ -214,12 +216,13 @@ fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
         settled.tiled(copies, spec.length),
     );
     assert!(prepared.world.particles.n_free > 15_000);
-    let dry = |threads: usize| {
+    let dry = |threads: usize, block: BlockShape| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap();
         let mut d = Desiccation::from_prepared(&long, prepared.clone(), std::time::Instant::now());
+        d.stepper.block = block;
         pool.install(|| {
             while d.world.step < 300 {
                 assert!(d.advance_until(300).expect("bounded"));
@@ -227,11 +230,19 @@ fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
         });
         (d.world, d.stepper.block_stats.steps)
     };
-    // One thread takes time-skewed blocks of steps, two share each single step.
-    let ((one, blocked), (two, _)) = (dry(1), dry(2));
+    let no_blocks = BlockShape {
+        steps: 0,
+        ..BlockShape::default()
+    };
+    // Time-skewed blocks of steps on one and two threads, and single steps on two.
+    let ((one, blocked_one), (two, _), (two_blocked, blocked_two)) = (
+        dry(1, BlockShape::default()),
+        dry(2, no_blocks),
+        dry(2, BlockShape::default()),
+    );
     assert!(
-        blocked > 200,
-        "{blocked} of 300 steps in blocks on one thread"
+        blocked_one > 200 && blocked_two > 200,
+        "{blocked_one} and {blocked_two} of 300 steps in blocks"
     );
     let n = one.particles.n_free;
     let bound = speed_bound(&long, 0.02);
@@ -246,6 +257,16 @@ fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
         assert_eq!(
             one.particles.omega[k].to_bits(),
             two.particles.omega[k].to_bits()
+        );
+        let c = two_blocked.particles.pos[k];
+        assert_eq!(
+            (a.x.to_bits(), a.y.to_bits()),
+            (c.x.to_bits(), c.y.to_bits()),
+            "particle {k}, blocks on two threads"
+        );
+        assert_eq!(
+            one.particles.omega[k].to_bits(),
+            two_blocked.particles.omega[k].to_bits()
         );
     }
 }

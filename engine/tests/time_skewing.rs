@@ -7,13 +7,17 @@ use mudcrack_engine::run::Desiccation;
 use mudcrack_engine::step::{BlockShape, BlockStats};
 use mudcrack_engine::{Control, Scene};
 
-/// The whole drying of `scene` on one thread with tiles and steps `block` (steps 0: one
-/// step at a time): everything it records and its final state, as JSON (exact for f64:
+/// The whole drying of `scene` on `threads` threads with tiles and steps `block` (steps 0:
+/// one step at a time): everything it records and its final state, as JSON (exact for f64:
 /// serde_json writes the shortest text that reads back to the same bits, and keeps -0), and
 /// how its blocks went.
-fn dry(scene: &Scene, block: BlockShape) -> (String, String, BlockStats, u64, usize) {
+fn dry(
+    scene: &Scene,
+    block: BlockShape,
+    threads: usize,
+) -> (String, String, BlockStats, u64, usize) {
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
+        .num_threads(threads)
         .build()
         .unwrap();
     pool.install(|| {
@@ -47,20 +51,22 @@ fn blocks_of_steps_give_the_bits_of_single_steps_through_a_whole_drying() {
             "numerics.snapshot_w_pct=[26.2, 20]",
         ])
         .unwrap();
-    let plain = dry(
-        &scene,
+    let (plain_shape, block_shape) = (
         BlockShape {
             tile: 128,
             steps: 0,
         },
-    );
-    let blocked = dry(
-        &scene,
         BlockShape {
             tile: 128,
             steps: 4,
         },
     );
+    let plain = dry(&scene, plain_shape, 1);
+    let blocked = dry(&scene, block_shape, 1);
+    // Two threads share each stage of a block (a tile's step); a stage is about 40
+    // contacts, so the chunks of 512 leave one thread idle. The chunk sharing itself is
+    // checked by `hard_cases::very_large_sample_...`.
+    let blocked_two = dry(&scene, block_shape, 2);
     assert_eq!(plain.2, BlockStats::default(), "steps 0 takes no block");
     let stats = blocked.2;
     println!(
@@ -78,4 +84,12 @@ fn blocks_of_steps_give_the_bits_of_single_steps_through_a_whole_drying() {
     assert!(plain.4 > 0, "bonds broke");
     assert!(plain.0 == blocked.0, "the records differ");
     assert!(plain.1 == blocked.1, "the final states differ");
+    assert!(
+        plain.0 == blocked_two.0,
+        "the records differ on two threads"
+    );
+    assert!(
+        plain.1 == blocked_two.1,
+        "the final states differ on two threads"
+    );
 }

@@ -42,7 +42,7 @@ pub struct BenchArgs {
     /// Where settled packings are kept (shared with `serve --data DIR`).
     #[arg(long, value_name = "DIR", default_value = "data/packings")]
     pub packings: PathBuf,
-    /// Particles per tile and steps per block of the time-skewed steps on one thread
+    /// Particles per tile and steps per block of the time-skewed steps
     /// (`TILE,STEPS`; STEPS 0 takes one step at a time); default: the engine's.
     #[arg(long, value_delimiter = ',', value_name = "TILE,STEPS")]
     pub block: Option<Vec<usize>>,

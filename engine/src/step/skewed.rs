@@ -1,5 +1,5 @@
-//! Several steps in one pass over the sample (time skewing), on one thread, with the bits
-//! of the same steps taken one at a time.
+//! Several steps in one pass over the sample (time skewing), with the bits of the same
+//! steps taken one at a time, on any number of threads.
 //!
 //! Why: once a sample's state (about 560 bytes per particle) outgrows the caches, a step
 //! streams all of it from memory and costs 2.7x as much per particle as in a small sample
@@ -24,7 +24,9 @@
 //!
 //! Every contact and every particle goes through the same operations on the same inputs as
 //! in `Stepper::step`, so the bits are the same; only the order between different contacts
-//! and particles changes. The per-step reductions (largest displacement and speed, the
+//! and particles changes. The threads of the pool share each stage (a tile's step: its
+//! contacts, then its particles) in chunks, and a stage starts once the one before it is
+//! done (`phases::phase_pairs`), so the order above holds on any number of threads. The per-step reductions (largest displacement and speed, the
 //! first fault and overlap) are max/min, order-free. A bond that breaks at step s is seen,
 //! with its particles' positions after step s, by its own step-s + 1 kernel pass (the
 //! positions are those until then), and handed to the caller as `step::BlockBreak`.
@@ -34,11 +36,16 @@
 //! changes, and if step s would have done either, it puts the state back and tells the
 //! caller to take steps 0..=s one at a time (`BlockOutcome::Undone`).
 
+use std::sync::Mutex;
 use std::time::Instant;
 
 use glam::DVec2;
 
-use super::{Interface, Kinematics, MassScale, MotionContext, Stepper, fastest_kernel, lowest_id};
+use super::{
+    CONTACT_CHUNK, Interface, Kinematics, MassScale, MotionContext, PARTICLE_CHUNK, Stepper,
+    fastest_kernel, lowest_id,
+};
+use crate::phases;
 use crate::world::{Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK, World};
 
 /// Particles per tile and the most steps per block. A tile and the `steps * skew` particles
@@ -182,7 +189,7 @@ impl Stepper {
     }
 
     /// Takes `steps.len()` steps of uniform drying (at most `block_steps`) in tiles, on the
-    /// calling thread; see the module comment. Bonds that break before the last step are
+    /// current rayon pool; see the module comment. Bonds that break before the last step are
     /// appended to `broke`, by step and then in contact order (the order `run` logs them
     /// in after plain steps).
     pub fn step_block(
@@ -238,7 +245,10 @@ impl Stepper {
         }
     }
 
-    /// The tiles of one block, each through all of its steps.
+    /// The tiles of one block, each through all of its steps: one stage (contact kernel,
+    /// then integration) per tile and step, in that order, as one parallel region
+    /// (`phases::phase_pairs`): the threads share each stage's chunks, and a stage starts
+    /// once all of the one before it is done, so the order is the serial one.
     fn run_tiles(
         &mut self,
         world: &mut World,
@@ -271,10 +281,12 @@ impl Stepper {
                 ((t + 1) * tile).saturating_sub(s * skew).min(n)
             }
         };
-        let found = &mut self.found;
-        let force = &mut self.force[..n_contacts];
+        // Each stage's contacts and particles, and its step.
+        let (stages, stage_step) = (&mut self.stages, &mut self.stage_step);
+        stages.clear();
+        stage_step.clear();
         for t in 0..tiles {
-            for (s, step) in steps.iter().enumerate() {
+            for s in 0..steps.len() {
                 let (lo, end) = (if t == 0 { 0 } else { hi(t - 1, s) }, hi(t, s));
                 let first = self.i_start[lo] as usize;
                 // The last tile also takes the contacts between kinematic particles.
@@ -283,88 +295,109 @@ impl Stepper {
                 } else {
                     self.i_start[end] as usize
                 };
-                if first == beyond && lo == end {
-                    continue;
+                if first < beyond || lo < end {
+                    stages.push((first..beyond, lo..end));
+                    stage_step.push(s);
                 }
-                if s > 0 && found[s - 1].seen < found[s - 1].breaks {
-                    let seen = hand_over_breaks(&parts.pos, contacts, first..beyond, s - 1, broke);
-                    found[s - 1].seen += seen;
-                }
-                let kin = Kinematics {
-                    pos: &parts.pos,
-                    vel: &parts.vel,
-                    omega: &parts.omega,
-                    radius: &parts.radius,
-                };
-                let (ec, tn) = (step.ec, step.tn);
-                let (breaks, overlap) = fastest_kernel(
-                    &kin,
-                    &mut contacts[first..beyond],
-                    &mut force[first..beyond],
-                    common.dt,
-                    mats,
-                    &|_| (ec, tn),
-                );
-                let f = &mut found[s];
-                f.breaks += breaks;
-                if let Some(k) = overlap {
-                    let k = first + k;
-                    f.first_overlap = Some(f.first_overlap.map_or(k, |o| o.min(k)));
-                }
-                if lo == end {
-                    continue;
-                }
-                let ctx = MotionContext {
-                    dt: common.dt,
-                    alpha: common.damping,
-                    scale: step.scale,
-                    bound2: common.v_bound * common.v_bound,
-                    has_walls: false,
-                    ext_force: &[],
-                    ext_torque: &[],
-                    pos_at_build: &self.pos_at_build,
-                    r0: &parts.r0,
-                    next_radius_factor: Some(step.next_radius_factor),
-                    inv_mass: &parts.inv_mass,
-                    inv_inertia: &parts.inv_inertia,
-                    weight: &parts.weight,
-                    i_start: &self.i_start,
-                    j_start: &self.j_start,
-                    j_list: &self.j_list,
-                };
-                let (disp2, _, fault) = ctx.fastest_integrate_chunk(
-                    lo,
-                    force,
-                    &mut parts.pos[lo..end],
-                    &mut parts.vel[lo..end],
-                    &mut parts.omega[lo..end],
-                    &mut parts.radius[lo..end],
-                );
-                f.max_disp2 = f.max_disp2.max(disp2);
-                f.fault = lowest_id(f.fault, fault);
             }
         }
+        let ctxs: Vec<MotionContext> = steps
+            .iter()
+            .map(|step| MotionContext {
+                dt: common.dt,
+                alpha: common.damping,
+                scale: step.scale,
+                bound2: common.v_bound * common.v_bound,
+                has_walls: false,
+                ext_force: &[],
+                ext_torque: &[],
+                pos_at_build: &self.pos_at_build,
+                r0: &parts.r0,
+                next_radius_factor: Some(step.next_radius_factor),
+                inv_mass: &parts.inv_mass,
+                inv_inertia: &parts.inv_inertia,
+                weight: &parts.weight,
+                i_start: &self.i_start,
+                j_start: &self.j_start,
+                j_list: &self.j_list,
+            })
+            .collect();
+        let found = Mutex::new(&mut self.found);
+        let broke = Mutex::new(broke);
+        let stage_step = &self.stage_step[..];
+        phases::phase_pairs(
+            (
+                &mut parts.pos,
+                &mut parts.vel,
+                &mut parts.omega,
+                &mut parts.radius,
+            ),
+            PARTICLE_CHUNK,
+            (contacts, &mut self.force[..n_contacts]),
+            CONTACT_CHUNK,
+            &self.stages,
+            |(pos, vel, omega, radius), r, (cs, out), k| {
+                let s = stage_step[k];
+                // Bonds that broke at the step before: this is the last moment their
+                // particles are where that step left them. The counts of the earlier stages
+                // are complete, so none is missed when all are seen.
+                let unseen = s > 0 && {
+                    let f = found.lock().expect("no panic holds the lock");
+                    f[s - 1].seen < f[s - 1].breaks
+                };
+                if unseen {
+                    let mut b = broke.lock().expect("no panic holds the lock");
+                    let seen = hand_over_breaks(pos, cs, r.start, s - 1, &mut b);
+                    found.lock().expect("no panic holds the lock")[s - 1].seen += seen;
+                }
+                let kin = Kinematics {
+                    pos,
+                    vel,
+                    omega,
+                    radius,
+                };
+                let (ec, tn) = (steps[s].ec, steps[s].tn);
+                let (breaks, overlap) =
+                    fastest_kernel(&kin, cs, out, common.dt, mats, &|_| (ec, tn));
+                let mut f = found.lock().expect("no panic holds the lock");
+                let f = &mut f[s];
+                f.breaks += breaks;
+                if let Some(o) = overlap {
+                    let o = r.start + o;
+                    f.first_overlap = Some(f.first_overlap.map_or(o, |x| x.min(o)));
+                }
+            },
+            |(_, force), r, (pos, vel, omega, radius), k| {
+                let s = stage_step[k];
+                let (disp2, _, fault) =
+                    ctxs[s].fastest_integrate_chunk(r.start, force, pos, vel, omega, radius);
+                let mut f = found.lock().expect("no panic holds the lock");
+                let f = &mut f[s];
+                f.max_disp2 = f.max_disp2.max(disp2);
+                f.fault = lowest_id(f.fault, fault);
+            },
+        );
     }
 }
 
-/// Hands over the contacts in `range` that broke at step `step` (their particles are
-/// after that step and before the next), clearing their JUST_BROKE bits. Returns how many.
+/// Hands over the contacts `contacts` (the first is number `first`) that broke at step
+/// `step` (their particles are after that step and before the next), clearing their
+/// JUST_BROKE bits. Returns how many.
 #[cold]
 #[inline(never)]
 fn hand_over_breaks(
     pos: &[DVec2],
     contacts: &mut [Contact],
-    range: std::ops::Range<usize>,
+    first: usize,
     step: usize,
     broke: &mut Vec<BlockBreak>,
 ) -> u32 {
     let mut seen = 0;
-    for index in range {
-        let c = &mut contacts[index];
+    for (k, c) in contacts.iter_mut().enumerate() {
         if c.state & (JUST_BROKE_TENSION | JUST_BROKE_SHEAR) != 0 {
             broke.push(BlockBreak {
                 step,
-                index,
+                index: first + k,
                 contact: *c,
                 pos_i: pos[c.i as usize],
                 pos_j: pos[c.j as usize],
