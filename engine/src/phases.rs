@@ -421,6 +421,56 @@ mod tests {
     }
 
     #[test]
+    fn stages_run_in_order_as_on_one_thread() {
+        // Each stage reads neighbours that the stage before wrote, over ranges that shift
+        // from stage to stage; any thread count must give the serial result.
+        let n = 3_000;
+        let stages: Vec<(Range<usize>, Range<usize>)> = (0..7)
+            .map(|k| (k * 100..n - k * 50, k * 70..n - k * 30))
+            .collect();
+        let mut want: Vec<u64> = (0..n as u64).collect();
+        let mut want_b = vec![0u64; n];
+        for (k, (rb, ra)) in stages.iter().enumerate() {
+            for i in rb.clone() {
+                want_b[i] = want[i] + want[(i + 1) % n] + k as u64;
+            }
+            for i in ra.clone() {
+                want[i] = want_b[i] ^ want_b[(i + n - 1) % n];
+            }
+        }
+        for threads in [1, 2, 4] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut a: Vec<u64> = (0..n as u64).collect();
+            let (mut a2, mut a3, mut a4) = (vec![0u8; n], vec![0u8; n], vec![0u8; n]);
+            let (mut b, mut b2) = (vec![0u64; n], vec![0u8; n]);
+            pool.install(|| {
+                phase_pairs(
+                    (&mut a, &mut a2, &mut a3, &mut a4),
+                    37,
+                    (&mut b, &mut b2),
+                    53,
+                    &stages,
+                    |(a, _, _, _), r, (b, _), k| {
+                        for (x, i) in b.iter_mut().zip(r) {
+                            *x = a[i] + a[(i + 1) % n] + k as u64;
+                        }
+                    },
+                    |(b, _), r, (a, _, _, _), _| {
+                        for (x, i) in a.iter_mut().zip(r) {
+                            *x = b[i] ^ b[(i + n - 1) % n];
+                        }
+                    },
+                )
+            });
+            assert_eq!(a, want, "{threads} threads");
+            assert_eq!(b, want_b, "{threads} threads");
+        }
+    }
+
+    #[test]
     fn the_second_phase_sees_all_of_the_first_on_any_thread_count() {
         // Phase 1 writes chunks of `b` from all of `a`; phase 2 writes chunks of `a` from all
         // of `b`. With the spin between them every element must see the whole of phase 1.

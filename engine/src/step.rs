@@ -144,8 +144,9 @@ pub struct Stepper {
     pub skin: f64,
     pub rebuilds: u64,
     pub stats: StepStats,
-    /// Tiles and steps of a time-skewed block (`step_block`), and how blocks went.
-    pub block: BlockShape,
+    /// Tiles and steps of a time-skewed block (`step_block`; `None`: the shape for the
+    /// pool's threads, `BlockShape::for_threads`), and how blocks went.
+    pub block: Option<BlockShape>,
     pub block_stats: BlockStats,
     needs_rebuild: bool,
     /// The largest j - i of a contact between two free particles (`step_block`).

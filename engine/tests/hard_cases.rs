@@ -216,7 +216,7 @@ fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
         settled.tiled(copies, spec.length),
     );
     assert!(prepared.world.particles.n_free > 15_000);
-    let dry = |threads: usize, block: BlockShape| {
+    let dry = |threads: usize, block: Option<BlockShape>| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -230,16 +230,10 @@ fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
         });
         (d.world, d.stepper.block_stats.steps)
     };
-    let no_blocks = BlockShape {
-        steps: 0,
-        ..BlockShape::default()
-    };
+    let no_blocks = Some(BlockShape { tile: 1, steps: 0 });
     // Time-skewed blocks of steps on one and two threads, and single steps on two.
-    let ((one, blocked_one), (two, _), (two_blocked, blocked_two)) = (
-        dry(1, BlockShape::default()),
-        dry(2, no_blocks),
-        dry(2, BlockShape::default()),
-    );
+    let ((one, blocked_one), (two, _), (two_blocked, blocked_two)) =
+        (dry(1, None), dry(2, no_blocks), dry(2, None));
     assert!(
         blocked_one > 200 && blocked_two > 200,
         "{blocked_one} and {blocked_two} of 300 steps in blocks"

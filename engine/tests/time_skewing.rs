@@ -22,7 +22,7 @@ fn dry(
         .unwrap();
     pool.install(|| {
         let mut d = Desiccation::new(scene, &Control::default()).unwrap();
-        d.stepper.block = block;
+        d.stepper.block = Some(block);
         while d.advance().expect("a stable drying") {}
         let world = serde_json::to_string(&d.world).unwrap();
         let (stats, rebuilds) = (d.stepper.block_stats, d.stepper.rebuilds);

@@ -169,9 +169,7 @@ pub fn throughput<'a>(
         .build()
         .context("a thread pool")?;
     let mut case = Desiccation::from_prepared(scene, prepared.clone(), Instant::now());
-    if let Some(block) = block {
-        case.stepper.block = block;
-    }
+    case.stepper.block = block;
     let n = case.world.particles.n_free;
     let steps = ((work / n as f64).ceil() as u64).clamp(10, max_steps.max(10));
     let mut rates = pool.install(|| -> anyhow::Result<Vec<f64>> {

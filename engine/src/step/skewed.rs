@@ -49,22 +49,26 @@ use crate::phases;
 use crate::world::{Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK, World};
 
 /// Particles per tile and the most steps per block. A tile and the `steps * skew` particles
-/// behind it (in the baseline's columns, 2,048 + 16 x 116: about 3,900 particles, 2.2 MB at
-/// about 560 bytes each) stay in one core's L2 and the cache behind it while the tile takes
-/// its steps. Measured on this machine (`mudcrack bench --sizes 0.25,1,4,16,64 --threads 1
-/// --block TILE,STEPS`, docs/PERFORMANCE.md): 2,048 x 16 was the fastest of 1,024-4,096
-/// particles and 8-32 steps. The sizes do not change the results.
+/// behind it stay in the cache while the tile takes its steps: on one thread, in the
+/// baseline's columns, 2,048 + 16 x 116 = about 3,900 particles, 2.2 MB at about 560 bytes
+/// each. The sizes do not change the results.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BlockShape {
     pub tile: usize,
     pub steps: usize,
 }
 
-impl Default for BlockShape {
-    fn default() -> Self {
+impl BlockShape {
+    /// The shape for `threads` threads, measured on this machine (`mudcrack bench --sizes
+    /// 16,64 --threads 1,2 --block TILE,STEPS`, docs/PERFORMANCE.md): on one thread 2,048
+    /// particles and 16 steps was the fastest of 1,024-4,096 and 8-32; on two, 4,096 and 32
+    /// of 2,048-8,192 and 16-32 (larger stages, fewer waits between them, and the two
+    /// cores' caches). More threads than two were not measured and get the two-thread shape.
+    pub fn for_threads(threads: usize) -> Self {
+        let k = threads.clamp(1, 2);
         BlockShape {
-            tile: 2048,
-            steps: 16,
+            tile: 2048 * k,
+            steps: 16 * k,
         }
     }
 }
@@ -171,13 +175,19 @@ pub(super) struct StepFound {
 }
 
 impl Stepper {
+    /// `block`, or the shape for the current pool's threads.
+    fn block_shape(&self) -> BlockShape {
+        self.block
+            .unwrap_or_else(|| BlockShape::for_threads(rayon::current_num_threads()))
+    }
+
     /// The most steps a block may take now (0: none): `block.steps`, fewer if the skew of a
     /// whole block would outgrow a tile (a taller sample has longer columns). Blocks need a
     /// scene without walls (their forces are a serial stage of `step`), kinematic particles
     /// at rest, a current contact list, and a sample of at least four tiles.
     pub fn block_steps(&self, world: &World) -> usize {
         let parts = &world.particles;
-        let BlockShape { tile, steps } = self.block;
+        let BlockShape { tile, steps } = self.block_shape();
         let steps = steps.min(tile / self.skew.max(1));
         let fits =
             !self.needs_rebuild && world.walls.is_empty() && steps >= 2 && parts.n_free >= 4 * tile;
@@ -271,7 +281,7 @@ impl Stepper {
         };
         let n = parts.n_free;
         let n_contacts = contacts.len();
-        let (tile, skew) = (self.block.tile, self.skew);
+        let (tile, skew) = (self.block_shape().tile, self.skew);
         let tiles = (n + (steps.len() - 1) * skew).div_ceil(tile);
         // The end of tile t's particles at step s.
         let hi = |t: usize, s: usize| {
@@ -325,6 +335,13 @@ impl Stepper {
         let found = Mutex::new(&mut self.found);
         let broke = Mutex::new(broke);
         let stage_step = &self.stage_step[..];
+        // One thread takes each stage whole: the chunks' claims and locks cost it 5 % at
+        // 512 k particles (measured against a plain loop over the stages).
+        let (particle_chunk, contact_chunk) = if rayon::current_num_threads() == 1 {
+            (n.max(1), n_contacts.max(1))
+        } else {
+            (PARTICLE_CHUNK, CONTACT_CHUNK)
+        };
         phases::phase_pairs(
             (
                 &mut parts.pos,
@@ -332,9 +349,9 @@ impl Stepper {
                 &mut parts.omega,
                 &mut parts.radius,
             ),
-            PARTICLE_CHUNK,
+            particle_chunk,
             (contacts, &mut self.force[..n_contacts]),
-            CONTACT_CHUNK,
+            contact_chunk,
             &self.stages,
             |(pos, vel, omega, radius), r, (cs, out), k| {
                 let s = stage_step[k];
