@@ -224,7 +224,7 @@ pub struct Cost {
     pub threads: u32,
     /// Wall seconds per stage of the step pipeline, deposition included: neighbour
     /// rebuilds, contact forces, wall forces, summation and integration, and the
-    /// time-skewed blocks of steps (contacts and integration together, on one thread).
+    /// time-skewed blocks of steps (contacts and integration together).
     pub rebuild_seconds: f64,
     pub contact_seconds: f64,
     pub wall_force_seconds: f64,

@@ -1,4 +1,4 @@
-//! One parallel region per time step, in phases.
+//! One parallel region per time step (or per block of steps), in phases.
 //!
 //! A step has two parallel stages, the contact forces and the integration, and the second
 //! needs all of the first. As two rayon fork-joins, every step woke the sleeping worker
@@ -21,7 +21,8 @@
 //! max, min).
 //!
 //! The phases read whole what the other phase writes in parts, which Rust's borrows cannot
-//! express across the spin. [`two_phases`] is the safe interface: it alone hands out the
+//! express across the spin. [`two_phases`] and [`phase_pairs`] (a sequence of such pairs,
+//! for the time-skewed blocks of `step`) are the safe interface: they alone hand out the
 //! views, each in the phase where it is exclusive. This module and `step::avx2` (vector loads
 //! and stores) are the only places in the project that use `unsafe`.
 #![allow(unsafe_code)]
@@ -232,12 +233,18 @@ where
             (&'s mut [A1], &'s mut [A2], &'s mut [A3], &'s mut [A4]),
         ) + Sync,
 {
-    phase_pairs(
+    assert!(
+        len_a <= a.0.len() && len_b <= b.0.len(),
+        "phases within the slices"
+    );
+    // One stage, on the stack: a plain step allocates nothing.
+    region(
         a,
-        chunk_a,
         b,
-        chunk_b,
-        &[(0..len_b, 0..len_a)],
+        &[(
+            Phase::over(0..len_b, chunk_b),
+            Phase::over(0..len_a, chunk_a),
+        )],
         |a, r, b, _| first(a, r, b),
         |b, r, a, _| second(b, r, a),
     )
@@ -280,12 +287,7 @@ where
             usize,
         ) + Sync,
 {
-    let n_a = a.0.len();
-    let n_b = b.0.len();
-    assert!(
-        a.1.len() == n_a && a.2.len() == n_a && a.3.len() == n_a && b.1.len() == n_b,
-        "slices of one length"
-    );
+    let (n_a, n_b) = (a.0.len(), b.0.len());
     assert!(
         stages.iter().all(|(rb, ra)| rb.start <= rb.end
             && rb.end <= n_b
@@ -293,13 +295,6 @@ where
             && ra.end <= n_a),
         "phases within the slices"
     );
-    let a = (
-        Shared::new(a.0),
-        Shared::new(a.1),
-        Shared::new(a.2),
-        Shared::new(a.3),
-    );
-    let b = (Shared::new(b.0), Shared::new(b.1));
     let phases: Vec<(Phase, Phase)> = stages
         .iter()
         .map(|(rb, ra)| {
@@ -309,6 +304,57 @@ where
             )
         })
         .collect();
+    region(a, b, &phases, first, second)
+}
+
+/// The region of [`phase_pairs`] over its stages' phases.
+#[allow(clippy::type_complexity)]
+fn region<A1, A2, A3, A4, B1, B2, F1, F2>(
+    a: (&mut [A1], &mut [A2], &mut [A3], &mut [A4]),
+    b: (&mut [B1], &mut [B2]),
+    phases: &[(Phase, Phase)],
+    first: F1,
+    second: F2,
+) -> Option<Instant>
+where
+    A1: Send + Sync,
+    A2: Send + Sync,
+    A3: Send + Sync,
+    A4: Send + Sync,
+    B1: Send + Sync,
+    B2: Send + Sync,
+    F1: for<'s> Fn(
+            (&'s [A1], &'s [A2], &'s [A3], &'s [A4]),
+            Range<usize>,
+            (&'s mut [B1], &'s mut [B2]),
+            usize,
+        ) + Sync,
+    F2: for<'s> Fn(
+            (&'s [B1], &'s [B2]),
+            Range<usize>,
+            (&'s mut [A1], &'s mut [A2], &'s mut [A3], &'s mut [A4]),
+            usize,
+        ) + Sync,
+{
+    let n_a = a.0.len();
+    let n_b = b.0.len();
+    assert!(
+        a.1.len() == n_a && a.2.len() == n_a && a.3.len() == n_a && b.1.len() == n_b,
+        "slices of one length"
+    );
+    assert!(
+        phases
+            .iter()
+            .all(|(pb, pa)| pb.start + pb.len <= n_b && pa.start + pa.len <= n_a),
+        "phases within the slices"
+    );
+    let a = (
+        Shared::new(a.0),
+        Shared::new(a.1),
+        Shared::new(a.2),
+        Shared::new(a.3),
+    );
+    let b = (Shared::new(b.0), Shared::new(b.1));
     let poisoned = AtomicBool::new(false);
     let work = |owner: bool| -> Option<Instant> {
         let _poison = Poison(&poisoned);

@@ -181,7 +181,7 @@ fn dry(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
     let mut d = Desiccation::new(scene, ctrl)?;
     let mut reported = 0;
     while d.advance()? {
-        // Every thousand steps (a block of steps may pass the multiple).
+        // Every thousand steps, counted so that a call taking several steps cannot skip one.
         if d.world.step / 1000 != reported {
             reported = d.world.step / 1000;
             ctrl.check_cancel()?;
@@ -353,16 +353,21 @@ impl<'a> Desiccation<'a> {
     }
 
     /// Updates the water-content-dependent state, records what is due, and takes one
-    /// step, or several (a time-skewed block, `Stepper::step_block`) where they give the
-    /// same bits faster. Returns false (without stepping) once the final water content is
-    /// reached.
+    /// step, **or several** (a time-skewed block, `Stepper::step_block`) where they give the
+    /// same bits faster: a caller that looks at the state after every step must use
+    /// [`Self::advance_until`]. Returns false (without stepping) once the final water
+    /// content is reached.
     pub fn advance(&mut self) -> Result<bool, EngineError> {
         self.advance_until(u64::MAX)
     }
 
-    /// As [`Self::advance`], never beyond step `last_step` (the world's step count after the
-    /// call is at most `last_step`, and one step is taken if the count is below it).
+    /// As [`Self::advance`], never beyond step `last_step`: the world's step count after the
+    /// call is at most `last_step` (`advance_until(world.step + 1)` takes exactly one step).
+    /// Does nothing, and returns true, if the count is already there.
     pub fn advance_until(&mut self, last_step: u64) -> Result<bool, EngineError> {
+        if self.world.step >= last_step {
+            return Ok(true);
+        }
         let w = self.w_at(self.world.time);
         self.w = w;
         let n_free = self.world.particles.n_free;
@@ -421,9 +426,7 @@ impl<'a> Desiccation<'a> {
             self.dt_min = self.dt_min.min(self.dt);
             self.dt_max = self.dt_max.max(self.dt);
         }
-        if self.plain_steps == 0
-            && self.radius_factor.is_some()
-            && self.advance_block(w, last_step)?
+        if self.plain_steps == 0 && self.radius_factor.is_some() && self.advance_block(w, last_step)
         {
             return Ok(true);
         }
@@ -518,9 +521,9 @@ impl<'a> Desiccation<'a> {
     /// that has something else to do: a record (series row, snapshot, the end), a dt
     /// estimate, the step limit or `last_step`; at most `Stepper::block_steps`. Each
     /// step's values are computed as `advance` computes them, from the same clock. Returns
-    /// false, having changed nothing, if there is no room for two steps or the block was
+    /// false, with the world unchanged, if there is no room for two steps or the block was
     /// undone (then the next `plain_steps` steps are taken one at a time).
-    fn advance_block(&mut self, w: f64, last_step: u64) -> Result<bool, EngineError> {
+    fn advance_block(&mut self, w: f64, last_step: u64) -> bool {
         let most = self.stepper.block_steps(&self.world);
         let (dt, step0) = (self.dt, self.world.step);
         let mut plan = std::mem::take(&mut self.block_plan);
@@ -565,7 +568,7 @@ impl<'a> Desiccation<'a> {
         }
         let done = plan.len() >= 2 && self.run_block(&plan);
         self.block_plan = plan;
-        Ok(done)
+        done
     }
 
     /// Runs the planned block; logs its breaks. False if it was undone.

@@ -7,7 +7,8 @@
 //!
 //! Determinism: every parallel stage writes only its own slots and reduces only with
 //! order-free operations (integer sums, max, min, or), so the bits do not depend on the
-//! thread count. No allocation happens outside neighbour rebuilds.
+//! thread count. A single step allocates nothing outside neighbour rebuilds; a block of steps
+//! (`skewed`) allocates its list of stages.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};

@@ -262,5 +262,12 @@ fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
             one.particles.omega[k].to_bits(),
             two_blocked.particles.omega[k].to_bits()
         );
+        for other in [&two, &two_blocked] {
+            let (u, v) = (one.particles.vel[k], other.particles.vel[k]);
+            assert_eq!(
+                (u.x.to_bits(), u.y.to_bits()),
+                (v.x.to_bits(), v.y.to_bits())
+            );
+        }
     }
 }

@@ -43,6 +43,7 @@ fn blocks_of_steps_give_the_bits_of_single_steps_through_a_whole_drying() {
     // A bar 4 mm thick: its columns of 0.66 mm cells hold about 10 particles, so contacts
     // are at most about 30 places apart and blocks of 4 steps fit tiles of 128 particles;
     // 48 mm long, it has about 600 free particles, five tiles. Drying to 16.4 % cracks it.
+    // On one thread; two threads share the stages in the next test.
     let scene = Scene::default()
         .with_assignments([
             "sample.length_mm=48",
@@ -63,10 +64,6 @@ fn blocks_of_steps_give_the_bits_of_single_steps_through_a_whole_drying() {
     );
     let plain = dry(&scene, plain_shape, 1);
     let blocked = dry(&scene, block_shape, 1);
-    // Two threads share each stage of a block (a tile's step); a stage is about 40
-    // contacts, so the chunks of 512 leave one thread idle. The chunk sharing itself is
-    // checked by `hard_cases::very_large_sample_...`.
-    let blocked_two = dry(&scene, block_shape, 2);
     assert_eq!(plain.2, BlockStats::default(), "steps 0 takes no block");
     let stats = blocked.2;
     println!(
@@ -84,12 +81,51 @@ fn blocks_of_steps_give_the_bits_of_single_steps_through_a_whole_drying() {
     assert!(plain.4 > 0, "bonds broke");
     assert!(plain.0 == blocked.0, "the records differ");
     assert!(plain.1 == blocked.1, "the final states differ");
-    assert!(
-        plain.0 == blocked_two.0,
-        "the records differ on two threads"
+}
+
+#[test]
+fn two_threads_sharing_each_stage_of_a_block_give_the_bits_of_single_steps() {
+    // A bar four times as long (about 2,400 free particles) in tiles of 512: a stage has
+    // about 1,200 contacts and 512 particles, several chunks each, so both threads work on
+    // every stage, breaks included. Four times the drying rate keeps it short; both runs
+    // dry the same scene.
+    let scene = Scene::default()
+        .with_assignments([
+            "sample.length_mm=192",
+            "sample.height_mm=4",
+            "drying.w_final_pct=16.4",
+            "numerics.drying_speedup=4",
+            "numerics.snapshot_w_pct=[26.2, 20]",
+        ])
+        .unwrap();
+    let plain = dry(
+        &scene,
+        BlockShape {
+            tile: 512,
+            steps: 0,
+        },
+        1,
     );
-    assert!(
-        plain.1 == blocked_two.1,
-        "the final states differ on two threads"
+    let blocked = dry(
+        &scene,
+        BlockShape {
+            tile: 512,
+            steps: 4,
+        },
+        2,
     );
+    let stats = blocked.2;
+    println!(
+        "{stats:?}; rebuilds {} and {}; micro-cracks {}",
+        plain.3, blocked.3, plain.4
+    );
+    assert!(stats.done > 1000, "blocks were taken: {stats:?}");
+    assert!(stats.undone > 0, "a block was undone: {stats:?}");
+    assert!(
+        stats.breaks_handed_over > 0,
+        "bonds broke inside blocks: {stats:?}"
+    );
+    assert_eq!(plain.3, blocked.3, "the same rebuilds");
+    assert!(plain.0 == blocked.0, "the records differ");
+    assert!(plain.1 == blocked.1, "the final states differ");
 }

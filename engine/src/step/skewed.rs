@@ -26,10 +26,11 @@
 //! in `Stepper::step`, so the bits are the same; only the order between different contacts
 //! and particles changes. The threads of the pool share each stage (a tile's step: its
 //! contacts, then its particles) in chunks, and a stage starts once the one before it is
-//! done (`phases::phase_pairs`), so the order above holds on any number of threads. The per-step reductions (largest displacement and speed, the
-//! first fault and overlap) are max/min, order-free. A bond that breaks at step s is seen,
-//! with its particles' positions after step s, by its own step-s + 1 kernel pass (the
-//! positions are those until then), and handed to the caller as `step::BlockBreak`.
+//! done (`phases::phase_pairs`), so the order above holds on any number of threads. The
+//! per-step reductions (largest displacement, the first fault and overlap) are max/min,
+//! order-free. A bond that breaks at step s is seen, with its particles' positions after
+//! step s, by its own step-s + 1 kernel pass (the positions are those until then), and
+//! handed to the caller as `step::BlockBreak`.
 //!
 //! What a block cannot know until its end is whether a step would have asked for a rebuild
 //! (a particle past half the skin) or failed. So the block keeps a copy of the state it
@@ -121,7 +122,8 @@ pub enum BlockOutcome {
     /// bits (`breaks` of them), as after `Stepper::step`.
     Done { breaks: u32 },
     /// Step `plain_steps - 1` would have needed a rebuild before the next step, or failed:
-    /// the world is as before the block; take `plain_steps` steps one at a time.
+    /// the world is as before the block; take `plain_steps` steps one at a time. The loads
+    /// (`Stepper::loads`) are the undone block's until the next step.
     Undone { plain_steps: usize },
 }
 
@@ -299,7 +301,8 @@ impl Stepper {
             for s in 0..steps.len() {
                 let (lo, end) = (if t == 0 { 0 } else { hi(t - 1, s) }, hi(t, s));
                 let first = self.i_start[lo] as usize;
-                // The last tile also takes the contacts between kinematic particles.
+                // The last tile also takes any contact whose i is not free (a rebuild makes
+                // none, but a list may hold them).
                 let beyond = if t + 1 == tiles {
                     n_contacts
                 } else {
