@@ -197,7 +197,8 @@ pub struct Numerics {
     /// Local non-viscous damping coefficient (PFC default). Default 0.7.
     pub damping: f64,
     /// Time step = dt_safety * critical step estimated from current stiffness and mass,
-    /// in (0, 1]. Default 0.8.
+    /// in (0, 1]. Default 0.6: the fastest setting within the fidelity tolerances
+    /// (docs/PERFORMANCE.md, speed against error).
     pub dt_safety: f64,
     /// Inertial masses are multiplied by this (gravity uses the real mass). Default 1.
     pub mass_scaling: f64,
@@ -333,7 +334,7 @@ impl Default for Numerics {
     fn default() -> Self {
         Numerics {
             damping: 0.7,
-            dt_safety: 0.8,
+            dt_safety: 0.6,
             mass_scaling: 1.0,
             drying_speedup: 1.0,
             skin_ratio: 0.1,

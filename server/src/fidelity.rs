@@ -59,6 +59,7 @@ const TIMING_ROUNDS: usize = 7;
 /// The settings measured: a label and its overrides. The first is the reference.
 pub const SETTINGS: &[(&str, &[&str])] = &[
     ("reference", &["numerics.dt_safety=0.4"]),
+    ("dt_safety=0.6", &["numerics.dt_safety=0.6"]),
     ("dt_safety=0.8", &["numerics.dt_safety=0.8"]),
     ("dt_safety=1.0", &["numerics.dt_safety=1.0"]),
     (

@@ -186,13 +186,16 @@ impl Stepper {
     /// The most steps a block may take now (0: none): `block.steps`, fewer if the skew of a
     /// whole block would outgrow a tile (a taller sample has longer columns). Blocks need a
     /// scene without walls (their forces are a serial stage of `step`), kinematic particles
-    /// at rest, a current contact list, and a sample of at least four tiles.
+    /// at rest, a current contact list, and a sample of at least three tiles (on one thread
+    /// the baseline's 8,034 particles take blocks, 10 % faster; on two, whose tiles are
+    /// twice as long, they take single steps, which share 8 k particles better than blocks'
+    /// small stages: docs/PERFORMANCE.md).
     pub fn block_steps(&self, world: &World) -> usize {
         let parts = &world.particles;
         let BlockShape { tile, steps } = self.block_shape();
         let steps = steps.min(tile / self.skew.max(1));
         let fits =
-            !self.needs_rebuild && world.walls.is_empty() && steps >= 2 && parts.n_free >= 4 * tile;
+            !self.needs_rebuild && world.walls.is_empty() && steps >= 2 && parts.n_free >= 3 * tile;
         if fits && parts.vel[parts.n_free..].iter().all(|&v| v == DVec2::ZERO) {
             steps
         } else {
