@@ -233,18 +233,12 @@ where
             (&'s mut [A1], &'s mut [A2], &'s mut [A3], &'s mut [A4]),
         ) + Sync,
 {
-    assert!(
-        len_a <= a.0.len() && len_b <= b.0.len(),
-        "phases within the slices"
-    );
-    // One stage, on the stack: a plain step allocates nothing.
-    region(
+    phase_pairs(
         a,
+        chunk_a,
         b,
-        &[(
-            Phase::over(0..len_b, chunk_b),
-            Phase::over(0..len_a, chunk_a),
-        )],
+        chunk_b,
+        &[(0..len_b, 0..len_a)],
         |a, r, b, _| first(a, r, b),
         |b, r, a, _| second(b, r, a),
     )
@@ -289,65 +283,31 @@ where
 {
     let (n_a, n_b) = (a.0.len(), b.0.len());
     assert!(
+        a.1.len() == n_a && a.2.len() == n_a && a.3.len() == n_a && b.1.len() == n_b,
+        "slices of one length"
+    );
+    assert!(
         stages.iter().all(|(rb, ra)| rb.start <= rb.end
             && rb.end <= n_b
             && ra.start <= ra.end
             && ra.end <= n_a),
         "phases within the slices"
     );
-    let phases: Vec<(Phase, Phase)> = stages
-        .iter()
-        .map(|(rb, ra)| {
-            (
-                Phase::over(rb.clone(), chunk_b),
-                Phase::over(ra.clone(), chunk_a),
-            )
-        })
-        .collect();
-    region(a, b, &phases, first, second)
-}
-
-/// The region of [`phase_pairs`] over its stages' phases.
-#[allow(clippy::type_complexity)]
-fn region<A1, A2, A3, A4, B1, B2, F1, F2>(
-    a: (&mut [A1], &mut [A2], &mut [A3], &mut [A4]),
-    b: (&mut [B1], &mut [B2]),
-    phases: &[(Phase, Phase)],
-    first: F1,
-    second: F2,
-) -> Option<Instant>
-where
-    A1: Send + Sync,
-    A2: Send + Sync,
-    A3: Send + Sync,
-    A4: Send + Sync,
-    B1: Send + Sync,
-    B2: Send + Sync,
-    F1: for<'s> Fn(
-            (&'s [A1], &'s [A2], &'s [A3], &'s [A4]),
-            Range<usize>,
-            (&'s mut [B1], &'s mut [B2]),
-            usize,
-        ) + Sync,
-    F2: for<'s> Fn(
-            (&'s [B1], &'s [B2]),
-            Range<usize>,
-            (&'s mut [A1], &'s mut [A2], &'s mut [A3], &'s mut [A4]),
-            usize,
-        ) + Sync,
-{
-    let n_a = a.0.len();
-    let n_b = b.0.len();
-    assert!(
-        a.1.len() == n_a && a.2.len() == n_a && a.3.len() == n_a && b.1.len() == n_b,
-        "slices of one length"
-    );
-    assert!(
-        phases
-            .iter()
-            .all(|(pb, pa)| pb.start + pb.len <= n_b && pa.start + pa.len <= n_a),
-        "phases within the slices"
-    );
+    let pair = |(rb, ra): &(Range<usize>, Range<usize>)| {
+        (
+            Phase::over(rb.clone(), chunk_b),
+            Phase::over(ra.clone(), chunk_a),
+        )
+    };
+    // One stage (a plain step, `two_phases`) on the stack, so that it allocates nothing.
+    let (one, many);
+    let phases: &[(Phase, Phase)] = if let [stage] = stages {
+        one = [pair(stage)];
+        &one
+    } else {
+        many = stages.iter().map(pair).collect::<Vec<_>>();
+        &many
+    };
     let a = (
         Shared::new(a.0),
         Shared::new(a.1),

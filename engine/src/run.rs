@@ -252,21 +252,33 @@ pub struct Desiccation<'a> {
     radius_factor: Option<f64>,
     /// Steps to take one at a time before the next block (after a block was undone).
     plain_steps: usize,
-    /// Reused buffers of `advance_block`.
-    block_plan: Vec<PlannedStep>,
+    /// Reused buffers of `advance_block`: the planned steps, what their records need, and
+    /// the breaks inside a block.
+    block_steps: Vec<BlockStep>,
+    block_records: Vec<StepRecord>,
     block_breaks: Vec<BlockBreak>,
     started: Instant,
     stage_started: Instant,
 }
 
-/// One step of a planned block, with what its records need.
+/// What a micro-crack record of one step of a block needs (`micro_crack`).
 #[derive(Debug, Clone, Copy)]
-struct PlannedStep {
-    step: BlockStep,
+struct StepRecord {
     w: f64,
     radius_factor: f64,
     /// The world's clock after the step.
     time_after: f64,
+}
+
+/// Uniform drying at one water content (`Desiccation::uniform_state`).
+#[derive(Debug, Clone, Copy)]
+struct UniformState {
+    /// Radius factor s (r = r0 s).
+    s: f64,
+    /// Bond stiffness Ec (Pa) and soil-soil strength Tn (N).
+    ec: f64,
+    tn: f64,
+    scale: MassScale,
 }
 
 impl<'a> Desiccation<'a> {
@@ -334,7 +346,8 @@ impl<'a> Desiccation<'a> {
             last_rebuilds: u64::MAX,
             radius_factor: None,
             plain_steps: 0,
-            block_plan: Vec::new(),
+            block_steps: Vec::new(),
+            block_records: Vec::new(),
             block_breaks: Vec::new(),
             started,
             stage_started: Instant::now(),
@@ -374,15 +387,16 @@ impl<'a> Desiccation<'a> {
         // Shrinkage (Eq. 8) and density (Eq. 11) follow the water content. Uniform drying
         // scales all masses alike, so one factor replaces per-particle updates.
         let (uniform, scale) = if self.rates.is_empty() {
-            let (s, strength, scale) = self.uniform_state(w);
-            if self.radius_factor != Some(s) {
+            let u = self.uniform_state(w);
+            if self.radius_factor != Some(u.s) {
                 let parts = &mut self.world.particles;
                 for k in 0..n_free {
-                    parts.radius[k] = parts.r0[k] * s;
+                    parts.radius[k] = parts.r0[k] * u.s;
                 }
-                self.radius_factor = Some(s);
+                self.radius_factor = Some(u.s);
             }
-            (Some(strength), scale)
+            let strength = Strength::Uniform { ec: u.ec, tn: u.tn };
+            (Some(strength), u.scale)
         } else {
             self.update_particles_for_gradient();
             (None, MassScale::ONE)
@@ -462,22 +476,20 @@ impl<'a> Desiccation<'a> {
 
     /// Uniform drying at water content `w`: the radius factor s, the bonds' Ec and Tn, and
     /// the factors on the stored masses (density times area, relative to the start).
-    fn uniform_state(&self, w: f64) -> (f64, Strength<'static>, MassScale) {
+    fn uniform_state(&self, w: f64) -> UniformState {
         let mat = &self.mat;
         let s = mat.radius_factor(w);
         let q = mat.density(w) / self.rho0 * s * s;
-        (
+        UniformState {
             s,
-            Strength::Uniform {
-                ec: mat.ec(w),
-                tn: mat.tn(w),
-            },
-            MassScale {
+            ec: mat.ec(w),
+            tn: mat.tn(w),
+            scale: MassScale {
                 inv_mass: 1.0 / q,
                 inv_inertia: 1.0 / (q * s * s),
                 weight: q,
             },
-        )
+        }
     }
 
     /// Evaporation gradient: each particle's water content, radius and masses at the
@@ -526,13 +538,17 @@ impl<'a> Desiccation<'a> {
     fn advance_block(&mut self, w: f64, last_step: u64) -> bool {
         let most = self.stepper.block_steps(&self.world);
         let (dt, step0) = (self.dt, self.world.step);
-        let mut plan = std::mem::take(&mut self.block_plan);
-        plan.clear();
+        let (mut steps, mut records) = (
+            std::mem::take(&mut self.block_steps),
+            std::mem::take(&mut self.block_records),
+        );
+        steps.clear();
+        records.clear();
         let mut time = self.world.time;
         let mut w_s = w;
-        while plan.len() < most {
-            let step = step0 + plan.len() as u64;
-            if !plan.is_empty() {
+        while steps.len() < most {
+            let step = step0 + steps.len() as u64;
+            if !steps.is_empty() {
                 let due_snapshot = self.next_snapshot < self.snapshot_targets.len()
                     && w_s <= self.snapshot_targets[self.next_snapshot] + 1e-12;
                 if w_s <= self.next_series + 1e-12
@@ -547,43 +563,39 @@ impl<'a> Desiccation<'a> {
             if step >= last_step {
                 break;
             }
-            let (s, strength, scale) = self.uniform_state(w_s);
-            let Strength::Uniform { ec, tn } = strength else {
-                unreachable!("uniform drying")
-            };
+            let u = self.uniform_state(w_s);
             let next_time = time + dt;
-            plan.push(PlannedStep {
-                step: BlockStep {
-                    ec,
-                    tn,
-                    scale,
-                    next_radius_factor: self.mat.radius_factor(self.w_at(next_time)),
-                },
+            steps.push(BlockStep {
+                ec: u.ec,
+                tn: u.tn,
+                scale: u.scale,
+                next_radius_factor: self.mat.radius_factor(self.w_at(next_time)),
+            });
+            records.push(StepRecord {
                 w: w_s,
-                radius_factor: s,
+                radius_factor: u.s,
                 time_after: next_time,
             });
             time = next_time;
             w_s = self.w_at(time);
         }
-        let done = plan.len() >= 2 && self.run_block(&plan);
-        self.block_plan = plan;
+        let done = steps.len() >= 2 && self.run_block(&steps, &records);
+        (self.block_steps, self.block_records) = (steps, records);
         done
     }
 
     /// Runs the planned block; logs its breaks. False if it was undone.
-    fn run_block(&mut self, plan: &[PlannedStep]) -> bool {
+    fn run_block(&mut self, steps: &[BlockStep], records: &[StepRecord]) -> bool {
         let common = BlockCommon {
             dt: self.dt,
             damping: self.scene.numerics.damping,
             v_bound: self.v_bound,
         };
-        let steps: Vec<BlockStep> = plan.iter().map(|p| p.step).collect();
         let mut broke = std::mem::take(&mut self.block_breaks);
         broke.clear();
         let outcome = self
             .stepper
-            .step_block(&mut self.world, common, &steps, &mut broke);
+            .step_block(&mut self.world, common, steps, &mut broke);
         let done = match outcome {
             BlockOutcome::Undone { plain_steps } => {
                 self.plain_steps = plain_steps;
@@ -591,20 +603,23 @@ impl<'a> Desiccation<'a> {
             }
             BlockOutcome::Done { breaks } => {
                 for b in &broke {
-                    let p = &plan[b.step];
+                    let r = &records[b.step];
                     self.log.push(micro_crack(
                         &self.world.particles,
                         &b.contact,
                         (b.pos_i, b.pos_j),
-                        Some(p.radius_factor),
-                        p.w,
-                        p.time_after,
+                        Some(r.radius_factor),
+                        r.w,
+                        r.time_after,
                     ));
                     self.broken.count(&b.contact);
                 }
-                let last = plan.last().expect("a block has steps");
+                let (last, last_step) = (
+                    records.last().expect("a block has steps"),
+                    steps.last().expect("a block has steps"),
+                );
                 self.w = last.w;
-                self.radius_factor = Some(last.step.next_radius_factor);
+                self.radius_factor = Some(last_step.next_radius_factor);
                 if breaks > 0 {
                     log_breaks(
                         &mut self.world,
@@ -707,6 +722,20 @@ fn break_mode(state: u8) -> BreakMode {
     }
 }
 
+/// The radius particle `k` had in a step whose uniform radius factor was
+/// `step_radius_factor` (see `log_breaks`).
+fn step_radius(parts: &Particles, k: usize, step_radius_factor: Option<f64>) -> f64 {
+    match step_radius_factor {
+        Some(s) if k < parts.n_free => parts.r0[k] * s,
+        _ => parts.radius[k],
+    }
+}
+
+/// Particle `k`'s water content: its own under a gradient, else the mean `w`.
+fn water_of(parts: &Particles, k: usize, w: f64) -> f64 {
+    parts.w.get(k).copied().unwrap_or(w)
+}
+
 /// The micro-crack of ball-ball bond `c` that just broke, at the end of its step (time
 /// `time`, mean water content `w`): its particles at `pos` (i's, j's), with the radii
 /// that step used (`step_radius_factor`: see `log_breaks`).
@@ -718,11 +747,8 @@ fn micro_crack(
     w: f64,
     time: f64,
 ) -> MicroCrack {
-    let radius = |k: usize| match step_radius_factor {
-        Some(s) if k < parts.n_free => parts.r0[k] * s,
-        _ => parts.radius[k],
-    };
-    let w_of = |k: usize| parts.w.get(k).copied().unwrap_or(w);
+    let radius = |k: usize| step_radius(parts, k, step_radius_factor);
+    let w_of = |k: usize| water_of(parts, k, w);
     let (i, j) = (c.i as usize, c.j as usize);
     let d = pos_j - pos_i;
     let dist = d.length();
@@ -775,11 +801,8 @@ fn log_breaks(
         broken.count(c);
         c.state &= STATE_MASK;
     }
-    let radius = |k: usize| match step_radius_factor {
-        Some(s) if k < parts.n_free => parts.r0[k] * s,
-        _ => parts.radius[k],
-    };
-    let w_of = |k: usize| parts.w.get(k).copied().unwrap_or(w);
+    let radius = |k: usize| step_radius(parts, k, step_radius_factor);
+    let w_of = |k: usize| water_of(parts, k, w);
     for wc in world
         .wall_contacts
         .iter_mut()

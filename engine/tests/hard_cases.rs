@@ -240,34 +240,20 @@ fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
     );
     let n = one.particles.n_free;
     let bound = speed_bound(&long, 0.02);
+    // A particle's position, velocity and spin, as bits.
+    let bits = |w: &mudcrack_engine::world::World, k: usize| {
+        let (p, v) = (w.particles.pos[k], w.particles.vel[k]);
+        let omega = w.particles.omega[k];
+        [p.x, p.y, v.x, v.y, omega].map(f64::to_bits)
+    };
     for k in 0..n {
-        let (a, b) = (one.particles.pos[k], two.particles.pos[k]);
+        let a = one.particles.pos[k];
         assert!(a.is_finite() && one.particles.vel[k].length() < bound);
+        assert_eq!(bits(&one, k), bits(&two, k), "particle {k}");
         assert_eq!(
-            (a.x.to_bits(), a.y.to_bits()),
-            (b.x.to_bits(), b.y.to_bits()),
-            "particle {k}"
-        );
-        assert_eq!(
-            one.particles.omega[k].to_bits(),
-            two.particles.omega[k].to_bits()
-        );
-        let c = two_blocked.particles.pos[k];
-        assert_eq!(
-            (a.x.to_bits(), a.y.to_bits()),
-            (c.x.to_bits(), c.y.to_bits()),
+            bits(&one, k),
+            bits(&two_blocked, k),
             "particle {k}, blocks on two threads"
         );
-        assert_eq!(
-            one.particles.omega[k].to_bits(),
-            two_blocked.particles.omega[k].to_bits()
-        );
-        for other in [&two, &two_blocked] {
-            let (u, v) = (one.particles.vel[k], other.particles.vel[k]);
-            assert_eq!(
-                (u.x.to_bits(), u.y.to_bits()),
-                (v.x.to_bits(), v.y.to_bits())
-            );
-        }
     }
 }

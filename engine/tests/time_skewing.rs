@@ -7,15 +7,20 @@ use mudcrack_engine::run::Desiccation;
 use mudcrack_engine::step::{BlockShape, BlockStats};
 use mudcrack_engine::{Control, Scene};
 
+/// What a whole drying left: everything it recorded and its final state, as JSON (exact
+/// for f64: serde_json writes the shortest text that reads back to the same bits, and keeps
+/// -0), how its blocks went, its rebuilds and its micro-cracks.
+struct Dried {
+    records: String,
+    world: String,
+    stats: BlockStats,
+    rebuilds: u64,
+    microcracks: usize,
+}
+
 /// The whole drying of `scene` on `threads` threads with tiles and steps `block` (steps 0:
-/// one step at a time): everything it records and its final state, as JSON (exact for f64:
-/// serde_json writes the shortest text that reads back to the same bits, and keeps -0), and
-/// how its blocks went.
-fn dry(
-    scene: &Scene,
-    block: BlockShape,
-    threads: usize,
-) -> (String, String, BlockStats, u64, usize) {
+/// one step at a time).
+fn dry(scene: &Scene, block: BlockShape, threads: usize) -> Dried {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -34,8 +39,38 @@ fn dry(
             out.w_final_pct,
         ))
         .unwrap();
-        (records, world, stats, rebuilds, out.microcracks.len())
+        Dried {
+            records,
+            world,
+            stats,
+            rebuilds,
+            microcracks: out.microcracks.len(),
+        }
     })
+}
+
+/// Dries `scene` in single steps on one thread and in blocks of `steps` over tiles of
+/// `tile` on `threads`, and asserts the same bits, after checking that every path of a
+/// block was taken (without which the comparison would mean little).
+fn blocks_match_single_steps(scene: &Scene, tile: usize, steps: usize, threads: usize) {
+    let plain = dry(scene, BlockShape { tile, steps: 0 }, 1);
+    let blocked = dry(scene, BlockShape { tile, steps }, threads);
+    assert_eq!(plain.stats, BlockStats::default(), "steps 0 takes no block");
+    let stats = blocked.stats;
+    println!(
+        "{stats:?}; rebuilds {} and {}; micro-cracks {}",
+        plain.rebuilds, blocked.rebuilds, plain.microcracks
+    );
+    assert!(stats.done > 1000, "blocks were taken: {stats:?}");
+    assert!(stats.undone > 0, "a block was undone: {stats:?}");
+    assert!(
+        stats.breaks_handed_over > 0,
+        "bonds broke inside blocks: {stats:?}"
+    );
+    assert!(plain.microcracks > 0, "bonds broke");
+    assert_eq!(plain.rebuilds, blocked.rebuilds, "the same rebuilds");
+    assert!(plain.records == blocked.records, "the records differ");
+    assert!(plain.world == blocked.world, "the final states differ");
 }
 
 #[test]
@@ -52,35 +87,7 @@ fn blocks_of_steps_give_the_bits_of_single_steps_through_a_whole_drying() {
             "numerics.snapshot_w_pct=[26.2, 20]",
         ])
         .unwrap();
-    let (plain_shape, block_shape) = (
-        BlockShape {
-            tile: 128,
-            steps: 0,
-        },
-        BlockShape {
-            tile: 128,
-            steps: 4,
-        },
-    );
-    let plain = dry(&scene, plain_shape, 1);
-    let blocked = dry(&scene, block_shape, 1);
-    assert_eq!(plain.2, BlockStats::default(), "steps 0 takes no block");
-    let stats = blocked.2;
-    println!(
-        "{stats:?}; rebuilds {} and {}; micro-cracks {}",
-        plain.3, blocked.3, plain.4
-    );
-    // The test means something only if every path of a block was taken.
-    assert!(stats.done > 1000, "blocks were taken: {stats:?}");
-    assert!(stats.undone > 0, "a block was undone: {stats:?}");
-    assert!(
-        stats.breaks_handed_over > 0,
-        "bonds broke inside blocks: {stats:?}"
-    );
-    assert_eq!(plain.3, blocked.3, "the same rebuilds");
-    assert!(plain.4 > 0, "bonds broke");
-    assert!(plain.0 == blocked.0, "the records differ");
-    assert!(plain.1 == blocked.1, "the final states differ");
+    blocks_match_single_steps(&scene, 128, 4, 1);
 }
 
 #[test]
@@ -98,34 +105,5 @@ fn two_threads_sharing_each_stage_of_a_block_give_the_bits_of_single_steps() {
             "numerics.snapshot_w_pct=[26.2, 20]",
         ])
         .unwrap();
-    let plain = dry(
-        &scene,
-        BlockShape {
-            tile: 512,
-            steps: 0,
-        },
-        1,
-    );
-    let blocked = dry(
-        &scene,
-        BlockShape {
-            tile: 512,
-            steps: 4,
-        },
-        2,
-    );
-    let stats = blocked.2;
-    println!(
-        "{stats:?}; rebuilds {} and {}; micro-cracks {}",
-        plain.3, blocked.3, plain.4
-    );
-    assert!(stats.done > 1000, "blocks were taken: {stats:?}");
-    assert!(stats.undone > 0, "a block was undone: {stats:?}");
-    assert!(
-        stats.breaks_handed_over > 0,
-        "bonds broke inside blocks: {stats:?}"
-    );
-    assert_eq!(plain.3, blocked.3, "the same rebuilds");
-    assert!(plain.0 == blocked.0, "the records differ");
-    assert!(plain.1 == blocked.1, "the final states differ");
+    blocks_match_single_steps(&scene, 512, 4, 2);
 }
