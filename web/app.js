@@ -628,7 +628,8 @@ function casePage(root, id) {
         h('div', {}, statusBadge(c.status), c.status === 'running' ? ` ${Math.round((c.progress || 0) * 100)} %` : ''),
         h('div', {}, h('span', { class: 'muted' }, 'Parameters '), Object.entries(c.params || {}).map(([k, v]) => `${k} = ${fmtNum(v)}`).join(', ') || '–'),
         h('div', {}, h('span', { class: 'muted' }, 'Seed '), c.seed),
-        h('div', {}, h('span', { class: 'muted' }, 'Attempts '), `${c.attempts} / ${c.max_attempts}`),
+        h('div', {}, h('span', { class: 'muted' }, 'Attempts '), `${c.attempts} / ${c.max_attempts}`
+          + (c.interruptions ? ` (${c.interruptions} interrupted, not counted)` : '')),
         h('div', {}, h('span', { class: 'muted' }, 'Wall time '), fmtDuration(wallTime(c))),
         c.reused_from ? h('div', {}, h('span', { class: 'muted' }, 'Result reused from '), h('a', { href: `#/cases/${c.reused_from}` }, `case ${c.reused_from}`)) : null),
       c.last_error ? h('div', { class: 'error', id: 'case-error' }, h('strong', {}, c.status === 'failed' ? 'Failed: ' : 'Last error: '), h('pre', {}, c.last_error)) : null);

@@ -2,7 +2,8 @@
 //!
 //! Columns, in order:
 //! - `case_id`, `sweep_id`, `index`, `point`, `replicate` (Int64), `seed` (UInt64),
-//!   `scene_hash`, `engine_version`, `status` (Utf8), `attempts` (Int64),
+//!   `scene_hash`, `engine_version`, `status` (Utf8), `attempts`, `interruptions` (Int64:
+//!   attempts charged, and attempts cut short by the death of the process, not charged),
 //!   `reused_from` (Int64, null unless the result was reused from an identical case),
 //!   `last_error` (Utf8, nullable);
 //! - every scene parameter by its dotted name (`base.particle_radius_mm`, `drying.w_final_pct`,
@@ -66,6 +67,10 @@ pub fn to_parquet(rows: &[CaseRow], scenes: &[(i64, String)]) -> Result<Vec<u8>,
         ),
         ("status".into(), strs(rows, |r| Some(r.status.clone()))),
         ("attempts".into(), ints(rows, |r| Some(r.attempts))),
+        (
+            "interruptions".into(),
+            ints(rows, |r| Some(r.interruptions)),
+        ),
         ("reused_from".into(), ints(rows, |r| r.reused_from)),
         ("last_error".into(), strs(rows, |r| r.last_error.clone())),
     ];
@@ -181,6 +186,7 @@ mod tests {
             status: if metrics.is_some() { "done" } else { "queued" }.into(),
             attempts: 1,
             max_attempts: 3,
+            interruptions: 0,
             progress: 1.0,
             last_error: None,
             reused_from: None,

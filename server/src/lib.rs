@@ -14,6 +14,7 @@ pub mod queue;
 pub mod reanalyse;
 pub mod report;
 pub mod results;
+pub mod runs;
 pub mod serve;
 pub mod slurm;
 pub mod sweep;

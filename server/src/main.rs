@@ -111,6 +111,12 @@ struct ServeArgs {
     /// Lease of a running case, s: a case whose worker stops heartbeating is requeued after it.
     #[arg(long, value_name = "SECS", default_value_t = 30.0)]
     lease_secs: f64,
+    /// A case whose process died while running it (kill -9, a crash, the OOM killer, a
+    /// power loss) goes back to the queue without using up an attempt; after this many such
+    /// interruptions in a row it is failed.
+    #[arg(long, value_name = "K", default_value_t = mudcrack::serve::DEFAULT_MAX_INTERRUPTIONS,
+          value_parser = clap::value_parser!(i64).range(1..))]
+    max_interruptions: i64,
     /// Largest sweep accepted, cases.
     #[arg(long, value_name = "N", default_value_t = mudcrack::sweep::DEFAULT_MAX_CASES)]
     max_cases: usize,
@@ -286,6 +292,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         cfg.workers = n as usize;
     }
     cfg.lease_secs = args.lease_secs;
+    cfg.max_interruptions = args.max_interruptions;
     cfg.max_cases = args.max_cases;
     cfg.token = std::env::var("MUDCRACK_TOKEN").ok();
     cfg.executor = args.executor.executor().map_err(anyhow::Error::msg)?;

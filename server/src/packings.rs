@@ -5,9 +5,12 @@
 //!
 //! A file is written under a temporary name and renamed, so a reader never sees half of
 //! one; two workers depositing the same packing at once both write it, and either copy
-//! is the same. A file that does not parse is ignored (the case deposits afresh).
+//! is the same. A file that does not parse is ignored (the case deposits afresh). The
+//! temporary's name carries the writer's server run (see [`crate::runs`]), so a restarted
+//! service removes what a killed one left half-written.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use mudcrack_engine::run::PackingStore;
 use mudcrack_engine::sample::Settled;
@@ -15,11 +18,26 @@ use mudcrack_engine::sample::Settled;
 #[derive(Debug, Clone)]
 pub struct PackingDir {
     dir: PathBuf,
+    /// The writer's run id in temporary names.
+    run: String,
 }
 
+/// Tells apart the temporaries of one process's concurrent writes.
+static NEXT_TEMPORARY: AtomicU64 = AtomicU64::new(0);
+
 impl PackingDir {
+    /// A store written by a process with no server run (the CLI): its temporaries are
+    /// tagged with its pid, which no run's lock file names.
     pub fn new(dir: impl Into<PathBuf>) -> Self {
-        PackingDir { dir: dir.into() }
+        Self::for_run(dir, &format!("pid{}", std::process::id()))
+    }
+
+    /// A store written by the server run `run`.
+    pub fn for_run(dir: impl Into<PathBuf>, run: &str) -> Self {
+        PackingDir {
+            dir: dir.into(),
+            run: run.to_string(),
+        }
     }
 
     fn path(&self, key: &str) -> PathBuf {
@@ -28,10 +46,10 @@ impl PackingDir {
 
     fn write(&self, key: &str, settled: &Settled) -> std::io::Result<()> {
         std::fs::create_dir_all(&self.dir)?;
-        let tmp = self.dir.join(format!(
-            ".{key}.{}.{:?}.tmp",
-            std::process::id(),
-            std::thread::current().id()
+        let n = NEXT_TEMPORARY.fetch_add(1, Ordering::Relaxed);
+        let tmp = self.dir.join(crate::runs::temporary_name(
+            &format!("{key}.{n}"),
+            &self.run,
         ));
         let text = serde_json::to_vec(settled).map_err(std::io::Error::other)?;
         std::fs::write(&tmp, text)?;

@@ -73,8 +73,12 @@ pub struct CaseRow {
     pub scene_hash: String,
     pub engine_version: String,
     pub status: String,
+    /// Attempts charged to the case: those that ended by themselves (done, or failed) and
+    /// the running one. An attempt cut short by the death of the process is not one.
     pub attempts: i64,
     pub max_attempts: i64,
+    /// Attempts cut short by the death of the process running them (not charged).
+    pub interruptions: i64,
     pub progress: f64,
     pub last_error: Option<String>,
     pub reused_from: Option<i64>,
@@ -108,7 +112,7 @@ pub struct StatusCounts {
 }
 
 const CASE_COLUMNS: &str = "id, sweep_id, idx, point, replicate, params, seed, scene_hash, \
-     engine_version, status, attempts, max_attempts, progress, last_error, reused_from, \
+     engine_version, status, attempts, max_attempts, interruptions, progress, last_error, reused_from, \
      result_dir, metrics, cost, created_at, started_at, finished_at";
 
 fn json_col(row: &sqlx::sqlite::SqliteRow, name: &str) -> Option<Value> {
@@ -130,6 +134,7 @@ fn case_row(row: &sqlx::sqlite::SqliteRow) -> CaseRow {
         status: row.get("status"),
         attempts: row.get("attempts"),
         max_attempts: row.get("max_attempts"),
+        interruptions: row.get("interruptions"),
         progress: row.get("progress"),
         last_error: row.get("last_error"),
         reused_from: row.get("reused_from"),
@@ -206,17 +211,25 @@ pub async fn create_sweep(
     Ok(id)
 }
 
+/// Who claims a case: a worker `owner` of the server run `run` (see [`crate::runs`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Claimant<'a> {
+    pub run: &'a str,
+    pub owner: &'a str,
+}
+
 /// Claims the next case: highest priority, then oldest; never a case whose identical twin
 /// (same scene hash) is running, so identical cases are computed once.
 pub async fn claim(
     db: &Db,
-    owner: &str,
+    by: Claimant<'_>,
     lease_secs: f64,
     now: f64,
 ) -> Result<Option<Claimed>, sqlx::Error> {
     let row = sqlx::query(
         "UPDATE jobs SET status = 'running', attempts = attempts + 1, lease_owner = ?1, \
-             lease_expires = ?2 + ?3, heartbeat_at = ?2, started_at = ?2, progress = 0 \
+             lease_run = ?4, lease_expires = ?2 + ?3, heartbeat_at = ?2, started_at = ?2, \
+             progress = 0 \
          WHERE id IN ( \
              SELECT j.id FROM jobs j \
              WHERE j.status = 'queued' AND j.run_after <= ?2 \
@@ -225,9 +238,10 @@ pub async fn claim(
              ORDER BY j.priority DESC, j.id LIMIT 1) \
          RETURNING id, scene, scene_hash, attempts, max_attempts",
     )
-    .bind(owner)
+    .bind(by.owner)
     .bind(now)
     .bind(lease_secs)
+    .bind(by.run)
     .fetch_optional(db)
     .await?;
     Ok(row.map(|r| Claimed {
@@ -311,6 +325,7 @@ pub async fn complete(
     let r = sqlx::query(
         "UPDATE jobs SET status = 'done', lease_owner = NULL, lease_expires = NULL, \
              finished_at = ?1, progress = 1, last_error = NULL, result_dir = ?2, \
+             interruptions_in_row = 0, \
              metrics = coalesce((SELECT t.metrics FROM jobs t WHERE t.id = ?5), ?3), \
              cost = coalesce((SELECT t.cost FROM jobs t WHERE t.id = ?5), ?4), \
              reused_from = ?5 \
@@ -420,7 +435,8 @@ pub async fn fail(
              status = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END, \
              finished_at = CASE WHEN attempts >= max_attempts THEN ?1 ELSE NULL END, \
              run_after = ?1 + min(60, 2 << (min(max(attempts, 1), 6) - 1)), \
-             lease_owner = NULL, lease_expires = NULL, last_error = ?2 \
+             lease_owner = NULL, lease_expires = NULL, last_error = ?2, \
+             interruptions_in_row = 0 \
          WHERE id = ?3 AND lease_owner = ?4 AND status = 'running'",
     )
     .bind(now)
@@ -448,18 +464,78 @@ pub async fn release(db: &Db, id: i64, owner: &str) -> Result<bool, sqlx::Error>
 
 /// Returns cases whose lease expired to the queue (or marks them failed when their
 /// attempts are used up). Returns the ids of the cases reaped.
+///
+/// This charges the attempt: it is meant for a worker that lives but stopped renewing (a
+/// hung engine, a stalled disk). The leases of a process that died are given back
+/// uncharged by [`recover_interrupted`] first, as soon as the death is known.
 pub async fn reap(db: &Db, now: f64) -> Result<Vec<i64>, sqlx::Error> {
     let rows = sqlx::query(
         "UPDATE jobs SET \
              status = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END, \
              finished_at = CASE WHEN attempts >= max_attempts THEN ?1 ELSE NULL END, \
-             last_error = 'lease expired (worker lost)', \
+             last_error = 'lease expired (worker lost)', interruptions_in_row = 0, \
              lease_owner = NULL, lease_expires = NULL \
          WHERE status = 'running' AND lease_expires < ?1 RETURNING id",
     )
     .bind(now)
     .fetch_all(db)
     .await?;
+    Ok(rows.iter().map(|r| r.get(0)).collect())
+}
+
+/// The server runs whose workers hold leases of running cases.
+pub async fn leased_runs(db: &Db) -> Result<Vec<String>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT DISTINCT lease_run FROM jobs WHERE status = 'running' AND lease_run IS NOT NULL",
+    )
+    .fetch_all(db)
+    .await?;
+    Ok(rows.iter().map(|r| r.get(0)).collect())
+}
+
+/// The assignments of an interrupted attempt, shared with the Slurm executor's node
+/// failures: `?2` is the most interruptions in a row, `?3` the time, `?4` the last error of
+/// a case that goes back to the queue. The claim's `attempts + 1` is undone. SQLite
+/// evaluates every SET expression on the row as it was, so `interruptions_in_row + 1` is the
+/// count including this interruption throughout.
+pub(crate) const INTERRUPTED_SET: &str = "\
+    interruptions = interruptions + 1, \
+    interruptions_in_row = interruptions_in_row + 1, \
+    attempts = max(attempts - 1, 0), \
+    status = CASE WHEN interruptions_in_row + 1 >= ?2 THEN 'failed' ELSE 'queued' END, \
+    finished_at = CASE WHEN interruptions_in_row + 1 >= ?2 THEN ?3 ELSE NULL END, \
+    last_error = CASE WHEN interruptions_in_row + 1 >= ?2 \
+        THEN 'interrupted ' || (interruptions_in_row + 1) || \
+             ' times: the process died while running it each time' \
+        ELSE ?4 END, \
+    run_after = ?3, progress = 0, lease_owner = NULL, lease_expires = NULL, lease_run = NULL";
+
+/// The last error of a case given back to the queue by an interruption.
+pub const INTERRUPTED: &str =
+    "interrupted: the process running it died (not counted as an attempt)";
+
+/// Gives back the running cases of the dead server run `run`: each attempt was cut short
+/// by the death of its process, so it is not charged (the claim's `attempts + 1` is undone)
+/// and the case is claimable at once. The interruption is counted; at `max_in_row`
+/// interruptions in a row the case is failed instead, since a case that kills its process
+/// every time would otherwise be retried for ever. Returns the ids of the cases.
+pub async fn recover_interrupted(
+    db: &Db,
+    run: &str,
+    max_in_row: i64,
+    now: f64,
+) -> Result<Vec<i64>, sqlx::Error> {
+    let sql = format!(
+        "UPDATE jobs SET {INTERRUPTED_SET} WHERE status = 'running' AND lease_run = ?1 \
+         RETURNING id"
+    );
+    let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(run)
+        .bind(max_in_row.max(1))
+        .bind(now)
+        .bind(INTERRUPTED)
+        .fetch_all(db)
+        .await?;
     Ok(rows.iter().map(|r| r.get(0)).collect())
 }
 
@@ -494,8 +570,8 @@ pub async fn cancel_case(db: &Db, id: i64, now: f64) -> Result<bool, sqlx::Error
 /// Re-queues only the failed cases of a sweep (fresh attempts); returns how many.
 pub async fn retry_failed(db: &Db, sweep_id: i64) -> Result<u64, sqlx::Error> {
     let r = sqlx::query(
-        "UPDATE jobs SET status = 'queued', attempts = 0, run_after = 0, finished_at = NULL, \
-             last_error = NULL, progress = 0 \
+        "UPDATE jobs SET status = 'queued', attempts = 0, interruptions_in_row = 0, \
+             run_after = 0, finished_at = NULL, last_error = NULL, progress = 0 \
          WHERE sweep_id = ? AND status = 'failed'",
     )
     .bind(sweep_id)
@@ -680,6 +756,11 @@ mod tests {
         create_sweep(db, &spec, &cases, 0.0).await.unwrap()
     }
 
+    /// Worker `owner` of the server run "r1".
+    fn by(owner: &str) -> Claimant<'_> {
+        Claimant { run: "r1", owner }
+    }
+
     fn done<'a>() -> Completion<'a> {
         Completion {
             result_dir: "cases/1",
@@ -693,7 +774,7 @@ mod tests {
     async fn mean_case_time_is_estimated_from_running_cases_before_any_finishes() {
         let db = temp_db("eta").await;
         let sweep = one_case_sweep(&db, 0.3).await;
-        let a = claim(&db, "a", 10.0, 100.0).await.unwrap().unwrap();
+        let a = claim(&db, by("a"), 10.0, 100.0).await.unwrap().unwrap();
         // 4 % in after 4 s: too early to estimate.
         assert!(heartbeat(&db, a.id, "a", 0.04, 10.0, 104.0).await.unwrap());
         assert_eq!(sweep_counts(&db, sweep, 104.0).await.unwrap().2, None);
@@ -711,11 +792,11 @@ mod tests {
     async fn a_stale_workers_completion_is_refused() {
         let db = temp_db("stale").await;
         one_case_sweep(&db, 0.3).await;
-        let a = claim(&db, "a", 10.0, 100.0).await.unwrap().unwrap();
-        assert!(claim(&db, "b", 10.0, 100.0).await.unwrap().is_none());
+        let a = claim(&db, by("a"), 10.0, 100.0).await.unwrap().unwrap();
+        assert!(claim(&db, by("b"), 10.0, 100.0).await.unwrap().is_none());
         // Worker a is stuck: its lease (expiring at 110) runs out and the reaper requeues.
         assert_eq!(reap(&db, 111.0).await.unwrap().len(), 1);
-        let b = claim(&db, "b", 10.0, 112.0).await.unwrap().unwrap();
+        let b = claim(&db, by("b"), 10.0, 112.0).await.unwrap().unwrap();
         assert_eq!(a.id, b.id);
         assert_eq!(b.attempts, 2);
         // a wakes up: its heartbeat and completion are refused, nothing is written.
@@ -738,14 +819,14 @@ mod tests {
         let db = temp_db("retry").await;
         let sweep = one_case_sweep(&db, 0.3).await;
         let other = one_case_sweep(&db, 0.5).await;
-        let c = claim(&db, "w", 10.0, 0.0).await.unwrap().unwrap();
+        let c = claim(&db, by("w"), 10.0, 0.0).await.unwrap().unwrap();
         assert!(fail(&db, c.id, "w", "boom", 1.0).await.unwrap());
         // Backoff after attempt 1 is 2 s: the other sweep's case is claimed first.
-        let d = claim(&db, "w", 10.0, 1.5).await.unwrap().unwrap();
+        let d = claim(&db, by("w"), 10.0, 1.5).await.unwrap().unwrap();
         assert_ne!(d.id, c.id);
         assert!(complete(&db, d.id, "w", &done(), 2.0).await.unwrap());
-        assert!(claim(&db, "w", 10.0, 2.5).await.unwrap().is_none());
-        let c2 = claim(&db, "w", 10.0, 3.5).await.unwrap().unwrap();
+        assert!(claim(&db, by("w"), 10.0, 2.5).await.unwrap().is_none());
+        let c2 = claim(&db, by("w"), 10.0, 3.5).await.unwrap().unwrap();
         assert_eq!((c2.id, c2.attempts), (c.id, 2));
         assert!(fail(&db, c.id, "w", "boom again", 4.0).await.unwrap());
         let (row, _) = get_case(&db, c.id).await.unwrap().unwrap();
@@ -763,13 +844,13 @@ mod tests {
         one_case_sweep(&db, 0.3).await;
         one_case_sweep(&db, 0.3).await;
         let (old, new) = (r#"{"main_cracks":1}"#, r#"{"main_cracks":2}"#);
-        let a = claim(&db, "w", 10.0, 0.0).await.unwrap().unwrap();
+        let a = claim(&db, by("w"), 10.0, 0.0).await.unwrap().unwrap();
         let first = Completion {
             metrics: old,
             ..done()
         };
         assert!(complete(&db, a.id, "w", &first, 1.0).await.unwrap());
-        let b = claim(&db, "w", 10.0, 2.0).await.unwrap().unwrap();
+        let b = claim(&db, by("w"), 10.0, 2.0).await.unwrap().unwrap();
         let (twin, dir, metrics, cost) =
             done_twin(&db, &b.scene_hash, b.id).await.unwrap().unwrap();
         assert_eq!((twin, metrics.as_deref()), (a.id, Some(old)));
@@ -799,14 +880,109 @@ mod tests {
         let db = temp_db("twins").await;
         one_case_sweep(&db, 0.3).await;
         one_case_sweep(&db, 0.3).await;
-        let a = claim(&db, "a", 10.0, 0.0).await.unwrap().unwrap();
+        let a = claim(&db, by("a"), 10.0, 0.0).await.unwrap().unwrap();
         // The twin waits while a runs.
-        assert!(claim(&db, "b", 10.0, 0.0).await.unwrap().is_none());
+        assert!(claim(&db, by("b"), 10.0, 0.0).await.unwrap().is_none());
         assert!(cancel_case(&db, a.id, 1.0).await.unwrap());
         assert!(!heartbeat(&db, a.id, "a", 0.1, 10.0, 1.0).await.unwrap());
         assert!(!complete(&db, a.id, "a", &done(), 1.0).await.unwrap());
-        let b = claim(&db, "b", 10.0, 1.0).await.unwrap().unwrap();
+        let b = claim(&db, by("b"), 10.0, 1.0).await.unwrap().unwrap();
         assert!(done_twin(&db, &b.scene_hash, b.id).await.unwrap().is_none());
         assert!(!cancel_case(&db, a.id, 2.0).await.unwrap());
+    }
+
+    #[tokio::test]
+    async fn an_interruption_is_not_charged_and_the_case_is_claimable_at_once() {
+        let db = temp_db("interrupted").await;
+        one_case_sweep(&db, 0.3).await;
+        let a = claim(&db, by("a"), 600.0, 100.0).await.unwrap().unwrap();
+        assert_eq!(a.attempts, 1);
+        assert_eq!(leased_runs(&db).await.unwrap(), vec!["r1".to_string()]);
+        // Another run's leases are not touched.
+        assert!(
+            recover_interrupted(&db, "r2", 5, 101.0)
+                .await
+                .unwrap()
+                .is_empty()
+        );
+        // Run r1 died long before its 600 s lease runs out.
+        assert_eq!(
+            recover_interrupted(&db, "r1", 5, 101.0).await.unwrap(),
+            vec![a.id]
+        );
+        let (row, _) = get_case(&db, a.id).await.unwrap().unwrap();
+        assert_eq!(
+            (row.status.as_str(), row.attempts, row.interruptions),
+            ("queued", 0, 1)
+        );
+        assert_eq!(row.last_error.as_deref(), Some(INTERRUPTED));
+        assert!(leased_runs(&db).await.unwrap().is_empty());
+        // No backoff: claimable in the same second; the new attempt is attempt 1 again.
+        let again = claim(&db, by("b"), 600.0, 101.0).await.unwrap().unwrap();
+        assert_eq!((again.id, again.attempts), (a.id, 1));
+        assert!(complete(&db, a.id, "b", &done(), 102.0).await.unwrap());
+        let (row, _) = get_case(&db, a.id).await.unwrap().unwrap();
+        assert_eq!(
+            (row.status.as_str(), row.attempts, row.interruptions),
+            ("done", 1, 1)
+        );
+    }
+
+    #[tokio::test]
+    async fn a_case_interrupted_k_times_in_a_row_fails_with_its_reason() {
+        let db = temp_db("always-interrupted").await;
+        one_case_sweep(&db, 0.3).await;
+        for k in 1..=3 {
+            let c = claim(&db, by("w"), 600.0, k as f64).await.unwrap().unwrap();
+            assert_eq!(c.attempts, 1, "interruption {k} was charged");
+            recover_interrupted(&db, "r1", 3, k as f64).await.unwrap();
+        }
+        let (row, _) = get_case(&db, 1).await.unwrap().unwrap();
+        assert_eq!(
+            (row.status.as_str(), row.attempts, row.interruptions),
+            ("failed", 0, 3)
+        );
+        assert_eq!(
+            row.last_error.as_deref(),
+            Some("interrupted 3 times: the process died while running it each time")
+        );
+        assert!(claim(&db, by("w"), 600.0, 10.0).await.unwrap().is_none());
+    }
+
+    #[tokio::test]
+    async fn a_failure_of_the_case_itself_is_charged_and_ends_the_run_of_interruptions() {
+        let db = temp_db("charged").await;
+        one_case_sweep(&db, 0.3).await; // max_attempts 2
+        claim(&db, by("w"), 600.0, 0.0).await.unwrap().unwrap();
+        recover_interrupted(&db, "r1", 2, 0.0).await.unwrap();
+        let c = claim(&db, by("w"), 600.0, 0.0).await.unwrap().unwrap();
+        assert!(
+            fail(&db, c.id, "w", "the engine panicked", 1.0)
+                .await
+                .unwrap()
+        );
+        let (row, _) = get_case(&db, c.id).await.unwrap().unwrap();
+        assert_eq!(
+            (row.status.as_str(), row.attempts, row.interruptions),
+            ("queued", 1, 1)
+        );
+        // The failure reset the row of interruptions: one more is not the second in a row.
+        let c = claim(&db, by("w"), 600.0, 10.0).await.unwrap().unwrap();
+        assert_eq!(c.attempts, 2);
+        recover_interrupted(&db, "r1", 2, 10.0).await.unwrap();
+        let (row, _) = get_case(&db, c.id).await.unwrap().unwrap();
+        assert_eq!(
+            (row.status.as_str(), row.attempts, row.interruptions),
+            ("queued", 1, 2)
+        );
+        // The second charged failure uses up max_attempts 2.
+        let c = claim(&db, by("w"), 600.0, 10.0).await.unwrap().unwrap();
+        assert!(
+            fail(&db, c.id, "w", "the engine panicked", 11.0)
+                .await
+                .unwrap()
+        );
+        let (row, _) = get_case(&db, c.id).await.unwrap().unwrap();
+        assert_eq!((row.status.as_str(), row.attempts), ("failed", 2));
     }
 }

@@ -9,6 +9,7 @@ use std::time::Duration;
 use crate::api::{self, AppState};
 use crate::events::Events;
 use crate::queue;
+use crate::runs::{self, ServerRun};
 use crate::slurm::{SlurmConfig, SlurmExecutor};
 use crate::worker::{RunningCases, WorkerConfig, WorkerPool};
 
@@ -45,6 +46,9 @@ pub struct ServeConfig {
     pub bind: SocketAddr,
     pub workers: usize,
     pub lease_secs: f64,
+    /// Interruptions in a row (the process died while running the case) after which a
+    /// case is failed.
+    pub max_interruptions: i64,
     pub max_cases: usize,
     /// Required (and enforced on mutating routes) when `bind` is not loopback.
     pub token: Option<String>,
@@ -61,6 +65,7 @@ impl ServeConfig {
             bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
             workers: std::thread::available_parallelism().map_or(1, |n| n.get()),
             lease_secs: 30.0,
+            max_interruptions: DEFAULT_MAX_INTERRUPTIONS,
             max_cases: crate::sweep::DEFAULT_MAX_CASES,
             token: None,
             poll: Duration::from_millis(200),
@@ -69,6 +74,9 @@ impl ServeConfig {
         }
     }
 }
+
+/// `--max-interruptions` unless given.
+pub const DEFAULT_MAX_INTERRUPTIONS: i64 = 5;
 
 /// Why the service cannot start.
 #[derive(Debug, thiserror::Error)]
@@ -108,6 +116,8 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
         return Err(ServeError::NoToken(cfg.bind));
     }
     let db = queue::open(&cfg.data_dir).await?;
+    let run = Arc::new(ServerRun::start(&cfg.data_dir)?);
+    recover_at_start(&db, &run, &cfg).await?;
     let listener = tokio::net::TcpListener::bind(cfg.bind).await?;
     let addr = listener.local_addr()?;
     let running = RunningCases::default();
@@ -121,6 +131,8 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
                     data_dir: cfg.data_dir.clone(),
                     lease_secs: cfg.lease_secs,
                     poll: cfg.poll,
+                    run: run.clone(),
+                    max_interruptions: cfg.max_interruptions,
                 },
                 running.clone(),
                 events.clone(),
@@ -128,9 +140,15 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
             (Started::Pool(pool), cfg.workers)
         }
         Executor::Slurm(sc) => {
-            let ex =
-                SlurmExecutor::start(db.clone(), sc.clone(), cfg.data_dir.clone(), events.clone())
-                    .await?;
+            let ex = SlurmExecutor::start(
+                db.clone(),
+                sc.clone(),
+                cfg.data_dir.clone(),
+                run.clone(),
+                cfg.max_interruptions,
+                events.clone(),
+            )
+            .await?;
             // The ETA's divisor: an array runs at most `throttle` tasks at once.
             (Started::Slurm(ex), sc.throttle)
         }
@@ -173,6 +191,30 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
     }
     tracing::info!(%addr, data = %cfg.data_dir.display(), "listening on {addr}");
     Ok(Running { addr, stop, done })
+}
+
+/// What killed processes left on the data directory, cleared before anything runs: their
+/// cases go back to the queue at once and uncharged (no waiting for their leases to
+/// expire), and their temporary case directories and half-written packings are removed.
+async fn recover_at_start(
+    db: &queue::Db,
+    run: &ServerRun,
+    cfg: &ServeConfig,
+) -> Result<(), ServeError> {
+    let recovered = runs::recover_dead_runs(db, run, cfg.max_interruptions).await?;
+    let mut removed = 0;
+    for sub in ["cases", "packings"] {
+        removed += runs::sweep_temporaries(&cfg.data_dir.join(sub), &cfg.data_dir, run).len();
+    }
+    run.remove_dead_locks();
+    if !recovered.is_empty() || removed > 0 {
+        tracing::warn!(
+            cases = recovered.len(),
+            temporaries = removed,
+            "recovered from a process that died: cases requeued uncharged, temporaries removed"
+        );
+    }
+    Ok(())
 }
 
 /// Runs until `signal` resolves, then shuts down gracefully.

@@ -5,7 +5,10 @@
 //! directory, renames it to `DIR/cases/<id>`, and only then marks the job done (fenced by its
 //! lease). A heartbeat task on the runtime renews the lease while the engine runs; when the
 //! lease is lost (the case was cancelled, or reaped) it sets the engine's cancel flag.
-//! On shutdown running cases are cancelled and handed back to the queue, uncounted.
+//! On shutdown running cases are cancelled and handed back to the queue, uncounted. A
+//! process that dies without a shutdown leaves its leases behind; the reaper of any live
+//! run on the data directory (this one's at start) gives them back uncharged as soon as
+//! the dead run's lock is free (see [`crate::runs`]).
 //! Every claim, progress report and end of a case is told to [`Events`] (never blocking).
 
 use std::collections::HashMap;
@@ -21,7 +24,8 @@ use serde_json::{Value, json};
 use crate::case::Summary;
 use crate::events::Events;
 use crate::packings::PackingDir;
-use crate::queue::{self, Completion, Db};
+use crate::queue::{self, Claimant, Completion, Db};
+use crate::runs::{self, ServerRun};
 
 /// How the pool runs.
 #[derive(Debug, Clone)]
@@ -32,6 +36,10 @@ pub struct WorkerConfig {
     pub lease_secs: f64,
     /// Idle wait between claims when the queue is empty.
     pub poll: Duration,
+    /// This process's server run: it names the leases and the temporaries.
+    pub run: Arc<ServerRun>,
+    /// Interruptions in a row after which a case is failed.
+    pub max_interruptions: i64,
 }
 
 /// The cancel flags of the cases running in this process, by case id: a cancel through the
@@ -86,16 +94,15 @@ impl WorkerPool {
         let rt = tokio::runtime::Handle::current();
         let shutdown = Arc::new(AtomicBool::new(false));
         std::fs::create_dir_all(cfg.data_dir.join("cases"))?;
-        remove_stale_temporaries(&cfg.data_dir.join("cases"), cfg.lease_secs);
-        // A process-unique owner prefix: leases of an earlier (killed) process never match.
-        let process = format!("{}-{:x}", std::process::id(), (queue::now() * 1e6) as u64);
         let mut threads = Vec::new();
         for k in 0..cfg.workers.max(1) {
             let w = Worker {
                 db: db.clone(),
                 cfg: cfg.clone(),
                 rt: rt.clone(),
-                owner: format!("{process}-w{k}"),
+                slot: k,
+                // Unique per process: leases of an earlier (killed) process never match.
+                owner: format!("{}-w{k}", cfg.run.id()),
                 shutdown: shutdown.clone(),
                 running: running.clone(),
                 events: events.clone(),
@@ -108,10 +115,17 @@ impl WorkerPool {
             );
         }
         let (db2, stop, lease) = (db, shutdown.clone(), cfg.lease_secs);
+        let (run, max_interruptions) = (cfg.run.clone(), cfg.max_interruptions);
         let reaped = events;
         rt.spawn(async move {
             let every = Duration::from_secs_f64((lease / 4.0).clamp(0.1, 10.0));
             while !stop.load(Ordering::Relaxed) {
+                // A dead process's cases first, uncharged; then the expired leases of live
+                // workers that stopped renewing, charged.
+                match runs::recover_dead_runs(&db2, &run, max_interruptions).await {
+                    Ok(ids) => ids.iter().for_each(|&id| reaped.case(id)),
+                    Err(e) => tracing::error!(error = %e, "recovering dead runs' cases failed"),
+                }
                 match queue::reap(&db2, queue::now()).await {
                     Ok(ids) if ids.is_empty() => {}
                     Ok(ids) => {
@@ -145,6 +159,8 @@ struct Worker {
     db: Db,
     cfg: WorkerConfig,
     rt: tokio::runtime::Handle,
+    /// The worker's number in the pool.
+    slot: usize,
     owner: String,
     shutdown: Arc<AtomicBool>,
     running: RunningCases,
@@ -163,9 +179,13 @@ impl Worker {
             }
         };
         while !self.shutdown.load(Ordering::SeqCst) {
+            let by = Claimant {
+                run: self.cfg.run.id(),
+                owner: &self.owner,
+            };
             let claimed = self.rt.block_on(queue::claim(
                 &self.db,
-                &self.owner,
+                by,
                 self.cfg.lease_secs,
                 queue::now(),
             ));
@@ -255,7 +275,7 @@ impl Worker {
             water.store(p.w_pct.to_bits(), Ordering::Relaxed);
         };
         // The cases of a sweep that share a seed and a sample deposit once.
-        let packings = PackingDir::new(self.cfg.data_dir.join("packings"));
+        let packings = PackingDir::for_run(self.cfg.data_dir.join("packings"), self.cfg.run.id());
         let ctrl = Control {
             cancel: Some(&cancel),
             progress: Some(&on_progress),
@@ -306,11 +326,12 @@ impl Worker {
                         Ok(true)
                     )
                 };
+                let tmp = runs::temporary_name(&format!("{id}.w{}", self.slot), self.cfg.run.id());
                 match write_dir(
                     pool,
                     &self.cfg.data_dir,
                     &rel,
-                    &self.owner,
+                    &tmp,
                     &scene,
                     &outcome,
                     still_mine,
@@ -414,31 +435,6 @@ async fn heartbeat_loop(
     }
 }
 
-/// Removes temporary case directories left by a killed process: any not written to for
-/// longer than two leases (and at least a minute) has no live writer.
-fn remove_stale_temporaries(cases: &Path, lease_secs: f64) {
-    let limit = Duration::from_secs_f64((2.0 * lease_secs).max(60.0));
-    let Ok(entries) = std::fs::read_dir(cases) else {
-        return;
-    };
-    for e in entries.flatten() {
-        let name = e.file_name().to_string_lossy().to_string();
-        let age = e
-            .metadata()
-            .and_then(|m| m.modified())
-            .ok()
-            .and_then(|t| t.elapsed().ok());
-        if name.starts_with('.') && name.ends_with(".tmp") && age.is_some_and(|a| a > limit) {
-            match std::fs::remove_dir_all(e.path()) {
-                Ok(()) => tracing::info!(dir = %e.path().display(), "removed a stale temporary"),
-                Err(err) => {
-                    tracing::warn!(dir = %e.path().display(), error = %err, "cannot remove")
-                }
-            }
-        }
-    }
-}
-
 /// Writes the case directory under a temporary name and renames it to `data/rel` if
 /// `still_mine()` (the lease is still held) after the write; `None` if not (nothing kept).
 /// The files are drawn and written on the worker's own engine thread (`pool`), as one
@@ -447,18 +443,13 @@ fn write_dir(
     pool: &rayon::ThreadPool,
     data: &Path,
     rel: &str,
-    owner: &str,
+    tmp_name: &str,
     scene: &Scene,
     outcome: &mudcrack_engine::Outcome,
     still_mine: impl Fn() -> bool,
 ) -> Result<Option<Summary>, String> {
     let target = data.join(rel);
-    let name = target
-        .file_name()
-        .and_then(|n| n.to_str())
-        .unwrap_or("case")
-        .to_string();
-    let tmp = target.with_file_name(format!(".{name}.{owner}.tmp"));
+    let tmp = target.with_file_name(tmp_name);
     let _ = std::fs::remove_dir_all(&tmp);
     let summary = pool
         .install(|| crate::case::write_case_dir(&tmp, scene, outcome))

@@ -200,6 +200,15 @@ pub fn parse_scontrol(out: &str, array_job_id: i64) -> HashMap<i64, TaskInfo> {
 }
 
 /// `scontrol show job` of an array the controller has forgotten (purged after MinJobAge).
+/// Whether Slurm's JobState says the task died through no fault of its case: its node
+/// failed or did not boot, or it was preempted. Such an end is an interruption, not a
+/// failed attempt. OUT_OF_MEMORY is not one: the case asked for more than `--mem` gives,
+/// and will again.
+pub fn is_interruption(slurm_state: &str) -> bool {
+    let base = slurm_state.split('+').next().unwrap_or(slurm_state).trim();
+    matches!(base, "NODE_FAIL" | "BOOT_FAIL" | "PREEMPTED")
+}
+
 pub fn is_unknown_job(e: &CliError) -> bool {
     matches!(e, CliError::Failed { stderr, .. } if stderr.contains("Invalid job id"))
 }
@@ -269,6 +278,19 @@ JobId=9 ArrayJobId=8 ArrayTaskId=0 JobState=COMPLETED ExitCode=0:0
             ("DEADLINE", TimedOut),
         ] {
             assert_eq!(TaskState::from_slurm(s), want, "{s}");
+        }
+        // A dead node or a preemption is no fault of the case; running out of memory is.
+        for s in ["NODE_FAIL", "BOOT_FAIL", "PREEMPTED", "PREEMPTED+"] {
+            assert!(is_interruption(s), "{s}");
+        }
+        for s in [
+            "FAILED",
+            "OUT_OF_MEMORY",
+            "TIMEOUT",
+            "COMPLETED",
+            "CANCELLED",
+        ] {
+            assert!(!is_interruption(s), "{s}");
         }
         assert_eq!(parse_sbatch("42\n"), Some(42));
         assert_eq!(parse_sbatch("42;cluster\n"), Some(42));

@@ -221,6 +221,18 @@ pub async fn unsubmitted_arrays(db: &Db) -> Result<Vec<ArrayRow>, sqlx::Error> {
     Ok(rows.iter().map(array_row).collect())
 }
 
+/// The directories of arrays whose every task has ended (been settled).
+pub async fn settled_array_dirs(db: &Db) -> Result<Vec<String>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT dir FROM slurm_arrays a \
+         WHERE NOT EXISTS (SELECT 1 FROM slurm_tasks t WHERE t.array_id = a.id AND t.settled = 0) \
+         ORDER BY id",
+    )
+    .fetch_all(db)
+    .await?;
+    Ok(rows.iter().map(|r| r.get(0)).collect())
+}
+
 /// Submitted arrays with a task whose end has not been applied yet.
 pub async fn open_arrays(db: &Db) -> Result<Vec<ArrayRow>, sqlx::Error> {
     let rows = sqlx::query(
@@ -314,6 +326,10 @@ pub enum Outcome<'a> {
     },
     /// The attempt failed: back to the queue after a backoff while attempts remain.
     Failed { error: &'a str },
+    /// The task's process died through no fault of the case (its node failed, it was
+    /// preempted): back to the queue at once, the attempt not charged, unless the case has
+    /// now been interrupted `max_in_row` times in a row.
+    Interrupted { error: &'a str, max_in_row: i64 },
     /// Cancelled in Slurm by someone else than the service: the case is cancelled.
     Cancelled { error: &'a str },
     /// The case no longer belongs to the task (cancelled or re-queued): only the task ends.
@@ -366,7 +382,7 @@ pub async fn settle(
             let sql = format!(
                 "UPDATE jobs SET status = 'done', lease_owner = NULL, finished_at = ?, \
                      progress = 1, last_error = NULL, result_dir = ?, metrics = ?, cost = ?, \
-                     reused_from = NULL {fence}"
+                     reused_from = NULL, interruptions_in_row = 0 {fence}"
             );
             sqlx::query(sqlx::AssertSqlSafe(sql))
                 .bind(now)
@@ -389,7 +405,8 @@ pub async fn settle(
                 "UPDATE jobs SET \
                      status = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END, \
                      finished_at = CASE WHEN attempts >= max_attempts THEN ?1 ELSE NULL END, \
-                     run_after = ?1 + ?2, progress = 0, lease_owner = NULL, last_error = ?3 \
+                     run_after = ?1 + ?2, progress = 0, lease_owner = NULL, last_error = ?3, \
+                     interruptions_in_row = 0 \
                  WHERE id = ?4 AND lease_owner = ?5 AND status IN ('queued', 'running')",
             )
             .bind(now)
@@ -399,6 +416,21 @@ pub async fn settle(
             .bind(&me)
             .execute(&mut *tx)
             .await?
+        }
+        Outcome::Interrupted { error, max_in_row } => {
+            let sql = format!(
+                "UPDATE jobs SET {} \
+                 WHERE id = ?1 AND lease_owner = ?5 AND status IN ('queued', 'running')",
+                crate::queue::INTERRUPTED_SET
+            );
+            sqlx::query(sqlx::AssertSqlSafe(sql))
+                .bind(case)
+                .bind(max_in_row.max(1))
+                .bind(now)
+                .bind(error)
+                .bind(&me)
+                .execute(&mut *tx)
+                .await?
         }
         Outcome::Cancelled { error } => {
             let sql = format!(

@@ -24,8 +24,11 @@ use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use std::sync::Arc;
+
 use crate::events::Events;
 use crate::queue::{self, Db};
+use crate::runs::{self, ServerRun};
 
 pub mod cli;
 pub mod db;
@@ -275,6 +278,8 @@ impl SlurmExecutor {
         db: Db,
         mut cfg: SlurmConfig,
         data_dir: PathBuf,
+        run: Arc<ServerRun>,
+        max_interruptions: i64,
         events: Events,
     ) -> Result<SlurmExecutor, StartError> {
         cfg.check().map_err(StartError::Config)?;
@@ -299,10 +304,13 @@ impl SlurmExecutor {
             version.trim()
         );
         let (stop, mut stopped) = tokio::sync::watch::channel(false);
+        remove_settled_temporaries(&db, &cfg.shared_dir).await;
         let mut ex = Executor {
             db,
             cfg,
             data_dir,
+            run,
+            max_interruptions,
             events,
             ended_without_file: HashMap::new(),
         };
@@ -346,6 +354,10 @@ struct Executor {
     db: Db,
     cfg: SlurmConfig,
     data_dir: PathBuf,
+    /// This process's server run: the in-process pool's leases of dead runs are recovered,
+    /// and temporaries named, by it.
+    run: Arc<ServerRun>,
+    max_interruptions: i64,
     events: Events,
     /// Finished tasks whose `exit_code` file has not appeared yet, since when.
     ended_without_file: HashMap<(i64, i64), Instant>,
@@ -405,7 +417,14 @@ fn write_scenes(dir: &Path, scenes: &[(i64, String)]) -> std::io::Result<()> {
 /// Moves a task's `out/` to `data/cases/<id>` (renamed when on the same filesystem, else
 /// copied under a temporary name and renamed) and reads its summary. Re-running it after a
 /// crash between the move and the database write finds the results already in place.
-fn ingest_files(src: &Path, data_dir: &Path, case: i64) -> Result<crate::case::Summary, String> {
+/// Moves a finished task's results into `data_dir/cases/<case>` (copying through the
+/// temporary `tmp_name` beside it when a rename cannot cross file systems).
+fn ingest_files(
+    src: &Path,
+    data_dir: &Path,
+    case: i64,
+    tmp_name: &str,
+) -> Result<crate::case::Summary, String> {
     let rel = crate::worker::case_dir(case);
     let target = data_dir.join(&rel);
     if src.is_dir() {
@@ -417,7 +436,7 @@ fn ingest_files(src: &Path, data_dir: &Path, case: i64) -> Result<crate::case::S
             if e.kind() != std::io::ErrorKind::CrossesDevices {
                 return Err(format!("cannot move {}: {e}", src.display()));
             }
-            let tmp = target.with_file_name(format!(".{case}.ingest.tmp"));
+            let tmp = target.with_file_name(tmp_name);
             let _ = std::fs::remove_dir_all(&tmp);
             copy_dir(src, &tmp).map_err(|e| format!("cannot copy {}: {e}", src.display()))?;
             std::fs::rename(&tmp, &target).map_err(|e| e.to_string())?;
@@ -427,6 +446,55 @@ fn ingest_files(src: &Path, data_dir: &Path, case: i64) -> Result<crate::case::S
         return Err(format!("the task left no results in {}", src.display()));
     }
     crate::case::read_summary(&target).map_err(|e| format!("cannot read its summary: {e}"))
+}
+
+/// Removes what killed tasks left in the task directories of arrays whose tasks have all
+/// ended (the job script's `out.tmp/` and `exit_code.tmp`, a half-written scene). Directories
+/// this database does not know are left alone: another service may share the directory.
+async fn remove_settled_temporaries(db: &Db, shared_dir: &Path) {
+    let dirs = match db::settled_array_dirs(db).await {
+        Ok(d) => d,
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot list the ended arrays");
+            return;
+        }
+    };
+    let arrays = shared_dir.join("arrays");
+    let removed = tokio::task::spawn_blocking(move || {
+        let mut removed = 0;
+        for dir in dirs.iter().map(PathBuf::from) {
+            // Only under this service's shared directory.
+            if !dir.starts_with(&arrays) {
+                continue;
+            }
+            let Ok(tasks) = std::fs::read_dir(&dir) else {
+                continue;
+            };
+            for task in tasks.flatten().map(|t| t.path()) {
+                for name in ["out.tmp", "exit_code.tmp", ".scene.json.tmp"] {
+                    let p = task.join(name);
+                    let gone = if p.is_dir() {
+                        std::fs::remove_dir_all(&p)
+                    } else {
+                        std::fs::remove_file(&p)
+                    };
+                    if gone.is_ok() {
+                        tracing::info!(path = %p.display(), "removed a killed task's temporary");
+                        removed += 1;
+                    }
+                }
+            }
+        }
+        removed
+    })
+    .await
+    .unwrap_or(0);
+    if removed > 0 {
+        tracing::warn!(
+            removed,
+            "removed temporaries of ended arrays from the shared directory"
+        );
+    }
 }
 
 fn copy_dir(src: &Path, dst: &Path) -> std::io::Result<()> {
@@ -444,8 +512,12 @@ fn copy_dir(src: &Path, dst: &Path) -> std::io::Result<()> {
 
 impl Executor {
     async fn tick(&mut self) -> Result<(), TickError> {
-        // Cases an earlier in-process pool left running on this database go back to the
-        // queue when their lease runs out (Slurm's cases have none).
+        // Cases an earlier in-process pool left running on this database: those of a dead
+        // process go back at once and uncharged, others when their lease runs out (Slurm's
+        // cases have none).
+        for id in runs::recover_dead_runs(&self.db, &self.run, self.max_interruptions).await? {
+            self.events.case(id);
+        }
         for id in queue::reap(&self.db, queue::now()).await? {
             self.events.case(id);
         }
@@ -708,9 +780,11 @@ impl Executor {
                 let src = task_dir.join("out");
                 let data = self.data_dir.clone();
                 let case = t.case_id;
-                let ingested = tokio::task::spawn_blocking(move || ingest_files(&src, &data, case))
-                    .await
-                    .map_err(std::io::Error::other)?;
+                let tmp = runs::temporary_name(&format!("{case}.ingest"), self.run.id());
+                let ingested =
+                    tokio::task::spawn_blocking(move || ingest_files(&src, &data, case, &tmp))
+                        .await
+                        .map_err(std::io::Error::other)?;
                 match ingested {
                     Ok(summary) => {
                         let (metrics, cost) = crate::worker::metrics_of(&summary);
@@ -777,6 +851,28 @@ impl Executor {
                          node failed) and Slurm no longer knows it"
                     ),
                 };
+                if slurm_state.is_some_and(cli::is_interruption) {
+                    let error = format!("{what}: interrupted, not counted as an attempt");
+                    let outcome = db::Outcome::Interrupted {
+                        error: &error,
+                        max_in_row: self.max_interruptions,
+                    };
+                    db::settle(
+                        &self.db,
+                        a.id,
+                        t.task_index,
+                        t.case_id,
+                        "failed",
+                        slurm_state,
+                        exit_code,
+                        outcome,
+                        now,
+                    )
+                    .await?;
+                    tracing::warn!(case = t.case_id, %error);
+                    self.events.case(t.case_id);
+                    return Ok(());
+                }
                 ("failed", failed(what))
             }
         };
