@@ -484,3 +484,90 @@ pub async fn case_tasks(db: &Db, case: i64) -> Result<Vec<TaskView>, sqlx::Error
         })
         .collect())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sweep::SweepSpec;
+    use serde_json::json;
+
+    async fn one_case(name: &str) -> Db {
+        let dir =
+            std::env::temp_dir().join(format!("mudcrack-slurm-db-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let db = crate::queue::open(&dir).await.unwrap();
+        let spec = SweepSpec::from_value(json!({
+            "name": "s", "base": {"sample.length_mm": 6, "sample.height_mm": 3}, "max_attempts": 2
+        }))
+        .unwrap();
+        let cases = spec.expand(10).unwrap();
+        crate::queue::create_sweep(&db, &spec, &cases, 0.0)
+            .await
+            .unwrap();
+        db
+    }
+
+    async fn submit_and_end(db: &Db, outcome: Outcome<'_>, now: f64) -> crate::queue::CaseRow {
+        let (batch, _) = claim_batch(db, 10, "/shared/arrays/a", now).await.unwrap();
+        let batch = batch.expect("the case is claimable");
+        let (task, case, _) = batch.tasks[0].clone();
+        assert!(
+            settle(
+                db,
+                batch.array.id,
+                task,
+                case,
+                "failed",
+                Some("NODE_FAIL"),
+                None,
+                outcome,
+                now
+            )
+            .await
+            .unwrap()
+        );
+        crate::queue::get_case(db, case).await.unwrap().unwrap().0
+    }
+
+    #[tokio::test]
+    async fn a_node_failure_gives_the_case_back_uncharged_and_at_once() {
+        let db = one_case("node-fail").await;
+        let interrupted = Outcome::Interrupted {
+            error: "node failed",
+            max_in_row: 2,
+        };
+        let row = submit_and_end(&db, interrupted.clone(), 1.0).await;
+        assert_eq!(
+            (row.status.as_str(), row.attempts, row.interruptions),
+            ("queued", 0, 1)
+        );
+        assert_eq!(row.last_error.as_deref(), Some("node failed"));
+        // Claimable in the same second; the second node failure in a row fails it.
+        let row = submit_and_end(&db, interrupted, 1.0).await;
+        assert_eq!(
+            (row.status.as_str(), row.attempts, row.interruptions),
+            ("failed", 0, 2)
+        );
+        assert_eq!(
+            row.last_error.as_deref(),
+            Some("interrupted 2 times: the process died while running it each time")
+        );
+    }
+
+    #[tokio::test]
+    async fn a_failed_task_is_charged() {
+        let db = one_case("task-failed").await;
+        let row = submit_and_end(
+            &db,
+            Outcome::Failed {
+                error: "exit code 1",
+            },
+            1.0,
+        )
+        .await;
+        assert_eq!(
+            (row.status.as_str(), row.attempts, row.interruptions),
+            ("queued", 1, 0)
+        );
+    }
+}
