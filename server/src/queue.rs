@@ -218,8 +218,12 @@ pub struct Claimant<'a> {
     pub owner: &'a str,
 }
 
-/// Claims the next case: highest priority, then oldest; never a case whose identical twin
-/// (same scene hash) is running, so identical cases are computed once.
+/// Claims the next case: highest priority, then the fewest interruptions in a row, then
+/// oldest; never a case whose identical twin (same scene hash) is running, so identical
+/// cases are computed once. Interrupted cases go behind fresh ones: a machine that keeps
+/// restarting spreads its interruptions over the sweep instead of cutting the same cases
+/// until they reach `--max-interruptions`, and a case that kills its process is retried
+/// after the others.
 pub async fn claim(
     db: &Db,
     by: Claimant<'_>,
@@ -235,7 +239,7 @@ pub async fn claim(
              WHERE j.status = 'queued' AND j.run_after <= ?2 \
                AND NOT EXISTS (SELECT 1 FROM jobs r \
                                WHERE r.scene_hash = j.scene_hash AND r.status = 'running') \
-             ORDER BY j.priority DESC, j.id LIMIT 1) \
+             ORDER BY j.priority DESC, j.interruptions_in_row, j.id LIMIT 1) \
          RETURNING id, scene, scene_hash, attempts, max_attempts",
     )
     .bind(by.owner)
@@ -926,6 +930,20 @@ mod tests {
             (row.status.as_str(), row.attempts, row.interruptions),
             ("done", 1, 1)
         );
+    }
+
+    #[tokio::test]
+    async fn an_interrupted_case_waits_behind_fresh_ones() {
+        let db = temp_db("interrupted-last").await;
+        one_case_sweep(&db, 0.3).await;
+        one_case_sweep(&db, 0.5).await;
+        let first = claim(&db, by("w"), 600.0, 0.0).await.unwrap().unwrap();
+        assert_eq!(first.id, 1);
+        recover_interrupted(&db, "r1", 5, 0.0).await.unwrap();
+        let next = claim(&db, by("w"), 600.0, 0.0).await.unwrap().unwrap();
+        assert_eq!(next.id, 2, "the fresh case goes first");
+        let last = claim(&db, by("v"), 600.0, 0.0).await.unwrap().unwrap();
+        assert_eq!(last.id, 1);
     }
 
     #[tokio::test]

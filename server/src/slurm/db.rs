@@ -83,7 +83,7 @@ pub async fn claim_batch(
          WHERE j.status = 'queued' AND j.lease_owner IS NULL AND j.run_after <= ?1 \
            AND NOT EXISTS (SELECT 1 FROM jobs r WHERE r.scene_hash = j.scene_hash \
                            AND r.id <> j.id AND (r.status = 'running' OR r.lease_owner IS NOT NULL)) \
-         ORDER BY j.priority DESC, j.id LIMIT ?2",
+         ORDER BY j.priority DESC, j.interruptions_in_row, j.id LIMIT ?2",
     )
     .bind(now)
     // Twins and reuses are skipped below: look a little further than `max`.
