@@ -137,8 +137,24 @@ impl SweepSpec {
     }
 
     pub fn from_value(value: Value) -> Result<SweepSpec, FieldError> {
-        if !value.is_object() {
+        let mut value = value;
+        let Some(top) = value.as_object_mut() else {
             return Err(FieldError::new("body", "expected a JSON object"));
+        };
+        // JSON has one number type: `2.0` is the integer 2 to JSON Schema (and so to the API
+        // document), but not to serde's integer fields. The scene's own fields are checked by
+        // the engine, which reads numbers as it documents them.
+        for key in ["n", "lhs_seed", "replicates", "priority", "max_attempts"] {
+            if let Some(v) = top.get_mut(key) {
+                integral_to_integer(v);
+            }
+        }
+        if let Some(Value::Object(vary)) = top.get_mut("vary") {
+            for range in vary.values_mut().filter_map(Value::as_object_mut) {
+                if let Some(v) = range.get_mut("steps") {
+                    integral_to_integer(v);
+                }
+            }
         }
         let spec: SweepSpec = serde_path_to_error::deserialize(value).map_err(serde_error)?;
         spec.check()?;
@@ -149,8 +165,8 @@ impl SweepSpec {
         if self.name.trim().is_empty() {
             return Err(FieldError::new("name", "must not be empty"));
         }
-        if self.name.len() > 200 {
-            return Err(FieldError::new("name", "at most 200 bytes"));
+        if self.name.chars().count() > 200 {
+            return Err(FieldError::new("name", "at most 200 characters"));
         }
         if self.replicates == 0 {
             return Err(FieldError::new("replicates", "must be at least 1"));
@@ -388,6 +404,23 @@ impl SweepSpec {
     }
 }
 
+/// A float with no fraction, within the 64-bit integers, becomes that integer; anything else
+/// stays as it is (and serde names it if it is the wrong type).
+fn integral_to_integer(v: &mut Value) {
+    const TWO_63: f64 = 9_223_372_036_854_775_808.0;
+    let Some(f) = v.as_f64().filter(|f| v.is_f64() && f.fract() == 0.0) else {
+        return;
+    };
+    // The bounds are powers of two, exact in f64, so the casts below are exact. An integer
+    // literal past the 64-bit ones also arrives as a float (serde_json rounds it), at or past
+    // these bounds: -2^63 itself is left alone, since i64::MIN - 1 rounds to it.
+    if (0.0..2.0 * TWO_63).contains(&f) {
+        *v = Value::from(f as u64);
+    } else if f > -TWO_63 && f < 0.0 {
+        *v = Value::from(f as i64);
+    }
+}
+
 fn show(params: &BTreeMap<String, Value>) -> String {
     params
         .iter()
@@ -538,6 +571,48 @@ mod tests {
             assert_eq!(e.field, field, "{v}: {e}");
         }
         assert_eq!(SweepSpec::parse(b"{").unwrap_err().field, "body");
+    }
+
+    #[test]
+    fn integral_floats_are_integers_as_in_json_schema() {
+        let s = parse(json!({"name": "x", "priority": -29010.0, "replicates": 2.0,
+            "vary": {"base.bond_factor": {"from": 0, "to": 1, "steps": 3.0}}}))
+        .unwrap();
+        assert_eq!((s.priority, s.replicates, s.case_count()), (-29010, 2, 6));
+        let s = parse(json!({"name": "x", "lhs_seed": 18446744073709549568.0})).unwrap();
+        assert_eq!(s.lhs_seed, 18446744073709549568);
+        for (v, field) in [
+            (json!({"name": "x", "replicates": 2.5}), "replicates"),
+            (
+                json!({"name": "x", "lhs_seed": 1.8446744073709552e19}),
+                "lhs_seed",
+            ),
+            (json!({"name": "x", "priority": -1e19}), "priority"),
+            (
+                serde_json::from_str(r#"{"name": "x", "priority": -9223372036854775809}"#).unwrap(),
+                "priority",
+            ),
+            (
+                serde_json::from_str(r#"{"name": "x", "lhs_seed": 18446744073709551616}"#).unwrap(),
+                "lhs_seed",
+            ),
+            (
+                json!({"name": "x", "vary": {"a": {"from": 0, "to": 1, "steps": 0.5}}}),
+                "vary.a",
+            ),
+        ] {
+            let e = parse(v.clone()).unwrap_err();
+            assert!(e.field.starts_with(field), "{v}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_name_limit_counts_characters() {
+        assert!(parse(json!({"name": "\u{e9}".repeat(200)})).is_ok());
+        assert_eq!(
+            parse(json!({"name": "e".repeat(201)})).unwrap_err().field,
+            "name"
+        );
     }
 
     #[test]
