@@ -188,6 +188,11 @@ async fn the_openapi_document_lists_every_route_and_each_answers() {
         }
     }
     assert!(n >= 14, "{n} operations");
+    // A method the path does not have: 405 with the JSON error body, as schemathesis's
+    // unsupported-method calls expect of every refusal here.
+    let (st, body) = http(addr, "DELETE", "/api/sweeps", None, &[]).await;
+    let v: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+    assert_eq!((st, &v["field"]), (405, &json!("method")), "{v}");
     svc.stop().await.unwrap();
 }
 

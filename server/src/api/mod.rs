@@ -3,7 +3,7 @@
 //! the dashboard's static files (from [`AppState::web`]).
 //!
 //! Errors are one type, [`ApiError`], answered as `{"error", "field", "reason"}` with
-//! 400/401/404/409/413/422; internal failures are logged once and answered 500 without
+//! 400/401/404/405/409/413/422; internal failures are logged once and answered 500 without
 //! their details.
 
 use std::path::PathBuf;
@@ -71,13 +71,34 @@ pub fn app(state: AppState) -> Router {
         ),
         None => api.fallback(no_route),
     };
-    api.layer(middleware::from_fn_with_state(state.clone(), require_token))
+    api.layer(middleware::from_fn(method_not_allowed))
+        .layer(middleware::from_fn_with_state(state.clone(), require_token))
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .with_state(state)
 }
 
 async fn no_route() -> ApiError {
     ApiError::not_found("path", "no such route")
+}
+
+/// The router answers a known path with an unknown method by an empty 405: give it the JSON
+/// error body every other refusal has. (The method router adds its `Allow` header to what
+/// this layer answers, so the header stays.)
+async fn method_not_allowed(req: Request, next: Next) -> Response {
+    let method = req.method().clone();
+    let res = next.run(req).await;
+    if res.status() != StatusCode::METHOD_NOT_ALLOWED
+        || res.headers().contains_key(header::CONTENT_TYPE)
+    {
+        return res;
+    }
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method not allowed",
+        "method",
+        format!("{method} is not allowed on this path (see the Allow header)"),
+    )
+    .into_response()
 }
 
 async fn require_token(State(state): State<AppState>, req: Request, next: Next) -> Response {
