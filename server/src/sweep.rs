@@ -19,9 +19,14 @@
 //! `mode`: `grid` (cartesian product), `zip` (the i-th value of every parameter together;
 //! all lists the same length), `lhs` (a Latin hypercube of `n` points over the ranges,
 //! drawn with `lhs_seed`, so the same spec gives the same points). `replicates` k runs
-//! every point with seeds `seed + 0 .. seed + k-1` (the base scene's seed).
+//! every point with seeds `seed + 0 .. seed + k-1`, where `seed` is the point's own: the
+//! varied `seed` when `vary` has one, else the base scene's. So `"vary": {"seed": [11, 12]}`
+//! runs seeds 11 and 12, and with `"replicates": 2` seeds 11, 12, 12, 13: two cases of one
+//! scene. A spec whose cases are not all different scenes (equal content hashes) cannot mean
+//! what it says and is refused, naming the varied field that collides; the same scene in two
+//! sweeps is fine and computed once (`reused_from`).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 
 use mudcrack_engine::Scene;
 use mudcrack_engine::rng::Rng;
@@ -286,19 +291,24 @@ impl SweepSpec {
             mudcrack_engine::scene::set_dotted(&mut doc, name, value.clone())
                 .map_err(|e| FieldError::new(format!("base.{name}"), e.reason))?;
         }
-        let base = Scene::from_value(doc.clone()).map_err(|e| prefixed("base", e))?;
+        Scene::from_value(doc.clone()).map_err(|e| prefixed("base", e))?;
         let points = self.points();
-        let mut cases = Vec::with_capacity(count as usize);
+        let mut cases: Vec<Case> = Vec::with_capacity(count as usize);
+        // Content hash -> index of the first case with it, to refuse twins.
+        let mut seen: HashMap<String, usize> = HashMap::with_capacity(count as usize);
         for (p, params) in points.into_iter().enumerate() {
             let mut point_doc = doc.clone();
             for (name, value) in &params {
                 mudcrack_engine::scene::set_dotted(&mut point_doc, name, value.clone())
                     .map_err(|e| FieldError::new(format!("vary.{name}"), e.reason))?;
             }
+            // The point's seed: a varied `seed` is set above, else the base scene's. A value
+            // that is not a u64 is left as it is, for the scene's validation to name.
+            let point_seed = point_doc.get("seed").and_then(Value::as_u64);
             for r in 0..self.replicates {
                 let mut d = point_doc.clone();
-                if let Some(seed) = d.get_mut("seed") {
-                    *seed = Value::from(base.seed.wrapping_add(r as u64));
+                if let (Some(seed), Some(s0)) = (d.get_mut("seed"), point_seed) {
+                    *seed = Value::from(s0.wrapping_add(r as u64));
                 }
                 let scene = Scene::from_value(d).map_err(|e| {
                     let prefix = if self.vary.contains_key(&e.field) {
@@ -311,6 +321,18 @@ impl SweepSpec {
                     fe
                 })?;
                 let hash = scene.content_hash();
+                if let Some(&first) = seen.get(&hash) {
+                    return Err(twin_error(
+                        self,
+                        &cases[first],
+                        cases.len(),
+                        p,
+                        r,
+                        &params,
+                        &scene,
+                    ));
+                }
+                seen.insert(hash.clone(), cases.len());
                 cases.push(Case {
                     index: cases.len(),
                     point: p,
@@ -386,6 +408,49 @@ impl SweepSpec {
             }
         }
     }
+}
+
+/// Two cases of one sweep with the same scene: names the varied field where the two points
+/// differ (or, for points equal in every value, the first varied field), and both cases.
+fn twin_error(
+    spec: &SweepSpec,
+    first: &Case,
+    index: usize,
+    point: usize,
+    replicate: u32,
+    params: &BTreeMap<String, Value>,
+    scene: &Scene,
+) -> FieldError {
+    let differing = params
+        .iter()
+        .find(|(name, v)| first.params.get(*name) != Some(*v))
+        .map(|(name, _)| name.clone());
+    let name = differing.or_else(|| spec.vary.keys().next().cloned());
+    let field = name.map_or_else(|| "replicates".to_string(), |n| format!("vary.{n}"));
+    let describe = |p: usize, r: u32, params: &BTreeMap<String, Value>| {
+        if params.is_empty() {
+            format!("replicate {r}")
+        } else {
+            format!("point {p} ({}) replicate {r}", show(params))
+        }
+    };
+    let mut reason = format!(
+        "cases {} and {} are the same scene (seed {}): {} and {}",
+        first.index,
+        index,
+        scene.seed,
+        describe(first.point, first.replicate, &first.params),
+        describe(point, replicate, params),
+    );
+    if spec.replicates > 1 && spec.vary.contains_key("seed") {
+        reason.push_str(&format!(
+            "; replicates add 0..{} to each point's seed, so varied seeds must be at least \
+             {} apart",
+            spec.replicates - 1,
+            spec.replicates
+        ));
+    }
+    FieldError::new(field, reason)
 }
 
 fn show(params: &BTreeMap<String, Value>) -> String {
@@ -559,6 +624,66 @@ mod tests {
             .expand(10)
             .unwrap_err();
         assert_eq!(e.field, "vary.drying.w_final_pct");
+    }
+
+    #[test]
+    fn a_varied_seed_is_the_seed_of_each_case() {
+        let s = parse(json!({"name": "seeds", "base": {"kind": "desiccation"},
+                             "vary": {"seed": [11, 12, 13, 14, 15]}}))
+        .unwrap();
+        let cases = s.expand(DEFAULT_MAX_CASES).unwrap();
+        let seeds: Vec<u64> = cases.iter().map(|c| c.scene.seed).collect();
+        assert_eq!(seeds, [11, 12, 13, 14, 15]);
+        for c in &cases {
+            assert_eq!(c.params["seed"], json!(c.scene.seed));
+        }
+        let hashes: std::collections::BTreeSet<&str> =
+            cases.iter().map(|c| c.hash.as_str()).collect();
+        assert_eq!(hashes.len(), 5);
+
+        // Replicates add to the point's seed, not to the base scene's.
+        let s = parse(tiny(json!({"vary": {"seed": [10, 20]}, "replicates": 3}))).unwrap();
+        let seeds: Vec<u64> = s
+            .expand(DEFAULT_MAX_CASES)
+            .unwrap()
+            .iter()
+            .map(|c| c.scene.seed)
+            .collect();
+        assert_eq!(seeds, [10, 11, 12, 20, 21, 22]);
+        // A seed in base is the start of every point's replicates.
+        let mut spec = tiny(json!({"vary": {"base.bond_factor": [1, 2]}, "replicates": 2}));
+        spec["base"]["seed"] = json!(7);
+        let seeds: Vec<u64> = parse(spec)
+            .unwrap()
+            .expand(DEFAULT_MAX_CASES)
+            .unwrap()
+            .iter()
+            .map(|c| c.scene.seed)
+            .collect();
+        assert_eq!(seeds, [7, 8, 7, 8]);
+    }
+
+    #[test]
+    fn cases_of_one_scene_are_refused_naming_the_field() {
+        // Seeds 1 and 2, each with replicates +0 and +1: seed 2 twice.
+        let e = parse(tiny(json!({"vary": {"seed": [1, 2]}, "replicates": 2})))
+            .unwrap()
+            .expand(DEFAULT_MAX_CASES)
+            .unwrap_err();
+        assert_eq!(e.field, "vary.seed", "{e}");
+        assert!(!e.too_large);
+        assert!(e.reason.contains("cases 1 and 2"), "{e}");
+        assert!(e.reason.contains("at least 2 apart"), "{e}");
+        // Seeds far enough apart are fine.
+        let ok = parse(tiny(json!({"vary": {"seed": [1, 3]}, "replicates": 2}))).unwrap();
+        assert_eq!(ok.expand(DEFAULT_MAX_CASES).unwrap().len(), 4);
+        // One value twice (1 and 1.0 are the same bond factor).
+        let e = parse(tiny(json!({"vary": {"base.bond_factor": [1, 2, 1.0]}})))
+            .unwrap()
+            .expand(DEFAULT_MAX_CASES)
+            .unwrap_err();
+        assert_eq!(e.field, "vary.base.bond_factor", "{e}");
+        assert!(e.reason.contains("cases 0 and 2"), "{e}");
     }
 
     #[test]

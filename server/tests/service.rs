@@ -332,15 +332,26 @@ async fn identical_cases_are_computed_once() {
     let dir = scratch("twins");
     let svc = serve::start(config(&dir, 2)).await.unwrap();
     let addr = svc.addr;
-    // Two identical points in one sweep, and the same sweep again.
+    // Two identical points in one sweep cannot be what the spec means: refused.
+    let twins = json!({"name": "twins", "base": tiny_base(),
+                       "vary": {"base.bond_factor": [1.0, 1, 2.0]}});
+    let (st, v) = post_json(addr, "/api/sweeps", twins.to_string().as_bytes()).await;
+    assert_eq!(
+        (st, v["field"].as_str()),
+        (422, Some("vary.base.bond_factor")),
+        "{v}"
+    );
+    // The same sweep three times, submitted together: each scene runs once.
     let spec = json!({"name": "twins", "base": tiny_base(),
-                      "vary": {"base.bond_factor": [1.0, 1.0, 2.0]}});
+                      "vary": {"base.bond_factor": [1.0, 2.0]}});
     let a = submit(addr, spec.clone()).await;
-    let b = submit(addr, spec).await;
-    wait_finished(addr, a, Duration::from_secs(120)).await;
-    wait_finished(addr, b, Duration::from_secs(120)).await;
+    let b = submit(addr, spec.clone()).await;
+    let c = submit(addr, spec).await;
+    for id in [a, b, c] {
+        wait_finished(addr, id, Duration::from_secs(120)).await;
+    }
     let mut rows = Vec::new();
-    for id in [a, b] {
+    for id in [a, b, c] {
         let (_, v) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
         rows.extend(v.as_array().unwrap().clone());
     }
