@@ -6,6 +6,7 @@ pub mod api;
 pub mod bench;
 pub mod case;
 pub mod cases_table;
+pub mod estimate;
 pub mod events;
 pub mod fidelity;
 pub mod packings;

@@ -388,6 +388,63 @@ async fn identical_cases_are_computed_once() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_seed_sweep_runs_the_seeds_asked_for_and_says_what_it_costs() {
+    let dir = scratch("seeds");
+    let svc = serve::start(config(&dir, 2)).await.unwrap();
+    let addr = svc.addr;
+    let spec = json!({"name": "seeds", "base": tiny_base(), "vary": {"seed": [11, 12, 13]}});
+    let (st, created) = post_json(addr, "/api/sweeps", spec.to_string().as_bytes()).await;
+    assert_eq!(st, 201, "{created}");
+    let est = &created["estimate"];
+    // Three cases of about 50 particles: some particle-steps, well under a minute.
+    assert!(est["particle_steps"].as_f64().unwrap() > 1e5, "{est}");
+    let seconds = est["seconds"].as_f64().unwrap();
+    assert!(seconds < 60.0, "{est}");
+    assert!(est["wall_seconds"].as_f64().unwrap() <= seconds, "{est}");
+    assert!(
+        est["note"].as_str().unwrap().contains("approximate"),
+        "{est}"
+    );
+    assert_eq!(created["warnings"], json!([]));
+    let id = created["id"].as_i64().unwrap();
+    wait_finished(addr, id, Duration::from_secs(120)).await;
+    let (_, rows) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    let rows = rows.as_array().unwrap();
+    let seeds: Vec<i64> = rows.iter().map(|r| r["seed"].as_i64().unwrap()).collect();
+    assert_eq!(seeds, [11, 12, 13]);
+    for r in rows {
+        assert_eq!(r["status"], "done", "{r}");
+        let (_, case) = get_json(addr, &format!("/api/cases/{}", r["id"])).await;
+        assert_eq!(case["scene"]["seed"], r["params"]["seed"], "{case}");
+    }
+    let hashes: BTreeSet<&str> = rows
+        .iter()
+        .map(|r| r["scene_hash"].as_str().unwrap())
+        .collect();
+    assert_eq!(hashes.len(), 3);
+
+    // Replicates add to each seed: 11+1 is 12, a case of seed 12 twice.
+    let twins = json!({"name": "x", "base": tiny_base(), "vary": {"seed": [11, 12]},
+                       "replicates": 2});
+    let (st, v) = post_json(addr, "/api/sweeps", twins.to_string().as_bytes()).await;
+    assert_eq!((st, v["field"].as_str()), (422, Some("vary.seed")), "{v}");
+
+    // Without a base every case is the full-size baseline: the answer says so. (Cancelled
+    // at once: it is not meant to run here.)
+    let (st, full) = post_json(addr, "/api/sweeps", br#"{"name": "full"}"#).await;
+    assert_eq!(st, 201, "{full}");
+    let (st, _) = post_json(addr, &format!("/api/sweeps/{}/cancel", full["id"]), b"").await;
+    assert_eq!(st, 200);
+    let warning = full["warnings"][0].as_str().unwrap_or_default();
+    assert!(warning.contains("no `base`"), "{full}");
+    assert!(warning.contains("full-size"), "{full}");
+    // One baseline case: its 8,034 particles times 587,234 steps, within a few per cent.
+    let ps = full["estimate"]["particle_steps"].as_f64().unwrap();
+    assert!((ps / (8_034.0 * 587_234.0) - 1.0).abs() < 0.03, "{full}");
+    svc.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cancel_stops_a_sweep_and_retry_failed_touches_only_failed_cases() {
     let dir = scratch("cancel");
     let mut cfg = config(&dir, 1);

@@ -32,18 +32,98 @@ async fn create(
     let body = body?;
     let max = s.max_cases;
     // Parsing and validating up to `max_cases` scenes is CPU work: off the runtime.
-    let (spec, cases) = tokio::task::spawn_blocking(move || {
+    let workers = (s.executor == "pool").then_some(s.workers);
+    let (spec, cases, cost) = tokio::task::spawn_blocking(move || {
         let spec = SweepSpec::parse(&body)?;
         let cases = spec.expand(max)?;
-        Ok::<_, crate::sweep::FieldError>((spec, cases))
+        let cost = sweep_estimate(&spec, &cases, workers);
+        Ok::<_, crate::sweep::FieldError>((spec, cases, cost))
     })
     .await
     .map_err(ApiError::internal)??;
     let id = queue::create_sweep(&s.db, &spec, &cases, queue::now()).await?;
     tracing::info!(sweep = id, cases = cases.len(), name = %spec.name, "sweep created");
     s.events.sweep(id);
-    let body = status_of(&s, id).await?;
+    let mut body = status_of(&s, id).await?;
+    body["estimate"] = cost.estimate;
+    body["warnings"] = json!(cost.warnings);
     Ok((StatusCode::CREATED, Json(body)).into_response())
+}
+
+/// What `POST /api/sweeps` says a sweep will cost, beside the sweep.
+struct SweepCost {
+    estimate: Value,
+    warnings: Vec<String>,
+}
+
+/// The sum of the cases' estimates (`crate::estimate`), and warnings for what the user
+/// may not have meant: full-size cases. `workers`: the pool's, `None` under Slurm (where
+/// the cluster decides how many run at once).
+fn sweep_estimate(
+    spec: &SweepSpec,
+    cases: &[crate::sweep::Case],
+    workers: Option<usize>,
+) -> SweepCost {
+    let each: Vec<crate::estimate::CaseEstimate> = cases
+        .iter()
+        .map(|c| crate::estimate::case(&c.scene))
+        .collect();
+    let particle_steps: f64 = each.iter().map(|e| e.particle_steps).sum();
+    let seconds: f64 = each.iter().map(|e| e.seconds).sum();
+    let longest = each.iter().map(|e| e.seconds).fold(0.0, f64::max);
+    // Cases run one per worker: the sweep takes at least its longest case.
+    let wall = workers.map(|n| (seconds / n.max(1) as f64).max(longest));
+    let full_size = cases
+        .iter()
+        .filter(|c| crate::estimate::is_full_size(&c.scene))
+        .count();
+    let mut warnings = Vec::new();
+    if full_size > 0 {
+        let per_case = each
+            .iter()
+            .zip(cases)
+            .filter(|(_, c)| crate::estimate::is_full_size(&c.scene))
+            .map(|(e, _)| e.seconds)
+            .fold(0.0, f64::max);
+        let why = if spec.base.is_empty() {
+            "no `base` was given, so "
+        } else {
+            ""
+        };
+        warnings.push(format!(
+            "{why}{full_size} of {} cases run the paper's full-size sample (90 x 30 mm, about \
+             8,000 particles): about {} each on one worker; set e.g. \
+             \"sample.length_mm\": 15, \"sample.height_mm\": 5 in `base` for a quick study",
+            cases.len(),
+            duration(per_case)
+        ));
+    }
+    let estimate = json!({
+        "particle_steps": particle_steps.round(),
+        "seconds": seconds.round(),
+        "wall_seconds": wall.map(f64::round),
+        "note": format!(
+            "approximate: particles from the sample's area, steps from the drying time over \
+             the time step of the smallest particle (fitted to the baseline's measured count), \
+             at {:.0} M particle-steps/s per worker (docs/PERFORMANCE.md); `seconds` on one \
+             worker, `wall_seconds` over this service's workers (null under Slurm); the \
+             deposition (once per seed and sample), result files and cases reused from \
+             earlier sweeps are not counted",
+            crate::estimate::PARTICLE_STEPS_PER_SECOND / 1e6
+        ),
+    });
+    SweepCost { estimate, warnings }
+}
+
+/// Seconds for a person: `45 s`, `12 min`, `3.5 h`.
+fn duration(secs: f64) -> String {
+    if secs < 90.0 {
+        format!("{secs:.0} s")
+    } else if secs < 5400.0 {
+        format!("{:.0} min", secs / 60.0)
+    } else {
+        format!("{:.1} h", secs / 3600.0)
+    }
 }
 
 async fn list(State(s): State<AppState>) -> Result<Json<Vec<SweepRow>>, ApiError> {
