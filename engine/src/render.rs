@@ -18,7 +18,8 @@ use crate::vtk::{link_wall, wall_foot};
 pub struct RenderOptions {
     /// Width of the image, pixels. Default 1800 (20 px per mm for the 90 mm sample).
     pub width_px: u32,
-    /// Length of the scale bar, mm. Default 10.
+    /// Longest scale bar, mm. Default 10. A picture of a smaller sample takes the longest
+    /// of this and the 1-2-5 lengths below it that fits ([`scale_bar_mm`]).
     pub scale_bar_mm: f64,
 }
 
@@ -56,6 +57,41 @@ const INK: [u8; 3] = [0, 0, 0];
 const DISK_FILL: f32 = 0.92;
 /// Force lines are sorted into this many width classes (one path each).
 const WIDTH_CLASSES: usize = 16;
+/// The scale bar takes at most this fraction of the sample's width, so that beside its
+/// label it stays well inside the picture. Not 1/3 or 2/5: those put the 1-2-5 bars'
+/// limits on common sample lengths (15 mm: 5 mm is exactly a third).
+const BAR_FRACTION: f64 = 0.35;
+
+/// The scale bar's length, mm: the longest of `preferred` and the 1-2-5 lengths below it
+/// (5, 2, 1, 0.5 ... mm) whose bar is at most [`BAR_FRACTION`] of `sample_px`, the width
+/// the sample spans in pixels, at `px_per_mm`; the shortest tried (1 um) when none fits.
+/// The baseline keeps 10 mm; a 15 mm bar gets 5 mm, a 6 mm bar 2 mm.
+pub fn scale_bar_mm(preferred: f64, sample_px: f64, px_per_mm: f64) -> f64 {
+    let fits = |mm: f64| mm * px_per_mm <= BAR_FRACTION * sample_px;
+    if fits(preferred) {
+        return preferred;
+    }
+    let top = preferred.log10().floor() as i32;
+    let mut shortest = preferred;
+    for e in (-3..=top).rev() {
+        for m in [5.0, 2.0, 1.0] {
+            // Rounded to the decade so that labels read `0.5 mm`, not `0.5000000001 mm`.
+            let mm = if e >= 0 {
+                m * 10f64.powi(e)
+            } else {
+                m / 10f64.powi(-e)
+            };
+            if mm >= preferred {
+                continue;
+            }
+            if fits(mm) {
+                return mm;
+            }
+            shortest = mm;
+        }
+    }
+    shortest
+}
 
 /// Maps sample coordinates (m, y up) to pixels (y down).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -124,6 +160,12 @@ impl Frame {
     fn footer_top(&self) -> f32 {
         self.height_px as f32 - 8.0 * self.glyph * 4.0
     }
+
+    /// The scale bar this frame draws for a preferred length ([`scale_bar_mm`]).
+    pub fn scale_bar_mm(&self, preferred: f64) -> f64 {
+        let sample_px = self.width_px as f64 - 2.0 * self.left_px;
+        scale_bar_mm(preferred, sample_px, self.scale * 1e-3)
+    }
 }
 
 /// The crack pattern: particles as grey disks (base particles darker), broken soil-soil bonds
@@ -181,9 +223,9 @@ pub fn render_forces(
     canvas.forces(snapshot, packing, f_max);
     canvas.broken_bonds(snapshot, packing);
     let title = format!("w = {:.2} %   t = {:.3} s", snapshot.w_pct, snapshot.time_s);
-    canvas.decorations(&title, opts.scale_bar_mm);
+    let bar_end = canvas.decorations(&title, opts.scale_bar_mm);
     let legend = format!("red: tension   black: compression   max force {f_max:.2} N");
-    canvas.footer_right(&legend);
+    canvas.footer_right(&legend, bar_end);
     canvas.png()
 }
 
@@ -467,11 +509,14 @@ impl Canvas {
         self.text(&label, x + g, y + g, OUTLINE);
     }
 
-    /// Title above the sample, scale bar below it.
-    fn decorations(&mut self, title: &str, bar_mm: f64) {
+    /// Title above the sample, scale bar below it; returns the right end of the bar's
+    /// label (the left margin when there is no bar), pixels.
+    fn decorations(&mut self, title: &str, preferred_bar_mm: f64) -> f32 {
         let g = self.frame.glyph;
         self.text(title, self.frame.left_px as f32, 8.0 * g * 0.75, INK);
-        if bar_mm > 0.0 && bar_mm.is_finite() {
+        let mut end = self.frame.left_px as f32;
+        if preferred_bar_mm > 0.0 && preferred_bar_mm.is_finite() {
+            let bar_mm = self.frame.scale_bar_mm(preferred_bar_mm);
             let x = self.frame.left_px as f32;
             let y = self.frame.footer_top() + 8.0 * g * 1.5;
             let len = self.frame.len(bar_mm * 1e-3);
@@ -487,14 +532,23 @@ impl Canvas {
             }
             let label = format!("{bar_mm} mm");
             self.text(&label, x + len + 4.0 * g, y - 3.0 * g, INK);
+            end = x + len + 4.0 * g + text_width(&label, g);
         }
+        end
     }
 
-    /// Text at the right end of the footer, level with the scale bar's label.
-    fn footer_right(&mut self, s: &str) {
+    /// Text at the right end of the footer: level with the scale bar's label when it
+    /// clears it (`after`: the label's right end) by two characters, else on a line of
+    /// its own below (the footer holds both).
+    fn footer_right(&mut self, s: &str, after: f32) {
         let g = self.frame.glyph;
         let x = self.frame.width_px as f32 - self.frame.left_px as f32 - text_width(s, g);
         let y = self.frame.footer_top() + 8.0 * g * 1.5 - 3.0 * g;
+        let y = if x >= after + 16.0 * g {
+            y
+        } else {
+            y + 10.0 * g
+        };
         self.text(s, x.max(0.0), y, INK);
     }
 
@@ -758,6 +812,60 @@ mod tests {
         let first = row.iter().position(|&d| d).unwrap();
         assert_eq!(first, 12);
         assert!(row[12..12 + 115].iter().all(|&d| d));
+    }
+
+    #[test]
+    fn the_scale_bar_fits_the_sample() {
+        // 1800 px wide, 36 px margins: 1728 px over the sample.
+        let bar = |length_mm: f64| scale_bar_mm(10.0, 1728.0, 1728.0 / length_mm);
+        assert_eq!(bar(90.0), 10.0);
+        assert_eq!(bar(30.0), 10.0);
+        // 10 mm is two thirds of a 15 mm sample; 5 mm a third.
+        assert_eq!(bar(15.0), 5.0);
+        assert_eq!(bar(8.0), 2.0);
+        assert_eq!(bar(6.0), 2.0);
+        assert_eq!(bar(2.0), 0.5);
+        assert_eq!(bar(1.4), 0.2);
+        assert_eq!(format!("{}", bar(0.1)), "0.02");
+        // Never longer than asked for, even where a longer one would fit.
+        assert_eq!(scale_bar_mm(2.0, 1728.0, 1728.0 / 90.0), 2.0);
+        assert_eq!(scale_bar_mm(3.0, 1728.0, 1728.0 / 6.0), 2.0);
+        // The frame passes its own sizes: the 10 mm test sample at 600 px keeps 2 mm.
+        let frame = Frame::new(&snapshot(), &packing(), &opts());
+        assert_eq!(frame.scale_bar_mm(2.0), 2.0);
+        assert_eq!(frame.scale_bar_mm(10.0), 2.0);
+    }
+
+    #[test]
+    fn the_force_legend_moves_below_a_bar_it_would_cover() {
+        let (snap, p) = (snapshot(), packing());
+        let frame = Frame::new(&snap, &p, &opts());
+        let dark_in = |png: &[u8], y0: f32, y1: f32, x0: u32| {
+            let pm = Pixmap::decode_png(png).unwrap();
+            (y0 as u32..y1 as u32)
+                .any(|y| (x0..pm.width()).any(|x| pm.pixel(x, y).unwrap().demultiply().red() < 50))
+        };
+        let top = frame.footer_top();
+        // At 600 px the 440 px legend would start at x = 148, left of the bar label's end
+        // (12 + 115 + 4 + 32 = 163): it goes to the line below, and right of the label on
+        // the bar's line nothing is drawn.
+        let forces = render_forces(&snap, &p, &opts()).unwrap();
+        assert!(dark_in(&forces, top + 19.0, top + 27.0, 0));
+        assert!(!dark_in(&forces, top + 9.0, top + 17.0, 170));
+        // The crack picture has no legend: its second line stays empty.
+        let cracks = render_cracks(&snap, &p, &[], &opts()).unwrap();
+        assert!(!dark_in(&cracks, top + 19.0, top + 27.0, 0));
+        // Beside a 1 mm bar at 1800 px (its label ends at 36 + 173 + 12 + 96 = 317 px, the
+        // legend starts at 1800 - 36 - 1320 = 444 px) the legend shares the bar's line.
+        let wide = RenderOptions {
+            width_px: 1800,
+            scale_bar_mm: 1.0,
+        };
+        let frame = Frame::new(&snap, &p, &wide);
+        let top = frame.footer_top();
+        let forces = render_forces(&snap, &p, &wide).unwrap();
+        assert!(dark_in(&forces, top + 27.0, top + 51.0, 600));
+        assert!(!dark_in(&forces, top + 57.0, top + 81.0, 0));
     }
 
     #[test]
