@@ -7,6 +7,7 @@
 //! structure (bonds per particle, contacts per particle), so the time per particle-step
 //! tells how the step scales with the particle count alone.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -129,7 +130,9 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
                 blocked_fraction: case.stepper.block_stats.steps as f64
                     / case.world.step.max(1) as f64,
             };
-            println!(
+            // Not println!: it panics on a closed stdout (`bench | head`).
+            writeln!(
+                std::io::stdout().lock(),
                 "{:>6} x  {:>8} particles  {:>8} contacts  {} thread(s)  {:>6} steps  best {:>6.2} M/s  median {:>6.2} M/s  {:>6.1} ns/particle-step  {:>3.0} % in blocks",
                 row.size,
                 row.particles,
@@ -140,7 +143,7 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
                 row.median / 1e6,
                 row.ns_per_particle_step,
                 100.0 * row.blocked_fraction
-            );
+            )?;
             rows.push(row);
         }
     }

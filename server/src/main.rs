@@ -1,5 +1,6 @@
 //! `mudcrack`: run desiccation-cracking cases of the DEM engine from the command line.
 
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Mutex;
@@ -41,8 +42,9 @@ enum Command {
     Render(RenderArgs),
     /// Write the snapshots of a finished run as legacy VTK files (points and lines) into DIR/vtk.
     ExportVtk(ExportVtkArgs),
-    /// Re-run the crack analysis of a finished run (other thresholds with --set cracks.NAME=V)
-    /// and print its main cracks and case metrics as JSON; writes nothing.
+    /// Re-run the crack analysis of a finished run (other thresholds with --set cracks.NAME=V):
+    /// the case metrics with the main cracks as JSON on stdout, a table of the main cracks on
+    /// stderr; writes nothing.
     Analyse(AnalyseArgs),
     /// Apply the current crack analysis to every finished desiccation case of a data
     /// directory: rewrites each case's summary.json metrics and cracks.parquet and the
@@ -146,6 +148,8 @@ struct RunArgs {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // `serve` writes to sockets and child processes: a broken pipe there is a real error.
+    let quiet_on_closed_stdout = !matches!(cli.command, Command::Serve(_));
     let result = match cli.command {
         Command::Scene => print_scene(),
         Command::Run(args) => run(&args),
@@ -155,20 +159,34 @@ fn main() -> ExitCode {
         Command::Analyse(args) => analyse(&args),
         Command::Reanalyse(args) => reanalyse(&args),
         Command::Report(args) => report_cmd(&args),
-        Command::Bench(args) => scene_from(args.scene.as_deref(), &args.sets)
-            .and_then(|scene| mudcrack::bench::bench(&args, &scene).map(|_| ())),
+        Command::Bench(args) => scene_from(args.scene.as_deref(), &args.sets).and_then(|scene| {
+            output_dir("--packings", &args.packings)?;
+            mudcrack::bench::bench(&args, &scene).map(|_| ())
+        }),
         Command::Fidelity(args) => {
             scene_from(args.scene.as_deref(), &args.sets).and_then(|scene| {
+                output_dir("--out", &args.out)?;
+                output_dir("--packings", &args.packings)?;
                 let report = mudcrack::fidelity::fidelity(&args, &scene)?;
-                print!("{}", mudcrack::fidelity::markdown(&report));
+                write!(
+                    std::io::stdout().lock(),
+                    "{}",
+                    mudcrack::fidelity::markdown(&report)
+                )?;
                 Ok(())
             })
         }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // `mudcrack scene | head -1`: the reader has what it wanted; exit as if done, as
+        // `cat` does under a shell that ignores SIGPIPE. Rust ignores SIGPIPE, so the write
+        // fails with EPIPE instead of killing the process; every write to stdout here goes
+        // through `writeln!` and `?` (never `println!`, which panics on that error) so the
+        // error reaches this point, after any result files were written.
+        Err(e) if quiet_on_closed_stdout && is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             // Bad input is a usage error (as clap's own), a failed run is not.
             if e.downcast_ref::<BadInput>().is_some() {
                 ExitCode::from(2)
@@ -177,6 +195,65 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+/// True when the error comes from writing to a pipe whose reader has gone.
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+/// The error and its causes, `a: b: c`, each said once. The library's errors include their
+/// source in their own message (the service stores that one line as a case's `last_error`),
+/// so anyhow's `{:#}` would print the OS error twice: a cause whose text already ends the
+/// line so far is skipped.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if line.ends_with(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
+}
+
+/// Checks, before any work, that results can be written into the directory `dir` (given
+/// by `flag`), creating it if missing: a path that is a file, or a directory that cannot be
+/// created or written, would otherwise fail only after the whole computation.
+fn output_dir(flag: &str, dir: &Path) -> anyhow::Result<()> {
+    let shown = dir.display();
+    if dir.exists() && !dir.is_dir() {
+        return Err(BadInput(format!("{flag} {shown}: exists and is not a directory")).into());
+    }
+    std::fs::create_dir_all(dir)
+        .map_err(|e| BadInput(format!("{flag} {shown}: cannot create the directory: {e}")))?;
+    // Permissions (or a read-only file system) only show when writing: try, and clean up.
+    let probe = dir.join(format!(".mudcrack-write-check.{}", std::process::id()));
+    std::fs::File::create(&probe)
+        .map_err(|e| BadInput(format!("{flag} {shown}: cannot write into it: {e}")))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// Whether log lines on stderr may be coloured.
+fn log_colour() -> bool {
+    colour_allowed(
+        std::io::stderr().is_terminal(),
+        std::env::var_os("NO_COLOR").as_deref(),
+    )
+}
+
+/// Colour only on a terminal, and never with `NO_COLOR` set to anything but the empty
+/// string (https://no-color.org).
+fn colour_allowed(terminal: bool, no_color: Option<&std::ffi::OsStr>) -> bool {
+    terminal && no_color.is_none_or(|v| v.is_empty())
 }
 
 /// A scene that cannot be run, described for the user: `<where>: <field>: <reason>`.
@@ -195,7 +272,8 @@ fn bad_input(source: &str, e: SceneError) -> anyhow::Error {
 }
 
 fn print_scene() -> anyhow::Result<()> {
-    println!("{}", serde_json::to_string_pretty(&Scene::default())?);
+    let text = serde_json::to_string_pretty(&Scene::default())?;
+    writeln!(std::io::stdout().lock(), "{text}")?;
     Ok(())
 }
 
@@ -223,6 +301,11 @@ fn scene_from(file: Option<&std::path::Path>, sets: &[String]) -> anyhow::Result
 fn run(args: &RunArgs) -> anyhow::Result<()> {
     // Validate everything before any work or any file: bad input leaves nothing behind.
     let scene = load_scene(args)?;
+    // Then the output directories, still before the simulation.
+    output_dir("--out", &args.out)?;
+    if let Some(dir) = &args.packings {
+        output_dir("--packings", dir)?;
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.unwrap_or(0) as usize)
         .build()
@@ -265,17 +348,22 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
     let summary = pool
         .install(|| case::write_case_dir(&args.out, &scene, &outcome))
         .with_context(|| format!("cannot write results into {}", args.out.display()))?;
-    report(&summary, &args.out);
+    report(&summary, &args.out)?;
     Ok(())
 }
 
 fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    // Before anything starts: a data directory that cannot hold the database fails here
+    // with one line, not deep in SQLite's open.
+    output_dir("--data", &args.data)?;
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| "info,sqlx=warn".into()),
         )
         .with_writer(std::io::stderr)
+        // Escape codes in a log file or a pipe are noise.
+        .with_ansi(log_colour())
         .init();
     if !(args.lease_secs.is_finite() && args.lease_secs > 0.0) {
         anyhow::bail!("--lease-secs must be positive");
@@ -317,14 +405,29 @@ fn render(args: &RenderArgs) -> anyhow::Result<()> {
     if !(16..=16384).contains(&args.width) {
         return Err(BadInput("--width: must be 16..=16384 pixels".into()).into());
     }
+    // A missing case directory fails at once on its summary.json; an existing one must
+    // take the pictures before they are drawn.
+    if args.dir.is_dir() {
+        output_dir("DIR", &args.dir)?;
+    }
     let opts = RenderOptions {
         width_px: args.width,
         ..RenderOptions::default()
     };
+    // The pictures `run` drew are overwritten in place (the case's files are found by
+    // their names): say which, and how wide they were, so a redraw at another width is
+    // not a surprise.
+    let before = png_widths(&args.dir);
     let paths = case::render_pictures(&args.dir, args.w, &opts)
         .with_context(|| format!("cannot render the case in {}", args.dir.display()))?;
-    print_paths(&paths);
-    Ok(())
+    let mut err = std::io::stderr().lock();
+    for p in &paths {
+        if let Some(old) = before.iter().find(|(q, _)| q == p).map(|(_, w)| *w) {
+            let was = old.map_or_else(String::new, |w| format!(" (was {w} px wide)"));
+            let _ = writeln!(err, "replaced {}{was}", p.display());
+        }
+    }
+    print_paths(&paths)
 }
 
 fn analyse(args: &AnalyseArgs) -> anyhow::Result<()> {
@@ -336,8 +439,13 @@ fn analyse(args: &AnalyseArgs) -> anyhow::Result<()> {
         .map_err(|e| bad_input("invalid --set", e))?;
     let m = case::reanalyse(&args.dir, &scene)
         .with_context(|| format!("cannot analyse the case in {}", args.dir.display()))?;
-    print!("{}", crack_table(&m.cracks));
-    println!("{}", serde_json::to_string_pretty(&m)?);
+    // The JSON alone on stdout, for `| jq`; the table for the reader on stderr.
+    eprint!("{}", crack_table(&m.cracks));
+    writeln!(
+        std::io::stdout().lock(),
+        "{}",
+        serde_json::to_string_pretty(&m)?
+    )?;
     Ok(())
 }
 
@@ -363,16 +471,28 @@ fn reanalyse(args: &ReanalyseArgs) -> anyhow::Result<()> {
             let reuse = c
                 .reused_from
                 .map_or_else(String::new, |twin| format!(" (reuses case {twin})"));
-            println!("case {}: main cracks {before} -> {}{reuse}", c.job, c.after);
+            // A closed stdout must not stop the reanalysis halfway: the summary line
+            // below reports it once the work is done.
+            let _ = writeln!(
+                std::io::stdout().lock(),
+                "case {}: main cracks {before} -> {}{reuse}",
+                c.job,
+                c.after
+            );
         },
         |dir, e| eprintln!("error: cannot reanalyse {dir}: {e:#}"),
     )
     .context("cannot read the cases")?;
     rt.block_on(db.close());
-    println!(
+    writeln!(
+        std::io::stdout().lock(),
         "{} done cases: {} changed, {} unchanged, {} tensile skipped, {} failed",
-        totals.done, totals.changed, totals.unchanged, totals.tensile_skipped, totals.failed
-    );
+        totals.done,
+        totals.changed,
+        totals.unchanged,
+        totals.tensile_skipped,
+        totals.failed
+    )?;
     anyhow::ensure!(
         totals.failed == 0,
         "{} cases could not be reanalysed",
@@ -383,30 +503,52 @@ fn reanalyse(args: &ReanalyseArgs) -> anyhow::Result<()> {
 
 fn report_cmd(args: &mudcrack::report::ReportArgs) -> anyhow::Result<()> {
     let out = mudcrack::report::run(args)?;
+    let mut stdout = std::io::stdout().lock();
     for (study, v) in &out.verdicts {
-        println!("{study}: {}", v.text());
+        writeln!(stdout, "{study}: {}", v.text())?;
     }
-    println!("wrote {}", out.markdown.display());
-    print_paths(&out.images);
-    Ok(())
+    writeln!(stdout, "wrote {}", out.markdown.display())?;
+    drop(stdout);
+    print_paths(&out.images)
 }
 
 fn export_vtk(args: &ExportVtkArgs) -> anyhow::Result<()> {
+    // Only in a case directory (else reading fails at once, and leaves no `vtk/` behind).
+    if args.dir.join(case::SUMMARY).is_file() {
+        output_dir("the VTK directory", &args.dir.join(case::VTK_DIR))?;
+    }
     let paths = case::export_vtk(&args.dir)
         .with_context(|| format!("cannot export the case in {}", args.dir.display()))?;
-    print_paths(&paths);
+    print_paths(&paths)
+}
+
+/// One path a line (a closed stdout ends it: `main` exits quietly, the files are written).
+fn print_paths(paths: &[PathBuf]) -> anyhow::Result<()> {
+    let mut out = std::io::stdout().lock();
+    for p in paths {
+        writeln!(out, "{}", p.display())?;
+    }
     Ok(())
 }
 
-/// One path a line; a closed stdout (`| head`) is not an error, the files are written.
-fn print_paths(paths: &[PathBuf]) {
-    use std::io::Write;
-    let mut out = std::io::stdout().lock();
-    for p in paths {
-        if writeln!(out, "{}", p.display()).is_err() {
-            return;
-        }
-    }
+/// The PNG files of a directory with their widths (from the header; `None` if unreadable).
+fn png_widths(dir: &Path) -> Vec<(PathBuf, Option<u32>)> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .map(|p| {
+            // The signature (8 bytes), IHDR's length and type (8), then the width (4, BE).
+            let mut head = [0u8; 24];
+            let width = std::fs::File::open(&p)
+                .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+                .ok()
+                .map(|()| u32::from_be_bytes([head[16], head[17], head[18], head[19]]));
+            (p, width)
+        })
+        .collect()
 }
 
 /// The main cracks as a short table.
@@ -437,26 +579,30 @@ fn stage_name(stage: Stage) -> &'static str {
     }
 }
 
-fn report(s: &Summary, out: &Path) {
+fn report(s: &Summary, out_dir: &Path) -> std::io::Result<()> {
+    let mut out = std::io::stdout().lock();
     let p = &s.packing;
-    println!(
+    writeln!(
+        out,
         "{} soil + {} base particles, {:.2} bonds per particle, area fraction {:.3}",
         p.soil_particles, p.base_particles, p.bonds_per_particle, p.area_fraction
-    );
+    )?;
     let m = &s.microcracks;
-    println!(
+    writeln!(
+        out,
         "{} micro-cracks ({} tension, {} shear; {} soil-base), final w {:.2} %",
         m.total, m.tension, m.shear, m.soil_base, s.w_final_pct
-    );
+    )?;
     if let Some(f) = &m.first {
-        println!(
+        writeln!(
+            out,
             "first broken bond ({}) at t = {:.4} s, w = {:.2} %, (x, y) = ({:.2}, {:.2}) mm",
             f.kind.as_str(),
             f.time_s,
             f.w_pct,
             f.x_m * 1e3,
             f.y_m * 1e3
-        );
+        )?;
     }
     if let Some(c) = &s.metrics
         && let (Some(w), Some(x), Some(y)) = (
@@ -465,23 +611,26 @@ fn report(s: &Summary, out: &Path) {
             c.first_microcrack_y_m,
         )
     {
-        println!(
+        writeln!(
+            out,
             "first soil-soil micro-crack at w = {w:.2} %, (x, y) = ({:.2}, {:.2}) mm",
             x * 1e3,
             y * 1e3
-        );
+        )?;
     }
     if let Some(c) = &s.metrics {
-        println!(
+        writeln!(
+            out,
             "{} main cracks ({} from the base), {} minor clusters",
             c.main_cracks, c.bottom_initiated_cracks, c.minor_clusters
-        );
+        )?;
         if !c.cracks.is_empty() {
-            print!("{}", crack_table(&c.cracks));
+            write!(out, "{}", crack_table(&c.cracks))?;
         }
     }
     if let Some(t) = &s.tensile {
-        println!(
+        writeln!(
+            out,
             "tensile test at w = {:.2} %: sigma_t = {:.2} kPa (paper Eq. 13: {:.2} kPa), \
              E = {:.3} MPa (paper Eq. 14: {:.3} MPa)",
             t.result.w_pct,
@@ -489,13 +638,49 @@ fn report(s: &Summary, out: &Path) {
             t.paper_sigma_t_kpa,
             t.result.e_mpa,
             t.paper_e_mpa
-        );
+        )?;
     }
-    println!(
-        "{} steps in {:.1} s on {} threads; results in {}",
+    let threads = s.cost.threads;
+    writeln!(
+        out,
+        "{} steps in {:.1} s on {threads} thread{}; results in {}",
         s.cost.steps,
         s.cost.wall_seconds,
-        s.cost.threads,
-        out.display()
-    );
+        if threads == 1 { "" } else { "s" },
+        out_dir.display()
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::ffi::OsStr;
+
+    #[test]
+    fn colour_needs_a_terminal_and_no_no_color() {
+        assert!(colour_allowed(true, None));
+        // An empty NO_COLOR does not count (no-color.org).
+        assert!(colour_allowed(true, Some(OsStr::new(""))));
+        assert!(!colour_allowed(true, Some(OsStr::new("1"))));
+        assert!(!colour_allowed(true, Some(OsStr::new("false"))));
+        assert!(!colour_allowed(false, None));
+    }
+
+    #[test]
+    fn a_cause_already_in_the_message_is_said_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "No such file");
+        // As the library's errors do: the source in the message, and as the source.
+        #[derive(Debug, thiserror::Error)]
+        #[error("x.parquet: {source}")]
+        struct Wrapped {
+            source: std::io::Error,
+        }
+        let e = anyhow::Error::new(Wrapped { source: io }).context("cannot read the case");
+        assert_eq!(
+            error_chain(&e),
+            "cannot read the case: x.parquet: No such file"
+        );
+        let plain = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(error_chain(&plain), "outer: inner");
+    }
 }

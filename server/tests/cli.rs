@@ -366,12 +366,13 @@ fn export_vtk_writes_one_file_per_snapshot_that_meshio_reads() {
 fn analyse_recomputes_the_metrics_with_other_thresholds() {
     let (_, out_dir, _) = run_8x4("analyse");
     let stored = case::read_summary(&out_dir).unwrap().metrics.unwrap();
+    // stdout is the JSON alone (for `| jq`); the table goes to stderr.
     let metrics_of = |out: &Output| -> serde_json::Value {
-        let text = String::from_utf8_lossy(&out.stdout).to_string();
-        serde_json::from_str(&text[text.find('{').expect("a JSON object")..]).unwrap()
+        serde_json::from_slice(&out.stdout).expect("stdout is one JSON document")
     };
     // With the case's own thresholds it reproduces what the run stored.
     let same = run_ok(&["analyse", out_dir.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&same.stderr).contains("angle deg"));
     let same = metrics_of(&same);
     assert_eq!(same["main_cracks"], stored.main_cracks);
     assert_eq!(same["microcracks"], stored.microcracks);
@@ -394,4 +395,178 @@ fn analyse_recomputes_the_metrics_with_other_thresholds() {
     ]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("cracks.link"));
+}
+
+/// Waits for `child` at most `limit`; kills it and fails if it is still running then.
+fn wait_within(mut child: std::process::Child, limit: std::time::Duration) -> Output {
+    let t0 = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            panic!("still running after {limit:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn an_output_path_that_cannot_be_written_fails_before_any_work_saying_so_once() {
+    use std::process::Stdio;
+    let dir = scratch("out-is-a-file");
+    let file = dir.join("results");
+    std::fs::write(&file, "not a directory").unwrap();
+    let below_file = file.join("sub");
+    let cases: [(Vec<&str>, &str); 4] = [
+        // The full-size baseline (minutes): only a check before the run answers in time.
+        (
+            vec!["run", "--out", file.to_str().unwrap()],
+            "exists and is not a directory",
+        ),
+        (
+            vec!["run", "--out", below_file.to_str().unwrap()],
+            "os error",
+        ),
+        (
+            vec![
+                "serve",
+                "--data",
+                file.to_str().unwrap(),
+                "--bind",
+                "127.0.0.1:0",
+            ],
+            "exists and is not a directory",
+        ),
+        (
+            vec![
+                "serve",
+                "--data",
+                below_file.to_str().unwrap(),
+                "--bind",
+                "127.0.0.1:0",
+            ],
+            "os error",
+        ),
+    ];
+    for (args, reason) in cases {
+        let child = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let out = wait_within(child, std::time::Duration::from_secs(20));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        let flag = args[1];
+        assert_eq!(stderr.lines().count(), 1, "{args:?}: one line: {stderr}");
+        assert!(stderr.starts_with(&format!("error: {flag} ")), "{stderr}");
+        assert_eq!(
+            stderr.matches(reason).count(),
+            1,
+            "{args:?}: once: {stderr}"
+        );
+    }
+    // Nothing was made of the file.
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "not a directory");
+}
+
+/// Runs `mudcrack args` with the read end of its stdout already closed (as `| head -1`
+/// closes it once it has its line; closing before the first write makes the broken pipe
+/// certain, where reading a line first would race the child's writes into the pipe's
+/// buffer) and returns its exit and stderr.
+fn with_stdout_closed(args: &[&str]) -> (std::process::ExitStatus, String) {
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status,
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn a_closed_stdout_ends_quietly() {
+    let (status, stderr) = with_stdout_closed(&["scene"]);
+    assert!(status.success(), "{status}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.is_empty(), "{stderr}");
+
+    // A run whose report cannot be printed still writes its results.
+    let dir = scratch("closed-stdout");
+    let mut args = vec!["run"];
+    args.extend(sets(&[TINY[0], TINY[1], "drying.w_final_pct=25"]));
+    args.extend(["--out", dir.to_str().unwrap()]);
+    let (status, stderr) = with_stdout_closed(&args);
+    assert!(status.success(), "{status}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(case::read_summary(&dir).is_ok());
+    // So do the commands that list what they wrote.
+    let (status, stderr) = with_stdout_closed(&["export-vtk", dir.to_str().unwrap()]);
+    assert!(status.success() && !stderr.contains("panicked"), "{stderr}");
+    let (status, stderr) = with_stdout_closed(&["analyse", dir.to_str().unwrap()]);
+    assert!(status.success() && !stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn log_lines_into_a_file_carry_no_colour_codes() {
+    use std::io::BufRead;
+    use std::process::Stdio;
+    let dir = scratch("log-colour");
+    let log = dir.join("serve.log");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--workers", "1", "--data"])
+        .arg(dir.join("data"))
+        // Not NO_COLOR's doing: a file is not a terminal.
+        .env_remove("NO_COLOR")
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert!(line.starts_with("listening on"), "{line:?}");
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let text = std::fs::read_to_string(&log).unwrap();
+    // The startup lines are written before the address is printed.
+    assert!(text.contains("listening on"), "{text}");
+    assert!(text.contains("INFO"), "{text}");
+    assert!(!text.contains("\x1b["), "{text:?}");
+}
+
+#[test]
+fn run_says_thread_in_the_singular_and_render_says_what_it_replaced() {
+    let dir = scratch("replaced");
+    let mut args = vec!["run"];
+    args.extend(sets(&[TINY[0], TINY[1], "drying.w_final_pct=25"]));
+    args.extend(["--threads", "1", "--out", dir.to_str().unwrap()]);
+    let out = run_ok(&args);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains(" on 1 thread; results in "), "{stdout}");
+
+    let out = run_ok(&["render", dir.to_str().unwrap(), "--width", "300"]);
+    let listed: Vec<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(String::from)
+        .collect();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!listed.is_empty());
+    // Every picture existed (run drew it at 1800 px): each is named as replaced.
+    for path in &listed {
+        assert!(
+            stderr.contains(&format!("replaced {path} (was 1800 px wide)")),
+            "{path}: {stderr}"
+        );
+    }
+    assert_eq!(stderr.lines().count(), listed.len(), "{stderr}");
 }

@@ -1,4 +1,4 @@
-//! `/api/cases/{id}`: one case (scene, status, progress, metrics, error), its main cracks,
+//! `/api/cases/{id}`: one case (scene, status, progress, metrics, last_error), its main cracks,
 //! micro-cracks and time series (from its Parquet tables), a snapshot's particles and links
 //! (`/snapshot?w=`), a snapshot's stored picture (`/image.png?w=&kind=cracks|forces`), and
 //! cancelling it.
