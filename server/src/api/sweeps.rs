@@ -99,7 +99,8 @@ fn sweep_estimate(
         ));
     }
     let estimate = json!({
-        "particle_steps": particle_steps.round(),
+        // A whole number: a count, not a measurement.
+        "particle_steps": particle_steps.round() as u64,
         "seconds": seconds.round(),
         "wall_seconds": wall.map(f64::round),
         "note": format!(
