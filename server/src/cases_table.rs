@@ -65,7 +65,7 @@ pub fn to_parquet(rows: &[CaseRow], scenes: &[(i64, String)]) -> Result<Vec<u8>,
             "engine_version".into(),
             strs(rows, |r| Some(r.engine_version.clone())),
         ),
-        ("status".into(), strs(rows, |r| Some(r.status.clone()))),
+        ("status".into(), strs(rows, |r| Some(r.status.to_string()))),
         ("attempts".into(), ints(rows, |r| Some(r.attempts))),
         (
             "interruptions".into(),
@@ -167,6 +167,7 @@ fn json_column(values: &[Option<&Value>]) -> ArrayRef {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::queue::CaseStatus;
     use arrow_array::Array;
     use arrow_schema::DataType;
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -183,7 +184,11 @@ mod tests {
             seed: 7,
             scene_hash: format!("h{id}"),
             engine_version: "e".into(),
-            status: if metrics.is_some() { "done" } else { "queued" }.into(),
+            status: if metrics.is_some() {
+                CaseStatus::Done
+            } else {
+                CaseStatus::Queued
+            },
             attempts: 1,
             max_attempts: 3,
             interruptions: 0,

@@ -14,7 +14,7 @@ use std::time::Duration;
 use serde::Serialize;
 use tokio::sync::{broadcast, mpsc, watch};
 
-use crate::queue::{self, Db, StatusCounts};
+use crate::queue::{self, CaseStatus, Db, StatusCounts};
 
 /// Events a subscriber may fall behind by before it skips.
 pub const CAPACITY: usize = 1024;
@@ -25,7 +25,7 @@ pub const CAPACITY: usize = 1024;
 pub struct CaseEvent {
     pub id: i64,
     pub sweep_id: i64,
-    pub status: String,
+    pub status: CaseStatus,
     /// Fraction done, 0-1.
     pub progress: f64,
     /// Current mean water content of the running engine, %; null when not known here.
@@ -83,7 +83,7 @@ enum Change {
     /// a worker also says its live progress and water content.
     Case {
         id: i64,
-        status: Option<&'static str>,
+        status: Option<CaseStatus>,
         progress: Option<f64>,
         w: Option<f64>,
     },
@@ -153,7 +153,7 @@ impl Events {
     pub fn claimed(&self, id: i64) {
         self.send(Change::Case {
             id,
-            status: Some("running"),
+            status: Some(CaseStatus::Running),
             progress: Some(0.0),
             w: None,
         });
@@ -263,13 +263,13 @@ async fn publish(
         let Some((sweep_id, stored_status, stored)) = queue::case_brief(db, id).await? else {
             continue;
         };
-        let status = known.map_or(stored_status, str::to_string);
+        let status = known.unwrap_or(stored_status);
         // A running case's live progress is fresher than the last heartbeat's.
-        let progress = match (status.as_str(), live) {
-            ("running", Some(p)) => p,
+        let progress = match (status, live) {
+            (CaseStatus::Running, Some(p)) => p,
             _ => stored,
         };
-        if status == "running" {
+        if status == CaseStatus::Running {
             live_progress.insert(id, progress);
         } else {
             live_progress.remove(&id);

@@ -50,6 +50,61 @@ pub fn now() -> f64 {
         .map_or(0.0, |d| d.as_secs_f64())
 }
 
+/// Where a case is in its life. Stored as its lowercase name (the `jobs.status` CHECK
+/// constraint lists the same five), and spelled so in JSON.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, serde::Deserialize, sqlx::Type)]
+#[serde(rename_all = "lowercase")]
+#[sqlx(rename_all = "lowercase")]
+pub enum CaseStatus {
+    Queued,
+    Running,
+    Done,
+    Failed,
+    Cancelled,
+}
+
+impl CaseStatus {
+    pub const ALL: [CaseStatus; 5] = [
+        CaseStatus::Queued,
+        CaseStatus::Running,
+        CaseStatus::Done,
+        CaseStatus::Failed,
+        CaseStatus::Cancelled,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CaseStatus::Queued => "queued",
+            CaseStatus::Running => "running",
+            CaseStatus::Done => "done",
+            CaseStatus::Failed => "failed",
+            CaseStatus::Cancelled => "cancelled",
+        }
+    }
+
+    /// Queued or running: the case may still change by itself.
+    pub fn is_open(self) -> bool {
+        matches!(self, CaseStatus::Queued | CaseStatus::Running)
+    }
+}
+
+impl std::fmt::Display for CaseStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for CaseStatus {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        CaseStatus::ALL
+            .into_iter()
+            .find(|c| c.as_str() == s)
+            .ok_or_else(|| "one of queued, running, done, failed, cancelled".to_string())
+    }
+}
+
 /// A claimed case, as a worker needs it.
 #[derive(Debug, Clone)]
 pub struct Claimed {
@@ -72,7 +127,7 @@ pub struct CaseRow {
     pub seed: i64,
     pub scene_hash: String,
     pub engine_version: String,
-    pub status: String,
+    pub status: CaseStatus,
     /// Attempts charged to the case: those that ended by themselves (done, or failed) and
     /// the running one. An attempt cut short by the death of the process is not one.
     pub attempts: i64,
@@ -621,16 +676,15 @@ pub async fn sweep_counts(
     let mut progress = 0.0;
     for r in &rows {
         let n: i64 = r.get("n");
-        let status: String = r.get("status");
-        match status.as_str() {
-            "queued" => c.queued = n,
-            "running" => {
+        match r.get::<CaseStatus, _>("status") {
+            CaseStatus::Queued => c.queued = n,
+            CaseStatus::Running => {
                 c.running = n;
                 progress += r.get::<f64, _>("p");
             }
-            "done" => c.done = n,
-            "failed" => c.failed = n,
-            _ => c.cancelled = n,
+            CaseStatus::Done => c.done = n,
+            CaseStatus::Failed => c.failed = n,
+            CaseStatus::Cancelled => c.cancelled = n,
         }
     }
     let mean: Option<f64> = sqlx::query(
@@ -679,7 +733,7 @@ pub async fn running_progress(db: &Db, sweep_id: i64) -> Result<Vec<(i64, f64)>,
 }
 
 /// A case's sweep, status and stored progress.
-pub async fn case_brief(db: &Db, id: i64) -> Result<Option<(i64, String, f64)>, sqlx::Error> {
+pub async fn case_brief(db: &Db, id: i64) -> Result<Option<(i64, CaseStatus, f64)>, sqlx::Error> {
     let row = sqlx::query("SELECT sweep_id, status, progress FROM jobs WHERE id = ?")
         .bind(id)
         .fetch_optional(db)
@@ -691,7 +745,7 @@ pub async fn case_brief(db: &Db, id: i64) -> Result<Option<(i64, String, f64)>, 
 pub async fn sweep_cases(
     db: &Db,
     sweep_id: i64,
-    status: Option<&str>,
+    status: Option<CaseStatus>,
 ) -> Result<Vec<CaseRow>, sqlx::Error> {
     let sql = format!(
         "SELECT {CASE_COLUMNS} FROM jobs WHERE sweep_id = ? AND (?2 IS NULL OR status = ?2) \
@@ -808,13 +862,13 @@ mod tests {
         assert!(!complete(&db, a.id, "a", &done(), 113.0).await.unwrap());
         assert!(!fail(&db, a.id, "a", "x", 113.0).await.unwrap());
         let (row, _) = get_case(&db, a.id).await.unwrap().unwrap();
-        assert_eq!(row.status, "running");
+        assert_eq!(row.status, CaseStatus::Running);
         assert!(row.metrics.is_none());
         // b holds the lease and completes.
         assert!(heartbeat(&db, b.id, "b", 0.5, 10.0, 114.0).await.unwrap());
         assert!(complete(&db, b.id, "b", &done(), 115.0).await.unwrap());
         let (row, _) = get_case(&db, a.id).await.unwrap().unwrap();
-        assert_eq!(row.status, "done");
+        assert_eq!(row.status, CaseStatus::Done);
         assert_eq!(row.result_dir.as_deref(), Some("cases/1"));
     }
 
@@ -834,7 +888,7 @@ mod tests {
         assert_eq!((c2.id, c2.attempts), (c.id, 2));
         assert!(fail(&db, c.id, "w", "boom again", 4.0).await.unwrap());
         let (row, _) = get_case(&db, c.id).await.unwrap().unwrap();
-        assert_eq!(row.status, "failed");
+        assert_eq!(row.status, CaseStatus::Failed);
         assert_eq!(row.last_error.as_deref(), Some("boom again"));
         assert_eq!(retry_failed(&db, other).await.unwrap(), 0);
         assert_eq!(retry_failed(&db, sweep).await.unwrap(), 1);

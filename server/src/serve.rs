@@ -220,8 +220,18 @@ async fn recover_at_start(
 /// Runs until `signal` resolves, then shuts down gracefully.
 pub async fn serve(cfg: ServeConfig, signal: impl Future<Output = ()>) -> Result<(), ServeError> {
     let running = start(cfg).await?;
-    // The address on stdout, for scripts and tests that bind port 0.
-    println!("listening on {}", running.addr);
+    // The address on stdout, for scripts and tests that bind port 0. A closed stdout (the
+    // reader went away) must not stop the service, as `println!` would by panicking.
+    {
+        use std::io::Write;
+        let mut out = std::io::stdout().lock();
+        if writeln!(out, "listening on {}", running.addr)
+            .and_then(|()| out.flush())
+            .is_err()
+        {
+            tracing::warn!("stdout is closed: the address is only in this log");
+        }
+    }
     signal.await;
     tracing::info!("shutting down");
     running.stop().await

@@ -8,6 +8,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use arrow_array::{Array, Float64Array, Int64Array, StringArray};
+use mudcrack::queue::CaseStatus;
 use mudcrack::serve;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Value, json};
@@ -604,12 +605,15 @@ async fn sigterm_hands_running_cases_back_to_the_queue() {
     let rows = mudcrack::queue::sweep_cases(&db, id, None).await.unwrap();
     assert_eq!(rows.len(), 8);
     for r in &rows {
-        assert!(r.status == "done" || r.status == "queued", "{r:?}");
-        if r.status == "queued" {
+        assert!(
+            r.status == CaseStatus::Done || r.status == CaseStatus::Queued,
+            "{r:?}"
+        );
+        if r.status == CaseStatus::Queued {
             assert_eq!(r.attempts, 0, "{r:?}");
         }
     }
-    assert!(rows.iter().any(|r| r.status == "queued"));
+    assert!(rows.iter().any(|r| r.status == CaseStatus::Queued));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

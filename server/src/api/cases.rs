@@ -19,7 +19,7 @@ use serde_json::{Value, json};
 
 use super::{ApiError, AppState, parse_id};
 use crate::case;
-use crate::queue::{self, CaseRow};
+use crate::queue::{self, CaseRow, CaseStatus};
 use crate::results::{self, ImageKind};
 
 pub fn router() -> Router<AppState> {
@@ -48,7 +48,7 @@ async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json
     // The snapshots' water contents, for `/snapshot?w=` and `/image.png?w=` (the dashboard's
     // slider); empty until the case is done.
     let mut ws = Vec::new();
-    if let ("done", Some(dir)) = (row.status.as_str(), &row.result_dir) {
+    if let (CaseStatus::Done, Some(dir)) = (row.status, &row.result_dir) {
         let dir = s.data_dir.join(dir);
         if let Ok(summary) = blocking(move || case::read_summary(&dir)).await {
             ws = summary.snapshot_w_pct;
@@ -63,8 +63,8 @@ async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json
 /// The result directory of a done case.
 async fn done_dir(s: &AppState, raw: &str) -> Result<std::path::PathBuf, ApiError> {
     let (row, _) = load(s, raw).await?;
-    match (row.status.as_str(), &row.result_dir) {
-        ("done", Some(dir)) => Ok(s.data_dir.join(dir)),
+    match (row.status, &row.result_dir) {
+        (CaseStatus::Done, Some(dir)) => Ok(s.data_dir.join(dir)),
         (status, _) => Err(ApiError::not_found(
             "id",
             format!("case {} is {status}: no results yet", row.id),
@@ -254,7 +254,7 @@ async fn cancel(
     if queue::cancel_case(&s.db, row.id, queue::now()).await? {
         s.running.cancel(&[row.id]);
         s.events.case(row.id);
-        Ok(Json(json!({"id": row.id, "status": "cancelled"})))
+        Ok(Json(json!({"id": row.id, "status": CaseStatus::Cancelled})))
     } else {
         Err(ApiError::conflict(
             "id",

@@ -12,7 +12,7 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 use super::{ApiError, AppState, parse_id};
-use crate::queue::{self, SweepRow};
+use crate::queue::{self, CaseStatus, SweepRow};
 use crate::sweep::SweepSpec;
 
 pub fn router() -> Router<AppState> {
@@ -171,6 +171,16 @@ struct CasesQuery {
     status: Option<String>,
 }
 
+/// The `status` filter of a sweep's cases: one of the five, or a 422 naming it.
+fn status_filter(raw: Option<&str>) -> Result<Option<CaseStatus>, ApiError> {
+    raw.map(|st| {
+        st.parse::<CaseStatus>().map_err(|why| {
+            ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "bad query", "status", why)
+        })
+    })
+    .transpose()
+}
+
 async fn cases(
     State(s): State<AppState>,
     Path(raw): Path<String>,
@@ -179,19 +189,8 @@ async fn cases(
     let Query(q) =
         q.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad query", "query", e.body_text()))?;
     let sweep = load(&s, &raw).await?;
-    if let Some(st) = &q.status
-        && !["queued", "running", "done", "failed", "cancelled"].contains(&st.as_str())
-    {
-        return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "bad query",
-            "status",
-            "one of queued, running, done, failed, cancelled",
-        ));
-    }
-    Ok(Json(
-        queue::sweep_cases(&s.db, sweep.id, q.status.as_deref()).await?,
-    ))
+    let status = status_filter(q.status.as_deref())?;
+    Ok(Json(queue::sweep_cases(&s.db, sweep.id, status).await?))
 }
 
 async fn parquet(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Response, ApiError> {

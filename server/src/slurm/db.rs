@@ -261,13 +261,13 @@ pub async fn open_tasks(db: &Db, array: i64) -> Result<Vec<OpenTask>, sqlx::Erro
         .map(|r| {
             let idx: i64 = r.get("task_index");
             let lease: Option<String> = r.get("lease_owner");
-            let status: String = r.get("status");
+            let status: crate::queue::CaseStatus = r.get("status");
             OpenTask {
                 task_index: idx,
                 case_id: r.get("case_id"),
                 state: r.get("state"),
                 still_owned: lease.as_deref() == Some(owner(array, idx).as_str())
-                    && (status == "queued" || status == "running"),
+                    && status.is_open(),
             }
         })
         .collect())
