@@ -1,4 +1,4 @@
-//! Numerical stability on hard scenes (issue 6's list, at reduced size and short drying):
+//! Numerical stability on hard scenes (at reduced size and short drying):
 //! each case either stays bounded or stops with `EngineError::Unstable` naming the cause; none
 //! returns non-finite results.
 //!
@@ -95,7 +95,7 @@ fn stiffest_soil_at_w_5_percent() {
 #[test]
 fn time_step_at_the_estimate_is_clean_and_beyond_it_is_refused() {
     // At dt_safety = 1 (the estimated critical step itself) the bar must still break next to
-    // nothing, like the default 0.8 (0 to 1 breaks here). Past the estimate the rotation goes
+    // nothing, like the default `numerics.dt_safety` (0 to 1 breaks here). Past the estimate the rotation goes
     // unstable while speeds stay bounded: at 1.4 this bar broke 43 bonds in shear, at 2.0
     // 113. The run-time checks cannot see that, so the scene refuses dt_safety > 1.
     let out = bounded_or_clear(&["numerics.dt_safety=1.0"]).expect("dt_safety = 1 is stable");
