@@ -30,7 +30,7 @@ fn second_long_base() -> Value {
 /// faster than the first cases (which deposit the packings) can finish, so one case may be
 /// cut by every kill: `--max-interruptions` is above the kill count here, and its own limit
 /// is tested in `queue`'s unit tests.
-fn spawn(dir: &Path) -> (Child, SocketAddr) {
+fn spawn(dir: &Path) -> (Server, SocketAddr) {
     let log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -44,7 +44,18 @@ fn spawn(dir: &Path) -> (Child, SocketAddr) {
         .arg(dir)
         .env("RUST_LOG", "warn")
         .stderr(log);
-    start_binary(cmd)
+    let (child, addr) = start_binary(cmd);
+    (Server(child), addr)
+}
+
+/// The server process, killed when dropped, so a failing assertion leaves no server behind.
+struct Server(Child);
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 /// xorshift64: the kill moments are pseudo-random, and the same on every run.
@@ -96,8 +107,7 @@ async fn killed_at_random_moments_every_case_is_done_once_and_no_attempt_is_char
             json!(false),
             "the sweep finished after {kill} kills: its cases are too short to be cut"
         );
-        child.kill().unwrap(); // SIGKILL: no shutdown, no release of leases
-        child.wait().unwrap();
+        drop(child); // SIGKILL: no shutdown, no release of leases
         (child, addr) = spawn(&dir);
     }
     let status = wait_finished(addr, id, Duration::from_secs(300)).await;
@@ -125,11 +135,11 @@ async fn killed_at_random_moments_every_case_is_done_once_and_no_attempt_is_char
         "only {interruptions} interruptions in {KILLS} kills"
     );
     let term = std::process::Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
+        .args(["-TERM", &child.0.id().to_string()])
         .status()
         .unwrap();
     assert!(term.success());
-    assert!(child.wait().unwrap().success());
+    assert!(child.0.wait().unwrap().success());
     for sub in ["cases", "packings"] {
         let left = temporaries(&dir.join(sub));
         assert!(left.is_empty(), "{sub}/ still holds {left:?}");
