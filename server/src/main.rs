@@ -126,7 +126,7 @@ struct ServeArgs {
     #[arg(long, value_name = "DIR")]
     web: Option<PathBuf>,
     #[command(flatten)]
-    executor: mudcrack::slurm::ExecutorArgs,
+    executor: mudcrack::exec::slurm::ExecutorArgs,
 }
 
 #[derive(Debug, clap::Args)]

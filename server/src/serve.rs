@@ -10,7 +10,7 @@ use crate::api::{self, AppState};
 use crate::events::Events;
 use crate::queue;
 use crate::runs::{self, ServerRun};
-use crate::slurm::{SlurmConfig, SlurmExecutor};
+use crate::exec::slurm::{SlurmConfig, SlurmExecutor};
 use crate::worker::{RunningCases, WorkerConfig, WorkerPool};
 
 /// Where cases run.
@@ -19,7 +19,7 @@ pub enum Executor {
     /// The in-process worker pool (`workers` OS threads).
     #[default]
     Pool,
-    /// Job arrays on a Slurm cluster (see [`crate::slurm`]).
+    /// Job arrays on a Slurm cluster (see [`crate::exec::slurm`]).
     Slurm(SlurmConfig),
 }
 
@@ -90,7 +90,7 @@ pub enum ServeError {
     #[error("{0}")]
     Io(#[from] std::io::Error),
     #[error(transparent)]
-    Slurm(#[from] crate::slurm::StartError),
+    Slurm(#[from] crate::exec::slurm::StartError),
 }
 
 /// A started service: its address; `stop` ends it gracefully.

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use mudcrack::serve::{self, Executor, ServeConfig};
-use mudcrack::slurm::SlurmConfig;
+use mudcrack::exec::slurm::SlurmConfig;
 use serde_json::{Value, json};
 
 mod common;
@@ -400,7 +400,7 @@ async fn an_array_recorded_but_not_confirmed_is_attached_once_or_submitted() {
         return;
     }
     let _node = NODE.lock().await;
-    use mudcrack::slurm::db;
+    use mudcrack::exec::slurm::db;
     let dir = scratch("slurm-recover");
     let slurm = slurm_config(&dir);
     // As a service killed mid-submission leaves it: two cases claimed into two arrays; the
@@ -414,7 +414,7 @@ async fn an_array_recorded_but_not_confirmed_is_attached_once_or_submitted() {
     std::fs::create_dir_all(&shared).unwrap();
     std::fs::write(
         slurm.shared_dir.join("mudcrack-task.sh"),
-        mudcrack::slurm::JOB_SCRIPT,
+        mudcrack::exec::slurm::JOB_SCRIPT,
     )
     .unwrap();
     let now = mudcrack::queue::now();

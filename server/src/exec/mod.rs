@@ -1,0 +1,3 @@
+//! Where queued cases run.
+
+pub mod slurm;
