@@ -9,6 +9,8 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use mudcrack::case::{self, Summary};
+use mudcrack::exec::ExecutorConfig;
+use mudcrack::exec::slurm::SlurmConfig;
 use mudcrack::packings::PackingDir;
 use mudcrack_engine::cracks::Crack;
 use mudcrack_engine::render::RenderOptions;
@@ -126,7 +128,94 @@ struct ServeArgs {
     #[arg(long, value_name = "DIR")]
     web: Option<PathBuf>,
     #[command(flatten)]
-    executor: mudcrack::exec::slurm::ExecutorArgs,
+    executor: ExecutorArgs,
+}
+
+/// Where `mudcrack serve` runs its cases.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+enum ExecutorKind {
+    /// The in-process worker pool (`--workers`).
+    #[default]
+    Pool,
+    /// Job arrays on a Slurm cluster (`--slurm-*`, `--shared-dir`).
+    Slurm,
+}
+
+/// The `serve` flags of the executor (flattened into the command's own).
+#[derive(Debug, Clone, clap::Args)]
+struct ExecutorArgs {
+    /// Where cases run: the in-process pool, or Slurm job arrays (see docs/SLURM.md).
+    #[arg(long, value_enum, default_value_t = ExecutorKind::Pool)]
+    executor: ExecutorKind,
+    /// Slurm partition of the tasks (required with --executor slurm).
+    #[arg(long, value_name = "P")]
+    slurm_partition: Option<String>,
+    /// Directory the service and every compute node see at the same path: the tasks'
+    /// scenes and results (required with --executor slurm).
+    #[arg(long, value_name = "DIR")]
+    shared_dir: Option<PathBuf>,
+    /// Slurm account to bill, if the cluster wants one.
+    #[arg(long, value_name = "A")]
+    slurm_account: Option<String>,
+    /// Most tasks of one job array.
+    #[arg(long, value_name = "N", default_value_t = 100)]
+    slurm_array_size: usize,
+    /// Most tasks of one array running at once (`--array=0-N%K`).
+    #[arg(long, value_name = "K", default_value_t = 8)]
+    slurm_throttle: usize,
+    /// Time limit of a task, as sbatch --time takes it.
+    #[arg(long, value_name = "T", default_value = "1:00:00")]
+    slurm_time_limit: String,
+    /// CPUs of a task; the engine runs as many threads.
+    #[arg(long, value_name = "C", default_value_t = 1)]
+    slurm_cpus_per_task: u32,
+    /// The mudcrack binary the tasks run (a path the compute nodes see); default: this one.
+    #[arg(long, value_name = "PATH")]
+    slurm_binary: Option<PathBuf>,
+    /// A job script of your own instead of the built-in one (see docs/SLURM.md).
+    #[arg(long, value_name = "FILE")]
+    slurm_job_script: Option<PathBuf>,
+    /// Seconds between two looks at Slurm (squeue/scontrol).
+    #[arg(long, value_name = "SECS", default_value_t = 5.0)]
+    slurm_poll_secs: f64,
+}
+
+impl ExecutorArgs {
+    /// The executor these flags ask for, or what is wrong with them.
+    fn config(&self) -> Result<ExecutorConfig, String> {
+        if self.executor == ExecutorKind::Pool {
+            return Ok(ExecutorConfig::Pool);
+        }
+        let partition = self
+            .slurm_partition
+            .clone()
+            .ok_or("--executor slurm needs --slurm-partition")?;
+        let shared = self
+            .shared_dir
+            .clone()
+            .ok_or("--executor slurm needs --shared-dir")?;
+        let shared = std::path::absolute(&shared)
+            .map_err(|e| format!("--shared-dir {}: {e}", shared.display()))?;
+        let binary = match &self.slurm_binary {
+            Some(b) => b.clone(),
+            None => std::env::current_exe()
+                .and_then(|e| e.canonicalize())
+                .map_err(|e| format!("cannot find this binary's path (--slurm-binary): {e}"))?,
+        };
+        if !(self.slurm_poll_secs.is_finite() && self.slurm_poll_secs > 0.0) {
+            return Err("--slurm-poll-secs must be positive".into());
+        }
+        let mut c = SlurmConfig::new(partition, shared, binary);
+        c.account = self.slurm_account.clone();
+        c.array_size = self.slurm_array_size;
+        c.throttle = self.slurm_throttle;
+        c.time_limit = self.slurm_time_limit.clone();
+        c.cpus_per_task = self.slurm_cpus_per_task;
+        c.job_script = self.slurm_job_script.clone();
+        c.poll = Duration::from_secs_f64(self.slurm_poll_secs);
+        c.check()?;
+        Ok(ExecutorConfig::Slurm(c))
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -295,7 +384,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     cfg.max_interruptions = args.max_interruptions;
     cfg.max_cases = args.max_cases;
     cfg.token = std::env::var("MUDCRACK_TOKEN").ok();
-    cfg.executor = args.executor.executor().map_err(anyhow::Error::msg)?;
+    cfg.executor = args.executor.config().map_err(anyhow::Error::msg)?;
     if let Some(web) = args.web {
         anyhow::ensure!(
             web.join("index.html").is_file(),

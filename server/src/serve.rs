@@ -8,36 +8,11 @@ use std::time::Duration;
 
 use crate::api::{self, AppState};
 use crate::events::Events;
+use crate::exec::slurm::SlurmExecutor;
+use crate::exec::{Executor, ExecutorConfig};
 use crate::queue;
 use crate::runs::{self, ServerRun};
-use crate::exec::slurm::{SlurmConfig, SlurmExecutor};
 use crate::worker::{RunningCases, WorkerConfig, WorkerPool};
-
-/// Where cases run.
-#[derive(Debug, Clone, Default)]
-pub enum Executor {
-    /// The in-process worker pool (`workers` OS threads).
-    #[default]
-    Pool,
-    /// Job arrays on a Slurm cluster (see [`crate::exec::slurm`]).
-    Slurm(SlurmConfig),
-}
-
-impl Executor {
-    pub fn name(&self) -> &'static str {
-        match self {
-            Executor::Pool => "pool",
-            Executor::Slurm(_) => "slurm",
-        }
-    }
-}
-
-/// The started executor.
-#[derive(Debug)]
-enum Started {
-    Pool(WorkerPool),
-    Slurm(SlurmExecutor),
-}
 
 /// Everything `serve` needs; [`ServeConfig::new`] gives the defaults.
 #[derive(Debug, Clone)]
@@ -55,7 +30,7 @@ pub struct ServeConfig {
     pub poll: Duration,
     /// The dashboard's static files, served at `/`; `None` serves none.
     pub web: Option<PathBuf>,
-    pub executor: Executor,
+    pub executor: ExecutorConfig,
 }
 
 impl ServeConfig {
@@ -70,7 +45,7 @@ impl ServeConfig {
             token: None,
             poll: Duration::from_millis(200),
             web: find_web_dir(),
-            executor: Executor::Pool,
+            executor: ExecutorConfig::Pool,
         }
     }
 }
@@ -122,25 +97,22 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
     let addr = listener.local_addr()?;
     let running = RunningCases::default();
     let (events, closer) = Events::start(db.clone());
-    let (executor, concurrency) = match &cfg.executor {
-        Executor::Pool => {
-            let pool = WorkerPool::start(
-                db.clone(),
-                WorkerConfig {
-                    workers: cfg.workers,
-                    data_dir: cfg.data_dir.clone(),
-                    lease_secs: cfg.lease_secs,
-                    poll: cfg.poll,
-                    run: run.clone(),
-                    max_interruptions: cfg.max_interruptions,
-                },
-                running.clone(),
-                events.clone(),
-            )?;
-            (Started::Pool(pool), cfg.workers)
-        }
-        Executor::Slurm(sc) => {
-            let ex = SlurmExecutor::start(
+    let executor: Box<dyn Executor> = match &cfg.executor {
+        ExecutorConfig::Pool => Box::new(WorkerPool::start(
+            db.clone(),
+            WorkerConfig {
+                workers: cfg.workers,
+                data_dir: cfg.data_dir.clone(),
+                lease_secs: cfg.lease_secs,
+                poll: cfg.poll,
+                run: run.clone(),
+                max_interruptions: cfg.max_interruptions,
+            },
+            running.clone(),
+            events.clone(),
+        )?),
+        ExecutorConfig::Slurm(sc) => Box::new(
+            SlurmExecutor::start(
                 db.clone(),
                 sc.clone(),
                 cfg.data_dir.clone(),
@@ -148,10 +120,8 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
                 cfg.max_interruptions,
                 events.clone(),
             )
-            .await?;
-            // The ETA's divisor: an array runs at most `throttle` tasks at once.
-            (Started::Slurm(ex), sc.throttle)
-        }
+            .await?,
+        ),
     };
     let state = AppState {
         db: db.clone(),
@@ -163,8 +133,8 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
         } else {
             token.map(Arc::from)
         },
-        workers: concurrency.max(1),
-        executor: cfg.executor.name(),
+        workers: executor.concurrency().max(1),
+        executor: executor.name(),
         running,
         events,
         web: cfg.web.clone(),
@@ -178,10 +148,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
                 closer.close();
             })
             .await?;
-        match executor {
-            Started::Pool(pool) => pool.shutdown().await,
-            Started::Slurm(ex) => ex.shutdown().await,
-        }
+        executor.shutdown().await;
         db.close().await;
         Ok(())
     });

@@ -155,6 +155,22 @@ impl WorkerPool {
     }
 }
 
+impl crate::exec::Executor for WorkerPool {
+    fn name(&self) -> &'static str {
+        "pool"
+    }
+
+    fn concurrency(&self) -> usize {
+        self.threads.len()
+    }
+
+    fn shutdown(
+        self: Box<Self>,
+    ) -> std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>> {
+        Box::pin(WorkerPool::shutdown(*self))
+    }
+}
+
 struct Worker {
     db: Db,
     cfg: WorkerConfig,

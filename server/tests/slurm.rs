@@ -10,8 +10,9 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use mudcrack::serve::{self, Executor, ServeConfig};
+use mudcrack::exec::ExecutorConfig;
 use mudcrack::exec::slurm::SlurmConfig;
+use mudcrack::serve::{self, ServeConfig};
 use serde_json::{Value, json};
 
 mod common;
@@ -51,7 +52,7 @@ fn slurm_config(dir: &Path) -> SlurmConfig {
 
 fn service_config(dir: &Path, slurm: SlurmConfig) -> ServeConfig {
     let mut cfg = config(dir, 1);
-    cfg.executor = Executor::Slurm(slurm);
+    cfg.executor = ExecutorConfig::Slurm(slurm);
     cfg
 }
 

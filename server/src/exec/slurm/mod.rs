@@ -167,93 +167,6 @@ impl SlurmConfig {
     }
 }
 
-/// Where `mudcrack serve` runs its cases.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum ExecutorKind {
-    /// The in-process worker pool (`--workers`).
-    #[default]
-    Pool,
-    /// Job arrays on a Slurm cluster (`--slurm-*`, `--shared-dir`).
-    Slurm,
-}
-
-/// The `serve` flags of the executor (flattened into the command's own).
-#[derive(Debug, Clone, clap::Args)]
-pub struct ExecutorArgs {
-    /// Where cases run: the in-process pool, or Slurm job arrays (see docs/SLURM.md).
-    #[arg(long, value_enum, default_value_t = ExecutorKind::Pool)]
-    pub executor: ExecutorKind,
-    /// Slurm partition of the tasks (required with --executor slurm).
-    #[arg(long, value_name = "P")]
-    pub slurm_partition: Option<String>,
-    /// Directory the service and every compute node see at the same path: the tasks'
-    /// scenes and results (required with --executor slurm).
-    #[arg(long, value_name = "DIR")]
-    pub shared_dir: Option<PathBuf>,
-    /// Slurm account to bill, if the cluster wants one.
-    #[arg(long, value_name = "A")]
-    pub slurm_account: Option<String>,
-    /// Most tasks of one job array.
-    #[arg(long, value_name = "N", default_value_t = 100)]
-    pub slurm_array_size: usize,
-    /// Most tasks of one array running at once (`--array=0-N%K`).
-    #[arg(long, value_name = "K", default_value_t = 8)]
-    pub slurm_throttle: usize,
-    /// Time limit of a task, as sbatch --time takes it.
-    #[arg(long, value_name = "T", default_value = "1:00:00")]
-    pub slurm_time_limit: String,
-    /// CPUs of a task; the engine runs as many threads.
-    #[arg(long, value_name = "C", default_value_t = 1)]
-    pub slurm_cpus_per_task: u32,
-    /// The mudcrack binary the tasks run (a path the compute nodes see); default: this one.
-    #[arg(long, value_name = "PATH")]
-    pub slurm_binary: Option<PathBuf>,
-    /// A job script of your own instead of the built-in one (see docs/SLURM.md).
-    #[arg(long, value_name = "FILE")]
-    pub slurm_job_script: Option<PathBuf>,
-    /// Seconds between two looks at Slurm (squeue/scontrol).
-    #[arg(long, value_name = "SECS", default_value_t = 5.0)]
-    pub slurm_poll_secs: f64,
-}
-
-impl ExecutorArgs {
-    /// The executor these flags ask for, or what is wrong with them.
-    pub fn executor(&self) -> Result<crate::serve::Executor, String> {
-        if self.executor == ExecutorKind::Pool {
-            return Ok(crate::serve::Executor::Pool);
-        }
-        let partition = self
-            .slurm_partition
-            .clone()
-            .ok_or("--executor slurm needs --slurm-partition")?;
-        let shared = self
-            .shared_dir
-            .clone()
-            .ok_or("--executor slurm needs --shared-dir")?;
-        let shared = std::path::absolute(&shared)
-            .map_err(|e| format!("--shared-dir {}: {e}", shared.display()))?;
-        let binary = match &self.slurm_binary {
-            Some(b) => b.clone(),
-            None => std::env::current_exe()
-                .and_then(|e| e.canonicalize())
-                .map_err(|e| format!("cannot find this binary's path (--slurm-binary): {e}"))?,
-        };
-        if !(self.slurm_poll_secs.is_finite() && self.slurm_poll_secs > 0.0) {
-            return Err("--slurm-poll-secs must be positive".into());
-        }
-        let mut c = SlurmConfig::new(partition, shared, binary);
-        c.account = self.slurm_account.clone();
-        c.array_size = self.slurm_array_size;
-        c.throttle = self.slurm_throttle;
-        c.time_limit = self.slurm_time_limit.clone();
-        c.cpus_per_task = self.slurm_cpus_per_task;
-        c.job_script = self.slurm_job_script.clone();
-        c.poll = Duration::from_secs_f64(self.slurm_poll_secs);
-        c.check()?;
-        Ok(crate::serve::Executor::Slurm(c))
-    }
-}
-
 /// Why the executor cannot start.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
@@ -269,6 +182,7 @@ pub enum StartError {
 /// running: a restarted service picks them up.
 #[derive(Debug)]
 pub struct SlurmExecutor {
+    throttle: usize,
     stop: tokio::sync::watch::Sender<bool>,
     task: tokio::task::JoinHandle<()>,
 }
@@ -303,6 +217,7 @@ impl SlurmExecutor {
             "slurm executor started ({})",
             version.trim()
         );
+        let throttle = cfg.throttle;
         let (stop, mut stopped) = tokio::sync::watch::channel(false);
         remove_settled_temporaries(&db, &cfg.shared_dir).await;
         let mut ex = Executor {
@@ -328,7 +243,11 @@ impl SlurmExecutor {
                 }
             }
         });
-        Ok(SlurmExecutor { stop, task })
+        Ok(SlurmExecutor {
+            throttle,
+            stop,
+            task,
+        })
     }
 
     /// Stops after the current round; submitted arrays keep running in Slurm.
@@ -336,6 +255,23 @@ impl SlurmExecutor {
         let _ = self.stop.send(true);
         let _ = self.task.await;
         tracing::info!("slurm executor stopped; its arrays run on");
+    }
+}
+
+impl crate::exec::Executor for SlurmExecutor {
+    fn name(&self) -> &'static str {
+        "slurm"
+    }
+
+    /// An array runs at most `throttle` tasks at once.
+    fn concurrency(&self) -> usize {
+        self.throttle
+    }
+
+    fn shutdown(
+        self: Box<Self>,
+    ) -> std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>> {
+        Box::pin(SlurmExecutor::shutdown(*self))
     }
 }
 
