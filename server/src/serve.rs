@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use crate::api::{self, AppState};
 use crate::events::Events;
-use crate::exec::slurm::SlurmExecutor;
+use crate::exec::slurm::{SlurmCommands, SlurmExecutor};
 use crate::exec::{Executor, ExecutorConfig};
 use crate::queue;
 use crate::runs::{self, ServerRun};
@@ -119,6 +119,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
                 run.clone(),
                 cfg.max_interruptions,
                 events.clone(),
+                SlurmCommands,
             )
             .await?,
         ),

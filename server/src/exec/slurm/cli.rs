@@ -199,7 +199,6 @@ pub fn parse_scontrol(out: &str, array_job_id: i64) -> HashMap<i64, TaskInfo> {
     tasks
 }
 
-/// `scontrol show job` of an array the controller has forgotten (purged after MinJobAge).
 /// Whether Slurm's JobState says the task died through no fault of its case: its node
 /// failed or did not boot, or it was preempted. Such an end is an interruption, not a
 /// failed attempt. OUT_OF_MEMORY is not one: the case asked for more than `--mem` gives,
@@ -209,6 +208,8 @@ pub fn is_interruption(slurm_state: &str) -> bool {
     matches!(base, "NODE_FAIL" | "BOOT_FAIL" | "PREEMPTED")
 }
 
+/// Whether `scontrol show job` failed because the controller has forgotten the array
+/// (purged after MinJobAge).
 pub fn is_unknown_job(e: &CliError) -> bool {
     matches!(e, CliError::Failed { stderr, .. } if stderr.contains("Invalid job id"))
 }

@@ -9,7 +9,8 @@
 //!    noted (a running task's case turns `running`); a finished task's end is applied to its
 //!    case once: results moved from the shared directory into `data/cases/<id>` and the case
 //!    marked done, or the attempt failed (exit code and stderr tail; retried while attempts
-//!    remain), timed out, or cancelled. A task Slurm has forgotten (purged after MinJobAge,
+//!    remain), timed out, was interrupted (its node failed, or it was preempted: back to
+//!    the queue uncharged), or was cancelled. A task Slurm has forgotten (purged after MinJobAge,
 //!    there being no accounting to ask) is judged by the `exit_code` file it left;
 //! 3. queued cases are claimed in batches of at most `array_size` and submitted as arrays of
 //!    at most `throttle` running tasks (`--array=0-N%k`).
@@ -17,6 +18,8 @@
 //! All of it is driven by what the database and the shared directory hold, never by memory,
 //! so a restarted service re-attaches to the arrays it had submitted. Tasks never write to
 //! SQLite: each one's scene is a file, and its results are files (see `mudcrack-task.sh`).
+//! Slurm is reached only through a [`SlurmClient`] ([`SlurmCommands`] in service), so the
+//! rounds can be tested against a cluster in memory.
 //! This module must never run a shell or put a user's input on a command line.
 
 use std::collections::HashMap;
@@ -31,7 +34,10 @@ use crate::queue::{self, Db};
 use crate::runs::{self, ServerRun};
 
 pub mod cli;
+mod client;
 pub mod db;
+
+pub use client::{SlurmClient, SlurmCommands};
 
 use cli::{CliError, TaskState};
 
@@ -188,54 +194,27 @@ pub struct SlurmExecutor {
 }
 
 impl SlurmExecutor {
-    pub async fn start(
+    /// Starts watching `client`'s cluster: the rounds of the module's doc, every `cfg.poll`.
+    pub async fn start<C: SlurmClient>(
         db: Db,
-        mut cfg: SlurmConfig,
+        cfg: SlurmConfig,
         data_dir: PathBuf,
         run: Arc<ServerRun>,
         max_interruptions: i64,
         events: Events,
+        client: C,
     ) -> Result<SlurmExecutor, StartError> {
-        cfg.check().map_err(StartError::Config)?;
-        std::fs::create_dir_all(cfg.shared_dir.join("arrays"))?;
-        std::fs::create_dir_all(data_dir.join("cases"))?;
-        cfg.shared_dir = cfg.shared_dir.canonicalize()?;
-        let script = match &cfg.job_script {
-            Some(p) => std::fs::read_to_string(p).map_err(|e| {
-                StartError::Config(format!("--slurm-job-script {}: {e}", p.display()))
-            })?,
-            None => JOB_SCRIPT.to_string(),
-        };
-        write_executable(&cfg.shared_dir.join("mudcrack-task.sh"), &script)?;
-        // Fail at start, not at the first case, when the clients are missing.
-        let version = cli::run("sbatch", &["--version".into()]).await?;
-        tracing::info!(
-            partition = %cfg.partition,
-            shared_dir = %cfg.shared_dir.display(),
-            array_size = cfg.array_size,
-            throttle = cfg.throttle,
-            "slurm executor started ({})",
-            version.trim()
-        );
-        let throttle = cfg.throttle;
+        let mut m =
+            Machine::prepare(db, cfg, data_dir, run, max_interruptions, events, client).await?;
+        let throttle = m.cfg.throttle;
         let (stop, mut stopped) = tokio::sync::watch::channel(false);
-        remove_settled_temporaries(&db, &cfg.shared_dir).await;
-        let mut ex = Executor {
-            db,
-            cfg,
-            data_dir,
-            run,
-            max_interruptions,
-            events,
-            ended_without_file: HashMap::new(),
-        };
         let task = tokio::spawn(async move {
             loop {
-                if let Err(e) = ex.tick().await {
+                if let Err(e) = m.tick().await {
                     tracing::error!(error = %e, "slurm executor: a round failed; trying again");
                 }
                 tokio::select! {
-                    _ = tokio::time::sleep(ex.cfg.poll) => {}
+                    _ = tokio::time::sleep(m.cfg.poll) => {}
                     _ = stopped.changed() => break,
                 }
                 if *stopped.borrow() {
@@ -286,7 +265,8 @@ enum TickError {
     Io(#[from] std::io::Error),
 }
 
-struct Executor {
+/// The state machine: one [`Machine::tick`] is one round of the module's doc.
+struct Machine<C> {
     db: Db,
     cfg: SlurmConfig,
     data_dir: PathBuf,
@@ -295,6 +275,7 @@ struct Executor {
     run: Arc<ServerRun>,
     max_interruptions: i64,
     events: Events,
+    client: C,
     /// Finished tasks whose `exit_code` file has not appeared yet, since when.
     ended_without_file: HashMap<(i64, i64), Instant>,
 }
@@ -350,11 +331,10 @@ fn write_scenes(dir: &Path, scenes: &[(i64, String)]) -> std::io::Result<()> {
     Ok(())
 }
 
-/// Moves a task's `out/` to `data/cases/<id>` (renamed when on the same filesystem, else
-/// copied under a temporary name and renamed) and reads its summary. Re-running it after a
-/// crash between the move and the database write finds the results already in place.
-/// Moves a finished task's results into `data_dir/cases/<case>` (copying through the
-/// temporary `tmp_name` beside it when a rename cannot cross file systems).
+/// Moves a task's `out/` to `data_dir/cases/<case>` (renamed when on the same filesystem,
+/// else copied through the temporary `tmp_name` beside it and renamed) and reads its
+/// summary. Re-running it after a crash between the move and the database write finds the
+/// results already in place.
 fn ingest_files(
     src: &Path,
     data_dir: &Path,
@@ -446,7 +426,52 @@ fn copy_dir(src: &Path, dst: &Path) -> std::io::Result<()> {
     Ok(())
 }
 
-impl Executor {
+impl<C: SlurmClient> Machine<C> {
+    /// Checks the configuration and the clients, writes the job script and clears what
+    /// killed tasks of ended arrays left behind: all a first round needs.
+    async fn prepare(
+        db: Db,
+        mut cfg: SlurmConfig,
+        data_dir: PathBuf,
+        run: Arc<ServerRun>,
+        max_interruptions: i64,
+        events: Events,
+        client: C,
+    ) -> Result<Machine<C>, StartError> {
+        cfg.check().map_err(StartError::Config)?;
+        std::fs::create_dir_all(cfg.shared_dir.join("arrays"))?;
+        std::fs::create_dir_all(data_dir.join("cases"))?;
+        cfg.shared_dir = cfg.shared_dir.canonicalize()?;
+        let script = match &cfg.job_script {
+            Some(p) => std::fs::read_to_string(p).map_err(|e| {
+                StartError::Config(format!("--slurm-job-script {}: {e}", p.display()))
+            })?,
+            None => JOB_SCRIPT.to_string(),
+        };
+        write_executable(&cfg.shared_dir.join("mudcrack-task.sh"), &script)?;
+        // Fail at start, not at the first case, when the clients are missing.
+        let version = client.version().await?;
+        tracing::info!(
+            partition = %cfg.partition,
+            shared_dir = %cfg.shared_dir.display(),
+            array_size = cfg.array_size,
+            throttle = cfg.throttle,
+            "slurm executor started ({})",
+            version.trim()
+        );
+        remove_settled_temporaries(&db, &cfg.shared_dir).await;
+        Ok(Machine {
+            db,
+            cfg,
+            data_dir,
+            run,
+            max_interruptions,
+            events,
+            client,
+            ended_without_file: HashMap::new(),
+        })
+    }
+
     async fn tick(&mut self) -> Result<(), TickError> {
         // Cases an earlier in-process pool left running on this database: those of a dead
         // process go back at once and uncharged, others when their lease runs out (Slurm's
@@ -485,15 +510,8 @@ impl Executor {
         let args = self
             .cfg
             .sbatch_args(&Self::job_name(a), a.task_count as usize, &dir);
-        match cli::run("sbatch", &args).await {
-            Ok(out) => {
-                let Some(job) = cli::parse_sbatch(&out) else {
-                    return Err(CliError::Unexpected {
-                        program: "sbatch".into(),
-                        output: out,
-                    }
-                    .into());
-                };
+        match self.client.sbatch(&args).await {
+            Ok(job) => {
                 db::set_array_job_id(&self.db, a.id, job, queue::now()).await?;
                 tracing::info!(
                     array_job_id = job,
@@ -528,8 +546,8 @@ impl Executor {
                 }
                 Ok(())
             }
-            // Timed out or could not run: sbatch may or may not have submitted; the next
-            // round looks the array up by its name before submitting it again.
+            // Timed out, could not run or printed no job id: sbatch may or may not have
+            // submitted; the next round looks the array up by its name before submitting it again.
             Err(e) => Err(e.into()),
         }
     }
@@ -537,18 +555,7 @@ impl Executor {
     /// An array recorded without a job id: attach to it if Slurm has it, else submit it.
     async fn recover(&self, a: &db::ArrayRow) -> Result<(), TickError> {
         let name = format!("mudcrack-{}", Self::job_name(a));
-        let out = cli::run(
-            "squeue",
-            &[
-                "--noheader".into(),
-                "--me".into(),
-                "--states=all".into(),
-                format!("--name={name}").into(),
-                "--format=%F".into(),
-            ],
-        )
-        .await?;
-        match out.lines().find_map(|l| l.trim().parse::<i64>().ok()) {
+        match self.client.find_array(&name).await? {
             Some(job) => {
                 tracing::warn!(array_job_id = job, "re-attached to array {name}");
                 db::set_array_job_id(&self.db, a.id, job, queue::now()).await?;
@@ -594,13 +601,12 @@ impl Executor {
         // Cancelled or re-queued cases: end their tasks in Slurm.
         let orphans: Vec<&db::OpenTask> = tasks.iter().filter(|t| !t.still_owned).collect();
         if !orphans.is_empty() {
-            let ids: Vec<OsString> = orphans
-                .iter()
-                .map(|t| format!("{job}_{}", t.task_index).into())
-                .collect();
+            let ids: Vec<i64> = orphans.iter().map(|t| t.task_index).collect();
             // A task that ended meanwhile makes scancel complain; it is over either way.
-            match cli::run("scancel", &ids).await {
-                Ok(_) => tracing::info!(?ids, "scancel of cancelled cases"),
+            match self.client.scancel(job, &ids).await {
+                Ok(()) => {
+                    tracing::info!(array_job_id = job, tasks = ?ids, "scancel of cancelled cases")
+                }
                 Err(e) => tracing::warn!(error = %e, "scancel"),
             }
             for t in &orphans {
@@ -619,21 +625,7 @@ impl Executor {
                 self.events.case(t.case_id);
             }
         }
-        let shown = match cli::run(
-            "scontrol",
-            &[
-                "show".into(),
-                "job".into(),
-                "--oneliner".into(),
-                job.to_string().into(),
-            ],
-        )
-        .await
-        {
-            Ok(out) => cli::parse_scontrol(&out, job),
-            Err(e) if cli::is_unknown_job(&e) => HashMap::new(),
-            Err(e) => return Err(e.into()),
-        };
+        let shown = self.client.tasks(job).await?;
         for t in tasks.iter().filter(|t| t.still_owned) {
             let info = shown.get(&t.task_index);
             let state = info.map(|i| TaskState::from_slurm(&i.state));
