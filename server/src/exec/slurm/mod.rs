@@ -673,10 +673,14 @@ impl<C: SlurmClient> Machine<C> {
         };
         let key = (a.id, t.task_index);
         // A task that ran to its end wrote exit_code; allow the shared filesystem a moment.
-        let runs_script_end = matches!(
-            state,
-            None | Some(TaskState::Completed) | Some(TaskState::Failed)
-        );
+        // One whose node failed or that was preempted was killed with its script, and never
+        // writes one.
+        let interrupted = info.is_some_and(|i| cli::is_interruption(&i.state));
+        let runs_script_end = !interrupted
+            && matches!(
+                state,
+                None | Some(TaskState::Completed) | Some(TaskState::Failed)
+            );
         if files.exit_code.is_none() && runs_script_end {
             let since = *self
                 .ended_without_file
