@@ -36,6 +36,8 @@ use crate::runs::{self, ServerRun};
 pub mod cli;
 mod client;
 pub mod db;
+#[cfg(test)]
+mod fake;
 
 pub use client::{SlurmClient, SlurmCommands};
 
