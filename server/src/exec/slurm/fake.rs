@@ -248,6 +248,15 @@ async fn setup(name: &str, n: usize, max_attempts: i64) -> Setup {
     }
 }
 
+// A failed test's directory is kept, to be looked at.
+impl Drop for Setup {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
 impl Setup {
     /// A freshly started executor on this data directory: nothing in memory from any
     /// earlier one, as after a restart of the service.
