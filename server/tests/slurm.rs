@@ -10,8 +10,9 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use mudcrack::serve::{self, Executor, ServeConfig};
-use mudcrack::slurm::SlurmConfig;
+use mudcrack::exec::ExecutorConfig;
+use mudcrack::exec::slurm::SlurmConfig;
+use mudcrack::serve::{self, ServeConfig};
 use serde_json::{Value, json};
 
 mod common;
@@ -51,7 +52,7 @@ fn slurm_config(dir: &Path) -> SlurmConfig {
 
 fn service_config(dir: &Path, slurm: SlurmConfig) -> ServeConfig {
     let mut cfg = config(dir, 1);
-    cfg.executor = Executor::Slurm(slurm);
+    cfg.executor = ExecutorConfig::Slurm(slurm);
     cfg
 }
 
@@ -400,7 +401,7 @@ async fn an_array_recorded_but_not_confirmed_is_attached_once_or_submitted() {
         return;
     }
     let _node = NODE.lock().await;
-    use mudcrack::slurm::db;
+    use mudcrack::exec::slurm::db;
     let dir = scratch("slurm-recover");
     let slurm = slurm_config(&dir);
     // As a service killed mid-submission leaves it: two cases claimed into two arrays; the
@@ -414,7 +415,7 @@ async fn an_array_recorded_but_not_confirmed_is_attached_once_or_submitted() {
     std::fs::create_dir_all(&shared).unwrap();
     std::fs::write(
         slurm.shared_dir.join("mudcrack-task.sh"),
-        mudcrack::slurm::JOB_SCRIPT,
+        mudcrack::exec::slurm::JOB_SCRIPT,
     )
     .unwrap();
     let now = mudcrack::queue::now();
