@@ -56,7 +56,7 @@ async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json
     }
     v["snapshot_w_pct"] = json!(ws);
     // The Slurm tasks that ran it, one per attempt (empty under the in-process pool).
-    v["slurm_tasks"] = json!(crate::exec::slurm::db::case_tasks(&s.db, row.id).await?);
+    v["slurm_tasks"] = json!(crate::queue::slurm::case_tasks(&s.db, row.id).await?);
     Ok(Json(v))
 }
 

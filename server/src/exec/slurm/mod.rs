@@ -30,12 +30,12 @@ use std::time::{Duration, Instant};
 use std::sync::Arc;
 
 use crate::events::Events;
+use crate::queue::slurm as db;
 use crate::queue::{self, Db};
 use crate::runs::{self, ServerRun};
 
 pub mod cli;
 mod client;
-pub mod db;
 #[cfg(test)]
 mod fake;
 

@@ -1,4 +1,5 @@
-//! The SQLite job queue: every SQL statement of the service lives here.
+//! The SQLite job queue: every SQL statement of the service lives here (the Slurm
+//! executor's own tables in [`slurm`]).
 //!
 //! A case is a row of `jobs`. A worker claims one with a single `UPDATE ... RETURNING`
 //! (highest priority, then oldest), holds it with a lease it renews by heartbeats, and
@@ -18,6 +19,8 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::{Row, SqlitePool};
 
 use crate::sweep::{Case, SweepSpec};
+
+pub mod slurm;
 
 pub type Db = SqlitePool;
 
