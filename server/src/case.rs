@@ -15,6 +15,7 @@ use mudcrack_engine::render::{self, RenderOptions};
 use mudcrack_engine::{ENGINE_VERSION, Kind, Outcome, Scene};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
 
 use crate::results::{self, ImageKind, ResultsError};
 
@@ -456,6 +457,55 @@ pub fn read_summary(dir: &Path) -> Result<Summary, ResultsError> {
         path,
         reason: e.to_string(),
     })
+}
+
+/// Where a case's results live, relative to the data directory.
+pub fn case_dir(id: i64) -> String {
+    format!("cases/{id}")
+}
+
+/// The case metrics and cost stored with the job (JSON objects, flat, numbers or null).
+///
+/// A desiccation case's metrics are every scalar field of its
+/// `mudcrack_engine::cracks::CaseMetrics` by its own name (the crack list goes to
+/// `cracks.parquet`, not here), plus the micro-crack counts by kind of the summary
+/// (`microcracks_total`, ..., which count debonding too) and `soil_particles`. Where both
+/// name a quantity (`first_microcrack_w_pct`, ...), the crack metric's definition wins: the
+/// first soil-soil break, debonding excluded.
+pub fn metrics_of(s: &Summary) -> (Value, Value) {
+    let m = &s.microcracks;
+    let first = m.first.as_ref();
+    let mut metrics = json!({
+        "microcracks_total": m.total,
+        "microcracks_tension": m.tension,
+        "microcracks_shear": m.shear,
+        "microcracks_soil_soil": m.soil_soil,
+        "microcracks_soil_base": m.soil_base,
+        "microcracks_soil_wall": m.soil_wall,
+        "first_microcrack_w_pct": first.map(|f| f.w_pct),
+        "first_microcrack_time_s": first.map(|f| f.time_s),
+        "w_final_pct": s.w_final_pct,
+        "soil_particles": s.packing.soil_particles,
+        "bonds_per_particle": s.packing.bonds_per_particle,
+        "area_fraction": s.packing.area_fraction,
+    });
+    if let Some(Value::Object(crack_metrics)) = s
+        .metrics
+        .as_ref()
+        .and_then(|m| serde_json::to_value(m).ok())
+    {
+        for (k, v) in crack_metrics {
+            if v.is_number() || v.is_null() || v.is_boolean() {
+                metrics[k.as_str()] = v;
+            }
+        }
+    }
+    if let Some(t) = &s.tensile {
+        metrics["sigma_t_kpa"] = json!(t.result.sigma_t_kpa);
+        metrics["e_mpa"] = json!(t.result.e_mpa);
+    }
+    let cost = serde_json::to_value(s.cost).unwrap_or(Value::Null);
+    (metrics, cost)
 }
 
 #[cfg(test)]

@@ -14,7 +14,7 @@
 //! - `metrics.<name>` for every case metric and `cost.<name>` for every cost field, typed
 //!   the same way (counts Int64, the rest Float64, flags Boolean; a nested object's fields
 //!   by dotted name); null until the case is done or where a metric is undefined (no main
-//!   crack: no width). The metrics are those of `worker::metrics_of`: for a desiccation
+//!   crack: no width). The metrics are those of `case::metrics_of`: for a desiccation
 //!   case every scalar of the engine's `CaseMetrics` (`metrics.main_cracks`,
 //!   `metrics.bottom_initiated_cracks`, `metrics.mean_width_mm`, `metrics.edge_curling_mm`,
 //!   ...).

@@ -3,7 +3,7 @@
 //!
 //! A case's metrics are computed once, when it finishes, and stored three times: in its
 //! `summary.json` (`metrics`), in its `cracks.parquet`, and in `jobs.metrics` (through
-//! [`crate::worker::metrics_of`]). After the analysis changes they are stale. This re-runs
+//! [`crate::case::metrics_of`]). After the analysis changes they are stale. This re-runs
 //! the analysis of every done desiccation case from its files, with the job's stored scene
 //! (the crack rules are part of it), and stores the result in all three places: the files
 //! by [`case::store_reanalysis`], then the jobs that point at the directory (the case that
@@ -134,7 +134,7 @@ fn reanalyse_dir(
         .metrics
         .as_ref()
         .map_or(0, |m| u64::from(m.main_cracks));
-    let metrics = crate::worker::metrics_of(&stored.summary).0.to_string();
+    let metrics = crate::case::metrics_of(&stored.summary).0.to_string();
     let updated = rt.block_on(queue::set_result_metrics(db, dir, &metrics))?;
     let mut changes: Vec<Change> = updated
         .iter()

@@ -343,7 +343,7 @@ fn ingest_files(
     case: i64,
     tmp_name: &str,
 ) -> Result<crate::case::Summary, String> {
-    let rel = crate::worker::case_dir(case);
+    let rel = crate::case::case_dir(case);
     let target = data_dir.join(&rel);
     if src.is_dir() {
         match std::fs::remove_dir_all(&target) {
@@ -721,8 +721,8 @@ impl<C: SlurmClient> Machine<C> {
                         .map_err(std::io::Error::other)?;
                 match ingested {
                     Ok(summary) => {
-                        let (metrics, cost) = crate::worker::metrics_of(&summary);
-                        let rel = crate::worker::case_dir(t.case_id);
+                        let (metrics, cost) = crate::case::metrics_of(&summary);
+                        let rel = crate::case::case_dir(t.case_id);
                         let changed = db::settle(
                             &self.db,
                             a.id,
