@@ -28,6 +28,16 @@ mod skewed;
 
 pub use skewed::{BlockBreak, BlockCommon, BlockOutcome, BlockShape, BlockStats, BlockStep};
 
+/// How many contacts (or particles) the step's kernels take at once on this machine: 4 on
+/// the AVX2 kernels, 1 on the scalar code (no AVX2, or `MUDCRACK_SCALAR=1`).
+pub fn kernel_lanes() -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if avx2::available() {
+        return 4;
+    }
+    1
+}
+
 // Chunks of the two phases of a step (`crate::phases`): a thread that finishes its last
 // chunk waits for the others' last ones, so a chunk should be a few microseconds of work
 // (512 contacts or 256 particles: about 5 us at the measured 10-20 ns per contact or

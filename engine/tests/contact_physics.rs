@@ -267,3 +267,20 @@ fn next_radius_factor_sets_the_radii_only_after_the_step_used_them() {
         "every bond carries shear, so the torques use the radii"
     );
 }
+
+#[test]
+fn the_scalar_switch_takes_the_step_off_the_vector_kernels() {
+    // `.ci/run` runs the engine's tests a second time with MUDCRACK_SCALAR=1: there every
+    // comparison of results above and in the other files must hold on the scalar code.
+    let scalar = std::env::var_os("MUDCRACK_SCALAR").is_some_and(|v| v == "1");
+    let lanes = mudcrack_engine::step::kernel_lanes();
+    if scalar {
+        assert_eq!(lanes, 1);
+    } else {
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2 = false;
+        assert_eq!(lanes, if avx2 { 4 } else { 1 });
+    }
+}

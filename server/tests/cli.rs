@@ -325,9 +325,10 @@ fn desiccation_case_writes_cracks_and_pictures_that_render_reproduces() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("summary.json"));
 }
 
-#[test]
-fn export_vtk_writes_one_file_per_snapshot_that_meshio_reads() {
-    let dir = scratch("vtk");
+/// A tiny case's VTK files: the case directory and, per snapshot, a file and the particle
+/// count it must hold (the arguments of `check_vtk.py`).
+fn vtk_case(name: &str) -> (PathBuf, Vec<String>) {
+    let dir = scratch(name);
     let mut args = vec!["run"];
     args.extend(sets(&[TINY[0], TINY[1], "drying.w_final_pct=24"]));
     args.extend(["--out", dir.to_str().unwrap()]);
@@ -346,20 +347,31 @@ fn export_vtk_writes_one_file_per_snapshot_that_meshio_reads() {
         py_args.push(s.cost.particles.to_string());
     }
     no_temporary_files(&dir.join(case::VTK_DIR));
-    // A VTK reader must open them: meshio, when CI provides a Python with it.
-    if let Ok(python) = std::env::var("MUDCRACK_PYTHON") {
-        let out = Command::new(python)
-            .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/check_vtk.py"))
-            .args(&py_args)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "meshio check failed: {}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
+    (dir, py_args)
+}
+
+#[test]
+fn export_vtk_writes_one_file_per_snapshot() {
+    vtk_case("vtk");
+}
+
+#[test]
+#[ignore = "needs a Python with meshio (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
+fn export_vtk_files_open_in_meshio() {
+    // As a ParaView script would read them.
+    let (_, py_args) = vtk_case("vtk-meshio");
+    let python = std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = Command::new(&python)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/check_vtk.py"))
+        .args(&py_args)
+        .output()
+        .unwrap_or_else(|e| panic!("{python} does not start: {e}"));
+    assert!(
+        out.status.success(),
+        "meshio check failed: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]

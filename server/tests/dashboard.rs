@@ -2,22 +2,16 @@
 //! (Node's test runner, playwright-core, Debian's /usr/bin/chromium) against this build's
 //! `mudcrack serve`.
 //!
-//! It needs Node, Chromium and `npm ci --prefix web/tests`, which `.ci/run` provides; it runs
-//! only when `MUDCRACK_BROWSER_TESTS=1` and is skipped (passing) otherwise. Screenshots go to
+//! It needs Node, Chromium and `npm ci --prefix web/tests`, which `.ci/run` provides: it is
+//! `#[ignore]`d, listed as such by a plain `cargo test`, and run by `--include-ignored`. Screenshots go to
 //! `test-artifacts/dashboard/`.
 
 use std::path::Path;
 use std::process::Command;
 
 #[test]
+#[ignore = "needs node, /usr/bin/chromium and `npm ci --prefix web/tests`; then cargo test -- --include-ignored"]
 fn dashboard_in_headless_chromium() {
-    if std::env::var("MUDCRACK_BROWSER_TESTS").as_deref() != Ok("1") {
-        eprintln!(
-            "skipped: the browser test of the dashboard runs with MUDCRACK_BROWSER_TESTS=1 \
-             (needs node, /usr/bin/chromium and `npm ci --prefix web/tests`; .ci/run sets it up)"
-        );
-        return;
-    }
     let root = Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
         .expect("the workspace root");
@@ -30,7 +24,7 @@ fn dashboard_in_headless_chromium() {
         .current_dir(root)
         .env("MUDCRACK_BIN", env!("CARGO_BIN_EXE_mudcrack"))
         .status()
-        .expect("node runs (install nodejs, or unset MUDCRACK_BROWSER_TESTS)");
+        .expect("node runs (install nodejs)");
     assert!(
         status.success(),
         "the dashboard browser test failed ({status}); screenshots in test-artifacts/dashboard/"

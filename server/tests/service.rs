@@ -111,37 +111,6 @@ async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
         assert_eq!(length.value(i), 6.0);
         assert!(!total.is_null(i));
     }
-    // As a user's notebook would open it: with pyarrow, when CI provides one.
-    if let Ok(python) = std::env::var("MUDCRACK_PYTHON") {
-        let (_, raw) = http(
-            addr,
-            "GET",
-            &format!("/api/sweeps/{id}/results.parquet"),
-            None,
-            &[],
-        )
-        .await;
-        std::fs::write(dir.join("results.parquet"), raw).unwrap();
-        std::fs::write(
-            dir.join("cases.json"),
-            Value::Array(rows.clone()).to_string(),
-        )
-        .unwrap();
-        let out = std::process::Command::new(python)
-            .arg(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/tests/check_parquet.py"
-            ))
-            .arg(dir.join("results.parquet"))
-            .arg(dir.join("cases.json"))
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "pyarrow check failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
     // The case's own tables are served as JSON.
     let case = rows[0]["id"].as_i64().unwrap();
     let (st, series) = get_json(addr, &format!("/api/cases/{case}/timeseries")).await;
@@ -164,6 +133,49 @@ async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
 }
 
 const PNG_SIGNATURE: &[u8] = b"\x89PNG\r\n\x1a\n";
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a Python with pyarrow (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
+async fn results_parquet_opens_in_pyarrow() {
+    // As a user's notebook would open it.
+    let dir = scratch("pyarrow");
+    let svc = serve::start(config(&dir, 2)).await.unwrap();
+    let addr = svc.addr;
+    let id = submit(
+        addr,
+        json!({"name": "pyarrow", "base": tiny_base(),
+               "vary": {"base.particle_radius_mm": [0.1, 0.3]}}),
+    )
+    .await;
+    wait_finished(addr, id, Duration::from_secs(120)).await;
+    let (_, rows) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    let (_, raw) = http(
+        addr,
+        "GET",
+        &format!("/api/sweeps/{id}/results.parquet"),
+        None,
+        &[],
+    )
+    .await;
+    std::fs::write(dir.join("results.parquet"), raw).unwrap();
+    std::fs::write(dir.join("cases.json"), rows.to_string()).unwrap();
+    let python = std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = std::process::Command::new(&python)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/check_parquet.py"
+        ))
+        .arg(dir.join("results.parquet"))
+        .arg(dir.join("cases.json"))
+        .output()
+        .unwrap_or_else(|e| panic!("{python} does not start: {e}"));
+    assert!(
+        out.status.success(),
+        "pyarrow check failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    svc.stop().await.unwrap();
+}
 
 /// The crack, snapshot and picture routes of a done desiccation case, good and bad.
 async fn case_result_routes_answer(addr: SocketAddr, case: i64, row: &Value) {

@@ -2,8 +2,9 @@
 //! starts (slurmctld, slurmd and munge on loopback). Real `sbatch` arrays run the real
 //! `mudcrack run` on tiny scenes; the service is real HTTP on a real SQLite file.
 //!
-//! They run when `MUDCRACK_SLURM_TESTS=1` (as `.ci/run` sets it, with `SLURM_CONF`), and are
-//! skipped with a message otherwise. They share one node of two CPUs, so they take turns.
+//! They are `#[ignore]`d, so a plain `cargo test` lists them as ignored with what they need;
+//! `cargo test -- --include-ignored` runs them (as `.ci/run` does, after `.ci/slurm-up.sh` has
+//! started a node and set `SLURM_CONF`), and without a cluster they fail. They share one node of two CPUs, so they take turns.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::net::SocketAddr;
@@ -20,17 +21,6 @@ use common::*;
 
 /// One test at a time on the node.
 static NODE: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-fn slurm_enabled(test: &str) -> bool {
-    if std::env::var("MUDCRACK_SLURM_TESTS").as_deref() == Ok("1") {
-        return true;
-    }
-    eprintln!(
-        "skipped {test}: needs a Slurm cluster (MUDCRACK_SLURM_TESTS=1 and SLURM_CONF, as \
-         `eval \"$(bash .ci/slurm-up.sh)\"` and .ci/run provide)"
-    );
-    false
-}
 
 fn partition() -> String {
     std::env::var("MUDCRACK_SLURM_PARTITION").unwrap_or_else(|_| "debug".into())
@@ -98,10 +88,8 @@ fn cracking_spec() -> Value {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a Slurm node: eval \"$(bash .ci/slurm-up.sh)\", then cargo test -- --include-ignored"]
 async fn a_sweep_runs_as_throttled_arrays_and_equals_the_in_process_pool() {
-    if !slurm_enabled("a_sweep_runs_as_throttled_arrays_and_equals_the_in_process_pool") {
-        return;
-    }
     let _node = NODE.lock().await;
     let dir = scratch("slurm-sweep");
     let mut slurm = slurm_config(&dir);
@@ -217,10 +205,8 @@ async fn a_sweep_runs_as_throttled_arrays_and_equals_the_in_process_pool() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a Slurm node: eval \"$(bash .ci/slurm-up.sh)\", then cargo test -- --include-ignored"]
 async fn a_failing_task_shows_its_exit_code_and_stderr_and_is_retried() {
-    if !slurm_enabled("a_failing_task_shows_its_exit_code_and_stderr_and_is_retried") {
-        return;
-    }
     let _node = NODE.lock().await;
     let dir = scratch("slurm-fail");
     let svc = serve::start(service_config(&dir, slurm_config(&dir)))
@@ -270,10 +256,8 @@ async fn a_failing_task_shows_its_exit_code_and_stderr_and_is_retried() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a Slurm node: eval \"$(bash .ci/slurm-up.sh)\", then cargo test -- --include-ignored"]
 async fn cancelling_a_running_case_cancels_its_slurm_task() {
-    if !slurm_enabled("cancelling_a_running_case_cancels_its_slurm_task") {
-        return;
-    }
     let _node = NODE.lock().await;
     let dir = scratch("slurm-cancel");
     let svc = serve::start(service_config(&dir, slurm_config(&dir)))
@@ -344,10 +328,8 @@ fn spawn_slurm_binary(dir: &Path, log: &str) -> (std::process::Child, SocketAddr
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a Slurm node: eval \"$(bash .ci/slurm-up.sh)\", then cargo test -- --include-ignored"]
 async fn killed_and_restarted_mid_sweep_every_case_is_done_once() {
-    if !slurm_enabled("killed_and_restarted_mid_sweep_every_case_is_done_once") {
-        return;
-    }
     let _node = NODE.lock().await;
     let dir = scratch("slurm-kill");
     let (mut child, addr) = spawn_slurm_binary(&dir, "serve-1.log");
@@ -396,12 +378,10 @@ async fn killed_and_restarted_mid_sweep_every_case_is_done_once() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a Slurm node: eval \"$(bash .ci/slurm-up.sh)\", then cargo test -- --include-ignored"]
 async fn an_array_recorded_but_not_confirmed_is_attached_once_or_submitted() {
-    if !slurm_enabled("an_array_recorded_but_not_confirmed_is_attached_once_or_submitted") {
-        return;
-    }
     let _node = NODE.lock().await;
-    use mudcrack::exec::slurm::db;
+    use mudcrack::queue::slurm as db;
     let dir = scratch("slurm-recover");
     let slurm = slurm_config(&dir);
     // As a service killed mid-submission leaves it: two cases claimed into two arrays; the

@@ -4,8 +4,7 @@
 //   npm ci --prefix web/tests
 //   MUDCRACK_BIN=target/debug/mudcrack node --test web/tests/dashboard.test.mjs
 //
-// (`cargo test --workspace` runs it through server/tests/dashboard.rs when
-// MUDCRACK_BROWSER_TESTS=1.) Chromium is Debian's /usr/bin/chromium (CHROMIUM overrides it);
+// (`cargo test --workspace -- --include-ignored` runs it through server/tests/dashboard.rs.) Chromium is Debian's /usr/bin/chromium (CHROMIUM overrides it);
 // screenshots go to test-artifacts/dashboard/.
 
 import { test, before, after } from 'node:test';

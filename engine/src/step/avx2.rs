@@ -24,9 +24,19 @@ use glam::DVec2;
 use super::{Interface, Kinematics, LinkLoad, MotionContext, count_break, first_overlap};
 use crate::world::{BONDED, BROKEN, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK};
 
-/// True when this CPU can run the four-lane kernel.
-pub(super) fn available() -> bool {
+/// True when this CPU can run the four-lane kernels.
+fn cpu_has_avx2() -> bool {
     std::arch::is_x86_feature_detected!("avx2")
+}
+
+/// Whether the step takes the four-lane kernels: where the CPU has AVX2, unless the
+/// environment sets `MUDCRACK_SCALAR=1`. Both give the same bits, so CI runs the engine's
+/// tests once more on the scalar code with it, which a machine with AVX2 would never run.
+pub(super) fn available() -> bool {
+    static SCALAR_FORCED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let forced = *SCALAR_FORCED
+        .get_or_init(|| std::env::var_os("MUDCRACK_SCALAR").is_some_and(|v| v == "1"));
+    !forced && cpu_has_avx2()
 }
 
 /// The contact kernel on `contacts` (same contract as the scalar `contact_kernel`).
@@ -44,7 +54,7 @@ pub(super) fn contact_kernel<S>(
 where
     S: Fn(&Contact) -> (f64, f64),
 {
-    assert!(available(), "the four-lane kernel needs AVX2");
+    assert!(cpu_has_avx2(), "the four-lane kernel needs AVX2");
     // SAFETY: the CPU has AVX2 (checked above), the one requirement of `kernel`.
     unsafe { kernel(kin, contacts, force, dt, mats, strength) }
 }
@@ -323,7 +333,7 @@ pub(super) fn integrate_chunk(
     omega: &mut [f64],
     radius: &[f64],
 ) -> (f64, f64, Option<(u32, f64)>) {
-    assert!(available(), "the four-lane integration needs AVX2");
+    assert!(cpu_has_avx2(), "the four-lane integration needs AVX2");
     // SAFETY: the CPU has AVX2 (checked above), the one requirement of `integrate`.
     unsafe { integrate(ctx, base, force, pos, vel, omega, radius) }
 }
@@ -599,7 +609,7 @@ mod tests {
 
     #[test]
     fn four_lane_kernel_gives_the_scalar_bits() {
-        if !available() {
+        if !cpu_has_avx2() {
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
         }
@@ -658,7 +668,7 @@ mod tests {
 
     #[test]
     fn four_lane_integration_gives_the_scalar_bits() {
-        if !available() {
+        if !cpu_has_avx2() {
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
         }
