@@ -1,0 +1,94 @@
+//! Small dryings pinned to digests of everything they return, recorded before the drying
+//! driver was split into `drying/`: a change meant to move code, not physics, must leave
+//! every bit where it was, on one thread or two. A change meant to alter results updates
+//! the digests and says why in its commit.
+
+use mudcrack_engine::run::{Desiccation, desiccation_spec};
+use mudcrack_engine::sample::{self, DepositionInputs, Settled};
+use mudcrack_engine::step::BlockShape;
+use mudcrack_engine::{Control, Scene};
+use sha2::{Digest, Sha256};
+
+/// How a test drives the drying.
+#[derive(Clone, Copy)]
+enum Drive {
+    /// `advance` until the end.
+    Advance,
+    /// `advance_until` a few steps on, which cuts blocks at other places.
+    FewStepsAtATime,
+}
+
+/// Hex SHA-256 of the whole drying of `scene` from `settled`: the outcome's records, the
+/// deterministic part of its cost and the final world, as JSON (serde_json writes the
+/// shortest text that reads back to the same f64 bits, and keeps -0).
+fn dried(scene: &Scene, settled: &Settled, threads: usize, drive: Drive) -> String {
+    let prepared = sample::finish(scene, desiccation_spec(scene), settled.clone());
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    let (world, out) = pool.install(|| {
+        let mut d = Desiccation::from_prepared(scene, prepared, std::time::Instant::now());
+        // Tiles small enough for this bar's 470 free particles to take blocks of steps.
+        d.stepper.block = Some(BlockShape {
+            tile: 128,
+            steps: 4,
+        });
+        match drive {
+            Drive::Advance => while d.advance().unwrap() {},
+            Drive::FewStepsAtATime => while d.advance_until(d.world.step + 7).unwrap() {},
+        }
+        (serde_json::to_string(&d.world).unwrap(), d.finish())
+    });
+    assert!(!out.microcracks.is_empty(), "bonds broke");
+    let c = &out.cost;
+    let json = serde_json::to_vec(&(
+        &out.packing,
+        &out.microcracks,
+        &out.series,
+        &out.snapshots,
+        out.w_final_pct,
+        (c.particles, c.bonds, c.steps, c.dt_min_s, c.dt_max_s),
+        c.neighbour_rebuilds,
+        world,
+    ))
+    .unwrap();
+    Sha256::digest(json)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+#[test]
+fn small_dryings_keep_their_bits() {
+    // One deposition (it costs more than the dryings) for a 40 x 4 mm bar, dried fast to
+    // 24 %: uniformly in blocks of steps (breaks inside blocks, undone blocks, records
+    // cutting them short), and under an evaporation gradient between bonded side walls
+    // (per-particle laws and wall bonds in the micro-crack log, single steps only).
+    let uniform = Scene::default()
+        .with_assignments([
+            "sample.length_mm=40",
+            "sample.height_mm=4",
+            "drying.w_final_pct=24",
+            "numerics.drying_speedup=4",
+        ])
+        .unwrap();
+    let walled = uniform
+        .with_assignments([
+            "drying.evaporation_gradient=1",
+            r#"walls.side={"bonded":{"bond_factor":0.5,"friction":0.25}}"#,
+        ])
+        .unwrap();
+    let inputs = DepositionInputs::new(&uniform, &desiccation_spec(&uniform));
+    let (settled, _) = sample::deposit(&inputs, &Control::default()).unwrap();
+    let uniform_bits = "f03f510a2f33f486553b8adb8e1552edf46f6464c5e51ca8bec78dc7ba436acc";
+    let walled_bits = "46a5f773a7b979c4ac5df8c3b22b50a053e23c06c23369b29117964f84da67b1";
+    for threads in [1, 2] {
+        let got = dried(&uniform, &settled, threads, Drive::Advance);
+        assert_eq!(got, uniform_bits, "uniform, {threads} threads");
+        let got = dried(&walled, &settled, threads, Drive::Advance);
+        assert_eq!(got, walled_bits, "walls and gradient, {threads} threads");
+    }
+    let got = dried(&uniform, &settled, 2, Drive::FewStepsAtATime);
+    assert_eq!(got, uniform_bits, "a few steps at a time");
+}
