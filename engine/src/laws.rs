@@ -1,7 +1,8 @@
 //! Water-content laws of the paper: radius (Eq. 8), density (Eq. 11), alpha (Eqs. 10, 12),
 //! bond strength and modulus (Eqs. 15, 16, via `Scene::laws`). Pure functions, SI out.
+//! The laws read the scene; the scene, a plain description, knows nothing of them.
 
-use crate::scene::{Drying, Scene};
+use crate::scene::{Drying, ExpLaw, Scene};
 
 /// Density of water, kg/m^3.
 pub const RHO_WATER: f64 = 1000.0;
@@ -24,6 +25,15 @@ pub fn alpha_from_mass_balance(d: &Drying) -> f64 {
     -0.5 * (1.0 - final_volumetric_strain(d)).ln()
 }
 
+impl Scene {
+    /// The shrinkage parameter in use: given, or from Eqs. 10 and 12.
+    pub fn alpha(&self) -> f64 {
+        self.drying
+            .alpha
+            .unwrap_or_else(|| alpha_from_mass_balance(&self.drying))
+    }
+}
+
 /// Eq. 8: radius factor R/R0 = exp(-alpha (w0 - w)/(w0 - wf)).
 pub fn radius_factor(alpha: f64, w0: f64, wf: f64, w: f64) -> f64 {
     (-alpha * (w0 - w) / (w0 - wf)).exp()
@@ -41,8 +51,8 @@ pub struct Material {
     pub w0: f64,
     pub wf: f64,
     pub gs: f64,
-    tn: crate::scene::ExpLaw,
-    ec: crate::scene::ExpLaw,
+    tn: ExpLaw,
+    ec: ExpLaw,
 }
 
 impl Material {

@@ -428,13 +428,6 @@ impl Scene {
         flatten_json(&self.to_value())
     }
 
-    /// The shrinkage parameter in use: given, or from Eqs. 10 and 12.
-    pub fn alpha(&self) -> f64 {
-        self.drying
-            .alpha
-            .unwrap_or_else(|| crate::laws::alpha_from_mass_balance(&self.drying))
-    }
-
     /// Checks that the scene makes physical and numerical sense.
     pub fn validate(&self) -> Result<(), SceneError> {
         let err = |f: &str, r: &str| Err(SceneError::new(f, r));
