@@ -7,6 +7,7 @@
 //! same scene and seed, whatever the thread count of the rayon pool it runs in.
 
 pub mod contact;
+pub mod control;
 pub mod cracks;
 pub mod laws;
 pub mod outcome;
@@ -20,8 +21,9 @@ pub mod step;
 pub mod vtk;
 pub mod world;
 
+pub use control::{Control, EngineError, Progress, Stage};
 pub use outcome::Outcome;
-pub use run::{Control, EngineError, Progress, Stage, run};
+pub use run::run;
 pub use scene::{Kind, Scene, SceneError};
 
 /// Version of the engine; part of every case's content hash, so a changed engine never

@@ -4,11 +4,13 @@
 
 use glam::DVec2;
 
+use crate::control::{Control, EngineError, PackingStore, Stage};
 use crate::outcome::{PackingInfo, WallId};
 use crate::rng::Rng;
-use crate::run::{Control, EngineError, PackingStore, Stage};
 use crate::scene::Scene;
 use crate::step::{MassScale, StepParams, Stepper, Strength};
+/// Deposition settles a packing; where its type lives, stores can name it too.
+pub use crate::world::Settled;
 use crate::world::{BONDED, Particles, Wall, World};
 
 /// The bottom of the container.
@@ -44,7 +46,7 @@ pub struct Prepared {
     /// For a tensile sample: the first index of the right grip (the left grip is
     /// `n_free..right_grip_start`).
     pub right_grip_start: usize,
-    /// The settled packing came from a [`crate::run::PackingStore`].
+    /// The settled packing came from a [`crate::control::PackingStore`].
     pub reused: bool,
 }
 
@@ -67,7 +69,7 @@ const SETTLE_CHECK_EVERY: u64 = 200;
 
 /// Everything gravity deposition depends on, and nothing else: two scenes with equal
 /// inputs settle to the same bits, so a settled packing is stored and reused under the
-/// hash of these inputs (see [`crate::run::PackingStore`]).
+/// hash of these inputs (see [`crate::control::PackingStore`]).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct DepositionInputs {
     pub engine: &'static str,
@@ -115,7 +117,7 @@ impl DepositionInputs {
             skin_ratio: DEPOSITION_SKIN_RATIO,
             settle_ratio: scene.numerics.settle_ratio,
             w_initial_pct: w0,
-            v_bound: crate::run::deposition_speed_bound(scene, spec.length.max(spec.height)),
+            v_bound: deposition_speed_bound(scene, spec.length.max(spec.height)),
         }
     }
 
@@ -130,66 +132,16 @@ impl DepositionInputs {
     }
 }
 
-/// A packing settled under gravity, before trimming and bonding.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct Settled {
-    pub particles: Particles,
-    pub walls: Vec<Wall>,
-    pub steps: u64,
-    pub ratio: f64,
-}
-
-impl Settled {
-    /// `copies` of this packing side by side, each shifted by `length` (m) from the one
-    /// before: a sample `copies` times as long with the same local structure, for measuring
-    /// how the cost of a step grows with the particle count. Base particles are copied
-    /// too; a flat base wall already spans any length.
-    pub fn tiled(&self, copies: usize, length: f64) -> Settled {
-        let src = &self.particles;
-        let mut parts = Particles::default();
-        // Free particles first, then the kinematic ones, as the engine requires.
-        for fixed in [false, true] {
-            for c in 0..copies {
-                let dx = DVec2::new(c as f64 * length, 0.0);
-                for k in 0..src.len() {
-                    if (k >= src.n_free) == fixed {
-                        parts.push(src.pos[k] + dx, src.r0[k], src.is_base[k]);
-                        let q = parts.len() - 1;
-                        parts.radius[q] = src.radius[k];
-                        parts.vel[q] = src.vel[k];
-                        parts.omega[q] = src.omega[k];
-                        parts.inv_mass[q] = src.inv_mass[k];
-                        parts.inv_inertia[q] = src.inv_inertia[k];
-                        parts.weight[q] = src.weight[k];
-                    }
-                }
-            }
-            if !fixed {
-                parts.n_free = parts.len();
-            }
-        }
-        Settled {
-            particles: parts,
-            walls: self.walls.clone(),
-            steps: self.steps,
-            ratio: self.ratio,
-        }
-    }
-
-    /// The part of this packing with centres at x < `length` (m): a shorter sample.
-    pub fn window(&self, length: f64) -> Settled {
-        let src = &self.particles;
-        let keep: Vec<usize> = (0..src.len()).filter(|&k| src.pos[k].x < length).collect();
-        let mut particles = src.clone();
-        particles.reorder(&keep);
-        particles.n_free = keep.iter().filter(|&&k| k < src.n_free).count();
-        Settled {
-            particles,
-            walls: self.walls.clone(),
-            steps: self.steps,
-            ratio: self.ratio,
-        }
-    }
+/// The blow-up speed of gravity deposition: as `run::speed_bound`, at the initial water
+/// content (nothing has shrunk yet, and no bond exists).
+fn deposition_speed_bound(scene: &Scene, size: f64) -> f64 {
+    let mat = crate::laws::Material::new(scene);
+    let w0 = scene.drying.w_initial_pct;
+    let rmin = scene.sample.radius_min_mm * 1e-3;
+    let m_min = mat.density(w0) * std::f64::consts::PI * rmin * rmin;
+    let release = mat.tn(w0) / (mat.ec(w0) * m_min).sqrt();
+    let fall = (2.0 * scene.numerics.gravity.max(9.81) * size).sqrt();
+    100.0 * fall.max(release)
 }
 
 pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepared, EngineError> {

@@ -184,3 +184,66 @@ pub struct World {
     /// Tn(soil-base) / Tn(soil-soil) (Eq. 17's d).
     pub base_bond_factor: f64,
 }
+
+/// A packing settled under gravity, before trimming and bonding: what deposition makes and
+/// a `PackingStore` keeps.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Settled {
+    pub particles: Particles,
+    pub walls: Vec<Wall>,
+    pub steps: u64,
+    pub ratio: f64,
+}
+
+impl Settled {
+    /// `copies` of this packing side by side, each shifted by `length` (m) from the one
+    /// before: a sample `copies` times as long with the same local structure, for measuring
+    /// how the cost of a step grows with the particle count. Base particles are copied
+    /// too; a flat base wall already spans any length.
+    pub fn tiled(&self, copies: usize, length: f64) -> Settled {
+        let src = &self.particles;
+        let mut parts = Particles::default();
+        // Free particles first, then the kinematic ones, as the engine requires.
+        for fixed in [false, true] {
+            for c in 0..copies {
+                let dx = DVec2::new(c as f64 * length, 0.0);
+                for k in 0..src.len() {
+                    if (k >= src.n_free) == fixed {
+                        parts.push(src.pos[k] + dx, src.r0[k], src.is_base[k]);
+                        let q = parts.len() - 1;
+                        parts.radius[q] = src.radius[k];
+                        parts.vel[q] = src.vel[k];
+                        parts.omega[q] = src.omega[k];
+                        parts.inv_mass[q] = src.inv_mass[k];
+                        parts.inv_inertia[q] = src.inv_inertia[k];
+                        parts.weight[q] = src.weight[k];
+                    }
+                }
+            }
+            if !fixed {
+                parts.n_free = parts.len();
+            }
+        }
+        Settled {
+            particles: parts,
+            walls: self.walls.clone(),
+            steps: self.steps,
+            ratio: self.ratio,
+        }
+    }
+
+    /// The part of this packing with centres at x < `length` (m): a shorter sample.
+    pub fn window(&self, length: f64) -> Settled {
+        let src = &self.particles;
+        let keep: Vec<usize> = (0..src.len()).filter(|&k| src.pos[k].x < length).collect();
+        let mut particles = src.clone();
+        particles.reorder(&keep);
+        particles.n_free = keep.iter().filter(|&&k| k < src.n_free).count();
+        Settled {
+            particles,
+            walls: self.walls.clone(),
+            steps: self.steps,
+            ratio: self.ratio,
+        }
+    }
+}

@@ -200,7 +200,7 @@ struct JsonStore {
     loads: std::sync::atomic::AtomicUsize,
 }
 
-impl mudcrack_engine::run::PackingStore for JsonStore {
+impl mudcrack_engine::control::PackingStore for JsonStore {
     fn load(&self, key: &str) -> Option<mudcrack_engine::sample::Settled> {
         let text = self.entries.lock().unwrap().get(key).cloned()?;
         self.loads.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
