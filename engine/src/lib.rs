@@ -9,6 +9,7 @@
 pub mod contact;
 pub mod control;
 pub mod cracks;
+pub mod drying;
 pub mod laws;
 pub mod outcome;
 pub mod phases;
@@ -18,6 +19,7 @@ pub mod run;
 pub mod sample;
 pub mod scene;
 pub mod step;
+pub mod tensile;
 pub mod vtk;
 pub mod world;
 

@@ -132,7 +132,7 @@ impl DepositionInputs {
     }
 }
 
-/// The blow-up speed of gravity deposition: as `run::speed_bound`, at the initial water
+/// The blow-up speed of gravity deposition: as [`crate::drying::speed_bound`], at the initial water
 /// content (nothing has shrunk yet, and no bond exists).
 fn deposition_speed_bound(scene: &Scene, size: f64) -> f64 {
     let mat = crate::laws::Material::new(scene);

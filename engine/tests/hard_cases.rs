@@ -3,12 +3,12 @@
 //! returns non-finite results.
 //!
 //! "Bounded" is the engine's own run-time check: every soil particle slower than
-//! `run::speed_bound` (100 times the larger of the free-fall speed over the sample and the
+//! `drying::speed_bound` (100 times the larger of the free-fall speed over the sample and the
 //! release speed Tn / sqrt(kn m) of the strongest bond; about 250 m/s at the baseline) and no
 //! overlap beyond half a radius. Here we check, in addition, that the results are finite and
 //! that the largest recorded kinetic energy stays below what that speed bound allows.
 
-use mudcrack_engine::run::speed_bound;
+use mudcrack_engine::drying::speed_bound;
 use mudcrack_engine::{Control, EngineError, Outcome, Scene, run};
 
 fn hard(extra: &[&str]) -> (Scene, Result<Outcome, EngineError>) {
@@ -131,7 +131,7 @@ fn tiny_sample_and_wide_radius_spread() {
 /// are in docs/PERFORMANCE.md.
 #[test]
 fn critical_step_predicted_against_observed() {
-    use mudcrack_engine::run::Desiccation;
+    use mudcrack_engine::drying::Desiccation;
     let base = Scene::default()
         .with_assignments([
             "sample.length_mm=8",
@@ -197,7 +197,7 @@ fn critical_step_predicted_against_observed() {
 /// the parallel sums across chunks).
 #[test]
 fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
-    use mudcrack_engine::run::{Desiccation, desiccation_spec};
+    use mudcrack_engine::drying::{Desiccation, desiccation_spec};
     use mudcrack_engine::sample::{self, DepositionInputs};
     use mudcrack_engine::step::BlockShape;
     let bar = Scene::default()

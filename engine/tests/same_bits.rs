@@ -3,7 +3,7 @@
 //! every bit where it was, on one thread or two. A change meant to alter results updates
 //! the digests and says why in its commit.
 
-use mudcrack_engine::run::{Desiccation, desiccation_spec};
+use mudcrack_engine::drying::{Desiccation, desiccation_spec};
 use mudcrack_engine::sample::{self, DepositionInputs, Settled};
 use mudcrack_engine::step::BlockShape;
 use mudcrack_engine::{Control, Scene};

@@ -26,8 +26,8 @@ use std::time::Instant;
 
 use glam::DVec2;
 use mudcrack_engine::laws::Material;
-use mudcrack_engine::run::{pull, tensile_spec};
 use mudcrack_engine::sample::{Settled, finish};
+use mudcrack_engine::tensile::{pull, tensile_spec};
 use mudcrack_engine::world::Particles;
 use mudcrack_engine::{Control, Scene};
 

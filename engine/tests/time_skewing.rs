@@ -3,7 +3,7 @@
 //! because a step would have needed a rebuild, and the records (series, snapshots,
 //! micro-cracks) that cut blocks short.
 
-use mudcrack_engine::run::Desiccation;
+use mudcrack_engine::drying::Desiccation;
 use mudcrack_engine::step::{BlockShape, BlockStats};
 use mudcrack_engine::{Control, Scene};
 

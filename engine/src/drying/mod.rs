@@ -1,0 +1,193 @@
+//! The drying driver: a desiccation case from its prepared sample to its outcome. It keeps
+//! three parts apart and runs them in a stated order, step after step:
+//! - `state`: the water content on the schedule and what follows it (radii, masses, bond
+//!   laws), the time step, one plain step;
+//! - `recorders`: the time series, the snapshots and the micro-crack log, which observe
+//!   the steps and say at which water content they want the next record;
+//! - `planner`: under uniform drying, takes the steps between two things to do as one
+//!   time-skewed block, ending it where the recorders or the state need a step of its own.
+
+mod planner;
+mod recorders;
+mod state;
+
+use std::time::Instant;
+
+pub(crate) use recorders::{CrackLog, cost, snapshot};
+pub use state::speed_bound;
+
+use crate::control::{Control, EngineError, Stage};
+use crate::outcome::{Cost, Outcome, PackingInfo};
+use crate::sample::{Bottom, Prepared, SampleSpec, prepare};
+use crate::scene::{Scene, SideWalls};
+use crate::step::Stepper;
+use crate::world::World;
+use planner::Planner;
+use recorders::Recorders;
+use state::State;
+
+/// Dries a desiccation scene, reporting progress and watching the cancel flag.
+pub(crate) fn dry(scene: &Scene, ctrl: &Control) -> Result<Outcome, EngineError> {
+    let mut d = Desiccation::new(scene, ctrl)?;
+    let mut reported = 0;
+    while d.advance()? {
+        // Every thousand steps, counted so that a call taking several steps cannot skip one.
+        if d.world.step / 1000 != reported {
+            reported = d.world.step / 1000;
+            ctrl.check_cancel()?;
+            let (mat, w) = (&d.state.mat, d.state.w);
+            let f = (mat.w0 - w) / (mat.w0 - mat.wf);
+            let broken = d.recorders.cracks.broken.all;
+            ctrl.report(Stage::Drying, f, w, &d.world, broken);
+        }
+    }
+    Ok(d.finish())
+}
+
+/// The sample of a desiccation scene: the container of the paper, a base of fixed
+/// particles (or a flat wall for rb = 0) bonded with factor d, optional bonded side walls.
+pub fn desiccation_spec(scene: &Scene) -> SampleSpec {
+    let rb = scene.base.particle_radius_mm * 1e-3;
+    SampleSpec {
+        length: scene.sample.length_mm * 1e-3,
+        height: scene.sample.height_mm * 1e-3,
+        bottom: if rb > 0.0 {
+            Bottom::Particles(rb)
+        } else {
+            Bottom::Wall
+        },
+        // d = 0 means no soil-base bonds at all (not bonds of zero strength).
+        bond_bottom: (scene.base.bond_factor > 0.0).then_some(scene.base.bond_factor),
+        side_walls: match scene.walls.side {
+            SideWalls::None => None,
+            SideWalls::Bonded {
+                bond_factor,
+                friction,
+            } => Some((bond_factor, friction)),
+        },
+        grips: None,
+    }
+}
+
+/// A desiccation case in progress: the prepared sample drying one step at a time.
+#[derive(Debug, Clone)]
+pub struct Desiccation<'a> {
+    /// Between two calls of `advance` the radii are those of the world's clock: under
+    /// uniform drying each step sets them for the next one.
+    pub world: World,
+    pub stepper: Stepper,
+    state: State<'a>,
+    recorders: Recorders,
+    planner: Planner,
+    info: PackingInfo,
+    packing_reused: bool,
+    started: Instant,
+    stage_started: Instant,
+}
+
+impl<'a> Desiccation<'a> {
+    /// Prepares the sample (deposition, bonding); drying starts at `drying.w_initial_pct`.
+    pub fn new(scene: &'a Scene, ctrl: &Control) -> Result<Self, EngineError> {
+        let started = Instant::now();
+        let prepared = prepare(scene, desiccation_spec(scene), ctrl)?;
+        Ok(Self::from_prepared(scene, prepared, started))
+    }
+
+    /// Starts drying a sample prepared for `scene` (by [`prepare`] or
+    /// [`crate::sample::finish`]); `started` is when the case began.
+    pub fn from_prepared(scene: &'a Scene, prepared: Prepared, started: Instant) -> Self {
+        let spec = desiccation_spec(scene);
+        let Prepared {
+            mut world,
+            stepper,
+            info,
+            reused,
+            ..
+        } = prepared;
+        let size = spec.length.max(spec.height);
+        Desiccation {
+            state: State::new(scene, &mut world, size, spec.height),
+            recorders: Recorders::new(scene, &world, info.mean_radius_m),
+            planner: Planner::default(),
+            world,
+            stepper,
+            info,
+            packing_reused: reused,
+            started,
+            stage_started: Instant::now(),
+        }
+    }
+
+    /// Updates the water-content-dependent state, records what is due, and takes one
+    /// step, **or several** (a time-skewed block, `Stepper::step_block`) where they give the
+    /// same bits faster: a caller that looks at the state after every step must use
+    /// [`Self::advance_until`]. Returns false (without stepping) once the final water
+    /// content is reached.
+    pub fn advance(&mut self) -> Result<bool, EngineError> {
+        self.advance_until(u64::MAX)
+    }
+
+    /// As [`Self::advance`], never beyond step `last_step`: the world's step count after the
+    /// call is at most `last_step` (`advance_until(world.step + 1)` takes exactly one step).
+    /// Does nothing, and returns true, if the count is already there.
+    pub fn advance_until(&mut self, last_step: u64) -> Result<bool, EngineError> {
+        if self.world.step >= last_step {
+            return Ok(true);
+        }
+        let now = self.state.follow_clock(&mut self.world);
+        let (w, dt) = (self.state.w, self.state.dt);
+        self.recorders.record(&self.world, w, dt, now.scale);
+        if w <= self.state.mat.wf {
+            self.recorders.end(&self.world, w, dt, now.scale);
+            return Ok(false);
+        }
+        if self.world.step >= self.state.scene.numerics.max_steps {
+            return Err(EngineError::StepLimit(self.world.step));
+        }
+        self.state
+            .update_dt(&mut self.world, &mut self.stepper, now);
+        let (world, stepper) = (&mut self.world, &mut self.stepper);
+        if self.planner.advance(
+            world,
+            stepper,
+            &mut self.state,
+            &mut self.recorders,
+            last_step,
+        ) {
+            return Ok(true);
+        }
+        let (report, step_radius_factor) = self.state.step(world, stepper, now)?;
+        if report.breaks > 0 {
+            self.recorders.cracks.log_step(world, w, step_radius_factor);
+        }
+        Ok(true)
+    }
+
+    /// The outcome, with a final snapshot.
+    pub fn finish(self) -> Outcome {
+        let (microcracks, series, snapshots) = self.recorders.finish(&self.world, self.state.w);
+        let stage_seconds = self.stage_started.elapsed().as_secs_f64();
+        let (dt_min, dt_max) = (self.state.dt_min, self.state.dt_max);
+        let cost = cost(
+            &self.world,
+            &self.stepper,
+            &self.info,
+            dt_min,
+            dt_max,
+            self.started,
+            stage_seconds,
+        );
+        Outcome {
+            packing: self.info,
+            cost: Cost {
+                packing_reused: self.packing_reused,
+                ..cost
+            },
+            microcracks,
+            series,
+            snapshots,
+            w_final_pct: self.state.w,
+            tensile: None,
+        }
+    }
+}

@@ -1,0 +1,133 @@
+//! The block planner of uniform drying: from a step whose records are done and whose dt is
+//! set, it plans the steps up to, not including, the next one that has something else to
+//! do (a record, by asking the recorders; the end, the step limit or a dt estimate, by
+//! asking the state; the caller's last step), at most `Stepper::block_steps`, and takes
+//! them as one time-skewed block (`Stepper::step_block`). Each step's values are computed
+//! as a plain step computes them, from the same clock, so the bits are those of single
+//! steps.
+
+use super::recorders::Recorders;
+use super::state::State;
+use crate::step::{BlockBreak, BlockOutcome, BlockStep, Stepper};
+use crate::world::World;
+
+/// The planner's reused buffers: the planned steps, what their records need, and the
+/// breaks inside a block; and how many steps must be taken one at a time first.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Planner {
+    /// Steps to take one at a time before the next block (after a block was undone).
+    plain_steps: usize,
+    steps: Vec<BlockStep>,
+    records: Vec<StepRecord>,
+    breaks: Vec<BlockBreak>,
+}
+
+/// What a micro-crack of one step of a block needs (`CrackLog::log_block_break`).
+#[derive(Debug, Clone, Copy)]
+struct StepRecord {
+    w: f64,
+    radius_factor: f64,
+    /// The world's clock after the step.
+    time_after: f64,
+}
+
+impl Planner {
+    /// Takes a block of steps from this one, never beyond step `last_step`, and logs its
+    /// breaks. Returns false, with the world unchanged, if the drying is not uniform, the
+    /// steps since an undone block are not yet taken, there is no room for two steps or the
+    /// block was undone: the caller then takes one plain step.
+    pub fn advance(
+        &mut self,
+        world: &mut World,
+        stepper: &mut Stepper,
+        state: &mut State,
+        recorders: &mut Recorders,
+        last_step: u64,
+    ) -> bool {
+        let done = self.plain_steps == 0
+            && state.radius_factor.is_some()
+            && self.plan(world, stepper, state, recorders, last_step)
+            && self.run(world, stepper, state, recorders);
+        if !done {
+            self.plain_steps = self.plain_steps.saturating_sub(1);
+        }
+        done
+    }
+
+    /// Plans the block; false if it would have fewer than two steps.
+    fn plan(
+        &mut self,
+        world: &World,
+        stepper: &Stepper,
+        state: &State,
+        recorders: &Recorders,
+        last_step: u64,
+    ) -> bool {
+        let most = stepper.block_steps(world);
+        let (dt, step0) = (state.dt, world.step);
+        self.steps.clear();
+        self.records.clear();
+        let mut time = world.time;
+        let mut w = state.w;
+        while self.steps.len() < most {
+            let step = step0 + self.steps.len() as u64;
+            if !self.steps.is_empty() && (recorders.due(w) || state.due(step, w)) {
+                break;
+            }
+            if step >= last_step {
+                break;
+            }
+            let u = state.uniform(w);
+            let next_time = time + dt;
+            self.steps.push(BlockStep {
+                ec: u.ec,
+                tn: u.tn,
+                scale: u.scale,
+                next_radius_factor: state.mat.radius_factor(state.w_at(next_time)),
+            });
+            self.records.push(StepRecord {
+                w,
+                radius_factor: u.s,
+                time_after: next_time,
+            });
+            time = next_time;
+            w = state.w_at(time);
+        }
+        self.steps.len() >= 2
+    }
+
+    /// Runs the planned block; logs its breaks. False if it was undone.
+    fn run(
+        &mut self,
+        world: &mut World,
+        stepper: &mut Stepper,
+        state: &mut State,
+        recorders: &mut Recorders,
+    ) -> bool {
+        self.breaks.clear();
+        let outcome =
+            stepper.step_block(world, state.block_common(), &self.steps, &mut self.breaks);
+        let breaks = match outcome {
+            BlockOutcome::Undone { plain_steps } => {
+                self.plain_steps = plain_steps;
+                return false;
+            }
+            BlockOutcome::Done { breaks } => breaks,
+        };
+        let cracks = &mut recorders.cracks;
+        for b in &self.breaks {
+            let r = &self.records[b.step];
+            cracks.log_block_break(&world.particles, b, r.w, r.radius_factor, r.time_after);
+        }
+        let (last, last_step) = (
+            self.records.last().expect("a block has steps"),
+            self.steps.last().expect("a block has steps"),
+        );
+        state.w = last.w;
+        state.radius_factor = Some(last_step.next_radius_factor);
+        if breaks > 0 {
+            cracks.log_step(world, last.w, Some(last.radius_factor));
+        }
+        true
+    }
+}

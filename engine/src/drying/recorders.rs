@@ -1,0 +1,478 @@
+//! The recorders of a drying, which observe its steps: the time series, the snapshots and
+//! the micro-crack log. The block planner asks them where a block must end
+//! ([`Recorders::due`]), so a new record is added here and the planner does not change.
+//! The tensile test keeps its micro-cracks and final snapshot with the same recorders.
+
+use std::time::Instant;
+
+use glam::DVec2;
+
+use crate::outcome::*;
+use crate::scene::Scene;
+use crate::step::{BlockBreak, MassScale, Stepper};
+use crate::world::{
+    BONDED, BROKEN, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, Particles, STATE_MASK,
+    World,
+};
+
+/// What a drying records, each record due at a mean water content.
+#[derive(Debug, Clone)]
+pub(super) struct Recorders {
+    series: Series,
+    snapshots: Snapshots,
+    pub cracks: CrackLog,
+}
+
+impl Recorders {
+    /// The recorders of `scene`'s drying of `world`, whose packing's mean radius is
+    /// `mean_radius` (m), starting at the initial water content.
+    pub fn new(scene: &Scene, world: &World, mean_radius: f64) -> Self {
+        let mut targets: Vec<f64> = scene.numerics.snapshot_w_pct.clone();
+        targets.sort_by(|a, b| b.total_cmp(a));
+        targets.dedup();
+        Recorders {
+            series: Series {
+                rows: Vec::new(),
+                next_w: scene.drying.w_initial_pct,
+                interval: scene.numerics.series_interval_pct,
+                layers: Layers::new(world, mean_radius),
+            },
+            snapshots: Snapshots {
+                taken: Vec::new(),
+                targets,
+                next: 0,
+            },
+            cracks: CrackLog::default(),
+        }
+    }
+
+    /// Whether a record is due before a step at mean water content `w`: a block of steps
+    /// ends before such a step.
+    pub fn due(&self, w: f64) -> bool {
+        self.series.due(w) || self.snapshots.due(w)
+    }
+
+    /// Takes the records due before a step at `w`, of the world as that step starts; `dt`
+    /// and `scale` are the time step and mass factors in force.
+    pub fn record(&mut self, world: &World, w: f64, dt: f64, scale: MassScale) {
+        if self.series.due(w) {
+            self.series.record(world, w, dt, &self.cracks.broken, scale);
+        }
+        while self.snapshots.due(w) {
+            self.snapshots.taken.push(snapshot(world, w));
+            self.snapshots.next += 1;
+        }
+    }
+
+    /// The end of drying, which is always in the series.
+    pub fn end(&mut self, world: &World, w: f64, dt: f64, scale: MassScale) {
+        if self.series.rows.last().is_none_or(|r| r.step != world.step) {
+            let row = series_row(
+                world,
+                &self.series.layers,
+                w,
+                dt,
+                &self.cracks.broken,
+                scale,
+            );
+            self.series.rows.push(row);
+        }
+    }
+
+    /// The micro-crack log, the series and the snapshots, with a final snapshot of `world`
+    /// (at water content `w`) unless one was taken at its step.
+    pub fn finish(
+        mut self,
+        world: &World,
+        w: f64,
+    ) -> (Vec<MicroCrack>, Vec<SeriesRow>, Vec<Snapshot>) {
+        let taken = &mut self.snapshots.taken;
+        if taken.last().is_none_or(|s| s.step != world.step) {
+            taken.push(snapshot(world, w));
+        }
+        (self.cracks.log, self.series.rows, self.snapshots.taken)
+    }
+}
+
+/// The time series: a row at every `interval` of water content.
+#[derive(Debug, Clone)]
+struct Series {
+    rows: Vec<SeriesRow>,
+    /// A row is taken at the first step at or below this water content.
+    next_w: f64,
+    interval: f64,
+    layers: Layers,
+}
+
+impl Series {
+    fn due(&self, w: f64) -> bool {
+        w <= self.next_w + 1e-12
+    }
+
+    fn record(&mut self, world: &World, w: f64, dt: f64, broken: &Broken, scale: MassScale) {
+        self.rows
+            .push(series_row(world, &self.layers, w, dt, broken, scale));
+        // Step from the target, not from the sampled w (always a little below it), so
+        // the sampling does not drift.
+        while self.next_w >= w - 1e-12 {
+            self.next_w -= self.interval;
+        }
+    }
+}
+
+/// Snapshots at the scene's water contents.
+#[derive(Debug, Clone)]
+struct Snapshots {
+    taken: Vec<Snapshot>,
+    /// The water contents to take them at, falling, and the next one's index.
+    targets: Vec<f64>,
+    next: usize,
+}
+
+impl Snapshots {
+    fn due(&self, w: f64) -> bool {
+        self.targets.get(self.next).is_some_and(|&t| w <= t + 1e-12)
+    }
+}
+
+/// The micro-crack log: every bond that broke, and their counts.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct CrackLog {
+    pub log: Vec<MicroCrack>,
+    pub broken: Broken,
+}
+
+impl CrackLog {
+    /// Moves the bonds that broke in the last step into the micro-crack log, at the geometry
+    /// of its end: the positions it reached and the radii it used. `step_radius_factor` is
+    /// that step's s if the drying is uniform (the step has already set the free particles'
+    /// radii for the next one).
+    pub fn log_step(&mut self, world: &mut World, w: f64, step_radius_factor: Option<f64>) {
+        let parts = &world.particles;
+        let just = JUST_BROKE_TENSION | JUST_BROKE_SHEAR;
+        for c in world.contacts.iter_mut().filter(|c| c.state & just != 0) {
+            let pos = (parts.pos[c.i as usize], parts.pos[c.j as usize]);
+            self.log.push(micro_crack(
+                parts,
+                c,
+                pos,
+                step_radius_factor,
+                w,
+                world.time,
+            ));
+            self.broken.count(c);
+            c.state &= STATE_MASK;
+        }
+        let radius = |k: usize| step_radius(parts, k, step_radius_factor);
+        let w_of = |k: usize| water_of(parts, k, w);
+        for wc in world
+            .wall_contacts
+            .iter_mut()
+            .filter(|c| c.state & just != 0)
+        {
+            let wall = &world.walls[wc.wall as usize];
+            let k = wc.p as usize;
+            let point = parts.pos[k] - wall.normal * radius(k);
+            let kind = wall.kind();
+            self.log.push(MicroCrack {
+                time_s: world.time,
+                w_pct: w,
+                w_bond_pct: w_of(k),
+                x_m: point.x,
+                y_m: point.y,
+                bond_angle_rad: wall.normal.y.atan2(wall.normal.x),
+                mode: break_mode(wc.state),
+                kind,
+                i: wc.p,
+                j: wall.id as u32,
+            });
+            self.broken.all += 1;
+            self.broken.base += (kind == LinkKind::SoilBase) as u64;
+            wc.state &= STATE_MASK;
+        }
+    }
+
+    /// A ball-ball bond that broke inside a block of steps, at the end of its step (time
+    /// `time`, mean water content `w`, radius factor `radius_factor`).
+    pub fn log_block_break(
+        &mut self,
+        parts: &Particles,
+        b: &BlockBreak,
+        w: f64,
+        radius_factor: f64,
+        time: f64,
+    ) {
+        self.log.push(micro_crack(
+            parts,
+            &b.contact,
+            (b.pos_i, b.pos_j),
+            Some(radius_factor),
+            w,
+            time,
+        ));
+        self.broken.count(&b.contact);
+    }
+}
+
+/// Counts of broken bonds so far.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Broken {
+    pub all: u64,
+    base: u64,
+}
+
+impl Broken {
+    fn count(&mut self, c: &Contact) {
+        self.all += 1;
+        self.base += c.soil_base as u64;
+    }
+}
+
+/// The mode of a bond that just broke, from its JUST_BROKE bits.
+fn break_mode(state: u8) -> BreakMode {
+    if state & JUST_BROKE_TENSION != 0 {
+        BreakMode::Tension
+    } else {
+        BreakMode::Shear
+    }
+}
+
+/// The radius particle `k` had in a step whose uniform radius factor was
+/// `step_radius_factor` (see `CrackLog::log_step`).
+fn step_radius(parts: &Particles, k: usize, step_radius_factor: Option<f64>) -> f64 {
+    match step_radius_factor {
+        Some(s) if k < parts.n_free => parts.r0[k] * s,
+        _ => parts.radius[k],
+    }
+}
+
+/// Particle `k`'s water content: its own under a gradient, else the mean `w`.
+fn water_of(parts: &Particles, k: usize, w: f64) -> f64 {
+    parts.w.get(k).copied().unwrap_or(w)
+}
+
+/// The micro-crack of ball-ball bond `c` that just broke, at the end of its step (time
+/// `time`, mean water content `w`): its particles at `pos` (i's, j's), with the radii
+/// that step used (`step_radius_factor`: see `CrackLog::log_step`).
+fn micro_crack(
+    parts: &Particles,
+    c: &Contact,
+    (pos_i, pos_j): (DVec2, DVec2),
+    step_radius_factor: Option<f64>,
+    w: f64,
+    time: f64,
+) -> MicroCrack {
+    let radius = |k: usize| step_radius(parts, k, step_radius_factor);
+    let w_of = |k: usize| water_of(parts, k, w);
+    let (i, j) = (c.i as usize, c.j as usize);
+    let d = pos_j - pos_i;
+    let dist = d.length();
+    let n = d / dist;
+    let (ri, rj) = (radius(i), radius(j));
+    let gap = dist - ri - rj;
+    let point = pos_i + n * (ri + 0.5 * gap);
+    let w_bond = if c.soil_base {
+        if parts.is_base[i] { w_of(j) } else { w_of(i) }
+    } else {
+        0.5 * (w_of(i) + w_of(j))
+    };
+    MicroCrack {
+        time_s: time,
+        w_pct: w,
+        w_bond_pct: w_bond,
+        x_m: point.x,
+        y_m: point.y,
+        bond_angle_rad: n.y.atan2(n.x),
+        mode: break_mode(c.state),
+        kind: c.kind(),
+        i: c.i,
+        j: c.j,
+    }
+}
+
+/// The soil particles of the bottom and top layers (two mean radii thick) at the start of
+/// drying, with their initial x, for the layers' horizontal strains.
+#[derive(Debug, Clone)]
+struct Layers {
+    bottom: Vec<(u32, f64)>,
+    top: Vec<(u32, f64)>,
+}
+
+impl Layers {
+    fn new(world: &World, mean_r: f64) -> Self {
+        let parts = &world.particles;
+        let soil = || (0..parts.len()).filter(|&k| !parts.is_base[k]);
+        let y_top = soil()
+            .map(|k| parts.pos[k].y)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let y_bot = soil().map(|k| parts.pos[k].y).fold(f64::INFINITY, f64::min);
+        let pick = |keep: &dyn Fn(f64) -> bool| -> Vec<(u32, f64)> {
+            soil()
+                .filter(|&k| keep(parts.pos[k].y))
+                .map(|k| (k as u32, parts.pos[k].x))
+                .collect()
+        };
+        Layers {
+            bottom: pick(&|y| y < y_bot + 2.0 * mean_r),
+            top: pick(&|y| y > y_top - 2.0 * mean_r),
+        }
+    }
+}
+
+/// Horizontal strain of a layer: the least-squares slope of current x against initial x,
+/// minus one. Unlike the span between the outermost particles it is not thrown by one
+/// particle rolling off a corner; a crack's opening counts as the layer's extension.
+fn layer_strain(world: &World, layer: &[(u32, f64)]) -> f64 {
+    let n = layer.len() as f64;
+    if layer.len() < 2 {
+        return 0.0;
+    }
+    let pos = &world.particles.pos;
+    let mean0 = layer.iter().map(|e| e.1).sum::<f64>() / n;
+    let mean = layer.iter().map(|e| pos[e.0 as usize].x).sum::<f64>() / n;
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for &(k, x0) in layer {
+        sxy += (x0 - mean0) * (pos[k as usize].x - mean);
+        sxx += (x0 - mean0) * (x0 - mean0);
+    }
+    sxy / sxx - 1.0
+}
+
+fn series_row(
+    world: &World,
+    layers: &Layers,
+    w: f64,
+    dt: f64,
+    broken: &Broken,
+    scale: MassScale,
+) -> SeriesRow {
+    let p = &world.particles;
+    let mut ke = 0.0;
+    let mut rsum = 0.0;
+    let mut n_soil = 0usize;
+    for k in 0..p.len() {
+        if p.is_base[k] {
+            continue;
+        }
+        rsum += p.radius[k];
+        n_soil += 1;
+        if k < p.n_free {
+            // Kinetic energy with the inertial (possibly scaled) mass.
+            let m = 1.0 / (p.inv_mass[k] * scale.inv_mass);
+            let i = 1.0 / (p.inv_inertia[k] * scale.inv_inertia);
+            ke += 0.5 * m * p.vel[k].length_squared() + 0.5 * i * p.omega[k] * p.omega[k];
+        }
+    }
+    let max_tension = world
+        .contacts
+        .iter()
+        .filter(|c| c.base_state() == BONDED)
+        .map(|c| c.fnorm)
+        .fold(0.0, f64::max);
+    SeriesRow {
+        w_pct: w,
+        time_s: world.time,
+        step: world.step,
+        bonds_broken: broken.all,
+        base_bonds_broken: broken.base,
+        kinetic_energy_j: ke,
+        max_bond_tension_n: max_tension,
+        mean_radius_m: rsum / n_soil.max(1) as f64,
+        bottom_strain: layer_strain(world, &layers.bottom),
+        top_strain: layer_strain(world, &layers.top),
+        dt_s: dt,
+    }
+}
+
+/// Particles and links (intact and broken bonds, touching contacts) with their forces.
+pub(crate) fn snapshot(world: &World, w: f64) -> Snapshot {
+    let p = &world.particles;
+    let particles = (0..p.len())
+        .map(|k| ParticleState {
+            id: k as u32,
+            x_m: p.pos[k].x,
+            y_m: p.pos[k].y,
+            radius_m: p.radius[k],
+            vx_m_s: p.vel[k].x,
+            vy_m_s: p.vel[k].y,
+            fixed: k >= p.n_free,
+        })
+        .collect();
+    let mut links = Vec::new();
+    for c in &world.contacts {
+        let state = match c.base_state() {
+            BONDED => LinkState::Bonded,
+            BROKEN => LinkState::Broken,
+            _ if c.fnorm != 0.0 => LinkState::Contact,
+            _ => continue,
+        };
+        let (i, j) = (c.i as usize, c.j as usize);
+        let gap = (p.pos[j] - p.pos[i]).length() - p.radius[i] - p.radius[j];
+        links.push(LinkSnapshot {
+            i: c.i,
+            j: c.j,
+            kind: c.kind(),
+            state,
+            normal_force_n: c.fnorm,
+            shear_force_n: c.fs,
+            gap_m: gap,
+        });
+    }
+    for wc in &world.wall_contacts {
+        let state = match wc.state & STATE_MASK {
+            BONDED => LinkState::Bonded,
+            BROKEN => LinkState::Broken,
+            NEVER if wc.fnorm != 0.0 => LinkState::Contact,
+            _ => continue,
+        };
+        let wall = &world.walls[wc.wall as usize];
+        let k = wc.p as usize;
+        links.push(LinkSnapshot {
+            i: wc.p,
+            j: wall.id as u32,
+            kind: wall.kind(),
+            state,
+            normal_force_n: wc.fnorm,
+            shear_force_n: wc.fs,
+            gap_m: (p.pos[k] - wall.point).dot(wall.normal) - p.radius[k],
+        });
+    }
+    Snapshot {
+        w_pct: w,
+        time_s: world.time,
+        step: world.step,
+        particles,
+        links,
+    }
+}
+
+/// The cost of a case that began at `started` and whose last stage took `stage_seconds`.
+pub(crate) fn cost(
+    world: &World,
+    stepper: &Stepper,
+    info: &PackingInfo,
+    dt_min: f64,
+    dt_max: f64,
+    started: Instant,
+    stage_seconds: f64,
+) -> Cost {
+    Cost {
+        particles: world.particles.len() as u32,
+        bonds: info.bonds,
+        steps: world.step,
+        dt_min_s: if dt_min.is_finite() { dt_min } else { 0.0 },
+        dt_max_s: dt_max,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        stage_seconds,
+        particle_steps_per_s: world.particles.n_free as f64 * world.step as f64
+            / stage_seconds.max(1e-9),
+        neighbour_rebuilds: stepper.rebuilds,
+        threads: rayon::current_num_threads() as u32,
+        rebuild_seconds: stepper.stats.rebuild_s,
+        contact_seconds: stepper.stats.contacts_s,
+        wall_force_seconds: stepper.stats.walls_s,
+        integrate_seconds: stepper.stats.integrate_s,
+        block_seconds: stepper.stats.blocks_s,
+        packing_reused: false,
+    }
+}
