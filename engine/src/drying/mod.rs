@@ -96,7 +96,6 @@ impl<'a> Desiccation<'a> {
     /// Starts drying a sample prepared for `scene` (by [`prepare`] or
     /// [`crate::sample::finish`]); `started` is when the case began.
     pub fn from_prepared(scene: &'a Scene, prepared: Prepared, started: Instant) -> Self {
-        let spec = desiccation_spec(scene);
         let Prepared {
             mut world,
             stepper,
@@ -104,9 +103,8 @@ impl<'a> Desiccation<'a> {
             reused,
             ..
         } = prepared;
-        let size = spec.length.max(spec.height);
         Desiccation {
-            state: State::new(scene, &mut world, size, spec.height),
+            state: State::new(scene, &mut world),
             recorders: Recorders::new(scene, &world, info.mean_radius_m),
             planner: Planner::default(),
             world,
@@ -134,31 +132,28 @@ impl<'a> Desiccation<'a> {
         if self.world.step >= last_step {
             return Ok(true);
         }
-        let now = self.state.follow_clock(&mut self.world);
+        let (world, stepper) = (&mut self.world, &mut self.stepper);
+        let now = self.state.follow_clock(world);
         let (w, dt) = (self.state.w, self.state.dt);
-        self.recorders.record(&self.world, w, dt, now.scale);
-        if w <= self.state.mat.wf {
-            self.recorders.end(&self.world, w, dt, now.scale);
+        let end = w <= self.state.mat.wf;
+        self.recorders.record(world, w, dt, now.scale, end);
+        if end {
             return Ok(false);
         }
-        if self.world.step >= self.state.scene.numerics.max_steps {
-            return Err(EngineError::StepLimit(self.world.step));
+        if world.step >= self.state.scene.numerics.max_steps {
+            return Err(EngineError::StepLimit(world.step));
         }
-        self.state
-            .update_dt(&mut self.world, &mut self.stepper, now);
-        let (world, stepper) = (&mut self.world, &mut self.stepper);
-        if self.planner.advance(
-            world,
-            stepper,
-            &mut self.state,
-            &mut self.recorders,
-            last_step,
-        ) {
+        let (state, recorders) = (&mut self.state, &mut self.recorders);
+        state.update_dt(world, stepper, now);
+        if self
+            .planner
+            .advance(world, stepper, state, recorders, last_step)
+        {
             return Ok(true);
         }
-        let (report, step_radius_factor) = self.state.step(world, stepper, now)?;
+        let (report, step_radius_factor) = state.step(world, stepper, now)?;
         if report.breaks > 0 {
-            self.recorders.cracks.log_step(world, w, step_radius_factor);
+            recorders.cracks.log_step(world, w, step_radius_factor);
         }
         Ok(true)
     }

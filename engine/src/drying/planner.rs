@@ -22,7 +22,7 @@ pub(super) struct Planner {
     breaks: Vec<BlockBreak>,
 }
 
-/// What a micro-crack of one step of a block needs (`CrackLog::log_block_break`).
+/// What a micro-crack of one step of a block needs (`CrackLog::bond_broke`).
 #[derive(Debug, Clone, Copy)]
 struct StepRecord {
     w: f64,
@@ -44,56 +44,39 @@ impl Planner {
         recorders: &mut Recorders,
         last_step: u64,
     ) -> bool {
-        let done = self.plain_steps == 0
-            && state.radius_factor.is_some()
-            && self.plan(world, stepper, state, recorders, last_step)
-            && self.run(world, stepper, state, recorders);
+        self.steps.clear();
+        self.records.clear();
+        if self.plain_steps == 0 && state.radius_factor.is_some() {
+            let most = stepper.block_steps(world);
+            let (mut time, mut w) = (world.time, state.w);
+            while self.steps.len() < most {
+                let step = world.step + self.steps.len() as u64;
+                let first = self.steps.is_empty();
+                if step >= last_step || (!first && (recorders.due(w) || state.due(step, w))) {
+                    break;
+                }
+                let u = state.uniform(w);
+                let next_time = time + state.dt;
+                self.steps.push(BlockStep {
+                    ec: u.ec,
+                    tn: u.tn,
+                    scale: u.scale,
+                    next_radius_factor: state.mat.radius_factor(state.w_at(next_time)),
+                });
+                self.records.push(StepRecord {
+                    w,
+                    radius_factor: u.s,
+                    time_after: next_time,
+                });
+                time = next_time;
+                w = state.w_at(time);
+            }
+        }
+        let done = self.steps.len() >= 2 && self.run(world, stepper, state, recorders);
         if !done {
             self.plain_steps = self.plain_steps.saturating_sub(1);
         }
         done
-    }
-
-    /// Plans the block; false if it would have fewer than two steps.
-    fn plan(
-        &mut self,
-        world: &World,
-        stepper: &Stepper,
-        state: &State,
-        recorders: &Recorders,
-        last_step: u64,
-    ) -> bool {
-        let most = stepper.block_steps(world);
-        let (dt, step0) = (state.dt, world.step);
-        self.steps.clear();
-        self.records.clear();
-        let mut time = world.time;
-        let mut w = state.w;
-        while self.steps.len() < most {
-            let step = step0 + self.steps.len() as u64;
-            if !self.steps.is_empty() && (recorders.due(w) || state.due(step, w)) {
-                break;
-            }
-            if step >= last_step {
-                break;
-            }
-            let u = state.uniform(w);
-            let next_time = time + dt;
-            self.steps.push(BlockStep {
-                ec: u.ec,
-                tn: u.tn,
-                scale: u.scale,
-                next_radius_factor: state.mat.radius_factor(state.w_at(next_time)),
-            });
-            self.records.push(StepRecord {
-                w,
-                radius_factor: u.s,
-                time_after: next_time,
-            });
-            time = next_time;
-            w = state.w_at(time);
-        }
-        self.steps.len() >= 2
     }
 
     /// Runs the planned block; logs its breaks. False if it was undone.
@@ -116,8 +99,9 @@ impl Planner {
         };
         let cracks = &mut recorders.cracks;
         for b in &self.breaks {
-            let r = &self.records[b.step];
-            cracks.log_block_break(&world.particles, b, r.w, r.radius_factor, r.time_after);
+            let (r, pos) = (&self.records[b.step], (b.pos_i, b.pos_j));
+            let s = Some(r.radius_factor);
+            cracks.bond_broke(&world.particles, &b.contact, pos, s, r.w, r.time_after);
         }
         let (last, last_step) = (
             self.records.last().expect("a block has steps"),

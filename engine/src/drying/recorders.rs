@@ -9,7 +9,7 @@ use glam::DVec2;
 
 use crate::outcome::*;
 use crate::scene::Scene;
-use crate::step::{BlockBreak, MassScale, Stepper};
+use crate::step::{MassScale, Stepper};
 use crate::world::{
     BONDED, BROKEN, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, Particles, STATE_MASK,
     World,
@@ -18,8 +18,16 @@ use crate::world::{
 /// What a drying records, each record due at a mean water content.
 #[derive(Debug, Clone)]
 pub(super) struct Recorders {
-    series: Series,
-    snapshots: Snapshots,
+    series: Vec<SeriesRow>,
+    /// A row is taken at the first step at or below this water content, then every
+    /// `series_interval` below it.
+    next_series: f64,
+    series_interval: f64,
+    layers: Layers,
+    snapshots: Vec<Snapshot>,
+    /// The water contents to take snapshots at, falling, and the next one's index.
+    snapshot_targets: Vec<f64>,
+    next_snapshot: usize,
     pub cracks: CrackLog,
 }
 
@@ -27,21 +35,17 @@ impl Recorders {
     /// The recorders of `scene`'s drying of `world`, whose packing's mean radius is
     /// `mean_radius` (m), starting at the initial water content.
     pub fn new(scene: &Scene, world: &World, mean_radius: f64) -> Self {
-        let mut targets: Vec<f64> = scene.numerics.snapshot_w_pct.clone();
-        targets.sort_by(|a, b| b.total_cmp(a));
-        targets.dedup();
+        let mut snapshot_targets: Vec<f64> = scene.numerics.snapshot_w_pct.clone();
+        snapshot_targets.sort_by(|a, b| b.total_cmp(a));
+        snapshot_targets.dedup();
         Recorders {
-            series: Series {
-                rows: Vec::new(),
-                next_w: scene.drying.w_initial_pct,
-                interval: scene.numerics.series_interval_pct,
-                layers: Layers::new(world, mean_radius),
-            },
-            snapshots: Snapshots {
-                taken: Vec::new(),
-                targets,
-                next: 0,
-            },
+            series: Vec::new(),
+            next_series: scene.drying.w_initial_pct,
+            series_interval: scene.numerics.series_interval_pct,
+            layers: Layers::new(world, mean_radius),
+            snapshots: Vec::new(),
+            snapshot_targets,
+            next_snapshot: 0,
             cracks: CrackLog::default(),
         }
     }
@@ -49,33 +53,37 @@ impl Recorders {
     /// Whether a record is due before a step at mean water content `w`: a block of steps
     /// ends before such a step.
     pub fn due(&self, w: f64) -> bool {
-        self.series.due(w) || self.snapshots.due(w)
+        self.series_due(w) || self.snapshot_due(w)
     }
 
-    /// Takes the records due before a step at `w`, of the world as that step starts; `dt`
-    /// and `scale` are the time step and mass factors in force.
-    pub fn record(&mut self, world: &World, w: f64, dt: f64, scale: MassScale) {
-        if self.series.due(w) {
-            self.series.record(world, w, dt, &self.cracks.broken, scale);
-        }
-        while self.snapshots.due(w) {
-            self.snapshots.taken.push(snapshot(world, w));
-            self.snapshots.next += 1;
-        }
+    fn series_due(&self, w: f64) -> bool {
+        w <= self.next_series + 1e-12
     }
 
-    /// The end of drying, which is always in the series.
-    pub fn end(&mut self, world: &World, w: f64, dt: f64, scale: MassScale) {
-        if self.series.rows.last().is_none_or(|r| r.step != world.step) {
-            let row = series_row(
-                world,
-                &self.series.layers,
-                w,
-                dt,
-                &self.cracks.broken,
-                scale,
-            );
-            self.series.rows.push(row);
+    fn snapshot_due(&self, w: f64) -> bool {
+        let target = self.snapshot_targets.get(self.next_snapshot);
+        target.is_some_and(|&t| w <= t + 1e-12)
+    }
+
+    /// Takes the records due before a step at `w`, of the world as that step starts (`dt`
+    /// and `scale`: the time step and mass factors in force), and at the end of drying
+    /// (`end`) the series' last row.
+    pub fn record(&mut self, world: &World, w: f64, dt: f64, scale: MassScale, end: bool) {
+        let row = |r: &Self| series_row(world, &r.layers, w, dt, &r.cracks.broken, scale);
+        if self.series_due(w) {
+            self.series.push(row(self));
+            // Step from the target, not from the sampled w (always a little below it), so
+            // the sampling does not drift.
+            while self.next_series >= w - 1e-12 {
+                self.next_series -= self.series_interval;
+            }
+        }
+        while self.snapshot_due(w) {
+            self.snapshots.push(snapshot(world, w));
+            self.next_snapshot += 1;
+        }
+        if end && self.series.last().is_none_or(|r| r.step != world.step) {
+            self.series.push(row(self));
         }
     }
 
@@ -86,52 +94,10 @@ impl Recorders {
         world: &World,
         w: f64,
     ) -> (Vec<MicroCrack>, Vec<SeriesRow>, Vec<Snapshot>) {
-        let taken = &mut self.snapshots.taken;
-        if taken.last().is_none_or(|s| s.step != world.step) {
-            taken.push(snapshot(world, w));
+        if self.snapshots.last().is_none_or(|s| s.step != world.step) {
+            self.snapshots.push(snapshot(world, w));
         }
-        (self.cracks.log, self.series.rows, self.snapshots.taken)
-    }
-}
-
-/// The time series: a row at every `interval` of water content.
-#[derive(Debug, Clone)]
-struct Series {
-    rows: Vec<SeriesRow>,
-    /// A row is taken at the first step at or below this water content.
-    next_w: f64,
-    interval: f64,
-    layers: Layers,
-}
-
-impl Series {
-    fn due(&self, w: f64) -> bool {
-        w <= self.next_w + 1e-12
-    }
-
-    fn record(&mut self, world: &World, w: f64, dt: f64, broken: &Broken, scale: MassScale) {
-        self.rows
-            .push(series_row(world, &self.layers, w, dt, broken, scale));
-        // Step from the target, not from the sampled w (always a little below it), so
-        // the sampling does not drift.
-        while self.next_w >= w - 1e-12 {
-            self.next_w -= self.interval;
-        }
-    }
-}
-
-/// Snapshots at the scene's water contents.
-#[derive(Debug, Clone)]
-struct Snapshots {
-    taken: Vec<Snapshot>,
-    /// The water contents to take them at, falling, and the next one's index.
-    targets: Vec<f64>,
-    next: usize,
-}
-
-impl Snapshots {
-    fn due(&self, w: f64) -> bool {
-        self.targets.get(self.next).is_some_and(|&t| w <= t + 1e-12)
+        (self.cracks.log, self.series, self.snapshots)
     }
 }
 
@@ -152,15 +118,7 @@ impl CrackLog {
         let just = JUST_BROKE_TENSION | JUST_BROKE_SHEAR;
         for c in world.contacts.iter_mut().filter(|c| c.state & just != 0) {
             let pos = (parts.pos[c.i as usize], parts.pos[c.j as usize]);
-            self.log.push(micro_crack(
-                parts,
-                c,
-                pos,
-                step_radius_factor,
-                w,
-                world.time,
-            ));
-            self.broken.count(c);
+            self.bond_broke(parts, c, pos, step_radius_factor, w, world.time);
             c.state &= STATE_MASK;
         }
         let radius = |k: usize| step_radius(parts, k, step_radius_factor);
@@ -192,25 +150,20 @@ impl CrackLog {
         }
     }
 
-    /// A ball-ball bond that broke inside a block of steps, at the end of its step (time
-    /// `time`, mean water content `w`, radius factor `radius_factor`).
-    pub fn log_block_break(
+    /// Logs ball-ball bond `c` that broke in a step ending at `time`, mean water content
+    /// `w` (see `micro_crack`).
+    pub fn bond_broke(
         &mut self,
         parts: &Particles,
-        b: &BlockBreak,
+        c: &Contact,
+        pos: (DVec2, DVec2),
+        step_radius_factor: Option<f64>,
         w: f64,
-        radius_factor: f64,
         time: f64,
     ) {
-        self.log.push(micro_crack(
-            parts,
-            &b.contact,
-            (b.pos_i, b.pos_j),
-            Some(radius_factor),
-            w,
-            time,
-        ));
-        self.broken.count(&b.contact);
+        self.log
+            .push(micro_crack(parts, c, pos, step_radius_factor, w, time));
+        self.broken.count(c);
     }
 }
 

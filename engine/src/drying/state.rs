@@ -14,6 +14,7 @@ use crate::world::World;
 /// many steps, and after every neighbour rebuild.
 const DT_EVERY: u64 = 100;
 
+/// Everything of a drying's physics that is not in its world.
 #[derive(Debug, Clone)]
 pub(super) struct State<'a> {
     pub scene: &'a Scene,
@@ -57,11 +58,11 @@ pub(super) struct UniformState {
 }
 
 impl<'a> State<'a> {
-    /// The state at the start of drying of `world`, a sample `size` (m) across and
-    /// `height` (m) high; under an evaporation gradient, gives its particles their own
-    /// water content.
-    pub fn new(scene: &'a Scene, world: &mut World, size: f64, height: f64) -> Self {
+    /// The state at the start of drying of `world`; under an evaporation gradient, gives
+    /// its particles their own water content.
+    pub fn new(scene: &'a Scene, world: &mut World) -> Self {
         let mat = Material::new(scene);
+        let spec = super::desiccation_spec(scene);
         let n_free = world.particles.n_free;
         let rate = scene.drying.rate_pct_per_s * scene.numerics.drying_speedup;
         // Evaporation gradient: a soil particle's loss rate grows linearly with its height
@@ -70,7 +71,7 @@ impl<'a> State<'a> {
         let grad = scene.drying.evaporation_gradient;
         let rates: Vec<f64> = if grad > 0.0 {
             let s: Vec<f64> = (0..n_free)
-                .map(|k| (world.particles.pos[k].y / height).clamp(0.0, 1.0))
+                .map(|k| (world.particles.pos[k].y / spec.height).clamp(0.0, 1.0))
                 .collect();
             let mean_s = s.iter().sum::<f64>() / n_free as f64;
             let c = rate / (1.0 + grad * mean_s);
@@ -83,7 +84,7 @@ impl<'a> State<'a> {
             scene,
             rates,
             rho0: mat.density(mat.w0),
-            v_bound: speed_bound(scene, size),
+            v_bound: speed_bound(scene, spec.length.max(spec.height)),
             w: mat.w0,
             mat,
             radius_factor: None,
