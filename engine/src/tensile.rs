@@ -1,6 +1,5 @@
-//! The direct tensile test of Fig. 5, the calibration scene: a bonded specimen at constant
-//! water content pulled apart by its grips until it fails; its strength and modulus are
-//! compared with Eqs. 13-14.
+//! The driver of the direct tensile test (Fig. 5), the calibration scene whose strength and
+//! modulus are compared with Eqs. 13-14.
 
 use std::time::Instant;
 
@@ -9,7 +8,7 @@ use glam::DVec2;
 use crate::control::{Control, EngineError, Stage};
 use crate::drying::{CrackLog, cost, snapshot, speed_bound};
 use crate::laws::Material;
-use crate::outcome::{Cost, Outcome, TensileResult};
+use crate::outcome::{Outcome, TensileResult};
 use crate::sample::{Bottom, Prepared, SampleSpec, prepare};
 use crate::scene::Scene;
 use crate::step::{MassScale, StepParams, Strength};
@@ -162,24 +161,20 @@ pub fn pull(
         .collect();
     let e_mpa = slope(&linear) / 1e3;
     let final_snapshot = snapshot(&world, w);
-    let stage_seconds = stage_started.elapsed().as_secs_f64();
     Ok(Outcome {
         packing: info,
         microcracks: cracks.log,
         series: Vec::new(),
         snapshots: vec![final_snapshot],
-        cost: Cost {
-            packing_reused: reused,
-            ..cost(
-                &world,
-                &stepper,
-                &info,
-                dt_min,
-                dt_max,
-                started,
-                stage_seconds,
-            )
-        },
+        cost: cost(
+            &world,
+            &stepper,
+            &info,
+            reused,
+            (dt_min, dt_max),
+            started,
+            stage_started,
+        ),
         w_final_pct: w,
         tensile: Some(TensileResult {
             w_pct: w,

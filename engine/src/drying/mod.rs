@@ -1,11 +1,16 @@
-//! The drying driver: a desiccation case from its prepared sample to its outcome. It keeps
-//! three parts apart and runs them in a stated order, step after step:
+//! The drying driver: a desiccation case from its prepared sample to its outcome, in three
+//! parts beside the world and its stepper:
 //! - `state`: the water content on the schedule and what follows it (radii, masses, bond
 //!   laws), the time step, one plain step;
 //! - `recorders`: the time series, the snapshots and the micro-crack log, which observe
-//!   the steps and say at which water content they want the next record;
-//! - `planner`: under uniform drying, takes the steps between two things to do as one
-//!   time-skewed block, ending it where the recorders or the state need a step of its own.
+//!   the steps and say at which water content their next record is due;
+//! - `planner`: under uniform drying, takes the steps up to the next one the recorders or
+//!   the state must see as one time-skewed block.
+//!
+//! Each `advance` runs them in this order: the state follows the clock; the recorders take
+//! what is due (and the end); the state re-estimates dt if due; the planner takes a block,
+//! or the state one step; the crack log records the breaks. Like the whole engine, it does
+//! no I/O.
 
 mod planner;
 mod recorders;
@@ -17,7 +22,7 @@ pub(crate) use recorders::{CrackLog, cost, snapshot};
 pub use state::speed_bound;
 
 use crate::control::{Control, EngineError, Stage};
-use crate::outcome::{Cost, Outcome, PackingInfo};
+use crate::outcome::{Outcome, PackingInfo};
 use crate::sample::{Bottom, Prepared, SampleSpec, prepare};
 use crate::scene::{Scene, SideWalls};
 use crate::step::Stepper;
@@ -143,12 +148,9 @@ impl<'a> Desiccation<'a> {
         if world.step >= self.state.scene.numerics.max_steps {
             return Err(EngineError::StepLimit(world.step));
         }
-        let (state, recorders) = (&mut self.state, &mut self.recorders);
+        let (state, recorders, planner) = (&mut self.state, &mut self.recorders, &mut self.planner);
         state.update_dt(world, stepper, now);
-        if self
-            .planner
-            .advance(world, stepper, state, recorders, last_step)
-        {
+        if planner.advance(world, stepper, state, recorders, last_step) {
             return Ok(true);
         }
         let (report, step_radius_factor) = state.step(world, stepper, now)?;
@@ -161,23 +163,19 @@ impl<'a> Desiccation<'a> {
     /// The outcome, with a final snapshot.
     pub fn finish(self) -> Outcome {
         let (microcracks, series, snapshots) = self.recorders.finish(&self.world, self.state.w);
-        let stage_seconds = self.stage_started.elapsed().as_secs_f64();
-        let (dt_min, dt_max) = (self.state.dt_min, self.state.dt_max);
-        let cost = cost(
-            &self.world,
-            &self.stepper,
-            &self.info,
-            dt_min,
-            dt_max,
-            self.started,
-            stage_seconds,
-        );
+        let dt = (self.state.dt_min, self.state.dt_max);
+        let (info, reused) = (self.info, self.packing_reused);
         Outcome {
-            packing: self.info,
-            cost: Cost {
-                packing_reused: self.packing_reused,
-                ..cost
-            },
+            packing: info,
+            cost: cost(
+                &self.world,
+                &self.stepper,
+                &info,
+                reused,
+                dt,
+                self.started,
+                self.stage_started,
+            ),
             microcracks,
             series,
             snapshots,

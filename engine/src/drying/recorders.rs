@@ -399,16 +399,18 @@ pub(crate) fn snapshot(world: &World, w: f64) -> Snapshot {
     }
 }
 
-/// The cost of a case that began at `started` and whose last stage took `stage_seconds`.
+/// The cost of a case on `info`'s packing (stored if `reused`) that began at `started`,
+/// whose last stage began at `stage_started` and stepped with `dt` in `(dt_min, dt_max)`.
 pub(crate) fn cost(
     world: &World,
     stepper: &Stepper,
     info: &PackingInfo,
-    dt_min: f64,
-    dt_max: f64,
+    reused: bool,
+    (dt_min, dt_max): (f64, f64),
     started: Instant,
-    stage_seconds: f64,
+    stage_started: Instant,
 ) -> Cost {
+    let stage_seconds = stage_started.elapsed().as_secs_f64();
     Cost {
         particles: world.particles.len() as u32,
         bonds: info.bonds,
@@ -426,6 +428,6 @@ pub(crate) fn cost(
         wall_force_seconds: stepper.stats.walls_s,
         integrate_seconds: stepper.stats.integrate_s,
         block_seconds: stepper.stats.blocks_s,
-        packing_reused: false,
+        packing_reused: reused,
     }
 }
