@@ -109,7 +109,7 @@ impl<'a> Desiccation<'a> {
             ..
         } = prepared;
         Desiccation {
-            state: State::new(scene, &mut world),
+            state: State::new(scene, &mut world, &desiccation_spec(scene)),
             recorders: Recorders::new(scene, &world, info.mean_radius_m),
             planner: Planner::default(),
             world,

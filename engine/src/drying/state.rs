@@ -6,6 +6,7 @@ use rayon::prelude::*;
 
 use crate::control::EngineError;
 use crate::laws::Material;
+use crate::sample::SampleSpec;
 use crate::scene::{Kind, Scene};
 use crate::step::{BlockCommon, MassScale, StepParams, StepReport, Stepper, Strength};
 use crate::world::World;
@@ -58,11 +59,10 @@ pub(super) struct UniformState {
 }
 
 impl<'a> State<'a> {
-    /// The state at the start of drying of `world`; under an evaporation gradient, gives
-    /// its particles their own water content.
-    pub fn new(scene: &'a Scene, world: &mut World) -> Self {
+    /// The state at the start of drying of `world`, a sample made to `spec`; under an
+    /// evaporation gradient, gives its particles their own water content.
+    pub fn new(scene: &'a Scene, world: &mut World, spec: &SampleSpec) -> Self {
         let mat = Material::new(scene);
-        let spec = super::desiccation_spec(scene);
         let n_free = world.particles.n_free;
         let rate = scene.drying.rate_pct_per_s * scene.numerics.drying_speedup;
         // Evaporation gradient: a soil particle's loss rate grows linearly with its height
