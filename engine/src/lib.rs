@@ -7,7 +7,9 @@
 //! same scene and seed, whatever the thread count of the rayon pool it runs in.
 
 pub mod contact;
+pub mod control;
 pub mod cracks;
+pub mod drying;
 pub mod laws;
 pub mod outcome;
 pub mod phases;
@@ -17,11 +19,13 @@ pub mod run;
 pub mod sample;
 pub mod scene;
 pub mod step;
+pub mod tensile;
 pub mod vtk;
 pub mod world;
 
+pub use control::{Control, EngineError, Progress, Stage};
 pub use outcome::Outcome;
-pub use run::{Control, EngineError, Progress, Stage, run};
+pub use run::run;
 pub use scene::{Kind, Scene, SceneError};
 
 /// Version of the engine; part of every case's content hash, so a changed engine never
