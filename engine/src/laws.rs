@@ -1,5 +1,7 @@
 //! Water-content laws of the paper: radius (Eq. 8), density (Eq. 11), alpha (Eqs. 10, 12),
-//! bond strength and modulus (Eqs. 15, 16, via `Scene::laws`). Pure functions, SI out.
+//! bond strength and modulus (Eqs. 15, 16, via `Scene::laws`), and the laboratory's
+//! macroscopic strength and modulus that the tensile tests are held against (Eqs. 13, 14).
+//! Pure functions, SI out except where a name says its unit.
 
 use crate::scene::{Drying, Scene};
 
@@ -91,9 +93,27 @@ pub fn kn_ball_wall(ec: f64) -> f64 {
     2.0 * ec
 }
 
+/// The paper's macroscopic tensile strength, Eq. 13: 680.143 exp(-0.124 w) kPa.
+pub fn paper_sigma_t_kpa(w_pct: f64) -> f64 {
+    680.143 * (-0.124 * w_pct).exp()
+}
+
+/// The paper's macroscopic modulus, Eq. 14: 0.736 + 229.3 exp(-0.270 w) MPa.
+pub fn paper_e_mpa(w_pct: f64) -> f64 {
+    0.736 + 229.3 * (-0.270 * w_pct).exp()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn paper_laws_at_the_baseline() {
+        // Eq. 13 at 26.2 %: 680.143 exp(-3.2488) = 680.143 * 0.038826 = 26.41 kPa.
+        assert!((paper_sigma_t_kpa(26.2) - 26.41).abs() < 0.01);
+        // Eq. 14 at 26.2 %: 0.736 + 229.3 exp(-7.074) = 0.736 + 229.3 * 8.4722e-4 = 0.930 MPa.
+        assert!((paper_e_mpa(26.2) - 0.930).abs() < 0.001);
+    }
 
     // Table 2 of the paper, checked against the laws it derives from.
     #[test]

@@ -24,15 +24,7 @@ pub const VTK_DIR: &str = "vtk";
 
 pub const SUMMARY: &str = "summary.json";
 
-/// The paper's macroscopic tensile strength, Eq. 13: 680.143 exp(-0.124 w) kPa.
-pub fn paper_sigma_t_kpa(w_pct: f64) -> f64 {
-    680.143 * (-0.124 * w_pct).exp()
-}
-
-/// The paper's macroscopic modulus, Eq. 14: 0.736 + 229.3 exp(-0.270 w) MPa.
-pub fn paper_e_mpa(w_pct: f64) -> f64 {
-    0.736 + 229.3 * (-0.270 * w_pct).exp()
-}
+pub use mudcrack_engine::laws::{paper_e_mpa, paper_sigma_t_kpa};
 
 /// `summary.json`: what was run and what came out, without the bulky tables.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -446,6 +438,28 @@ pub fn export_vtk(dir: &Path) -> Result<Vec<PathBuf>, ResultsError> {
     Ok(paths)
 }
 
+/// The case of `scene` in `dir`: the one kept there if it ran the same scene (same content
+/// hash) and `rerun` is false, else run now and written there.
+pub fn run_or_reuse(
+    dir: &Path,
+    scene: &Scene,
+    packings: &dyn mudcrack_engine::run::PackingStore,
+    rerun: bool,
+) -> anyhow::Result<Summary> {
+    if !rerun
+        && let Ok(s) = read_summary(dir)
+        && s.content_hash == scene.content_hash()
+    {
+        return Ok(s);
+    }
+    let ctrl = mudcrack_engine::Control {
+        packings: Some(packings),
+        ..mudcrack_engine::Control::default()
+    };
+    let outcome = mudcrack_engine::run(scene, &ctrl)?;
+    Ok(write_case_dir(dir, scene, &outcome)?)
+}
+
 /// Reads `summary.json` of a case directory.
 pub fn read_summary(dir: &Path) -> Result<Summary, ResultsError> {
     let path = dir.join(SUMMARY);
@@ -506,17 +520,4 @@ pub fn metrics_of(s: &Summary) -> (Value, Value) {
     }
     let cost = serde_json::to_value(s.cost).unwrap_or(Value::Null);
     (metrics, cost)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn paper_laws_at_the_baseline() {
-        // Eq. 13 at 26.2 %: 680.143 exp(-3.2488) = 680.143 * 0.038826 = 26.41 kPa.
-        assert!((paper_sigma_t_kpa(26.2) - 26.41).abs() < 0.01);
-        // Eq. 14 at 26.2 %: 0.736 + 229.3 exp(-7.074) = 0.736 + 229.3 * 8.4722e-4 = 0.930 MPa.
-        assert!((paper_e_mpa(26.2) - 0.930).abs() < 0.001);
-    }
 }

@@ -3,18 +3,14 @@
 //! The `mudcrack` binary's commands are built on this library.
 
 pub mod api;
-pub mod bench;
 pub mod case;
 pub mod cases_table;
 pub mod estimate;
 pub mod events;
 pub mod exec;
-pub mod fidelity;
 pub mod packings;
-pub mod plot;
 pub mod queue;
 pub mod reanalyse;
-pub mod report;
 pub mod results;
 pub mod runs;
 pub mod serve;

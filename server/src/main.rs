@@ -55,13 +55,13 @@ enum Command {
     Reanalyse(ReanalyseArgs),
     /// Write docs/REPRODUCTION.md and its pictures from the studies that
     /// examples/reproduce.sh collected.
-    Report(mudcrack::report::ReportArgs),
+    Report(mudcrack_study::report::ReportArgs),
     /// Measure the drying step's throughput (particle-steps/s) at several thread counts and
     /// sample sizes, on the real code path.
-    Bench(mudcrack::bench::BenchArgs),
+    Bench(mudcrack_study::bench::BenchArgs),
     /// Speed against error of the numerics settings on the scene (default: the baseline),
     /// over several seeds: a table, a JSON file and a PNG plot, and the chosen default.
-    Fidelity(mudcrack::fidelity::FidelityArgs),
+    Fidelity(mudcrack_study::fidelity::FidelityArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -256,17 +256,19 @@ fn main() -> ExitCode {
         Command::Report(args) => report_cmd(&args),
         Command::Bench(args) => scene_from(args.scene.as_deref(), &args.sets).and_then(|scene| {
             output_dir("--packings", &args.packings)?;
-            mudcrack::bench::bench(&args, &scene).map(|_| ())
+            let store = PackingDir::new(&args.packings);
+            mudcrack_study::bench::bench(&args, &scene, &store).map(|_| ())
         }),
         Command::Fidelity(args) => {
             scene_from(args.scene.as_deref(), &args.sets).and_then(|scene| {
                 output_dir("--out", &args.out)?;
                 output_dir("--packings", &args.packings)?;
-                let report = mudcrack::fidelity::fidelity(&args, &scene)?;
+                let store = PackingDir::new(&args.packings);
+                let report = mudcrack_study::fidelity::fidelity(&args, &scene, &store, &CaseDirs)?;
                 write!(
                     std::io::stdout().lock(),
                     "{}",
-                    mudcrack::fidelity::markdown(&report)
+                    mudcrack_study::fidelity::markdown(&report)
                 )?;
                 Ok(())
             })
@@ -597,8 +599,8 @@ fn reanalyse(args: &ReanalyseArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn report_cmd(args: &mudcrack::report::ReportArgs) -> anyhow::Result<()> {
-    let out = mudcrack::report::run(args)?;
+fn report_cmd(args: &mudcrack_study::report::ReportArgs) -> anyhow::Result<()> {
+    let out = mudcrack_study::report::run(args)?;
     let mut stdout = std::io::stdout().lock();
     for (study, v) in &out.verdicts {
         writeln!(stdout, "{study}: {}", v.text())?;
@@ -745,6 +747,26 @@ fn report(s: &Summary, out_dir: &Path) -> std::io::Result<()> {
         if threads == 1 { "" } else { "s" },
         out_dir.display()
     )
+}
+
+/// Fidelity's cases as the service's case directories.
+struct CaseDirs;
+
+impl mudcrack_study::fidelity::CaseStore for CaseDirs {
+    fn run_or_reuse(
+        &self,
+        dir: &Path,
+        scene: &Scene,
+        packings: &dyn PackingStore,
+        rerun: bool,
+    ) -> anyhow::Result<mudcrack_study::fidelity::CaseRecord> {
+        let s = case::run_or_reuse(dir, scene, packings, rerun)?;
+        Ok(mudcrack_study::fidelity::CaseRecord {
+            metrics: s.metrics,
+            bonds_broken: s.microcracks.total,
+            cost: s.cost,
+        })
+    }
 }
 
 #[cfg(test)]

@@ -119,7 +119,7 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
     let printed = mudcrack(&args);
     let table = std::fs::read_to_string(out.join("fidelity.md")).unwrap();
     assert_eq!(String::from_utf8_lossy(&printed.stdout), table);
-    for (label, _) in mudcrack::fidelity::SETTINGS {
+    for (label, _) in mudcrack_study::fidelity::SETTINGS {
         assert!(table.contains(&format!("| {label} |")), "{label} missing");
     }
     assert!(table.contains("Chosen"));
@@ -128,7 +128,7 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
     let rows = report["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), mudcrack::fidelity::SETTINGS.len());
+    assert_eq!(rows.len(), mudcrack_study::fidelity::SETTINGS.len());
     // The reference has no error against itself; a faster setting takes fewer steps.
     assert!(
         rows[0]["errors"]

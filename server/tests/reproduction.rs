@@ -7,7 +7,8 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
-use mudcrack::report::STUDIES;
+use mudcrack::sweep::SweepSpec;
+use mudcrack_study::report::{At, Claim, STUDIES, value_label};
 
 /// Kills the service when the test ends, passed or not.
 struct Service(Child);
@@ -280,4 +281,49 @@ fn reproduce_sh_stops_with_a_message_when_no_service_answers() {
         err.contains("no mudcrack service at http://127.0.0.1:9"),
         "{err}"
     );
+}
+
+#[test]
+fn every_study_names_points_its_sweep_file_has() {
+    // A claim about a point label that the sweep never produces would always be "no
+    // data": check the labels against the study files.
+    for def in STUDIES {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../examples/studies")
+            .join(format!("{}.json", def.key));
+        let spec = SweepSpec::parse(&std::fs::read(&path).unwrap()).unwrap();
+        let cases = spec.expand(usize::MAX).unwrap();
+        let labels: Vec<String> = cases
+            .iter()
+            .map(|c| {
+                c.params
+                    .values()
+                    .map(value_label)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            })
+            .collect();
+        assert!(spec.replicates >= 5, "{}: fewer than 5 seeds", def.key);
+        if let Some(p) = def.param {
+            assert_eq!(spec.vary.keys().collect::<Vec<_>>(), [p], "{}", def.key);
+        }
+        for claim in def.claims {
+            let ats: Vec<At> = match *claim {
+                Claim::Less { lo, hi, .. } => vec![lo, hi],
+                Claim::Zero { at, .. } | Claim::Positive { at, .. } | Claim::Near { at, .. } => {
+                    vec![at]
+                }
+                _ => vec![],
+            };
+            for at in ats {
+                if let At::Label(l) = at {
+                    assert!(
+                        labels.iter().any(|x| x == l),
+                        "{}: no point {l} in {labels:?}",
+                        def.key
+                    );
+                }
+            }
+        }
+    }
 }

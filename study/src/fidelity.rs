@@ -17,13 +17,13 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::Context;
+use mudcrack_engine::cracks::CaseMetrics;
+use mudcrack_engine::outcome::Cost;
 use mudcrack_engine::run::{PackingStore, desiccation_spec};
 use mudcrack_engine::sample::{self, DepositionInputs};
 use mudcrack_engine::{Control, Scene};
 use serde::Serialize;
 
-use crate::case::{self, Summary};
-use crate::packings::PackingDir;
 use crate::plot::{Chart, LegendAt, Marker, Scale, Series, Style};
 
 #[derive(Debug, clap::Args)]
@@ -51,6 +51,30 @@ pub struct FidelityArgs {
     /// Particle-steps per timed repetition when measuring each setting's time per step.
     #[arg(long, default_value_t = 2.0e7)]
     pub work: f64,
+}
+
+/// What fidelity reads of a finished case.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseRecord {
+    pub metrics: Option<CaseMetrics>,
+    /// Bonds broken in all (micro-cracks).
+    pub bonds_broken: u64,
+    pub cost: Cost,
+}
+
+/// Where fidelity's cases are run and kept. The `mudcrack` binary passes the service's case
+/// directories (summary.json, Parquet tables, pictures): this crate cannot depend on the
+/// service, whose package holds the binary that depends on this crate.
+pub trait CaseStore: Sync {
+    /// The case of `scene` in `dir`: the one kept there if its scene is the same and
+    /// `rerun` is false, else run now (with settled packings from `packings`) and kept.
+    fn run_or_reuse(
+        &self,
+        dir: &Path,
+        scene: &Scene,
+        packings: &dyn PackingStore,
+        rerun: bool,
+    ) -> anyhow::Result<CaseRecord>;
 }
 
 /// Turns of the per-step timing (see [`fidelity`]).
@@ -94,7 +118,7 @@ pub const METRICS: &[(&str, Option<f64>)] = &[
     ("bonds broken", None),
 ];
 
-fn metric_values(s: &Summary) -> [f64; 5] {
+fn metric_values(s: &CaseRecord) -> [f64; 5] {
     let m = s.metrics.as_ref();
     let cracks = m.map(|m| m.cracks.as_slice()).unwrap_or(&[]);
     let angle = if cracks.is_empty() {
@@ -107,7 +131,7 @@ fn metric_values(s: &Summary) -> [f64; 5] {
         angle,
         m.and_then(|m| m.first_microcrack_w_pct).unwrap_or(f64::NAN),
         m.and_then(|m| m.mean_width_mm).unwrap_or(0.0),
-        s.microcracks.total as f64,
+        s.bonds_broken as f64,
     ]
 }
 
@@ -147,12 +171,18 @@ pub struct FidelityReport {
     pub deposition_seconds: Vec<f64>,
 }
 
-pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityReport> {
+/// Runs the study of `args` on `base`; `store` holds the settled packings (the caller's for
+/// `args.packings`) and `cases` runs and keeps each case.
+pub fn fidelity(
+    args: &FidelityArgs,
+    base: &Scene,
+    store: &dyn PackingStore,
+    cases: &dyn CaseStore,
+) -> anyhow::Result<FidelityReport> {
     anyhow::ensure!(
         args.seeds.len() >= 2,
         "--seeds: at least two, to show the seed spread"
     );
-    let store = PackingDir::new(&args.packings);
     // One deposition per seed, in parallel, before any case.
     let scenes: Vec<Scene> = args
         .seeds
@@ -162,7 +192,7 @@ pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityRep
     let deposition_seconds = on_workers(args.jobs, &scenes, |scene| -> anyhow::Result<f64> {
         let inputs = DepositionInputs::new(scene, &desiccation_spec(scene));
         let t = std::time::Instant::now();
-        let (_, deposition) = sample::load_or_deposit(&inputs, Some(&store), &Control::default())?;
+        let (_, deposition) = sample::load_or_deposit(&inputs, Some(store), &Control::default())?;
         if deposition.is_none() {
             return Ok(0.0);
         }
@@ -185,13 +215,14 @@ pub fn fidelity(args: &FidelityArgs, base: &Scene) -> anyhow::Result<FidelityRep
     let summaries = on_workers(
         args.jobs,
         &work,
-        |(label, scene)| -> anyhow::Result<Summary> {
+        |(label, scene)| -> anyhow::Result<CaseRecord> {
             let dir = args
                 .out
                 .join("cases")
                 .join(label)
                 .join(format!("seed{}", scene.seed));
-            let summary = run_or_reuse(&dir, scene, &store, args.rerun)
+            let summary = cases
+                .run_or_reuse(&dir, scene, store, args.rerun)
                 .with_context(|| format!("{label}, seed {}", scene.seed))?;
             eprintln!(
                 "{label:>18} seed {}: {:.1} s, {} main cracks",
@@ -280,29 +311,9 @@ fn on_workers<T: Sync, R: Send>(
         .collect()
 }
 
-fn run_or_reuse(
-    dir: &Path,
-    scene: &Scene,
-    store: &PackingDir,
-    rerun: bool,
-) -> anyhow::Result<Summary> {
-    if !rerun
-        && let Ok(s) = case::read_summary(dir)
-        && s.content_hash == scene.content_hash()
-    {
-        return Ok(s);
-    }
-    let ctrl = Control {
-        packings: Some(store as &dyn PackingStore),
-        ..Control::default()
-    };
-    let outcome = mudcrack_engine::run(scene, &ctrl)?;
-    Ok(case::write_case_dir(dir, scene, &outcome)?)
-}
-
 fn tabulate(
     args: &FidelityArgs,
-    summaries: &[Summary],
+    summaries: &[CaseRecord],
     deposition_seconds: Vec<f64>,
     step_seconds: &[f64],
 ) -> FidelityReport {
@@ -377,7 +388,7 @@ fn tabulate(
     }
 }
 
-fn steps_mean(cases: &[Summary]) -> f64 {
+fn steps_mean(cases: &[CaseRecord]) -> f64 {
     cases.iter().map(|c| c.cost.steps as f64).sum::<f64>() / cases.len() as f64
 }
 

@@ -21,12 +21,11 @@ use anyhow::{Context, bail};
 use arrow_array::{Array, BooleanArray, Float64Array, Int64Array, StringArray, UInt64Array};
 use mudcrack_engine::Scene;
 use mudcrack_engine::cracks::Crack;
-use mudcrack_engine::laws;
+use mudcrack_engine::laws::{self, paper_e_mpa, paper_sigma_t_kpa};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::Value;
 use tiny_skia::{Color, Pixmap};
 
-use crate::case::{paper_e_mpa, paper_sigma_t_kpa};
 use crate::plot::{self, Chart, LegendAt, Marker, Series, Style};
 
 /// Arguments of `mudcrack report`.
@@ -2331,51 +2330,6 @@ mod tests {
         assert_eq!(verdict(&[Fails, Fails, NoData]), Verdict::NotReproduced);
         assert_eq!(verdict(&[NoData]), Verdict::NotRun);
         assert_eq!(verdict(&[]), Verdict::NotRun);
-    }
-
-    #[test]
-    fn every_study_names_points_its_sweep_file_has() {
-        // A claim about a point label that the sweep never produces would always be "no
-        // data": check the labels against the study files.
-        for def in STUDIES {
-            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../examples/studies")
-                .join(format!("{}.json", def.key));
-            let spec = crate::sweep::SweepSpec::parse(&std::fs::read(&path).unwrap()).unwrap();
-            let cases = spec.expand(usize::MAX).unwrap();
-            let labels: Vec<String> = cases
-                .iter()
-                .map(|c| {
-                    c.params
-                        .values()
-                        .map(value_label)
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                })
-                .collect();
-            assert!(spec.replicates >= 5, "{}: fewer than 5 seeds", def.key);
-            if let Some(p) = def.param {
-                assert_eq!(spec.vary.keys().collect::<Vec<_>>(), [p], "{}", def.key);
-            }
-            for claim in def.claims {
-                let ats: Vec<At> = match *claim {
-                    Claim::Less { lo, hi, .. } => vec![lo, hi],
-                    Claim::Zero { at, .. }
-                    | Claim::Positive { at, .. }
-                    | Claim::Near { at, .. } => vec![at],
-                    _ => vec![],
-                };
-                for at in ats {
-                    if let At::Label(l) = at {
-                        assert!(
-                            labels.iter().any(|x| x == l),
-                            "{}: no point {l} in {labels:?}",
-                            def.key
-                        );
-                    }
-                }
-            }
-        }
     }
 
     fn crack(x_mm: f64, angle_deg: f64, bottom: bool) -> Crack {

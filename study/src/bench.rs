@@ -12,13 +12,11 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use mudcrack_engine::run::{Desiccation, desiccation_spec};
+use mudcrack_engine::run::{Desiccation, PackingStore, desiccation_spec};
 use mudcrack_engine::sample::{self, DepositionInputs};
 use mudcrack_engine::step::BlockShape;
 use mudcrack_engine::{Control, Scene};
 use serde::Serialize;
-
-use crate::packings::PackingDir;
 
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
@@ -69,8 +67,13 @@ pub struct BenchRow {
     pub blocked_fraction: f64,
 }
 
-pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
-    let store = PackingDir::new(&args.packings);
+/// Measures every size and thread count of `args`; the packing comes from `store` (the
+/// caller's store for `args.packings`), deposited and kept there if it is not yet.
+pub fn bench(
+    args: &BenchArgs,
+    scene: &Scene,
+    store: &dyn PackingStore,
+) -> anyhow::Result<Vec<BenchRow>> {
     let block = match args.block.as_deref() {
         None => None,
         Some(&[tile, steps]) => Some(BlockShape { tile, steps }),
@@ -80,7 +83,7 @@ pub fn bench(args: &BenchArgs, scene: &Scene) -> anyhow::Result<Vec<BenchRow>> {
     let t = Instant::now();
     let (settled, deposition) = sample::load_or_deposit(
         &DepositionInputs::new(scene, &spec),
-        Some(&store),
+        Some(store),
         &Control::default(),
     )?;
     if deposition.is_some() {

@@ -7,7 +7,7 @@
 //! system fonts, no files, and the same chart gives the same bytes on any machine.
 //!
 //! ```
-//! use mudcrack::plot::{Chart, Series, Style};
+//! use mudcrack_study::plot::{Chart, Series, Style};
 //! let mut chart = Chart::new("sigma_t against w", "w (%)", "sigma_t (kPa)");
 //! chart.series.push(Series::new("paper, Eq. 13", Style::Line)
 //!     .with_points((0..=10).map(|k| { let w = 16.0 + k as f64; (w, 680.143 * (-0.124 * w).exp()) })));

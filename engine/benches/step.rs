@@ -3,24 +3,50 @@
 //! real drying loop by 100 steps (water content, shrinkage, forces, integration, break
 //! logging, neighbour rebuilds). Throughput is reported in particle-steps.
 //!
-//! `cargo bench -p mudcrack --bench step`
+//! `cargo bench -p mudcrack-engine --bench step`
 //!
-//! The settled packing comes from `data/packings/` (the service's and `mudcrack bench`'s
-//! store), so only the first run on a machine deposits it (about two minutes).
+//! The settled packing comes from `data/packings/` (the store of the service and of
+//! `mudcrack bench`, whose files are `<key>.json`), so only the first run on a machine
+//! deposits it (about two minutes).
 
-use std::path::Path;
+use std::path::PathBuf;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use mudcrack::packings::PackingDir;
-use mudcrack_engine::run::{Desiccation, desiccation_spec};
-use mudcrack_engine::sample::{self, DepositionInputs};
+use mudcrack_engine::run::{Desiccation, PackingStore, desiccation_spec};
+use mudcrack_engine::sample::{self, DepositionInputs, Settled};
 use mudcrack_engine::{Control, Scene};
 
 const STEPS: u64 = 100;
 
+/// The service's packing files (`<key>.json`), read as it reads them; written under a
+/// temporary name and renamed, so that a service reading the same directory never sees half
+/// a file.
+struct PackingFiles(PathBuf);
+
+impl PackingStore for PackingFiles {
+    fn load(&self, key: &str) -> Option<Settled> {
+        let bytes = std::fs::read(self.0.join(format!("{key}.json"))).ok()?;
+        serde_json::from_slice(&bytes).ok()
+    }
+
+    fn save(&self, key: &str, settled: &Settled) {
+        let written = std::fs::create_dir_all(&self.0).and_then(|()| {
+            let text = serde_json::to_vec(settled).map_err(std::io::Error::other)?;
+            let tmp = self
+                .0
+                .join(format!("{key}.json.bench-{}", std::process::id()));
+            std::fs::write(&tmp, text)?;
+            std::fs::rename(&tmp, self.0.join(format!("{key}.json")))
+        });
+        if let Err(e) = written {
+            eprintln!("could not keep the packing in {}: {e}", self.0.display());
+        }
+    }
+}
+
 fn baseline(c: &mut Criterion) {
     let scene = Scene::default();
-    let store = PackingDir::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/packings"));
+    let store = PackingFiles(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../data/packings"));
     let spec = desiccation_spec(&scene);
     let (settled, _) = sample::load_or_deposit(
         &DepositionInputs::new(&scene, &spec),
