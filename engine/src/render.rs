@@ -554,23 +554,37 @@ impl Canvas {
 
     /// Text in font8x8 glyphs, each font pixel a `glyph`-sized square; top-left at (x, y).
     fn text(&mut self, s: &str, x: f32, y: f32, rgb: [u8; 3]) {
-        let g = self.frame.glyph;
-        let mut pb = PathBuilder::new();
-        for (k, ch) in s.chars().enumerate() {
-            let bits = glyph(ch);
-            let x0 = x + k as f32 * 8.0 * g;
-            for (row, byte) in bits.iter().enumerate() {
-                for col in 0..8 {
-                    if byte & (1 << col) != 0
-                        && let Some(r) =
-                            Rect::from_xywh(x0 + col as f32 * g, y + row as f32 * g, g, g)
-                    {
-                        pb.push_rect(r);
-                    }
+        draw_text(&mut self.pixmap, s, x, y, self.frame.glyph, rgb);
+    }
+}
+
+/// Draws `s` in font8x8 glyphs, each font pixel a `g`-sized square, top-left at (x, y),
+/// without anti-aliasing (crisp at whole-pixel sizes); characters outside Basic Latin and
+/// Latin-1 are drawn as `?`. The pictures' own text, and the captions of pictures composed
+/// from them (the reproduction report).
+pub fn draw_text(pm: &mut Pixmap, s: &str, x: f32, y: f32, g: f32, rgb: [u8; 3]) {
+    let mut pb = PathBuilder::new();
+    for (k, ch) in s.chars().enumerate() {
+        let bits = glyph(ch);
+        let x0 = x + k as f32 * 8.0 * g;
+        for (row, byte) in bits.iter().enumerate() {
+            for col in 0..8 {
+                if byte & (1 << col) != 0
+                    && let Some(r) = Rect::from_xywh(x0 + col as f32 * g, y + row as f32 * g, g, g)
+                {
+                    pb.push_rect(r);
                 }
             }
         }
-        self.fill(pb, rgb, 255, false);
+    }
+    if let Some(path) = pb.finish() {
+        pm.fill_path(
+            &path,
+            &paint(rgb, 255, false),
+            FillRule::Winding,
+            Transform::identity(),
+            None,
+        );
     }
 }
 

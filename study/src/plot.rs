@@ -1,10 +1,9 @@
-//! Small charts as PNG, in memory: scatter and line series on linear or log10 axes, with
-//! ticks, tick labels, axis labels, a title, a legend and optional y error bars.
+//! Charts as PNG, in memory, drawn with plotters: scatter and line series on linear or log10
+//! axes, with a title, axis labels, a legend and optional y error bars.
 //!
-//! Written for the reproduction report (sigma_t and E against w beside the paper's curves)
-//! and meant to be reused for other plots (speed against error). Like the engine's
-//! `render` module it uses only tiny-skia and font8x8's public-domain bitmap glyphs: no
-//! system fonts, no files, and the same chart gives the same bytes on any machine.
+//! Text uses DejaVu Sans embedded in the binary (`assets/DejaVuSans.ttf`, the Bitstream Vera
+//! licence beside it, which allows bundling it unchanged), so no system font or fontconfig is
+//! needed and the same chart gives the same bytes on any machine.
 //!
 //! ```
 //! use mudcrack_study::plot::{Chart, Series, Style};
@@ -15,13 +14,20 @@
 //! assert!(png.starts_with(b"\x89PNG"));
 //! ```
 
-use tiny_skia::{Color, FillRule, LineCap, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
+use plotters::element::{DashedPathElement, ErrorBar};
+use plotters::prelude::*;
 
 /// Why a chart could not be drawn.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlotError {
     #[error("chart of {0} x {1} pixels cannot be made (each side 120..=8192)")]
     Size(u32, u32),
+    #[error("drawing the chart failed: {0}")]
+    Draw(String),
     #[error("PNG encoding failed: {0}")]
     Encode(String),
 }
@@ -168,9 +174,18 @@ pub struct Chart {
     pub height_px: u32,
 }
 
-const INK: [u8; 3] = [0, 0, 0];
-const GRID: [u8; 3] = [225, 225, 225];
-const WHITE: [u8; 3] = [255, 255, 255];
+/// The family name the embedded font is registered under.
+const FONT: &str = "sans-serif";
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        let bytes = include_bytes!("../assets/DejaVuSans.ttf");
+        if plotters::style::register_font(FONT, FontStyle::Normal, bytes).is_err() {
+            unreachable!("the embedded font parses");
+        }
+    });
+}
 
 impl Chart {
     /// An empty 900 x 600 chart on linear axes.
@@ -198,624 +213,298 @@ impl Chart {
 
     /// The chart as PNG bytes.
     pub fn to_png(&self) -> Result<Vec<u8>, PlotError> {
-        self.render()?
-            .encode_png()
-            .map_err(|e| PlotError::Encode(e.to_string()))
+        let (w, h) = (self.width_px, self.height_px);
+        let rgb = self.to_rgb()?;
+        let mut out = Vec::new();
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.write_header()
+            .and_then(|mut wr| wr.write_image_data(&rgb))
+            .map_err(|e| PlotError::Encode(e.to_string()))?;
+        Ok(out)
     }
 
-    /// The chart as a pixmap (to compose with other pictures).
-    pub fn render(&self) -> Result<Pixmap, PlotError> {
+    /// The chart as 8-bit RGB pixels, row by row.
+    pub fn to_rgb(&self) -> Result<Vec<u8>, PlotError> {
         let (w, h) = (self.width_px, self.height_px);
         if !(120..=8192).contains(&w) || !(120..=8192).contains(&h) {
             return Err(PlotError::Size(w, h));
         }
-        let mut pm = Pixmap::new(w, h).ok_or(PlotError::Size(w, h))?;
-        pm.fill(Color::WHITE);
-        // Font pixels per glyph pixel: 2 at the default 900 px width, text 16 px high.
-        let g = ((w.min(h * 3 / 2) as f32 / 450.0).round()).max(1.0);
-        let xr = resolve_range(
-            &self.x,
-            self.series
-                .iter()
-                .flat_map(|s| s.points.iter())
-                .map(|p| vec![p.x]),
-        );
-        let yr = resolve_range(
-            &self.y,
-            self.series.iter().flat_map(|s| s.points.iter()).map(|p| {
+        register_font();
+        let mut buf = vec![255u8; w as usize * h as usize * 3];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            let x = resolve_range(&self.x, self.series.iter().flat_map(|s| &s.points), |p| {
+                vec![p.x]
+            });
+            let y = resolve_range(&self.y, self.series.iter().flat_map(|s| &s.points), |p| {
                 let mut v = vec![p.y];
-                if let Some((lo, hi)) = p.y_err {
-                    v.extend([lo, hi]);
-                }
+                v.extend(p.y_err.iter().flat_map(|e| [e.0, e.1]));
                 v
-            }),
-        );
-        let xt = ticks(self.x.scale, xr);
-        let yt = ticks(self.y.scale, yr);
-        let ytl: Vec<String> = yt.iter().map(|t| t.1.clone()).collect();
-        let ytw = ytl.iter().map(|s| text_width(s, g)).fold(0.0, f32::max);
-
-        // Layout: title band, then the plot area with room for y tick labels and the
-        // vertical y label on the left and x tick labels and label below.
-        let line = 8.0 * g;
-        let left = 2.0 * line + ytw + 2.0 * g;
-        let right = (w as f32 * 0.03).max(2.0 * line);
-        let top = if self.title.is_empty() {
-            line
-        } else {
-            3.0 * line
-        };
-        let bottom = 4.5 * line;
-        let area = Area {
-            x0: left,
-            y0: top,
-            x1: w as f32 - right,
-            y1: h as f32 - bottom,
-            xs: self.x.scale,
-            ys: self.y.scale,
-            xr,
-            yr,
-        };
-        if area.x1 - area.x0 < 20.0 || area.y1 - area.y0 < 20.0 {
-            return Err(PlotError::Size(w, h));
-        }
-        let mut c = Canvas { pm: &mut pm, g };
-
-        // Grid and ticks.
-        let mut grid = PathBuilder::new();
-        let mut tick = PathBuilder::new();
-        for (v, label) in &xt {
-            let x = area.px_x(*v);
-            grid.move_to(x, area.y0);
-            grid.line_to(x, area.y1);
-            tick.move_to(x, area.y1);
-            tick.line_to(x, area.y1 + 1.5 * g * 2.0);
-            c.text(
-                label,
-                x - text_width(label, g) / 2.0,
-                area.y1 + 4.0 * g,
-                INK,
-            );
-        }
-        for (v, label) in &yt {
-            let y = area.px_y(*v);
-            grid.move_to(area.x0, y);
-            grid.line_to(area.x1, y);
-            tick.move_to(area.x0 - 3.0 * g, y);
-            tick.line_to(area.x0, y);
-            c.text(
-                label,
-                area.x0 - 4.0 * g - text_width(label, g),
-                y - 4.0 * g,
-                INK,
-            );
-        }
-        c.stroke(grid, GRID, g * 0.5, false);
-        c.stroke(tick, INK, g * 0.5, false);
-        if let Some(r) = Rect::from_ltrb(area.x0, area.y0, area.x1, area.y1) {
-            c.stroke(rect_path(r), INK, g * 0.75, false);
-        }
-
-        // Labels and title.
-        let xl = &self.x.label;
-        c.text(
-            xl,
-            (area.x0 + area.x1 - text_width(xl, g)) / 2.0,
-            area.y1 + 4.0 * g + 2.0 * line,
-            INK,
-        );
-        let yl = &self.y.label;
-        c.text_up(yl, g, (area.y0 + area.y1 + text_width(yl, g)) / 2.0, INK);
-        let tl = &self.title;
-        c.text(tl, (w as f32 - text_width(tl, g)) / 2.0, line, INK);
-
-        // Series, clipped to the plot area.
-        let clip = Rect::from_ltrb(area.x0, area.y0, area.x1, area.y1);
-        for (k, s) in self.series.iter().enumerate() {
-            let rgb = s.color.unwrap_or(PALETTE[k % PALETTE.len()]);
-            let pts: Vec<PxPoint> = s
-                .points
-                .iter()
-                .filter_map(|p| {
-                    let x = area.try_x(p.x)?;
-                    let y = area.try_y(p.y)?;
-                    let err = p.y_err.and_then(|(lo, hi)| {
-                        Some((area.try_y(lo).unwrap_or(area.y1), area.try_y(hi)?))
-                    });
-                    Some((x, y, err))
-                })
-                .collect();
-            if matches!(s.style, Style::Line | Style::LineMarkers) && pts.len() > 1 {
-                let mut pb = PathBuilder::new();
-                pb.move_to(pts[0].0, pts[0].1);
-                for p in &pts[1..] {
-                    pb.line_to(p.0, p.1);
+            });
+            let ranges = (x, y);
+            let (x, y) = (x.0..x.1, y.0..y.1);
+            match (self.x.scale, self.y.scale) {
+                (Scale::Linear, Scale::Linear) => self.draw(&root, ranges, x, y),
+                (Scale::Log10, Scale::Linear) => self.draw(&root, ranges, x.log_scale(), y),
+                (Scale::Linear, Scale::Log10) => self.draw(&root, ranges, x, y.log_scale()),
+                (Scale::Log10, Scale::Log10) => {
+                    self.draw(&root, ranges, x.log_scale(), y.log_scale())
                 }
-                c.stroke_clipped(pb, rgb, 1.25 * g, s.dashed, clip);
+            }?;
+            root.present().map_err(draw_error)?;
+        }
+        Ok(buf)
+    }
+
+    /// Draws the chart on `root` with the axes `x` and `y`, which show `ranges`.
+    fn draw<X, Y>(
+        &self,
+        root: &DrawingArea<BitMapBackend<'_>, Shift>,
+        ranges: ((f64, f64), (f64, f64)),
+        x: X,
+        y: Y,
+    ) -> Result<(), PlotError>
+    where
+        X: AsRangedCoord<Value = f64>,
+        Y: AsRangedCoord<Value = f64>,
+        X::CoordDescType: ValueFormatter<f64>,
+        Y::CoordDescType: ValueFormatter<f64>,
+    {
+        // Sizes scale with the chart (16 px axis labels at the default 900 x 600), but not
+        // below what stays legible.
+        let s = (self.width_px.min(self.height_px * 3 / 2) as f64 / 900.0).max(0.85);
+        let px = |v: f64| ((v * s).round() as u32).max(1);
+        let font = |size: f64| (FONT, size * s).into_font();
+        let mut builder = ChartBuilder::on(root);
+        builder
+            .margin(px(16.0))
+            .x_label_area_size(px(56.0))
+            .y_label_area_size(px(80.0));
+        if !self.title.is_empty() {
+            builder.caption(&self.title, font(20.0));
+        }
+        let mut chart = builder.build_cartesian_2d(x, y).map_err(draw_error)?;
+        let (xs, ys) = (self.x.scale, self.y.scale);
+        chart
+            .configure_mesh()
+            .x_desc(self.x.label.as_str())
+            .y_desc(self.y.label.as_str())
+            .label_style(font(14.0))
+            .axis_desc_style(font(16.0))
+            .bold_line_style(RGBColor(225, 225, 225))
+            .light_line_style(TRANSPARENT)
+            .x_label_formatter(&|v| tick(*v, xs))
+            .y_label_formatter(&|v| tick(*v, ys))
+            .draw()
+            .map_err(draw_error)?;
+        // The mesh draws the left and bottom axes; the frame closes the plot area.
+        let ((x_lo, x_hi), (y_lo, y_hi)) = ranges;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(x_lo, y_lo), (x_hi, y_hi)],
+                BLACK.stroke_width(1),
+            )))
+            .map_err(draw_error)?;
+
+        // plotters moves what lies outside the axes onto the plot area's edge: points there
+        // are left out, error bars cut at the edge. The ranges are finite (and positive on a
+        // log axis), so this leaves out values that are not finite (or not positive) too.
+        let inside = |p: &Point| x_lo <= p.x && p.x <= x_hi && y_lo <= p.y && p.y <= y_hi;
+        for (k, series) in self.series.iter().enumerate() {
+            let [red, green, blue] = series.color.unwrap_or(PALETTE[k % PALETTE.len()]);
+            let look = Look {
+                line: matches!(series.style, Style::Line | Style::LineMarkers),
+                marker: matches!(series.style, Style::Markers | Style::LineMarkers)
+                    .then_some(series.marker),
+                dashed: series.dashed,
+                color: RGBColor(red, green, blue),
+                r: px(6.0),
+                width: px(2.0),
+            };
+            let pts: Vec<&Point> = series.points.iter().filter(|p| inside(p)).collect();
+            let xy = || pts.iter().map(|p| (p.x, p.y));
+            let stroke = look.color.stroke_width(look.width);
+            // The legend entry hangs on the series' line, or on an empty series when the
+            // series has markers only.
+            let entry = if look.line && look.dashed {
+                chart.draw_series(DashedLineSeries::new(xy(), px(12.0), px(8.0), stroke))
+            } else if look.line {
+                chart.draw_series(LineSeries::new(xy(), stroke))
+            } else {
+                chart.draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
             }
-            let mut bars = PathBuilder::new();
-            for (x, _, err) in &pts {
-                if let Some((lo, hi)) = err {
-                    bars.move_to(*x, *lo);
-                    bars.line_to(*x, *hi);
-                    bars.move_to(x - 2.5 * g, *lo);
-                    bars.line_to(x + 2.5 * g, *lo);
-                    bars.move_to(x - 2.5 * g, *hi);
-                    bars.line_to(x + 2.5 * g, *hi);
-                }
+            .map_err(draw_error)?;
+            if self.legend != LegendAt::Hidden {
+                entry.label(series.name.as_str()).legend(move |(lx, ly)| {
+                    // The sample: a short line (dashed or solid) and a marker of the
+                    // series' shape. The closure returns one type for every look, so
+                    // the sample holds the line and every shape, and what the series
+                    // does not draw is transparent.
+                    let len = 24;
+                    let ink = |on: bool| {
+                        if on {
+                            look.color.to_rgba()
+                        } else {
+                            TRANSPARENT
+                        }
+                    };
+                    // A dash as long as the line with no gap is a solid line.
+                    let (dash, gap) = if look.dashed { (6, 4) } else { (len as u32, 0) };
+                    let shape = |m: Marker| ink(look.marker == Some(m)).filled();
+                    let (r, ri, mid) = (look.r, look.r as i32, (len / 2, 0));
+                    let cross = ink(look.marker == Some(Marker::Cross)).stroke_width(2);
+                    EmptyElement::at((lx, ly))
+                        + DashedPathElement::new(
+                            vec![(0, 0), (len, 0)],
+                            dash,
+                            gap,
+                            ink(look.line).stroke_width(look.width),
+                        )
+                        + Circle::new(mid, r, shape(Marker::Circle))
+                        + Rectangle::new(
+                            [(mid.0 - ri, -ri), (mid.0 + ri, ri)],
+                            shape(Marker::Square),
+                        )
+                        + TriangleMarker::new(mid, r + 1, shape(Marker::Triangle))
+                        + Cross::new(mid, r, cross)
+                });
             }
-            c.stroke_clipped(bars, rgb, 0.75 * g, false, clip);
-            if matches!(s.style, Style::Markers | Style::LineMarkers) {
-                for (x, y, _) in &pts {
-                    if clip.is_some_and(|r| {
-                        *x >= r.left() && *x <= r.right() && *y >= r.top() && *y <= r.bottom()
-                    }) {
-                        c.marker(s.marker, *x, *y, 3.5 * g, rgb);
-                    }
-                }
+            let bars = pts.iter().filter_map(|p| {
+                let (lo, hi) = p.y_err?;
+                let style = look.color.stroke_width(px(1.5));
+                let (lo, hi) = (lo.max(y_lo), hi.min(y_hi));
+                Some(ErrorBar::new_vertical(p.x, lo, p.y, hi, style, 2 * look.r))
+            });
+            chart.draw_series(bars).map_err(draw_error)?;
+            let (r, ri, fill) = (look.r, look.r as i32, look.color.filled());
+            match look.marker {
+                None => Ok(()),
+                Some(Marker::Circle) => chart
+                    .draw_series(xy().map(|c| Circle::new(c, r, fill)))
+                    .map(|_| ()),
+                Some(Marker::Square) => chart
+                    .draw_series(xy().map(|c| {
+                        EmptyElement::at(c) + Rectangle::new([(-ri, -ri), (ri, ri)], fill)
+                    }))
+                    .map(|_| ()),
+                Some(Marker::Triangle) => chart
+                    .draw_series(xy().map(|c| TriangleMarker::new(c, r + 1, fill)))
+                    .map(|_| ()),
+                Some(Marker::Cross) => chart
+                    .draw_series(xy().map(|c| Cross::new(c, r, look.color.stroke_width(2))))
+                    .map(|_| ()),
             }
+            .map_err(draw_error)?;
         }
         if self.legend != LegendAt::Hidden && !self.series.is_empty() {
-            legend(&mut c, &area, &self.series, self.legend);
+            let at = match self.legend {
+                LegendAt::TopLeft => SeriesLabelPosition::UpperLeft,
+                LegendAt::BottomRight => SeriesLabelPosition::LowerRight,
+                LegendAt::BottomLeft => SeriesLabelPosition::LowerLeft,
+                _ => SeriesLabelPosition::UpperRight,
+            };
+            chart
+                .configure_series_labels()
+                .position(at)
+                .label_font(font(14.0))
+                .background_style(WHITE.mix(0.92))
+                .border_style(BLACK)
+                .draw()
+                .map_err(draw_error)?;
         }
-        Ok(pm)
+        Ok(())
     }
 }
 
-/// A point in pixels with its error bar's ends (y of low, y of high).
-type PxPoint = (f32, f32, Option<(f32, f32)>);
-
-/// The plot area in pixels and the value ranges it shows.
-struct Area {
-    x0: f32,
-    y0: f32,
-    x1: f32,
-    y1: f32,
-    xs: Scale,
-    ys: Scale,
-    xr: (f64, f64),
-    yr: (f64, f64),
+/// How a series looks, for its legend entry.
+#[derive(Clone, Copy)]
+struct Look {
+    line: bool,
+    marker: Option<Marker>,
+    dashed: bool,
+    color: RGBColor,
+    r: u32,
+    width: u32,
 }
 
-impl Area {
-    fn frac(scale: Scale, r: (f64, f64), v: f64) -> Option<f64> {
-        let t = |v: f64| match scale {
-            Scale::Linear => Some(v),
-            Scale::Log10 => (v > 0.0).then(|| v.log10()),
-        };
-        let (a, b, v) = (t(r.0)?, t(r.1)?, t(v)?);
-        v.is_finite().then(|| (v - a) / (b - a))
-    }
-    fn try_x(&self, v: f64) -> Option<f32> {
-        Area::frac(self.xs, self.xr, v).map(|f| self.x0 + (f as f32) * (self.x1 - self.x0))
-    }
-    fn try_y(&self, v: f64) -> Option<f32> {
-        Area::frac(self.ys, self.yr, v).map(|f| self.y1 - (f as f32) * (self.y1 - self.y0))
-    }
-    fn px_x(&self, v: f64) -> f32 {
-        self.try_x(v).unwrap_or(self.x0)
-    }
-    fn px_y(&self, v: f64) -> f32 {
-        self.try_y(v).unwrap_or(self.y1)
-    }
-}
-
-/// The axis range: the one given, else the data's (finite values, positive on a log axis)
-/// with a 5 % margin (a factor on log axes); a single value gets a range around it.
-fn resolve_range(axis: &Axis, values: impl Iterator<Item = Vec<f64>>) -> (f64, f64) {
+/// The data's range on an axis (finite values, positive on a log axis) with a 5 % margin (a
+/// factor on log axes); a single value gets a range around it; a given range is used as it
+/// is.
+fn resolve_range<'a>(
+    axis: &Axis,
+    points: impl Iterator<Item = &'a Point>,
+    values: impl Fn(&Point) -> Vec<f64>,
+) -> (f64, f64) {
+    let log = axis.scale == Scale::Log10;
     if let Some((a, b)) = axis.range
         && a.is_finite()
         && b.is_finite()
         && a < b
-        && (axis.scale == Scale::Linear || a > 0.0)
+        && (!log || a > 0.0)
     {
         return (a, b);
     }
-    let ok = |v: &f64| v.is_finite() && (axis.scale == Scale::Linear || *v > 0.0);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values.flatten().filter(ok) {
-        lo = lo.min(v);
-        hi = hi.max(v);
+    for v in points.flat_map(values) {
+        if v.is_finite() && (!log || v > 0.0) {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
     }
-    match axis.scale {
-        Scale::Linear => {
-            if !lo.is_finite() {
-                return (0.0, 1.0);
-            }
-            if lo == hi {
-                let d = if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
-                return (lo - d, hi + d);
-            }
+    match (lo.is_finite(), lo == hi, log) {
+        (false, _, false) => (0.0, 1.0),
+        (false, _, true) => (1.0, 10.0),
+        (true, true, false) => {
+            let d = if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
+            (lo - d, hi + d)
+        }
+        (true, true, true) => (lo / 2.0, hi * 2.0),
+        (true, false, false) => {
             let m = 0.05 * (hi - lo);
             (lo - m, hi + m)
         }
-        Scale::Log10 => {
-            if !lo.is_finite() {
-                return (1.0, 10.0);
-            }
-            if lo == hi {
-                return (lo / 2.0, hi * 2.0);
-            }
+        (true, false, true) => {
             let m = (hi / lo).powf(0.05);
             (lo / m, hi * m)
         }
     }
 }
 
-/// Tick values within the range and their labels.
-pub fn ticks(scale: Scale, (lo, hi): (f64, f64)) -> Vec<(f64, String)> {
-    match scale {
-        Scale::Linear => {
-            let step = nice_step((hi - lo) / 6.0);
-            let vals = linear_ticks(lo, hi, step);
-            vals.into_iter()
-                .map(|v| (v, format_tick(v, step)))
-                .collect()
+/// A tick label: the value rounded to 12 significant digits (so that a step of 0.1 prints
+/// 0.3, not 0.30000000000000004) in its shortest form, with an exponent when very large or
+/// small (1e-4). On a log axis, whose grid has every 1..9 x 10^k, only 1, 2 and 5 x 10^k are
+/// labelled: the labels of 80, 90 and 100 would run into each other.
+fn tick(v: f64, scale: Scale) -> String {
+    let v = format!("{v:.11e}").parse::<f64>().unwrap_or(v);
+    if scale == Scale::Log10 && v > 0.0 {
+        let mantissa = v / 10f64.powf(v.log10().floor());
+        if ![1.0, 2.0, 5.0].iter().any(|m| (mantissa - m).abs() < 1e-6) {
+            return String::new();
         }
-        Scale::Log10 => log_ticks(lo, hi)
-            .into_iter()
-            .map(|v| (v, format_log_tick(v)))
-            .collect(),
     }
-}
-
-/// The 1-2-5 step nearest above `raw` (a positive, finite number), else 1.
-pub fn nice_step(raw: f64) -> f64 {
-    if !(raw.is_finite() && raw > 0.0) {
-        return 1.0;
-    }
-    let e = raw.log10().floor();
-    let base = 10f64.powf(e);
-    let f = raw / base;
-    let m = if f <= 1.0 + 1e-9 {
-        1.0
-    } else if f <= 2.0 + 1e-9 {
-        2.0
-    } else if f <= 5.0 + 1e-9 {
-        5.0
-    } else {
-        10.0
-    };
-    m * base
-}
-
-/// Multiples of `step` in [lo, hi]; computed as k * step (not by accumulation) so that
-/// 0.1 + 0.2 rounding never shows in a label.
-pub fn linear_ticks(lo: f64, hi: f64, step: f64) -> Vec<f64> {
-    let k0 = (lo / step - 1e-9).ceil() as i64;
-    let k1 = (hi / step + 1e-9).floor() as i64;
-    (k0..=k1.min(k0 + 1000))
-        .map(|k| {
-            let v = k as f64 * step;
-            if v.abs() < step * 1e-9 { 0.0 } else { v }
-        })
-        .collect()
-}
-
-/// Powers of ten in [lo, hi]; with fewer than three, also their 2 and 5 multiples.
-pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
-    if !(lo > 0.0 && hi > lo) {
-        return Vec::new();
-    }
-    let e0 = lo.log10().floor() as i32;
-    let e1 = hi.log10().ceil() as i32;
-    let inside = |v: &f64| *v >= lo * (1.0 - 1e-9) && *v <= hi * (1.0 + 1e-9);
-    let decades: Vec<f64> = (e0..=e1).map(|e| 10f64.powi(e)).filter(inside).collect();
-    if decades.len() >= 3 {
-        return decades;
-    }
-    (e0..=e1)
-        .flat_map(|e| [1.0, 2.0, 5.0].map(|m| m * 10f64.powi(e)))
-        .filter(inside)
-        .collect()
-}
-
-/// A linear tick label with as many decimals as the step needs.
-pub fn format_tick(v: f64, step: f64) -> String {
     let a = v.abs();
-    if a != 0.0 && !(1e-3..1e6).contains(&a) {
-        return format!("{v:e}");
-    }
-    let decimals = (-(step.log10().floor())).max(0.0) as usize;
-    format!("{v:.decimals$}")
-}
-
-fn format_log_tick(v: f64) -> String {
-    if (1e-3..1e5).contains(&v) {
-        // Shortest form that round-trips: 0.002, 50, 1000.
-        let s = format!("{v}");
-        if s.len() <= 8 {
-            return s;
-        }
-    }
-    format!("{v:e}")
-}
-
-fn legend(c: &mut Canvas, area: &Area, series: &[Series], at: LegendAt) {
-    let g = c.g;
-    let line = 8.0 * g;
-    let row = 1.5 * line;
-    let sample = 3.0 * line;
-    let wmax = series
-        .iter()
-        .map(|s| text_width(&s.name, g))
-        .fold(0.0, f32::max);
-    let bw = sample + 3.0 * g + wmax + 2.0 * line;
-    let bh = row * series.len() as f32 + line;
-    let pad = line;
-    let (bx, by) = match at {
-        LegendAt::TopLeft => (area.x0 + pad, area.y0 + pad),
-        LegendAt::BottomRight => (area.x1 - pad - bw, area.y1 - pad - bh),
-        LegendAt::BottomLeft => (area.x0 + pad, area.y1 - pad - bh),
-        _ => (area.x1 - pad - bw, area.y0 + pad),
-    };
-    if let Some(r) = Rect::from_xywh(bx, by, bw, bh) {
-        c.fill(PathBuilder::from_rect(r), WHITE, 235);
-        c.stroke(rect_path(r), INK, 0.5 * g, false);
-    }
-    for (k, s) in series.iter().enumerate() {
-        let rgb = s.color.unwrap_or(PALETTE[k % PALETTE.len()]);
-        let cy = by + line / 2.0 + row * k as f32 + row / 2.0;
-        let x0 = bx + line;
-        if matches!(s.style, Style::Line | Style::LineMarkers) {
-            let mut pb = PathBuilder::new();
-            pb.move_to(x0, cy);
-            pb.line_to(x0 + sample, cy);
-            c.stroke(pb, rgb, 1.25 * g, s.dashed);
-        }
-        if matches!(s.style, Style::Markers | Style::LineMarkers) {
-            c.marker(s.marker, x0 + sample / 2.0, cy, 3.5 * g, rgb);
-        }
-        c.text(&s.name, x0 + sample + 3.0 * g, cy - 4.0 * g, INK);
+    if a != 0.0 && !(1e-3..1e5).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
     }
 }
 
-fn rect_path(r: Rect) -> PathBuilder {
-    let mut pb = PathBuilder::new();
-    pb.push_rect(r);
-    pb
-}
-
-/// Drawing helpers over a pixmap; `g` is the size of one font pixel.
-struct Canvas<'a> {
-    pm: &'a mut Pixmap,
-    g: f32,
-}
-
-fn paint(rgb: [u8; 3], alpha: u8) -> Paint<'static> {
-    let mut p = Paint::default();
-    p.set_color_rgba8(rgb[0], rgb[1], rgb[2], alpha);
-    p.anti_alias = true;
-    p
-}
-
-impl Canvas<'_> {
-    fn stroke(&mut self, pb: PathBuilder, rgb: [u8; 3], width: f32, dashed: bool) {
-        self.stroke_clipped(pb, rgb, width, dashed, None);
-    }
-
-    fn stroke_clipped(
-        &mut self,
-        pb: PathBuilder,
-        rgb: [u8; 3],
-        width: f32,
-        dashed: bool,
-        clip: Option<Rect>,
-    ) {
-        let Some(path) = pb.finish() else { return };
-        let mut stroke = Stroke {
-            width,
-            line_cap: LineCap::Butt,
-            ..Stroke::default()
-        };
-        if dashed {
-            stroke.dash = tiny_skia::StrokeDash::new(vec![6.0 * self.g, 4.0 * self.g], 0.0);
-        }
-        let mask = clip.and_then(|r| {
-            let mut m = tiny_skia::Mask::new(self.pm.width(), self.pm.height())?;
-            m.fill_path(
-                &PathBuilder::from_rect(r),
-                FillRule::Winding,
-                false,
-                Transform::identity(),
-            );
-            Some(m)
-        });
-        self.pm.stroke_path(
-            &path,
-            &paint(rgb, 255),
-            &stroke,
-            Transform::identity(),
-            mask.as_ref(),
-        );
-    }
-
-    fn fill(&mut self, path: tiny_skia::Path, rgb: [u8; 3], alpha: u8) {
-        self.pm.fill_path(
-            &path,
-            &paint(rgb, alpha),
-            FillRule::Winding,
-            Transform::identity(),
-            None,
-        );
-    }
-
-    fn marker(&mut self, m: Marker, x: f32, y: f32, r: f32, rgb: [u8; 3]) {
-        let mut pb = PathBuilder::new();
-        match m {
-            Marker::Circle => pb.push_circle(x, y, r),
-            Marker::Square => {
-                if let Some(rect) = Rect::from_xywh(x - r, y - r, 2.0 * r, 2.0 * r) {
-                    pb.push_rect(rect);
-                }
-            }
-            Marker::Triangle => {
-                pb.move_to(x, y - 1.2 * r);
-                pb.line_to(x + 1.1 * r, y + 0.8 * r);
-                pb.line_to(x - 1.1 * r, y + 0.8 * r);
-                pb.close();
-            }
-            Marker::Cross => {
-                pb.move_to(x - r, y - r);
-                pb.line_to(x + r, y + r);
-                pb.move_to(x - r, y + r);
-                pb.line_to(x + r, y - r);
-                self.stroke(pb, rgb, 0.75 * self.g, false);
-                return;
-            }
-        }
-        if let Some(path) = pb.finish() {
-            self.fill(path, rgb, 255);
-        }
-    }
-
-    fn text(&mut self, s: &str, x: f32, y: f32, rgb: [u8; 3]) {
-        draw_text(self.pm, s, x, y, self.g, rgb);
-    }
-
-    /// Text reading upwards (a y-axis label), its left edge at x = `x`, ending at `y_end`
-    /// (the bottom of the text's run).
-    fn text_up(&mut self, s: &str, x: f32, y_end: f32, rgb: [u8; 3]) {
-        let g = self.g;
-        let mut pb = PathBuilder::new();
-        for (k, ch) in s.chars().enumerate() {
-            let bits = glyph(ch);
-            // Rotated 90 degrees counter-clockwise: the glyph's row becomes x, its column -y.
-            let y0 = y_end - k as f32 * 8.0 * g;
-            for (row, byte) in bits.iter().enumerate() {
-                for col in 0..8 {
-                    if byte & (1 << col) != 0
-                        && let Some(r) =
-                            Rect::from_xywh(x + row as f32 * g, y0 - (col as f32 + 1.0) * g, g, g)
-                    {
-                        pb.push_rect(r);
-                    }
-                }
-            }
-        }
-        if let Some(path) = pb.finish() {
-            self.pm.fill_path(
-                &path,
-                &paint(rgb, 255),
-                FillRule::Winding,
-                Transform::identity(),
-                None,
-            );
-        }
-    }
-}
-
-/// Draws `s` in font8x8 glyphs, each font pixel a `g`-sized square, top-left at (x, y).
-/// Characters outside Basic Latin and Latin-1 are drawn as `?`.
-pub fn draw_text(pm: &mut Pixmap, s: &str, x: f32, y: f32, g: f32, rgb: [u8; 3]) {
-    let mut pb = PathBuilder::new();
-    for (k, ch) in s.chars().enumerate() {
-        let bits = glyph(ch);
-        let x0 = x + k as f32 * 8.0 * g;
-        for (row, byte) in bits.iter().enumerate() {
-            for col in 0..8 {
-                if byte & (1 << col) != 0
-                    && let Some(r) = Rect::from_xywh(x0 + col as f32 * g, y + row as f32 * g, g, g)
-                {
-                    pb.push_rect(r);
-                }
-            }
-        }
-    }
-    if let Some(path) = pb.finish() {
-        pm.fill_path(
-            &path,
-            &paint(rgb, 255),
-            FillRule::Winding,
-            Transform::identity(),
-            None,
-        );
-    }
-}
-
-/// Width of `s` in pixels at font pixel size `g`.
-pub fn text_width(s: &str, g: f32) -> f32 {
-    s.chars().count() as f32 * 8.0 * g
-}
-
-fn glyph(ch: char) -> [u8; 8] {
-    use font8x8::legacy::{BASIC_LEGACY, LATIN_LEGACY};
-    let c = ch as usize;
-    match c {
-        0..=127 => BASIC_LEGACY[c],
-        0xA0..=0xFF => LATIN_LEGACY[c - 0xA0],
-        _ => BASIC_LEGACY['?' as usize],
-    }
+fn draw_error(e: impl std::fmt::Display) -> PlotError {
+    PlotError::Draw(e.to_string())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[test]
-    fn nice_steps_are_one_two_five() {
-        assert_eq!(nice_step(0.13), 0.2);
-        assert_eq!(nice_step(1.0), 1.0);
-        assert_eq!(nice_step(1.7), 2.0);
-        assert_eq!(nice_step(3.0), 5.0);
-        assert_eq!(nice_step(7.0), 10.0);
-        assert_eq!(nice_step(0.0), 1.0);
-        assert_eq!(nice_step(f64::NAN), 1.0);
+    fn red(p: [u8; 3]) -> bool {
+        p[0] > 200 && p[1] < 60 && p[2] < 60
     }
 
-    #[test]
-    fn linear_ticks_cover_the_water_content_range_with_clean_labels() {
-        // 16.4..26.2 over 6 intervals: raw step 1.63 -> 2, ticks 18, 20, ..., 26.
-        let t = ticks(Scale::Linear, (16.4, 26.2));
-        let labels: Vec<&str> = t.iter().map(|t| t.1.as_str()).collect();
-        assert_eq!(labels, ["18", "20", "22", "24", "26"]);
-        // A step of 0.1 must print 0.3, not 0.30000000000000004.
-        let t = ticks(Scale::Linear, (0.0, 0.6));
-        let labels: Vec<&str> = t.iter().map(|t| t.1.as_str()).collect();
-        assert_eq!(labels, ["0.0", "0.1", "0.2", "0.3", "0.4", "0.5", "0.6"]);
-        // Negative ranges keep an exact zero.
-        let t = linear_ticks(-1.0, 1.0, 0.5);
-        assert_eq!(t, [-1.0, -0.5, 0.0, 0.5, 1.0]);
-    }
-
-    #[test]
-    fn log_ticks_are_decades_or_one_two_five() {
-        assert_eq!(log_ticks(0.5, 2000.0), [1.0, 10.0, 100.0, 1000.0]);
-        assert_eq!(log_ticks(1.5, 30.0), [2.0, 5.0, 10.0, 20.0]);
-        assert!(log_ticks(-1.0, 10.0).is_empty());
-        let t = ticks(Scale::Log10, (1e-4, 1.0));
-        assert_eq!(t.first().unwrap().1, "1e-4");
-        assert_eq!(t.last().unwrap().1, "1");
-    }
-
-    #[test]
-    fn data_ranges_get_a_margin_and_single_values_a_span() {
-        let ax = Axis::default();
-        let (a, b) = resolve_range(&ax, [vec![0.0], vec![10.0]].into_iter());
-        assert!((a + 0.5).abs() < 1e-12 && (b - 10.5).abs() < 1e-12);
-        assert_eq!(resolve_range(&ax, [vec![5.0]].into_iter()), (4.5, 5.5));
-        assert_eq!(resolve_range(&ax, std::iter::empty()), (0.0, 1.0));
-        // Non-finite values and, on a log axis, non-positive ones are ignored.
-        let log = Axis {
-            scale: Scale::Log10,
-            ..Axis::default()
-        };
-        let (a, b) = resolve_range(&log, [vec![-1.0, 0.0, 10.0, 1000.0, f64::NAN]].into_iter());
-        assert!(a < 10.0 && a > 5.0 && b > 1000.0 && b < 2000.0, "{a} {b}");
-        // A given range is used as it is.
-        let fixed = Axis {
-            range: Some((2.0, 3.0)),
-            ..Axis::default()
-        };
-        assert_eq!(resolve_range(&fixed, [vec![100.0]].into_iter()), (2.0, 3.0));
-    }
-
-    fn pixel(pm: &Pixmap, x: f32, y: f32) -> [u8; 3] {
-        let p = pm.pixel(x.round() as u32, y.round() as u32).unwrap();
-        [p.red(), p.green(), p.blue()]
-    }
-
-    /// The chart used below: one red marker at (5, 50) on fixed 0..10 x 0..100 axes.
+    /// One red marker at (5, 50) on fixed 0..10 x 0..100 axes, no legend.
     fn one_marker() -> Chart {
         let mut chart = Chart::new("t", "x", "y");
         chart.x.range = Some((0.0, 10.0));
@@ -829,43 +518,73 @@ mod tests {
         chart
     }
 
-    #[test]
-    fn a_marker_lands_where_its_value_maps() {
-        let chart = one_marker();
-        let pm = chart.render().unwrap();
-        assert_eq!((pm.width(), pm.height()), (900, 600));
-        // (5, 50) is the centre of the plot area; find the area from its frame: the
-        // marker's colour must be at the midpoint of the red pixels' bounding box and the
-        // box must be small (a marker, not a line).
-        let (mut x0, mut x1, mut y0, mut y1) = (u32::MAX, 0, u32::MAX, 0);
-        for y in 0..pm.height() {
-            for x in 0..pm.width() {
-                let p = pm.pixel(x, y).unwrap();
-                if p.red() > 200 && p.green() < 60 && p.blue() < 60 {
-                    (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
-                }
+    /// The centre of the pixels of one colour, if any.
+    fn centre(rgb: &[u8], w: u32, is: impl Fn([u8; 3]) -> bool) -> Option<(f64, f64)> {
+        let (mut n, mut sx, mut sy) = (0.0, 0.0, 0.0);
+        for (i, p) in rgb.chunks(3).enumerate() {
+            if is([p[0], p[1], p[2]]) {
+                n += 1.0;
+                sx += (i as u32 % w) as f64;
+                sy += (i as u32 / w) as f64;
             }
         }
-        assert!(
-            x1 >= x0 && x1 - x0 <= 16 && y1 - y0 <= 16,
-            "{x0}..{x1} {y0}..{y1}"
-        );
-        let (cx, cy) = ((x0 + x1) as f32 / 2.0, (y0 + y1) as f32 / 2.0);
-        // The frame is black (anti-aliased: dark grey at least): scan left from the marker
-        // to the first dark pixel (the y axis) and right to the right edge; the marker sits
-        // halfway. Grid lines are light grey and do not count.
-        let row = cy.round() as u32;
-        let dark = |x: u32| {
-            let p = pm.pixel(x, row).unwrap();
-            p.red() < 150 && p.green() < 150 && p.blue() < 150
-        };
-        let left = (0..cx as u32).rev().find(|&x| dark(x)).unwrap();
-        let right = (cx as u32..pm.width()).find(|&x| dark(x)).unwrap();
-        assert!(
-            ((left + right) as f32 / 2.0 - cx).abs() <= 2.0,
-            "{left} {cx} {right}"
-        );
-        assert_eq!(pixel(&pm, cx, cy), [255, 0, 0]);
+        (n > 0.0).then(|| (sx / n, sy / n))
+    }
+
+    #[test]
+    fn a_marker_lands_where_its_value_maps() {
+        // A red marker at the middle of two blue ones, on linear and on log axes: (5, 50)
+        // between (1, 10) and (9, 90); (10, 10) between (1, 1) and (100, 100) on log10 axes.
+        let blue = |p: [u8; 3]| p[0] < 60 && p[1] < 60 && p[2] > 200;
+        for (log, mid, ends) in [
+            (false, (5.0, 50.0), [(1.0, 10.0), (9.0, 90.0)]),
+            (true, (10.0, 10.0), [(1.0, 1.0), (100.0, 100.0)]),
+        ] {
+            let mut chart = one_marker();
+            if log {
+                chart.x = Axis {
+                    scale: Scale::Log10,
+                    range: Some((0.5, 200.0)),
+                    ..Axis::default()
+                };
+                chart.y = chart.x.clone();
+            }
+            chart.series[0].points[0] = Point {
+                x: mid.0,
+                y: mid.1,
+                y_err: None,
+            };
+            for (k, end) in ends.into_iter().enumerate() {
+                chart.series.push(
+                    Series::new(format!("end {k}"), Style::Markers)
+                        .color([0, 0, 255])
+                        .with_points([end]),
+                );
+            }
+            let w = chart.width_px;
+            let rgb = chart.to_rgb().unwrap();
+            let (rx, ry) = centre(&rgb, w, red).unwrap();
+            // Each blue marker alone: split the picture at the red marker.
+            let half = |left: bool| {
+                let (mut n, mut sx, mut sy) = (0.0, 0.0, 0.0);
+                for (i, p) in rgb.chunks(3).enumerate() {
+                    let x = (i as u32 % w) as f64;
+                    if blue([p[0], p[1], p[2]]) && (x < rx) == left {
+                        n += 1.0;
+                        sx += x;
+                        sy += (i as u32 / w) as f64;
+                    }
+                }
+                (sx / n, sy / n)
+            };
+            let (a, b) = (half(true), half(false));
+            assert!(
+                ((a.0 + b.0) / 2.0 - rx).abs() < 1.5 && ((a.1 + b.1) / 2.0 - ry).abs() < 1.5,
+                "log {log}: {a:?} {b:?} vs ({rx}, {ry})"
+            );
+            // Up and to the right: larger values, higher on the picture.
+            assert!(a.0 < rx && a.1 > ry, "log {log}: {a:?} ({rx}, {ry})");
+        }
     }
 
     #[test]
@@ -888,25 +607,29 @@ mod tests {
                 y_err: None,
             },
         ];
-        let pm = chart.render().unwrap();
-        let red = pm
-            .pixels()
-            .iter()
-            .any(|p| p.red() > 200 && p.green() < 60 && p.blue() < 60);
-        assert!(!red);
+        let rgb = chart.to_rgb().unwrap();
+        assert!(!rgb.chunks(3).any(|p| red([p[0], p[1], p[2]])));
+        // On a log axis a value that is not positive is left out too.
+        chart.y.scale = Scale::Log10;
+        chart.y.range = Some((1.0, 100.0));
+        chart.series[0].points = vec![Point {
+            x: 5.0,
+            y: 0.0,
+            y_err: None,
+        }];
+        let rgb = chart.to_rgb().unwrap();
+        assert!(!rgb.chunks(3).any(|p| red([p[0], p[1], p[2]])));
     }
 
     #[test]
-    fn same_chart_same_bytes_and_a_decodable_png() {
+    fn same_chart_same_bytes_a_decodable_png_and_every_series_drawn() {
         let mut chart = Chart::new("E against w", "w (%)", "E (MPa)");
         chart.series.push(
             Series::new("paper", Style::Line)
                 .dashed()
                 .with_points((0..=20).map(|k| {
-                    (
-                        16.0 + k as f64 * 0.5,
-                        0.736 + 229.3 * (-0.27 * (16.0 + k as f64 * 0.5)).exp(),
-                    )
+                    let w = 16.0 + k as f64 * 0.5;
+                    (w, 0.736 + 229.3 * (-0.27 * w).exp())
                 })),
         );
         chart.series.push(
@@ -915,11 +638,9 @@ mod tests {
                 .with_error_points([(16.4, 3.0, 2.5, 3.5), (26.2, 0.9, 0.8, 1.0)]),
         );
         let a = chart.to_png().unwrap();
-        let b = chart.to_png().unwrap();
-        assert_eq!(a, b);
-        let pm = Pixmap::decode_png(&a).unwrap();
+        assert_eq!(a, chart.to_png().unwrap());
+        let pm = tiny_skia::Pixmap::decode_png(&a).unwrap();
         assert_eq!((pm.width(), pm.height()), (900, 600));
-        // Both series' colours appear (the legend and the data).
         for rgb in [PALETTE[0], PALETTE[1]] {
             assert!(
                 pm.pixels()
@@ -928,25 +649,76 @@ mod tests {
                 "{rgb:?} missing"
             );
         }
-        // Log axes and an empty chart draw too.
+        // Log axes and an empty chart draw too; a chart too small is refused.
+        chart.x.scale = Scale::Log10;
         chart.y.scale = Scale::Log10;
         assert!(chart.to_png().is_ok());
         assert!(Chart::new("", "", "").to_png().is_ok());
         let mut tiny = Chart::new("", "", "");
         tiny.width_px = 10;
-        assert_eq!(tiny.render().unwrap_err(), PlotError::Size(10, 600));
+        assert_eq!(tiny.to_png().unwrap_err(), PlotError::Size(10, 600));
     }
 
     #[test]
-    fn text_is_drawn_in_glyph_pixels() {
-        let mut pm = Pixmap::new(40, 20).unwrap();
-        pm.fill(Color::WHITE);
-        draw_text(&mut pm, "I", 0.0, 0.0, 2.0, INK);
-        let dark = pm.pixels().iter().filter(|p| p.red() < 128).count();
-        // Every set bit of the glyph is one 2 x 2 square, and nothing else is drawn.
-        let set: u32 = glyph('I').iter().map(|b| b.count_ones()).sum();
-        assert_eq!(dark as u32, set * 4);
-        assert_eq!(text_width("abc", 2.0), 48.0);
-        assert_eq!(glyph('\u{4e00}'), glyph('?'));
+    fn the_legend_shows_only_when_asked() {
+        let mut chart = one_marker();
+        let hidden = chart.to_rgb().unwrap();
+        chart.legend = LegendAt::TopLeft;
+        let shown = chart.to_rgb().unwrap();
+        // The legend's marker sample is a second red blob, far from the data point.
+        let reds = |rgb: &[u8]| rgb.chunks(3).filter(|p| red([p[0], p[1], p[2]])).count();
+        assert!(
+            reds(&shown) > reds(&hidden) + 20,
+            "{} {}",
+            reds(&shown),
+            reds(&hidden)
+        );
+    }
+
+    #[test]
+    fn data_ranges_get_a_margin_and_single_values_a_span() {
+        let pts = |v: &[f64]| -> Vec<Point> {
+            v.iter()
+                .map(|&x| Point {
+                    x,
+                    y: 0.0,
+                    y_err: None,
+                })
+                .collect()
+        };
+        let r = |axis: &Axis, v: &[f64]| resolve_range(axis, pts(v).iter(), |p| vec![p.x]);
+        let lin = Axis::default();
+        let (a, b) = r(&lin, &[0.0, 10.0]);
+        assert!((a + 0.5).abs() < 1e-12 && (b - 10.5).abs() < 1e-12);
+        assert_eq!(r(&lin, &[5.0]), (4.5, 5.5));
+        assert_eq!(r(&lin, &[]), (0.0, 1.0));
+        let log = Axis {
+            scale: Scale::Log10,
+            ..Axis::default()
+        };
+        let (a, b) = r(&log, &[-1.0, 0.0, 10.0, 1000.0, f64::NAN]);
+        assert!(a < 10.0 && a > 5.0 && b > 1000.0 && b < 2000.0, "{a} {b}");
+        let fixed = Axis {
+            range: Some((2.0, 3.0)),
+            ..Axis::default()
+        };
+        assert_eq!(r(&fixed, &[100.0]), (2.0, 3.0));
+    }
+
+    #[test]
+    fn tick_labels_are_short() {
+        let lin = Scale::Linear;
+        assert_eq!(tick(0.30000000000000004, lin), "0.3");
+        assert_eq!(tick(18.0, lin), "18");
+        assert_eq!(tick(1e-4, lin), "1e-4");
+        assert_eq!(tick(250000.0, lin), "2.5e5");
+        assert_eq!(tick(0.0, lin), "0");
+        // Log axes label 1, 2 and 5 of each decade.
+        let log = Scale::Log10;
+        let labels: Vec<String> = [10.0, 20.0, 30.0, 50.0, 90.0, 100.0, 0.2000000000000001]
+            .iter()
+            .map(|v| tick(*v, log))
+            .collect();
+        assert_eq!(labels, ["10", "20", "", "50", "", "100", "0.2"]);
     }
 }

@@ -22,11 +22,12 @@ use arrow_array::{Array, BooleanArray, Float64Array, Int64Array, StringArray, UI
 use mudcrack_engine::Scene;
 use mudcrack_engine::cracks::Crack;
 use mudcrack_engine::laws::{self, paper_e_mpa, paper_sigma_t_kpa};
+use mudcrack_engine::render::draw_text;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::Value;
 use tiny_skia::{Color, Pixmap};
 
-use crate::plot::{self, Chart, LegendAt, Marker, Series, Style};
+use crate::plot::{Chart, LegendAt, Marker, Series, Style};
 
 /// Arguments of `mudcrack report`.
 #[derive(Debug, Clone, clap::Args)]
@@ -1440,11 +1441,11 @@ pub fn composite(rows: &[Row], cell_w: u32, out: &Path) -> anyhow::Result<()> {
     pm.fill(Color::WHITE);
     let mut y = gap;
     for ((title, cells), (pics, h)) in rows.iter().zip(loaded.iter().zip(&heights)) {
-        plot::draw_text(&mut pm, title, gap as f32, y as f32, g, [0, 0, 0]);
+        draw_text(&mut pm, title, gap as f32, y as f32, g, [0, 0, 0]);
         y += line + 4;
         for (k, ((caption, _), pic)) in cells.iter().zip(pics).enumerate() {
             let x = gap + k as u32 * (cell_w + gap);
-            plot::draw_text(&mut pm, caption, x as f32, y as f32, g * 0.75, [60, 60, 60]);
+            draw_text(&mut pm, caption, x as f32, y as f32, g * 0.75, [60, 60, 60]);
             let top = y + line;
             match pic {
                 Some(p) => pm.draw_pixmap(
@@ -1462,7 +1463,7 @@ pub fn composite(rows: &[Row], cell_w: u32, out: &Path) -> anyhow::Result<()> {
                         let mut paint = tiny_skia::Paint::default();
                         paint.set_color_rgba8(230, 230, 230, 255);
                         pm.fill_rect(r, &paint, tiny_skia::Transform::identity(), None);
-                        plot::draw_text(
+                        draw_text(
                             &mut pm,
                             "no picture",
                             x as f32 + 8.0,
