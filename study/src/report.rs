@@ -13,7 +13,7 @@
 //! the machine's name and the date (`SOURCE_DATE_EPOCH` fixes the date, for reproducible
 //! builds of the document).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -69,6 +69,17 @@ pub enum Metric {
 }
 
 impl Metric {
+    /// The column of the cases table the metric is read from; `None` for the metrics of
+    /// the case's main cracks (`cracks.json`).
+    pub fn column(&self) -> Option<&'static str> {
+        match self {
+            Metric::Column(c) => Some(c),
+            Metric::BottomShrinkagePct => Some("metrics.bottom_strain"),
+            Metric::TopShrinkagePct => Some("metrics.top_strain"),
+            Metric::FirstMainCrackW | Metric::MeanAbsAngle | Metric::MeanHeight => None,
+        }
+    }
+
     fn name(&self) -> &'static str {
         match self {
             Metric::Column(c) => match *c {
@@ -888,8 +899,9 @@ impl CaseData {
                 .iter()
                 .map(|c| c.initiation_w_pct)
                 .reduce(f64::max),
-            Metric::BottomShrinkagePct => self.num("metrics.bottom_strain").map(|s| -100.0 * s),
-            Metric::TopShrinkagePct => self.num("metrics.top_strain").map(|s| -100.0 * s),
+            Metric::BottomShrinkagePct | Metric::TopShrinkagePct => {
+                m.column().and_then(|c| self.num(c)).map(|s| -100.0 * s)
+            }
             Metric::MeanAbsAngle => mean(&|c| c.angle_deg.abs()),
             Metric::MeanHeight => mean(&|c| c.height_fraction),
         }
@@ -922,6 +934,8 @@ impl PointData {
 #[derive(Debug, Clone)]
 pub struct StudyData {
     pub name: String,
+    /// The columns of the cases table.
+    pub columns: BTreeSet<String>,
     pub points: Vec<PointData>,
 }
 
@@ -961,12 +975,29 @@ fn read_json(path: &Path) -> anyhow::Result<Value> {
     serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))
 }
 
-/// Reads a cases table (any Parquet file of flat columns) into rows by column name.
-pub fn read_parquet_rows(path: &Path) -> anyhow::Result<Vec<BTreeMap<String, Cell>>> {
+/// A cases table (any Parquet file of flat columns): its columns, and its rows by column
+/// name.
+#[derive(Debug, Clone, Default)]
+pub struct Table {
+    pub columns: BTreeSet<String>,
+    pub rows: Vec<BTreeMap<String, Cell>>,
+}
+
+/// Reads a cases table.
+pub fn read_parquet(path: &Path) -> anyhow::Result<Table> {
     let file =
         std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
-        .and_then(|b| b.build())
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+        .with_context(|| format!("{} is not a Parquet file", path.display()))?;
+    // From the schema, so that a table without rows has its columns too.
+    let columns = builder
+        .schema()
+        .fields()
+        .iter()
+        .map(|f| f.name().clone())
+        .collect();
+    let reader = builder
+        .build()
         .with_context(|| format!("{} is not a Parquet file", path.display()))?;
     let mut rows = Vec::new();
     for batch in reader {
@@ -981,7 +1012,7 @@ pub fn read_parquet_rows(path: &Path) -> anyhow::Result<Vec<BTreeMap<String, Cel
         }
         rows.extend(out);
     }
-    Ok(rows)
+    Ok(Table { columns, rows })
 }
 
 fn cell(a: &dyn Array, r: usize) -> Cell {
@@ -1007,9 +1038,9 @@ fn cell(a: &dyn Array, r: usize) -> Cell {
 /// Reads one collected study directory.
 pub fn load_study(dir: &Path) -> anyhow::Result<StudyData> {
     let sweep = read_json(&dir.join("sweep.json")).unwrap_or(Value::Null);
-    let rows = read_parquet_rows(&dir.join("results.parquet"))?;
+    let table = read_parquet(&dir.join("results.parquet"))?;
     let mut by_point: BTreeMap<i64, PointData> = BTreeMap::new();
-    for row in rows {
+    for row in table.rows {
         let id = match row.get("case_id") {
             Some(Cell::Num(v)) => *v as i64,
             _ => bail!("{}: a row without case_id", dir.display()),
@@ -1063,12 +1094,57 @@ pub fn load_study(dir: &Path) -> anyhow::Result<StudyData> {
     }
     Ok(StudyData {
         name: sweep["name"].as_str().unwrap_or_default().to_string(),
+        columns: table.columns,
         points,
     })
 }
 
 // ---------------------------------------------------------------------------------------
 // Claims against data.
+
+impl Claim {
+    /// The per-case metric the claim tests; `None` for the claims on pooled cracks.
+    pub fn metric(&self) -> Option<Metric> {
+        match *self {
+            Claim::Less { metric, .. }
+            | Claim::Zero { metric, .. }
+            | Claim::Positive { metric, .. }
+            | Claim::Same { metric }
+            | Claim::Near { metric, .. }
+            | Claim::MatchesEquation { metric, .. } => Some(metric),
+            Claim::BottomInitiatedShare { .. }
+            | Claim::EdgeCracksLeanOutward { .. }
+            | Claim::MiddleSteeperThanEdge => None,
+        }
+    }
+}
+
+/// Fails when a metric that a study's claims or numbers table name is not a column of its
+/// cases table. Metrics are named by string; a name the table lacks (a metric renamed in the
+/// engine, a typo) would read as "no data" in every case, and the verdict leaves claims
+/// without data out: a study could turn "reproduced" by losing its failing claim. Before
+/// any case is done the table has no metric columns at all, and there the claims are "no
+/// data" as they should be.
+pub fn check_metrics(def: &StudyDef, study: &StudyData) -> anyhow::Result<()> {
+    if !study.cases().any(CaseData::done) {
+        return Ok(());
+    }
+    let named = def
+        .claims
+        .iter()
+        .filter_map(Claim::metric)
+        .chain(def.columns.iter().copied());
+    for column in named.filter_map(|m| m.column()) {
+        if !study.columns.contains(column) {
+            bail!(
+                "study {}: its cases table (results.parquet) has no metric `{column}`; \
+                 a renamed metric must be renamed in the study's claims and columns too",
+                def.key
+            );
+        }
+    }
+    Ok(())
+}
 
 /// A claim's outcome with the numbers behind it.
 #[derive(Debug, Clone, PartialEq)]
@@ -1550,6 +1626,9 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
         } else {
             None
         };
+        if let Some(study) = &study {
+            check_metrics(def, study)?;
+        }
         let Some(study) = study else {
             let _ = writeln!(
                 body,
@@ -2379,6 +2458,7 @@ mod tests {
             .collect();
         StudyData {
             name: "t".into(),
+            columns: ["metrics.main_cracks".to_string()].into(),
             points: vec![PointData {
                 point: 0,
                 label: "baseline".into(),
@@ -2439,6 +2519,81 @@ mod tests {
         let s = one_point(vec![vec![], vec![]]);
         assert_eq!(evaluate(&lean, &s, "p").level, Level::NoData);
         assert_eq!(evaluate(&three, &s, "p").level, Level::Fails);
+    }
+
+    /// The calibration study with two done cases at one water content: sigma_t and E in
+    /// `columns`, with `value` in every row.
+    fn calibration_data(columns: &[&str], value: Cell) -> StudyData {
+        let cases = (0..2)
+            .map(|k| {
+                let mut row = BTreeMap::new();
+                row.insert("drying.w_initial_pct".into(), Cell::Num(20.0));
+                for c in columns {
+                    row.insert(c.to_string(), value.clone());
+                }
+                CaseData {
+                    id: k + 1,
+                    point: 0,
+                    replicate: k,
+                    seed: k as u64 + 1,
+                    status: "done".into(),
+                    label: "20".into(),
+                    scene: None,
+                    row,
+                    cracks: Vec::new(),
+                    dir: PathBuf::new(),
+                }
+            })
+            .collect();
+        StudyData {
+            name: "calibration".into(),
+            columns: columns
+                .iter()
+                .map(|c| c.to_string())
+                .chain(["drying.w_initial_pct".to_string()])
+                .collect(),
+            points: vec![PointData {
+                point: 0,
+                label: "20".into(),
+                cases,
+            }],
+        }
+    }
+
+    #[test]
+    fn a_metric_the_cases_table_lacks_fails_the_report_naming_it_and_the_study() {
+        let def = STUDIES.iter().find(|d| d.key == "calibration").unwrap();
+        // E renamed away in the table: the study's claims on E must not turn "no data".
+        let study = calibration_data(&["metrics.sigma_t_kpa"], Cell::Num(50.0));
+        let e = check_metrics(def, &study).unwrap_err().to_string();
+        assert!(
+            e.contains("calibration") && e.contains("`metrics.e_mpa`"),
+            "{e}"
+        );
+        // Both present: no error.
+        let both = ["metrics.sigma_t_kpa", "metrics.e_mpa"];
+        check_metrics(def, &calibration_data(&both, Cell::Num(50.0))).unwrap();
+    }
+
+    #[test]
+    fn a_known_metric_without_values_is_no_data() {
+        let def = STUDIES.iter().find(|d| d.key == "calibration").unwrap();
+        // The columns exist, every value is null (undefined): no data, not an error.
+        let study = calibration_data(&["metrics.sigma_t_kpa", "metrics.e_mpa"], Cell::Null);
+        check_metrics(def, &study).unwrap();
+        let levels: Vec<Level> = def
+            .claims
+            .iter()
+            .map(|c| evaluate(c, &study, "w (%)").level)
+            .collect();
+        assert!(levels.iter().all(|l| *l == Level::NoData), "{levels:?}");
+        assert_eq!(verdict(&levels), Verdict::NotRun);
+        // No case done yet: the table has no metric columns at all, which is no error.
+        let mut queued = calibration_data(&[], Cell::Null);
+        for c in &mut queued.points[0].cases {
+            c.status = "queued".into();
+        }
+        check_metrics(def, &queued).unwrap();
     }
 
     #[test]
