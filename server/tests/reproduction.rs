@@ -155,7 +155,7 @@ fn small_studies_run_through_the_service_script_and_report() {
         .iter()
         .enumerate()
         .map(|(k, def)| {
-            let h = format!("## {}. {}", k + 1, def.title);
+            let h = format!("## {}. {}", k + 1, def.prose().unwrap().title);
             md.find(&h).unwrap_or_else(|| panic!("no section {h}"))
         })
         .collect();
@@ -191,7 +191,7 @@ fn small_studies_run_through_the_service_script_and_report() {
         // A study's reading of its disagreements follows its verdict.
         assert_eq!(
             sec.contains("**Reading.** "),
-            !def.reading.is_empty(),
+            !def.prose().unwrap().reading.is_empty(),
             "{}",
             def.key
         );

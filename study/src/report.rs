@@ -1,8 +1,9 @@
 //! `mudcrack report`: turns the studies collected by `examples/reproduce.sh` into
 //! `docs/REPRODUCTION.md` and its pictures.
 //!
-//! For each of the paper's eight studies the report states the paper's finding (written here
-//! from the paper, in [`STUDIES`]), mudcrack's numbers per point (mean, standard deviation
+//! For each of the paper's eight studies the report states the paper's finding (written from
+//! the paper in `examples/studies/<study>.md`, beside the study's sweep; see [`Prose`]), what
+//! the report tests ([`STUDIES`]), mudcrack's numbers per point (mean, standard deviation
 //! and range over the seeds), the crack patterns of every seed side by side, and a verdict
 //! computed from the numbers by the rule of [`verdict`] (documented in the report itself).
 //! The calibration study gets sigma_t and E against w beside the paper's Eqs. 13-14, the
@@ -162,21 +163,92 @@ impl PaperEq {
 pub struct StudyDef {
     /// The study's file name in `examples/studies/` and directory in the collected output.
     pub key: &'static str,
-    pub title: &'static str,
+    /// The study's prose, `examples/studies/<key>.md` (see [`Prose`]).
+    pub prose: &'static str,
     /// The varied parameter, by dotted name, and how to show its value.
     pub param: Option<&'static str>,
     pub param_label: &'static str,
-    /// The paper's finding, in the report's words.
-    pub finding: &'static str,
-    /// What mudcrack holds fixed or chose where the paper is silent.
-    pub setup: &'static str,
-    /// What the results say where they disagree with the paper, and the likely cause
-    /// (written after reading them; stated so that it does not quote numbers that a re-run
-    /// would change); empty when there is nothing to add to the claims.
-    pub reading: &'static str,
     pub claims: &'static [Claim],
     /// Columns of the numbers table.
     pub columns: &'static [Metric],
+}
+
+/// The prose of a study, from `examples/studies/<key>.md`: the title as the level-1 heading,
+/// then the sections `## The paper` (the paper's finding, in the report's words), `## Setup`
+/// (what mudcrack holds fixed or chose where the paper is silent) and, where there is
+/// something to add to the claims, `## Reading` (what the results say where they disagree
+/// with the paper, and the likely cause; written after reading them, and so that it quotes
+/// no numbers that a re-run would change). A paragraph's lines are joined by spaces.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Prose {
+    pub title: String,
+    pub finding: String,
+    pub setup: String,
+    pub reading: String,
+}
+
+impl Prose {
+    pub fn parse(md: &str) -> Result<Prose, String> {
+        let mut prose = Prose::default();
+        let mut section: Option<&mut String> = None;
+        let mut blank = true;
+        for line in md.lines().map(str::trim_end) {
+            if let Some(title) = line.strip_prefix("# ") {
+                if !prose.title.is_empty() {
+                    return Err("a second title".into());
+                }
+                prose.title = title.trim().to_string();
+                continue;
+            }
+            if let Some(head) = line.strip_prefix("## ") {
+                section = Some(match head.trim() {
+                    "The paper" => &mut prose.finding,
+                    "Setup" => &mut prose.setup,
+                    "Reading" => &mut prose.reading,
+                    other => return Err(format!("an unknown section \"{other}\"")),
+                });
+                blank = true;
+                continue;
+            }
+            if line.is_empty() {
+                blank = true;
+                continue;
+            }
+            let Some(text) = section.as_deref_mut() else {
+                return Err(format!("text outside a section: \"{line}\""));
+            };
+            if !text.is_empty() {
+                text.push_str(if blank { "\n\n" } else { " " });
+            }
+            text.push_str(line.trim_start());
+            blank = false;
+        }
+        for (name, text) in [
+            ("the title", &prose.title),
+            ("## The paper", &prose.finding),
+            ("## Setup", &prose.setup),
+        ] {
+            if text.is_empty() {
+                return Err(format!("no {name}"));
+            }
+        }
+        Ok(prose)
+    }
+}
+
+impl StudyDef {
+    /// The study's prose (a study's Markdown that does not parse fails the report).
+    pub fn prose(&self) -> anyhow::Result<Prose> {
+        Prose::parse(self.prose)
+            .map_err(|e| anyhow::anyhow!("examples/studies/{}.md: {e}", self.key))
+    }
+}
+
+/// The prose of a study, compiled in so that `mudcrack report` runs from any directory.
+macro_rules! prose {
+    ($key:literal) => {
+        include_str!(concat!("../../examples/studies/", $key, ".md"))
+    };
 }
 
 const CRACK_COLUMNS: &[Metric] = &[
@@ -197,41 +269,9 @@ const MAIN: Metric = Metric::Column("metrics.main_cracks");
 pub const STUDIES: &[StudyDef] = &[
     StudyDef {
         key: "calibration",
-        title: "Calibration: direct tensile tests (Figs. 5, 7)",
+        prose: prose!("calibration"),
         param: Some("drying.w_initial_pct"),
         param_label: "w (%)",
-        finding: "Direct tensile tests of a 100 mm x 50 mm DEM specimen (two wedges, Fig. 5) with \
-            the bond laws of Eqs. 15-16 give a macroscopic tensile strength and modulus that \
-            \"match well\" the laboratory laws sigma_t = 680.143 exp(-0.124 w) kPa (Eq. 13) \
-            and E = 0.736 + 229.3 exp(-0.270 w) MPa (Eq. 14) over the drying range (Fig. 7): \
-            both fall with water content.",
-        setup: "`kind = tensile_test` at constant w from 16.4 % to 26.2 % in five steps (the paper \
-            does not list the water contents of Fig. 7). Specimen, grips, strain rate and how \
-            sigma_t and E are read off the curve: docs/MODEL.md, \"Direct tensile test\".",
-        reading: "The tensile strength is far below Eq. 13, by about the same factor at every \
-            water content (Eqs. 13 and 15 share the exponent -0.124 w, so the ratio of \
-            macroscopic to bond strength is a property of the packing). A hand estimate says \
-            that the paper's pairing of Eq. 15 with Eq. 13 cannot hold for disks of unit \
-            thickness t (1 m, PFC2D's default, as here). Take a perfect hexagonal packing of \
-            disks of diameter D = 0.6 mm pulled along a row, with ks = kn: its Poisson ratio \
-            (kn - ks) / (3 kn + ks) is 0, a row spacing sqrt(3) D / 2 carries the bond along \
-            the row (kn D eps) and an inclined bond's share (kn D eps / 8 normal, 3 ks D eps / 8 \
-            shear), 1.5 kn D eps in all, so sigma = sqrt(3) kn eps / t. The row's bond breaks \
-            first, at kn D eps = Tn: sigma_t = sqrt(3) Tn / (D t), 57 kPa at w = 16.4 % \
-            (Tn = 19.7 N by Eq. 15), where Eq. 13 gives 89 kPa. A random packing, with fewer \
-            bonds per particle and weaker paths, carries less. The paper's Fig. 7 thus implies \
-            a thickness, a bond density or a stress definition it does not state (its specimen \
-            is \"a composite of two wedges\", not described further). The modulus is closer: \
-            the same lattice has E = sqrt(3) Ec (kn = Ec t for equal disks), Eq. 14 over Eq. 16 \
-            is 1.2-1.4, and mudcrack's random packing (about 3.8 bonds per particle) gives less \
-            than either. The engine test `tensile_lattice` pulls such a lattice (equal 0.3 mm \
-            disks, 12 x 5.2 mm, w = 20 %) with this study's protocol: it reads 31.3 kPa \
-            against the uniform lattice's 36.4, the grips' staggered edges concentrating the \
-            strain where the first bonds break, and E = 2.17 MPa, inside the 2.15-2.28 that \
-            the rows' spans between the rigid grips predict for sqrt(3) Ec. So the protocol \
-            reads a packing's strength to within about 15 %; the factor of five is the \
-            packing and the inputs, not the measurement. Every study uses Eqs. 15-16 as the \
-            paper gives them; they were not recalibrated to Eq. 13.",
         claims: &[
             Claim::MatchesEquation {
                 metric: Metric::Column("metrics.sigma_t_kpa"),
@@ -263,28 +303,9 @@ pub const STUDIES: &[StudyDef] = &[
     },
     StudyDef {
         key: "baseline",
-        title: "Baseline: crack sequence, angles, initiation (Figs. 8-11, Tables 2-3)",
+        prose: prose!("baseline"),
         param: None,
         param_label: "",
-        finding: "The 90 mm x 30 mm bar dried from 26.2 % to 16.4 % on a base of 0.3 mm particles \
-            (d = 1, friction 0.25) cracks only from the base. Tension concentrates at the \
-            bottom corners in an arched field; the first main crack (Crack 1, in the middle, \
-            vertical, 0 deg) forms at w = 24.5 %, Crack 2 (left edge) at 24.1 %. Fig. 11 shows \
-            three main cracks: Crack 1 at 0 deg, Crack 2 at -61 deg, Crack 3 at +57.5 deg: \
-            middle cracks vertical, edge cracks leaning outward (radial cracking). Both ends \
-            of the bar curl upward.",
-        setup: "The default scene (Table 2). Crack angles are measured from vertical, positive \
-            leaning right going up, as in Fig. 11. The paper ran one sample; here every point \
-            has several seeds (packing and radii drawn anew).",
-        reading: "The first soil-soil bonds break at the bottom edges at about the same water \
-            content in every seed, and the first main crack follows within about half a percent \
-            of w: earlier than the 24.5 % at which the paper's one run shows Crack 1. The \
-            paper's Crack 1 is first \"not obvious on the macroscopic level\", so its water \
-            content depends on when a cluster of breaks is called a crack; mudcrack calls it one \
-            at 5 mean diameters of extent and 3 of rise (docs/MODEL.md, crack rules), and a \
-            stricter rule would move the first main crack later. The rules were not changed to \
-            match. mudcrack's count of main cracks is higher than the paper's 3 on average and \
-            spreads widely over seeds; the paper gives one run, which the seeds' range contains.",
         claims: &[
             Claim::BottomInitiatedShare {
                 strong: 0.9,
@@ -327,24 +348,9 @@ pub const STUDIES: &[StudyDef] = &[
     },
     StudyDef {
         key: "basal-radius",
-        title: "Basal particle radius rb (Fig. 14)",
+        prose: prose!("basal-radius"),
         param: Some("base.particle_radius_mm"),
         param_label: "rb (mm)",
-        finding: "With no base particles (rb = 0, a flat base) no crack forms. At rb = 0.1 and \
-            0.3 mm the rougher base restrains shrinkage and the number of cracks increases; at \
-            rb = 0.5 mm there are fewer cracks than at 0.3 mm: the count is not monotonic in rb.",
-        setup: "Everything else as the baseline. rb = 0 is a flat wall bonded to the soil with \
-            the same factor d = 1 (the paper says only that the sample is \"in direct contact \
-            with the flat surface\"; docs/MODEL.md). The report reads \"increased\" as \
-            0 < 0.1 < 0.3 in crack count.",
-        reading: "A flat base gives far fewer cracks than any rough one, as in the paper, but \
-            not none: bonded like the rough base (this study's choice), the flat wall cracks in \
-            some seeds. Section 9 runs the unbonded alternative. From rb = 0.1 to 0.3 the count \
-            does not change. While bonded (d = 1), the base restrains the soil through its bonds \
-            whatever the size of its particles. Roughness acts through friction only where a \
-            bond has broken, and the interfacial friction study finds no effect of friction at \
-            d = 1 either. At rb = 0.5, in the means, fewer soil-base bonds break and fewer \
-            cracks start at the base than at 0.3.",
         claims: &[
             Claim::Zero {
                 metric: MAIN,
@@ -370,32 +376,17 @@ pub const STUDIES: &[StudyDef] = &[
     },
     StudyDef {
         key: "interfacial-friction",
-        title: "Interfacial friction (Fig. 15)",
+        prose: prose!("interfacial-friction"),
         param: Some("base.friction"),
         param_label: "base friction",
-        finding: "The interfacial friction coefficient (0.05, 0.25, 0.45) has no obvious effect on \
-            the cracks: the shrinking soil detaches from the base particles early, so the model \
-            is not sensitive to it.",
-        setup: "Everything else as the baseline (bonded base, d = 1: friction acts only where a \
-            soil-base bond has broken).",
-        reading: "",
         claims: &[Claim::Same { metric: MAIN }],
         columns: CRACK_COLUMNS,
     },
     StudyDef {
         key: "bond-factor",
-        title: "Interface bond factor d (Figs. 16-17)",
+        prose: prose!("bond-factor"),
         param: Some("base.bond_factor"),
         param_label: "d",
-        finding: "At d = 0.1 no crack forms: many soil-base bonds break early (micro-cracks start \
-            first in the weakly bonded sample), the sample slides free of the base and the \
-            tension field stays weak. With larger d the base restrains shrinkage and cracks \
-            form; the count increases with d but \"not positively correlated\" (d = 10 does \
-            not give proportionally more).",
-        setup: "Everything else as the baseline. The report tests 0.1 < 1 and 0.1 < 10 in crack \
-            count, not 1 < 10, and reads Fig. 17's \"micro-cracks first initiated in samples \
-            of lower d\" as the first soil-base break coming at a higher w for d = 0.1.",
-        reading: "",
         claims: &[
             Claim::Zero {
                 metric: MAIN,
@@ -434,18 +425,9 @@ pub const STUDIES: &[StudyDef] = &[
     },
     StudyDef {
         key: "side-walls",
-        title: "Side walls bonded vs none (Fig. 10)",
+        prose: prose!("side-walls"),
         param: Some("walls.side"),
         param_label: "side walls",
-        finding: "With side walls bonded to the sample, adhesion and friction at the walls \
-            restrain shrinkage and tension concentrates near a wall's upper part; when it \
-            reaches the strength the sample detaches from the walls, the tension field \
-            redistributes, and as without walls the base restraint concentrates tension at \
-            the bottom edges, where cracks start.",
-        setup: "The paper gives no wall bond strength or friction: mudcrack bonds the walls with \
-            the soil's own strength (bond factor 1) and friction 0.25, like the soil-base \
-            interface. Everything else as the baseline.",
-        reading: "",
         claims: &[
             Claim::Positive {
                 metric: Metric::Column("metrics.wall_debonding"),
@@ -469,25 +451,9 @@ pub const STUDIES: &[StudyDef] = &[
     },
     StudyDef {
         key: "evaporation-gradient",
-        title: "Evaporation gradient (Fig. 18)",
+        prose: prose!("evaporation-gradient"),
         param: Some("drying.evaporation_gradient"),
         param_label: "gradient g",
-        finding: "A higher evaporation gradient (0, 15 %, 30 %: the top layer loses water that much \
-            faster than the bottom) gives fewer cracks. Under gradient drying the bottom \
-            shrinks less than under uniform drying, so the friction-induced stress at the \
-            bottom is smaller; the drier, stronger top also stops cracks rising.",
-        setup: "Gradient as in docs/MODEL.md: loss rate linear in height, mean rate as the \
-            schedule, the case ends when the mean reaches 16.4 %. Bottom and top shrinkage \
-            are minus the horizontal strain of the bottom and top particle layers at the end.",
-        reading: "The crack count falls with the gradient, as in the paper. \
-            The bottom-shrinkage claims fail because of what is measured: the table's bottom \
-            shrinkage is the strain the bottom layer undergoes, and the bonded base holds that \
-            layer to about the same strain at every gradient. Its free shrinkage, what its water \
-            content alone would give, does fall with the gradient (the bottom ends wetter than \
-            the mean; docs/MODEL.md, \"evaporation gradient\"), and so does the restraint \
-            stress that drives the bottom cracks. The paper's \"bottom shrinkage was relatively \
-            small\" most likely means that free shrinkage; mudcrack does not report it as a \
-            metric. The top, which dries faster, shrinks more at a steeper gradient.",
         claims: &[
             Claim::Less {
                 metric: MAIN,
@@ -523,22 +489,9 @@ pub const STUDIES: &[StudyDef] = &[
     },
     StudyDef {
         key: "shrinkage-alpha",
-        title: "Shrinkage parameter alpha (Fig. 19)",
+        prose: prose!("shrinkage-alpha"),
         param: Some("drying.alpha"),
         param_label: "alpha",
-        finding: "With the final water content 16.4 % in all three, a larger shrinkage parameter \
-            (0.065, 0.085, 0.105) gives more cracks and wider cracks: tension concentrates \
-            more and the sample deforms more. The conclusions (3) add that a larger alpha \
-            leads to \"a greater extent of crack propagation\", read here as the main \
-            cracks' height over the sample's thickness.",
-        setup: "alpha set directly (Eq. 8), overriding Eqs. 10 and 12 (which give 0.0848 at the \
-            baseline); the density still follows Eq. 11. Everything else as the baseline.",
-        reading: "Crack width grows with alpha in the means at every step, and the \
-            first soil-soil break comes at a higher water content (a larger alpha shrinks the \
-            particles more per percent of water lost, so the restrained strain reaches the \
-            bonds' limit earlier). The crack counts' spread over seeds is larger than the \
-            differences of their means: with five seeds a difference of about one crack cannot \
-            be told from seed noise.",
         claims: &[
             Claim::Less {
                 metric: MAIN,
@@ -580,21 +533,9 @@ pub const STUDIES: &[StudyDef] = &[
     },
     StudyDef {
         key: "flat-base",
-        title: "The flat base's bond (rb = 0, a choice the paper leaves open)",
+        prose: prose!("flat-base"),
         param: Some("base.bond_factor"),
         param_label: "d at rb = 0",
-        finding: "With no base particles (rb = 0) the sample is \"in direct contact with the \
-            flat surface\" and no crack forms (Fig. 14a). The paper does not say whether that \
-            surface is bonded to the soil.",
-        setup: "rb = 0 everywhere. d = 1 is the basal-radius study's choice (a flat wall \
-            bonded like the rough base; the same cases, computed once); d = 0 is a flat wall \
-            with no bonds, friction 0.25 only. Everything else as the baseline.",
-        reading: "The choice decides the result. Unbonded, the sample slides on the flat base \
-            and breaks no bond at all in any seed: the paper's crack-free flat base. Bonded \
-            like the rough base, the flat wall holds the soil back and some seeds crack, so \
-            the paper's Fig. 14a fits an unbonded flat surface. The basal-radius study keeps \
-            its bonded flat base (one rule for every rb); its rb = 0 point reads as this \
-            study's d = 1.",
         claims: &[
             Claim::Zero {
                 metric: MAIN,
@@ -1611,12 +1552,13 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
 
     for (k, def) in STUDIES.iter().enumerate() {
         let dir = input.join(def.key);
-        let _ = writeln!(body, "## {}. {}\n", section(k), def.title);
-        let _ = writeln!(body, "**The paper.** {}\n", def.finding);
+        let prose = def.prose()?;
+        let _ = writeln!(body, "## {}. {}\n", section(k), prose.title);
+        let _ = writeln!(body, "**The paper.** {}\n", prose.finding);
         let _ = writeln!(
             body,
             "**Setup.** `examples/studies/{}.json`. {}\n",
-            def.key, def.setup
+            def.key, prose.setup
         );
         let study = if dir.join("results.parquet").is_file() {
             Some(
@@ -1636,7 +1578,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
                 dir.display()
             );
             verdicts.push((def.key, Verdict::NotRun));
-            summary_rows.push(format!("| {} | {} | not run | |", section(k), def.title));
+            summary_rows.push(format!("| {} | {} | not run | |", section(k), prose.title));
             continue;
         };
         for c in study.cases() {
@@ -1748,7 +1690,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
                     body,
                     "Final crack patterns, one row per point, one picture per seed (broken bonds \
                      green, main cracks outlined with their angle):\n\n![{} crack patterns]({})\n",
-                    def.title,
+                    prose.title,
                     link(&path)
                 );
                 written.push(path);
@@ -1756,7 +1698,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
                     let path = images.join(format!("{}_trend.png", def.key));
                     std::fs::write(&path, chart.to_png()?)
                         .with_context(|| format!("cannot write {}", path.display()))?;
-                    let _ = writeln!(body, "![{} trend]({})\n", def.title, link(&path));
+                    let _ = writeln!(body, "![{} trend]({})\n", prose.title, link(&path));
                     written.push(path);
                 }
                 // The crack sequence of the first seed (Figs. 8 and 10).
@@ -1776,7 +1718,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
                         c.seed,
                         p.label,
                         if def.key == "baseline" { "8" } else { "10" },
-                        def.title,
+                        prose.title,
                         link(&path)
                     );
                     written.push(path);
@@ -1805,8 +1747,8 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
             let _ = writeln!(body, "- {}: {}", r.level.text(), r.text);
         }
         let _ = writeln!(body);
-        if !def.reading.is_empty() {
-            let _ = writeln!(body, "**Reading.** {}\n", def.reading);
+        if !prose.reading.is_empty() {
+            let _ = writeln!(body, "**Reading.** {}\n", prose.reading);
         }
         let holds = results.iter().filter(|r| r.level == Level::Holds).count();
         let means = results.iter().filter(|r| r.level == Level::Means).count();
@@ -1814,7 +1756,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
         summary_rows.push(format!(
             "| {} | {} | {} | {holds} hold, {means} in the means only, {fails} fail |",
             section(k),
-            def.title,
+            prose.title,
             v.text()
         ));
         verdicts.push((def.key, v));
@@ -2594,6 +2536,32 @@ mod tests {
             c.status = "queued".into();
         }
         check_metrics(def, &queued).unwrap();
+    }
+
+    #[test]
+    fn every_study_has_its_prose_and_bad_prose_is_refused() {
+        for def in STUDIES {
+            let p = def.prose().unwrap();
+            assert!(!p.title.is_empty(), "{}", def.key);
+            // Paragraph lines are joined with single spaces, as the report prints them.
+            for text in [&p.title, &p.finding, &p.setup, &p.reading] {
+                assert!(!text.contains('\n') && !text.contains("  "), "{}", def.key);
+            }
+        }
+        let p = Prose::parse("# T\n\n## The paper\n\na\nb\n\nc\n\n## Setup\n\nd\n").unwrap();
+        assert_eq!((p.title.as_str(), p.finding.as_str()), ("T", "a b\n\nc"));
+        assert_eq!((p.setup.as_str(), p.reading.as_str()), ("d", ""));
+        assert!(
+            Prose::parse("# T\n## The paper\na\n")
+                .unwrap_err()
+                .contains("Setup")
+        );
+        assert!(
+            Prose::parse("# T\n## Findings\na\n")
+                .unwrap_err()
+                .contains("Findings")
+        );
+        assert!(Prose::parse("a\n# T\n").unwrap_err().contains("outside"));
     }
 
     #[test]
