@@ -149,6 +149,15 @@ pub enum PaperEq {
     Eq14,
 }
 
+impl std::fmt::Display for PaperEq {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            PaperEq::Eq13 => "Eq. 13",
+            PaperEq::Eq14 => "Eq. 14",
+        })
+    }
+}
+
 impl PaperEq {
     fn eval(&self, w: f64) -> f64 {
         match self {
@@ -1361,17 +1370,14 @@ pub fn evaluate(claim: &Claim, study: &StudyData, p_label: &str) -> ClaimResult 
             ClaimResult {
                 level: equation_level(worst, strong, weak),
                 text: format!(
-                    "{} matches {:?} (error of the mean at each w: {})",
+                    "{} matches {eq} (error of the mean at each w: {})",
                     metric.name(),
-                    eq,
                     if parts.is_empty() {
                         "none".into()
                     } else {
                         parts.join(", ")
                     }
-                )
-                .replace("Eq13", "Eq. 13")
-                .replace("Eq14", "Eq. 14"),
+                ),
             }
         }
     }
@@ -1918,12 +1924,8 @@ fn calibration_chart(
         let w = lo + (hi - lo) * k as f64 / 60.0;
         (w, eq.eval(w))
     });
-    let name = match eq {
-        PaperEq::Eq13 => "paper, Eq. 13 (laboratory)",
-        PaperEq::Eq14 => "paper, Eq. 14 (laboratory)",
-    };
     chart.series.push(
-        Series::new(name, Style::Line)
+        Series::new(format!("paper, {eq} (laboratory)"), Style::Line)
             .color([0, 0, 0])
             .with_points(curve),
     );
