@@ -5,6 +5,9 @@ WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 COPY engine engine
 COPY server server
+COPY study study
+# The studies' prose, compiled into `mudcrack report`.
+COPY examples/studies examples/studies
 COPY migrations migrations
 RUN cargo build --release --locked -p mudcrack \
     && cp target/release/mudcrack /usr/local/bin/mudcrack
