@@ -236,9 +236,28 @@ struct RunArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     threads: Option<u32>,
     /// Keep settled packings in DIR and reuse them: cases that share the seed and the
-    /// sample (not the base radius) skip the deposition, with the same results.
+    /// sample (not the base radius) skip the deposition, with the same results. Default:
+    /// the user's cache, `$XDG_CACHE_HOME/mudcrack/packings` (else `~/.cache/...`).
     #[arg(long, value_name = "DIR")]
     packings: Option<PathBuf>,
+    /// Neither read nor keep packings: deposit afresh and store nothing.
+    #[arg(long, conflicts_with = "packings")]
+    no_packing_cache: bool,
+}
+
+/// Where `run` keeps packings unless told otherwise: the XDG cache directory
+/// (`$XDG_CACHE_HOME`, else `$HOME/.cache`), `mudcrack/packings` in it; `None` when neither
+/// variable is set (absolute).
+fn packing_cache_dir() -> Option<PathBuf> {
+    let absolute = |v: std::ffi::OsString| Some(PathBuf::from(v)).filter(|p| p.is_absolute());
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .and_then(absolute)
+        .or_else(|| {
+            std::env::var_os("HOME")
+                .and_then(absolute)
+                .map(|h| h.join(".cache"))
+        })?;
+    Some(base.join("mudcrack").join("packings"))
 }
 
 fn main() -> ExitCode {
@@ -400,9 +419,24 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
     let scene = load_scene(args)?;
     // Then the output directories, still before the simulation.
     output_dir("--out", &args.out)?;
-    if let Some(dir) = &args.packings {
-        output_dir("--packings", dir)?;
-    }
+    let packing_dir = match (&args.packings, args.no_packing_cache) {
+        (Some(dir), _) => {
+            output_dir("--packings", dir)?;
+            Some(dir.clone())
+        }
+        (None, true) => None,
+        // The default cache is only a saving: one that cannot be written is skipped, not
+        // an error.
+        (None, false) => {
+            packing_cache_dir().filter(|dir| match output_dir("the packing cache", dir) {
+                Ok(()) => true,
+                Err(e) => {
+                    eprintln!("warning: {e}; running without a packing cache");
+                    false
+                }
+            })
+        }
+    };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.unwrap_or(0) as usize)
         .build()
@@ -431,7 +465,7 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         bar.set_message(format!("{:.2} %  {} broken", p.w_pct, p.bonds_broken));
         bar.set_position((p.fraction.clamp(0.0, 1.0) * 1000.0) as u64);
     };
-    let packings = args.packings.as_ref().map(PackingDir::new);
+    let packings = packing_dir.as_ref().map(PackingDir::new);
     let ctrl = Control {
         cancel: None,
         progress: Some(&on_progress),
@@ -446,6 +480,12 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         .install(|| case::write_case_dir(&args.out, &scene, &outcome))
         .with_context(|| format!("cannot write results into {}", args.out.display()))?;
     report(&summary, &args.out)?;
+    let kept = match (&packing_dir, outcome.cost.packing_reused) {
+        (Some(dir), true) => format!("packing reused from {}", dir.display()),
+        (Some(dir), false) => format!("packing deposited and kept in {}", dir.display()),
+        (None, _) => "packing deposited (no packing cache)".to_string(),
+    };
+    writeln!(std::io::stdout().lock(), "{kept}")?;
     Ok(())
 }
 

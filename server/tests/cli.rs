@@ -15,6 +15,11 @@ const TINY_W_FINAL: &str = "drying.w_final_pct=16.4";
 fn mudcrack(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_mudcrack"))
         .args(args)
+        // `run` keeps packings in the user's cache by default: the tests' own, here.
+        .env(
+            "XDG_CACHE_HOME",
+            Path::new(env!("CARGO_TARGET_TMPDIR")).join("mudcrack-cli-cache"),
+        )
         .output()
         .expect("the mudcrack binary runs")
 }

@@ -13,8 +13,18 @@ const TINY: [&str; 3] = [
 ];
 
 fn mudcrack(args: &[&str]) -> Output {
+    mudcrack_with_cache(args, &scratch_cache())
+}
+
+/// The default packing cache of these runs: a directory of the tests', not the user's.
+fn scratch_cache() -> PathBuf {
+    Path::new(env!("CARGO_TARGET_TMPDIR")).join("mudcrack-perf-cache")
+}
+
+fn mudcrack_with_cache(args: &[&str], cache_home: &Path) -> Output {
     let out = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
         .args(args)
+        .env("XDG_CACHE_HOME", cache_home)
         .output()
         .expect("the mudcrack binary runs");
     assert!(
@@ -89,6 +99,8 @@ fn run_with_packings_reuses_the_deposition_with_the_same_results() {
         args.extend(extra);
         if store {
             args.extend(["--packings", path(&packings)]);
+        } else {
+            args.push("--no-packing-cache");
         }
         mudcrack(&args);
         case::read_summary(&out).unwrap()
@@ -97,7 +109,7 @@ fn run_with_packings_reuses_the_deposition_with_the_same_results() {
     let first = run("first", &[], true);
     let other = run("other", &["--set=base.bond_factor=2"], true);
     let again = run("again", &[], true);
-    assert!(!first.cost.packing_reused);
+    assert!(!plain.cost.packing_reused && !first.cost.packing_reused);
     assert!(other.cost.packing_reused && again.cost.packing_reused);
     assert_eq!(files_in(&packings), 1);
     for s in [&first, &again] {
@@ -105,6 +117,42 @@ fn run_with_packings_reuses_the_deposition_with_the_same_results() {
         assert_eq!(s.microcracks, plain.microcracks);
         assert_eq!(s.cost.steps, plain.cost.steps);
     }
+}
+
+#[test]
+fn run_keeps_packings_in_the_user_cache_unless_told_not_to() {
+    let dir = scratch("user-cache");
+    let cache_home = dir.join("cache");
+    let cache = cache_home.join("mudcrack").join("packings");
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        let mut args = vec!["run", "--threads=1", "--out", path(&out)];
+        args.extend(TINY);
+        args.extend(extra);
+        let printed = mudcrack_with_cache(&args, &cache_home);
+        let said = String::from_utf8_lossy(&printed.stdout)
+            .lines()
+            .last()
+            .map(str::to_string);
+        (case::read_summary(&out).unwrap(), said.unwrap_or_default())
+    };
+    let (none, said) = run("none", &["--no-packing-cache"]);
+    assert!(!none.cost.packing_reused);
+    assert_eq!(said, "packing deposited (no packing cache)");
+    assert!(!cache.exists(), "--no-packing-cache stored a packing");
+    let (first, said) = run("first", &[]);
+    assert!(!first.cost.packing_reused);
+    assert_eq!(
+        said,
+        format!("packing deposited and kept in {}", cache.display())
+    );
+    assert_eq!(files_in(&cache), 1);
+    // The second run with the same seed and sample skips its deposition.
+    let (second, said) = run("second", &[]);
+    assert!(second.cost.packing_reused);
+    assert_eq!(said, format!("packing reused from {}", cache.display()));
+    assert_eq!(second.microcracks, none.microcracks);
+    assert_eq!(second.packing, none.packing);
 }
 
 #[test]
