@@ -890,8 +890,7 @@ struct Interface {
 }
 
 // The step's rare events, out of line: a branch that is never taken, where the compiler's
-// branch-free form cost a dozen instructions and a spilled register per contact (the two
-// in the kernel, with `rmin` below, saved 29 instructions per particle-step, callgrind).
+// branch-free form costs instructions and a spilled register on every contact.
 #[cold]
 #[inline(never)]
 fn first_overlap(overlap: &mut Option<usize>, k: usize) {
@@ -947,8 +946,7 @@ where
     S: Fn(&Contact) -> (f64, f64),
 {
     // All four arrays cut to one length, so that the one check of i and j below lets the
-    // compiler drop the eight bounds checks of the loads (25 instructions per particle-step,
-    // about 11 a contact, callgrind).
+    // compiler drop the eight bounds checks of the loads.
     let n = kin.pos.len();
     let (pos, vel, omega, radius) = (kin.pos, &kin.vel[..n], &kin.omega[..n], &kin.radius[..n]);
     let mut breaks = 0u32;
@@ -972,7 +970,7 @@ where
         let n = d_ij * (rsum * inv);
         let t = DVec2::new(-n.y, n.x);
         let gap = dist - rsum;
-        // Not `f64::min`: radii are never NaN, and its NaN handling costs five instructions.
+        // Not `f64::min`: radii are never NaN, and its NaN handling costs instructions.
         let rmin = if ri < rj { ri } else { rj };
         if gap < -0.5 * rmin {
             first_overlap(&mut overlap, k);

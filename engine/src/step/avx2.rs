@@ -8,8 +8,8 @@
 //! the reference cases), and the scalar kernel stays as the fallback for CPUs without AVX2
 //! and for the last `len % 4` contacts.
 //!
-//! Why: the scalar kernel runs about 110 instructions per contact, most of them the same
-//! arithmetic for every contact; four lanes share the arithmetic, and the bond law's rare
+//! Why: most of the scalar kernel's work is the same arithmetic for every contact; four
+//! lanes share the arithmetic, and the bond law's rare
 //! events (a break, an overlap) leave the vector path through a mask test.
 //!
 //! `unsafe` is used for two things only: calling the `#[target_feature]` functions, after
@@ -60,8 +60,8 @@ where
 }
 
 // The three macros below spell out their four lanes instead of calling a closure: a closure
-// inside a `#[target_feature]` function was compiled as a separate function and called per
-// lane (callgrind: a third of the kernel's instructions).
+// inside a `#[target_feature]` function is compiled as a separate function and called per
+// lane.
 
 /// Four values of an expression in the lane index `l`, lane 0 first.
 macro_rules! each {
