@@ -64,6 +64,21 @@ pub struct Sample {
     /// the paper's 8,246 particles in 90 x 30 mm imply (8,096 soil disks of mean area
     /// 0.2837 mm^2); a frictional one stays near 0.80 with fewer bonds per particle.
     pub deposition_friction: f64,
+    /// How the packing settles under gravity (`sample::deposition`). Default `staged`.
+    pub deposition: Deposition,
+}
+
+/// The deposition protocol: two ways to the same kind of packing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Deposition {
+    /// Compaction under 32 g, gravity halved stage by stage, the last stage at the scene's
+    /// gravity with friction that stops the creep: about a twelfth of the steps.
+    #[default]
+    Staged,
+    /// Frictionless settling at the scene's gravity alone, to `numerics.settle_ratio`: the
+    /// protocol of engine 0.2.0 and earlier, kept to compare against.
+    AtGravity,
 }
 
 /// Soil-soil contact properties that are not water-content laws.
@@ -84,6 +99,27 @@ pub struct Base {
     pub bond_factor: f64,
     /// Interfacial Coulomb friction coefficient. Default 0.25.
     pub friction: f64,
+    /// How the base is laid out. Default `row`.
+    pub layout: BaseLayout,
+    /// For a `row`: the surface gap between neighbouring base particles, in base radii.
+    /// Default 0 (touching).
+    pub gap_ratio: f64,
+}
+
+/// The base's layout (the paper: "a group of particles of radius 0.3 mm were fixed at the
+/// bottom of the sample to mimic the fixed boundary condition").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BaseLayout {
+    /// A straight row of base particles of radius `particle_radius_mm`, their tops at y = 0,
+    /// `gap_ratio` radii apart (or the flat wall where the radius is 0).
+    #[default]
+    Row,
+    /// The bottom layer of the settled packing itself, fixed in place: the soil settles on a
+    /// flat floor, and the particles whose lowest point lies within half a smallest radius of
+    /// it become the base. An irregular layer of soil-sized particles, which interlocks with
+    /// the soil above it. `particle_radius_mm` and `gap_ratio` do not apply.
+    SettledLayer,
 }
 
 /// The drying schedule and the shrinkage law.
@@ -248,6 +284,7 @@ impl Default for Sample {
             radius_max_mm: 0.33,
             bond_gap_ratio: 0.02,
             deposition_friction: 0.0,
+            deposition: Deposition::Staged,
         }
     }
 }
@@ -264,6 +301,8 @@ impl Default for Base {
             particle_radius_mm: 0.3,
             bond_factor: 1.0,
             friction: 0.25,
+            layout: BaseLayout::Row,
+            gap_ratio: 0.0,
         }
     }
 }
@@ -487,6 +526,7 @@ impl Scene {
             ("base.particle_radius_mm", self.base.particle_radius_mm),
             ("base.bond_factor", self.base.bond_factor),
             ("base.friction", self.base.friction),
+            ("base.gap_ratio", self.base.gap_ratio),
             (
                 "drying.evaporation_gradient",
                 self.drying.evaporation_gradient,

@@ -65,8 +65,12 @@ fn small_dryings_keep_their_bits() {
     // 24 %: uniformly in blocks of steps (breaks inside blocks, undone blocks, records
     // cutting them short), and under an evaporation gradient between bonded side walls
     // (per-particle laws and wall bonds in the micro-crack log, single steps only).
+    // The packing settles by the protocol of engine 0.2.0 (`at_gravity`), so these bits are
+    // the ones 0.2.0 gave: the staged protocol that is now the default left both the old
+    // protocol and the drying unchanged.
     let uniform = Scene::default()
         .with_assignments([
+            r#"sample.deposition="at_gravity""#,
             "sample.length_mm=40",
             "sample.height_mm=4",
             "drying.w_final_pct=24",

@@ -24,7 +24,7 @@ pub use state::speed_bound;
 use crate::control::{Control, EngineError, Stage};
 use crate::outcome::{Outcome, PackingInfo};
 use crate::sample::{Bottom, Prepared, SampleSpec, prepare};
-use crate::scene::{Scene, SideWalls};
+use crate::scene::{BaseLayout, Scene, SideWalls};
 use crate::step::Stepper;
 use crate::world::World;
 use planner::Planner;
@@ -56,10 +56,13 @@ pub fn desiccation_spec(scene: &Scene) -> SampleSpec {
     SampleSpec {
         length: scene.sample.length_mm * 1e-3,
         height: scene.sample.height_mm * 1e-3,
-        bottom: if rb > 0.0 {
-            Bottom::Particles(rb)
-        } else {
-            Bottom::Wall
+        bottom: match scene.base.layout {
+            BaseLayout::SettledLayer => Bottom::SettledLayer,
+            BaseLayout::Row if rb > 0.0 => Bottom::Particles {
+                radius: rb,
+                gap: scene.base.gap_ratio * rb,
+            },
+            BaseLayout::Row => Bottom::Wall,
         },
         // d = 0 means no soil-base bonds at all (not bonds of zero strength).
         bond_bottom: (scene.base.bond_factor > 0.0).then_some(scene.base.bond_factor),
