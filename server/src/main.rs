@@ -112,6 +112,11 @@ struct ServeArgs {
     /// Worker threads running cases; default: the machine's cores.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     workers: Option<u32>,
+    /// Threads of the engine, shared by the running cases: a case uses the threads the
+    /// others leave idle, so the last case of a sweep runs on all of them; default: the
+    /// machine's cores.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    engine_threads: Option<u32>,
     /// Lease of a running case, s: a case whose worker stops heartbeating is requeued after it.
     #[arg(long, value_name = "SECS", default_value_t = 30.0)]
     lease_secs: f64,
@@ -509,6 +514,9 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     cfg.bind = args.bind;
     if let Some(n) = args.workers {
         cfg.workers = n as usize;
+    }
+    if let Some(n) = args.engine_threads {
+        cfg.engine_threads = n as usize;
     }
     cfg.lease_secs = args.lease_secs;
     cfg.max_interruptions = args.max_interruptions;

@@ -20,6 +20,8 @@ pub struct ServeConfig {
     pub data_dir: PathBuf,
     pub bind: SocketAddr,
     pub workers: usize,
+    /// Threads of the engine, shared by the pool's running cases.
+    pub engine_threads: usize,
     pub lease_secs: f64,
     /// Interruptions in a row (the process died while running the case) after which a
     /// case is failed.
@@ -39,6 +41,7 @@ impl ServeConfig {
             data_dir,
             bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
             workers: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            engine_threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             lease_secs: 30.0,
             max_interruptions: DEFAULT_MAX_INTERRUPTIONS,
             max_cases: crate::sweep::DEFAULT_MAX_CASES,
@@ -102,6 +105,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
             db.clone(),
             WorkerConfig {
                 workers: cfg.workers,
+                engine_threads: cfg.engine_threads,
                 data_dir: cfg.data_dir.clone(),
                 lease_secs: cfg.lease_secs,
                 poll: cfg.poll,

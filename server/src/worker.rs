@@ -1,5 +1,8 @@
 //! The worker pool: N OS threads, each claiming cases from the queue and running them in
-//! the engine on a rayon pool of its own (one thread), never on the async runtime's threads.
+//! the engine, never on the async runtime's threads. The running cases share one rayon pool
+//! of `engine_threads` threads: while fewer cases run than there are threads, each case's
+//! parallel steps use the idle ones, so the last case of a sweep has every core. A case's
+//! results do not depend on its thread count (`engine/tests/same_bits.rs`).
 //!
 //! A worker writes a case's files with [`crate::case::write_case_dir`] into a temporary
 //! directory, renames it to `DIR/cases/<id>`, and only then marks the job done (fenced by its
@@ -30,6 +33,8 @@ use crate::runs::{self, ServerRun};
 #[derive(Debug, Clone)]
 pub struct WorkerConfig {
     pub workers: usize,
+    /// Threads of the engine, shared by the running cases.
+    pub engine_threads: usize,
     pub data_dir: PathBuf,
     /// Lease length, s; a worker renews it every `lease_secs / 3` (at most 1 s apart).
     pub lease_secs: f64,
@@ -88,11 +93,18 @@ impl WorkerPool {
         let rt = tokio::runtime::Handle::current();
         let shutdown = Arc::new(AtomicBool::new(false));
         std::fs::create_dir_all(cfg.data_dir.join("cases"))?;
+        let engine = rayon::ThreadPoolBuilder::new()
+            .num_threads(cfg.engine_threads.max(1))
+            .thread_name(|k| format!("mudcrack-engine-{k}"))
+            .build()
+            .map_err(std::io::Error::other)?;
+        let engine = Arc::new(engine);
         let mut threads = Vec::new();
         for k in 0..cfg.workers.max(1) {
             let w = Worker {
                 db: db.clone(),
                 cfg: cfg.clone(),
+                engine: engine.clone(),
                 rt: rt.clone(),
                 slot: k,
                 // Unique per process: leases of an earlier (killed) process never match.
@@ -131,7 +143,11 @@ impl WorkerPool {
                 tokio::time::sleep(every).await;
             }
         });
-        tracing::info!(workers = threads.len(), "worker pool started");
+        tracing::info!(
+            workers = threads.len(),
+            engine_threads = engine.current_num_threads(),
+            "worker pool started"
+        );
         Ok(WorkerPool { shutdown, threads })
     }
 
@@ -168,6 +184,8 @@ impl crate::exec::Executor for WorkerPool {
 struct Worker {
     db: Db,
     cfg: WorkerConfig,
+    /// The engine's threads, shared with the other workers.
+    engine: Arc<rayon::ThreadPool>,
     rt: tokio::runtime::Handle,
     /// The worker's number in the pool.
     slot: usize,
@@ -181,13 +199,6 @@ struct Worker {
 
 impl Worker {
     fn run(self) {
-        let pool = match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
-            Ok(p) => p,
-            Err(e) => {
-                tracing::error!(error = %e, "cannot start a worker's engine thread");
-                return;
-            }
-        };
         while !self.shutdown.load(Ordering::SeqCst) {
             let by = Claimant {
                 run: self.cfg.run.id(),
@@ -204,7 +215,7 @@ impl Worker {
                     let id = job.id;
                     self.events.claimed(id);
                     self.last_w.set(None);
-                    self.run_job(&pool, job);
+                    self.run_job(&self.engine, job);
                     // Done, failed, back in the queue, or cancelled: the final state.
                     self.events.ended(id, self.last_w.get());
                 }

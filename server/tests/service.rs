@@ -401,6 +401,30 @@ async fn identical_cases_are_computed_once() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_case_alone_runs_on_every_engine_thread_with_the_same_results() {
+    // Two workers share three engine threads: a case that runs alone uses all three (its
+    // cost says so), and gives the metrics a one-thread service gives.
+    let mut metrics = Vec::new();
+    for (name, engine_threads) in [("shared3", 3), ("shared1", 1)] {
+        let dir = scratch(name);
+        let mut cfg = config(&dir, 2);
+        cfg.engine_threads = engine_threads;
+        let svc = serve::start(cfg).await.unwrap();
+        let id = submit(svc.addr, json!({"name": "one", "base": tiny_base()})).await;
+        wait_finished(svc.addr, id, Duration::from_secs(120)).await;
+        let (_, rows) = get_json(svc.addr, &format!("/api/sweeps/{id}/cases")).await;
+        let row = &rows[0];
+        assert_eq!(row["status"], "done", "{row}");
+        assert_eq!(row["cost"]["threads"], json!(engine_threads), "{row}");
+        let mut m = row["metrics"].clone();
+        m.as_object_mut().unwrap().remove("wall_seconds");
+        metrics.push(m);
+        svc.stop().await.unwrap();
+    }
+    assert_eq!(metrics[0], metrics[1]);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_seed_sweep_runs_the_seeds_asked_for_and_says_what_it_costs() {
     let dir = scratch("seeds");
     let svc = serve::start(config(&dir, 2)).await.unwrap();
