@@ -88,6 +88,11 @@ pub struct Crack {
     /// Angle of the principal axis from vertical, degrees in (-90, 90]; positive when the
     /// crack leans to the right going up.
     pub angle_deg: f64,
+    /// Angle from vertical (same sign) of the line that joins the crack's lowest and highest
+    /// micro-cracks: the paper's reading of Fig. 11, which joins "the top and bottom
+    /// particles" of each crack. It weighs the two ends only, where `angle_deg` weighs every
+    /// micro-crack.
+    pub ends_angle_deg: f64,
     /// Highest point of the crack over the sample's thickness (the nominal height scaled by
     /// the shrinkage of the mean radius), clipped to at most 1.
     pub height_fraction: f64,
@@ -347,6 +352,19 @@ pub fn find_cracks(
             .map(|g| g.max(0.0) * 1e3)
             .collect();
         let y_max = pts.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max);
+        // The lowest and highest micro-cracks (the first in the log on a tie).
+        let lowest = pts
+            .iter()
+            .copied()
+            .reduce(|a, b| if b[1] < a[1] { b } else { a });
+        let highest = pts
+            .iter()
+            .copied()
+            .reduce(|a, b| if b[1] > a[1] { b } else { a });
+        let ends_angle_deg = match (lowest, highest) {
+            (Some(lo), Some(hi)) => (hi[0] - lo[0]).atan2(hi[1] - lo[1]).to_degrees(),
+            _ => axis.angle_deg,
+        };
         let count = |mode| logs.iter().filter(|&&k| log[k].mode == mode).count() as u32;
         mains.push(Crack {
             id: 0,
@@ -356,6 +374,7 @@ pub fn find_cracks(
             initiation_y_m: m0.y_m,
             bottom_initiated: m0.y_m <= band_top,
             angle_deg: axis.angle_deg,
+            ends_angle_deg,
             height_fraction: if thickness > 0.0 {
                 (y_max / thickness).min(1.0)
             } else {

@@ -719,6 +719,7 @@ mod tests {
             initiation_y_m: 0.2e-3,
             bottom_initiated: true,
             angle_deg: -61.0,
+            ends_angle_deg: -61.0,
             height_fraction: 0.9,
             length_mm: 3.0,
             mean_width_mm: Some(0.1),

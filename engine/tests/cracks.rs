@@ -171,6 +171,12 @@ fn inclined_lines_have_signed_angles() {
         assert_eq!(set.cracks.len(), 1, "{angle}");
         let c = &set.cracks[0];
         assert!(close(c.angle_deg, angle, 1e-6), "{angle}: {}", c.angle_deg);
+        // On a straight line the ends read the same angle as the axis.
+        assert!(
+            close(c.ends_angle_deg, angle, 1e-6),
+            "{angle}: {}",
+            c.ends_angle_deg
+        );
         assert_eq!(c.top_x_m > c.bottom_x_m, angle > 0.0);
         assert!(close(c.length_mm, 9.5, 1e-9));
     }
@@ -194,6 +200,26 @@ fn an_inclined_crack_keeps_the_band_breaks_it_reaches_directly() {
     assert!(c.bottom_initiated);
     assert!(close(c.initiation_y_m, 0.8 * MM, 1e-12));
     assert_eq!(&set.crack_of[..3], &[None, None, Some(1)]);
+}
+
+#[test]
+fn the_ends_angle_joins_the_lowest_and_highest_breaks_alone() {
+    // A vertical line of 10 breaks 0.5 mm apart from (45, 1.5) to (45, 6) mm, and one more
+    // break at (46, 6.5): 1.12 mm from the line's top, within the 1.2 mm link. The axis
+    // barely turns (one point of 11 off the line); the ends join (45, 1.5) and (46, 6.5):
+    // atan(1 / 5) = 11.31 deg.
+    let mut s = Synth::new();
+    s.line(45.0, 1.5, 0.0, 10, 0.5, 0.0);
+    s.line(46.0, 6.5, 0.0, 1, 0.5, 1.0);
+    let set = s.run();
+    assert_eq!(set.cracks.len(), 1);
+    let c = &set.cracks[0];
+    assert!(
+        close(c.ends_angle_deg, 11.309932474020215, 1e-9),
+        "{}",
+        c.ends_angle_deg
+    );
+    assert!(c.angle_deg > 0.0 && c.angle_deg < 6.0, "{}", c.angle_deg);
 }
 
 #[test]

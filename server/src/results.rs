@@ -76,6 +76,7 @@
 //! | `initiation_x_m`, `initiation_y_m` | f64 | point of the first micro-crack, m           |
 //! | `bottom_initiated`     | bool | the first micro-crack lies in the band above the base   |
 //! | `angle_deg`            | f64  | from vertical, positive leaning right going up, degrees |
+//! | `ends_angle_deg`       | f64  | the same, of the line joining its lowest and highest micro-cracks |
 //! | `height_fraction`      | f64  | highest point over the sample's thickness, 0..1         |
 //! | `length_mm`            | f64  | extent along the principal axis, mm                     |
 //! | `mean_width_mm`        | f64  | mean surface gap across its broken bonds, mm; nullable  |
@@ -591,6 +592,7 @@ pub fn write_cracks(path: &Path, rows: &[Crack]) -> Result<(), ResultsError> {
             ("initiation_y_m", f64s(rows, |r| r.initiation_y_m)),
             ("bottom_initiated", bools(rows, |r| r.bottom_initiated)),
             ("angle_deg", f64s(rows, |r| r.angle_deg)),
+            ("ends_angle_deg", f64s(rows, |r| r.ends_angle_deg)),
             ("height_fraction", f64s(rows, |r| r.height_fraction)),
             ("length_mm", f64s(rows, |r| r.length_mm)),
             ("mean_width_mm", opt_f64s(rows, |r| r.mean_width_mm)),
@@ -617,6 +619,9 @@ pub fn read_cracks(path: &Path) -> Result<Vec<Crack>, ResultsError> {
         let y0: &Float64Array = c.get("initiation_y_m")?;
         let bottom: &BooleanArray = c.get("bottom_initiated")?;
         let angle: &Float64Array = c.get("angle_deg")?;
+        // Files written before engine 0.3.0 lack it: their cracks read the axis's angle
+        // until `mudcrack reanalyse` rewrites them.
+        let ends_angle: Option<&Float64Array> = c.get("ends_angle_deg").ok();
         let height: &Float64Array = c.get("height_fraction")?;
         let length: &Float64Array = c.get("length_mm")?;
         let mean_w: &Float64Array = c.get("mean_width_mm")?;
@@ -637,6 +642,7 @@ pub fn read_cracks(path: &Path) -> Result<Vec<Crack>, ResultsError> {
             initiation_y_m: y0.value(r),
             bottom_initiated: bottom.value(r),
             angle_deg: angle.value(r),
+            ends_angle_deg: ends_angle.map_or(angle.value(r), |a| a.value(r)),
             height_fraction: height.value(r),
             length_mm: length.value(r),
             mean_width_mm: opt(mean_w, r),
@@ -804,6 +810,7 @@ mod tests {
             initiation_y_m: 1e-4,
             bottom_initiated: id == 1,
             angle_deg: -61.0 + id as f64,
+            ends_angle_deg: -60.0 + id as f64,
             height_fraction: 0.8,
             length_mm: 20.5,
             mean_width_mm: width,

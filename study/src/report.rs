@@ -2365,6 +2365,7 @@ mod tests {
             initiation_y_m: 0.0,
             bottom_initiated: bottom,
             angle_deg,
+            ends_angle_deg: angle_deg,
             height_fraction: 0.5,
             length_mm: 10.0,
             mean_width_mm: Some(0.05),
