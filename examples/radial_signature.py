@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """The radial signature of sweeps, read from a running service's JSON endpoints.
 
-    python3 examples/radial_signature.py [--angle ends] http://127.0.0.1:8080 SWEEP_ID [SWEEP_ID ...]
+    python3 examples/radial_signature.py [--angle ends] [--rules DATA_DIR NAME=VALUE ...] \
+        http://127.0.0.1:8080 SWEEP_ID [SWEEP_ID ...]
 
 Cases are grouped by their varied parameters (`params`), over all the sweeps named; one
 group per variant. For each group it prints, with 95 % intervals:
@@ -20,6 +21,11 @@ A crack's angle is the principal axis of its micro-cracks (`angle_deg`), or with
 the paper reads its Fig. 11 ("the top and bottom particles of each crack"). Cases computed
 before engine 0.3.0 have the second after `mudcrack reanalyse --data DIR`.
 
+With `--rules`, each case's cracks come from `mudcrack analyse` of its result directory in
+DATA_DIR (the service's `--data`) with the crack rules changed (`cracks.NAME=VALUE`, for
+example `cracks.main_min_rise_diameters=10`; end the list with `--`), instead of the ones the
+case was run with. The `mudcrack` binary is taken from $MUDCRACK, else from PATH.
+
 And per group the crack metrics a protocol comparison needs: main cracks, mean |angle|,
 initiation w, mean width, bonds broken (micro-cracks plus debonding), as mean and standard
 deviation over seeds.
@@ -31,12 +37,16 @@ seed so that the output repeats). Only the standard library is used.
 
 import json
 import math
+import os
 import random
 import statistics
+import subprocess
 import sys
 import urllib.request
 
 RESAMPLES = 2000
+# `--rules`: the data directory and the crack rules to analyse with (None: the cases' own).
+RULES = None
 # How a crack's angle is read: "axis" (the service's) or "ends" (set by --angle).
 ANGLE = "axis"
 
@@ -61,11 +71,24 @@ def seeds_of(base, sweep_ids):
                 continue
             label = ", ".join(f"{k}={json.dumps(v)}" for k, v in sorted(case["params"].items()))
             label = label or "default"
-            cracks = get(f"{base}/api/cases/{case['id']}/cracks")
+            if RULES is None:
+                cracks = get(f"{base}/api/cases/{case['id']}/cracks")
+            else:
+                cracks = analysed(case["result_dir"])
             scene = get(f"{base}/api/cases/{case['id']}")["scene"]
             length_mm = scene["sample"]["length_mm"]
             groups.setdefault(label, []).append((case["seed"], case, cracks, length_mm))
     return groups
+
+
+def analysed(result_dir):
+    """The main cracks of a case directory under the `--rules` crack rules."""
+    data_dir, sets = RULES
+    cmd = [os.environ.get("MUDCRACK", "mudcrack"), "analyse", os.path.join(data_dir, result_dir)]
+    for s in sets:
+        cmd += ["--set", s]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return json.loads(out)["cracks"]
 
 
 def rel_x(crack, length_mm):
@@ -148,12 +171,16 @@ def metric_row(seeds):
 
 
 def main():
-    global ANGLE
+    global ANGLE, RULES
     args = sys.argv[1:]
-    if args[:1] == ["--angle"]:
-        ANGLE, args = args[1], args[2:]
-        if ANGLE not in ("axis", "ends"):
-            sys.exit("--angle is axis or ends")
+    while args[:1] in (["--angle"], ["--rules"]):
+        if args[0] == "--angle":
+            ANGLE, args = args[1], args[2:]
+            if ANGLE not in ("axis", "ends"):
+                sys.exit("--angle is axis or ends")
+        else:
+            end = args.index("--") if "--" in args else len(args)
+            RULES, args = (args[1], args[2:end]), args[end + 1 :]
     if len(args) < 2:
         sys.exit(__doc__)
     base, sweep_ids = args[0].rstrip("/"), args[1:]
