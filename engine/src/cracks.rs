@@ -91,7 +91,9 @@ pub struct Crack {
     /// Angle from vertical (same sign) of the line that joins the crack's lowest and highest
     /// micro-cracks: the paper's reading of Fig. 11, which joins "the top and bottom
     /// particles" of each crack. It weighs the two ends only, where `angle_deg` weighs every
-    /// micro-crack.
+    /// micro-crack. Summaries written before engine 0.3.0 lack it and read NaN until
+    /// `mudcrack reanalyse` recomputes their cracks.
+    #[serde(default = "not_recorded")]
     pub ends_angle_deg: f64,
     /// Highest point of the crack over the sample's thickness (the nominal height scaled by
     /// the shrinkage of the mean radius), clipped to at most 1.
@@ -761,4 +763,9 @@ pub fn edge_curling(first: &Snapshot, last: &Snapshot) -> Option<(f64, f64)> {
 
 fn mean(v: &[f64]) -> Option<f64> {
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// A value an older summary did not record.
+fn not_recorded() -> f64 {
+    f64::NAN
 }
