@@ -329,11 +329,19 @@ pub fn find_cracks(
     for c in clusters {
         let pts: Vec<[f64; 2]> = c.iter().map(|&q| points[q]).collect();
         let axis = principal_axis(&pts);
-        let (y_lo, y_hi) = pts
+        // The lowest and highest micro-cracks (the first in the log on a tie): the crack's
+        // rise, its height, and the ends its `ends_angle_deg` joins.
+        let lowest = pts
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                (lo.min(p[1]), hi.max(p[1]))
-            });
+            .copied()
+            .reduce(|a, b| if b[1] < a[1] { b } else { a })
+            .expect("a cluster is never empty");
+        let highest = pts
+            .iter()
+            .copied()
+            .reduce(|a, b| if b[1] > a[1] { b } else { a })
+            .expect("a cluster is never empty");
+        let (y_lo, y_hi) = (lowest[1], highest[1]);
         if axis.length < rules.main_min_length_diameters * d
             || y_hi - y_lo < rules.main_min_rise_diameters * d
             || y_hi <= band_top
@@ -353,20 +361,9 @@ pub fn find_cracks(
             .filter_map(|&k| view.broken_gap(log[k].i, log[k].j))
             .map(|g| g.max(0.0) * 1e3)
             .collect();
-        let y_max = pts.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max);
-        // The lowest and highest micro-cracks (the first in the log on a tie).
-        let lowest = pts
-            .iter()
-            .copied()
-            .reduce(|a, b| if b[1] < a[1] { b } else { a });
-        let highest = pts
-            .iter()
-            .copied()
-            .reduce(|a, b| if b[1] > a[1] { b } else { a });
-        let ends_angle_deg = match (lowest, highest) {
-            (Some(lo), Some(hi)) => (hi[0] - lo[0]).atan2(hi[1] - lo[1]).to_degrees(),
-            _ => axis.angle_deg,
-        };
+        let ends_angle_deg = (highest[0] - lowest[0])
+            .atan2(highest[1] - lowest[1])
+            .to_degrees();
         let count = |mode| logs.iter().filter(|&&k| log[k].mode == mode).count() as u32;
         mains.push(Crack {
             id: 0,
@@ -378,7 +375,7 @@ pub fn find_cracks(
             angle_deg: axis.angle_deg,
             ends_angle_deg,
             height_fraction: if thickness > 0.0 {
-                (y_max / thickness).min(1.0)
+                (y_hi / thickness).min(1.0)
             } else {
                 0.0
             },
