@@ -13,7 +13,7 @@
 //!   [`LOCK_FRICTION`] on every contact, so that nothing slides while the overlaps relax; it
 //!   ends on the scene's `numerics.settle_ratio`. The arrangement is the frictionless one of
 //!   the compaction: friction only stops the creep of a packing already dense. Without the
-//!   lock this stage alone took 30-80 thousand steps, with it 2-3 thousand.
+//!   lock this stage alone took 30-80 thousand steps, with it 2-3 thousand (measured at 32 g).
 //!
 //! Measured on the baseline, seeds 1-5 (`cargo run --release -p mudcrack-engine --example
 //! deposit -- SEED`): 31,800-34,200 steps in 6-7 s on 2 threads, where settling at 1 g alone
@@ -45,8 +45,8 @@ const DEPOSITION_DAMPING: f64 = 0.7;
 const DEPOSITION_DT_SAFETY: f64 = 0.8;
 /// Verlet skin of the deposition, as a fraction of radius_min (the drying uses
 /// `numerics.skin_ratio`). The staged protocol moves particles fast under its boosted
-/// gravity: at 0.1 it rebuilt the neighbour lists every 10 steps, which took 43 % of its time;
-/// at 0.5, every 55 steps and 14 %.
+/// gravity: at 0.1 it rebuilt the neighbour lists every 10 steps, which took 43 % of its time
+/// (measured at 32 g); at 0.5 and 16 g, every 67 steps and 12 % (baseline, seed 1).
 const STAGED_SKIN_RATIO: f64 = 0.5;
 /// The skin of the protocol at gravity, as in engine 0.2.0.
 const AT_GRAVITY_SKIN_RATIO: f64 = 0.1;
