@@ -13,7 +13,8 @@
 #   --no-wait  collect what is done now instead of waiting for every case (with --resume:
 #              a look at studies still running; the report counts the cases not done)
 #   --out DIR  where to collect (default $MUDCRACK_OUT, else out/reproduction)
-#   --only L   only these studies (comma-separated file names without .json)
+#   --only L   only these studies (comma-separated file names without .json); the
+#              sensitivity studies (morris-five-factors) run only when named here
 #
 # Environment: MUDCRACK_TOKEN (sent as a bearer token on POST, needed off loopback);
 # MUDCRACK_POLL_SECS (default 10, 1 in small mode); MUDCRACK_TIMEOUT_SECS (give up waiting
@@ -50,7 +51,7 @@ while [ $# -gt 0 ]; do
         --out=*) out=${1#--out=} ;;
         --only) only=$2; shift ;;
         --only=*) only=${1#--only=} ;;
-        -h|--help) sed -n '2,31p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,32p' "$0"; exit 0 ;;
         -*) echo "unknown option $1 (see --help)" >&2; exit 2 ;;
         *) url=$1 ;;
     esac
@@ -89,6 +90,11 @@ studies=()
 for f in "$studies_dir"/*.json; do
     name=$(basename "$f" .json)
     if [ -n "$only" ] && ! printf ',%s,' "$only" | grep -q ",$name,"; then
+        continue
+    fi
+    # A sensitivity study (morris, sobol) is not one of the paper's figures and costs far
+    # more cases: it runs only when --only names it (and `mudcrack report` skips it).
+    if [ -z "$only" ] && grep -Eq '"mode": *"(morris|sobol)"' "$f"; then
         continue
     fi
     studies+=("$name")

@@ -13,6 +13,7 @@ pub mod queue;
 pub mod reanalyse;
 pub mod results;
 pub mod runs;
+pub mod sensitivity;
 pub mod serve;
 pub mod sweep;
 pub mod worker;

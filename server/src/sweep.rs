@@ -18,7 +18,14 @@
 //!
 //! `mode`: `grid` (cartesian product), `zip` (the i-th value of every parameter together;
 //! all lists the same length), `lhs` (a Latin hypercube of `n` points over the ranges,
-//! drawn with `lhs_seed`, so the same spec gives the same points). `replicates` k runs
+//! drawn with `lhs_seed`, so the same spec gives the same points). Two modes are
+//! sensitivity studies over ranges `{"from", "to"}` (with `"log": true` for a log scale),
+//! read by `GET /api/sweeps/{id}/sensitivity` ([`crate::sensitivity`]): `morris`,
+//! `trajectories` r of Morris's elementary effects on a grid of `levels` p (even; default
+//! 4), r(D+1) points; `sobol`, Saltelli's scheme with a base sample of `n` N points (a
+//! power of two), N(D+2) points, N(2D+2) with `second_order`. Both are drawn with
+//! `design_seed`. Their points may repeat (a Morris grid is coarse): a repeated scene is
+//! computed once (`reused_from`) and counts for both points. `replicates` k runs
 //! every point with seeds `seed + 0 .. seed + k-1`, where `seed` is the point's own: the
 //! varied `seed` when `vary` has one, else the base scene's. So `"vary": {"seed": [11, 12]}`
 //! runs seeds 11 and 12, and with `"replicates": 2` seeds 11, 12, 12, 13: two cases of one
@@ -31,6 +38,8 @@ use std::collections::{BTreeMap, HashMap};
 use mudcrack_engine::Scene;
 use mudcrack_engine::rng::Rng;
 use serde::{Deserialize, Serialize};
+
+use crate::sensitivity::design::{MorrisDesign, SOBOL_MAX_FACTORS, SaltelliDesign};
 use serde_json::Value;
 
 /// The default largest number of cases of one sweep.
@@ -64,6 +73,15 @@ pub enum Mode {
     Grid,
     Zip,
     Lhs,
+    Morris,
+    Sobol,
+}
+
+impl Mode {
+    /// A sensitivity study, whose points come from [`crate::sensitivity::design`].
+    pub fn is_sensitivity(self) -> bool {
+        matches!(self, Mode::Morris | Mode::Sobol)
+    }
 }
 
 /// The values of one varied parameter.
@@ -75,7 +93,8 @@ pub enum Values {
 }
 
 /// `steps` evenly spaced values from `from` to `to`, both included (`steps` = 1: `from`).
-/// In `lhs` mode a range is sampled continuously and `steps` is not used.
+/// In `lhs`, `morris` and `sobol` modes a range is sampled continuously and `steps` is not
+/// used. With `log`, values are evenly spaced in their logarithm (from and to above 0).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Range {
@@ -83,6 +102,19 @@ pub struct Range {
     pub to: f64,
     #[serde(default)]
     pub steps: Option<u32>,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub log: bool,
+}
+
+impl Range {
+    /// The value at `u` in [0, 1] of the range: linear, or linear in the logarithm.
+    pub fn at(&self, u: f64) -> f64 {
+        if self.log {
+            (self.from.ln() + (self.to.ln() - self.from.ln()) * u).exp()
+        } else {
+            self.from + (self.to - self.from) * u
+        }
+    }
 }
 
 /// A parsed sweep request.
@@ -97,12 +129,24 @@ pub struct SweepSpec {
     pub vary: BTreeMap<String, Values>,
     #[serde(default)]
     pub mode: Mode,
-    /// Points of a Latin hypercube (`lhs` only).
+    /// Points of a Latin hypercube (`lhs`), or Saltelli's base sample N (`sobol`).
     #[serde(default)]
     pub n: Option<u32>,
     /// Seed of the Latin hypercube's draws (`lhs` only).
     #[serde(default)]
     pub lhs_seed: u64,
+    /// Morris trajectories r (`morris` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trajectories: Option<u32>,
+    /// Levels p of Morris's grid (`morris` only; even; default 4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub levels: Option<u32>,
+    /// Second-order Sobol indices too (`sobol` only).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub second_order: bool,
+    /// Seed of a `morris` or `sobol` design.
+    #[serde(default)]
+    pub design_seed: u64,
     #[serde(default = "one")]
     pub replicates: u32,
     #[serde(default)]
@@ -149,7 +193,16 @@ impl SweepSpec {
         // JSON has one number type: `2.0` is the integer 2 to JSON Schema (and so to the API
         // document), but not to serde's integer fields. The scene's own fields are checked by
         // the engine, which reads numbers as it documents them.
-        for key in ["n", "lhs_seed", "replicates", "priority", "max_attempts"] {
+        for key in [
+            "n",
+            "lhs_seed",
+            "trajectories",
+            "levels",
+            "design_seed",
+            "replicates",
+            "priority",
+            "max_attempts",
+        ] {
             if let Some(v) = top.get_mut(key) {
                 integral_to_integer(v);
             }
@@ -185,12 +238,46 @@ impl SweepSpec {
                 Values::List(v) if v.is_empty() => {
                     return Err(FieldError::new(field, "an empty list of values"));
                 }
+                Values::List(_) if self.mode.is_sensitivity() => {
+                    return Err(FieldError::new(
+                        field,
+                        "a sensitivity study varies ranges {\"from\", \"to\"}, not lists",
+                    ));
+                }
                 Values::List(_) => {}
                 Values::Range(r) => {
                     if !r.from.is_finite() || !r.to.is_finite() {
                         return Err(FieldError::new(field, "from and to must be finite"));
                     }
-                    if self.mode != Mode::Lhs && r.steps.unwrap_or(0) == 0 {
+                    if r.log && (r.from <= 0.0 || r.to <= 0.0) {
+                        return Err(FieldError::new(
+                            format!("{field}.from"),
+                            "a log range must stay above 0",
+                        ));
+                    }
+                    if self.mode.is_sensitivity() {
+                        if r.from >= r.to {
+                            return Err(FieldError::new(
+                                format!("{field}.to"),
+                                "a sensitivity range needs from < to",
+                            ));
+                        }
+                        if r.steps.is_some() {
+                            return Err(FieldError::new(
+                                format!("{field}.steps"),
+                                "is not used by a sensitivity study",
+                            ));
+                        }
+                        if !numeric_parameter(name) {
+                            return Err(FieldError::new(
+                                field,
+                                "is not a numeric parameter of the scene",
+                            ));
+                        }
+                    }
+                    if !matches!(self.mode, Mode::Lhs | Mode::Morris | Mode::Sobol)
+                        && r.steps.unwrap_or(0) == 0
+                    {
                         return Err(FieldError::new(
                             format!("{field}.steps"),
                             "a range needs steps >= 1 (except in lhs mode)",
@@ -212,11 +299,82 @@ impl SweepSpec {
                 }
                 _ => {}
             },
+            Mode::Sobol => match self.n {
+                None | Some(0) => {
+                    return Err(FieldError::new(
+                        "n",
+                        "sobol needs a base sample of n points",
+                    ));
+                }
+                Some(n) if !n.is_power_of_two() => {
+                    return Err(FieldError::new(
+                        "n",
+                        format!(
+                            "{n} is not a power of two; a Sobol sequence is balanced only at \
+                             powers of two (say {})",
+                            n.next_power_of_two()
+                        ),
+                    ));
+                }
+                _ => {}
+            },
             _ => {
                 if self.n.is_some() {
-                    return Err(FieldError::new("n", "is only used in lhs mode"));
+                    return Err(FieldError::new("n", "is only used in lhs and sobol modes"));
                 }
             }
+        }
+        if self.mode.is_sensitivity() {
+            if self.vary.is_empty() {
+                return Err(FieldError::new("vary", "a sensitivity study needs factors"));
+            }
+            if self.vary.contains_key("seed") {
+                return Err(FieldError::new(
+                    "vary.seed",
+                    "the seed is not a factor; its noise is measured with replicates",
+                ));
+            }
+        }
+        if self.mode == Mode::Sobol && self.vary.len() > SOBOL_MAX_FACTORS {
+            return Err(FieldError::new(
+                "vary",
+                format!("sobol takes at most {SOBOL_MAX_FACTORS} factors"),
+            ));
+        }
+        match (self.mode, self.trajectories) {
+            (Mode::Morris, None | Some(0)) => {
+                return Err(FieldError::new(
+                    "trajectories",
+                    "morris needs r >= 1 trajectories",
+                ));
+            }
+            (Mode::Morris, _) => {}
+            (_, Some(_)) => {
+                return Err(FieldError::new(
+                    "trajectories",
+                    "is only used in morris mode",
+                ));
+            }
+            _ => {}
+        }
+        match (self.mode, self.levels) {
+            (Mode::Morris, Some(p)) if p < 2 || p % 2 == 1 => {
+                return Err(FieldError::new(
+                    "levels",
+                    "Morris's levels must be even and at least 2, so that every step of \
+                     delta = p / (2 (p - 1)) stays on the grid",
+                ));
+            }
+            (Mode::Morris, _) | (_, None) => {}
+            (_, Some(_)) => {
+                return Err(FieldError::new("levels", "is only used in morris mode"));
+            }
+        }
+        if self.second_order && self.mode != Mode::Sobol {
+            return Err(FieldError::new(
+                "second_order",
+                "is only used in sobol mode",
+            ));
         }
         if self.mode == Mode::Zip {
             let mut len = None;
@@ -248,7 +406,7 @@ impl SweepSpec {
                         let x = if steps == 1 {
                             r.from
                         } else {
-                            r.from + (r.to - r.from) * i as f64 / (steps - 1) as f64
+                            r.at(i as f64 / (steps - 1) as f64)
                         };
                         Value::from(x)
                     })
@@ -259,8 +417,14 @@ impl SweepSpec {
 
     /// Number of points (before replicates), saturating on overflow.
     pub fn point_count(&self) -> u128 {
+        let d = self.vary.len() as u128;
         match self.mode {
             Mode::Lhs => self.n.unwrap_or(0) as u128,
+            Mode::Morris => (self.trajectories.unwrap_or(0) as u128).saturating_mul(d + 1),
+            Mode::Sobol => {
+                let per_row = if self.second_order { 2 * d + 2 } else { d + 2 };
+                (self.n.unwrap_or(0) as u128).saturating_mul(per_row)
+            }
             Mode::Zip => self
                 .vary
                 .values()
@@ -337,7 +501,9 @@ impl SweepSpec {
                     fe
                 })?;
                 let hash = scene.content_hash();
-                if let Some(&first) = seen.get(&hash) {
+                // A design's repeated point is one scene run once; elsewhere twins mean
+                // the spec does not say what it means.
+                if let Some(&first) = seen.get(&hash).filter(|_| !self.mode.is_sensitivity()) {
                     return Err(twin_error(
                         self,
                         &cases[first],
@@ -363,7 +529,7 @@ impl SweepSpec {
     }
 
     /// The parameter values of every point, in order.
-    fn points(&self) -> Vec<BTreeMap<String, Value>> {
+    pub(crate) fn points(&self) -> Vec<BTreeMap<String, Value>> {
         let names: Vec<&String> = self.vary.keys().collect();
         match self.mode {
             Mode::Grid => {
@@ -398,6 +564,27 @@ impl SweepSpec {
                     })
                     .collect()
             }
+            Mode::Morris | Mode::Sobol => {
+                let ranges: Vec<Range> = self
+                    .vary
+                    .values()
+                    .map(|v| match v {
+                        Values::Range(r) => *r,
+                        Values::List(_) => unreachable!("checked: sensitivity factors are ranges"),
+                    })
+                    .collect();
+                self.unit_points()
+                    .into_iter()
+                    .map(|u| {
+                        names
+                            .iter()
+                            .zip(&ranges)
+                            .zip(u)
+                            .map(|((n, r), u)| ((*n).clone(), Value::from(r.at(u))))
+                            .collect()
+                    })
+                    .collect()
+            }
             Mode::Lhs => {
                 let n = self.n.unwrap_or(0) as usize;
                 let mut rng = Rng::new(self.lhs_seed);
@@ -412,7 +599,7 @@ impl SweepSpec {
                     for (point, &s) in out.iter_mut().zip(&strata) {
                         let u = (s as f64 + rng.uniform()) / n as f64;
                         let v = match values {
-                            Values::Range(r) => Value::from(r.from + (r.to - r.from) * u),
+                            Values::Range(r) => Value::from(r.at(u)),
                             Values::List(list) => {
                                 list[((u * list.len() as f64) as usize).min(list.len() - 1)].clone()
                             }
@@ -424,6 +611,58 @@ impl SweepSpec {
             }
         }
     }
+}
+
+impl SweepSpec {
+    /// The points of a `morris` design (`Some(MorrisDesign)`) on the unit cube, factors in
+    /// the order of `vary`'s names.
+    pub fn morris_design(&self) -> Option<MorrisDesign> {
+        (self.mode == Mode::Morris).then(|| {
+            MorrisDesign::new(
+                self.vary.len(),
+                self.trajectories.unwrap_or(0) as usize,
+                self.levels.unwrap_or(DEFAULT_MORRIS_LEVELS),
+                self.design_seed,
+            )
+        })
+    }
+
+    /// The Saltelli design of a `sobol` sweep.
+    pub fn sobol_design(&self) -> Option<SaltelliDesign> {
+        (self.mode == Mode::Sobol).then(|| {
+            SaltelliDesign::new(
+                self.vary.len(),
+                self.n.unwrap_or(0) as usize,
+                self.second_order,
+                self.design_seed,
+            )
+        })
+    }
+
+    fn unit_points(&self) -> Vec<Vec<f64>> {
+        match (self.morris_design(), self.sobol_design()) {
+            (Some(m), _) => m.points(),
+            (_, Some(s)) => s.points(),
+            _ => Vec::new(),
+        }
+    }
+}
+
+/// Levels of a Morris grid unless the spec says.
+pub const DEFAULT_MORRIS_LEVELS: u32 = 4;
+
+/// Whether the default scene holds a number at `name` (a dotted path), or an optional
+/// parameter left unset (null), which the scene's own check then types.
+fn numeric_parameter(name: &str) -> bool {
+    let doc = Scene::default().to_value();
+    let mut at = &doc;
+    for part in name.split('.') {
+        match at.get(part) {
+            Some(v) => at = v,
+            None => return true, // unknown names are the scene's to refuse, by name
+        }
+    }
+    at.is_number() || at.is_null()
 }
 
 /// A float with no fraction, within the 64-bit integers, becomes that integer; anything else
@@ -770,5 +1009,167 @@ mod tests {
         let e = s.expand(DEFAULT_MAX_CASES).unwrap_err();
         assert!(e.too_large);
         assert_eq!(e.field, "vary");
+    }
+
+    fn five_factors(mode: &str, extra: Value) -> Value {
+        let mut v = tiny(json!({
+            "mode": mode,
+            "vary": {
+                "base.particle_radius_mm": {"from": 0.1, "to": 0.5},
+                "base.bond_factor": {"from": 0.1, "to": 10, "log": true},
+                "base.friction": {"from": 0.05, "to": 0.45},
+                "drying.evaporation_gradient": {"from": 0, "to": 0.3},
+                "drying.alpha": {"from": 0.065, "to": 0.105},
+            },
+        }));
+        for (k, x) in extra.as_object().unwrap() {
+            v[k] = x.clone();
+        }
+        v
+    }
+
+    #[test]
+    fn morris_costs_r_times_d_plus_one_points_on_the_ranges_grid() {
+        let s = parse(five_factors(
+            "morris",
+            json!({"trajectories": 3, "replicates": 2}),
+        ))
+        .unwrap();
+        assert_eq!(s.case_count(), 3 * 6 * 2);
+        let cases = s.expand(DEFAULT_MAX_CASES).unwrap();
+        assert_eq!(cases.len(), 36);
+        // Four levels per range; d's are even in its logarithm: 0.1, 0.464, 2.15, 10.
+        let d_levels = [0.1, 10f64.powf(-1.0 / 3.0), 10f64.powf(1.0 / 3.0), 10.0];
+        for c in &cases {
+            let d = c.params["base.bond_factor"].as_f64().unwrap();
+            assert!(
+                d_levels.iter().any(|l| (d / l - 1.0).abs() < 1e-12),
+                "d = {d}"
+            );
+            let f = c.params["base.friction"].as_f64().unwrap();
+            let level = (f - 0.05) / 0.4 * 3.0;
+            assert!((level - level.round()).abs() < 1e-9, "friction {f}");
+            assert_eq!(c.scene.seed, 1 + c.replicate as u64);
+        }
+    }
+
+    #[test]
+    fn a_longer_study_begins_with_the_cases_of_a_shorter_one() {
+        // So a budget study (r = 4, 2 replicates) is the start of the full one (r = 10,
+        // 3 replicates): submitting the full one later reuses every case by its hash.
+        let short = parse(five_factors(
+            "morris",
+            json!({"trajectories": 4, "replicates": 2}),
+        ))
+        .unwrap()
+        .expand(DEFAULT_MAX_CASES)
+        .unwrap();
+        let long: std::collections::HashSet<String> = parse(five_factors(
+            "morris",
+            json!({"trajectories": 10, "replicates": 3}),
+        ))
+        .unwrap()
+        .expand(DEFAULT_MAX_CASES)
+        .unwrap()
+        .into_iter()
+        .map(|c| c.hash)
+        .collect();
+        assert!(short.iter().all(|c| long.contains(&c.hash)));
+    }
+
+    #[test]
+    fn sobol_costs_n_times_d_plus_two_or_2d_plus_two() {
+        let s = parse(five_factors("sobol", json!({"n": 8}))).unwrap();
+        assert_eq!(s.case_count(), 8 * 7);
+        let s2 = parse(five_factors("sobol", json!({"n": 8, "second_order": true}))).unwrap();
+        assert_eq!(s2.case_count(), 8 * 12);
+        let cases = s.expand(DEFAULT_MAX_CASES).unwrap();
+        for c in &cases {
+            let rb = c.params["base.particle_radius_mm"].as_f64().unwrap();
+            let d = c.params["base.bond_factor"].as_f64().unwrap();
+            assert!((0.1..=0.5).contains(&rb) && (0.1..=10.0).contains(&d));
+        }
+        // Row 0: A, then AB_1: A with the first factor by name (d) from B.
+        let (a, ab1) = (&cases[0].params, &cases[1].params);
+        assert_ne!(a["base.bond_factor"], ab1["base.bond_factor"]);
+        assert_eq!(a["base.friction"], ab1["base.friction"]);
+        assert_eq!(a["drying.alpha"], ab1["drying.alpha"]);
+    }
+
+    #[test]
+    fn bad_sensitivity_specs_name_the_field() {
+        let with = |mode: &str, extra: Value, factor: &str, range: Value| {
+            let mut v = five_factors(mode, extra);
+            v["vary"][factor] = range;
+            v
+        };
+        let cases = [
+            (
+                with(
+                    "morris",
+                    json!({"trajectories": 2}),
+                    "base.friction",
+                    json!({"from": 0.4, "to": 0.1}),
+                ),
+                "vary.base.friction.to",
+            ),
+            (
+                with(
+                    "morris",
+                    json!({"trajectories": 2}),
+                    "base.bond_factor",
+                    json!({"from": 0, "to": 10, "log": true}),
+                ),
+                "vary.base.bond_factor.from",
+            ),
+            (five_factors("sobol", json!({"n": 12})), "n"),
+            (five_factors("sobol", json!({})), "n"),
+            (five_factors("morris", json!({})), "trajectories"),
+            (
+                five_factors("morris", json!({"trajectories": 2, "levels": 3})),
+                "levels",
+            ),
+            (
+                with(
+                    "morris",
+                    json!({"trajectories": 2}),
+                    "base.layout",
+                    json!({"from": 0, "to": 1}),
+                ),
+                "vary.base.layout",
+            ),
+            (
+                with(
+                    "morris",
+                    json!({"trajectories": 2}),
+                    "base.friction",
+                    json!([0.1, 0.2]),
+                ),
+                "vary.base.friction",
+            ),
+            (
+                with(
+                    "morris",
+                    json!({"trajectories": 2}),
+                    "seed",
+                    json!({"from": 1, "to": 9}),
+                ),
+                "vary.seed",
+            ),
+            (tiny(json!({"trajectories": 2})), "trajectories"),
+            (tiny(json!({"second_order": true})), "second_order"),
+        ];
+        for (v, field) in cases {
+            let e = parse(v.clone()).unwrap_err();
+            assert_eq!(e.field, field, "{v}: {e}");
+        }
+        // Too many cases: refused before any is built, naming `vary` (HTTP 413).
+        let s = parse(five_factors(
+            "sobol",
+            json!({"n": 1024, "second_order": true}),
+        ))
+        .unwrap();
+        let e = s.expand(1000).unwrap_err();
+        assert!(e.too_large && e.field == "vary", "{e}");
     }
 }

@@ -27,6 +27,7 @@ pub mod cases;
 pub mod events;
 pub mod health;
 pub mod openapi;
+pub mod sensitivity;
 pub mod sweeps;
 
 /// Largest request body accepted, bytes.

@@ -1,5 +1,6 @@
 //! `/api/sweeps`: submit a sweep, list sweeps, a sweep's status and cases, its cases table
-//! as Parquet, cancel it, retry its failed cases.
+//! as Parquet, its sensitivity indices (`morris`, `sobol`; [`super::sensitivity`]), cancel it,
+//! retry its failed cases.
 
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
@@ -21,6 +22,11 @@ pub fn router() -> Router<AppState> {
         .route("/{id}", get(show))
         .route("/{id}/cases", get(cases))
         .route("/{id}/results.parquet", get(parquet))
+        .route("/{id}/sensitivity", get(super::sensitivity::json))
+        .route(
+            "/{id}/sensitivity.parquet",
+            get(super::sensitivity::parquet),
+        )
         .route("/{id}/cancel", post(cancel))
         .route("/{id}/retry-failed", post(retry_failed))
 }

@@ -652,6 +652,14 @@ pub async fn get_sweep(db: &Db, id: i64) -> Result<Option<SweepRow>, sqlx::Error
     Ok(row.as_ref().map(sweep_row))
 }
 
+/// The spec a sweep was submitted with, as stored (JSON of the parsed `SweepSpec`).
+pub async fn sweep_spec(db: &Db, id: i64) -> Result<Option<String>, sqlx::Error> {
+    sqlx::query_scalar("SELECT spec FROM sweeps WHERE id = ?")
+        .bind(id)
+        .fetch_optional(db)
+        .await
+}
+
 pub async fn list_sweeps(db: &Db) -> Result<Vec<SweepRow>, sqlx::Error> {
     let rows = sqlx::query(
         "SELECT id, name, varied, priority, case_count, created_at FROM sweeps ORDER BY id",

@@ -1,0 +1,311 @@
+//! The sensitivity of a stored `morris` or `sobol` sweep: its design rebuilt from the spec,
+//! its done cases' metrics as the outputs, [`super::indices`] on every scalar metric.
+//! Computed on the cases done so far, with their count, so a running study can be read.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
+
+use arrow_array::{ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray};
+use arrow_schema::{Field, Schema};
+use parquet::arrow::ArrowWriter;
+use serde::Serialize;
+use serde_json::Value;
+
+use super::indices::{self, Estimate, MorrisResult, SobolResult};
+use crate::queue::{CaseRow, CaseStatus};
+use crate::sweep::{Mode, SweepSpec};
+
+/// Why a sweep's sensitivity cannot be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SensitivityError {
+    #[error("the sweep's mode is {0}; sensitivity needs a morris or sobol sweep")]
+    NotASensitivityStudy(String),
+    #[error("no done case has the metric {metric}; known: {known}")]
+    UnknownMetric { metric: String, known: String },
+    /// The design rebuilt from the spec is not the one the cases ran (a release changed
+    /// how designs are drawn): reading them as that design would mislabel every effect.
+    #[error("case {case} ran other parameters than the design's point {point} says")]
+    DesignChanged { case: i64, point: i64 },
+}
+
+/// The answer of `GET /api/sweeps/{id}/sensitivity`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Sensitivity {
+    pub sweep: i64,
+    pub mode: Mode,
+    /// The factors, in the design's order (by name).
+    pub factors: Vec<String>,
+    pub cases: usize,
+    pub cases_done: usize,
+    pub replicates: u32,
+    pub design: Value,
+    pub metrics: Vec<MetricSensitivity>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MetricSensitivity {
+    pub metric: String,
+    /// Done cases with a value of this metric (a width is undefined without a crack).
+    pub cases_with_value: usize,
+    #[serde(flatten)]
+    pub result: MetricResult,
+}
+
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
+pub enum MetricResult {
+    Morris(MorrisResult),
+    Sobol(SobolResult),
+}
+
+/// The sensitivity of every scalar metric of `cases`, or of `metric` alone.
+pub fn analyse(
+    sweep: i64,
+    spec: &SweepSpec,
+    cases: &[CaseRow],
+    metric: Option<&str>,
+) -> Result<Sensitivity, SensitivityError> {
+    let (morris, sobol) = (spec.morris_design(), spec.sobol_design());
+    if morris.is_none() && sobol.is_none() {
+        let mode = serde_json::to_value(spec.mode).unwrap_or(Value::Null);
+        return Err(SensitivityError::NotASensitivityStudy(
+            mode.as_str().unwrap_or("?").to_string(),
+        ));
+    }
+    let points = spec.points();
+    for c in cases {
+        let expected = usize::try_from(c.point).ok().and_then(|p| points.get(p));
+        if expected.map(|e| serde_json::to_value(e).ok()) != Some(Some(c.params.clone())) {
+            return Err(SensitivityError::DesignChanged {
+                case: c.id,
+                point: c.point,
+            });
+        }
+    }
+    let done: Vec<&CaseRow> = cases
+        .iter()
+        .filter(|c| c.status == CaseStatus::Done)
+        .collect();
+    let scalars: Vec<BTreeMap<String, f64>> = done.iter().map(|c| scalar_metrics(c)).collect();
+    let known: BTreeSet<&String> = scalars.iter().flat_map(|m| m.keys()).collect();
+    let names: Vec<String> = match metric {
+        Some(m) if known.contains(&m.to_string()) || done.is_empty() => vec![m.to_string()],
+        Some(m) => {
+            return Err(SensitivityError::UnknownMetric {
+                metric: m.to_string(),
+                known: known
+                    .iter()
+                    .map(|s| s.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            });
+        }
+        None => known.iter().map(|s| s.to_string()).collect(),
+    };
+    let replicates = spec.replicates as usize;
+    let mut metrics = Vec::with_capacity(names.len());
+    for name in names {
+        let mut outputs = vec![vec![None; replicates]; points.len()];
+        let mut with_value = 0;
+        for (c, m) in done.iter().zip(&scalars) {
+            if let (Some(v), Ok(p), Ok(r)) = (
+                m.get(&name),
+                usize::try_from(c.point),
+                usize::try_from(c.replicate),
+            ) && r < replicates
+            {
+                outputs[p][r] = Some(*v);
+                with_value += 1;
+            }
+        }
+        let result = match (&morris, &sobol) {
+            (Some(d), _) => MetricResult::Morris(indices::morris(d, &outputs)),
+            (_, Some(d)) => MetricResult::Sobol(indices::sobol(d, &outputs)),
+            _ => unreachable!("checked above"),
+        };
+        metrics.push(MetricSensitivity {
+            metric: name,
+            cases_with_value: with_value,
+            result,
+        });
+    }
+    let design = match (&morris, &sobol) {
+        (Some(d), _) => serde_json::json!({
+            "trajectories": d.trajectories.len(),
+            "levels": spec.levels.unwrap_or(crate::sweep::DEFAULT_MORRIS_LEVELS),
+            "delta": d.delta,
+            "design_seed": spec.design_seed,
+        }),
+        (_, Some(d)) => serde_json::json!({
+            "n": d.n,
+            "second_order": d.second_order,
+            "design_seed": spec.design_seed,
+        }),
+        _ => Value::Null,
+    };
+    Ok(Sensitivity {
+        sweep,
+        mode: spec.mode,
+        factors: spec.varied(),
+        cases: cases.len(),
+        cases_done: done.len(),
+        replicates: spec.replicates,
+        design,
+        metrics,
+    })
+}
+
+/// A case's finite numeric metrics as `metrics.<name>` (flags and undefined ones left out).
+fn scalar_metrics(c: &CaseRow) -> BTreeMap<String, f64> {
+    let Some(Value::Object(m)) = &c.metrics else {
+        return BTreeMap::new();
+    };
+    m.iter()
+        .filter(|(_, v)| v.is_number())
+        .filter_map(|(k, v)| {
+            Some((
+                format!("metrics.{k}"),
+                v.as_f64().filter(|x| x.is_finite())?,
+            ))
+        })
+        .collect()
+}
+
+/// One row of the long table: an index of a factor (or a pair) for a metric.
+struct Row {
+    metric: String,
+    index: &'static str,
+    factor: String,
+    factor2: Option<String>,
+    estimate: Estimate,
+    units: i64,
+    noise_floor: Option<f64>,
+    above_noise: Option<bool>,
+}
+
+/// The sensitivity as a long Parquet table, one row per metric, index and factor:
+/// `metric`, `index` (mu, mu_star, sigma; or s1, st, s2), `factor`, `factor2` (the pair's
+/// second factor of an s2, else null), `value`, `ci_low`, `ci_high` (null without an
+/// interval), `units` (effects or sample rows used), `noise_floor` (on mu_star and st rows),
+/// `above_noise`, and `cases_done`.
+pub fn to_parquet(s: &Sensitivity) -> Result<Vec<u8>, String> {
+    let mut rows = Vec::new();
+    for m in &s.metrics {
+        match &m.result {
+            MetricResult::Morris(r) => {
+                for (f, ix) in s.factors.iter().zip(&r.factors) {
+                    for (index, e, floor) in [
+                        ("mu", ix.mu, None),
+                        ("mu_star", ix.mu_star, r.noise_floor),
+                        ("sigma", ix.sigma, None),
+                    ] {
+                        rows.push(Row {
+                            metric: m.metric.clone(),
+                            index,
+                            factor: f.clone(),
+                            factor2: None,
+                            estimate: e,
+                            units: ix.effects as i64,
+                            noise_floor: floor,
+                            above_noise: floor.and(ix.above_noise),
+                        });
+                    }
+                }
+            }
+            MetricResult::Sobol(r) => {
+                for (f, ix) in s.factors.iter().zip(&r.factors) {
+                    for (index, e, floor) in [("s1", ix.s1, None), ("st", ix.st, r.noise_floor)] {
+                        rows.push(Row {
+                            metric: m.metric.clone(),
+                            index,
+                            factor: f.clone(),
+                            factor2: None,
+                            estimate: e,
+                            units: ix.rows as i64,
+                            noise_floor: floor,
+                            above_noise: floor.and(ix.above_noise),
+                        });
+                    }
+                }
+                for (i, k, e) in &r.second_order {
+                    rows.push(Row {
+                        metric: m.metric.clone(),
+                        index: "s2",
+                        factor: s.factors[*i].clone(),
+                        factor2: Some(s.factors[*k].clone()),
+                        estimate: *e,
+                        units: r.factors[*i].rows as i64,
+                        noise_floor: None,
+                        above_noise: None,
+                    });
+                }
+            }
+        }
+    }
+    let finite = |x: f64| x.is_finite().then_some(x);
+    let floats = |f: &dyn Fn(&Row) -> Option<f64>| -> ArrayRef {
+        Arc::new(Float64Array::from(rows.iter().map(f).collect::<Vec<_>>()))
+    };
+    let cols: Vec<(&str, ArrayRef)> = vec![
+        (
+            "metric",
+            Arc::new(StringArray::from_iter_values(
+                rows.iter().map(|r| &r.metric),
+            )),
+        ),
+        (
+            "index",
+            Arc::new(StringArray::from_iter_values(rows.iter().map(|r| r.index))),
+        ),
+        (
+            "factor",
+            Arc::new(StringArray::from_iter_values(
+                rows.iter().map(|r| &r.factor),
+            )),
+        ),
+        (
+            "factor2",
+            Arc::new(StringArray::from(
+                rows.iter().map(|r| r.factor2.clone()).collect::<Vec<_>>(),
+            )),
+        ),
+        ("value", floats(&|r| finite(r.estimate.value))),
+        (
+            "ci_low",
+            floats(&|r| r.estimate.ci.and_then(|c| finite(c[0]))),
+        ),
+        (
+            "ci_high",
+            floats(&|r| r.estimate.ci.and_then(|c| finite(c[1]))),
+        ),
+        (
+            "units",
+            Arc::new(Int64Array::from_iter_values(rows.iter().map(|r| r.units))),
+        ),
+        ("noise_floor", floats(&|r| r.noise_floor)),
+        (
+            "above_noise",
+            Arc::new(BooleanArray::from(
+                rows.iter().map(|r| r.above_noise).collect::<Vec<_>>(),
+            )),
+        ),
+        (
+            "cases_done",
+            Arc::new(Int64Array::from_iter_values(
+                rows.iter().map(|_| s.cases_done as i64),
+            )),
+        ),
+    ];
+    let schema = Arc::new(Schema::new(
+        cols.iter()
+            .map(|(n, a)| Field::new(*n, a.data_type().clone(), true))
+            .collect::<Vec<_>>(),
+    ));
+    let batch = RecordBatch::try_new(schema.clone(), cols.into_iter().map(|(_, a)| a).collect())
+        .map_err(|e| e.to_string())?;
+    let mut buf = Vec::new();
+    let mut w = ArrowWriter::try_new(&mut buf, schema, None).map_err(|e| e.to_string())?;
+    w.write(&batch).map_err(|e| e.to_string())?;
+    w.close().map_err(|e| e.to_string())?;
+    Ok(buf)
+}
