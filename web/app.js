@@ -345,9 +345,12 @@ function sweepPage(root, id) {
   const plotControls = h('div', { class: 'controls' });
   const tableBox = h('div', { class: 'table-wrap' });
   const thumbs = h('div', { class: 'thumbs', id: 'thumbs' });
+  // Shown once the API says this is a morris or sobol sweep.
+  const sensBox = h('section', { id: 'sensitivity', hidden: true });
   root.append(
     h('p', { class: 'crumbs' }, h('a', { href: '#/' }, 'Sweeps'), ' / ', `sweep ${id}`),
     head,
+    sensBox,
     h('section', {}, h('h2', {}, 'Metric against parameter'), plotControls, plotBox,
       h('p', { class: 'muted small' }, 'Points: the mean over replicates (seeds) of a parameter point; band: their min–max spread.')),
     h('section', {}, h('h2', {}, 'Final crack patterns'), h('p', { class: 'muted small' }, 'In parameter order, as the paper’s Figs. 14–19.'), thumbs),
@@ -355,6 +358,7 @@ function sweepPage(root, id) {
 
   let plot = null;
   let alive = true;
+  const sens = sensitivityPanel(sensBox, id);
 
   const refresh = async () => {
     try {
@@ -366,6 +370,7 @@ function sweepPage(root, id) {
       renderTable();
       renderThumbs();
       renderPlot();
+      sens.refresh(metricKeys());
     } catch (e) {
       if (alive) setChildren(head, errorBox(e));
     }
@@ -514,7 +519,164 @@ function sweepPage(root, id) {
 
   refresh();
   const unsub = live.subscribe(throttle(refresh, 1000));
-  return () => { alive = false; unsub(); if (plot) plot.destroy(); };
+  return () => { alive = false; unsub(); if (plot) plot.destroy(); sens.destroy(); };
+}
+
+// ---------------------------------------------------------------------------------------
+// The sensitivity panel of a morris or sobol sweep (GET /api/sweeps/ID/sensitivity)
+
+/**
+ * Draws into `box` the indices of one metric: a bar chart with 95 % bootstrap whiskers and
+ * the noise floor (mu* for Morris, ST with S1 as dots for Sobol), for Morris the
+ * mu*-sigma scatter, and a table. `refresh(metricNames)` re-reads the API; a sweep that is
+ * not a sensitivity study (409) hides the panel for good.
+ */
+function sensitivityPanel(box, id) {
+  const state = { off: false, metric: null, busy: false };
+  const plots = [];
+  const clearPlots = () => { while (plots.length) plots.pop().destroy(); };
+
+  async function refresh(metricNames) {
+    if (state.off || state.busy) return;
+    if (!state.metric || !metricNames.includes(state.metric)) {
+      state.metric = metricNames.includes('main_cracks') ? 'main_cracks' : (metricNames[0] || 'main_cracks');
+    }
+    state.busy = true;
+    let r;
+    try {
+      r = await api(`/api/sweeps/${id}/sensitivity?metric=${encodeURIComponent(`metrics.${state.metric}`)}`);
+    } catch (e) {
+      if (e.status === 409 || e.status === 404) { state.off = true; box.hidden = true; return; }
+      // No done case has the metric yet (422): say so, keep the panel.
+      r = null;
+    } finally {
+      state.busy = false;
+    }
+    box.hidden = false;
+    render(r, metricNames);
+  }
+
+  function render(r, metricNames) {
+    clearPlots();
+    const select = h('select', { id: 'sens-metric', onchange: (ev) => { state.metric = ev.target.value; refresh(metricNames); } },
+      metricNames.map((m) => h('option', { value: m, selected: m === state.metric }, m)));
+    const title = r ? `Sensitivity (${r.mode === 'morris' ? 'Morris' : 'Sobol'})` : 'Sensitivity';
+    const m = r && r.metrics[0];
+    if (!m || !r.cases_done) {
+      setChildren(box, h('h2', {}, title), h('div', { class: 'controls' }, h('label', {}, 'Metric ', select)),
+        h('p', { class: 'muted' }, 'No finished case with this metric yet.'));
+      return;
+    }
+    const morris = r.mode === 'morris';
+    const floor = m.noise_floor;
+    const bars = h('div', { class: 'plot', id: 'sens-bars' });
+    const scatter = morris ? h('div', { class: 'plot', id: 'sens-scatter' }) : null;
+    const est = (e) => (e && e.value !== null ? `${fmtNum(e.value)}${e.ci ? ` [${fmtNum(e.ci[0])}, ${fmtNum(e.ci[1])}]` : ''}` : '–');
+    const cols = morris ? [['mu_star', 'μ*'], ['mu', 'μ'], ['sigma', 'σ']] : [['st', 'ST'], ['s1', 'S1']];
+    const table = h('table', { class: 'grid', id: 'sens-table' },
+      h('thead', {}, h('tr', {}, h('th', {}, 'factor'), cols.map(([, l]) => h('th', { class: 'num' }, `${l} [95 %]`)),
+        h('th', { class: 'num' }, morris ? 'effects' : 'rows'), h('th', {}, 'above noise'))),
+      h('tbody', {}, r.factors.map((f, i) => {
+        const ix = m.factors[i];
+        const above = ix.above_noise === null ? '–' : (ix.above_noise ? 'yes' : 'no');
+        return h('tr', { class: ix.above_noise === false ? 'within-noise' : '' }, h('td', {}, f),
+          cols.map(([k]) => h('td', { class: 'num' }, est(ix[k]))),
+          h('td', { class: 'num' }, morris ? ix.effects : ix.rows), h('td', {}, above));
+      })));
+    setChildren(box, h('h2', {}, title),
+      h('div', { class: 'controls' }, h('label', {}, 'Metric ', select)),
+      h('p', { class: 'muted small', id: 'sens-summary' },
+        `${m.metric}: ${r.cases_done} of ${r.cases} cases done · ${r.replicates} replicate(s) per point · noise floor `,
+        floor === null ? '– (needs replicates ≥ 2)' : fmtNum(floor),
+        morris ? ' (the μ* of a factor without effect, from the seeds’ scatter)' : ' (the ST of a factor without effect)',
+        '. Whiskers: 95 % bootstrap intervals; a factor whose interval reaches the floor is within noise.'),
+      bars, scatter, table);
+    plots.push(indexBars(bars, r.factors, morris ? [['μ*', m.factors.map((f) => f.mu_star)]] : [['ST', m.factors.map((f) => f.st)], ['S1', m.factors.map((f) => f.s1)]], floor, r.metrics[0].metric));
+    if (morris) plots.push(muSigmaScatter(scatter, r.factors, m.factors));
+  }
+
+  return { refresh, destroy: clearPlots };
+}
+
+/** A short label of a dotted factor name: its last part. */
+function shortName(name) {
+  return name.split('.').pop();
+}
+
+/**
+ * Bars of the first index, dots of a second (Sobol's S1), whiskers of both, and the noise
+ * floor as a dashed line, one x position per factor.
+ */
+function indexBars(box, factors, indices, floor, metric) {
+  const xs = factors.map((_, i) => i);
+  const data = [xs, ...indices.map(([, es]) => es.map((e) => (e && e.value !== null ? e.value : null)))];
+  const series = [{ label: 'factor', value: (u, v) => (v === null ? '' : factors[v]) }];
+  indices.forEach(([label], k) => series.push(k === 0
+    ? { label, stroke: PALETTE[0], fill: hexAlpha(PALETTE[0], 0.35), paths: uPlot.paths.bars({ size: [0.6, 80] }), points: { show: false }, value: (u, v) => fmtNum(v) }
+    : { label, stroke: PALETTE[1], width: 0, paths: () => null, points: { show: true, size: 9, fill: PALETTE[1] }, value: (u, v) => fmtNum(v) }));
+  if (floor !== null) {
+    data.push(xs.map(() => floor));
+    series.push({ label: 'noise floor', stroke: '#b22222', dash: [6, 4], width: 1.5, points: { show: false }, value: (u, v) => fmtNum(v) });
+  }
+  const values = indices.flatMap(([, es]) => es.flatMap((e) => (e ? [e.value, ...(e.ci || [])] : []))).filter((v) => typeof v === 'number');
+  if (floor !== null) values.push(floor);
+  const lo = Math.min(0, ...values), hi = Math.max(0, ...values);
+  const pad = (hi - lo) * 0.08 || 1;
+  const whiskers = (u) => {
+    const ctx = u.ctx;
+    ctx.save();
+    indices.forEach(([, es], k) => {
+      ctx.strokeStyle = k === 0 ? '#0d3d66' : PALETTE[1];
+      ctx.lineWidth = 1.5 * devicePixelRatio;
+      es.forEach((e, i) => {
+        if (!e || !e.ci || e.ci[0] === null || e.ci[1] === null) return;
+        const x = u.valToPos(i, 'x', true) + (k === 0 ? 0 : 8 * devicePixelRatio);
+        const [y0, y1] = [u.valToPos(e.ci[0], 'y', true), u.valToPos(e.ci[1], 'y', true)];
+        const cap = 5 * devicePixelRatio;
+        ctx.beginPath();
+        ctx.moveTo(x, y0); ctx.lineTo(x, y1);
+        ctx.moveTo(x - cap, y0); ctx.lineTo(x + cap, y0);
+        ctx.moveTo(x - cap, y1); ctx.lineTo(x + cap, y1);
+        ctx.stroke();
+      });
+    });
+    ctx.restore();
+  };
+  const width = Math.max(320, Math.min(1100, box.clientWidth || 800));
+  return new uPlot({
+    width, height: 300,
+    scales: { x: { time: false, range: () => [-0.5, factors.length - 0.5] }, y: { range: () => [lo - (lo < 0 ? pad : 0), hi + pad] } },
+    axes: [
+      { label: 'factor', splits: () => xs, values: (u, ticks) => ticks.map((t) => (Number.isInteger(t) && factors[t] ? shortName(factors[t]) : '')) },
+      { label: `index of ${metric}`, size: 70 },
+    ],
+    series,
+    hooks: { draw: [whiskers] },
+  }, data, box);
+}
+
+/** Morris's mu*-sigma plane: one point per factor (sigma high against mu*: interactions or
+ * a non-linear effect; both low: no influence). */
+function muSigmaScatter(box, factors, ix) {
+  const pts = factors.map((f, i) => [ix[i].mu_star.value, ix[i].sigma.value, i]).filter(([x, y]) => x !== null && y !== null);
+  pts.sort((a, b) => a[0] - b[0]);
+  const xs = pts.map((p) => p[0]);
+  const data = [xs];
+  const series = [{ label: 'μ*', value: (u, v) => fmtNum(v) }];
+  factors.forEach((f, i) => {
+    data.push(pts.map((p) => (p[2] === i ? p[1] : null)));
+    const color = PALETTE[i % PALETTE.length];
+    series.push({ label: shortName(f), stroke: color, paths: () => null, points: { show: true, size: 10, fill: color }, value: (u, v) => fmtNum(v) });
+  });
+  const all = pts.flatMap((p) => [p[0], p[1]]);
+  const hi = Math.max(1e-9, ...all) * 1.15;
+  const width = Math.max(320, Math.min(700, box.clientWidth || 600));
+  return new uPlot({
+    width, height: 300,
+    scales: { x: { time: false, range: () => [0, hi] }, y: { range: () => [0, hi] } },
+    axes: [{ label: 'μ*' }, { label: 'σ', size: 60 }],
+    series,
+  }, data, box);
 }
 
 const PALETTE = ['#1f6fb2', '#d2691e', '#2e8b57', '#8b3a9b', '#b22222', '#5f6f00', '#00838f', '#6d4c41'];

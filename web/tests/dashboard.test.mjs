@@ -30,6 +30,15 @@ const SWEEP = {
   vary: { 'base.particle_radius_mm': [0.1, 0.3] },
   replicates: 2,
 };
+// A tiny Morris study: 3 trajectories over 2 factors, 2 seeds per point (18 cases).
+const MORRIS_SWEEP = {
+  name: 'browser test: morris',
+  base: { 'sample.length_mm': 6, 'sample.height_mm': 3, 'drying.w_final_pct': 25 },
+  mode: 'morris',
+  vary: { 'base.bond_factor': { from: 0.5, to: 2, log: true }, 'drying.alpha': { from: 0.07, to: 0.1 } },
+  trajectories: 3,
+  replicates: 2,
+};
 // Out of range: the server names the field.
 const BAD_SWEEP = {
   name: 'browser test: bad',
@@ -169,6 +178,37 @@ test('the sweep page draws its plot, table and thumbnails', async () => {
   const parquet = Buffer.from(await (await fetch(new URL(href, base))).arrayBuffer());
   assert.equal(parquet.subarray(0, 4).toString(), 'PAR1');
   await shot('sweep');
+});
+
+test('a Morris sweep\'s page draws the sensitivity panel; a grid sweep\'s has none', async () => {
+  // The grid sweep above is no sensitivity study: its panel stays hidden.
+  assert.equal(await page.$eval('#sensitivity', (e) => e.hidden), true);
+  const r = await fetch(`${base}/api/sweeps`, {
+    method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(MORRIS_SWEEP),
+  });
+  assert.equal(r.status, 201);
+  const { id, case_count } = await r.json();
+  assert.equal(case_count, 3 * 3 * 2);
+  await waitFor('the Morris sweep to finish', async () => (await (await fetch(`${base}/api/sweeps/${id}`)).json()).finished, 240000, 500);
+  await page.goto(`${base}/#/sweeps/${id}`);
+  await page.waitForSelector('#sensitivity:not([hidden]) #sens-bars .uplot canvas');
+  assert.match(await page.textContent('#sensitivity h2'), /Morris/);
+  assert.match(await page.textContent('#sens-summary'), /18 of 18 cases done · 2 replicate\(s\) per point · noise floor \d/);
+  // One bar per factor, the floor, and one point per factor in the mu*-sigma plane.
+  const legend = await page.$$eval('#sens-bars .u-legend .u-series', (s) => s.map((e) => e.textContent));
+  assert.ok(legend.some((t) => /μ\*/.test(t)) && legend.some((t) => /noise floor/.test(t)), `legend ${legend}`);
+  await page.waitForSelector('#sens-scatter .uplot canvas');
+  const rows = await page.$$eval('#sens-table tbody tr', (r) => r.map((e) => e.textContent));
+  assert.equal(rows.length, 2);
+  assert.match(rows[0], /base\.bond_factor/);
+  // The numbers are the API's.
+  const api = await (await fetch(`${base}/api/sweeps/${id}/sensitivity?metric=metrics.main_cracks`)).json();
+  assert.equal(await page.$eval('#sens-metric', (s) => s.value), 'main_cracks');
+  assert.equal(api.metrics[0].factors.length, 2);
+  // Another metric re-reads the API.
+  await page.selectOption('#sens-metric', 'microcracks_total');
+  await waitFor('the panel to show the new metric', async () => /microcracks_total/.test(await page.textContent('#sens-summary')), 20000);
+  await shot('sensitivity');
 });
 
 test('the cancel button cancels a sweep', async () => {
