@@ -1,7 +1,8 @@
 """Helpers of .ci/fuzz-api.sh, in two roles.
 
-As a script, `python fuzz_api.py seed URL` submits one tiny sweep (a desiccation case and a
-tensile test, each well under a second of engine time) and waits until both are done, so the
+As a script, `python fuzz_api.py seed URL` submits two tiny sweeps (a desiccation case and a
+tensile test, each well under a second of engine time; a Morris study of two cases) and waits
+until they are done, so the
 fuzzer finds real results behind the result routes (JSON tables, a snapshot, a PNG, the
 Parquet table) through the document's links, instead of only 404s.
 
@@ -12,8 +13,9 @@ As schemathesis's hooks module (SCHEMATHESIS_HOOKS=fuzz_api), it
   still lead somewhere;
 - lets a schema-valid sweep be refused where the refusal is right and the document cannot say
   so: the scene overrides of `base` and `vary` are checked against the engine's scene (names,
-  types, ranges, zip lengths, a name in both), and the case limit is the server's
-  `--max-cases`. Only those refusals, told by the error body's `field`, are let through.
+  types, ranges, zip lengths, a name in both), the case limit is the server's `--max-cases`,
+  and the metrics a sensitivity can be read for are those the sweep's done cases have. Only
+  those refusals, told by the error body's `field`, are let through.
 """
 
 import json
@@ -36,6 +38,14 @@ SEED = {
     },
     "vary": {"kind": ["desiccation", "tensile_test"]},
 }
+# A Morris study of one factor (2 cases), so the sensitivity routes answer 200 too.
+SEED_MORRIS = {
+    "name": "fuzz seed: morris",
+    "base": {"sample.length_mm": 6, "sample.height_mm": 3, "drying.w_final_pct": 25},
+    "mode": "morris",
+    "vary": {"base.bond_factor": {"from": 0.5, "to": 2}},
+    "trajectories": 1,
+}
 
 
 def call(method, url, body=None):
@@ -48,7 +58,12 @@ def call(method, url, body=None):
 
 
 def seed(base, timeout_secs=300):
-    sweep = call("POST", f"{base}/api/sweeps", SEED)
+    for spec in (SEED, SEED_MORRIS):
+        seed_one(base, spec, timeout_secs)
+
+
+def seed_one(base, spec, timeout_secs):
+    sweep = call("POST", f"{base}/api/sweeps", spec)
     deadline = time.monotonic() + timeout_secs
     while True:
         s = call("GET", f"{base}/api/sweeps/{sweep['id']}")
@@ -75,10 +90,25 @@ def is_scene_refusal(response):
     return any(field == p or field.startswith(p + ".") for p in ("base", "vary"))
 
 
+def is_metric_refusal(response):
+    """A 422 naming `metric`: which metrics a sweep has depends on its cases (a tensile
+    test's are not a drying's), so the document cannot enumerate them."""
+    if response.status_code != 422:
+        return False
+    try:
+        return response.json()["field"] == "metric"
+    except (ValueError, KeyError, TypeError):
+        return False
+
+
 @schemathesis.hook
 def filter_failure(ctx, failure, case, response):
-    create = case.operation.method.upper() == "POST" and case.operation.path == "/api/sweeps"
-    accepted = failure.code == "ST202" and create and is_scene_refusal(response)
+    op = case.operation
+    create = op.method.upper() == "POST" and op.path == "/api/sweeps"
+    sensitivity = op.method.upper() == "GET" and op.path.startswith("/api/sweeps/{id}/sensitivity")
+    accepted = failure.code == "ST202" and (
+        (create and is_scene_refusal(response)) or (sensitivity and is_metric_refusal(response))
+    )
     return not accepted
 
 
