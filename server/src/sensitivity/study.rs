@@ -309,3 +309,110 @@ pub fn to_parquet(s: &Sensitivity) -> Result<Vec<u8>, String> {
     w.close().map_err(|e| e.to_string())?;
     Ok(buf)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    /// The rows the queue would hold for `spec`, done, with `metric(params)` as
+    /// `metrics.y` (plus the replicate, to give the seeds a scatter).
+    fn done_rows(spec: &SweepSpec, y: impl Fn(&Value) -> f64) -> Vec<CaseRow> {
+        spec.expand(10_000)
+            .unwrap()
+            .into_iter()
+            .map(|c| {
+                let params = serde_json::to_value(&c.params).unwrap();
+                CaseRow {
+                    id: c.index as i64 + 1,
+                    sweep_id: 1,
+                    index: c.index as i64,
+                    point: c.point as i64,
+                    replicate: c.replicate as i64,
+                    seed: c.scene.seed as i64,
+                    scene_hash: c.hash,
+                    engine_version: String::new(),
+                    status: CaseStatus::Done,
+                    attempts: 1,
+                    max_attempts: 3,
+                    interruptions: 0,
+                    progress: 1.0,
+                    last_error: None,
+                    reused_from: None,
+                    result_dir: None,
+                    metrics: Some(json!({
+                        "y": y(&params) + 0.01 * c.replicate as f64,
+                        "flag": true,
+                    })),
+                    cost: None,
+                    params,
+                    created_at: 0.0,
+                    started_at: None,
+                    finished_at: None,
+                }
+            })
+            .collect()
+    }
+
+    fn spec(v: Value) -> SweepSpec {
+        SweepSpec::from_value(v).unwrap()
+    }
+
+    #[test]
+    fn a_sobol_sweep_is_read_back_through_its_stored_design() {
+        // y = 4 d + alpha-free: d carries all the variance, alpha none.
+        let s = spec(json!({
+            "name": "s", "mode": "sobol", "n": 64, "replicates": 2,
+            "base": {"sample.length_mm": 6, "sample.height_mm": 3},
+            "vary": {"base.bond_factor": {"from": 0.5, "to": 2.0},
+                     "drying.alpha": {"from": 0.07, "to": 0.1}},
+        }));
+        let rows = done_rows(&s, |p| 4.0 * p["base.bond_factor"].as_f64().unwrap());
+        let r = analyse(1, &s, &rows, Some("metrics.y")).unwrap();
+        assert_eq!((r.cases, r.cases_done), (64 * 4 * 2, 64 * 4 * 2));
+        assert_eq!(r.factors, vec!["base.bond_factor", "drying.alpha"]);
+        let MetricResult::Sobol(ix) = &r.metrics[0].result else {
+            panic!("a sobol result")
+        };
+        let (d, alpha) = (&ix.factors[0], &ix.factors[1]);
+        assert!(
+            (d.s1.value - 1.0).abs() < 0.05 && (d.st.value - 1.0).abs() < 0.05,
+            "{d:?}"
+        );
+        assert!(alpha.st.value.abs() < 1e-12, "{alpha:?}");
+        // The replicates differ by a constant: no noise in any difference, a floor of 0,
+        // and d above it.
+        assert_eq!(ix.noise_floor, Some(0.0));
+        assert_eq!(d.above_noise, Some(true));
+        // Flags are not scalar metrics; every number is.
+        let all = analyse(1, &s, &rows, None).unwrap();
+        let names: Vec<&str> = all.metrics.iter().map(|m| m.metric.as_str()).collect();
+        assert_eq!(names, vec!["metrics.y"]);
+        assert!(!to_parquet(&all).unwrap().is_empty());
+    }
+
+    #[test]
+    fn cases_of_another_design_and_other_sweeps_are_refused() {
+        let s = spec(json!({
+            "name": "m", "mode": "morris", "trajectories": 2,
+            "base": {"sample.length_mm": 6, "sample.height_mm": 3},
+            "vary": {"base.bond_factor": {"from": 0.5, "to": 2.0}},
+        }));
+        let mut rows = done_rows(&s, |_| 1.0);
+        assert!(analyse(1, &s, &rows, None).is_ok());
+        assert!(matches!(
+            analyse(1, &s, &rows, Some("metrics.nope")),
+            Err(SensitivityError::UnknownMetric { .. })
+        ));
+        rows[1].params["base.bond_factor"] = json!(0.7);
+        assert_eq!(
+            analyse(1, &s, &rows, None).unwrap_err(),
+            SensitivityError::DesignChanged { case: 2, point: 1 }
+        );
+        let grid = spec(json!({"name": "g", "vary": {"base.bond_factor": [1.0, 2.0]}}));
+        assert!(matches!(
+            analyse(1, &grid, &[], None),
+            Err(SensitivityError::NotASensitivityStudy(m)) if m == "grid"
+        ));
+    }
+}
