@@ -119,6 +119,30 @@ async fn a_tiny_morris_sweep_runs_to_done_and_its_sensitivity_has_every_index() 
     assert_eq!(value.value(first_mu_star), json_mu_star);
     assert!(!col("noise_floor").is_null(first_mu_star));
 
+    // The example script turns the answer into ranked Markdown tables.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let out = std::process::Command::new("python3")
+        .arg(root.join("examples/sensitivity_table.py"))
+        .arg(format!("http://{addr}"))
+        .arg(id.to_string())
+        .arg(metric)
+        .output()
+        .expect("python3 runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("18 of 18 cases done"), "{text}");
+    assert_eq!(
+        text.lines()
+            .filter(|l| l.starts_with("| 1 |") || l.starts_with("| 2 |"))
+            .count(),
+        2,
+        "{text}"
+    );
+
     // Errors name what is wrong.
     let (st, e) = get_json(
         addr,

@@ -273,7 +273,7 @@ const CRACK_COLUMNS: &[Metric] = &[
 
 const MAIN: Metric = Metric::Column("metrics.main_cracks");
 
-/// The eight studies of issue 7, in the report's order, and one that shows both sides of a
+/// The paper's eight studies, in the report's order, and one that shows both sides of a
 /// choice the paper leaves open.
 pub const STUDIES: &[StudyDef] = &[
     StudyDef {
