@@ -370,7 +370,7 @@ function sweepPage(root, id) {
       renderTable();
       renderThumbs();
       renderPlot();
-      sens.refresh(metricKeys());
+      sens.refresh(metricKeys(), metricVaries);
     } catch (e) {
       if (alive) setChildren(head, errorBox(e));
     }
@@ -410,6 +410,11 @@ function sweepPage(root, id) {
     for (const c of state.cases) for (const k of Object.keys(flatNumbers(c.metrics))) keys.add(k);
     const main = MAIN_METRICS.filter((k) => keys.has(k));
     return [...main, ...[...keys].filter((k) => !main.includes(k)).sort()];
+  }
+
+  /** Whether the done cases disagree on metric `k`. */
+  function metricVaries(k) {
+    return new Set(state.cases.map((c) => flatNumbers(c.metrics)[k]).filter((v) => typeof v === 'number')).size > 1;
   }
 
   function columns() {
@@ -491,8 +496,7 @@ function sweepPage(root, id) {
     if (!state.param || !varied.includes(state.param)) state.param = varied[0] || null;
     if (!state.metric || !metrics.includes(state.metric)) {
       // The first main metric that differs between cases (a flat line says little).
-      const varies = (k) => new Set(state.cases.map((c) => flatNumbers(c.metrics)[k]).filter((v) => typeof v === 'number')).size > 1;
-      state.metric = metrics.find(varies) || metrics[0] || null;
+      state.metric = metrics.find(metricVaries) || metrics[0] || null;
     }
     const select = (opts, value, onchange, id) => h('select', { id, onchange: (ev) => onchange(ev.target.value) },
       opts.map((o) => h('option', { value: o, selected: o === value }, o)));
@@ -536,10 +540,12 @@ function sensitivityPanel(box, id) {
   const plots = [];
   const clearPlots = () => { while (plots.length) plots.pop().destroy(); };
 
-  async function refresh(metricNames) {
+  async function refresh(metricNames, varies) {
     if (state.off || state.busy) return;
     if (!state.metric || !metricNames.includes(state.metric)) {
-      state.metric = metricNames.includes('main_cracks') ? 'main_cracks' : (metricNames[0] || 'main_cracks');
+      // The first main metric that differs between cases: a constant one has no variance
+      // to share out, and its indices are undefined.
+      state.metric = metricNames.find(varies) || metricNames[0] || 'main_cracks';
     }
     state.busy = true;
     let r;
@@ -553,12 +559,12 @@ function sensitivityPanel(box, id) {
       state.busy = false;
     }
     box.hidden = false;
-    render(r, metricNames);
+    render(r, metricNames, varies);
   }
 
-  function render(r, metricNames) {
+  function render(r, metricNames, varies) {
     clearPlots();
-    const select = h('select', { id: 'sens-metric', onchange: (ev) => { state.metric = ev.target.value; refresh(metricNames); } },
+    const select = h('select', { id: 'sens-metric', onchange: (ev) => { state.metric = ev.target.value; refresh(metricNames, varies); } },
       metricNames.map((m) => h('option', { value: m, selected: m === state.metric }, m)));
     const title = r ? `Sensitivity (${r.mode === 'morris' ? 'Morris' : 'Sobol'})` : 'Sensitivity';
     const m = r && r.metrics[0];

@@ -202,13 +202,43 @@ test('a Morris sweep\'s page draws the sensitivity panel; a grid sweep\'s has no
   assert.equal(rows.length, 2);
   assert.match(rows[0], /base\.bond_factor/);
   // The numbers are the API's.
-  const api = await (await fetch(`${base}/api/sweeps/${id}/sensitivity?metric=metrics.main_cracks`)).json();
-  assert.equal(await page.$eval('#sens-metric', (s) => s.value), 'main_cracks');
+  const shown = await page.$eval('#sens-metric', (s) => s.value);
+  const api = await (await fetch(`${base}/api/sweeps/${id}/sensitivity?metric=metrics.${shown}`)).json();
+  // The first metric shown is one that varies, so its indices are defined.
+  assert.ok(api.metrics[0].factors.every((f) => f.mu_star.value !== null), JSON.stringify(api.metrics[0]));
+  // Each row's effect count is the API's; with two or more effects its mu* has an interval.
+  const effects = await page.$$eval('#sens-table tbody td:nth-child(5)', (t) => t.map((e) => Number(e.textContent)));
+  assert.deepEqual(effects, api.metrics[0].factors.map((f) => f.effects));
+  api.metrics[0].factors.forEach((f, i) => {
+    if (f.effects >= 2) assert.match(rows[i], /\[[-\d.e]+, [-\d.e]+\]/, `row ${i}: ${rows[i]}`);
+  });
   assert.equal(api.metrics[0].factors.length, 2);
   // Another metric re-reads the API.
   await page.selectOption('#sens-metric', 'microcracks_total');
   await waitFor('the panel to show the new metric', async () => /microcracks_total/.test(await page.textContent('#sens-summary')), 20000);
   await shot('sensitivity');
+});
+
+test('a Sobol sweep\'s panel shows ST bars with S1 dots', async () => {
+  const spec = { ...MORRIS_SWEEP, name: 'browser test: sobol', mode: 'sobol', n: 4, replicates: 1 };
+  delete spec.trajectories;
+  const r = await fetch(`${base}/api/sweeps`, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(spec) });
+  assert.equal(r.status, 201);
+  const { id, case_count } = await r.json();
+  assert.equal(case_count, 4 * (2 + 2));
+  await waitFor('the Sobol sweep to finish', async () => (await (await fetch(`${base}/api/sweeps/${id}`)).json()).finished, 240000, 500);
+  await page.goto(`${base}/#/sweeps/${id}`);
+  await page.waitForSelector('#sensitivity:not([hidden]) #sens-bars .uplot canvas');
+  assert.match(await page.textContent('#sensitivity h2'), /Sobol/);
+  // One replicate: no floor, and the summary says why.
+  assert.match(await page.textContent('#sens-summary'), /noise floor – \(needs replicates ≥ 2\)/);
+  const heads = await page.$$eval('#sens-table thead th', (t) => t.map((e) => e.textContent));
+  assert.ok(heads.some((t) => /^ST/.test(t)) && heads.some((t) => /^S1/.test(t)), `${heads}`);
+  // A metric that varies is shown first: its ST is a number for some factor.
+  const cells = await page.$$eval('#sens-table tbody td:nth-child(2)', (t) => t.map((e) => e.textContent));
+  assert.ok(cells.some((c) => /\d/.test(c)), `ST cells ${cells}`);
+  assert.equal(await page.$('#sens-scatter'), null, 'the mu*-sigma plane is Morris\'s');
+  await shot('sensitivity-sobol');
 });
 
 test('the cancel button cancels a sweep', async () => {
