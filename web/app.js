@@ -536,30 +536,36 @@ function sweepPage(root, id) {
  * not a sensitivity study (409) hides the panel for good.
  */
 function sensitivityPanel(box, id) {
-  const state = { off: false, metric: null, busy: false };
+  // `again`: a refresh asked for while one was in flight, run when it ends (the last event
+  // of a sweep, or a new metric, must not be lost).
+  const state = { off: false, metric: null, busy: false, again: null };
   const plots = [];
   const clearPlots = () => { while (plots.length) plots.pop().destroy(); };
 
   async function refresh(metricNames, varies) {
-    if (state.off || state.busy) return;
+    if (state.off) return;
+    if (state.busy) { state.again = [metricNames, varies]; return; }
     if (!state.metric || !metricNames.includes(state.metric)) {
       // The first main metric that differs between cases: a constant one has no variance
       // to share out, and its indices are undefined.
       state.metric = metricNames.find(varies) || metricNames[0] || 'main_cracks';
     }
     state.busy = true;
-    let r;
+    let r = null, failure = null;
     try {
       r = await api(`/api/sweeps/${id}/sensitivity?metric=${encodeURIComponent(`metrics.${state.metric}`)}`);
     } catch (e) {
-      if (e.status === 409 || e.status === 404) { state.off = true; box.hidden = true; return; }
-      // No done case has the metric yet (422): say so, keep the panel.
-      r = null;
+      // Not a sensitivity study: no panel, for good.
+      if ((e.status === 409 && e.body.field === 'mode') || e.status === 404) { state.off = true; box.hidden = true; return; }
+      // No done case has the metric yet (422): the panel says so; anything else is shown.
+      if (e.status !== 422) failure = e;
     } finally {
       state.busy = false;
     }
     box.hidden = false;
-    render(r, metricNames, varies);
+    if (failure) setChildren(box, h('h2', {}, 'Sensitivity'), errorBox(failure));
+    else render(r, metricNames, varies);
+    if (state.again) { const [m, v] = state.again; state.again = null; refresh(m, v); }
   }
 
   function render(r, metricNames, varies) {

@@ -246,12 +246,16 @@ impl SweepSpec {
                 }
                 Values::List(_) => {}
                 Values::Range(r) => {
-                    if !r.from.is_finite() || !r.to.is_finite() {
-                        return Err(FieldError::new(field, "from and to must be finite"));
+                    if !r.from.is_finite() || !r.to.is_finite() || !(r.to - r.from).is_finite() {
+                        return Err(FieldError::new(
+                            field,
+                            "from, to and their difference must be finite",
+                        ));
                     }
                     if r.log && (r.from <= 0.0 || r.to <= 0.0) {
+                        let end = if r.from <= 0.0 { "from" } else { "to" };
                         return Err(FieldError::new(
-                            format!("{field}.from"),
+                            format!("{field}.{end}"),
                             "a log range must stay above 0",
                         ));
                     }
@@ -309,11 +313,13 @@ impl SweepSpec {
                 Some(n) if !n.is_power_of_two() => {
                     return Err(FieldError::new(
                         "n",
-                        format!(
-                            "{n} is not a power of two; a Sobol sequence is balanced only at \
-                             powers of two (say {})",
-                            n.next_power_of_two()
-                        ),
+                        match n.checked_next_power_of_two() {
+                            Some(p) => format!(
+                                "{n} is not a power of two; a Sobol sequence is balanced only \
+                                 at powers of two (say {p})"
+                            ),
+                            None => format!("{n} is not a power of two (at most 2^31)"),
+                        },
                     ));
                 }
                 _ => {}
@@ -374,6 +380,12 @@ impl SweepSpec {
             return Err(FieldError::new(
                 "second_order",
                 "is only used in sobol mode",
+            ));
+        }
+        if self.second_order && self.vary.len() < 2 {
+            return Err(FieldError::new(
+                "second_order",
+                "second-order indices need at least two factors",
             ));
         }
         if self.mode == Mode::Zip {
@@ -651,8 +663,9 @@ impl SweepSpec {
 /// Levels of a Morris grid unless the spec says.
 pub const DEFAULT_MORRIS_LEVELS: u32 = 4;
 
-/// Whether the default scene holds a number at `name` (a dotted path), or an optional
-/// parameter left unset (null), which the scene's own check then types.
+/// Whether the default scene holds a real number at `name` (a dotted path), or an optional
+/// parameter left unset (null), which the scene's own check then types. Integer fields
+/// (`numerics.max_steps`) are not factors: a design's values are not integers.
 fn numeric_parameter(name: &str) -> bool {
     let doc = Scene::default().to_value();
     let mut at = &doc;
@@ -662,7 +675,7 @@ fn numeric_parameter(name: &str) -> bool {
             None => return true, // unknown names are the scene's to refuse, by name
         }
     }
-    at.is_number() || at.is_null()
+    at.is_f64() || at.is_null()
 }
 
 /// A float with no fraction, within the 64-bit integers, becomes that integer; anything else
@@ -1158,6 +1171,39 @@ mod tests {
             ),
             (tiny(json!({"trajectories": 2})), "trajectories"),
             (tiny(json!({"second_order": true})), "second_order"),
+            (five_factors("sobol", json!({"n": 2_147_483_649u64})), "n"),
+            (
+                with(
+                    "sobol",
+                    json!({"n": 4}),
+                    "base.friction",
+                    json!({"from": -1.7e308, "to": 1.7e308}),
+                ),
+                "vary.base.friction",
+            ),
+            (
+                with(
+                    "morris",
+                    json!({"trajectories": 2}),
+                    "base.bond_factor",
+                    json!({"from": 1, "to": -1, "log": true}),
+                ),
+                "vary.base.bond_factor.to",
+            ),
+            (
+                with(
+                    "morris",
+                    json!({"trajectories": 2}),
+                    "numerics.max_steps",
+                    json!({"from": 1, "to": 9}),
+                ),
+                "vary.numerics.max_steps",
+            ),
+            (
+                json!({"name": "x", "mode": "sobol", "n": 4, "second_order": true,
+                       "vary": {"base.friction": {"from": 0.1, "to": 0.2}}}),
+                "second_order",
+            ),
         ];
         for (v, field) in cases {
             let e = parse(v.clone()).unwrap_err();

@@ -5,7 +5,7 @@
 use mudcrack_engine::rng::Rng;
 
 /// Largest number of factors of a Sobol design: Saltelli's scheme draws 2D dimensions, and
-/// [`JOE_KUO`] holds 24.
+/// [`JOE_KUO`] with van der Corput's make 24.
 pub const SOBOL_MAX_FACTORS: usize = JOE_KUO.len().div_ceil(2);
 
 /// Morris's one-at-a-time trajectories (Morris 1991; Campolongo et al. 2007, without
@@ -37,28 +37,36 @@ impl MorrisDesign {
         );
         let p = levels as f64;
         let delta = p / (2.0 * (p - 1.0));
-        let starts = (levels / 2) as u64;
+        // A move is p/2 levels; the levels are kept as integers, so that a grid point is
+        // the same value (and scene) however a trajectory reached it.
+        let jump = (levels / 2) as u64;
+        let at = |level: u64| level as f64 / (p - 1.0);
         let mut rng = Rng::new(seed);
         let trajectories = (0..trajectories)
             .map(|_| {
-                // Per factor: its low value a (a level below 1 - delta) and whether the
-                // trajectory starts at a + delta and moves down.
-                let mut x: Vec<f64> = Vec::with_capacity(factors);
+                // Per factor: its low level (below 1 - delta) and whether the trajectory
+                // starts a jump above it and moves down.
+                let mut level: Vec<u64> = Vec::with_capacity(factors);
                 let mut down = Vec::with_capacity(factors);
                 for _ in 0..factors {
-                    let a = (rng.next_u64() % starts) as f64 / (p - 1.0);
+                    let low = rng.next_u64() % jump;
                     let d = rng.next_u64() % 2 == 1;
-                    x.push(if d { a + delta } else { a });
+                    level.push(if d { low + jump } else { low });
                     down.push(d);
                 }
                 let order = shuffled(factors, &mut rng);
-                let mut points = vec![x.clone()];
+                let mut points = vec![level.iter().map(|&l| at(l)).collect::<Vec<f64>>()];
                 let mut steps = Vec::with_capacity(factors);
                 for i in order {
-                    let step = if down[i] { -delta } else { delta };
-                    x[i] += step;
+                    let step = if down[i] {
+                        level[i] -= jump;
+                        -delta
+                    } else {
+                        level[i] += jump;
+                        delta
+                    };
                     steps.push((i, step));
-                    points.push(x.clone());
+                    points.push(level.iter().map(|&l| at(l)).collect());
                 }
                 Trajectory { points, steps }
             })
@@ -324,8 +332,8 @@ mod tests {
                 }
             }
             for x in t.points.iter().flatten() {
-                let level = x * 3.0;
-                assert!((level - level.round()).abs() < 1e-12 && (0.0..=1.0).contains(x));
+                // Exactly a grid value, however the trajectory got there.
+                assert!([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0].contains(x), "{x}");
             }
         }
         assert_eq!(

@@ -3,9 +3,12 @@
 //! the noise floor that seed noise alone would give.
 //!
 //! The outputs are per design point and per replicate (`outputs[point][replicate]`, `None`
-//! where a case is not done or its metric is undefined). A point's output is the mean of
-//! the replicates it has. Replicate k of every point runs the same seed, so the noise of a
-//! difference between two points is measured from the replicate-wise differences.
+//! where a case is not done or its metric is undefined). Replicate k of every point runs
+//! the same seed, so a difference between two points is the mean of the replicate-wise
+//! differences over the seeds both have: the seed noise they share cancels, as it does in
+//! the noise floor measured from the same differences, also where a seed is missing at one
+//! of them (a width is undefined for a seed without a crack). A point's own output (Sobol's
+//! yA, yB and the variance V) is the mean of the replicates it has.
 //! Nothing here knows of the engine or the service.
 
 use mudcrack_engine::rng::Rng;
@@ -49,11 +52,10 @@ pub struct MorrisResult {
 
 /// Morris's elementary effects EE = (y(x + step e_i) - y(x)) / step; mu is their mean, mu*
 /// the mean of |EE| (Campolongo et al. 2007), sigma their standard deviation (n - 1).
-/// The bootstrap resamples trajectories.
+/// The bootstrap resamples each factor's effects, one per trajectory.
 pub fn morris(design: &MorrisDesign, outputs: &[Vec<Option<f64>>]) -> MorrisResult {
     let d = design.factors;
     let stride = d + 1;
-    let mean = point_means(outputs);
     // effects[i]: (trajectory, EE) of factor i.
     let mut effects: Vec<Vec<(usize, f64)>> = vec![Vec::new(); d];
     // Variances of point-mean elementary effects, from replicate-wise effects.
@@ -61,12 +63,12 @@ pub fn morris(design: &MorrisDesign, outputs: &[Vec<Option<f64>>]) -> MorrisResu
     for (t, traj) in design.trajectories.iter().enumerate() {
         for (j, &(i, step)) in traj.steps.iter().enumerate() {
             let (p, q) = (t * stride + j, t * stride + j + 1);
-            if let (Some(y0), Some(y1)) = (mean[p], mean[q]) {
-                effects[i].push((t, (y1 - y0) / step));
-            }
             let paired: Vec<f64> = paired_differences(&outputs[p], &outputs[q])
                 .map(|dy| dy / step)
                 .collect();
+            if !paired.is_empty() {
+                effects[i].push((t, mean_of(&paired)));
+            }
             if let Some(v) = variance_of_mean(&paired) {
                 noise.push(v);
             }
@@ -137,7 +139,8 @@ pub struct SobolResult {
 /// mean((yA - yAB_i)^2) / 2V, and (Saltelli 2002) S2_ij = mean(yBA_i yAB_j - yA yB) / V
 /// minus S1_i and S1_j, with V the variance of yA and yB together. Outputs are centred on
 /// the mean of yA and yB first, which leaves the indices' expectations as they are and
-/// lowers their variance. The bootstrap resamples sample rows.
+/// lowers their variance. yAB_i - yA is paired by seed (module doc); S2's products of
+/// points cannot be, and use each point's mean. The bootstrap resamples sample rows.
 pub fn sobol(design: &SaltelliDesign, outputs: &[Vec<Option<f64>>]) -> SobolResult {
     let d = design.factors;
     let stride = design.stride();
@@ -159,12 +162,17 @@ pub fn sobol(design: &SaltelliDesign, outputs: &[Vec<Option<f64>>]) -> SobolResu
     let rows: Vec<usize> = (0..design.n)
         .filter(|&j| y(at(j, Role::A)).is_some() && y(at(j, Role::B)).is_some())
         .collect();
+    // yAB_i - yA per factor and row, over the seeds both have (`None`: no such seed).
+    let mut shift = vec![vec![None; design.n]; d];
     let mut noise = Vec::new();
-    for j in 0..design.n {
-        for i in 0..d {
+    for (i, column) in shift.iter_mut().enumerate() {
+        for (j, cell) in column.iter_mut().enumerate() {
             let diffs: Vec<f64> =
-                paired_differences(&outputs[at(j, Role::AB(i))], &outputs[at(j, Role::A)])
+                paired_differences(&outputs[at(j, Role::A)], &outputs[at(j, Role::AB(i))])
                     .collect();
+            if !diffs.is_empty() {
+                *cell = Some(mean_of(&diffs));
+            }
             if let Some(v) = variance_of_mean(&diffs) {
                 noise.push(v);
             }
@@ -174,16 +182,13 @@ pub fn sobol(design: &SaltelliDesign, outputs: &[Vec<Option<f64>>]) -> SobolResu
         (!noise.is_empty() && variance > 0.0).then(|| mean_of(&noise) / (2.0 * variance));
     let mut rng = Rng::new(BOOTSTRAP_SEED);
     let mut factors = Vec::with_capacity(d);
-    for i in 0..d {
-        // (yA, yB, yAB_i) per usable row.
+    for column in &shift {
+        // (yA, yB, yAB_i) per usable row, yAB_i as yA plus the paired difference.
         let triples: Vec<[f64; 3]> = rows
             .iter()
             .filter_map(|&j| {
-                Some([
-                    y(at(j, Role::A))?,
-                    y(at(j, Role::B))?,
-                    y(at(j, Role::AB(i)))?,
-                ])
+                let ya = y(at(j, Role::A))?;
+                Some([ya, y(at(j, Role::B))?, ya + column[j]?])
             })
             .collect();
         let indices = |t: &[[f64; 3]]| {
@@ -463,6 +468,36 @@ mod tests {
             "{:?}",
             r.factors[1].mu_star
         );
+    }
+
+    #[test]
+    fn a_seed_missing_at_one_point_does_not_bias_the_effects() {
+        // y = x1 + 10 * replicate: seed 1 adds 10 everywhere. Where the second point of a
+        // step lacks seed 1, the means would differ by 5 for no reason; the paired
+        // difference over seed 0 is the slope exactly.
+        let design = MorrisDesign::new(2, 6, 4, 3);
+        let mut outputs: Vec<Vec<Option<f64>>> = design
+            .points()
+            .iter()
+            .map(|x| (0..2).map(|r| Some(x[0] + 10.0 * r as f64)).collect())
+            .collect();
+        for o in outputs.iter_mut().skip(1).step_by(3) {
+            o[1] = None;
+        }
+        let r = morris(&design, &outputs);
+        assert!(
+            (r.factors[0].mu.value - 1.0).abs() < 1e-12,
+            "{:?}",
+            r.factors[0]
+        );
+        assert!(
+            r.factors[1].mu_star.value.abs() < 1e-12,
+            "{:?}",
+            r.factors[1]
+        );
+        // The middle point of every trajectory lacks seed 1, so no step has two seeds at
+        // both ends: nothing measures the noise.
+        assert_eq!(r.noise_floor, None);
     }
 
     #[test]

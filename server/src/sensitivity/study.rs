@@ -75,7 +75,7 @@ pub fn analyse(
     let points = spec.points();
     for c in cases {
         let expected = usize::try_from(c.point).ok().and_then(|p| points.get(p));
-        if expected.map(|e| serde_json::to_value(e).ok()) != Some(Some(c.params.clone())) {
+        if !expected.is_some_and(|e| same_point(e, &c.params)) {
             return Err(SensitivityError::DesignChanged {
                 case: c.id,
                 point: c.point,
@@ -153,6 +153,26 @@ pub fn analyse(
         design,
         metrics,
     })
+}
+
+/// Whether a case's stored parameters are the design point's. Numbers agree to 1e-9
+/// relative: a log range's values come from `ln` and `exp`, which another platform's maths
+/// library may round differently, and an older release put Morris's grid values a few ulps
+/// off depending on the direction a trajectory reached them.
+fn same_point(expected: &BTreeMap<String, Value>, stored: &Value) -> bool {
+    let Some(stored) = stored.as_object() else {
+        return false;
+    };
+    expected.len() == stored.len()
+        && expected
+            .iter()
+            .all(|(k, e)| match (e.as_f64(), stored.get(k)) {
+                (Some(a), Some(v)) => v
+                    .as_f64()
+                    .is_some_and(|b| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1e-300)),
+                (None, Some(v)) => e == v,
+                (_, None) => false,
+            })
 }
 
 /// A case's finite numeric metrics as `metrics.<name>` (flags and undefined ones left out).
@@ -404,7 +424,11 @@ mod tests {
             analyse(1, &s, &rows, Some("metrics.nope")),
             Err(SensitivityError::UnknownMetric { .. })
         ));
-        rows[1].params["base.bond_factor"] = json!(0.7);
+        // A few ulps off is the same point; a different value is another design.
+        let d = rows[1].params["base.bond_factor"].as_f64().unwrap();
+        rows[1].params["base.bond_factor"] = json!(d * (1.0 + 1e-15));
+        assert!(analyse(1, &s, &rows, None).is_ok());
+        rows[1].params["base.bond_factor"] = json!(d * 1.001);
         assert_eq!(
             analyse(1, &s, &rows, None).unwrap_err(),
             SensitivityError::DesignChanged { case: 2, point: 1 }
