@@ -100,6 +100,11 @@ pub fn to_parquet(rows: &[CaseRow], scenes: &[(i64, String)]) -> Result<Vec<u8>,
             cols.push((format!("{prefix}.{k}"), json_column(&values)));
         }
     }
+    columns_to_parquet(cols)
+}
+
+/// One Parquet file of named, nullable columns of equal length, in this order.
+pub fn columns_to_parquet(cols: Vec<(String, ArrayRef)>) -> Result<Vec<u8>, String> {
     let fields: Vec<Field> = cols
         .iter()
         .map(|(n, a)| Field::new(n, a.data_type().clone(), true))

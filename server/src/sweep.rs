@@ -279,7 +279,8 @@ impl SweepSpec {
                             ));
                         }
                     }
-                    if !matches!(self.mode, Mode::Lhs | Mode::Morris | Mode::Sobol)
+                    if self.mode != Mode::Lhs
+                        && !self.mode.is_sensitivity()
                         && r.steps.unwrap_or(0) == 0
                     {
                         return Err(FieldError::new(

@@ -4,8 +4,8 @@
 use axum::Json;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
-use axum::http::{StatusCode, header};
-use axum::response::{IntoResponse, Response};
+use axum::http::StatusCode;
+use axum::response::Response;
 use serde::Deserialize;
 
 use super::{ApiError, AppState, parse_id};
@@ -69,15 +69,5 @@ pub async fn parquet(
         .await
         .map_err(ApiError::internal)?
         .map_err(ApiError::internal)?;
-    Ok((
-        [
-            (header::CONTENT_TYPE, "application/vnd.apache.parquet"),
-            (
-                header::CONTENT_DISPOSITION,
-                "attachment; filename=\"sensitivity.parquet\"",
-            ),
-        ],
-        bytes,
-    )
-        .into_response())
+    Ok(super::parquet_download(bytes, "sensitivity.parquet"))
 }

@@ -5,7 +5,7 @@
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, Query, State};
-use axum::http::{StatusCode, header};
+use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
@@ -207,17 +207,7 @@ async fn parquet(State(s): State<AppState>, Path(raw): Path<String>) -> Result<R
         .await
         .map_err(ApiError::internal)?
         .map_err(ApiError::internal)?;
-    Ok((
-        [
-            (header::CONTENT_TYPE, "application/vnd.apache.parquet"),
-            (
-                header::CONTENT_DISPOSITION,
-                "attachment; filename=\"results.parquet\"",
-            ),
-        ],
-        bytes,
-    )
-        .into_response())
+    Ok(super::parquet_download(bytes, "results.parquet"))
 }
 
 async fn cancel(

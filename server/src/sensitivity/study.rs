@@ -5,9 +5,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
-use arrow_array::{ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray};
-use arrow_schema::{Field, Schema};
-use parquet::arrow::ArrowWriter;
+use arrow_array::{ArrayRef, BooleanArray, Float64Array, Int64Array, StringArray};
 use serde::Serialize;
 use serde_json::Value;
 
@@ -316,18 +314,9 @@ pub fn to_parquet(s: &Sensitivity) -> Result<Vec<u8>, String> {
             )),
         ),
     ];
-    let schema = Arc::new(Schema::new(
-        cols.iter()
-            .map(|(n, a)| Field::new(*n, a.data_type().clone(), true))
-            .collect::<Vec<_>>(),
-    ));
-    let batch = RecordBatch::try_new(schema.clone(), cols.into_iter().map(|(_, a)| a).collect())
-        .map_err(|e| e.to_string())?;
-    let mut buf = Vec::new();
-    let mut w = ArrowWriter::try_new(&mut buf, schema, None).map_err(|e| e.to_string())?;
-    w.write(&batch).map_err(|e| e.to_string())?;
-    w.close().map_err(|e| e.to_string())?;
-    Ok(buf)
+    crate::cases_table::columns_to_parquet(
+        cols.into_iter().map(|(n, a)| (n.to_string(), a)).collect(),
+    )
 }
 
 #[cfg(test)]
