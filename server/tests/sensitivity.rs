@@ -119,30 +119,6 @@ async fn a_tiny_morris_sweep_runs_to_done_and_its_sensitivity_has_every_index() 
     assert_eq!(value.value(first_mu_star), json_mu_star);
     assert!(!col("noise_floor").is_null(first_mu_star));
 
-    // The example script turns the answer into ranked Markdown tables.
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let out = std::process::Command::new("python3")
-        .arg(root.join("examples/sensitivity_table.py"))
-        .arg(format!("http://{addr}"))
-        .arg(id.to_string())
-        .arg(metric)
-        .output()
-        .expect("python3 runs");
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(text.contains("18 of 18 cases done"), "{text}");
-    assert_eq!(
-        text.lines()
-            .filter(|l| l.starts_with("| 1 |") || l.starts_with("| 2 |"))
-            .count(),
-        2,
-        "{text}"
-    );
-
     // Errors name what is wrong.
     let (st, e) = get_json(
         addr,
@@ -211,5 +187,43 @@ async fn bad_sensitivity_specs_get_a_422_naming_the_field_and_store_nothing() {
     }
     let (st, sweeps) = get_json(addr, "/api/sweeps").await;
     assert_eq!((st, sweeps), (200, json!([])), "nothing stored");
+    svc.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a Python (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
+async fn the_table_script_ranks_a_finished_morris_sweep() {
+    let dir = scratch("sensitivity-script");
+    let svc = serve::start(config(&dir, 2)).await.unwrap();
+    let addr = svc.addr;
+    let id = submit(addr, morris_spec()).await;
+    wait_finished(addr, id, Duration::from_secs(300)).await;
+    let metric = "metrics.microcracks_total";
+    // The example script turns the answer into ranked Markdown tables.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let out = std::process::Command::new(
+        std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into()),
+    )
+    .arg(root.join("examples/sensitivity_table.py"))
+    .arg(format!("http://{addr}"))
+    .arg(id.to_string())
+    .arg(metric)
+    .output()
+    .expect("python3 runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("18 of 18 cases done"), "{text}");
+    assert_eq!(
+        text.lines()
+            .filter(|l| l.starts_with("| 1 |") || l.starts_with("| 2 |"))
+            .count(),
+        2,
+        "{text}"
+    );
+
     svc.stop().await.unwrap();
 }
