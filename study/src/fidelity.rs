@@ -24,7 +24,7 @@ use mudcrack_engine::sample::{self, DepositionInputs};
 use mudcrack_engine::{Control, Scene};
 use serde::Serialize;
 
-use crate::plot::{Chart, LegendAt, Marker, Scale, Series, Style};
+use mudcrack_charts::{Chart, LegendAt, Marker, Scale, Series, Style};
 
 #[derive(Debug, clap::Args)]
 pub struct FidelityArgs {

@@ -28,7 +28,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::Value;
 use tiny_skia::{Color, Pixmap};
 
-use crate::plot::{Chart, LegendAt, Marker, Series, Style};
+use mudcrack_charts::{Chart, LegendAt, Marker, Series, Style};
 
 /// Arguments of `mudcrack report`.
 #[derive(Debug, Clone, clap::Args)]

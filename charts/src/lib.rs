@@ -6,7 +6,7 @@
 //! needed and the same chart gives the same bytes on any machine.
 //!
 //! ```
-//! use mudcrack_study::plot::{Chart, Series, Style};
+//! use mudcrack_charts::{Chart, Series, Style};
 //! let mut chart = Chart::new("sigma_t against w", "w (%)", "sigma_t (kPa)");
 //! chart.series.push(Series::new("paper, Eq. 13", Style::Line)
 //!     .with_points((0..=10).map(|k| { let w = 16.0 + k as f64; (w, 680.143 * (-0.124 * w).exp()) })));
@@ -213,16 +213,25 @@ impl Chart {
 
     /// The chart as PNG bytes.
     pub fn to_png(&self) -> Result<Vec<u8>, PlotError> {
-        let (w, h) = (self.width_px, self.height_px);
-        let rgb = self.to_rgb()?;
-        let mut out = Vec::new();
-        let mut enc = png::Encoder::new(&mut out, w, h);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        enc.write_header()
-            .and_then(|mut wr| wr.write_image_data(&rgb))
-            .map_err(|e| PlotError::Encode(e.to_string()))?;
-        Ok(out)
+        encode_png(self.width_px, self.height_px, &self.to_rgb()?)
+    }
+
+    /// Charts of one width stacked top to bottom, as one PNG (a figure of several panels).
+    pub fn stacked_png(charts: &[Chart]) -> Result<Vec<u8>, PlotError> {
+        let w = charts.first().map_or(0, |c| c.width_px);
+        if let Some(c) = charts.iter().find(|c| c.width_px != w) {
+            return Err(PlotError::Draw(format!(
+                "stacked charts must share a width: {} and {w} pixels",
+                c.width_px
+            )));
+        }
+        let mut rgb = Vec::new();
+        for c in charts {
+            // Rows of equal width: the stack is the panels' pixels one after the other.
+            rgb.extend(c.to_rgb()?);
+        }
+        let h: u32 = charts.iter().map(|c| c.height_px).sum();
+        encode_png(w, h, &rgb)
     }
 
     /// The chart as 8-bit RGB pixels, row by row.
@@ -494,6 +503,18 @@ fn tick(v: f64, scale: Scale) -> String {
 
 fn draw_error(e: impl std::fmt::Display) -> PlotError {
     PlotError::Draw(e.to_string())
+}
+
+/// 8-bit RGB pixels of `w` x `h` as PNG bytes.
+fn encode_png(w: u32, h: u32, rgb: &[u8]) -> Result<Vec<u8>, PlotError> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header()
+        .and_then(|mut wr| wr.write_image_data(rgb))
+        .map_err(|e| PlotError::Encode(e.to_string()))?;
+    Ok(out)
 }
 
 #[cfg(test)]
