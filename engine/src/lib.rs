@@ -6,6 +6,7 @@
 //! it watches progress and cancels through [`Control`]. Results are bit-identical for the
 //! same scene and seed, whatever the thread count of the rayon pool it runs in.
 
+pub mod calibrate;
 pub mod contact;
 pub mod control;
 pub mod cracks;
