@@ -5,6 +5,7 @@
 //                   crack-pattern thumbnails, cancel / retry failed / Parquet
 //   #/cases/ID      one case: scene, cost, cracks, pictures over its snapshots, time series
 //   #/submit        post a sweep
+//   #/calibrations  calibrate the bond laws to laboratory laws; #/calibrations/ID one of them
 //
 // Everything comes from the JSON API under /api (see /api/openapi.json).
 'use strict';
@@ -240,6 +241,8 @@ const routes = [
   [/^#\/sweeps\/(\d+)$/, sweepPage, 'sweeps'],
   [/^#\/cases\/(\d+)$/, casePage, 'sweeps'],
   [/^#\/submit$/, submitPage, 'submit'],
+  [/^#\/calibrations$/, calibrationsPage, 'calibrations'],
+  [/^#\/calibrations\/(\d+)$/, calibrationPage, 'calibrations'],
 ];
 
 let dispose = null;
@@ -1043,6 +1046,182 @@ function lineOfField(json, field) {
     if (idx >= 0) return idx;
   }
   return -1;
+}
+
+// ---------------------------------------------------------------------------------------
+// #/calibrations : calibrate the bond laws (laws.tn, laws.ec) to laboratory laws
+
+// The paper's Eqs. 13-14 on a small specimen: a few seconds. Without `base`, the paper's
+// 100 x 50 mm specimen (minutes per round).
+const EXAMPLE_CALIBRATION = {
+  name: 'Eqs. 13-14, small specimen',
+  base: { 'tensile.length_mm': 20, 'tensile.width_mm': 10, 'tensile.grip_mm': 2 },
+  targets: {
+    sigma_t_kpa: { offset: 0, scale: 680.143, rate: 0.124 },
+    e_mpa: { offset: 0.736, scale: 229.3, rate: 0.27 },
+    w_pct: [16.4, 18.85, 21.3, 23.75, 26.2],
+  },
+  seeds: [1, 2, 3],
+  tolerance: 0.03,
+  max_iterations: 8,
+};
+
+function calibrationsPage(root) {
+  document.title = 'Calibrations · mudcrack';
+  const body = h('tbody');
+  const status = h('p', { class: 'muted' }, 'Loading…');
+  const text = h('textarea', { id: 'calibration-json', spellcheck: 'false', rows: 16 });
+  text.value = JSON.stringify(EXAMPLE_CALIBRATION, null, 2);
+  const fieldError = h('div', { class: 'field-error', id: 'calibration-error', role: 'alert', hidden: true });
+  const submit = h('button', { type: 'submit', id: 'submit-calibration', class: 'primary' }, 'Calibrate');
+  root.append(
+    h('h1', {}, 'Calibrations'),
+    h('p', { class: 'muted' }, 'A calibration finds the bond laws ', h('code', {}, 'laws.tn'), ' and ', h('code', {}, 'laws.ec'),
+      ' (Eqs. 15-16) whose direct tensile tests give a soil\'s laboratory strength and modulus (', h('code', {}, 'targets'),
+      '; default the paper\'s Eqs. 13-14), on the specimen, packing recipe and seeds of ', h('code', {}, 'base'), ' and ',
+      h('code', {}, 'seeds'), '. Give ', h('code', {}, 'targets'), ' as laws (offset + scale exp(-rate w), kPa and MPa) or as ',
+      h('code', {}, '{"points": [{"w_pct", "sigma_t_kpa", "e_mpa"}, …]}'), '.'),
+    status,
+    h('table', { class: 'grid calibrations' },
+      h('thead', {}, h('tr', {}, ['#', 'Name', 'Status', 'Rounds', 'Submitted'].map((t) => h('th', { class: ['#', 'Rounds'].includes(t) ? 'num' : '' }, t)))),
+      body),
+    h('h2', {}, 'New calibration'),
+    h('form', {
+      id: 'calibration-form',
+      onsubmit: async (ev) => {
+        ev.preventDefault();
+        fieldError.hidden = true;
+        submit.disabled = true;
+        try {
+          const c = await api('/api/calibrations', { method: 'POST', body: text.value });
+          location.hash = `#/calibrations/${c.id}`;
+        } catch (e) {
+          const b = e instanceof ApiError ? e.body : { error: 'error', field: '', reason: String(e.message || e) };
+          fieldError.hidden = false;
+          fieldError.dataset.field = b.field || '';
+          setChildren(fieldError, h('strong', {}, b.error || 'error'), ' ', b.field ? h('code', { class: 'field' }, b.field) : null, ': ', b.reason || '');
+        } finally {
+          submit.disabled = false;
+        }
+      },
+    }, text, fieldError, h('div', { class: 'actions' }, submit)));
+
+  let alive = true;
+  const refresh = async () => {
+    try {
+      const list = await api('/api/calibrations');
+      if (!alive) return;
+      status.textContent = list.length ? '' : 'No calibrations yet.';
+      setChildren(body, ...list.map((c) => h('tr', { dataset: { calibration: c.id } },
+        h('td', { class: 'num' }, c.id),
+        h('td', {}, h('a', { href: `#/calibrations/${c.id}` }, c.name)),
+        h('td', {}, statusBadge(c.status)),
+        h('td', { class: 'num' }, c.rounds),
+        h('td', { class: 'small' }, fmtTime(c.created_at)))));
+    } catch (e) {
+      if (alive) setChildren(status, errorBox(e));
+    }
+  };
+  refresh();
+  const timer = setInterval(refresh, 2000);
+  return () => { alive = false; clearInterval(timer); };
+}
+
+function fmtPct(r) {
+  return r === null || r === undefined ? '–' : `${r >= 0 ? '+' : ''}${(100 * r).toFixed(1)} %`;
+}
+
+/** mean ± sd, and the misfit, of one quantity at one water content. */
+function measuredCell(spread, misfit, digits) {
+  return h('td', { class: 'num' }, `${fmtNum(spread.mean, digits)} ± ${fmtNum(spread.sd, 2)}`,
+    h('span', { class: Math.abs(misfit) <= 0.03 ? 'muted small' : 'small bad' }, ` (${fmtPct(misfit)})`));
+}
+
+function lawText(law, unit) {
+  return `${fmtNum(law.offset, 4)} + ${fmtNum(law.scale, 5)} exp(−${fmtNum(law.rate, 4)} w) ${unit}`;
+}
+
+function calibrationPage(root, id) {
+  document.title = `Calibration ${id} · mudcrack`;
+  const box = h('div', { id: 'calibration' }, h('p', { class: 'muted' }, 'Loading…'));
+  root.append(box);
+  let alive = true;
+  let timer = null;
+
+  const render = (c) => {
+    const r = c.result;
+    const rows = [];
+    if (r) {
+      const before = r.iterations[0].points;
+      const fit = r.iterations[r.best].points;
+      r.check.points.forEach((after, k) => {
+        const t = after.target;
+        rows.push(h('tr', {},
+          h('td', { class: 'num' }, t.w_pct),
+          h('td', { class: 'num' }, fmtNum(t.sigma_t_kpa, 4)),
+          measuredCell(before[k].sigma_t_kpa, before[k].residual_sigma_t, 4),
+          measuredCell(fit[k].sigma_t_kpa, fit[k].residual_sigma_t, 4),
+          measuredCell(after.sigma_t_kpa, after.residual_sigma_t, 4),
+          h('td', { class: 'num' }, fmtNum(t.e_mpa, 4)),
+          measuredCell(before[k].e_mpa, before[k].residual_e, 4),
+          measuredCell(fit[k].e_mpa, fit[k].residual_e, 4),
+          measuredCell(after.e_mpa, after.residual_e, 4)));
+      });
+    }
+    const useLaws = c.base ? h('button', {
+      type: 'button', id: 'use-laws', class: 'primary',
+      onclick: () => {
+        // The submit form's draft (or its example), with these laws in its `base`.
+        let draft;
+        try { draft = JSON.parse(sessionStorage.getItem('mudcrack.draft') || 'null'); } catch { draft = null; }
+        if (!draft || typeof draft !== 'object' || Array.isArray(draft)) draft = structuredClone(EXAMPLE_SWEEP);
+        draft.base = { ...(draft.base || {}), ...c.base };
+        sessionStorage.setItem('mudcrack.draft', JSON.stringify(draft, null, 2));
+        location.hash = '#/submit';
+      },
+    }, 'Use these laws in a sweep') : null;
+    setChildren(box,
+      h('div', { class: 'title-row' }, h('h1', {}, c.name), statusBadge(c.status),
+        c.status === 'queued' || c.status === 'running'
+          ? h('button', { type: 'button', id: 'cancel-calibration', onclick: async () => {
+            try { await api(`/api/calibrations/${id}/cancel`, { method: 'POST' }); refresh(); } catch (e) { flash(e.message, true); }
+          } }, 'Cancel') : null),
+      h('p', { class: 'muted' }, `Round ${c.rounds} of at most ${c.max_rounds}`,
+        r ? `; ${r.tests} tensile tests` : '', c.finished_at && c.started_at ? `, ${fmtDuration(c.finished_at - c.started_at)}` : ''),
+      c.status === 'running' ? progressBar(c.rounds / (c.max_rounds + 1), `round ${c.rounds}`) : null,
+      c.last_error ? h('div', { class: 'error', id: 'calibration-failure' }, c.last_error) : null,
+      r ? [
+        h('h2', {}, r.converged ? 'Calibrated laws' : 'Best fit (the targets were not met)'),
+        h('ul', { id: 'calibrated-laws' },
+          h('li', {}, 'Tn(w) = ', lawText(r.laws.tn, 'N')),
+          h('li', {}, 'Ec(w) = ', lawText(r.laws.ec, 'MPa'))),
+        h('div', { class: 'actions' }, useLaws),
+        h('h2', {}, 'Targets, before and after'),
+        h('p', { class: 'muted small' }, 'Mean ± standard deviation over the seeds, and the misfit to the target. Before: the start laws. ',
+          'Fit: the calibrated laws on the packings the rounds hold fixed (those the start laws deposit); the tolerance applies here. ',
+          'Check: the calibrated laws run as ordinary tensile-test cases, on the packings the cases will deposit; another draw of the packing noise.'),
+        h('table', { class: 'grid', id: 'calibration-table' },
+          h('thead', {}, h('tr', {}, ['w (%)', 'σt target (kPa)', 'before', 'fit', 'check', 'E target (MPa)', 'before', 'fit', 'check'].map((t) => h('th', { class: 'num' }, t)))),
+          h('tbody', {}, rows)),
+        c.links.plot ? h('img', { id: 'calibration-plot', class: 'plot', src: c.links.plot, alt: 'Tensile strength and modulus against water content: targets, before and after' }) : null,
+        h('h2', {}, 'Laws block'),
+        h('pre', { id: 'laws-json' }, JSON.stringify({ laws: r.laws }, null, 2)),
+      ] : null,
+      h('details', {}, h('summary', {}, 'Spec'), h('pre', {}, JSON.stringify(c.spec, null, 2))));
+  };
+
+  const refresh = async () => {
+    try {
+      const c = await api(`/api/calibrations/${id}`);
+      if (!alive) return;
+      render(c);
+      if (c.status === 'queued' || c.status === 'running') timer = setTimeout(refresh, 1000);
+    } catch (e) {
+      if (alive) setChildren(box, errorBox(e));
+    }
+  };
+  refresh();
+  return () => { alive = false; clearTimeout(timer); };
 }
 
 // ---------------------------------------------------------------------------------------

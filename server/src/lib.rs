@@ -3,6 +3,7 @@
 //! The `mudcrack` binary's commands are built on this library.
 
 pub mod api;
+pub mod calibration;
 pub mod case;
 pub mod cases_table;
 pub mod estimate;

@@ -53,6 +53,11 @@ enum Command {
     /// metrics in the database (reused cases too). Safe while `serve` runs; a second run
     /// changes nothing.
     Reanalyse(ReanalyseArgs),
+    /// Calibrate the bond laws (laws.tn, laws.ec) so that the direct tensile test gives a
+    /// soil's laboratory strength and modulus (default: the paper's Eqs. 13-14): writes
+    /// laws.json (for --scene or a sweep's base), calibration.json and fig7.png into --out.
+    /// Exits 1 if the targets are not met within --tolerance (the best fit is written).
+    Calibrate(CalibrateArgs),
     /// Write docs/REPRODUCTION.md and its pictures from the studies that
     /// examples/reproduce.sh collected.
     Report(mudcrack_study::report::ReportArgs),
@@ -250,6 +255,55 @@ struct RunArgs {
     no_packing_cache: bool,
 }
 
+#[derive(Debug, clap::Args)]
+struct CalibrateArgs {
+    /// Scene JSON file of the cases to calibrate for: its tensile specimen (`tensile.*`),
+    /// packing recipe (`sample.*`), numerics and start laws; default: the baseline scene.
+    #[arg(long, value_name = "FILE")]
+    scene: Option<PathBuf>,
+    /// Override one scene parameter, as `run --set`. Repeatable.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    sets: Vec<String>,
+    /// Targets as a CSV table with columns w_pct, sigma_t_kpa, e_mpa; default: Eqs. 13-14.
+    #[arg(long, value_name = "FILE")]
+    targets: Option<PathBuf>,
+    /// Water contents of the default targets (Eqs. 13-14), %, comma-separated; default: five
+    /// from drying.w_final_pct to drying.w_initial_pct.
+    #[arg(
+        long,
+        value_name = "W,...",
+        value_delimiter = ',',
+        conflicts_with = "targets"
+    )]
+    w: Option<Vec<f64>>,
+    /// Seeds (packings) of the tensile tests at each water content, comma-separated.
+    #[arg(
+        long,
+        value_name = "S,...",
+        value_delimiter = ',',
+        default_value = "1,2,3"
+    )]
+    seeds: Vec<u64>,
+    /// Largest accepted relative misfit of either quantity at any water content.
+    #[arg(long, value_name = "FRACTION", default_value_t = 0.03)]
+    tolerance: f64,
+    /// Rounds of tensile tests before giving up (the first measures the start laws).
+    #[arg(long, value_name = "N", default_value_t = 8)]
+    max_iterations: usize,
+    /// Directory for laws.json, calibration.json and fig7.png (created if missing).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Worker threads of the engine (results do not depend on it); default: all cores.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    threads: Option<u32>,
+    /// Keep settled packings in DIR, as `run --packings`; default: the user's cache.
+    #[arg(long, value_name = "DIR")]
+    packings: Option<PathBuf>,
+    /// Neither read nor keep packings.
+    #[arg(long, conflicts_with = "packings")]
+    no_packing_cache: bool,
+}
+
 /// Where `run` keeps packings unless told otherwise: the XDG cache directory
 /// (`$XDG_CACHE_HOME`, else `$HOME/.cache`), `mudcrack/packings` in it; `None` when neither
 /// variable is set (absolute).
@@ -277,6 +331,7 @@ fn main() -> ExitCode {
         Command::ExportVtk(args) => export_vtk(&args),
         Command::Analyse(args) => analyse(&args),
         Command::Reanalyse(args) => reanalyse(&args),
+        Command::Calibrate(args) => calibrate(&args),
         Command::Report(args) => report_cmd(&args),
         Command::Bench(args) => scene_from(args.scene.as_deref(), &args.sets).and_then(|scene| {
             output_dir("--packings", &args.packings)?;
@@ -419,12 +474,9 @@ fn scene_from(file: Option<&std::path::Path>, sets: &[String]) -> anyhow::Result
     Ok(scene)
 }
 
-fn run(args: &RunArgs) -> anyhow::Result<()> {
-    // Validate everything before any work or any file: bad input leaves nothing behind.
-    let scene = load_scene(args)?;
-    // Then the output directories, still before the simulation.
-    output_dir("--out", &args.out)?;
-    let packing_dir = match (&args.packings, args.no_packing_cache) {
+/// The packing directory of `--packings DIR` / `--no-packing-cache`, else the user's cache.
+fn packing_dir_of(packings: &Option<PathBuf>, no_cache: bool) -> anyhow::Result<Option<PathBuf>> {
+    Ok(match (packings, no_cache) {
         (Some(dir), _) => {
             output_dir("--packings", dir)?;
             Some(dir.clone())
@@ -441,7 +493,123 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
                 }
             })
         }
+    })
+}
+
+fn calibrate(args: &CalibrateArgs) -> anyhow::Result<()> {
+    use mudcrack::calibration::{self, CalibrationSpec};
+    use mudcrack_engine::calibrate::{Targets, calibrate};
+    // Everything is checked before any test runs or any file is written.
+    let scene = scene_from(args.scene.as_deref(), &args.sets)?;
+    let targets = match (&args.targets, &args.w) {
+        (Some(path), _) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            calibration::targets_from_csv(&text).map_err(|e| {
+                BadInput(format!(
+                    "--targets {}: {}: {}",
+                    path.display(),
+                    e.field,
+                    e.reason
+                ))
+            })?
+        }
+        (None, w) => match Targets::paper() {
+            Targets::Laws {
+                sigma_t_kpa, e_mpa, ..
+            } => Targets::Laws {
+                sigma_t_kpa,
+                e_mpa,
+                w_pct: w.clone(),
+            },
+            table => table,
+        },
     };
+    let spec = CalibrationSpec {
+        targets,
+        seeds: args.seeds.clone(),
+        tolerance: args.tolerance,
+        max_iterations: args.max_iterations,
+        ..CalibrationSpec::default()
+    };
+    let resolved = spec
+        .resolve_on(scene)
+        .map_err(|e| BadInput(format!("{}: {}", e.field, e.reason)))?;
+    output_dir("--out", &args.out)?;
+    let packing_dir = packing_dir_of(&args.packings, args.no_packing_cache)?;
+    let store = packing_dir.as_ref().map(PackingDir::new);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.unwrap_or(0) as usize)
+        .build()
+        .context("cannot start the engine's threads")?;
+    let ctrl = Control {
+        packings: store.as_ref().map(|s| s as &dyn PackingStore),
+        ..Control::default()
+    };
+    let (n_w, n_seeds) = (resolved.targets.len(), resolved.options.seeds.len());
+    let mut out = std::io::stdout();
+    writeln!(
+        out,
+        "calibrating laws.tn and laws.ec: {n_w} water contents x {n_seeds} seeds per round, tolerance {} %",
+        100.0 * resolved.options.tolerance
+    )?;
+    let started = std::time::Instant::now();
+    let mut log_error = None;
+    let cal = pool.install(|| {
+        calibrate(&resolved.scene, &resolved.targets, &resolved.options, &ctrl, &mut |it| {
+            let worst = it
+                .points
+                .iter()
+                .map(|p| format!("{:+.1}/{:+.1}", 100.0 * p.residual_sigma_t, 100.0 * p.residual_e))
+                .collect::<Vec<_>>()
+                .join(" ");
+            let line = writeln!(
+                out,
+                "round {}: worst misfit {:.2} % ({:.0} s); sigma_t/E misfit % by w: {worst}\n  tn = {:.4} + {:.4} exp(-{:.5} w) N, ec = {:.4} + {:.4} exp(-{:.5} w) MPa",
+                it.index,
+                100.0 * it.worst_residual,
+                started.elapsed().as_secs_f64(),
+                it.laws.tn.offset, it.laws.tn.scale, it.laws.tn.rate,
+                it.laws.ec.offset, it.laws.ec.scale, it.laws.ec.rate,
+            );
+            if let Err(e) = line {
+                log_error.get_or_insert(e);
+            }
+        })
+    });
+    if let Some(e) = log_error {
+        return Err(e.into());
+    }
+    let cal = cal?;
+    calibration::write_dir(&args.out, &cal)?;
+    writeln!(
+        out,
+        "\n{}\n{} tensile tests in {:.0} s; the check runs the calibrated laws on the packings \
+         the cases will deposit\n{}\nwritten: {}/laws.json, calibration.json, fig7.png",
+        calibration::residual_table(&cal),
+        cal.tests,
+        started.elapsed().as_secs_f64(),
+        serde_json::to_string(&calibration::laws_json(&cal))?,
+        args.out.display()
+    )?;
+    if !cal.converged {
+        anyhow::bail!(
+            "the targets were not met within {} % in {} rounds: the best fit (round {}, worst misfit {:.2} %) is written",
+            100.0 * cal.options.tolerance,
+            cal.iterations.len(),
+            cal.best,
+            100.0 * cal.fitted().worst_residual
+        );
+    }
+    Ok(())
+}
+
+fn run(args: &RunArgs) -> anyhow::Result<()> {
+    // Validate everything before any work or any file: bad input leaves nothing behind.
+    let scene = load_scene(args)?;
+    // Then the output directories, still before the simulation.
+    output_dir("--out", &args.out)?;
+    let packing_dir = packing_dir_of(&args.packings, args.no_packing_cache)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.unwrap_or(0) as usize)
         .build()

@@ -681,7 +681,7 @@ fn numeric_parameter(name: &str) -> bool {
 
 /// A float with no fraction, within the 64-bit integers, becomes that integer; anything else
 /// stays as it is (and serde names it if it is the wrong type).
-fn integral_to_integer(v: &mut Value) {
+pub(crate) fn integral_to_integer(v: &mut Value) {
     const TWO_63: f64 = 9_223_372_036_854_775_808.0;
     let Some(f) = v.as_f64().filter(|f| v.is_f64() && f.fract() == 0.0) else {
         return;

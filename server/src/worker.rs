@@ -13,6 +13,7 @@
 //! run on the data directory (this one's at start) gives them back uncharged as soon as
 //! the dead run's lock is free (see [`crate::runs`]).
 //! Every claim, progress report and end of a case is told to [`Events`] (never blocking).
+//! Between cases a worker also runs the queued calibrations ([`crate::calibration::job`]).
 
 use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
@@ -200,6 +201,21 @@ struct Worker {
 impl Worker {
     fn run(self) {
         while !self.shutdown.load(Ordering::SeqCst) {
+            // Calibrations first: one is a handful of tensile tests that a user waits for.
+            let lent = crate::calibration::job::Worker {
+                db: &self.db,
+                rt: &self.rt,
+                engine: &self.engine,
+                data_dir: &self.cfg.data_dir,
+                run: self.cfg.run.id(),
+                owner: &self.owner,
+                shutdown: &self.shutdown,
+            };
+            match crate::calibration::job::claim_and_run(&lent) {
+                Ok(true) => continue,
+                Ok(false) => {}
+                Err(e) => tracing::error!(error = %e, "claiming a calibration failed"),
+            }
             let by = Claimant {
                 run: self.cfg.run.id(),
                 owner: &self.owner,

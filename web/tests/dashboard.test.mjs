@@ -39,6 +39,17 @@ const MORRIS_SWEEP = {
   trajectories: 3,
   replicates: 2,
 };
+// A calibration on a 6 x 3 mm specimen: each of its tensile tests takes well under a second.
+const CALIBRATION = {
+  name: 'browser test: calibration',
+  base: { 'tensile.length_mm': 6, 'tensile.width_mm': 3, 'tensile.grip_mm': 1 },
+  targets: {
+    sigma_t_kpa: { offset: 0, scale: 680.143, rate: 0.124 },
+    e_mpa: { offset: 0.736, scale: 229.3, rate: 0.27 },
+    w_pct: [16.4, 21.3, 26.2],
+  },
+  seeds: [1],
+};
 // Out of range: the server names the field.
 const BAD_SWEEP = {
   name: 'browser test: bad',
@@ -292,6 +303,47 @@ test('a bad sweep submitted through the form shows the field error', async () =>
   const after = await (await fetch(`${base}/api/sweeps`)).json();
   assert.equal(after.length, before.length, 'nothing stored');
   await shot('submit-error');
+});
+
+test('a calibration runs from its page; "use these laws" pre-fills the sweep form', async () => {
+  await page.goto(`${base}/#/calibrations`);
+  // A bad one first: the field is named and nothing is stored.
+  const bad = { ...CALIBRATION, targets: { points: [{ w_pct: 16.4, sigma_t_kpa: -1, e_mpa: 3 }] } };
+  await page.fill('#calibration-json', JSON.stringify(bad, null, 2));
+  await page.click('#submit-calibration');
+  await page.waitForSelector('#calibration-error:not([hidden])');
+  assert.equal(await page.getAttribute('#calibration-error', 'data-field'), 'targets.points[0].sigma_t_kpa');
+  assert.deepEqual(await (await fetch(`${base}/api/calibrations`)).json(), []);
+
+  await page.fill('#calibration-json', JSON.stringify(CALIBRATION, null, 2));
+  await page.click('#submit-calibration');
+  await page.waitForURL(/#\/calibrations\/\d+$/);
+  const id = page.url().match(/(\d+)$/)[1];
+  await page.waitForSelector('#calibration-table tbody tr', { timeout: 120000 });
+  assert.match(await page.textContent('#calibration h1 + .badge, #calibration .badge'), /done/);
+  // One row per target water content; the start laws miss sigma_t by about 80 %.
+  assert.equal(await page.$$eval('#calibration-table tbody tr', (r) => r.length), 3);
+  const before = await page.textContent('#calibration-table tbody tr:first-child td:nth-child(3)');
+  assert.match(before, /\(-[5-9]\d\.\d %\)/, before);
+  assert.match(await page.textContent('#calibrated-laws'), /Tn\(w\) = .* N/);
+  await waitFor('the Fig. 7 plot', () => imagesLoaded('#calibration-plot'), 10000);
+  const laws = JSON.parse(await page.textContent('#laws-json')).laws;
+  await shot('calibration');
+
+  // The list shows it done.
+  await page.goto(`${base}/#/calibrations`);
+  await page.waitForSelector(`tr[data-calibration="${id}"] .badge`);
+  assert.match(await page.textContent(`tr[data-calibration="${id}"]`), /done/);
+
+  await page.goto(`${base}/#/calibrations/${id}`);
+  await page.click('#use-laws');
+  await page.waitForURL(/#\/submit$/);
+  const draft = JSON.parse(await page.inputValue('#sweep-json'));
+  assert.equal(draft.base['laws.tn.scale'], laws.tn.scale);
+  assert.equal(draft.base['laws.ec.offset'], laws.ec.offset);
+  // The rest of the draft is kept: the example sweep's own base.
+  assert.ok('sample.length_mm' in draft.base, JSON.stringify(draft.base));
+  await page.evaluate(() => sessionStorage.removeItem('mudcrack.draft'));
 });
 
 test('without server-sent events the list falls back to polling', async () => {

@@ -23,6 +23,7 @@ use tower_http::services::ServeDir;
 use crate::queue::Db;
 use crate::sweep::FieldError;
 
+pub mod calibrations;
 pub mod cases;
 pub mod events;
 pub mod health;
@@ -58,6 +59,7 @@ pub fn app(state: AppState) -> Router {
     let api = Router::new()
         .nest("/api/sweeps", sweeps::router())
         .nest("/api/cases", cases::router())
+        .nest("/api/calibrations", calibrations::router())
         .nest("/api/health", health::router())
         .nest("/api/events", events::router())
         .nest("/api/openapi.json", openapi::router())

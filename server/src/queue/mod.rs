@@ -1,5 +1,5 @@
 //! The SQLite job queue: every SQL statement of the service lives here (the Slurm
-//! executor's own tables in [`slurm`]).
+//! executor's own tables in [`slurm`], the calibration jobs in [`calibrations`]).
 //!
 //! A case is a row of `jobs`. A worker claims one with a single `UPDATE ... RETURNING`
 //! (highest priority, then oldest), holds it with a lease it renews by heartbeats, and
@@ -20,6 +20,7 @@ use sqlx::{Row, SqlitePool};
 
 use crate::sweep::{Case, SweepSpec};
 
+pub mod calibrations;
 pub mod slurm;
 
 pub type Db = SqlitePool;

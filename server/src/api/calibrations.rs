@@ -1,0 +1,138 @@
+//! `/api/calibrations`: submit a calibration of the bond laws ([`crate::calibration`]), list
+//! them, one with its result (the laws block, the residuals of every round and the check),
+//! its Fig. 7-style plot, and cancel one. The pool's workers run them between cases.
+
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{Path, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde_json::{Value, json};
+
+use super::{ApiError, AppState, parse_id};
+use crate::calibration::CalibrationSpec;
+use crate::calibration::job::calibration_dir;
+use crate::queue::{self, calibrations as sql};
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/", post(create).get(list))
+        .route("/{id}", get(show))
+        .route("/{id}/plot.png", get(plot))
+        .route("/{id}/cancel", post(cancel))
+}
+
+async fn create(
+    State(s): State<AppState>,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Response, ApiError> {
+    let body = body?;
+    let spec = CalibrationSpec::parse(&body).map_err(invalid)?;
+    spec.resolve().map_err(invalid)?;
+    if s.executor != "pool" {
+        return Err(ApiError::conflict(
+            "executor",
+            format!(
+                "calibrations run on the in-process worker pool; this service runs its cases \
+                 on {} (run `mudcrack calibrate` instead, or a service with --executor pool)",
+                s.executor
+            ),
+        ));
+    }
+    let text = serde_json::to_string(&spec).map_err(ApiError::internal)?;
+    let id = sql::create(&s.db, &spec.name, &text, queue::now()).await?;
+    tracing::info!(calibration = id, name = %spec.name, "calibration queued");
+    Ok((StatusCode::CREATED, Json(view(&s, id).await?)).into_response())
+}
+
+/// A spec's field error as a 422 (400 for a body that is not a JSON object).
+fn invalid(e: crate::sweep::FieldError) -> ApiError {
+    let (status, error) = if e.field == "body" {
+        (StatusCode::BAD_REQUEST, "malformed request")
+    } else {
+        (StatusCode::UNPROCESSABLE_ENTITY, "invalid calibration")
+    };
+    ApiError::new(status, error, e.field, e.reason)
+}
+
+async fn list(State(s): State<AppState>) -> Result<Json<Vec<sql::CalibrationRow>>, ApiError> {
+    Ok(Json(sql::list(&s.db).await?))
+}
+
+/// A calibration: its row, spec, result (`null` until it ends; a failed one may have its
+/// best fit), the laws block ready for a sweep's `base`, and links.
+async fn view(s: &AppState, id: i64) -> Result<Value, ApiError> {
+    let (row, spec, result) = sql::get(&s.db, id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("id", format!("no calibration {id}")))?;
+    let spec: Value = serde_json::from_str(&spec).map_err(ApiError::internal)?;
+    let result: Option<Value> = result
+        .map(|r| serde_json::from_str(&r))
+        .transpose()
+        .map_err(ApiError::internal)?;
+    let mut v = serde_json::to_value(&row).map_err(ApiError::internal)?;
+    v["max_rounds"] = spec["max_iterations"].clone();
+    // The `base` entries that a sweep takes to run on these laws.
+    v["base"] = match &result {
+        Some(r) => laws_as_base(&r["laws"]),
+        None => Value::Null,
+    };
+    v["spec"] = spec;
+    let has_plot = s
+        .data_dir
+        .join(calibration_dir(id))
+        .join("fig7.png")
+        .is_file();
+    v["links"] = json!({
+        "self": format!("/api/calibrations/{id}"),
+        "plot": has_plot.then(|| format!("/api/calibrations/{id}/plot.png")),
+    });
+    v["result"] = result.unwrap_or(Value::Null);
+    Ok(v)
+}
+
+/// `{"tn": {"offset", ...}, "ec": {...}}` as dotted `base` entries: `{"laws.tn.offset": ..}`.
+fn laws_as_base(laws: &Value) -> Value {
+    let mut base = serde_json::Map::new();
+    for law in ["tn", "ec"] {
+        for part in ["offset", "scale", "rate"] {
+            base.insert(format!("laws.{law}.{part}"), laws[law][part].clone());
+        }
+    }
+    Value::Object(base)
+}
+
+async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json<Value>, ApiError> {
+    let id = parse_id(&raw, "id")?;
+    Ok(Json(view(&s, id).await?))
+}
+
+async fn plot(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Response, ApiError> {
+    let id = parse_id(&raw, "id")?;
+    if sql::get(&s.db, id).await?.is_none() {
+        return Err(ApiError::not_found("id", format!("no calibration {id}")));
+    }
+    let path = s.data_dir.join(calibration_dir(id)).join("fig7.png");
+    match tokio::fs::read(&path).await {
+        Ok(bytes) => Ok(([(header::CONTENT_TYPE, "image/png")], bytes).into_response()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(ApiError::not_found(
+            "id",
+            format!("calibration {id} has no plot yet (it has not ended with a result)"),
+        )),
+        Err(e) => Err(ApiError::internal(e)),
+    }
+}
+
+async fn cancel(
+    State(s): State<AppState>,
+    Path(raw): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    let id = parse_id(&raw, "id")?;
+    if sql::get(&s.db, id).await?.is_none() {
+        return Err(ApiError::not_found("id", format!("no calibration {id}")));
+    }
+    let cancelled = sql::cancel(&s.db, id, queue::now()).await?;
+    Ok(Json(json!({"id": id, "cancelled": cancelled})))
+}

@@ -1,0 +1,160 @@
+//! A calibration job on a worker of the pool: claimed from the `calibrations` table, run on
+//! the engine's threads, its files written to `DIR/calibrations/<id>` (under a temporary
+//! name, then renamed) before it is marked ended. A cancel through the API or a shutdown
+//! stops the engine within a second; on shutdown the job goes back to the queue, and if the
+//! process dies the next run's recovery gives it back (see [`crate::runs`]).
+
+use std::panic::AssertUnwindSafe;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use mudcrack_engine::Control;
+use mudcrack_engine::calibrate::{CalibrationError, calibrate};
+
+use super::CalibrationSpec;
+use crate::packings::PackingDir;
+use crate::queue::calibrations as sql;
+use crate::queue::{self, CaseStatus, Db};
+
+/// A calibration's directory, relative to the data directory.
+pub fn calibration_dir(id: i64) -> PathBuf {
+    Path::new("calibrations").join(id.to_string())
+}
+
+/// What a worker lends a calibration job.
+#[derive(Debug)]
+pub struct Worker<'a> {
+    pub db: &'a Db,
+    pub rt: &'a tokio::runtime::Handle,
+    pub engine: &'a rayon::ThreadPool,
+    pub data_dir: &'a Path,
+    pub run: &'a str,
+    pub owner: &'a str,
+    pub shutdown: &'a Arc<AtomicBool>,
+}
+
+/// Claims the oldest queued calibration and runs it to its end; `false` if none was queued.
+pub fn claim_and_run(w: &Worker) -> Result<bool, sqlx::Error> {
+    let Some((id, spec)) =
+        w.rt.block_on(sql::claim(w.db, w.run, w.owner, queue::now()))?
+    else {
+        return Ok(false);
+    };
+    let span = tracing::info_span!("calibration", id);
+    let _enter = span.enter();
+    tracing::info!("running");
+    run(w, id, &spec);
+    Ok(true)
+}
+
+fn run(w: &Worker, id: i64, spec: &str) {
+    let resolved = match CalibrationSpec::parse(spec.as_bytes()).and_then(|s| s.resolve()) {
+        Ok(r) => r,
+        Err(e) => {
+            let why = format!("stored spec is invalid: {}: {}", e.field, e.reason);
+            return end(w, id, CaseStatus::Failed, None, Some(&why));
+        }
+    };
+    let cancel = Arc::new(AtomicBool::new(false));
+    let finished = Arc::new(AtomicBool::new(false));
+    // Once a second: a shutdown or a cancel through the API stops the engine.
+    let watch = w.rt.spawn({
+        let (db, owner) = (w.db.clone(), w.owner.to_string());
+        let (cancel, finished, shutdown) = (cancel.clone(), finished.clone(), w.shutdown.clone());
+        async move {
+            while !finished.load(Ordering::SeqCst) {
+                tokio::time::sleep(Duration::from_millis(200)).await;
+                let gone = matches!(sql::held(&db, id, &owner).await, Ok(false));
+                if shutdown.load(Ordering::SeqCst) || gone {
+                    cancel.store(true, Ordering::SeqCst);
+                }
+            }
+        }
+    });
+    let packings = PackingDir::for_run(w.data_dir.join("packings"), w.run);
+    let ctrl = Control {
+        cancel: Some(&cancel),
+        progress: None,
+        packings: Some(&packings),
+    };
+    let mut rounds = 0;
+    let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
+        w.engine.install(|| {
+            calibrate(
+                &resolved.scene,
+                &resolved.targets,
+                &resolved.options,
+                &ctrl,
+                &mut |it| {
+                    rounds += 1;
+                    tracing::info!(round = it.index, worst = it.worst_residual, "round done");
+                    let _ = w.rt.block_on(sql::round_done(w.db, id, w.owner, rounds));
+                },
+            )
+        })
+    }));
+    finished.store(true, Ordering::SeqCst);
+    let _ = w.rt.block_on(watch);
+    match result {
+        Err(_) => end(w, id, CaseStatus::Failed, None, Some("the engine panicked")),
+        Ok(Err(CalibrationError::Cancelled)) if w.shutdown.load(Ordering::SeqCst) => {
+            match w.rt.block_on(sql::release(w.db, id, w.owner)) {
+                Ok(_) => tracing::info!("shutting down: calibration back in the queue"),
+                Err(e) => tracing::error!(error = %e, "cannot release the calibration"),
+            }
+        }
+        Ok(Err(CalibrationError::Cancelled)) => tracing::info!("cancelled: nothing written"),
+        Ok(Err(e)) => end(w, id, CaseStatus::Failed, None, Some(&e.to_string())),
+        Ok(Ok(cal)) => {
+            let json = match serde_json::to_string(&cal) {
+                Ok(j) => j,
+                Err(e) => return end(w, id, CaseStatus::Failed, None, Some(&e.to_string())),
+            };
+            let rel = calibration_dir(id);
+            let target = w.data_dir.join(&rel);
+            let tmp = target.with_file_name(crate::runs::temporary_name(&id.to_string(), w.run));
+            let written = super::write_dir(&tmp, &cal).and_then(|()| {
+                match std::fs::remove_dir_all(&target) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e.into()),
+                    _ => {}
+                }
+                Ok(std::fs::rename(&tmp, &target)?)
+            });
+            if let Err(e) = written {
+                let _ = std::fs::remove_dir_all(&tmp);
+                let why = format!("cannot write the calibration's files: {e}");
+                return end(w, id, CaseStatus::Failed, Some(&json), Some(&why));
+            }
+            if cal.converged {
+                end(w, id, CaseStatus::Done, Some(&json), None);
+            } else {
+                let why = format!(
+                    "the targets were not met within {} % in {} rounds; the best fit (round {}) \
+                     misses by {:.2} %",
+                    100.0 * cal.options.tolerance,
+                    cal.iterations.len(),
+                    cal.best,
+                    100.0 * cal.fitted().worst_residual
+                );
+                end(w, id, CaseStatus::Failed, Some(&json), Some(&why));
+            }
+        }
+    }
+}
+
+fn end(w: &Worker, id: i64, status: CaseStatus, result: Option<&str>, error: Option<&str>) {
+    if let Some(e) = error {
+        tracing::warn!(error = e, "calibration failed");
+    }
+    let now = queue::now();
+    match w
+        .rt
+        .block_on(sql::finish(w.db, id, w.owner, status, result, error, now))
+    {
+        Ok(true) => tracing::info!(%status, "calibration ended"),
+        Ok(false) => tracing::warn!("calibration no longer held (cancelled): end not recorded"),
+        Err(e) => tracing::error!(error = %e, "cannot record the calibration's end"),
+    }
+}

@@ -1,0 +1,413 @@
+//! Calibrations of the bond laws to a soil's laboratory laws, as `mudcrack calibrate` and the
+//! service's calibration jobs run them: the request ([`CalibrationSpec`]), a CSV table of
+//! targets, the files of a finished calibration and its Fig. 7-style plot ([`plot`]). The
+//! search itself is the engine's ([`mudcrack_engine::calibrate`]).
+//!
+//! ```json
+//! {"name": "Eqs. 13-14",
+//!  "base": {"tensile.length_mm": 20, "tensile.width_mm": 10, "tensile.grip_mm": 2},
+//!  "targets": {"sigma_t_kpa": {"offset": 0, "scale": 680.143, "rate": 0.124},
+//!              "e_mpa": {"offset": 0.736, "scale": 229.3, "rate": 0.27},
+//!              "w_pct": [16.4, 21.3, 26.2]},
+//!  "seeds": [1, 2, 3], "tolerance": 0.03, "max_iterations": 8}
+//! ```
+//! Every field is optional: the default is the paper's Eqs. 13-14 on the baseline scene.
+//! `targets` may instead be `{"points": [{"w_pct", "sigma_t_kpa", "e_mpa"}, ...]}`.
+
+pub mod job;
+pub mod plot;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use mudcrack_engine::Scene;
+use mudcrack_engine::calibrate::{
+    Calibration, CalibrationError, Options, TargetPoint, Targets, UNKNOWNS_PER_LAW,
+};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::sweep::FieldError;
+
+/// A calibration as submitted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationSpec {
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// Scene overrides by dotted name, as a sweep's `base`: the tensile specimen, the packing
+    /// recipe, the numerics, and the start laws (`laws.tn.*`, `laws.ec.*`).
+    #[serde(default)]
+    pub base: BTreeMap<String, Value>,
+    /// Default: the paper's Eqs. 13-14 at five water contents of the drying range.
+    #[serde(default = "Targets::paper")]
+    pub targets: Targets,
+    #[serde(default = "default_seeds")]
+    pub seeds: Vec<u64>,
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: usize,
+}
+
+fn default_name() -> String {
+    "calibration".into()
+}
+fn default_seeds() -> Vec<u64> {
+    Options::default().seeds
+}
+fn default_tolerance() -> f64 {
+    Options::default().tolerance
+}
+fn default_max_iterations() -> usize {
+    Options::default().max_iterations
+}
+
+impl Default for CalibrationSpec {
+    fn default() -> Self {
+        CalibrationSpec {
+            name: default_name(),
+            base: BTreeMap::new(),
+            targets: Targets::paper(),
+            seeds: default_seeds(),
+            tolerance: default_tolerance(),
+            max_iterations: default_max_iterations(),
+        }
+    }
+}
+
+/// A spec checked and resolved: what the engine's calibration takes.
+#[derive(Debug, Clone)]
+pub struct Resolved {
+    pub scene: Scene,
+    pub targets: Vec<TargetPoint>,
+    pub options: Options,
+}
+
+impl CalibrationSpec {
+    /// Parses a request body; errors name the field.
+    pub fn parse(json: &[u8]) -> Result<CalibrationSpec, FieldError> {
+        let mut value: Value = serde_json::from_slice(json)
+            .map_err(|e| FieldError::new("body", format!("malformed JSON: {e}")))?;
+        let Some(top) = value.as_object_mut() else {
+            return Err(FieldError::new("body", "expected a JSON object"));
+        };
+        // JSON Schema's integers include `2.0`; serde's do not (as for a sweep).
+        if let Some(v) = top.get_mut("max_iterations") {
+            crate::sweep::integral_to_integer(v);
+        }
+        if let Some(Value::Array(seeds)) = top.get_mut("seeds") {
+            seeds.iter_mut().for_each(crate::sweep::integral_to_integer);
+        }
+        // `targets` is one of two shapes: tell them apart by `points`, so that an error
+        // names the field inside it (serde's untagged enums only say "no variant matched").
+        let targets = top.remove("targets");
+        let mut spec: CalibrationSpec =
+            serde_path_to_error::deserialize(value).map_err(|e| field_error("", e))?;
+        if let Some(t) = targets {
+            spec.targets = parse_targets(t)?;
+        }
+        Ok(spec)
+    }
+
+    /// Checks everything and builds the base scene (the defaults with `base` applied) and
+    /// the target points.
+    pub fn resolve(&self) -> Result<Resolved, FieldError> {
+        self.resolve_on(Scene::default())
+    }
+
+    /// As [`Self::resolve`], with `base` applied to `scene` instead of the defaults.
+    pub fn resolve_on(&self, scene: Scene) -> Result<Resolved, FieldError> {
+        if self.name.trim().is_empty() || self.name.chars().count() > 200 {
+            return Err(FieldError::new("name", "1 to 200 characters"));
+        }
+        let mut doc = scene.to_value();
+        for (name, value) in &self.base {
+            mudcrack_engine::scene::set_dotted(&mut doc, name, value.clone())
+                .map_err(|e| FieldError::new(format!("base.{name}"), e.reason))?;
+        }
+        let scene = Scene::from_value(doc).map_err(|e| {
+            if e.field.is_empty() {
+                FieldError::new("base", e.reason)
+            } else {
+                FieldError::new(format!("base.{}", e.field), e.reason)
+            }
+        })?;
+        let targets = self.targets.points(&scene).map_err(input_error)?;
+        let options = Options {
+            seeds: self.seeds.clone(),
+            tolerance: self.tolerance,
+            max_iterations: self.max_iterations,
+        };
+        options.validate().map_err(input_error)?;
+        // The tensile test of every target must itself be a valid scene.
+        for t in &targets {
+            let probe = mudcrack_engine::calibrate::tensile_scene(
+                &scene,
+                &scene.laws,
+                t.w_pct,
+                options.seeds[0],
+            );
+            probe.validate().map_err(|e| {
+                FieldError::new(
+                    format!("base.{}", e.field),
+                    format!("the tensile test at w = {} %: {}", t.w_pct, e.reason),
+                )
+            })?;
+        }
+        Ok(Resolved {
+            scene,
+            targets,
+            options,
+        })
+    }
+}
+
+fn parse_targets(value: Value) -> Result<Targets, FieldError> {
+    let is_table = value.get("points").is_some();
+    let parsed = if is_table {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Table {
+            points: Vec<TargetPoint>,
+        }
+        serde_path_to_error::deserialize::<_, Table>(value)
+            .map(|t| Targets::Table { points: t.points })
+    } else {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Laws {
+            sigma_t_kpa: mudcrack_engine::scene::ExpLaw,
+            e_mpa: mudcrack_engine::scene::ExpLaw,
+            #[serde(default)]
+            w_pct: Option<Vec<f64>>,
+        }
+        serde_path_to_error::deserialize::<_, Laws>(value).map(|l| Targets::Laws {
+            sigma_t_kpa: l.sigma_t_kpa,
+            e_mpa: l.e_mpa,
+            w_pct: l.w_pct,
+        })
+    };
+    parsed.map_err(|e| field_error("targets", e))
+}
+
+/// A serde error as a field error under `prefix`: the path serde reports, with the name of
+/// an unknown or missing field appended.
+fn field_error(prefix: &str, e: serde_path_to_error::Error<serde_json::Error>) -> FieldError {
+    let mut path = e.path().to_string();
+    if path == "." {
+        path.clear();
+    }
+    let msg = e.inner().to_string();
+    let named = msg
+        .strip_prefix("unknown field `")
+        .or_else(|| msg.strip_prefix("missing field `"))
+        .and_then(|s| s.split('`').next());
+    if let Some(name) = named
+        && !path.ends_with(name)
+    {
+        path = if path.is_empty() {
+            name.to_string()
+        } else {
+            format!("{path}.{name}")
+        };
+    }
+    let field = match (prefix.is_empty(), path.is_empty()) {
+        (true, true) => "body".to_string(),
+        (true, false) => path,
+        (false, true) => prefix.to_string(),
+        (false, false) => format!("{prefix}.{path}"),
+    };
+    FieldError::new(field, msg)
+}
+
+fn input_error(e: CalibrationError) -> FieldError {
+    match e {
+        CalibrationError::Input { field, reason } => FieldError::new(field, reason),
+        other => FieldError::new("body", other.to_string()),
+    }
+}
+
+/// Targets from a CSV table with a header naming `w_pct`, `sigma_t_kpa` and `e_mpa` (in any
+/// order; other columns are ignored). Blank lines and lines starting with `#` are skipped.
+pub fn targets_from_csv(text: &str) -> Result<Targets, FieldError> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .map(|(k, l)| (k + 1, l.trim()))
+        .filter(|(_, l)| !l.is_empty() && !l.starts_with('#'));
+    let Some((_, header)) = lines.next() else {
+        return Err(FieldError::new("targets", "the CSV file is empty"));
+    };
+    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let column = |want: &str| {
+        names.iter().position(|n| *n == want).ok_or_else(|| {
+            FieldError::new(
+                "targets",
+                format!(
+                    "the CSV header has no `{want}` column (it needs w_pct, sigma_t_kpa, e_mpa)"
+                ),
+            )
+        })
+    };
+    let (cw, cs, ce) = (column("w_pct")?, column("sigma_t_kpa")?, column("e_mpa")?);
+    let mut points = Vec::new();
+    for (line, row) in lines {
+        let cells: Vec<&str> = row.split(',').map(str::trim).collect();
+        let k = points.len();
+        let cell = |c: usize, name: &str| {
+            cells
+                .get(c)
+                .and_then(|v| v.parse::<f64>().ok())
+                .ok_or_else(|| {
+                    FieldError::new(
+                        format!("targets.points[{k}].{name}"),
+                        format!("line {line}: expected a number in column `{name}`"),
+                    )
+                })
+        };
+        points.push(TargetPoint {
+            w_pct: cell(cw, "w_pct")?,
+            sigma_t_kpa: cell(cs, "sigma_t_kpa")?,
+            e_mpa: cell(ce, "e_mpa")?,
+        });
+    }
+    if points.len() < UNKNOWNS_PER_LAW {
+        return Err(FieldError::new(
+            "targets.points",
+            format!(
+                "{} rows; each law has {UNKNOWNS_PER_LAW} unknowns, so at least \
+                 {UNKNOWNS_PER_LAW} are needed",
+                points.len()
+            ),
+        ));
+    }
+    Ok(Targets::Table { points })
+}
+
+/// The laws block of a calibration as JSON for `--scene` or a sweep's `base`:
+/// `{"laws": {"tn": {...}, "ec": {...}}}`.
+pub fn laws_json(cal: &Calibration) -> Value {
+    serde_json::json!({ "laws": cal.laws })
+}
+
+/// Writes a calibration's files into `dir`: `calibration.json` (everything), `laws.json`
+/// (the laws block) and `fig7.png` (the plot).
+pub fn write_dir(dir: &Path, cal: &Calibration) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    std::fs::write(
+        dir.join("calibration.json"),
+        serde_json::to_vec_pretty(cal)?,
+    )?;
+    std::fs::write(
+        dir.join("laws.json"),
+        serde_json::to_vec_pretty(&laws_json(cal))?,
+    )?;
+    std::fs::write(dir.join("fig7.png"), plot::fig7_png(cal)?)?;
+    Ok(())
+}
+
+/// The residual table of the calibrated laws: per water content, the targets, the fit's
+/// means (on the fixed packings) with their spread over the seeds, and the check's.
+pub fn residual_table(cal: &Calibration) -> String {
+    let mut out = String::from(
+        "| w (%) | sigma_t target (kPa) | fit | check | E target (MPa) | fit | check |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    let pct = |r: f64| format!("{:+.1} %", 100.0 * r);
+    for (f, c) in cal.fitted().points.iter().zip(&cal.check.points) {
+        out.push_str(&format!(
+            "| {} | {:.3} | {:.3} +- {:.2} ({}) | {:.3} +- {:.2} ({}) | {:.4} | {:.4} +- {:.3} ({}) | {:.4} +- {:.3} ({}) |\n",
+            f.target.w_pct,
+            f.target.sigma_t_kpa,
+            f.sigma_t_kpa.mean,
+            f.sigma_t_kpa.sd,
+            pct(f.residual_sigma_t),
+            c.sigma_t_kpa.mean,
+            c.sigma_t_kpa.sd,
+            pct(c.residual_sigma_t),
+            f.target.e_mpa,
+            f.e_mpa.mean,
+            f.e_mpa.sd,
+            pct(f.residual_e),
+            c.e_mpa.mean,
+            c.e_mpa.sd,
+            pct(c.residual_e),
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_targets_read_any_column_order_and_name_bad_cells() {
+        let t = targets_from_csv(
+            "# lab tests\ne_mpa, w_pct, sigma_t_kpa, note\n3.5, 16.4, 89, a\n\n1.5,21.3,48.5,b\n0.93,26.2,26.4,c\n",
+        )
+        .unwrap();
+        let Targets::Table { points } = t else {
+            panic!("a table")
+        };
+        assert_eq!(points.len(), 3);
+        assert_eq!(
+            points[1],
+            TargetPoint {
+                w_pct: 21.3,
+                sigma_t_kpa: 48.5,
+                e_mpa: 1.5
+            }
+        );
+        let e = targets_from_csv("w_pct,sigma_t_kpa,e_mpa\n16.4,89,3.5\n21.3,x,1.5\n").unwrap_err();
+        assert_eq!(e.field, "targets.points[1].sigma_t_kpa");
+        assert!(e.reason.contains("line 3"), "{}", e.reason);
+        let e = targets_from_csv("w_pct,sigma_t_kpa\n16.4,89\n").unwrap_err();
+        assert!(e.reason.contains("e_mpa"), "{}", e.reason);
+        let e =
+            targets_from_csv("w_pct,sigma_t_kpa,e_mpa\n16.4,89,3.5\n21.3,48,1.5\n").unwrap_err();
+        assert_eq!(e.field, "targets.points");
+    }
+
+    #[test]
+    fn specs_parse_with_defaults_and_name_bad_fields() {
+        let spec = CalibrationSpec::parse(b"{}").unwrap();
+        assert_eq!(spec, CalibrationSpec::default());
+        let r = spec.resolve().unwrap();
+        assert_eq!(r.targets.len(), 5);
+        assert_eq!(r.options, Options::default());
+        let field = |body: &str| {
+            CalibrationSpec::parse(body.as_bytes())
+                .and_then(|s| s.resolve().map(|_| s))
+                .unwrap_err()
+                .field
+        };
+        assert_eq!(field("[]"), "body");
+        assert_eq!(field(r#"{"colour": 1}"#), "colour");
+        assert_eq!(field(r#"{"seeds": []}"#), "seeds");
+        assert_eq!(field(r#"{"tolerance": 0}"#), "tolerance");
+        assert_eq!(
+            field(r#"{"base": {"tensile.grip_mm": 60}}"#),
+            "base.tensile.grip_mm"
+        );
+        assert_eq!(
+            field(
+                r#"{"targets": {"points": [{"w_pct": 16, "sigma_t_kpa": -1, "e_mpa": 3}, {"w_pct": 20, "sigma_t_kpa": 50, "e_mpa": 2}, {"w_pct": 25, "sigma_t_kpa": 30, "e_mpa": 1}]}}"#
+            ),
+            "targets.points[0].sigma_t_kpa"
+        );
+        assert_eq!(
+            field(r#"{"targets": {"points": [{"w_pct": 16, "sigma_t_kpa": 1, "e_mpa": 3}]}}"#),
+            "targets.points"
+        );
+        assert_eq!(
+            field(r#"{"targets": {"points": [{"w_pct": 16, "sigma": 1, "e_mpa": 3}]}}"#),
+            "targets.points[0].sigma"
+        );
+        assert_eq!(
+            field(r#"{"targets": {"sigma_t_kpa": {"offset": 0, "scale": 680, "rate": 0.124}}}"#),
+            "targets.e_mpa"
+        );
+    }
+}

@@ -1,0 +1,195 @@
+//! The SQL of calibration jobs (`calibrations` table): submit, claim, record a round, end,
+//! give back, recover from a dead run, list and show. A calibration is claimed by one worker
+//! of one server run and fenced by it, as a case is; it has no lease to renew, since it is
+//! given back when its run dies (the run's lock file says so at once).
+
+use serde::Serialize;
+use sqlx::Row;
+
+use super::{CaseStatus, Db};
+
+/// A calibration as listed and shown.
+#[derive(Debug, Clone, Serialize)]
+pub struct CalibrationRow {
+    pub id: i64,
+    pub name: String,
+    pub status: CaseStatus,
+    pub rounds: i64,
+    pub last_error: Option<String>,
+    pub created_at: f64,
+    pub started_at: Option<f64>,
+    pub finished_at: Option<f64>,
+}
+
+const COLUMNS: &str = "id, name, status, rounds, last_error, created_at, started_at, finished_at";
+
+fn row_of(r: &sqlx::sqlite::SqliteRow) -> CalibrationRow {
+    CalibrationRow {
+        id: r.get("id"),
+        name: r.get("name"),
+        status: r.get("status"),
+        rounds: r.get("rounds"),
+        last_error: r.get("last_error"),
+        created_at: r.get("created_at"),
+        started_at: r.get("started_at"),
+        finished_at: r.get("finished_at"),
+    }
+}
+
+/// Stores a new queued calibration; returns its id.
+pub async fn create(db: &Db, name: &str, spec: &str, now: f64) -> Result<i64, sqlx::Error> {
+    let r = sqlx::query(
+        "INSERT INTO calibrations (name, spec, created_at) VALUES (?1, ?2, ?3) RETURNING id",
+    )
+    .bind(name)
+    .bind(spec)
+    .bind(now)
+    .fetch_one(db)
+    .await?;
+    Ok(r.get(0))
+}
+
+/// Claims the oldest queued calibration for worker `owner` of run `run`: its id and spec.
+pub async fn claim(
+    db: &Db,
+    run: &str,
+    owner: &str,
+    now: f64,
+) -> Result<Option<(i64, String)>, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE calibrations SET status = 'running', lease_run = ?1, lease_owner = ?2, \
+             started_at = ?3, rounds = 0 \
+         WHERE id = (SELECT id FROM calibrations WHERE status = 'queued' ORDER BY id LIMIT 1) \
+         RETURNING id, spec",
+    )
+    .bind(run)
+    .bind(owner)
+    .bind(now)
+    .fetch_optional(db)
+    .await?;
+    Ok(r.map(|r| (r.get("id"), r.get("spec"))))
+}
+
+/// Records that a round of tests ended; `false` if the worker no longer holds it.
+pub async fn round_done(db: &Db, id: i64, owner: &str, rounds: i64) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE calibrations SET rounds = ?3 \
+         WHERE id = ?1 AND lease_owner = ?2 AND status = 'running'",
+    )
+    .bind(id)
+    .bind(owner)
+    .bind(rounds)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Ends a running calibration as done or failed, with its result (the best fit of a failed
+/// one, if it got that far) and error; `false` if the worker no longer holds it.
+pub async fn finish(
+    db: &Db,
+    id: i64,
+    owner: &str,
+    status: CaseStatus,
+    result: Option<&str>,
+    error: Option<&str>,
+    now: f64,
+) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE calibrations SET status = ?3, result = ?4, last_error = ?5, finished_at = ?6, \
+             lease_owner = NULL \
+         WHERE id = ?1 AND lease_owner = ?2 AND status = 'running'",
+    )
+    .bind(id)
+    .bind(owner)
+    .bind(status)
+    .bind(result)
+    .bind(error)
+    .bind(now)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Gives a running calibration back to the queue (its worker is shutting down).
+pub async fn release(db: &Db, id: i64, owner: &str) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE calibrations SET status = 'queued', lease_run = NULL, lease_owner = NULL, \
+             started_at = NULL, rounds = 0 \
+         WHERE id = ?1 AND lease_owner = ?2 AND status = 'running'",
+    )
+    .bind(id)
+    .bind(owner)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// The server runs that hold running calibrations.
+pub async fn leased_runs(db: &Db) -> Result<Vec<String>, sqlx::Error> {
+    let rows = sqlx::query(
+        "SELECT DISTINCT lease_run FROM calibrations \
+         WHERE status = 'running' AND lease_run IS NOT NULL",
+    )
+    .fetch_all(db)
+    .await?;
+    Ok(rows.iter().map(|r| r.get(0)).collect())
+}
+
+/// Gives back the running calibrations of the dead run `run`; returns their ids.
+pub async fn recover(db: &Db, run: &str) -> Result<Vec<i64>, sqlx::Error> {
+    let rows = sqlx::query(
+        "UPDATE calibrations SET status = 'queued', lease_run = NULL, lease_owner = NULL, \
+             started_at = NULL, rounds = 0 \
+         WHERE status = 'running' AND lease_run = ?1 RETURNING id",
+    )
+    .bind(run)
+    .fetch_all(db)
+    .await?;
+    Ok(rows.iter().map(|r| r.get(0)).collect())
+}
+
+/// Cancels a queued or running calibration; `false` if it had already ended (or is unknown).
+pub async fn cancel(db: &Db, id: i64, now: f64) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query(
+        "UPDATE calibrations SET status = 'cancelled', finished_at = ?2, lease_owner = NULL \
+         WHERE id = ?1 AND status IN ('queued', 'running')",
+    )
+    .bind(id)
+    .bind(now)
+    .execute(db)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// Every calibration, newest first.
+pub async fn list(db: &Db) -> Result<Vec<CalibrationRow>, sqlx::Error> {
+    let sql = format!("SELECT {COLUMNS} FROM calibrations ORDER BY id DESC");
+    let rows = sqlx::query(sqlx::AssertSqlSafe(sql)).fetch_all(db).await?;
+    Ok(rows.iter().map(row_of).collect())
+}
+
+/// One calibration with its spec and result (JSON text).
+pub async fn get(
+    db: &Db,
+    id: i64,
+) -> Result<Option<(CalibrationRow, String, Option<String>)>, sqlx::Error> {
+    let sql = format!("SELECT {COLUMNS}, spec, result FROM calibrations WHERE id = ?1");
+    let r = sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(id)
+        .fetch_optional(db)
+        .await?;
+    Ok(r.map(|r| (row_of(&r), r.get("spec"), r.get("result"))))
+}
+
+/// Whether the worker `owner` still holds calibration `id` (not cancelled).
+pub async fn held(db: &Db, id: i64, owner: &str) -> Result<bool, sqlx::Error> {
+    let r = sqlx::query(
+        "SELECT 1 FROM calibrations WHERE id = ?1 AND lease_owner = ?2 AND status = 'running'",
+    )
+    .bind(id)
+    .bind(owner)
+    .fetch_optional(db)
+    .await?;
+    Ok(r.is_some())
+}
