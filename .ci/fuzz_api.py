@@ -1,14 +1,15 @@
 """Helpers of .ci/fuzz-api.sh, in two roles.
 
 As a script, `python fuzz_api.py seed URL` submits two tiny sweeps (a desiccation case and a
-tensile test, each well under a second of engine time; a Morris study of two cases) and waits
-until they are done, so the
-fuzzer finds real results behind the result routes (JSON tables, a snapshot, a PNG, the
-Parquet table) through the document's links, instead of only 404s.
+tensile test, each well under a second of engine time; a Morris study of two cases) and a tiny
+calibration, and waits until they are done, so the fuzzer finds real results behind the result
+routes (JSON tables, a snapshot, a PNG, the Parquet table, a calibration and its plot) through
+the document's links, instead of only 404s.
 
 As schemathesis's hooks module (SCHEMATHESIS_HOOKS=fuzz_api), it
-- cancels every sweep the fuzzer creates right after the 201: those are full-size scenes (hours
-  of engine time each) that would otherwise take the worker's core for the rest of the run.
+- cancels every sweep and calibration the fuzzer creates right after the 201: those are
+  full-size scenes (hours of engine time each, minutes for a calibration) that would otherwise
+  take the worker's core for the rest of the run.
   Cancelling is itself a documented call; the sweep stays stored, so the links from the 201
   still lead somewhere;
 - lets a schema-valid sweep be refused where the refusal is right and the document cannot say
@@ -48,6 +49,19 @@ SEED_MORRIS = {
 }
 
 
+# Eqs. 13-14 at three water contents on a 6 x 3 mm specimen, one seed: a few seconds.
+SEED_CALIBRATION = {
+    "name": "fuzz seed: calibration",
+    "base": {"tensile.length_mm": 6, "tensile.width_mm": 3, "tensile.grip_mm": 1},
+    "targets": {
+        "sigma_t_kpa": {"offset": 0, "scale": 680.143, "rate": 0.124},
+        "e_mpa": {"offset": 0.736, "scale": 229.3, "rate": 0.27},
+        "w_pct": [16.4, 21.3, 26.2],
+    },
+    "seeds": [1],
+}
+
+
 def call(method, url, body=None):
     data = None if body is None else json.dumps(body).encode()
     req = urllib.request.Request(url, data=data, method=method)
@@ -60,6 +74,22 @@ def call(method, url, body=None):
 def seed(base, timeout_secs=300):
     for spec in (SEED, SEED_MORRIS):
         seed_one(base, spec, timeout_secs)
+    seed_calibration(base, timeout_secs)
+
+
+def seed_calibration(base, timeout_secs):
+    c = call("POST", f"{base}/api/calibrations", SEED_CALIBRATION)
+    deadline = time.monotonic() + timeout_secs
+    while True:
+        c = call("GET", f"{base}/api/calibrations/{c['id']}")
+        if c["status"] not in ("queued", "running"):
+            break
+        if time.monotonic() > deadline:
+            sys.exit(f"seed calibration not finished after {timeout_secs} s: {c['status']}")
+        time.sleep(0.5)
+    if c["status"] != "done":
+        sys.exit(f"seed calibration did not run to done: {c['status']}: {c['last_error']}")
+    print(f"seeded calibration {c['id']}: {c['rounds']} rounds")
 
 
 def seed_one(base, spec, timeout_secs):
@@ -90,6 +120,18 @@ def is_scene_refusal(response):
     return any(field == p or field.startswith(p + ".") for p in ("base", "vary"))
 
 
+def is_calibration_refusal(response):
+    """A 422 naming a field of `base` (the scene's rules) or of `targets` (positive over the
+    water contents, at distinct ones): the document gives their shape, not these rules."""
+    if response.status_code != 422:
+        return False
+    try:
+        field = response.json()["field"]
+    except (ValueError, KeyError, TypeError):
+        return False
+    return any(field == p or field.startswith((p + ".", p + "[")) for p in ("base", "targets"))
+
+
 def is_metric_refusal(response):
     """A 422 naming `metric`: which metrics a sweep has depends on its cases (a tensile
     test's are not a drying's), so the document cannot enumerate them."""
@@ -106,8 +148,11 @@ def filter_failure(ctx, failure, case, response):
     op = case.operation
     create = op.method.upper() == "POST" and op.path == "/api/sweeps"
     sensitivity = op.method.upper() == "GET" and op.path.startswith("/api/sweeps/{id}/sensitivity")
+    calibrate = op.method.upper() == "POST" and op.path == "/api/calibrations"
     accepted = failure.code == "ST202" and (
-        (create and is_scene_refusal(response)) or (sensitivity and is_metric_refusal(response))
+        (create and is_scene_refusal(response))
+        or (sensitivity and is_metric_refusal(response))
+        or (calibrate and is_calibration_refusal(response))
     )
     return not accepted
 
@@ -118,6 +163,9 @@ def after_call(ctx, case, response):
     if op.method.upper() == "POST" and op.path == "/api/sweeps" and response.status_code == 201:
         base = response.request.url.rsplit("/api/sweeps", 1)[0]
         call("POST", f"{base}/api/sweeps/{response.json()['id']}/cancel")
+    if op.method.upper() == "POST" and op.path == "/api/calibrations" and response.status_code == 201:
+        base = response.request.url.rsplit("/api/calibrations", 1)[0]
+        call("POST", f"{base}/api/calibrations/{response.json()['id']}/cancel")
 
 
 if __name__ == "__main__":

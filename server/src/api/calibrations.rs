@@ -80,14 +80,9 @@ async fn view(s: &AppState, id: i64) -> Result<Value, ApiError> {
         None => Value::Null,
     };
     v["spec"] = spec;
-    let has_plot = s
-        .data_dir
-        .join(calibration_dir(id))
-        .join("fig7.png")
-        .is_file();
     v["links"] = json!({
         "self": format!("/api/calibrations/{id}"),
-        "plot": has_plot.then(|| format!("/api/calibrations/{id}/plot.png")),
+        "plot": format!("/api/calibrations/{id}/plot.png"),
     });
     v["result"] = result.unwrap_or(Value::Null);
     Ok(v)
@@ -109,20 +104,29 @@ async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json
     Ok(Json(view(&s, id).await?))
 }
 
+/// The plot of a finished calibration (its file), else of its targets alone.
 async fn plot(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Response, ApiError> {
     let id = parse_id(&raw, "id")?;
-    if sql::get(&s.db, id).await?.is_none() {
+    let Some((_, spec, _)) = sql::get(&s.db, id).await? else {
         return Err(ApiError::not_found("id", format!("no calibration {id}")));
-    }
+    };
     let path = s.data_dir.join(calibration_dir(id)).join("fig7.png");
-    match tokio::fs::read(&path).await {
-        Ok(bytes) => Ok(([(header::CONTENT_TYPE, "image/png")], bytes).into_response()),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(ApiError::not_found(
-            "id",
-            format!("calibration {id} has no plot yet (it has not ended with a result)"),
-        )),
-        Err(e) => Err(ApiError::internal(e)),
-    }
+    let bytes = match tokio::fs::read(&path).await {
+        Ok(bytes) => bytes,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            tokio::task::spawn_blocking(move || {
+                let resolved = CalibrationSpec::parse(spec.as_bytes())
+                    .and_then(|s| s.resolve())
+                    .map_err(|e| anyhow::anyhow!("stored spec: {}: {}", e.field, e.reason))?;
+                crate::calibration::plot::targets_png(&resolved.targets)
+            })
+            .await
+            .map_err(ApiError::internal)?
+            .map_err(ApiError::internal)?
+        }
+        Err(e) => return Err(ApiError::internal(e)),
+    };
+    Ok(([(header::CONTENT_TYPE, "image/png")], bytes).into_response())
 }
 
 async fn cancel(
