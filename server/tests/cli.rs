@@ -587,3 +587,95 @@ fn run_says_thread_in_the_singular_and_render_says_what_it_replaced() {
     }
     assert_eq!(stderr.lines().count(), listed.len(), "{stderr}");
 }
+
+/// A 6 x 3 mm tensile specimen: each test of a calibration takes well under a second.
+const TINY_SPECIMEN: [&str; 3] = [
+    "tensile.length_mm=6",
+    "tensile.width_mm=3",
+    "tensile.grip_mm=1",
+];
+
+#[test]
+fn calibrate_meets_csv_targets_and_writes_the_laws_for_run() {
+    let dir = scratch("calibrate");
+    let csv = dir.join("lab.csv");
+    // Eq. 13 and Eq. 14 at three water contents, as a laboratory table.
+    std::fs::write(
+        &csv,
+        "# Eqs. 13-14\nw_pct,sigma_t_kpa,e_mpa\n16.4,89.01,3.473\n21.3,48.48,1.465\n26.2,26.41,0.930\n",
+    )
+    .unwrap();
+    let out_dir = dir.join("out");
+    let mut args = vec![
+        "calibrate",
+        "--targets",
+        csv.to_str().unwrap(),
+        "--seeds",
+        "1",
+    ];
+    args.extend(sets(&TINY_SPECIMEN));
+    args.extend(["--out", out_dir.to_str().unwrap(), "--no-packing-cache"]);
+    let out = run_ok(&args);
+    let text = String::from_utf8_lossy(&out.stdout);
+    // Every round is printed, then the misfits.
+    assert!(text.contains("round 0: worst misfit"), "{text}");
+    assert!(text.contains("| w (%) | sigma_t target (kPa)"), "{text}");
+    for f in ["laws.json", "calibration.json", "fig7.png"] {
+        assert!(out_dir.join(f).is_file(), "{f}");
+    }
+    let cal: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("calibration.json")).unwrap()).unwrap();
+    assert_eq!(cal["converged"], serde_json::json!(true));
+    assert!(cal["iterations"][0]["worst_residual"].as_f64().unwrap() > 0.5);
+    // laws.json is a scene file: a tensile test on it gives the calibrated strength.
+    let laws = out_dir.join("laws.json");
+    let run_dir = dir.join("run");
+    let mut args = vec!["run", "--scene", laws.to_str().unwrap()];
+    let w = "drying.w_initial_pct=21.3";
+    args.extend(sets(&TINY_SPECIMEN));
+    args.extend(["--set", "kind=tensile_test", "--set", w, "--set", "seed=1"]);
+    args.extend(["--out", run_dir.to_str().unwrap(), "--no-packing-cache"]);
+    run_ok(&args);
+    let summary: Summary =
+        serde_json::from_slice(&std::fs::read(run_dir.join("summary.json")).unwrap()).unwrap();
+    let sigma = summary.tensile.unwrap().result.sigma_t_kpa;
+    let check = cal["check"]["points"][1]["sigma_t_kpa"]["mean"]
+        .as_f64()
+        .unwrap();
+    assert_eq!(sigma, check, "the check at 21.3 % is this very case");
+}
+
+#[test]
+fn calibrate_refuses_bad_targets_naming_them_and_writes_nothing() {
+    let dir = scratch("calibrate-bad");
+    let csv = dir.join("lab.csv");
+    std::fs::write(
+        &csv,
+        "w_pct,sigma_t_kpa,e_mpa\n16.4,89,3.5\n21.3,-48,1.5\n26.2,26,0.9\n",
+    )
+    .unwrap();
+    let out_dir = dir.join("out");
+    let args = [
+        "calibrate",
+        "--targets",
+        csv.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ];
+    let out = mudcrack(&args);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("targets.points[1].sigma_t_kpa"), "{err}");
+    assert!(!out_dir.exists());
+    // Too few water contents for three unknowns per law.
+    let out = mudcrack(&[
+        "calibrate",
+        "--w",
+        "16.4,26.2",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("targets.w_pct"));
+    assert!(!out_dir.exists());
+}
