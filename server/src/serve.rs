@@ -167,7 +167,8 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
 
 /// What killed processes left on the data directory, cleared before anything runs: their
 /// cases go back to the queue at once and uncharged (no waiting for their leases to
-/// expire), and their temporary case directories and half-written packings are removed.
+/// expire), and their temporary case and calibration directories and half-written packings
+/// are removed.
 async fn recover_at_start(
     db: &queue::Db,
     run: &ServerRun,
@@ -175,7 +176,7 @@ async fn recover_at_start(
 ) -> Result<(), ServeError> {
     let recovered = runs::recover_dead_runs(db, run, cfg.max_interruptions).await?;
     let mut removed = 0;
-    for sub in ["cases", "packings"] {
+    for sub in ["cases", "packings", "calibrations"] {
         removed += runs::sweep_temporaries(&cfg.data_dir.join(sub), &cfg.data_dir, run).len();
     }
     run.remove_dead_locks();
