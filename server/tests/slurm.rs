@@ -252,6 +252,11 @@ async fn a_failing_task_shows_its_exit_code_and_stderr_and_is_retried() {
     println!("failed case: tasks {tasks:?}; last_error: {error}");
     let done = case(addr, rows[1]["id"].as_i64().unwrap()).await;
     assert_eq!(done["status"], "done", "{done}");
+    // Calibrations run on the in-process pool only: refused here, naming why, not stored.
+    let (st, v) = post_json(addr, "/api/calibrations", b"{}").await;
+    assert_eq!((st, v["field"].as_str()), (409, Some("executor")), "{v}");
+    let (_, list) = get_json(addr, "/api/calibrations").await;
+    assert_eq!(list, json!([]));
     svc.stop().await.unwrap();
 }
 
