@@ -22,6 +22,7 @@ As schemathesis's hooks module (SCHEMATHESIS_HOOKS=fuzz_api), it
 import json
 import sys
 import time
+import urllib.error
 import urllib.request
 
 import schemathesis
@@ -165,7 +166,11 @@ def after_call(ctx, case, response):
         call("POST", f"{base}/api/sweeps/{response.json()['id']}/cancel")
     if op.method.upper() == "POST" and op.path == "/api/calibrations" and response.status_code == 201:
         base = response.request.url.rsplit("/api/calibrations", 1)[0]
-        call("POST", f"{base}/api/calibrations/{response.json()['id']}/cancel")
+        try:
+            call("POST", f"{base}/api/calibrations/{response.json()['id']}/cancel")
+        except urllib.error.HTTPError as e:
+            if e.code != 409:  # 409: it had already ended, nothing to cancel
+                raise
 
 
 if __name__ == "__main__":

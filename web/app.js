@@ -1131,10 +1131,10 @@ function fmtPct(r) {
   return r === null || r === undefined ? '–' : `${r >= 0 ? '+' : ''}${(100 * r).toFixed(1)} %`;
 }
 
-/** mean ± sd, and the misfit, of one quantity at one water content. */
-function measuredCell(spread, misfit, digits) {
+/** mean ± sd, and the misfit (red beyond the calibration's tolerance), at one water content. */
+function measuredCell(spread, misfit, digits, tolerance) {
   return h('td', { class: 'num' }, `${fmtNum(spread.mean, digits)} ± ${fmtNum(spread.sd, 2)}`,
-    h('span', { class: Math.abs(misfit) <= 0.03 ? 'muted small' : 'small bad' }, ` (${fmtPct(misfit)})`));
+    h('span', { class: Math.abs(misfit) <= tolerance ? 'muted small' : 'small bad' }, ` (${fmtPct(misfit)})`));
 }
 
 function lawText(law, unit) {
@@ -1154,18 +1154,19 @@ function calibrationPage(root, id) {
     if (r) {
       const before = r.iterations[0].points;
       const fit = r.iterations[r.best].points;
+      const tol = r.options.tolerance;
       r.check.points.forEach((after, k) => {
         const t = after.target;
         rows.push(h('tr', {},
           h('td', { class: 'num' }, t.w_pct),
           h('td', { class: 'num' }, fmtNum(t.sigma_t_kpa, 4)),
-          measuredCell(before[k].sigma_t_kpa, before[k].residual_sigma_t, 4),
-          measuredCell(fit[k].sigma_t_kpa, fit[k].residual_sigma_t, 4),
-          measuredCell(after.sigma_t_kpa, after.residual_sigma_t, 4),
+          measuredCell(before[k].sigma_t_kpa, before[k].residual_sigma_t, 4, tol),
+          measuredCell(fit[k].sigma_t_kpa, fit[k].residual_sigma_t, 4, tol),
+          measuredCell(after.sigma_t_kpa, after.residual_sigma_t, 4, tol),
           h('td', { class: 'num' }, fmtNum(t.e_mpa, 4)),
-          measuredCell(before[k].e_mpa, before[k].residual_e, 4),
-          measuredCell(fit[k].e_mpa, fit[k].residual_e, 4),
-          measuredCell(after.e_mpa, after.residual_e, 4)));
+          measuredCell(before[k].e_mpa, before[k].residual_e, 4, tol),
+          measuredCell(fit[k].e_mpa, fit[k].residual_e, 4, tol),
+          measuredCell(after.e_mpa, after.residual_e, 4, tol)));
       });
     }
     const useLaws = c.base ? h('button', {
@@ -1179,7 +1180,7 @@ function calibrationPage(root, id) {
         sessionStorage.setItem('mudcrack.draft', JSON.stringify(draft, null, 2));
         location.hash = '#/submit';
       },
-    }, 'Use these laws in a sweep') : null;
+    }, r && !r.converged ? 'Use this best fit in a sweep' : 'Use these laws in a sweep') : null;
     setChildren(box,
       h('div', { class: 'title-row' }, h('h1', {}, c.name), statusBadge(c.status),
         c.status === 'queued' || c.status === 'running'
@@ -1195,6 +1196,11 @@ function calibrationPage(root, id) {
         h('ul', { id: 'calibrated-laws' },
           h('li', {}, 'Tn(w) = ', lawText(r.laws.tn, 'N')),
           h('li', {}, 'Ec(w) = ', lawText(r.laws.ec, 'MPa'))),
+        r.check.worst_residual > r.options.tolerance
+          ? h('p', { class: 'muted small', id: 'check-note' }, `The check misses by up to ${fmtPct(r.check.worst_residual).replace('+', '')}: `,
+            'the calibrated laws on the packings the cases deposit, another draw of the packing noise; more seeds average it down.')
+          : null,
+        h('p', { class: 'muted small' }, 'The laws hold for this calibration\'s packing recipe and specimen (its ', h('code', {}, 'base'), '); the button adds only the laws to the sweep\'s ', h('code', {}, 'base'), '.'),
         h('div', { class: 'actions' }, useLaws),
         h('h2', {}, 'Targets, before and after'),
         h('p', { class: 'muted small' }, 'Mean ± standard deviation over the seeds, and the misfit to the target. Before: the start laws. ',

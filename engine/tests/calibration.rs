@@ -26,7 +26,7 @@ fn small_specimen() -> Scene {
 
 /// Laws unlike the paper's: bonds 3 times stronger, a modulus 1.5 times higher with its own
 /// offset. Strength and modulus then move away from the start by factors the first ratio
-/// step cannot hit exactly (the packing changes with Ec).
+/// step does not hit exactly (sigma_t also moves a little with Ec).
 fn known_laws() -> Laws {
     Laws {
         tn: ExpLaw {
@@ -201,4 +201,43 @@ fn bad_targets_name_their_field() {
         .map(|p| p.w_pct)
         .collect();
     assert_eq!(ws, vec![16.4, 18.85, 21.3, 23.75, 26.2]);
+}
+
+/// What the calibration relies on: on a fixed packing, sigma_t is proportional to Tn (bonds
+/// break when their force reaches it) and E to Ec (the response before the peak is linear
+/// in the stiffness), each unmoved by the other. Measured on 20 x 10 mm, w = 21.3 %, seed 1:
+/// 2 Tn gives sigma_t x2.001 and E x1.002; 2 Ec gives E x1.998 and sigma_t x0.998.
+#[test]
+fn strength_scales_with_tn_and_modulus_with_ec_on_a_fixed_packing() {
+    let base = small_specimen();
+    let paper = base.laws.clone();
+    let scaled = |tn: f64, ec: f64| Laws {
+        tn: ExpLaw {
+            scale: tn * paper.tn.scale,
+            ..paper.tn
+        },
+        ec: ExpLaw {
+            offset: ec * paper.ec.offset,
+            scale: ec * paper.ec.scale,
+            ..paper.ec
+        },
+    };
+    let test = |laws: &Laws| {
+        let scene = tensile_scene(&base, laws, 21.3, 1);
+        tensile(&scene, Packing::DepositedWith(&paper), &Control::default()).unwrap()
+    };
+    let (s1, e1) = test(&paper);
+    let (s2, e2) = test(&scaled(2.0, 1.0));
+    let (s3, e3) = test(&scaled(1.0, 2.0));
+    eprintln!(
+        "sigma_t x{:.3}, E x{:.3} (2 Tn); sigma_t x{:.3}, E x{:.3} (2 Ec)",
+        s2 / s1,
+        e2 / e1,
+        s3 / s1,
+        e3 / e1
+    );
+    assert!((s2 / s1 - 2.0).abs() < 0.05, "2 Tn: sigma_t x{}", s2 / s1);
+    assert!((e2 / e1 - 1.0).abs() < 0.02, "2 Tn: E x{}", e2 / e1);
+    assert!((e3 / e1 - 2.0).abs() < 0.05, "2 Ec: E x{}", e3 / e1);
+    assert!((s3 / s1 - 1.0).abs() < 0.05, "2 Ec: sigma_t x{}", s3 / s1);
 }

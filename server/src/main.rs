@@ -13,6 +13,7 @@ use mudcrack::case::{self, Summary};
 use mudcrack::exec::ExecutorConfig;
 use mudcrack::exec::slurm::SlurmConfig;
 use mudcrack::packings::PackingDir;
+use mudcrack_engine::calibrate::Options;
 use mudcrack_engine::cracks::Crack;
 use mudcrack_engine::render::RenderOptions;
 use mudcrack_engine::run::PackingStore;
@@ -276,19 +277,15 @@ struct CalibrateArgs {
         conflicts_with = "targets"
     )]
     w: Option<Vec<f64>>,
-    /// Seeds (packings) of the tensile tests at each water content, comma-separated.
-    #[arg(
-        long,
-        value_name = "S,...",
-        value_delimiter = ',',
-        default_value = "1,2,3"
-    )]
-    seeds: Vec<u64>,
+    /// Seeds (packings) of the tensile tests at each water content, comma-separated;
+    /// default 1,2,3.
+    #[arg(long, value_name = "S,...", value_delimiter = ',')]
+    seeds: Option<Vec<u64>>,
     /// Largest accepted relative misfit of either quantity at any water content.
-    #[arg(long, value_name = "FRACTION", default_value_t = 0.03)]
+    #[arg(long, value_name = "FRACTION", default_value_t = Options::default().tolerance)]
     tolerance: f64,
     /// Rounds of tensile tests before giving up (the first measures the start laws).
-    #[arg(long, value_name = "N", default_value_t = 8)]
+    #[arg(long, value_name = "N", default_value_t = Options::default().max_iterations)]
     max_iterations: usize,
     /// Directory for laws.json, calibration.json and fig7.png (created if missing).
     #[arg(long, value_name = "DIR")]
@@ -527,7 +524,10 @@ fn calibrate(args: &CalibrateArgs) -> anyhow::Result<()> {
     };
     let spec = CalibrationSpec {
         targets,
-        seeds: args.seeds.clone(),
+        seeds: args
+            .seeds
+            .clone()
+            .unwrap_or_else(|| Options::default().seeds),
         tolerance: args.tolerance,
         max_iterations: args.max_iterations,
         ..CalibrationSpec::default()
@@ -557,7 +557,7 @@ fn calibrate(args: &CalibrateArgs) -> anyhow::Result<()> {
     let mut log_error = None;
     let cal = pool.install(|| {
         calibrate(&resolved.scene, &resolved.targets, &resolved.options, &ctrl, &mut |it| {
-            let worst = it
+            let misfits = it
                 .points
                 .iter()
                 .map(|p| format!("{:+.1}/{:+.1}", 100.0 * p.residual_sigma_t, 100.0 * p.residual_e))
@@ -565,7 +565,7 @@ fn calibrate(args: &CalibrateArgs) -> anyhow::Result<()> {
                 .join(" ");
             let line = writeln!(
                 out,
-                "round {}: worst misfit {:.2} % ({:.0} s); sigma_t/E misfit % by w: {worst}\n  tn = {:.4} + {:.4} exp(-{:.5} w) N, ec = {:.4} + {:.4} exp(-{:.5} w) MPa",
+                "round {}: worst misfit {:.2} % ({:.0} s); sigma_t/E misfit % by w: {misfits}\n  tn = {:.4} + {:.4} exp(-{:.5} w) N, ec = {:.4} + {:.4} exp(-{:.5} w) MPa",
                 it.index,
                 100.0 * it.worst_residual,
                 started.elapsed().as_secs_f64(),
@@ -592,6 +592,16 @@ fn calibrate(args: &CalibrateArgs) -> anyhow::Result<()> {
         serde_json::to_string(&calibration::laws_json(&cal))?,
         args.out.display()
     )?;
+    let check = cal.check.worst_residual;
+    if check > cal.options.tolerance {
+        writeln!(
+            out,
+            "note: the check (the calibrated laws on the packings the cases deposit) misses by up \
+             to {:.1} %, beyond the tolerance: that is the packing's seed noise, which more seeds \
+             (--seeds) average down",
+            100.0 * check
+        )?;
+    }
     if !cal.converged {
         anyhow::bail!(
             "the targets were not met within {} % in {} rounds: the best fit (round {}, worst misfit {:.2} %) is written",

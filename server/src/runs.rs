@@ -111,9 +111,16 @@ pub async fn recover_dead_runs(
         ids.extend(recovered);
     }
     for run in crate::queue::calibrations::leased_runs(db).await? {
-        if me.is_dead(&run) {
-            let back = crate::queue::calibrations::recover(db, &run).await?;
-            tracing::warn!(run, calibrations = ?back, "the process running these calibrations died: back in the queue");
+        if !me.is_dead(&run) {
+            continue;
+        }
+        let back = crate::queue::calibrations::recover(db, &run).await?;
+        if !back.is_empty() {
+            tracing::warn!(
+                run,
+                calibrations = ?back,
+                "the process running these calibrations died: back in the queue"
+            );
         }
     }
     Ok(ids)

@@ -161,6 +161,15 @@ async fn bad_calibrations_are_refused_naming_the_field_and_store_nothing() {
             422,
             "targets.e_mpa",
         ),
+        // More water contents than a calibration takes.
+        (
+            json!({"targets": {
+                "sigma_t_kpa": {"offset": 0, "scale": 680.143, "rate": 0.124},
+                "e_mpa": {"offset": 0.736, "scale": 229.3, "rate": 0.27},
+                "w_pct": (0..101).map(|k| 10.0 + 0.1 * k as f64).collect::<Vec<_>>()}}),
+            422,
+            "targets.w_pct",
+        ),
         (json!({"seeds": [1, 1]}), 422, "seeds"),
         (
             json!({"base": {"tensile.grip_mm": 80}}),
@@ -252,7 +261,7 @@ async fn a_cancelled_calibration_stops_and_writes_nothing() {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let (st, v) = post_json(addr, &format!("/api/calibrations/{id}/cancel"), b"").await;
-    assert_eq!((st, v["cancelled"].clone()), (200, json!(true)), "{v}");
+    assert_eq!((st, v["status"].clone()), (200, json!("cancelled")), "{v}");
     let v = wait_ended(addr, id, Duration::from_secs(10)).await;
     assert_eq!(v["status"], json!("cancelled"));
     // The worker is free again: a sweep runs.
@@ -260,8 +269,9 @@ async fn a_cancelled_calibration_stops_and_writes_nothing() {
     let s = wait_finished(addr, sweep, Duration::from_secs(120)).await;
     assert_eq!(s["counts"]["done"], json!(1), "{s}");
     assert!(!dir.join("calibrations").join(id.to_string()).exists());
+    // Once ended, a cancel is a conflict, as for a case.
     let (st, v) = post_json(addr, &format!("/api/calibrations/{id}/cancel"), b"").await;
-    assert_eq!((st, v["cancelled"].clone()), (200, json!(false)));
+    assert_eq!((st, v["field"].as_str()), (409, Some("id")), "{v}");
     svc.stop().await.unwrap();
 }
 

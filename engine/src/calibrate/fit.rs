@@ -4,8 +4,10 @@
 //!
 //! Variable projection: for a fixed rate the law is linear in (offset, scale), solved in
 //! closed form; the rate is then a one-dimensional search (a grid, refined by golden
-//! section). The offset is kept at or above 0, as in every law of the paper (Eqs. 13-16): a
-//! negative offset would make the law negative at a high enough w.
+//! section). The law stays one a scene accepts and the paper's laws are (Eqs. 13-16): the
+//! offset at or above 0 (a negative one makes the law negative at a high enough w), the
+//! scale above 0 and the rate at or above 0. Values that rise with w are then met as well as
+//! a falling or flat law can (the rate-0 law is a constant).
 
 use crate::scene::ExpLaw;
 
@@ -67,9 +69,10 @@ pub fn relative_sse(points: &[(f64, f64)], law: &ExpLaw) -> f64 {
         .sum()
 }
 
-/// For a fixed rate: offset >= 0 and scale minimising sum ((o + s e_i) / v_i - 1)^2, with
-/// e_i = exp(-rate w_i). Normal equations of the 2x2 problem in (o, s) with rows
-/// (1/v_i, e_i/v_i) and right-hand side 1; if o comes out negative, o = 0 and s alone.
+/// For a fixed rate: offset >= 0 and scale > 0 minimising sum ((o + s e_i) / v_i - 1)^2,
+/// with e_i = exp(-rate w_i). Normal equations of the 2x2 problem in (o, s) with rows
+/// (1/v_i, e_i/v_i) and right-hand side 1; if o comes out negative or s not positive, o = 0
+/// and s alone (then s > 0, every term being positive).
 fn best_linear(points: &[(f64, f64)], rate: f64) -> ExpLaw {
     let (mut saa, mut sab, mut sbb, mut sa, mut sb) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for &(w, v) in points {
@@ -85,7 +88,7 @@ fn best_linear(points: &[(f64, f64)], rate: f64) -> ExpLaw {
     if det.abs() > 1e-12 * saa * sbb {
         let offset = (sa * sbb - sb * sab) / det;
         let scale = (saa * sb - sab * sa) / det;
-        if offset >= 0.0 {
+        if offset >= 0.0 && scale > 0.0 {
             return ExpLaw {
                 offset,
                 scale,
@@ -145,6 +148,22 @@ mod tests {
         assert!(relative_sse(&pts, &fit) < 1e-12);
         assert_eq!(fit_exp_law(&pts[..2]), None);
         assert_eq!(fit_exp_law(&[(1.0, 1.0), (2.0, -1.0), (3.0, 1.0)]), None);
+    }
+
+    #[test]
+    fn values_rising_with_w_give_a_law_a_scene_accepts() {
+        // Rising values would want a negative scale (offset 10, scale -5 at rate 0.1): the fit
+        // keeps scale > 0 and offset >= 0, and meets them as a flat law can.
+        let pts: Vec<(f64, f64)> = [16.0, 20.0, 24.0]
+            .iter()
+            .map(|&w| (w, 10.0 - 5.0 * (-0.1f64 * w).exp()))
+            .collect();
+        let fit = fit_exp_law(&pts).unwrap();
+        assert!(
+            fit.scale > 0.0 && fit.offset >= 0.0 && fit.rate >= 0.0,
+            "{fit:?}"
+        );
+        assert!(fit.eval(20.0) > 0.0);
     }
 
     #[test]

@@ -5,17 +5,17 @@
 //! A few tensile tests suffice because, for a given packing, the test's strength is
 //! proportional to the bond strength Tn and its modulus to the bond modulus Ec: bonds break
 //! when their force reaches Tn, and the response before the peak is linear in the stiffness.
-//! Doubling Tn on a 20 x 10 mm specimen (w = 21.3 %, seeds 1-3) multiplies sigma_t by 2.00 to
-//! 2.02 and leaves E alone; doubling Ec multiplies E by 1.81 to 2.07 and moves sigma_t by
-//! -14 % to +4 % (Ec also sets the deposition's contact stiffness, so the packing changes a
-//! little). So each iteration:
+//! On one packing of a 20 x 10 mm specimen (w = 21.3 %), doubling Tn multiplies sigma_t by
+//! 2.001 and E by 1.002; doubling Ec multiplies E by 1.998 and sigma_t by 0.998
+//! (`engine/tests/calibration.rs`). So each iteration:
 //!
 //! 1. runs the tensile test at every target water content for every seed, with the current
 //!    laws, and takes the mean over the seeds;
 //! 2. moves each law's value at each w by the ratio target / measured (the secant through
-//!    the origin, exact for a proportional response), raised to a power that halves at a
-//!    point where the step overshot (the general fallback where the response is not
-//!    proportional);
+//!    the origin, exact for a proportional response), raised to a power (1 at first) that
+//!    halves at a point whose misfit changed sign without shrinking: a step that overshot by
+//!    more than it corrected. That damping is the fallback where the response is not
+//!    proportional;
 //! 3. fits the law form `offset + scale exp(-rate w)` to the new values ([`fit`]).
 //!
 //! It stops when every mean is within the tolerance of its target (3 % by default) with the
@@ -163,6 +163,15 @@ impl Targets {
                 ),
             ));
         }
+        if points.len() > MAX_TARGETS {
+            return Err(CalibrationError::input(
+                name_of_points(self),
+                format!(
+                    "{} water contents; at most {MAX_TARGETS} (each costs a tensile test per seed per round)",
+                    points.len()
+                ),
+            ));
+        }
         if ws.len() != points.len() {
             return Err(CalibrationError::input(
                 name_of_points(self),
@@ -183,6 +192,9 @@ fn name_of_points(t: &Targets) -> &'static str {
 /// Each law `offset + scale exp(-rate w)` has three parameters.
 pub const UNKNOWNS_PER_LAW: usize = 3;
 
+/// Most target water contents of one calibration.
+pub const MAX_TARGETS: usize = 100;
+
 /// Five water contents from the end of drying to its start, as the paper's Fig. 7 spans,
 /// rounded to 1e-4 % so that they read as typed (16.4, 18.85, 21.3, 23.75, 26.2).
 pub fn default_water_contents(scene: &Scene) -> Vec<f64> {
@@ -196,11 +208,13 @@ pub fn default_water_contents(scene: &Scene) -> Vec<f64> {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Options {
-    /// Seeds of the tensile tests at each water content (their packings).
+    /// Seeds of the tensile tests at each water content (their packings). Default 1, 2, 3.
     pub seeds: Vec<u64>,
-    /// Largest accepted |mean / target - 1| of either quantity at any water content.
+    /// Largest accepted |mean / target - 1| of either quantity at any water content, on the
+    /// fixed packings. Default 0.03.
     pub tolerance: f64,
     /// Iterations (rounds of tests) before giving up; the first measures the start laws.
+    /// Default 8.
     pub max_iterations: usize,
 }
 
@@ -312,7 +326,8 @@ impl Calibration {
         &self.iterations[0]
     }
 
-    /// The iteration of the returned laws (the "after" points).
+    /// The round of the returned laws, on the fixed packings (the fit; the plot's "after"
+    /// points are the `check`).
     pub fn fitted(&self) -> &Iteration {
         &self.iterations[self.best]
     }
@@ -416,6 +431,15 @@ pub fn calibrate(
             // A measured strength or modulus of 0 (nothing carried load): no ratio exists.
             _ => break,
         }
+        // The fit keeps the laws' parameters in the scene's ranges; should a law still be
+        // refused (Ec(w) not positive), the best round so far is the answer.
+        let next = Scene {
+            laws: laws.clone(),
+            ..base.clone()
+        };
+        if next.validate().is_err() {
+            break;
+        }
     }
     let best = iterations
         .iter()
@@ -464,8 +488,13 @@ pub enum Packing<'a> {
     OfTheCase,
 }
 
-/// One tensile test of `scene` on `packing`: `sigma_t` (kPa) and `E` (MPa).
+/// One tensile test of `scene` (its `kind` taken as `tensile_test`) on `packing`: `sigma_t`
+/// (kPa) and `E` (MPa).
 pub fn tensile(scene: &Scene, packing: Packing, ctrl: &Control) -> Result<(f64, f64), EngineError> {
+    let scene = &Scene {
+        kind: Kind::TensileTest,
+        ..scene.clone()
+    };
     scene.validate()?;
     let out = match packing {
         Packing::OfTheCase => crate::run(scene, ctrl)?,
@@ -499,7 +528,15 @@ impl PackingStore for Packings<'_> {
             .unwrap_or_else(|e| e.into_inner())
             .get(key)
             .cloned();
-        kept.or_else(|| self.outer.and_then(|o| o.load(key)))
+        if kept.is_some() {
+            return kept;
+        }
+        let stored = self.outer.and_then(|o| o.load(key))?;
+        self.memory
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(key.to_owned(), stored.clone());
+        Some(stored)
     }
 
     fn save(&self, key: &str, settled: &Settled) {

@@ -14,7 +14,7 @@ use serde_json::{Value, json};
 use super::{ApiError, AppState, parse_id};
 use crate::calibration::CalibrationSpec;
 use crate::calibration::job::calibration_dir;
-use crate::queue::{self, calibrations as sql};
+use crate::queue::{self, CaseStatus, calibrations as sql};
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -129,14 +129,22 @@ async fn plot(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Resp
     Ok(([(header::CONTENT_TYPE, "image/png")], bytes).into_response())
 }
 
+/// Cancels a queued or running calibration (a running one stops within a second, and
+/// nothing of it is kept); 409 for one that has already ended, as for a case.
 async fn cancel(
     State(s): State<AppState>,
     Path(raw): Path<String>,
 ) -> Result<Json<Value>, ApiError> {
     let id = parse_id(&raw, "id")?;
-    if sql::get(&s.db, id).await?.is_none() {
+    let Some((row, _, _)) = sql::get(&s.db, id).await? else {
         return Err(ApiError::not_found("id", format!("no calibration {id}")));
+    };
+    if sql::cancel(&s.db, id, queue::now()).await? {
+        Ok(Json(json!({"id": id, "status": CaseStatus::Cancelled})))
+    } else {
+        Err(ApiError::conflict(
+            "id",
+            format!("calibration {id} is already {}", row.status),
+        ))
     }
-    let cancelled = sql::cancel(&s.db, id, queue::now()).await?;
-    Ok(Json(json!({"id": id, "cancelled": cancelled})))
 }

@@ -45,7 +45,17 @@ pub fn claim_and_run(w: &Worker) -> Result<bool, sqlx::Error> {
     let span = tracing::info_span!("calibration", id);
     let _enter = span.enter();
     tracing::info!("running");
-    run(w, id, &spec);
+    // A panic anywhere in the job (the engine, the plot, the files) ends it as failed; the
+    // worker thread lives on.
+    if std::panic::catch_unwind(AssertUnwindSafe(|| run(w, id, &spec))).is_err() {
+        end(
+            w,
+            id,
+            CaseStatus::Failed,
+            None,
+            Some("the calibration panicked"),
+        );
+    }
     Ok(true)
 }
 
@@ -59,7 +69,7 @@ fn run(w: &Worker, id: i64, spec: &str) {
     };
     let cancel = Arc::new(AtomicBool::new(false));
     let finished = Arc::new(AtomicBool::new(false));
-    // Once a second: a shutdown or a cancel through the API stops the engine.
+    // Every 200 ms: a shutdown or a cancel through the API stops the engine.
     let watch = w.rt.spawn({
         let (db, owner) = (w.db.clone(), w.owner.to_string());
         let (cancel, finished, shutdown) = (cancel.clone(), finished.clone(), w.shutdown.clone());
@@ -80,7 +90,7 @@ fn run(w: &Worker, id: i64, spec: &str) {
         packings: Some(&packings),
     };
     let mut rounds = 0;
-    let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
+    let result = {
         w.engine.install(|| {
             calibrate(
                 &resolved.scene,
@@ -94,20 +104,20 @@ fn run(w: &Worker, id: i64, spec: &str) {
                 },
             )
         })
-    }));
+    };
     finished.store(true, Ordering::SeqCst);
     let _ = w.rt.block_on(watch);
     match result {
-        Err(_) => end(w, id, CaseStatus::Failed, None, Some("the engine panicked")),
-        Ok(Err(CalibrationError::Cancelled)) if w.shutdown.load(Ordering::SeqCst) => {
-            match w.rt.block_on(sql::release(w.db, id, w.owner)) {
+        Err(CalibrationError::Cancelled) if w.shutdown.load(Ordering::SeqCst) => {
+            let released = retried(w, || sql::release(w.db, id, w.owner));
+            match released {
                 Ok(_) => tracing::info!("shutting down: calibration back in the queue"),
                 Err(e) => tracing::error!(error = %e, "cannot release the calibration"),
             }
         }
-        Ok(Err(CalibrationError::Cancelled)) => tracing::info!("cancelled: nothing written"),
-        Ok(Err(e)) => end(w, id, CaseStatus::Failed, None, Some(&e.to_string())),
-        Ok(Ok(cal)) => {
+        Err(CalibrationError::Cancelled) => tracing::info!("cancelled: nothing written"),
+        Err(e) => end(w, id, CaseStatus::Failed, None, Some(&e.to_string())),
+        Ok(cal) => {
             let json = match serde_json::to_string(&cal) {
                 Ok(j) => j,
                 Err(e) => return end(w, id, CaseStatus::Failed, None, Some(&e.to_string())),
@@ -144,17 +154,42 @@ fn run(w: &Worker, id: i64, spec: &str) {
     }
 }
 
+/// Records the end of a calibration. Cancelled meanwhile: its files, if any were written,
+/// are removed, so a cancelled calibration has none. Unrecordable (the database refuses
+/// every try): given back to the queue if that works, so it does not stay `running`.
 fn end(w: &Worker, id: i64, status: CaseStatus, result: Option<&str>, error: Option<&str>) {
     if let Some(e) = error {
         tracing::warn!(error = e, "calibration failed");
     }
     let now = queue::now();
-    match w
-        .rt
-        .block_on(sql::finish(w.db, id, w.owner, status, result, error, now))
-    {
+    match retried(w, || {
+        sql::finish(w.db, id, w.owner, status, result, error, now)
+    }) {
         Ok(true) => tracing::info!(%status, "calibration ended"),
-        Ok(false) => tracing::warn!("calibration no longer held (cancelled): end not recorded"),
-        Err(e) => tracing::error!(error = %e, "cannot record the calibration's end"),
+        Ok(false) => {
+            tracing::warn!("calibration no longer held (cancelled): end not recorded");
+            let _ = std::fs::remove_dir_all(w.data_dir.join(calibration_dir(id)));
+        }
+        Err(e) => {
+            tracing::error!(error = %e, "cannot record the calibration's end; giving it back");
+            let _ = w.rt.block_on(sql::release(w.db, id, w.owner));
+        }
     }
+}
+
+/// `op` tried up to 5 times, 0.2 s, 0.4 s, ... apart (a busy database).
+fn retried<T, F>(w: &Worker, op: impl Fn() -> F) -> Result<T, sqlx::Error>
+where
+    F: std::future::Future<Output = Result<T, sqlx::Error>>,
+{
+    let mut wait = Duration::from_millis(200);
+    for _ in 0..4 {
+        match w.rt.block_on(op()) {
+            Ok(v) => return Ok(v),
+            Err(e) => tracing::warn!(error = %e, "database write failed; retrying"),
+        }
+        std::thread::sleep(wait);
+        wait *= 2;
+    }
+    w.rt.block_on(op())
 }

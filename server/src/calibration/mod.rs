@@ -21,9 +21,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use mudcrack_engine::Scene;
-use mudcrack_engine::calibrate::{
-    Calibration, CalibrationError, Options, TargetPoint, Targets, UNKNOWNS_PER_LAW,
-};
+use mudcrack_engine::calibrate::{Calibration, CalibrationError, Options, TargetPoint, Targets};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -231,6 +229,8 @@ fn input_error(e: CalibrationError) -> FieldError {
 /// Targets from a CSV table with a header naming `w_pct`, `sigma_t_kpa` and `e_mpa` (in any
 /// order; other columns are ignored). Blank lines and lines starting with `#` are skipped.
 pub fn targets_from_csv(text: &str) -> Result<Targets, FieldError> {
+    // A spreadsheet's export may open with a byte-order mark.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text
         .lines()
         .enumerate()
@@ -272,16 +272,7 @@ pub fn targets_from_csv(text: &str) -> Result<Targets, FieldError> {
             e_mpa: cell(ce, "e_mpa")?,
         });
     }
-    if points.len() < UNKNOWNS_PER_LAW {
-        return Err(FieldError::new(
-            "targets.points",
-            format!(
-                "{} rows; each law has {UNKNOWNS_PER_LAW} unknowns, so at least \
-                 {UNKNOWNS_PER_LAW} are needed",
-                points.len()
-            ),
-        ));
-    }
+    // How many rows a calibration needs is `Targets::points`' to say, as for JSON.
     Ok(Targets::Table { points })
 }
 
@@ -365,9 +356,11 @@ mod tests {
         assert!(e.reason.contains("line 3"), "{}", e.reason);
         let e = targets_from_csv("w_pct,sigma_t_kpa\n16.4,89\n").unwrap_err();
         assert!(e.reason.contains("e_mpa"), "{}", e.reason);
-        let e =
-            targets_from_csv("w_pct,sigma_t_kpa,e_mpa\n16.4,89,3.5\n21.3,48,1.5\n").unwrap_err();
-        assert_eq!(e.field, "targets.points");
+        // Two rows (after a byte-order mark): read, then refused as too few for three
+        // unknowns per law, naming the table.
+        let two = targets_from_csv("\u{feff}w_pct,sigma_t_kpa,e_mpa\n16.4,89,3.5\n21.3,48,1.5\n");
+        let e = two.unwrap().points(&Scene::default()).unwrap_err();
+        assert!(matches!(e, CalibrationError::Input { field, .. } if field == "targets.points"));
     }
 
     #[test]
