@@ -273,8 +273,51 @@ const CRACK_COLUMNS: &[Metric] = &[
 
 const MAIN: Metric = Metric::Column("metrics.main_cracks");
 
-/// The paper's eight studies, in the report's order, and one that shows both sides of a
-/// choice the paper leaves open.
+/// What the baseline (Figs. 8-11) is tested for: the paper's radial pattern from the base,
+/// about three main cracks, the first at w = 24.5 %, both ends curling up.
+const BASELINE_CLAIMS: &[Claim] = &[
+    Claim::BottomInitiatedShare {
+        strong: 0.9,
+        weak: 0.5,
+    },
+    Claim::EdgeCracksLeanOutward {
+        strong: 0.75,
+        weak: 0.5,
+    },
+    Claim::MiddleSteeperThanEdge,
+    Claim::Near {
+        metric: MAIN,
+        at: At::First,
+        target: 3.0,
+        tol: 1.0,
+    },
+    Claim::Near {
+        metric: Metric::FirstMainCrackW,
+        at: At::First,
+        target: 24.5,
+        tol: 0.5,
+    },
+    Claim::Positive {
+        metric: Metric::Column("metrics.edge_curling_mm"),
+        at: At::First,
+    },
+];
+
+const BASELINE_COLUMNS: &[Metric] = &[
+    Metric::Column("metrics.main_cracks"),
+    Metric::Column("metrics.bottom_initiated_cracks"),
+    Metric::Column("metrics.first_microcrack_w_pct"),
+    Metric::FirstMainCrackW,
+    Metric::MeanAbsAngle,
+    Metric::MeanHeight,
+    Metric::Column("metrics.mean_width_mm"),
+    Metric::Column("metrics.microcracks"),
+    Metric::Column("metrics.debonding"),
+    Metric::Column("metrics.edge_curling_mm"),
+];
+
+/// The paper's eight studies, in the report's order; one that shows both sides of a choice
+/// the paper leaves open; and the baseline again on bond laws calibrated to Eqs. 13-14.
 pub const STUDIES: &[StudyDef] = &[
     StudyDef {
         key: "calibration",
@@ -315,45 +358,8 @@ pub const STUDIES: &[StudyDef] = &[
         prose: prose!("baseline"),
         param: None,
         param_label: "",
-        claims: &[
-            Claim::BottomInitiatedShare {
-                strong: 0.9,
-                weak: 0.5,
-            },
-            Claim::EdgeCracksLeanOutward {
-                strong: 0.75,
-                weak: 0.5,
-            },
-            Claim::MiddleSteeperThanEdge,
-            Claim::Near {
-                metric: MAIN,
-                at: At::First,
-                target: 3.0,
-                tol: 1.0,
-            },
-            Claim::Near {
-                metric: Metric::FirstMainCrackW,
-                at: At::First,
-                target: 24.5,
-                tol: 0.5,
-            },
-            Claim::Positive {
-                metric: Metric::Column("metrics.edge_curling_mm"),
-                at: At::First,
-            },
-        ],
-        columns: &[
-            Metric::Column("metrics.main_cracks"),
-            Metric::Column("metrics.bottom_initiated_cracks"),
-            Metric::Column("metrics.first_microcrack_w_pct"),
-            Metric::FirstMainCrackW,
-            Metric::MeanAbsAngle,
-            Metric::MeanHeight,
-            Metric::Column("metrics.mean_width_mm"),
-            Metric::Column("metrics.microcracks"),
-            Metric::Column("metrics.debonding"),
-            Metric::Column("metrics.edge_curling_mm"),
-        ],
+        claims: BASELINE_CLAIMS,
+        columns: BASELINE_COLUMNS,
     },
     StudyDef {
         key: "basal-radius",
@@ -563,6 +569,14 @@ pub const STUDIES: &[StudyDef] = &[
             Metric::Column("metrics.microcracks"),
             Metric::Column("metrics.debonding"),
         ],
+    },
+    StudyDef {
+        key: "baseline-calibrated",
+        prose: prose!("baseline-calibrated"),
+        param: None,
+        param_label: "",
+        claims: BASELINE_CLAIMS,
+        columns: BASELINE_COLUMNS,
     },
 ];
 
