@@ -69,6 +69,8 @@ fn run(w: &Worker, id: i64, spec: &str) {
     };
     let cancel = Arc::new(AtomicBool::new(false));
     let finished = Arc::new(AtomicBool::new(false));
+    // Ends the watch below when this function returns, a panic's unwinding included.
+    let _stop_watch = SetOnDrop(finished.clone());
     // Every 200 ms: a shutdown or a cancel through the API stops the engine.
     let watch = w.rt.spawn({
         let (db, owner) = (w.db.clone(), w.owner.to_string());
@@ -90,21 +92,19 @@ fn run(w: &Worker, id: i64, spec: &str) {
         packings: Some(&packings),
     };
     let mut rounds = 0;
-    let result = {
-        w.engine.install(|| {
-            calibrate(
-                &resolved.scene,
-                &resolved.targets,
-                &resolved.options,
-                &ctrl,
-                &mut |it| {
-                    rounds += 1;
-                    tracing::info!(round = it.index, worst = it.worst_residual, "round done");
-                    let _ = w.rt.block_on(sql::round_done(w.db, id, w.owner, rounds));
-                },
-            )
-        })
-    };
+    let result = w.engine.install(|| {
+        calibrate(
+            &resolved.scene,
+            &resolved.targets,
+            &resolved.options,
+            &ctrl,
+            &mut |it| {
+                rounds += 1;
+                tracing::info!(round = it.index, worst = it.worst_residual, "round done");
+                let _ = w.rt.block_on(sql::round_done(w.db, id, w.owner, rounds));
+            },
+        )
+    });
     finished.store(true, Ordering::SeqCst);
     let _ = w.rt.block_on(watch);
     match result {
@@ -174,6 +174,15 @@ fn end(w: &Worker, id: i64, status: CaseStatus, result: Option<&str>, error: Opt
             tracing::error!(error = %e, "cannot record the calibration's end; giving it back");
             let _ = w.rt.block_on(sql::release(w.db, id, w.owner));
         }
+    }
+}
+
+/// Sets its flag when dropped.
+struct SetOnDrop(Arc<AtomicBool>);
+
+impl Drop for SetOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::SeqCst);
     }
 }
 
