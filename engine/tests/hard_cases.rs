@@ -257,3 +257,32 @@ fn very_large_sample_is_bounded_and_independent_of_the_thread_count() {
         );
     }
 }
+
+/// Small base particles under the staged deposition's boosted gravity: at 16 g the soil
+/// particles on a row of 0.1 mm base particles overlapped them by more than half a radius in
+/// seeds 1 and 3 of 1-5 (full size; a small sample did not show it), and the case failed
+/// before it dried. The boost now falls as (rb / r_min)^2 below the soil's smallest radius.
+/// Full size, seed 1: about 45 s.
+#[test]
+fn full_size_deposition_on_a_base_of_0_1_mm_particles() {
+    use mudcrack_engine::drying::desiccation_spec;
+    use mudcrack_engine::sample::{Bottom, DepositionInputs, compaction_boost, deposit};
+    let scene = Scene::default()
+        .with_assignments(["base.particle_radius_mm=0.1", "seed=1"])
+        .unwrap();
+    let spec = desiccation_spec(&scene);
+    let inputs = DepositionInputs::new(&scene, &spec);
+    // 16 (0.1 / 0.27)^2 = 2.19.
+    assert!((inputs.gravity_boost - 16.0 * (0.1f64 / 0.27).powi(2)).abs() < 1e-12);
+    let (settled, _) = deposit(&inputs, &Control::default()).expect("deposits");
+    assert!(settled.particles.len() > 8_000);
+    // The baseline's base (0.3 mm, above the soil's 0.27 mm) keeps the full boost, so its
+    // packings keep their bits; a flat wall too; a tiny base goes down to 1 g.
+    let row = |r: f64| Bottom::Particles {
+        radius: r * 1e-3,
+        gap: 0.0,
+    };
+    assert_eq!(compaction_boost(row(0.3), 0.27e-3), 16.0);
+    assert_eq!(compaction_boost(Bottom::Wall, 0.27e-3), 16.0);
+    assert_eq!(compaction_boost(row(0.02), 0.27e-3), 1.0);
+}

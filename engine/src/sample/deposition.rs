@@ -126,7 +126,9 @@ impl DepositionInputs {
             },
             settle_ratio: scene.numerics.settle_ratio,
             gravity_boost: match scene.sample.deposition {
-                Deposition::Staged => GRAVITY_BOOST,
+                Deposition::Staged => {
+                    compaction_boost(spec.bottom, scene.sample.radius_min_mm * 1e-3)
+                }
                 Deposition::AtGravity => 1.0,
             },
             stage_ratio: STAGE_RATIO,
@@ -144,6 +146,27 @@ impl DepositionInputs {
             .iter()
             .map(|b| format!("{b:02x}"))
             .collect()
+    }
+}
+
+/// The compaction's gravity boost on `bottom`: [`GRAVITY_BOOST`], less on a row of base
+/// particles smaller than the soil's smallest ones (`soil_rmin`, m).
+///
+/// The engine refuses an overlap beyond half the smaller radius of a contact (`step.rs`). A
+/// soil particle resting on the base row carries the weight of the column above it, boosted,
+/// and more in a force chain: its overlap is F / kn with F proportional to the boost and
+/// kn = 2 rb Ec / (r + rb), nearly proportional to rb when rb < r. Against the limit rb / 2
+/// the overlap grows as boost / rb^2. At rb = 0.1 mm and 16 g two of seeds 1-5 crossed it (a
+/// soil particle on the base, at steps 18,234 and 20,329 of the deposition); so below
+/// rb = soil_rmin the boost falls as (rb / soil_rmin)^2, which keeps the ratio of the
+/// smallest base the full boost is used on (rb = soil_rmin), down to the scene's own gravity:
+/// 2.2 times at rb = 0.1 mm under the baseline's 0.27 mm soil.
+pub fn compaction_boost(bottom: Bottom, soil_rmin: f64) -> f64 {
+    match bottom {
+        Bottom::Particles { radius, .. } if radius < soil_rmin => {
+            (GRAVITY_BOOST * (radius / soil_rmin).powi(2)).max(1.0)
+        }
+        _ => GRAVITY_BOOST,
     }
 }
 

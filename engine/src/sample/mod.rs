@@ -3,7 +3,7 @@
 //! the touching pairs.
 
 pub mod deposition;
-pub use deposition::{DepositionInputs, deposit, load_or_deposit};
+pub use deposition::{DepositionInputs, compaction_boost, deposit, load_or_deposit};
 
 use glam::DVec2;
 
