@@ -1,6 +1,6 @@
 //! The calibration of the bond laws recovers known laws: targets made by tensile tests with
 //! known `laws` are calibrated from the paper's laws (Eqs. 15-16), and the known parameters
-//! come back. A small specimen (20 x 10 mm, about 1,000 particles) keeps it to seconds.
+//! come back. A small specimen (20 x 10 mm, 580 particles) keeps it to seconds.
 //!
 //! The targets are measured on the packings the calibration holds fixed (those deposited
 //! with the start laws), so that an exact inversion returns exactly the known laws: the test

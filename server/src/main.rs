@@ -243,6 +243,13 @@ struct RunArgs {
     /// Directory for summary.json and the Parquet tables (created if missing).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    #[command(flatten)]
+    engine: EngineArgs,
+}
+
+/// The engine's threads and packing store, as `run` and `calibrate` take them.
+#[derive(Debug, clap::Args)]
+struct EngineArgs {
     /// Worker threads of the engine (results do not depend on it); default: all cores.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     threads: Option<u32>,
@@ -254,6 +261,39 @@ struct RunArgs {
     /// Neither read nor keep packings: deposit afresh and store nothing.
     #[arg(long, conflicts_with = "packings")]
     no_packing_cache: bool,
+}
+
+impl EngineArgs {
+    /// The rayon pool of `--threads`.
+    fn pool(&self) -> anyhow::Result<rayon::ThreadPool> {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(self.threads.unwrap_or(0) as usize)
+            .build()
+            .context("cannot start the engine's threads")
+    }
+
+    /// The packing directory of `--packings DIR` / `--no-packing-cache`, else the user's
+    /// cache.
+    fn packing_dir(&self) -> anyhow::Result<Option<PathBuf>> {
+        Ok(match (&self.packings, self.no_packing_cache) {
+            (Some(dir), _) => {
+                output_dir("--packings", dir)?;
+                Some(dir.clone())
+            }
+            (None, true) => None,
+            // The default cache is only a saving: one that cannot be written is skipped, not
+            // an error.
+            (None, false) => {
+                packing_cache_dir().filter(|dir| match output_dir("the packing cache", dir) {
+                    Ok(()) => true,
+                    Err(e) => {
+                        eprintln!("warning: {e}; running without a packing cache");
+                        false
+                    }
+                })
+            }
+        })
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -290,15 +330,8 @@ struct CalibrateArgs {
     /// Directory for laws.json, calibration.json and fig7.png (created if missing).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Worker threads of the engine (results do not depend on it); default: all cores.
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
-    threads: Option<u32>,
-    /// Keep settled packings in DIR, as `run --packings`; default: the user's cache.
-    #[arg(long, value_name = "DIR")]
-    packings: Option<PathBuf>,
-    /// Neither read nor keep packings.
-    #[arg(long, conflicts_with = "packings")]
-    no_packing_cache: bool,
+    #[command(flatten)]
+    engine: EngineArgs,
 }
 
 /// Where `run` keeps packings unless told otherwise: the XDG cache directory
@@ -471,28 +504,6 @@ fn scene_from(file: Option<&std::path::Path>, sets: &[String]) -> anyhow::Result
     Ok(scene)
 }
 
-/// The packing directory of `--packings DIR` / `--no-packing-cache`, else the user's cache.
-fn packing_dir_of(packings: &Option<PathBuf>, no_cache: bool) -> anyhow::Result<Option<PathBuf>> {
-    Ok(match (packings, no_cache) {
-        (Some(dir), _) => {
-            output_dir("--packings", dir)?;
-            Some(dir.clone())
-        }
-        (None, true) => None,
-        // The default cache is only a saving: one that cannot be written is skipped, not
-        // an error.
-        (None, false) => {
-            packing_cache_dir().filter(|dir| match output_dir("the packing cache", dir) {
-                Ok(()) => true,
-                Err(e) => {
-                    eprintln!("warning: {e}; running without a packing cache");
-                    false
-                }
-            })
-        }
-    })
-}
-
 fn calibrate(args: &CalibrateArgs) -> anyhow::Result<()> {
     use mudcrack::calibration::{self, CalibrationSpec};
     use mudcrack_engine::calibrate::{Targets, calibrate};
@@ -536,12 +547,9 @@ fn calibrate(args: &CalibrateArgs) -> anyhow::Result<()> {
         .resolve_on(scene)
         .map_err(|e| BadInput(format!("{}: {}", e.field, e.reason)))?;
     output_dir("--out", &args.out)?;
-    let packing_dir = packing_dir_of(&args.packings, args.no_packing_cache)?;
+    let packing_dir = args.engine.packing_dir()?;
     let store = packing_dir.as_ref().map(PackingDir::new);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads.unwrap_or(0) as usize)
-        .build()
-        .context("cannot start the engine's threads")?;
+    let pool = args.engine.pool()?;
     let ctrl = Control {
         packings: store.as_ref().map(|s| s as &dyn PackingStore),
         ..Control::default()
@@ -619,11 +627,8 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
     let scene = load_scene(args)?;
     // Then the output directories, still before the simulation.
     output_dir("--out", &args.out)?;
-    let packing_dir = packing_dir_of(&args.packings, args.no_packing_cache)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads.unwrap_or(0) as usize)
-        .build()
-        .context("cannot start the engine's threads")?;
+    let packing_dir = args.engine.packing_dir()?;
+    let pool = args.engine.pool()?;
 
     let bar = ProgressBar::new(1000);
     bar.set_style(

@@ -214,7 +214,8 @@ impl SweepSpec {
                 }
             }
         }
-        let spec: SweepSpec = serde_path_to_error::deserialize(value).map_err(serde_error)?;
+        let spec: SweepSpec =
+            serde_path_to_error::deserialize(value).map_err(|e| serde_field_error("", e))?;
         spec.check()?;
         Ok(spec)
     }
@@ -479,12 +480,7 @@ impl SweepSpec {
                 too_large: true,
             });
         }
-        let mut doc = Scene::default().to_value();
-        for (name, value) in &self.base {
-            mudcrack_engine::scene::set_dotted(&mut doc, name, value.clone())
-                .map_err(|e| FieldError::new(format!("base.{name}"), e.reason))?;
-        }
-        Scene::from_value(doc.clone()).map_err(|e| prefixed("base", e))?;
+        let (doc, _) = base_scene(&Scene::default(), &self.base)?;
         let points = self.points();
         let mut cases: Vec<Case> = Vec::with_capacity(count as usize);
         // Content hash -> index of the first case with it, to refuse twins.
@@ -755,33 +751,54 @@ fn prefixed(prefix: &str, e: mudcrack_engine::SceneError) -> FieldError {
     }
 }
 
-fn serde_error(e: serde_path_to_error::Error<serde_json::Error>) -> FieldError {
-    // For an unknown field serde reports the parent's path: append the offending name.
-    let mut field = e.path().to_string();
+/// A serde error as a field error under `prefix` (empty: the top of the body). Serde reports
+/// an unknown or missing field at its parent's path: the offending name is appended. With
+/// no path at all the field is `prefix`, or `body`.
+pub(crate) fn serde_field_error(
+    prefix: &str,
+    e: serde_path_to_error::Error<serde_json::Error>,
+) -> FieldError {
+    let mut path = e.path().to_string();
     let msg = e.inner().to_string();
-    if field == "." {
-        field.clear();
+    if path == "." {
+        path.clear();
     }
-    if msg.starts_with("unknown field")
-        && let Some(name) = msg.split('`').nth(1)
-        && field != name
-        && !field.ends_with(&format!(".{name}"))
+    let named = msg
+        .strip_prefix("unknown field `")
+        .or_else(|| msg.strip_prefix("missing field `"))
+        .and_then(|s| s.split('`').next());
+    if let Some(name) = named
+        && path != name
+        && !path.ends_with(&format!(".{name}"))
     {
-        field = if field.is_empty() {
+        path = if path.is_empty() {
             name.to_string()
         } else {
-            format!("{field}.{name}")
+            format!("{path}.{name}")
         };
     }
-    if field.is_empty() {
-        // A missing top-level field: serde names it in the message.
-        field = msg
-            .strip_prefix("missing field `")
-            .and_then(|s| s.split('`').next())
-            .unwrap_or("body")
-            .to_string();
-    }
+    let field = match (prefix.is_empty(), path.is_empty()) {
+        (true, true) => "body".to_string(),
+        (true, false) => path,
+        (false, true) => prefix.to_string(),
+        (false, false) => format!("{prefix}.{path}"),
+    };
     FieldError::new(field, msg)
+}
+
+/// The default scene with `base`'s overrides by dotted name, as a document (for the
+/// points to build on) and checked as a scene; errors name `base.<field>`.
+pub(crate) fn base_scene(
+    start: &Scene,
+    base: &BTreeMap<String, Value>,
+) -> Result<(Value, Scene), FieldError> {
+    let mut doc = start.to_value();
+    for (name, value) in base {
+        mudcrack_engine::scene::set_dotted(&mut doc, name, value.clone())
+            .map_err(|e| FieldError::new(format!("base.{name}"), e.reason))?;
+    }
+    let scene = Scene::from_value(doc.clone()).map_err(|e| prefixed("base", e))?;
+    Ok((doc, scene))
 }
 
 #[cfg(test)]

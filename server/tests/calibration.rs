@@ -13,9 +13,22 @@ use mudcrack::queue::{self, CaseStatus, calibrations};
 use mudcrack::serve;
 use serde_json::{Value, json};
 
-/// A 6 x 3 mm specimen (about 60 particles): a tensile test takes well under a second.
+/// A 6 x 3 mm specimen (50 particles): a tensile test takes well under a second.
 fn tiny_specimen() -> Value {
     json!({"tensile.length_mm": 6, "tensile.width_mm": 3, "tensile.grip_mm": 1})
+}
+
+/// Submits a calibration, which must be accepted (201); its body.
+async fn submit_calibration(addr: std::net::SocketAddr, spec: &Value) -> Value {
+    let (st, created) = post_json(addr, "/api/calibrations", spec.to_string().as_bytes()).await;
+    assert_eq!(st, 201, "{created}");
+    created
+}
+
+/// The calibration's plot: its status and bytes.
+async fn plot(addr: std::net::SocketAddr, id: i64) -> (u16, Vec<u8>) {
+    let path = format!("/api/calibrations/{id}/plot.png");
+    http(addr, "GET", &path, None, &[]).await
 }
 
 async fn wait_ended(addr: std::net::SocketAddr, id: i64, limit: Duration) -> Value {
@@ -48,8 +61,7 @@ async fn a_calibration_runs_to_done_and_its_laws_feed_a_sweep() {
         },
         "seeds": [1],
     });
-    let (st, created) = post_json(addr, "/api/calibrations", spec.to_string().as_bytes()).await;
-    assert_eq!(st, 201, "{created}");
+    let created = submit_calibration(addr, &spec).await;
     // A free worker may have claimed it already.
     assert!(
         matches!(created["status"].as_str(), Some("queued" | "running")),
@@ -100,14 +112,7 @@ async fn a_calibration_runs_to_done_and_its_laws_feed_a_sweep() {
         v["links"]["plot"],
         json!(format!("/api/calibrations/{id}/plot.png"))
     );
-    let (st, png) = http(
-        addr,
-        "GET",
-        &format!("/api/calibrations/{id}/plot.png"),
-        None,
-        &[],
-    )
-    .await;
+    let (st, png) = plot(addr, id).await;
     assert_eq!(st, 200);
     assert!(png.starts_with(b"\x89PNG"));
     // The files of the calibration are in its directory.
@@ -192,8 +197,7 @@ async fn bad_calibrations_are_refused_naming_the_field_and_store_nothing() {
     assert_eq!(list, json!([]));
     let (st, v) = get_json(addr, "/api/calibrations/7").await;
     assert_eq!((st, v["field"].as_str()), (404, Some("id")));
-    let (st, _) = get_json(addr, "/api/calibrations/7/plot.png").await;
-    assert_eq!(st, 404);
+    assert_eq!(plot(addr, 7).await.0, 404);
     svc.stop().await.unwrap();
 }
 
@@ -214,9 +218,9 @@ async fn targets_the_laws_cannot_meet_end_failed_with_the_best_fit() {
         "seeds": [1],
         "max_iterations": 3,
     });
-    let (st, created) = post_json(addr, "/api/calibrations", spec.to_string().as_bytes()).await;
-    assert_eq!(st, 201, "{created}");
-    let id = created["id"].as_i64().unwrap();
+    let id = submit_calibration(addr, &spec).await["id"]
+        .as_i64()
+        .unwrap();
     let v = wait_ended(addr, id, Duration::from_secs(300)).await;
     assert_eq!(v["status"], json!("failed"), "{v}");
     assert!(
@@ -230,15 +234,7 @@ async fn targets_the_laws_cannot_meet_end_failed_with_the_best_fit() {
     // The best fit and its misfits are kept, and so is the plot.
     assert!(result["laws"]["tn"]["scale"].as_f64().unwrap() > 0.0);
     assert!(result["check"]["points"][1]["residual_sigma_t"].is_number());
-    let (st, _) = http(
-        addr,
-        "GET",
-        &format!("/api/calibrations/{id}/plot.png"),
-        None,
-        &[],
-    )
-    .await;
-    assert_eq!(st, 200);
+    assert_eq!(plot(addr, id).await.0, 200);
     svc.stop().await.unwrap();
 }
 
@@ -248,9 +244,9 @@ async fn a_cancelled_calibration_stops_and_writes_nothing() {
     let svc = serve::start(config(&dir, 1)).await.unwrap();
     let addr = svc.addr;
     // The full-size specimen (100 x 50 mm): minutes of tests, so it is running when cancelled.
-    let (st, created) = post_json(addr, "/api/calibrations", b"{}").await;
-    assert_eq!(st, 201, "{created}");
-    let id = created["id"].as_i64().unwrap();
+    let id = submit_calibration(addr, &json!({})).await["id"]
+        .as_i64()
+        .unwrap();
     let t0 = Instant::now();
     loop {
         let (_, v) = get_json(addr, &format!("/api/calibrations/{id}")).await;

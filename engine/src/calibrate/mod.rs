@@ -23,7 +23,8 @@
 //!
 //! **Fixed packings.** Ec also sets the contact stiffness of the deposition, so a case with
 //! other laws settles to another packing of the same recipe: another draw of the seed's
-//! noise (a 20 x 10 mm specimen's sigma_t varies by about 5 % between draws). Redrawn at
+//! noise (a 20 x 10 mm specimen at w = 21.3 % reads sigma_t 9.5-10.9 kPa over seeds 1-3, a
+//! standard deviation of 7 %). Redrawn at
 //! every iteration, that noise would keep the steps from converging. So the iterations pull
 //! the packings deposited with the start laws, one per (w, seed), held fixed; then a last
 //! round, the `check`, runs the calibrated laws as ordinary `tensile_test` cases, with the
@@ -56,9 +57,10 @@ pub struct TargetPoint {
     pub e_mpa: f64,
 }
 
-/// The laboratory's laws, as the user gives them.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged, deny_unknown_fields)]
+/// The laboratory's laws, as the user gives them. Written as the variant's fields alone;
+/// read by the caller, who tells the two shapes apart by `points`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
 pub enum Targets {
     /// In the laws' own form, evaluated at `w_pct` (default: five water contents evenly
     /// from the scene's `drying.w_final_pct` to `drying.w_initial_pct`).
@@ -406,39 +408,36 @@ pub fn calibrate(
             break;
         }
         let last = iterations.last().expect("one iteration at least");
-        let step =
-            |value: f64, target: f64, measured: f64, p: f64| value * (target / measured).powf(p);
-        let tn: Vec<(f64, f64)> = last
-            .points
-            .iter()
-            .zip(&power)
-            .map(|(p, pw)| {
-                let v = step(p.tn_n, p.target.sigma_t_kpa, p.sigma_t_kpa.mean, pw[0]);
-                (p.target.w_pct, v)
-            })
-            .collect();
-        let ec: Vec<(f64, f64)> = last
-            .points
-            .iter()
-            .zip(&power)
-            .map(|(p, pw)| {
-                let v = step(p.ec_mpa, p.target.e_mpa, p.e_mpa.mean, pw[1]);
-                (p.target.w_pct, v)
-            })
-            .collect();
-        match (fit::fit_exp_law(&tn), fit::fit_exp_law(&ec)) {
-            (Some(tn), Some(ec)) => laws = Laws { tn, ec },
-            // A measured strength or modulus of 0 (nothing carried load): no ratio exists.
-            _ => break,
-        }
-        // The fit keeps the laws' parameters in the scene's ranges; should a law still be
-        // refused (Ec(w) not positive), the best round so far is the answer.
-        let next = Scene {
-            laws: laws.clone(),
-            ..base.clone()
+        // Each law's value at each w times (target / measured)^power: q 0 is Tn against
+        // sigma_t, q 1 Ec against E.
+        let stepped = |q: usize, of: fn(&PointResult) -> (f64, f64, f64)| -> Vec<(f64, f64)> {
+            last.points
+                .iter()
+                .zip(&power)
+                .map(|(p, pw)| {
+                    let (value, target, measured) = of(p);
+                    (p.target.w_pct, value * (target / measured).powf(pw[q]))
+                })
+                .collect()
         };
-        if next.validate().is_err() {
-            break;
+        let tn = stepped(0, |p| (p.tn_n, p.target.sigma_t_kpa, p.sigma_t_kpa.mean));
+        let ec = stepped(1, |p| (p.ec_mpa, p.target.e_mpa, p.e_mpa.mean));
+        // No law when a measured strength or modulus is 0 (nothing carried load: no ratio);
+        // none the scene refuses (the fit keeps the parameters in the scene's ranges, but
+        // Ec(w) must also be positive). Either way the best round so far is the answer.
+        let next = fit::fit_exp_law(&tn)
+            .zip(fit::fit_exp_law(&ec))
+            .map(|(tn, ec)| Laws { tn, ec })
+            .filter(|l| {
+                let scene = Scene {
+                    laws: l.clone(),
+                    ..base.clone()
+                };
+                scene.validate().is_ok()
+            });
+        match next {
+            Some(next) => laws = next,
+            None => break,
         }
     }
     let best = iterations

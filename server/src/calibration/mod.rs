@@ -25,7 +25,7 @@ use mudcrack_engine::calibrate::{Calibration, CalibrationError, Options, TargetP
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::sweep::FieldError;
+use crate::sweep::{FieldError, serde_field_error};
 
 /// A calibration as submitted.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -37,8 +37,10 @@ pub struct CalibrationSpec {
     /// recipe, the numerics, and the start laws (`laws.tn.*`, `laws.ec.*`).
     #[serde(default)]
     pub base: BTreeMap<String, Value>,
-    /// Default: the paper's Eqs. 13-14 at five water contents of the drying range.
-    #[serde(default = "Targets::paper")]
+    /// Default: the paper's Eqs. 13-14 at five water contents of the drying range. Read by
+    /// [`Self::parse`] by its shape (so that an error names the field inside it), not by
+    /// serde's derive.
+    #[serde(skip_deserializing, default = "Targets::paper")]
     pub targets: Targets,
     #[serde(default = "default_seeds")]
     pub seeds: Vec<u64>,
@@ -101,7 +103,7 @@ impl CalibrationSpec {
         // names the field inside it (serde's untagged enums only say "no variant matched").
         let targets = top.remove("targets");
         let mut spec: CalibrationSpec =
-            serde_path_to_error::deserialize(value).map_err(|e| field_error("", e))?;
+            serde_path_to_error::deserialize(value).map_err(|e| serde_field_error("", e))?;
         if let Some(t) = targets {
             spec.targets = parse_targets(t)?;
         }
@@ -119,18 +121,7 @@ impl CalibrationSpec {
         if self.name.trim().is_empty() || self.name.chars().count() > 200 {
             return Err(FieldError::new("name", "1 to 200 characters"));
         }
-        let mut doc = scene.to_value();
-        for (name, value) in &self.base {
-            mudcrack_engine::scene::set_dotted(&mut doc, name, value.clone())
-                .map_err(|e| FieldError::new(format!("base.{name}"), e.reason))?;
-        }
-        let scene = Scene::from_value(doc).map_err(|e| {
-            if e.field.is_empty() {
-                FieldError::new("base", e.reason)
-            } else {
-                FieldError::new(format!("base.{}", e.field), e.reason)
-            }
-        })?;
+        let (_, scene) = crate::sweep::base_scene(&scene, &self.base)?;
         let targets = self.targets.points(&scene).map_err(input_error)?;
         let options = Options {
             seeds: self.seeds.clone(),
@@ -186,37 +177,7 @@ fn parse_targets(value: Value) -> Result<Targets, FieldError> {
             w_pct: l.w_pct,
         })
     };
-    parsed.map_err(|e| field_error("targets", e))
-}
-
-/// A serde error as a field error under `prefix`: the path serde reports, with the name of
-/// an unknown or missing field appended.
-fn field_error(prefix: &str, e: serde_path_to_error::Error<serde_json::Error>) -> FieldError {
-    let mut path = e.path().to_string();
-    if path == "." {
-        path.clear();
-    }
-    let msg = e.inner().to_string();
-    let named = msg
-        .strip_prefix("unknown field `")
-        .or_else(|| msg.strip_prefix("missing field `"))
-        .and_then(|s| s.split('`').next());
-    if let Some(name) = named
-        && !path.ends_with(name)
-    {
-        path = if path.is_empty() {
-            name.to_string()
-        } else {
-            format!("{path}.{name}")
-        };
-    }
-    let field = match (prefix.is_empty(), path.is_empty()) {
-        (true, true) => "body".to_string(),
-        (true, false) => path,
-        (false, true) => prefix.to_string(),
-        (false, false) => format!("{prefix}.{path}"),
-    };
-    FieldError::new(field, msg)
+    parsed.map_err(|e| serde_field_error("targets", e))
 }
 
 fn input_error(e: CalibrationError) -> FieldError {
