@@ -17,4 +17,3 @@ pub mod runs;
 pub mod sensitivity;
 pub mod serve;
 pub mod sweep;
-pub mod worker;

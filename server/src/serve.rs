@@ -8,11 +8,11 @@ use std::time::Duration;
 
 use crate::api::{self, AppState};
 use crate::events::Events;
+use crate::exec::pool::{RunningCases, WorkerConfig, WorkerPool};
 use crate::exec::slurm::{SlurmCommands, SlurmExecutor};
 use crate::exec::{Executor, ExecutorConfig};
 use crate::queue;
 use crate::runs::{self, ServerRun};
-use crate::worker::{RunningCases, WorkerConfig, WorkerPool};
 
 /// Everything `serve` needs; [`ServeConfig::new`] gives the defaults.
 #[derive(Debug, Clone)]

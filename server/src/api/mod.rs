@@ -47,7 +47,7 @@ pub struct AppState {
     /// Where cases run: `pool` or `slurm`.
     pub executor: &'static str,
     /// Cancel flags of the engine runs of this process.
-    pub running: crate::worker::RunningCases,
+    pub running: crate::exec::pool::RunningCases,
     /// Progress events of cases and sweeps, for `/api/events`.
     pub events: crate::events::Events,
     /// The dashboard's static files, served at `/`.

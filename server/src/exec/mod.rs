@@ -1,11 +1,15 @@
 //! Where queued cases run. An [`Executor`] takes cases from the queue in the database and
-//! settles them there; the API and the executor meet only in the database. Two exist: the
-//! in-process worker pool ([`crate::worker::WorkerPool`]) and job arrays on a Slurm cluster
+//! settles them there; the API and the executor meet in the database. Two exist: the
+//! in-process worker pool ([`pool::WorkerPool`]) and job arrays on a Slurm cluster
 //! ([`slurm::SlurmExecutor`]), which reaches Slurm only through a [`slurm::SlurmClient`].
+//! The pool has one shortcut besides: a cancel through the API also sets the engine's cancel
+//! flag of a case running in this process at once ([`pool::RunningCases`]), where Slurm's
+//! rounds find the cancel in the database and scancel.
 
 use std::future::Future;
 use std::pin::Pin;
 
+pub mod pool;
 pub mod slurm;
 
 /// Which executor `serve` starts.
