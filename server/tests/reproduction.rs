@@ -209,6 +209,15 @@ fn small_studies_run_through_the_service_script_and_report() {
         assert!(sec.contains("**The paper.**"), "{}", def.key);
     }
     assert!(md.contains("Table 2 beside"));
+    // The radial ablation's signature of every variant, under both readings of the angle.
+    for reading in ["principal axis", "line joining the ends"] {
+        let head = format!("The radial signature, angles along the {reading}");
+        assert!(md.contains(&head), "no table: {head}");
+    }
+    assert!(
+        md.contains("layout = settled_layer"),
+        "the variants are named by their parameters"
+    );
     for name in ["Particle density", "Bond strength (N)", "Effective modulus"] {
         assert!(md.contains(name), "Table 2 lacks {name}");
     }

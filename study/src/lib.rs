@@ -9,4 +9,5 @@
 
 pub mod bench;
 pub mod fidelity;
+pub mod radial;
 pub mod report;

@@ -7,7 +7,8 @@
 //! and range over the seeds), the crack patterns of every seed side by side, and a verdict
 //! computed from the numbers by the rule of [`verdict`] (documented in the report itself).
 //! The calibration study gets sigma_t and E against w beside the paper's Eqs. 13-14, the
-//! baseline Table 2 beside mudcrack's values.
+//! baseline Table 2 beside mudcrack's values, the radial ablation the radial signature of
+//! every variant ([`crate::radial`]).
 //!
 //! It reads only the collected directory (`<study>/results.parquet`, `cases/<id>/case.json`,
 //! `cracks.json`, the PNGs) and never the service. The output depends only on that input,
@@ -29,6 +30,8 @@ use serde_json::Value;
 use tiny_skia::{Color, Pixmap};
 
 use mudcrack_charts::{Chart, LegendAt, Marker, Series, Style};
+
+use crate::radial::{self, Figure, Reading};
 
 /// Arguments of `mudcrack report`.
 #[derive(Debug, Clone, clap::Args)]
@@ -133,6 +136,9 @@ pub enum Claim {
     EdgeCracksLeanOutward { strong: f64, weak: f64 },
     /// ... middle-third cracks are closer to vertical than edge cracks (mean |angle|).
     MiddleSteeperThanEdge,
+    /// A figure of the radial signature at the first point (`radial`, angles read along the
+    /// principal axis) is at least `target`, with its 95 % seed-bootstrap interval.
+    Radial { figure: Figure, target: f64 },
     /// The mean of the metric at every point is within `strong` (holds) or `weak` (means)
     /// relative error of the paper's equation (`Eq13`: sigma_t, `Eq14`: E).
     MatchesEquation {
@@ -317,7 +323,8 @@ const BASELINE_COLUMNS: &[Metric] = &[
 ];
 
 /// The paper's eight studies, in the report's order; one that shows both sides of a choice
-/// the paper leaves open; and the baseline again on bond laws calibrated to Eqs. 13-14.
+/// the paper leaves open; the baseline again on bond laws calibrated to Eqs. 13-14; and the
+/// ablation over the base that asks what the radial pattern of Fig. 11 needs.
 pub const STUDIES: &[StudyDef] = &[
     StudyDef {
         key: "calibration",
@@ -578,6 +585,50 @@ pub const STUDIES: &[StudyDef] = &[
         claims: BASELINE_CLAIMS,
         columns: BASELINE_COLUMNS,
     },
+    StudyDef {
+        key: "radial-ablation",
+        prose: prose!("radial-ablation"),
+        param: None,
+        param_label: "",
+        claims: RADIAL_CLAIMS,
+        columns: BASELINE_COLUMNS,
+    },
+];
+
+/// The radial-cracks target, tested at the ablation's first point (today's default scene):
+/// (a) 90 % of the main cracks from the base; (b) a correlation of angle with position of at
+/// least 0.6 (its interval above 0), 75 % of the outer quarters' cracks leaning outward by
+/// 20 deg, 75 % of the middle half's within 15 deg of vertical; (c) 3 +- 1 main cracks a
+/// seed, the first at w = 24.5 +- 0.5 % (the paper's Fig. 11 and Table 2).
+const RADIAL_CLAIMS: &[Claim] = &[
+    Claim::Radial {
+        figure: Figure::FromBase,
+        target: 0.9,
+    },
+    Claim::Radial {
+        figure: Figure::Correlation,
+        target: 0.6,
+    },
+    Claim::Radial {
+        figure: Figure::OuterOutward,
+        target: 0.75,
+    },
+    Claim::Radial {
+        figure: Figure::MiddleVertical,
+        target: 0.75,
+    },
+    Claim::Near {
+        metric: MAIN,
+        at: At::First,
+        target: 3.0,
+        tol: 1.0,
+    },
+    Claim::Near {
+        metric: Metric::FirstMainCrackW,
+        at: At::First,
+        target: 24.5,
+        tol: 0.5,
+    },
 ];
 
 // ---------------------------------------------------------------------------------------
@@ -686,6 +737,10 @@ seeds: the table gives the spread).\n\
 means only** when the paper's value lies within the seeds' range, else **fails**.\n\
 - *a share of cracks* (pooled over seeds): **holds** at or above the first threshold, \
 **in the means only** at or above the second, else **fails**.\n\
+- *a figure of the radial signature* (the radial ablation's first point: cracks pooled over \
+seeds, a 95 % percentile bootstrap over seeds): **holds** when the figure reaches its target \
+(the correlation also with its interval above 0), **in the means only** when the target lies \
+within the interval, else **fails**.\n\
 - *matches an equation* (calibration): **holds** when the mean at every water content is \
 within 10 % of the paper's Eq. 13 or 14, **in the means only** within 25 %, else **fails**.\n\
 \n\
@@ -898,6 +953,8 @@ impl PointData {
 #[derive(Debug, Clone)]
 pub struct StudyData {
     pub name: String,
+    /// The parameters the sweep varies, by dotted name (`sweep.json`'s `varied`).
+    pub varied: Vec<String>,
     /// The columns of the cases table.
     pub columns: BTreeSet<String>,
     pub points: Vec<PointData>,
@@ -1058,6 +1115,14 @@ pub fn load_study(dir: &Path) -> anyhow::Result<StudyData> {
     }
     Ok(StudyData {
         name: sweep["name"].as_str().unwrap_or_default().to_string(),
+        varied: sweep["varied"]
+            .as_array()
+            .map(|v| {
+                v.iter()
+                    .filter_map(|k| k.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default(),
         columns: table.columns,
         points,
     })
@@ -1078,7 +1143,8 @@ impl Claim {
             | Claim::MatchesEquation { metric, .. } => Some(metric),
             Claim::BottomInitiatedShare { .. }
             | Claim::EdgeCracksLeanOutward { .. }
-            | Claim::MiddleSteeperThanEdge => None,
+            | Claim::MiddleSteeperThanEdge
+            | Claim::Radial { .. } => None,
         }
     }
 }
@@ -1352,6 +1418,20 @@ pub fn evaluate(claim: &Claim, study: &StudyData, p_label: &str) -> ClaimResult 
                      cracks pooled over seeds): {} vs {} (paper: 0 vs 61 and 57.5)",
                     fmt_stats(a),
                     fmt_stats(b)
+                ),
+            }
+        }
+        Claim::Radial { figure, target } => {
+            let seeds = radial_seeds(study.points.first());
+            let e = radial::estimates(&seeds, Reading::Axis)[figure_index(figure)];
+            ClaimResult {
+                level: radial_level(figure, e, target),
+                text: format!(
+                    "{} at least {} (over {} seeds): {}",
+                    figure_name(figure),
+                    figure_text(figure, target),
+                    seeds.len(),
+                    estimate_text(figure, e)
                 ),
             }
         }
@@ -1673,6 +1753,9 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
                     table2(&mut body, &study);
                     baseline_cracks(&mut body, &study);
                 }
+                if def.key == "radial-ablation" {
+                    radial_tables(&mut body, &study);
+                }
                 let path = images.join(format!("{}.png", def.key));
                 let rows: Vec<Row> = study
                     .points
@@ -1856,6 +1939,136 @@ fn cell_text(s: Option<Stats>) -> String {
             num(s.min),
             num(s.max)
         ),
+    }
+}
+
+/// The main cracks of the done cases of a point, one [`radial::Seed`] per case.
+fn radial_seeds(point: Option<&PointData>) -> Vec<radial::Seed<'_>> {
+    point.map_or_else(Vec::new, |p| {
+        p.cases
+            .iter()
+            .filter(|c| c.done())
+            .map(|c| radial::Seed {
+                length_mm: c.scene.as_ref().map_or(90.0, |s| s.sample.length_mm),
+                cracks: &c.cracks,
+            })
+            .collect()
+    })
+}
+
+fn figure_index(f: Figure) -> usize {
+    Figure::ALL.iter().position(|g| *g == f).expect("a figure")
+}
+
+fn figure_name(f: Figure) -> &'static str {
+    match f {
+        Figure::FromBase => "(a) share of main cracks from the base",
+        Figure::Correlation => "(b) correlation of angle with the lower end's position",
+        Figure::OuterOutward => "(b) share of outer-quarter cracks leaning outward >= 20 deg",
+        Figure::MiddleVertical => "(b) share of middle-half cracks within 15 deg of vertical",
+        Figure::PerSeed => "(c) main cracks per seed",
+        Figure::FirstW => "(c) w at the first main crack (%)",
+    }
+}
+
+/// A value of a figure: shares in percent, the rest to two decimals.
+fn figure_text(f: Figure, v: f64) -> String {
+    if !v.is_finite() {
+        "n/a".into()
+    } else if f.is_share() {
+        format!("{:.0} %", 100.0 * v)
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+fn estimate_text(f: Figure, e: radial::Estimate) -> String {
+    match e.interval {
+        Some((lo, hi)) => format!(
+            "{} ({} to {})",
+            figure_text(f, e.value),
+            figure_text(f, lo),
+            figure_text(f, hi)
+        ),
+        None => figure_text(f, e.value),
+    }
+}
+
+/// The radial claim's rule: the figure reaches the target (the correlation with its interval
+/// above 0); else the target within the interval; else it fails.
+fn radial_level(f: Figure, e: radial::Estimate, target: f64) -> Level {
+    let Some((lo, hi)) = e.interval else {
+        return Level::NoData;
+    };
+    let above_zero = f != Figure::Correlation || lo > 0.0;
+    if e.value >= target && above_zero {
+        Level::Holds
+    } else if hi >= target {
+        Level::Means
+    } else {
+        Level::Fails
+    }
+}
+
+/// A point's varied parameters as `name = value` (the last part of each dotted name), for
+/// sweeps that vary several together.
+fn variant_label(study: &StudyData, p: &PointData) -> String {
+    let Some(case) = p.cases.first() else {
+        return p.label.clone();
+    };
+    let parts: Vec<String> = study
+        .varied
+        .iter()
+        .filter(|k| k.as_str() != "seed")
+        .filter_map(|k| {
+            let v = match case.row.get(k.as_str())? {
+                Cell::Num(v) => num(*v),
+                Cell::Str(s) => s.clone(),
+                Cell::Bool(b) => b.to_string(),
+                Cell::Null => return None,
+            };
+            Some(format!("{} = {v}", k.rsplit('.').next().unwrap_or(k)))
+        })
+        .collect();
+    if parts.is_empty() {
+        p.label.clone()
+    } else {
+        parts.join(", ")
+    }
+}
+
+/// The radial signature of every point, under both readings of a crack's angle.
+fn radial_tables(out: &mut String, study: &StudyData) {
+    for reading in [Reading::Axis, Reading::Ends] {
+        let _ = writeln!(
+            out,
+            "The radial signature, angles along the {} (cracks pooled over seeds; 95 % \
+             percentile bootstrap over seeds):\n",
+            reading.text()
+        );
+        let _ = writeln!(
+            out,
+            "| variant | seeds | main cracks | {} |",
+            Figure::ALL.map(figure_name).join(" | ")
+        );
+        let _ = writeln!(out, "|---|---|---|{}", "---|".repeat(Figure::ALL.len()));
+        for p in &study.points {
+            let seeds = radial_seeds(Some(p));
+            let cracks: usize = seeds.iter().map(|s| s.cracks.len()).sum();
+            let cells: Vec<String> = Figure::ALL
+                .iter()
+                .zip(radial::estimates(&seeds, reading))
+                .map(|(f, e)| estimate_text(*f, e))
+                .collect();
+            let _ = writeln!(
+                out,
+                "| {} | {} | {cracks} | {} |",
+                variant_label(study, p),
+                seeds.len(),
+                cells.join(" | ")
+            );
+        }
+        let _ = writeln!(out);
     }
 }
 
@@ -2417,6 +2630,7 @@ mod tests {
             .collect();
         StudyData {
             name: "t".into(),
+            varied: Vec::new(),
             columns: ["metrics.main_cracks".to_string()].into(),
             points: vec![PointData {
                 point: 0,
@@ -2480,6 +2694,74 @@ mod tests {
         assert_eq!(evaluate(&three, &s, "p").level, Level::Fails);
     }
 
+    #[test]
+    fn the_radial_targets_hold_on_the_papers_pattern_and_fail_on_its_mirror() {
+        let radial = || {
+            vec![
+                crack(45.0, 2.0, true),
+                crack(10.0, -61.0, true),
+                crack(80.0, 57.5, true),
+            ]
+        };
+        let figures = [
+            Figure::FromBase,
+            Figure::Correlation,
+            Figure::OuterOutward,
+            Figure::MiddleVertical,
+        ];
+        let s = one_point(vec![radial(), radial(), radial()]);
+        for claim in RADIAL_CLAIMS {
+            if let Claim::Radial { figure, .. } = claim {
+                assert_eq!(evaluate(claim, &s, "p").level, Level::Holds, "{figure:?}");
+            }
+        }
+        let inward = || {
+            vec![
+                crack(45.0, 40.0, false),
+                crack(10.0, 5.0, false),
+                crack(80.0, -5.0, false),
+            ]
+        };
+        let s = one_point(vec![inward(), inward()]);
+        for figure in figures {
+            let claim = Claim::Radial {
+                figure,
+                target: 0.6,
+            };
+            assert_eq!(evaluate(&claim, &s, "p").level, Level::Fails, "{figure:?}");
+        }
+        // Half the seeds radial, half mirrored: every share is 50 %, below a 75 % target
+        // but with the target inside its interval over seeds.
+        let s = one_point([radial(), inward()].repeat(5));
+        let outer = Claim::Radial {
+            figure: Figure::OuterOutward,
+            target: 0.75,
+        };
+        let r = evaluate(&outer, &s, "p");
+        assert_eq!(r.level, Level::Means, "{}", r.text);
+        // Without cracks there is nothing to test.
+        let s = one_point(vec![vec![], vec![]]);
+        assert_eq!(evaluate(&outer, &s, "p").level, Level::NoData);
+    }
+
+    #[test]
+    fn the_radial_tables_name_each_variant_by_its_varied_parameters() {
+        let mut s = one_point(vec![vec![crack(45.0, 2.0, true)]; 3]);
+        s.varied = vec!["base.layout".into(), "base.gap_ratio".into()];
+        for c in &mut s.points[0].cases {
+            c.row.insert("base.layout".into(), Cell::Str("row".into()));
+            c.row.insert("base.gap_ratio".into(), Cell::Num(0.5));
+        }
+        let mut out = String::new();
+        radial_tables(&mut out, &s);
+        assert_eq!(
+            out.matches("| layout = row, gap_ratio = 0.5 | 3 | 3 |")
+                .count(),
+            2
+        );
+        assert!(out.contains("principal axis") && out.contains("line joining the ends"));
+    }
+
     /// The calibration study with two done cases at one water content: sigma_t and E in
     /// `columns`, with `value` in every row.
     fn calibration_data(columns: &[&str], value: Cell) -> StudyData {
@@ -2506,6 +2788,7 @@ mod tests {
             .collect();
         StudyData {
             name: "calibration".into(),
+            varied: Vec::new(),
             columns: columns
                 .iter()
                 .map(|c| c.to_string())
