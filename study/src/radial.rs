@@ -173,7 +173,8 @@ pub fn signature(seeds: &[Seed], reading: Reading) -> Signature {
         })
         .collect();
     let pairs: Vec<(f64, f64)> = cracks.iter().map(|&(x, a, _)| (x, a)).collect();
-    let (outer, middle): (Vec<_>, Vec<_>) = cracks.iter().partition(|c| c.0.abs() > OUTER);
+    let (outer, middle): (Vec<&(f64, f64, bool)>, Vec<_>) =
+        cracks.iter().partition(|c| c.0.abs() > OUTER);
     let firsts: Vec<f64> = seeds
         .iter()
         .filter_map(|s| s.cracks.iter().map(|c| c.initiation_w_pct).reduce(f64::max))
@@ -348,8 +349,8 @@ mod tests {
             .collect();
         let per_seed = estimates(&same, Reading::Axis)[4];
         assert_eq!(per_seed.interval, Some((2.0, 2.0)));
-        // Two cracks are too few for a correlation: no value, no interval.
-        let r = estimates(&same, Reading::Axis)[1];
+        // One seed's two cracks are too few for a correlation: no value, no interval.
+        let r = estimates(&same[..1], Reading::Axis)[1];
         assert!(r.value.is_nan() && r.interval.is_none());
     }
 }

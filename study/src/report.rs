@@ -2732,7 +2732,11 @@ mod tests {
         }
         // Half the seeds radial, half mirrored: every share is 50 %, below a 75 % target
         // but with the target inside its interval over seeds.
-        let s = one_point([radial(), inward()].repeat(5));
+        let s = one_point(
+            (0..10)
+                .map(|k| if k % 2 == 0 { radial() } else { inward() })
+                .collect(),
+        );
         let outer = Claim::Radial {
             figure: Figure::OuterOutward,
             target: 0.75,
