@@ -100,18 +100,18 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use arrow_array::{
-    Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array,
-};
-use arrow_schema::{Field, Schema};
+use arrow_schema::{DataType, Field, FieldRef, SchemaRef};
 use mudcrack_engine::cracks::Crack;
 use mudcrack_engine::outcome::{
-    BreakMode, LinkKind, LinkSnapshot, LinkState, MicroCrack, ParticleState, SeriesRow, Snapshot,
+    LinkKind, LinkSnapshot, LinkState, MicroCrack, ParticleState, SeriesRow, Snapshot,
 };
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::basic::Compression;
 use parquet::file::properties::WriterProperties;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use serde_arrow::schema::{SchemaLike, TracingOptions};
 
 pub const MICROCRACKS: &str = "microcracks.parquet";
 pub const TIMESERIES: &str = "timeseries.parquet";
@@ -233,30 +233,40 @@ pub fn write_atomic(
     result
 }
 
-/// Writes one table; the schema is taken from the columns (all non-null).
-fn write_table(path: &Path, columns: Vec<(&str, ArrayRef)>) -> Result<(), ResultsError> {
-    write_table_nullable(path, columns, &[])
+/// The Arrow fields of a table whose rows are `T`, traced from `T`'s serde shape: one column
+/// per field, in declaration order, `Option` fields nullable. Two choices differ from
+/// serde_arrow's defaults, so that the files keep the types they have always had (and that
+/// pyarrow reads as `string`): strings are `Utf8`, not `LargeUtf8`, and unit enums (`mode`,
+/// `kind`, `state`) are `Utf8` columns of their serde names (`soil_base`), not dictionaries.
+fn fields<T: DeserializeOwned>() -> Result<Vec<FieldRef>, serde_arrow::Error> {
+    let options = TracingOptions::default()
+        .strings_as_large_utf8(false)
+        .enums_without_data_as_strings(true);
+    let fields = Vec::<FieldRef>::from_type::<T>(options)?;
+    Ok(fields
+        .into_iter()
+        .map(|f| match f.data_type() {
+            DataType::Dictionary(_, _) => {
+                Arc::new(Field::new(f.name(), DataType::Utf8, f.is_nullable()))
+            }
+            _ => f,
+        })
+        .collect())
 }
 
-/// Writes one table whose columns named in `nullable` may hold nulls.
-fn write_table_nullable(
+/// Writes `rows` as one table, its columns those of [`fields`].
+fn write_rows<T: Serialize + DeserializeOwned>(
     path: &Path,
-    columns: Vec<(&str, ArrayRef)>,
-    nullable: &[&str],
+    rows: &[T],
 ) -> Result<(), ResultsError> {
-    let fields: Vec<Field> = columns
-        .iter()
-        .map(|(name, a)| Field::new(*name, a.data_type().clone(), nullable.contains(name)))
-        .collect();
-    let schema = Arc::new(Schema::new(fields));
-    let arrays = columns.into_iter().map(|(_, a)| a).collect();
-    let batch =
-        RecordBatch::try_new(schema.clone(), arrays).map_err(|e| ResultsError::format(path, e))?;
+    let batch = fields::<T>()
+        .and_then(|fields| serde_arrow::to_record_batch(&fields, &rows))
+        .map_err(|e| ResultsError::format(path, e))?;
     let props = WriterProperties::builder()
         .set_compression(Compression::SNAPPY)
         .build();
     write_atomic(path, |file| {
-        let mut w = ArrowWriter::try_new(file, schema, Some(props))
+        let mut w = ArrowWriter::try_new(file, batch.schema(), Some(props))
             .map_err(|e| ResultsError::format(path, e))?;
         w.write(&batch).map_err(|e| ResultsError::format(path, e))?;
         w.close().map_err(|e| ResultsError::format(path, e))?;
@@ -264,198 +274,80 @@ fn write_table_nullable(
     })
 }
 
-fn f64s<T>(rows: &[T], f: impl Fn(&T) -> f64) -> ArrayRef {
-    Arc::new(Float64Array::from_iter_values(rows.iter().map(f)))
-}
-
-fn opt_f64s<T>(rows: &[T], f: impl Fn(&T) -> Option<f64>) -> ArrayRef {
-    Arc::new(Float64Array::from(rows.iter().map(f).collect::<Vec<_>>()))
-}
-
-fn u32s<T>(rows: &[T], f: impl Fn(&T) -> u32) -> ArrayRef {
-    Arc::new(UInt32Array::from_iter_values(rows.iter().map(f)))
-}
-
-fn u64s<T>(rows: &[T], f: impl Fn(&T) -> u64) -> ArrayRef {
-    Arc::new(UInt64Array::from_iter_values(rows.iter().map(f)))
-}
-
-fn strs<T>(rows: &[T], f: impl Fn(&T) -> &'static str) -> ArrayRef {
-    Arc::new(StringArray::from_iter_values(rows.iter().map(f)))
-}
-
-fn bools<T>(rows: &[T], f: impl Fn(&T) -> bool) -> ArrayRef {
-    Arc::new(BooleanArray::from_iter(rows.iter().map(|r| Some(f(r)))))
-}
-
-/// Reads every record batch of a table and hands each, with typed column access, to `rows`.
-fn read_table(
+/// Reads every row of a table, and the file's schema (for the readers of columns that older
+/// files lack). Columns are matched to `T`'s fields by name: extra columns are ignored, and a
+/// missing one is an error unless `T` gives it a serde default.
+fn read_rows_and_schema<T: DeserializeOwned>(
     path: &Path,
-    mut rows: impl FnMut(&Columns) -> Result<(), ResultsError>,
-) -> Result<(), ResultsError> {
+) -> Result<(SchemaRef, Vec<T>), ResultsError> {
     let file = File::open(path).map_err(|e| ResultsError::io(path, e))?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
-        .and_then(|b| b.build())
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
         .map_err(|e| ResultsError::format(path, e))?;
+    let schema = builder.schema().clone();
+    let reader = builder.build().map_err(|e| ResultsError::format(path, e))?;
+    let mut rows = Vec::new();
+    // The reader hands out batches of at most 1024 rows.
     for batch in reader {
         let batch = batch.map_err(|e| ResultsError::format(path, e))?;
-        rows(&Columns { batch, path })?;
+        let batch_rows: Vec<T> =
+            serde_arrow::from_record_batch(&batch).map_err(|e| ResultsError::format(path, e))?;
+        rows.extend(batch_rows);
     }
-    Ok(())
+    Ok((schema, rows))
 }
 
-/// One record batch, its columns looked up by name and type.
-struct Columns<'a> {
-    batch: RecordBatch,
-    path: &'a Path,
+fn read_rows<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, ResultsError> {
+    Ok(read_rows_and_schema(path)?.1)
 }
 
-impl Columns<'_> {
-    fn len(&self) -> usize {
-        self.batch.num_rows()
-    }
-
-    fn get<A: Array + 'static>(&self, name: &str) -> Result<&A, ResultsError> {
-        let col = self
-            .batch
-            .column_by_name(name)
-            .ok_or_else(|| ResultsError::format(self.path, format!("no column `{name}`")))?;
-        col.as_any().downcast_ref::<A>().ok_or_else(|| {
-            ResultsError::format(
-                self.path,
-                format!("column `{name}` has type {}", col.data_type()),
-            )
-        })
-    }
-
-    /// An enum column: `as_str` spells each of `all`.
-    fn enums<T: Copy>(
-        &self,
-        name: &str,
-        all: &[T],
-        as_str: fn(T) -> &'static str,
-    ) -> Result<Vec<T>, ResultsError> {
-        let col: &StringArray = self.get(name)?;
-        col.iter()
-            .map(|s| {
-                let s = s.unwrap_or("");
-                all.iter()
-                    .copied()
-                    .find(|&v| as_str(v) == s)
-                    .ok_or_else(|| {
-                        ResultsError::format(
-                            self.path,
-                            format!("column `{name}`: unknown value `{s}`"),
-                        )
-                    })
-            })
-            .collect()
-    }
-}
-
-const MODES: [BreakMode; 2] = [BreakMode::Tension, BreakMode::Shear];
-const KINDS: [LinkKind; 3] = [LinkKind::SoilSoil, LinkKind::SoilBase, LinkKind::SoilWall];
-const STATES: [LinkState; 3] = [LinkState::Bonded, LinkState::Broken, LinkState::Contact];
-
-/// Writes `microcracks.parquet` (schema in the module docs).
+/// Writes `microcracks.parquet` (schema in the module docs): the columns are the fields of
+/// [`MicroCrack`].
 pub fn write_microcracks(path: &Path, rows: &[MicroCrack]) -> Result<(), ResultsError> {
-    write_table(
-        path,
-        vec![
-            ("time_s", f64s(rows, |r| r.time_s)),
-            ("w_pct", f64s(rows, |r| r.w_pct)),
-            ("w_bond_pct", f64s(rows, |r| r.w_bond_pct)),
-            ("x_m", f64s(rows, |r| r.x_m)),
-            ("y_m", f64s(rows, |r| r.y_m)),
-            ("bond_angle_rad", f64s(rows, |r| r.bond_angle_rad)),
-            ("mode", strs(rows, |r| r.mode.as_str())),
-            ("kind", strs(rows, |r| r.kind.as_str())),
-            ("i", u32s(rows, |r| r.i)),
-            ("j", u32s(rows, |r| r.j)),
-        ],
-    )
+    write_rows(path, rows)
 }
 
 pub fn read_microcracks(path: &Path) -> Result<Vec<MicroCrack>, ResultsError> {
-    let mut out = Vec::new();
-    read_table(path, |c| {
-        let time: &Float64Array = c.get("time_s")?;
-        let w: &Float64Array = c.get("w_pct")?;
-        let w_bond: &Float64Array = c.get("w_bond_pct")?;
-        let x: &Float64Array = c.get("x_m")?;
-        let y: &Float64Array = c.get("y_m")?;
-        let angle: &Float64Array = c.get("bond_angle_rad")?;
-        let mode = c.enums("mode", &MODES, BreakMode::as_str)?;
-        let kind = c.enums("kind", &KINDS, LinkKind::as_str)?;
-        let i: &UInt32Array = c.get("i")?;
-        let j: &UInt32Array = c.get("j")?;
-        out.extend((0..c.len()).map(|r| MicroCrack {
-            time_s: time.value(r),
-            w_pct: w.value(r),
-            w_bond_pct: w_bond.value(r),
-            x_m: x.value(r),
-            y_m: y.value(r),
-            bond_angle_rad: angle.value(r),
-            mode: mode[r],
-            kind: kind[r],
-            i: i.value(r),
-            j: j.value(r),
-        }));
-        Ok(())
-    })?;
-    Ok(out)
+    read_rows(path)
 }
 
-/// Writes `timeseries.parquet` (schema in the module docs).
+/// Writes `timeseries.parquet` (schema in the module docs): the columns are the fields of
+/// [`SeriesRow`].
 pub fn write_timeseries(path: &Path, rows: &[SeriesRow]) -> Result<(), ResultsError> {
-    write_table(
-        path,
-        vec![
-            ("w_pct", f64s(rows, |r| r.w_pct)),
-            ("time_s", f64s(rows, |r| r.time_s)),
-            ("step", u64s(rows, |r| r.step)),
-            ("bonds_broken", u64s(rows, |r| r.bonds_broken)),
-            ("base_bonds_broken", u64s(rows, |r| r.base_bonds_broken)),
-            ("kinetic_energy_j", f64s(rows, |r| r.kinetic_energy_j)),
-            ("max_bond_tension_n", f64s(rows, |r| r.max_bond_tension_n)),
-            ("mean_radius_m", f64s(rows, |r| r.mean_radius_m)),
-            ("bottom_strain", f64s(rows, |r| r.bottom_strain)),
-            ("top_strain", f64s(rows, |r| r.top_strain)),
-            ("dt_s", f64s(rows, |r| r.dt_s)),
-        ],
-    )
+    write_rows(path, rows)
 }
 
 pub fn read_timeseries(path: &Path) -> Result<Vec<SeriesRow>, ResultsError> {
-    let mut out = Vec::new();
-    read_table(path, |c| {
-        let w: &Float64Array = c.get("w_pct")?;
-        let time: &Float64Array = c.get("time_s")?;
-        let step: &UInt64Array = c.get("step")?;
-        let broken: &UInt64Array = c.get("bonds_broken")?;
-        let base_broken: &UInt64Array = c.get("base_bonds_broken")?;
-        let ke: &Float64Array = c.get("kinetic_energy_j")?;
-        let tension: &Float64Array = c.get("max_bond_tension_n")?;
-        let radius: &Float64Array = c.get("mean_radius_m")?;
-        let bottom: &Float64Array = c.get("bottom_strain")?;
-        let top: &Float64Array = c.get("top_strain")?;
-        let dt: &Float64Array = c.get("dt_s")?;
-        out.extend((0..c.len()).map(|r| SeriesRow {
-            w_pct: w.value(r),
-            time_s: time.value(r),
-            step: step.value(r),
-            bonds_broken: broken.value(r),
-            base_bonds_broken: base_broken.value(r),
-            kinetic_energy_j: ke.value(r),
-            max_bond_tension_n: tension.value(r),
-            mean_radius_m: radius.value(r),
-            bottom_strain: bottom.value(r),
-            top_strain: top.value(r),
-            dt_s: dt.value(r),
-        }));
-        Ok(())
-    })?;
-    Ok(out)
+    read_rows(path)
+}
+
+/// A row of `snapshots.parquet`: a particle, with its snapshot's fields repeated.
+#[derive(Serialize, Deserialize)]
+struct ParticleRow {
+    w_pct: f64,
+    time_s: f64,
+    step: u64,
+    id: u32,
+    x_m: f64,
+    y_m: f64,
+    radius_m: f64,
+    vx_m_s: f64,
+    vy_m_s: f64,
+    fixed: bool,
+}
+
+/// A row of `snapshot_links.parquet`: a link, with its snapshot's fields repeated.
+#[derive(Serialize, Deserialize)]
+struct LinkRow {
+    w_pct: f64,
+    time_s: f64,
+    step: u64,
+    i: u32,
+    j: u32,
+    kind: LinkKind,
+    state: LinkState,
+    normal_force_n: f64,
+    shear_force_n: f64,
+    gap_m: f64,
 }
 
 /// Writes `snapshots.parquet` (particles) and `snapshot_links.parquet` (schemas in the
@@ -465,44 +357,42 @@ pub fn write_snapshots(
     links_path: &Path,
     snapshots: &[Snapshot],
 ) -> Result<(), ResultsError> {
-    let parts: Vec<(&Snapshot, &ParticleState)> = snapshots
+    let particles: Vec<ParticleRow> = snapshots
         .iter()
-        .flat_map(|s| s.particles.iter().map(move |p| (s, p)))
+        .flat_map(|s| {
+            s.particles.iter().map(|p| ParticleRow {
+                w_pct: s.w_pct,
+                time_s: s.time_s,
+                step: s.step,
+                id: p.id,
+                x_m: p.x_m,
+                y_m: p.y_m,
+                radius_m: p.radius_m,
+                vx_m_s: p.vx_m_s,
+                vy_m_s: p.vy_m_s,
+                fixed: p.fixed,
+            })
+        })
         .collect();
-    write_table(
-        particles_path,
-        vec![
-            ("w_pct", f64s(&parts, |(s, _)| s.w_pct)),
-            ("time_s", f64s(&parts, |(s, _)| s.time_s)),
-            ("step", u64s(&parts, |(s, _)| s.step)),
-            ("id", u32s(&parts, |(_, p)| p.id)),
-            ("x_m", f64s(&parts, |(_, p)| p.x_m)),
-            ("y_m", f64s(&parts, |(_, p)| p.y_m)),
-            ("radius_m", f64s(&parts, |(_, p)| p.radius_m)),
-            ("vx_m_s", f64s(&parts, |(_, p)| p.vx_m_s)),
-            ("vy_m_s", f64s(&parts, |(_, p)| p.vy_m_s)),
-            ("fixed", bools(&parts, |(_, p)| p.fixed)),
-        ],
-    )?;
-    let links: Vec<(&Snapshot, &LinkSnapshot)> = snapshots
+    write_rows(particles_path, &particles)?;
+    let links: Vec<LinkRow> = snapshots
         .iter()
-        .flat_map(|s| s.links.iter().map(move |l| (s, l)))
+        .flat_map(|s| {
+            s.links.iter().map(|l| LinkRow {
+                w_pct: s.w_pct,
+                time_s: s.time_s,
+                step: s.step,
+                i: l.i,
+                j: l.j,
+                kind: l.kind,
+                state: l.state,
+                normal_force_n: l.normal_force_n,
+                shear_force_n: l.shear_force_n,
+                gap_m: l.gap_m,
+            })
+        })
         .collect();
-    write_table(
-        links_path,
-        vec![
-            ("w_pct", f64s(&links, |(s, _)| s.w_pct)),
-            ("time_s", f64s(&links, |(s, _)| s.time_s)),
-            ("step", u64s(&links, |(s, _)| s.step)),
-            ("i", u32s(&links, |(_, l)| l.i)),
-            ("j", u32s(&links, |(_, l)| l.j)),
-            ("kind", strs(&links, |(_, l)| l.kind.as_str())),
-            ("state", strs(&links, |(_, l)| l.state.as_str())),
-            ("normal_force_n", f64s(&links, |(_, l)| l.normal_force_n)),
-            ("shear_force_n", f64s(&links, |(_, l)| l.shear_force_n)),
-            ("gap_m", f64s(&links, |(_, l)| l.gap_m)),
-        ],
-    )
+    write_rows(links_path, &links)
 }
 
 /// Reads both snapshot tables back into snapshots, in file order; rows of one snapshot
@@ -512,179 +402,95 @@ pub fn read_snapshots(
     links_path: &Path,
 ) -> Result<Vec<Snapshot>, ResultsError> {
     let mut out: Vec<Snapshot> = Vec::new();
-    read_table(particles_path, |c| {
-        let w: &Float64Array = c.get("w_pct")?;
-        let time: &Float64Array = c.get("time_s")?;
-        let step: &UInt64Array = c.get("step")?;
-        let id: &UInt32Array = c.get("id")?;
-        let x: &Float64Array = c.get("x_m")?;
-        let y: &Float64Array = c.get("y_m")?;
-        let radius: &Float64Array = c.get("radius_m")?;
-        let vx: &Float64Array = c.get("vx_m_s")?;
-        let vy: &Float64Array = c.get("vy_m_s")?;
-        let fixed: &BooleanArray = c.get("fixed")?;
-        for r in 0..c.len() {
-            if out.last().is_none_or(|s| s.step != step.value(r)) {
-                out.push(Snapshot {
-                    w_pct: w.value(r),
-                    time_s: time.value(r),
-                    step: step.value(r),
-                    particles: Vec::new(),
-                    links: Vec::new(),
-                });
-            }
-            let snap = out.last_mut().expect("pushed above");
-            snap.particles.push(ParticleState {
-                id: id.value(r),
-                x_m: x.value(r),
-                y_m: y.value(r),
-                radius_m: radius.value(r),
-                vx_m_s: vx.value(r),
-                vy_m_s: vy.value(r),
-                fixed: fixed.value(r),
+    for r in read_rows::<ParticleRow>(particles_path)? {
+        if out.last().is_none_or(|s| s.step != r.step) {
+            out.push(Snapshot {
+                w_pct: r.w_pct,
+                time_s: r.time_s,
+                step: r.step,
+                particles: Vec::new(),
+                links: Vec::new(),
             });
         }
-        Ok(())
-    })?;
-    read_table(links_path, |c| {
-        let step: &UInt64Array = c.get("step")?;
-        let i: &UInt32Array = c.get("i")?;
-        let j: &UInt32Array = c.get("j")?;
-        let kind = c.enums("kind", &KINDS, LinkKind::as_str)?;
-        let state = c.enums("state", &STATES, LinkState::as_str)?;
-        let fnorm: &Float64Array = c.get("normal_force_n")?;
-        let fs: &Float64Array = c.get("shear_force_n")?;
-        let gap: &Float64Array = c.get("gap_m")?;
-        for r in 0..c.len() {
-            let snap = out
-                .iter_mut()
-                .find(|s| s.step == step.value(r))
-                .ok_or_else(|| {
-                    ResultsError::format(
-                        links_path,
-                        format!("step {} has no snapshot of particles", step.value(r)),
-                    )
-                })?;
-            snap.links.push(LinkSnapshot {
-                i: i.value(r),
-                j: j.value(r),
-                kind: kind[r],
-                state: state[r],
-                normal_force_n: fnorm.value(r),
-                shear_force_n: fs.value(r),
-                gap_m: gap.value(r),
-            });
-        }
-        Ok(())
-    })?;
+        let snap = out.last_mut().expect("pushed above");
+        snap.particles.push(ParticleState {
+            id: r.id,
+            x_m: r.x_m,
+            y_m: r.y_m,
+            radius_m: r.radius_m,
+            vx_m_s: r.vx_m_s,
+            vy_m_s: r.vy_m_s,
+            fixed: r.fixed,
+        });
+    }
+    for r in read_rows::<LinkRow>(links_path)? {
+        let snap = out.iter_mut().find(|s| s.step == r.step).ok_or_else(|| {
+            ResultsError::format(
+                links_path,
+                format!("step {} has no snapshot of particles", r.step),
+            )
+        })?;
+        snap.links.push(LinkSnapshot {
+            i: r.i,
+            j: r.j,
+            kind: r.kind,
+            state: r.state,
+            normal_force_n: r.normal_force_n,
+            shear_force_n: r.shear_force_n,
+            gap_m: r.gap_m,
+        });
+    }
     Ok(out)
 }
 
-/// Writes `cracks.parquet` (schema in the module docs).
+/// Writes `cracks.parquet` (schema in the module docs): the columns are the fields of
+/// [`Crack`], the two widths nullable.
 pub fn write_cracks(path: &Path, rows: &[Crack]) -> Result<(), ResultsError> {
-    write_table_nullable(
-        path,
-        vec![
-            ("id", u32s(rows, |r| r.id)),
-            ("initiation_time_s", f64s(rows, |r| r.initiation_time_s)),
-            ("initiation_w_pct", f64s(rows, |r| r.initiation_w_pct)),
-            ("initiation_x_m", f64s(rows, |r| r.initiation_x_m)),
-            ("initiation_y_m", f64s(rows, |r| r.initiation_y_m)),
-            ("bottom_initiated", bools(rows, |r| r.bottom_initiated)),
-            ("angle_deg", f64s(rows, |r| r.angle_deg)),
-            ("ends_angle_deg", f64s(rows, |r| r.ends_angle_deg)),
-            ("height_fraction", f64s(rows, |r| r.height_fraction)),
-            ("length_mm", f64s(rows, |r| r.length_mm)),
-            ("mean_width_mm", opt_f64s(rows, |r| r.mean_width_mm)),
-            ("max_width_mm", opt_f64s(rows, |r| r.max_width_mm)),
-            ("microcracks", u32s(rows, |r| r.microcracks)),
-            ("tension_breaks", u32s(rows, |r| r.tension_breaks)),
-            ("shear_breaks", u32s(rows, |r| r.shear_breaks)),
-            ("bottom_x_m", f64s(rows, |r| r.bottom_x_m)),
-            ("bottom_y_m", f64s(rows, |r| r.bottom_y_m)),
-            ("top_x_m", f64s(rows, |r| r.top_x_m)),
-            ("top_y_m", f64s(rows, |r| r.top_y_m)),
-        ],
-        &["mean_width_mm", "max_width_mm"],
-    )
+    write_rows(path, rows)
 }
 
 pub fn read_cracks(path: &Path) -> Result<Vec<Crack>, ResultsError> {
-    let mut out = Vec::new();
-    read_table(path, |c| {
-        let id: &UInt32Array = c.get("id")?;
-        let t0: &Float64Array = c.get("initiation_time_s")?;
-        let w0: &Float64Array = c.get("initiation_w_pct")?;
-        let x0: &Float64Array = c.get("initiation_x_m")?;
-        let y0: &Float64Array = c.get("initiation_y_m")?;
-        let bottom: &BooleanArray = c.get("bottom_initiated")?;
-        let angle: &Float64Array = c.get("angle_deg")?;
-        // Files written before engine 0.3.0 lack it: their cracks read the axis's angle
-        // until `mudcrack reanalyse` rewrites them.
-        let ends_angle: Option<&Float64Array> = c.get("ends_angle_deg").ok();
-        let height: &Float64Array = c.get("height_fraction")?;
-        let length: &Float64Array = c.get("length_mm")?;
-        let mean_w: &Float64Array = c.get("mean_width_mm")?;
-        let max_w: &Float64Array = c.get("max_width_mm")?;
-        let n: &UInt32Array = c.get("microcracks")?;
-        let nt: &UInt32Array = c.get("tension_breaks")?;
-        let ns: &UInt32Array = c.get("shear_breaks")?;
-        let bx: &Float64Array = c.get("bottom_x_m")?;
-        let by: &Float64Array = c.get("bottom_y_m")?;
-        let tx: &Float64Array = c.get("top_x_m")?;
-        let ty: &Float64Array = c.get("top_y_m")?;
-        let opt = |a: &Float64Array, r: usize| (!a.is_null(r)).then(|| a.value(r));
-        out.extend((0..c.len()).map(|r| Crack {
-            id: id.value(r),
-            initiation_time_s: t0.value(r),
-            initiation_w_pct: w0.value(r),
-            initiation_x_m: x0.value(r),
-            initiation_y_m: y0.value(r),
-            bottom_initiated: bottom.value(r),
-            angle_deg: angle.value(r),
-            ends_angle_deg: ends_angle.map_or(angle.value(r), |a| a.value(r)),
-            height_fraction: height.value(r),
-            length_mm: length.value(r),
-            mean_width_mm: opt(mean_w, r),
-            max_width_mm: opt(max_w, r),
-            microcracks: n.value(r),
-            tension_breaks: nt.value(r),
-            shear_breaks: ns.value(r),
-            bottom_x_m: bx.value(r),
-            bottom_y_m: by.value(r),
-            top_x_m: tx.value(r),
-            top_y_m: ty.value(r),
-        }));
-        Ok(())
-    })?;
-    Ok(out)
+    let (schema, mut cracks) = read_rows_and_schema::<Crack>(path)?;
+    // Files written before engine 0.3.0 lack `ends_angle_deg` (serde fills in NaN): their
+    // cracks read the axis's angle until `mudcrack reanalyse` rewrites them.
+    if schema.column_with_name("ends_angle_deg").is_none() {
+        for c in &mut cracks {
+            c.ends_angle_deg = c.angle_deg;
+        }
+    }
+    Ok(cracks)
+}
+
+/// A row of `stress_strain.parquet`.
+#[derive(Serialize, Deserialize)]
+struct CurvePoint {
+    strain: f64,
+    stress_kpa: f64,
 }
 
 /// Writes `stress_strain.parquet` from (nominal strain, stress kPa) pairs.
 pub fn write_stress_strain(path: &Path, curve: &[(f64, f64)]) -> Result<(), ResultsError> {
-    write_table(
-        path,
-        vec![
-            ("strain", f64s(curve, |c| c.0)),
-            ("stress_kpa", f64s(curve, |c| c.1)),
-        ],
-    )
+    let rows: Vec<CurvePoint> = curve
+        .iter()
+        .map(|&(strain, stress_kpa)| CurvePoint { strain, stress_kpa })
+        .collect();
+    write_rows(path, &rows)
 }
 
 pub fn read_stress_strain(path: &Path) -> Result<Vec<(f64, f64)>, ResultsError> {
-    let mut out = Vec::new();
-    read_table(path, |c| {
-        let strain: &Float64Array = c.get("strain")?;
-        let stress: &Float64Array = c.get("stress_kpa")?;
-        out.extend((0..c.len()).map(|r| (strain.value(r), stress.value(r))));
-        Ok(())
-    })?;
-    Ok(out)
+    let rows: Vec<CurvePoint> = read_rows(path)?;
+    Ok(rows.into_iter().map(|p| (p.strain, p.stress_kpa)).collect())
 }
 
 #[cfg(test)]
 mod tests {
+    use arrow_array::{RecordBatch, StringArray};
+    use mudcrack_engine::outcome::BreakMode;
+
     use super::*;
+
+    const KINDS: [LinkKind; 3] = [LinkKind::SoilSoil, LinkKind::SoilBase, LinkKind::SoilWall];
+    const STATES: [LinkState; 3] = [LinkState::Bonded, LinkState::Broken, LinkState::Contact];
 
     fn dir(name: &str) -> PathBuf {
         let d =
@@ -799,10 +605,8 @@ mod tests {
         std::fs::remove_dir_all(d).unwrap();
     }
 
-    #[test]
-    fn cracks_round_trip() {
-        let d = dir("cracks");
-        let crack = |id: u32, width: Option<f64>| Crack {
+    fn crack_row(id: u32, width: Option<f64>) -> Crack {
+        Crack {
             id,
             initiation_time_s: 0.4 * id as f64,
             initiation_w_pct: 24.5 - 0.1 * id as f64,
@@ -822,8 +626,13 @@ mod tests {
             bottom_y_m: 0.0,
             top_x_m: 0.046,
             top_y_m: 0.024,
-        };
-        let rows = vec![crack(1, Some(0.12)), crack(2, None)];
+        }
+    }
+
+    #[test]
+    fn cracks_round_trip() {
+        let d = dir("cracks");
+        let rows = vec![crack_row(1, Some(0.12)), crack_row(2, None)];
         let p = d.join(CRACKS);
         write_cracks(&p, &rows).unwrap();
         assert_eq!(read_cracks(&p).unwrap(), rows);
@@ -847,12 +656,248 @@ mod tests {
     }
 
     #[test]
-    fn reader_names_a_missing_column() {
+    fn reader_names_the_file_and_a_missing_column() {
         let d = dir("bad");
         let p = d.join("curve.parquet");
         write_stress_strain(&p, &[(0.0, 0.0)]).unwrap();
         let err = read_microcracks(&p).unwrap_err().to_string();
-        assert!(err.contains("no column `time_s`"), "{err}");
+        assert!(err.starts_with(&p.display().to_string()), "{err}");
+        assert!(err.contains("missing field `time_s`"), "{err}");
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    /// The batch of a table as Arrow sees it, without the serde layer.
+    fn raw_batch(path: &Path) -> RecordBatch {
+        let file = File::open(path).unwrap();
+        let mut reader = ParquetRecordBatchReaderBuilder::try_new(file)
+            .unwrap()
+            .build()
+            .unwrap();
+        reader.next().unwrap().unwrap()
+    }
+
+    /// Writes `batch` as a Parquet file, as an older version (or another tool) might have.
+    fn write_raw(path: &Path, batch: &RecordBatch) {
+        let file = File::create(path).unwrap();
+        let mut w = ArrowWriter::try_new(file, batch.schema(), None).unwrap();
+        w.write(batch).unwrap();
+        w.close().unwrap();
+    }
+
+    fn strings(batch: &RecordBatch, name: &str) -> Vec<String> {
+        let col = batch.column_by_name(name).unwrap();
+        let col = col.as_any().downcast_ref::<StringArray>().unwrap();
+        col.iter().map(|s| s.unwrap().to_string()).collect()
+    }
+
+    /// Users open these files with pyarrow and the readers of older files expect these
+    /// columns: a change of a name, its order, its type or its nullability (say, by a new
+    /// serde attribute on an engine type) must be deliberate, and fail here first.
+    #[test]
+    fn schemas_are_pinned() {
+        use DataType::{Boolean, Float64, UInt32, UInt64, Utf8};
+        let d = dir("schema");
+        let pinned = |file: &str, columns: &[(&str, DataType)], nullable: &[&str]| {
+            let p = d.join(file);
+            let reader = ParquetRecordBatchReaderBuilder::try_new(File::open(&p).unwrap()).unwrap();
+            let expected: Vec<Field> = columns
+                .iter()
+                .map(|(name, t)| Field::new(*name, t.clone(), nullable.contains(name)))
+                .collect();
+            let found: Vec<Field> = reader
+                .schema()
+                .fields()
+                .iter()
+                .map(|f| f.as_ref().clone())
+                .collect();
+            assert_eq!(found, expected, "{file}");
+        };
+
+        write_microcracks(
+            &d.join(MICROCRACKS),
+            &[crack(0, BreakMode::Tension, LinkKind::SoilSoil)],
+        )
+        .unwrap();
+        pinned(
+            MICROCRACKS,
+            &[
+                ("time_s", Float64),
+                ("w_pct", Float64),
+                ("w_bond_pct", Float64),
+                ("x_m", Float64),
+                ("y_m", Float64),
+                ("bond_angle_rad", Float64),
+                ("mode", Utf8),
+                ("kind", Utf8),
+                ("i", UInt32),
+                ("j", UInt32),
+            ],
+            &[],
+        );
+
+        write_timeseries(&d.join(TIMESERIES), &[]).unwrap();
+        pinned(
+            TIMESERIES,
+            &[
+                ("w_pct", Float64),
+                ("time_s", Float64),
+                ("step", UInt64),
+                ("bonds_broken", UInt64),
+                ("base_bonds_broken", UInt64),
+                ("kinetic_energy_j", Float64),
+                ("max_bond_tension_n", Float64),
+                ("mean_radius_m", Float64),
+                ("bottom_strain", Float64),
+                ("top_strain", Float64),
+                ("dt_s", Float64),
+            ],
+            &[],
+        );
+
+        write_snapshots(&d.join(SNAPSHOTS), &d.join(SNAPSHOT_LINKS), &[]).unwrap();
+        pinned(
+            SNAPSHOTS,
+            &[
+                ("w_pct", Float64),
+                ("time_s", Float64),
+                ("step", UInt64),
+                ("id", UInt32),
+                ("x_m", Float64),
+                ("y_m", Float64),
+                ("radius_m", Float64),
+                ("vx_m_s", Float64),
+                ("vy_m_s", Float64),
+                ("fixed", Boolean),
+            ],
+            &[],
+        );
+        pinned(
+            SNAPSHOT_LINKS,
+            &[
+                ("w_pct", Float64),
+                ("time_s", Float64),
+                ("step", UInt64),
+                ("i", UInt32),
+                ("j", UInt32),
+                ("kind", Utf8),
+                ("state", Utf8),
+                ("normal_force_n", Float64),
+                ("shear_force_n", Float64),
+                ("gap_m", Float64),
+            ],
+            &[],
+        );
+
+        write_cracks(&d.join(CRACKS), &[]).unwrap();
+        pinned(
+            CRACKS,
+            &[
+                ("id", UInt32),
+                ("initiation_time_s", Float64),
+                ("initiation_w_pct", Float64),
+                ("initiation_x_m", Float64),
+                ("initiation_y_m", Float64),
+                ("bottom_initiated", Boolean),
+                ("angle_deg", Float64),
+                ("ends_angle_deg", Float64),
+                ("height_fraction", Float64),
+                ("length_mm", Float64),
+                ("mean_width_mm", Float64),
+                ("max_width_mm", Float64),
+                ("microcracks", UInt32),
+                ("tension_breaks", UInt32),
+                ("shear_breaks", UInt32),
+                ("bottom_x_m", Float64),
+                ("bottom_y_m", Float64),
+                ("top_x_m", Float64),
+                ("top_y_m", Float64),
+            ],
+            &["mean_width_mm", "max_width_mm"],
+        );
+
+        write_stress_strain(&d.join(STRESS_STRAIN), &[]).unwrap();
+        pinned(
+            STRESS_STRAIN,
+            &[("strain", Float64), ("stress_kpa", Float64)],
+            &[],
+        );
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    /// The enum columns hold the snake_case spellings of the scene and summary JSON.
+    #[test]
+    fn enums_are_stored_as_their_names() {
+        let d = dir("enums");
+        let p = d.join(MICROCRACKS);
+        let rows = [
+            crack(0, BreakMode::Tension, LinkKind::SoilSoil),
+            crack(1, BreakMode::Shear, LinkKind::SoilBase),
+            crack(2, BreakMode::Tension, LinkKind::SoilWall),
+        ];
+        write_microcracks(&p, &rows).unwrap();
+        let batch = raw_batch(&p);
+        assert_eq!(strings(&batch, "mode"), ["tension", "shear", "tension"]);
+        assert_eq!(
+            strings(&batch, "kind"),
+            ["soil_soil", "soil_base", "soil_wall"]
+        );
+
+        let link = |state| LinkSnapshot {
+            i: 1,
+            j: 0,
+            kind: LinkKind::SoilBase,
+            state,
+            normal_force_n: 0.0,
+            shear_force_n: 0.0,
+            gap_m: 0.0,
+        };
+        let snap = Snapshot {
+            w_pct: 20.0,
+            time_s: 1.0,
+            step: 7,
+            particles: Vec::new(),
+            links: vec![
+                link(LinkState::Bonded),
+                link(LinkState::Broken),
+                link(LinkState::Contact),
+            ],
+        };
+        let (pp, lp) = (d.join(SNAPSHOTS), d.join(SNAPSHOT_LINKS));
+        write_snapshots(&pp, &lp, &[snap]).unwrap();
+        assert_eq!(
+            strings(&raw_batch(&lp), "state"),
+            ["bonded", "broken", "contact"]
+        );
+
+        // A spelling the engine does not know is an error that names the file and the value.
+        let mut columns = batch.columns().to_vec();
+        let mode = batch.schema().index_of("mode").unwrap();
+        columns[mode] = Arc::new(StringArray::from(vec!["tension", "peel", "shear"]));
+        write_raw(&p, &RecordBatch::try_new(batch.schema(), columns).unwrap());
+        let err = read_microcracks(&p).unwrap_err().to_string();
+        assert!(err.starts_with(&p.display().to_string()), "{err}");
+        assert!(err.contains("peel"), "{err}");
+        std::fs::remove_dir_all(d).unwrap();
+    }
+
+    /// A `cracks.parquet` written before engine 0.3.0 has no `ends_angle_deg`: it still reads,
+    /// each crack's ends angle that of its axis.
+    #[test]
+    fn old_cracks_without_ends_angle_read_the_axis_angle() {
+        let d = dir("old-cracks");
+        let p = d.join(CRACKS);
+        let mut rows = vec![crack_row(1, Some(0.12)), crack_row(2, None)];
+        write_cracks(&p, &rows).unwrap();
+        let batch = raw_batch(&p);
+        let keep: Vec<usize> = (0..batch.num_columns())
+            .filter(|&k| batch.schema().field(k).name() != "ends_angle_deg")
+            .collect();
+        write_raw(&p, &batch.project(&keep).unwrap());
+
+        for r in &mut rows {
+            r.ends_angle_deg = r.angle_deg;
+        }
+        assert_eq!(read_cracks(&p).unwrap(), rows);
         std::fs::remove_dir_all(d).unwrap();
     }
 }
