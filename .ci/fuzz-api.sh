@@ -45,7 +45,7 @@ base="http://$addr"
 "$python" "$here/fuzz_api.py" seed "$base"
 
 # --exclude-path /api/events: it is a server-sent-event stream that never ends, so every call
-# would only end at the request timeout (the e2e tests in server/tests/events.rs cover it).
+# would only end at the request timeout (the e2e tests in tests/events.rs cover it).
 # Fixed seed and max-examples: the same inputs each run, bounded in time; one client worker,
 # so the order of calls (and so the state each sees) is the same too.
 status=0

@@ -27,7 +27,7 @@ import urllib.request
 
 import schemathesis
 
-# The e2e tests' tiny scenes (server/tests/common/mod.rs, server/tests/reanalyse.rs).
+# The e2e tests' tiny scenes (tests/common/mod.rs, tests/reanalyse.rs).
 SEED = {
     "name": "fuzz seed",
     "base": {

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Starts a single-node Slurm cluster on loopback for the Slurm executor's tests
-# (server/tests/slurm.rs) and prints `export SLURM_CONF=...` for the caller to eval.
+# (tests/slurm.rs) and prints `export SLURM_CONF=...` for the caller to eval.
 #
 #   eval "$(bash .ci/slurm-up.sh [DIR])"     # DIR default: /tmp/mudcrack-slurm
 #   bash .ci/slurm-down.sh [DIR]             # stops the daemons started here, by pid

@@ -4,7 +4,7 @@
 //   npm ci --prefix web/tests
 //   MUDCRACK_BIN=target/debug/mudcrack node --test web/tests/dashboard.test.mjs
 //
-// (`cargo test --workspace -- --include-ignored` runs it through server/tests/dashboard.rs.) Chromium is Debian's /usr/bin/chromium (CHROMIUM overrides it);
+// (`cargo test --workspace -- --include-ignored` runs it through tests/dashboard.rs.) Chromium is Debian's /usr/bin/chromium (CHROMIUM overrides it);
 // screenshots go to test-artifacts/dashboard/.
 
 import { test, before, after } from 'node:test';

@@ -367,7 +367,10 @@ fn export_vtk_files_open_in_meshio() {
     let (_, py_args) = vtk_case("vtk-meshio");
     let python = std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into());
     let out = Command::new(&python)
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/check_vtk.py"))
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tests/check_vtk.py"
+        ))
         .args(&py_args)
         .output()
         .unwrap_or_else(|e| panic!("{python} does not start: {e}"));

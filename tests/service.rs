@@ -163,7 +163,7 @@ async fn results_parquet_opens_in_pyarrow() {
     let out = std::process::Command::new(&python)
         .arg(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/tests/check_parquet.py"
+            "/../tests/check_parquet.py"
         ))
         .arg(dir.join("results.parquet"))
         .arg(dir.join("cases.json"))
