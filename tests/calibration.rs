@@ -10,7 +10,6 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use mudcrack::queue::{self, CaseStatus, calibrations};
-use mudcrack::serve;
 use serde_json::{Value, json};
 
 /// A 6 x 3 mm specimen (50 particles): a tensile test takes well under a second.
@@ -19,22 +18,24 @@ fn tiny_specimen() -> Value {
 }
 
 /// Submits a calibration, which must be accepted (201); its body.
-async fn submit_calibration(addr: std::net::SocketAddr, spec: &Value) -> Value {
-    let (st, created) = post_json(addr, "/api/calibrations", spec.to_string().as_bytes()).await;
+async fn submit_calibration(app: &Api, spec: &Value) -> Value {
+    let (st, created) = app
+        .post_json("/api/calibrations", spec.to_string().as_bytes())
+        .await;
     assert_eq!(st, 201, "{created}");
     created
 }
 
 /// The calibration's plot: its status and bytes.
-async fn plot(addr: std::net::SocketAddr, id: i64) -> (u16, Vec<u8>) {
+async fn plot(app: &Api, id: i64) -> (u16, Vec<u8>) {
     let path = format!("/api/calibrations/{id}/plot.png");
-    http(addr, "GET", &path, None, &[]).await
+    app.get_bytes(&path).await
 }
 
-async fn wait_ended(addr: std::net::SocketAddr, id: i64, limit: Duration) -> Value {
+async fn wait_ended(app: &Api, id: i64, limit: Duration) -> Value {
     let t0 = Instant::now();
     loop {
-        let (st, v) = get_json(addr, &format!("/api/calibrations/{id}")).await;
+        let (st, v) = app.get_json(&format!("/api/calibrations/{id}")).await;
         assert_eq!(st, 200, "{v}");
         if !matches!(v["status"].as_str(), Some("queued" | "running")) {
             return v;
@@ -47,8 +48,7 @@ async fn wait_ended(addr: std::net::SocketAddr, id: i64, limit: Duration) -> Val
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_calibration_runs_to_done_and_its_laws_feed_a_sweep() {
     let dir = scratch("calibration-done");
-    let svc = serve::start(config(&dir, 2)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 2)).await;
     // The paper's Eqs. 13-14 at three water contents, one seed: the printed bond laws give
     // a fifth of Eq. 13's strength (docs/REPRODUCTION.md, section 1), so the laws must move.
     let spec = json!({
@@ -61,7 +61,7 @@ async fn a_calibration_runs_to_done_and_its_laws_feed_a_sweep() {
         },
         "seeds": [1],
     });
-    let created = submit_calibration(addr, &spec).await;
+    let created = submit_calibration(&app, &spec).await;
     // A free worker may have claimed it already.
     assert!(
         matches!(created["status"].as_str(), Some("queued" | "running")),
@@ -70,7 +70,7 @@ async fn a_calibration_runs_to_done_and_its_laws_feed_a_sweep() {
     assert_eq!(created["result"], Value::Null);
     let id = created["id"].as_i64().unwrap();
 
-    let v = wait_ended(addr, id, Duration::from_secs(300)).await;
+    let v = wait_ended(&app, id, Duration::from_secs(300)).await;
     assert_eq!(v["status"], json!("done"), "{v}");
     let result = &v["result"];
     assert_eq!(result["converged"], json!(true));
@@ -99,12 +99,10 @@ async fn a_calibration_runs_to_done_and_its_laws_feed_a_sweep() {
     sweep_base.extend(tiny_specimen().as_object().unwrap().clone());
     sweep_base.insert("kind".into(), json!("tensile_test"));
     sweep_base.insert("drying.w_initial_pct".into(), json!(21.3));
-    let sweep = submit(
-        addr,
-        json!({"name": "on calibrated laws", "base": sweep_base}),
-    )
-    .await;
-    let s = wait_finished(addr, sweep, Duration::from_secs(120)).await;
+    let sweep = app
+        .submit(json!({"name": "on calibrated laws", "base": sweep_base}))
+        .await;
+    let s = app.wait_finished(sweep, Duration::from_secs(120)).await;
     assert_eq!(s["counts"]["done"], json!(1), "{s}");
 
     // The plot is a PNG, linked from the calibration.
@@ -112,7 +110,7 @@ async fn a_calibration_runs_to_done_and_its_laws_feed_a_sweep() {
         v["links"]["plot"],
         json!(format!("/api/calibrations/{id}/plot.png"))
     );
-    let (st, png) = plot(addr, id).await;
+    let (st, png) = plot(&app, id).await;
     assert_eq!(st, 200);
     assert!(png.starts_with(b"\x89PNG"));
     // The files of the calibration are in its directory.
@@ -120,18 +118,17 @@ async fn a_calibration_runs_to_done_and_its_laws_feed_a_sweep() {
     for f in ["calibration.json", "laws.json", "fig7.png"] {
         assert!(files.join(f).is_file(), "{f}");
     }
-    let (st, list) = get_json(addr, "/api/calibrations").await;
+    let (st, list) = app.get_json("/api/calibrations").await;
     assert_eq!(st, 200);
     assert_eq!(list[0]["id"], json!(id));
     assert_eq!(list[0]["status"], json!("done"));
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_calibrations_are_refused_naming_the_field_and_store_nothing() {
     let dir = scratch("calibration-refused");
-    let svc = serve::start(config(&dir, 1)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 1)).await;
     let points = |p: Value| json!({"base": tiny_specimen(), "targets": {"points": p}});
     let cases: Vec<(Value, u16, &str)> = vec![
         // A negative target.
@@ -185,7 +182,9 @@ async fn bad_calibrations_are_refused_naming_the_field_and_store_nothing() {
         (json!([1, 2]), 400, "body"),
     ];
     for (body, status, field) in cases {
-        let (st, v) = post_json(addr, "/api/calibrations", body.to_string().as_bytes()).await;
+        let (st, v) = app
+            .post_json("/api/calibrations", body.to_string().as_bytes())
+            .await;
         assert_eq!(
             (st, v["field"].as_str()),
             (status, Some(field)),
@@ -193,19 +192,18 @@ async fn bad_calibrations_are_refused_naming_the_field_and_store_nothing() {
         );
         assert!(v["reason"].as_str().is_some_and(|r| !r.is_empty()), "{v}");
     }
-    let (_, list) = get_json(addr, "/api/calibrations").await;
+    let (_, list) = app.get_json("/api/calibrations").await;
     assert_eq!(list, json!([]));
-    let (st, v) = get_json(addr, "/api/calibrations/7").await;
+    let (st, v) = app.get_json("/api/calibrations/7").await;
     assert_eq!((st, v["field"].as_str()), (404, Some("id")));
-    assert_eq!(plot(addr, 7).await.0, 404);
-    svc.stop().await.unwrap();
+    assert_eq!(plot(&app, 7).await.0, 404);
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn targets_the_laws_cannot_meet_end_failed_with_the_best_fit() {
     let dir = scratch("calibration-unmet");
-    let svc = serve::start(config(&dir, 1)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 1)).await;
     // A strength that rises and falls with w: no law offset + scale exp(-rate w) passes
     // through these, whatever the tests give.
     let spec = json!({
@@ -218,10 +216,10 @@ async fn targets_the_laws_cannot_meet_end_failed_with_the_best_fit() {
         "seeds": [1],
         "max_iterations": 3,
     });
-    let id = submit_calibration(addr, &spec).await["id"]
+    let id = submit_calibration(&app, &spec).await["id"]
         .as_i64()
         .unwrap();
-    let v = wait_ended(addr, id, Duration::from_secs(300)).await;
+    let v = wait_ended(&app, id, Duration::from_secs(300)).await;
     assert_eq!(v["status"], json!("failed"), "{v}");
     assert!(
         v["last_error"].as_str().unwrap().contains("not met"),
@@ -234,41 +232,46 @@ async fn targets_the_laws_cannot_meet_end_failed_with_the_best_fit() {
     // The best fit and its misfits are kept, and so is the plot.
     assert!(result["laws"]["tn"]["scale"].as_f64().unwrap() > 0.0);
     assert!(result["check"]["points"][1]["residual_sigma_t"].is_number());
-    assert_eq!(plot(addr, id).await.0, 200);
-    svc.stop().await.unwrap();
+    assert_eq!(plot(&app, id).await.0, 200);
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cancelled_calibration_stops_and_writes_nothing() {
     let dir = scratch("calibration-cancel");
-    let svc = serve::start(config(&dir, 1)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 1)).await;
     // The full-size specimen (100 x 50 mm): minutes of tests, so it is running when cancelled.
-    let id = submit_calibration(addr, &json!({})).await["id"]
+    let id = submit_calibration(&app, &json!({})).await["id"]
         .as_i64()
         .unwrap();
     let t0 = Instant::now();
     loop {
-        let (_, v) = get_json(addr, &format!("/api/calibrations/{id}")).await;
+        let (_, v) = app.get_json(&format!("/api/calibrations/{id}")).await;
         if v["status"] == json!("running") {
             break;
         }
         assert!(t0.elapsed() < Duration::from_secs(30), "{v}");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    let (st, v) = post_json(addr, &format!("/api/calibrations/{id}/cancel"), b"").await;
+    let (st, v) = app
+        .post_json(&format!("/api/calibrations/{id}/cancel"), b"")
+        .await;
     assert_eq!((st, v["status"].clone()), (200, json!("cancelled")), "{v}");
-    let v = wait_ended(addr, id, Duration::from_secs(10)).await;
+    let v = wait_ended(&app, id, Duration::from_secs(10)).await;
     assert_eq!(v["status"], json!("cancelled"));
     // The worker is free again: a sweep runs.
-    let sweep = submit(addr, json!({"name": "after", "base": tiny_base()})).await;
-    let s = wait_finished(addr, sweep, Duration::from_secs(120)).await;
+    let sweep = app
+        .submit(json!({"name": "after", "base": tiny_base()}))
+        .await;
+    let s = app.wait_finished(sweep, Duration::from_secs(120)).await;
     assert_eq!(s["counts"]["done"], json!(1), "{s}");
     assert!(!dir.join("calibrations").join(id.to_string()).exists());
     // Once ended, a cancel is a conflict, as for a case.
-    let (st, v) = post_json(addr, &format!("/api/calibrations/{id}/cancel"), b"").await;
+    let (st, v) = app
+        .post_json(&format!("/api/calibrations/{id}/cancel"), b"")
+        .await;
     assert_eq!((st, v["field"].as_str()), (409, Some("id")), "{v}");
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test]

@@ -5,12 +5,10 @@
 //! written is removed; the SQLite file stays sound.
 
 use std::collections::BTreeSet;
-use std::net::SocketAddr;
 use std::path::Path;
 use std::process::Child;
 use std::time::Duration;
 
-use mudcrack::serve;
 use serde_json::{Value, json};
 
 mod common;
@@ -30,7 +28,7 @@ fn second_long_base() -> Value {
 /// faster than the first cases (which deposit the packings) can finish, so one case may be
 /// cut by every kill: `--max-interruptions` is above the kill count here, and its own limit
 /// is tested in `queue`'s unit tests.
-fn spawn(dir: &Path) -> (Server, SocketAddr) {
+fn spawn(dir: &Path) -> (Server, Api) {
     let log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -44,8 +42,8 @@ fn spawn(dir: &Path) -> (Server, SocketAddr) {
         .arg(dir)
         .env("RUST_LOG", "warn")
         .stderr(log);
-    let (child, addr) = start_binary(cmd);
-    (Server(child), addr)
+    let (child, app) = start_binary(cmd);
+    (Server(child), app)
 }
 
 /// The server process, killed when dropped, so a failing assertion leaves no server behind.
@@ -91,28 +89,28 @@ async fn integrity_check(dir: &Path) -> String {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn killed_at_random_moments_every_case_is_done_once_and_no_attempt_is_charged() {
     let dir = scratch("kill-random");
-    let (mut child, mut addr) = spawn(&dir);
+    let (mut child, mut app) = spawn(&dir);
     // 4 x 3 points x 2 seeds: 24 distinct scenes, so no result is reused.
     let spec = json!({"name": "kills", "base": second_long_base(), "replicates": 2,
                       "vary": {"base.bond_factor": [0.5, 1.0, 2.0, 4.0],
                                "drying.alpha": [0.8, 1.0, 1.2]}});
-    let id = submit(addr, spec).await;
+    let id = app.submit(spec).await;
     let mut rng = 0x2545_f491_4f6c_dd1d_u64;
     for kill in 0..KILLS {
         let wait = 0.3 + 2.2 * uniform(&mut rng);
         tokio::time::sleep(Duration::from_secs_f64(wait)).await;
-        let (_, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+        let (_, v) = app.get_json(&format!("/api/sweeps/{id}")).await;
         assert_eq!(
             v["finished"],
             json!(false),
             "the sweep finished after {kill} kills: its cases are too short to be cut"
         );
         drop(child); // SIGKILL: no shutdown, no release of leases
-        (child, addr) = spawn(&dir);
+        (child, app) = spawn(&dir);
     }
-    let status = wait_finished(addr, id, Duration::from_secs(300)).await;
+    let status = app.wait_finished(id, Duration::from_secs(300)).await;
     assert_eq!(status["counts"]["done"], json!(24), "{status}");
-    let (_, rows) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    let (_, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
     let rows = rows.as_array().unwrap();
     let idx: BTreeSet<i64> = rows.iter().map(|r| r["index"].as_i64().unwrap()).collect();
     assert_eq!(idx.len(), 24, "no case twice");
@@ -126,7 +124,7 @@ async fn killed_at_random_moments_every_case_is_done_once_and_no_attempt_is_char
         assert_eq!(r["result_dir"], json!(own), "{r}");
         assert!(dir.join(&own).join("summary.json").is_file(), "{own}");
         interruptions += r["interruptions"].as_i64().unwrap();
-        let (_, case) = get_json(addr, &format!("/api/cases/{}", r["id"])).await;
+        let (_, case) = app.get_json(&format!("/api/cases/{}", r["id"])).await;
         assert_eq!(case["interruptions"], r["interruptions"], "{case}");
     }
     // Each kill stopped the cases running then (two workers); some at least were cut.
@@ -150,36 +148,35 @@ async fn killed_at_random_moments_every_case_is_done_once_and_no_attempt_is_char
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_unwritable_cases_directory_fails_the_case_with_the_os_error_and_nothing_else() {
     let dir = scratch("unwritable");
-    let svc = serve::start(config(&dir, 1)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 1)).await;
     // Mode bits do not stop root (CI runs as root): a file where the directory should be
     // makes every write below it fail with ENOTDIR, as a read-only mount or a full disk
     // makes them fail with their own error.
     std::fs::remove_dir_all(dir.join("cases")).unwrap();
     std::fs::write(dir.join("cases"), b"not a directory").unwrap();
-    let id = submit(
-        addr,
-        json!({"name": "ro", "base": tiny_base(), "max_attempts": 1}),
-    )
-    .await;
-    let status = wait_finished(addr, id, Duration::from_secs(120)).await;
+    let id = app
+        .submit(json!({"name": "ro", "base": tiny_base(), "max_attempts": 1}))
+        .await;
+    let status = app.wait_finished(id, Duration::from_secs(120)).await;
     assert_eq!(status["counts"]["failed"], json!(1), "{status}");
-    let (_, rows) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    let (_, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
     let error = rows[0]["last_error"].as_str().unwrap().to_string();
     assert!(
         error.starts_with("cannot write results") && error.contains("os error"),
         "{error}"
     );
     // The service is up and answering, and the database took no harm.
-    let (st, health) = get_json(addr, "/api/health").await;
+    let (st, health) = app.get_json("/api/health").await;
     assert_eq!(st, 200, "{health}");
     assert_eq!(integrity_check(&dir).await, "ok");
     // Once the directory is back, the failed case runs to done.
     std::fs::remove_file(dir.join("cases")).unwrap();
     std::fs::create_dir(dir.join("cases")).unwrap();
-    let (st, v) = post_json(addr, &format!("/api/sweeps/{id}/retry-failed"), b"").await;
+    let (st, v) = app
+        .post_json(&format!("/api/sweeps/{id}/retry-failed"), b"")
+        .await;
     assert_eq!(st, 200, "{v}");
-    let status = wait_finished(addr, id, Duration::from_secs(120)).await;
+    let status = app.wait_finished(id, Duration::from_secs(120)).await;
     assert_eq!(status["counts"]["done"], json!(1), "{status}");
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }

@@ -4,7 +4,6 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 
-use mudcrack::serve;
 use serde_json::{Value, json};
 
 mod common;
@@ -13,15 +12,12 @@ use common::*;
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn events_follow_a_tiny_sweep_to_done() {
     let dir = scratch("events");
-    let svc = serve::start(config(&dir, 2)).await.unwrap();
-    let addr = svc.addr;
-    let mut sse = Sse::connect(addr, "/api/events").await;
-    let id = submit(
-        addr,
-        json!({"name": "events", "base": tiny_base(),
-               "vary": {"base.particle_radius_mm": [0.1, 0.3, 0.5]}}),
-    )
-    .await;
+    let app = spawn_app(config(&dir, 2)).await;
+    let mut sse = app.events("/api/events").await;
+    let id = app
+        .submit(json!({"name": "events", "base": tiny_base(),
+               "vary": {"base.particle_radius_mm": [0.1, 0.3, 0.5]}}))
+        .await;
     let t0 = Instant::now();
     let mut last_status: BTreeMap<i64, String> = BTreeMap::new();
     let mut seen_running = BTreeSet::new();
@@ -96,18 +92,18 @@ async fn events_follow_a_tiny_sweep_to_done() {
     assert!(ws.iter().all(|&w| (24.9..=26.3).contains(&w)), "{ws:?}");
 
     // A late subscriber of the finished sweep gets its state at once.
-    let mut late = Sse::connect(addr, &format!("/api/events?sweep={id}")).await;
+    let mut late = app.events(&format!("/api/events?sweep={id}")).await;
     let e = late.next(Duration::from_secs(5)).await.unwrap();
     assert_eq!(e.event, "sweep");
     assert_eq!(e.json()["progress"], json!(1.0));
     // A sweep that does not exist, or a bad query: JSON errors, not a stream.
-    let (st, v) = get_json(addr, "/api/events?sweep=999").await;
+    let (st, v) = app.get_json("/api/events?sweep=999").await;
     assert_eq!((st, v["field"].as_str()), (404, Some("sweep")), "{v}");
-    let (st, v) = get_json(addr, "/api/events?colour=red").await;
+    let (st, v) = app.get_json("/api/events?colour=red").await;
     assert_eq!((st, v["field"].as_str()), (400, Some("query")), "{v}");
 
     // Open event streams do not hold the shutdown.
-    tokio::time::timeout(Duration::from_secs(20), svc.stop())
+    tokio::time::timeout(Duration::from_secs(20), app.stop())
         .await
         .expect("shutdown is not held by event streams")
         .unwrap();
@@ -120,16 +116,15 @@ async fn a_cancelled_sweep_is_announced() {
     // No workers run a case here: the queue holds them.
     let mut cfg = config(&dir, 1);
     cfg.poll = Duration::from_secs(3600);
-    let svc = serve::start(cfg).await.unwrap();
-    let addr = svc.addr;
-    let mut sse = Sse::connect(addr, "/api/events").await;
-    let id = submit(
-        addr,
-        json!({"name": "c", "base": tiny_base(), "priority": -1,
-               "vary": {"base.bond_factor": {"from": 1, "to": 4, "steps": 40}}}),
-    )
-    .await;
-    let (st, _) = post_json(addr, &format!("/api/sweeps/{id}/cancel"), b"").await;
+    let app = spawn_app(cfg).await;
+    let mut sse = app.events("/api/events").await;
+    let id = app
+        .submit(json!({"name": "c", "base": tiny_base(), "priority": -1,
+               "vary": {"base.bond_factor": {"from": 1, "to": 4, "steps": 40}}}))
+        .await;
+    let (st, _) = app
+        .post_json(&format!("/api/sweeps/{id}/cancel"), b"")
+        .await;
     assert_eq!(st, 200);
     let t0 = Instant::now();
     loop {
@@ -145,18 +140,18 @@ async fn a_cancelled_sweep_is_announced() {
         }
         assert!(t0.elapsed() < Duration::from_secs(20));
     }
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_openapi_document_lists_every_route_and_each_answers() {
     let dir = scratch("openapi");
-    let svc = serve::start(config(&dir, 1)).await.unwrap();
-    let addr = svc.addr;
-    let (st, head, body) = request(addr, "GET", "/api/openapi.json", None, &[]).await;
-    assert_eq!(st, 200);
-    assert!(head.contains("content-type: application/json"), "{head}");
-    let doc: Value = serde_json::from_slice(&body).expect("the document is JSON");
+    let app = spawn_app(config(&dir, 1)).await;
+    let r = app.request("GET", "/api/openapi.json", None, &[]).await;
+    assert_eq!(r.status, 200);
+    let kind = r.header("content-type");
+    assert!(kind.starts_with("application/json"), "{kind}");
+    let doc: Value = serde_json::from_slice(&r.body).expect("the document is JSON");
     assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"), "{doc}");
     let paths = doc["paths"].as_object().unwrap();
     let post = &paths["/api/sweeps"]["post"];
@@ -180,8 +175,8 @@ async fn the_openapi_document_lists_every_route_and_each_answers() {
                 p.push_str("?sweep=999999");
             }
             let m = method.to_uppercase();
-            let (st, body) = http(addr, &m, &p, Some(b""), &[]).await;
-            let v: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+            let r = app.request(&m, &p, Some(b""), &[]).await;
+            let (st, v) = (r.status, r.json());
             assert!(st != 405 && v["field"] != "path", "{m} {p}: {st} {v}");
             assert!(st < 500, "{m} {p}: {st} {v}");
             n += 1;
@@ -190,26 +185,28 @@ async fn the_openapi_document_lists_every_route_and_each_answers() {
     assert!(n >= 14, "{n} operations");
     // A method the path does not have: 405 with the JSON error body, as schemathesis's
     // unsupported-method calls expect of every refusal here.
-    let (st, body) = http(addr, "DELETE", "/api/sweeps", None, &[]).await;
-    let v: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+    let r = app.request("DELETE", "/api/sweeps", None, &[]).await;
+    let (st, v) = (r.status, r.json());
     assert_eq!((st, &v["field"]), (405, &json!("method")), "{v}");
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_dashboard_is_served_at_the_root() {
     let dir = scratch("web");
-    let svc = serve::start(config(&dir, 1)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 1)).await;
     let index = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../web/index.html")).unwrap();
     for path in ["/", "/index.html"] {
-        let (st, head, body) = request(addr, "GET", path, None, &[]).await;
-        assert_eq!(st, 200, "{path}");
-        assert!(head.contains("content-type: text/html"), "{path}: {head}");
-        assert_eq!(body, index, "{path}");
-        assert!(String::from_utf8_lossy(&body).contains("/api/sweeps"));
+        let r = app.request("GET", path, None, &[]).await;
+        assert_eq!(r.status, 200, "{path}");
+        let kind = r.header("content-type");
+        assert!(kind.starts_with("text/html"), "{path}: {kind}");
+        assert_eq!(r.body, index, "{path}");
+        assert!(String::from_utf8_lossy(&r.body).contains("/api/sweeps"));
     }
-    // Missing files, escapes out of web/ and unknown API paths: JSON 404s.
+    // Missing files, escapes out of web/ and unknown API paths: JSON 404s. Sent verbatim:
+    // reqwest, like a browser, resolves `..` and `%2e%2e` segments before sending, and an
+    // attacker's client need not.
     for path in [
         "/nothing.js",
         "/../Cargo.toml",
@@ -218,23 +215,38 @@ async fn the_dashboard_is_served_at_the_root() {
         "/api/nothing",
         "/api/sweeps/1/nothing",
     ] {
-        let (st, body) = http(addr, "GET", path, None, &[]).await;
-        let v: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+        let (st, v) = get_verbatim(app.addr, path).await;
         assert_eq!(
             (st, v["field"].as_str()),
             (404, Some("path")),
             "{path}: {v}"
         );
     }
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 
     // Without a web directory the API still runs; `/` is a JSON 404.
     let mut cfg = config(&scratch("no-web"), 1);
     cfg.web = None;
-    let svc = serve::start(cfg).await.unwrap();
-    let (st, v) = get_json(svc.addr, "/").await;
+    let app = spawn_app(cfg).await;
+    let (st, v) = app.get_json("/").await;
     assert_eq!((st, v["field"].as_str()), (404, Some("path")), "{v}");
-    let (st, _) = get_json(svc.addr, "/api/health").await;
+    let (st, _) = app.get_json("/api/health").await;
     assert_eq!(st, 200);
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
+}
+
+/// GET `path` exactly as written, over a raw socket; status and the body as JSON (`Null`
+/// when it is not JSON). The answers here are short and have a Content-Length.
+async fn get_verbatim(addr: std::net::SocketAddr, path: &str) -> (u16, Value) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let req = format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
+    s.write_all(req.as_bytes()).await.unwrap();
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).await.unwrap();
+    let text = String::from_utf8_lossy(&buf);
+    let (head, body) = text.split_once("\r\n\r\n").expect("a complete response");
+    assert!(!head.to_lowercase().contains("chunked"), "{head}");
+    let status = head.split_whitespace().nth(1).unwrap().parse().unwrap();
+    (status, serde_json::from_str(body).unwrap_or(Value::Null))
 }

@@ -7,7 +7,6 @@ use std::time::{Duration, SystemTime};
 
 use mudcrack::case::{self, Summary};
 use mudcrack::results;
-use mudcrack::serve;
 use serde_json::{Value, json};
 
 mod common;
@@ -21,10 +20,10 @@ fn cracking_base() -> Value {
            "cracks.main_min_length_diameters": 1, "cracks.main_min_rise_diameters": 0.5})
 }
 
-async fn run_sweep(addr: std::net::SocketAddr, name: &str, base: Value) -> Value {
-    let id = submit(addr, json!({"name": name, "base": base})).await;
-    wait_finished(addr, id, Duration::from_secs(120)).await;
-    let (st, cases) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+async fn run_sweep(app: &Api, name: &str, base: Value) -> Value {
+    let id = app.submit(json!({"name": name, "base": base})).await;
+    app.wait_finished(id, Duration::from_secs(120)).await;
+    let (st, cases) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
     assert_eq!(st, 200, "{cases}");
     assert_eq!(cases[0]["status"], "done", "{cases}");
     cases[0].clone()
@@ -50,8 +49,8 @@ async fn reanalyse(dir: &Path) -> Output {
     out
 }
 
-async fn stored_metrics(addr: std::net::SocketAddr, id: i64) -> Value {
-    let (st, case) = get_json(addr, &format!("/api/cases/{id}")).await;
+async fn stored_metrics(app: &Api, id: i64) -> Value {
+    let (st, case) = app.get_json(&format!("/api/cases/{id}")).await;
     assert_eq!(st, 200, "{case}");
     case["metrics"].clone()
 }
@@ -63,14 +62,13 @@ fn modified(path: PathBuf) -> SystemTime {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn reanalyse_restores_stale_metrics_and_a_second_run_changes_nothing() {
     let data = scratch("reanalyse");
-    let svc = serve::start(config(&data, 1)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&data, 1)).await;
     // A desiccation case, the same case again (it reuses the first one's directory) and a
     // tensile test.
-    let first = run_sweep(addr, "first", cracking_base()).await;
-    let again = run_sweep(addr, "again", cracking_base()).await;
+    let first = run_sweep(&app, "first", cracking_base()).await;
+    let again = run_sweep(&app, "again", cracking_base()).await;
     let tensile = run_sweep(
-        addr,
+        &app,
         "tensile",
         json!({"kind": "tensile_test", "tensile.length_mm": 6, "tensile.width_mm": 3,
                "tensile.grip_mm": 1}),
@@ -134,10 +132,10 @@ async fn reanalyse_restores_stale_metrics_and_a_second_run_changes_nothing() {
     assert_eq!(case::read_summary(&case_dir).unwrap(), summary);
     assert_eq!(results::read_cracks(&cracks_path).unwrap(), cracks);
     assert!(picture.is_file(), "{} redrawn", picture.display());
-    assert_eq!(stored_metrics(addr, a).await, first["metrics"]);
-    assert_eq!(stored_metrics(addr, b).await, first["metrics"]);
+    assert_eq!(stored_metrics(&app, a).await, first["metrics"]);
+    assert_eq!(stored_metrics(&app, b).await, first["metrics"]);
     // The tensile case is not touched (it has no crack metrics to recompute).
-    assert_eq!(stored_metrics(addr, t).await["main_cracks"], json!(99));
+    assert_eq!(stored_metrics(&app, t).await["main_cracks"], json!(99));
 
     // A second run finds everything current and writes nothing.
     let written = (
@@ -158,7 +156,7 @@ async fn reanalyse_restores_stale_metrics_and_a_second_run_changes_nothing() {
     );
     no_temporaries(&case_dir);
     db.close().await;
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[test]

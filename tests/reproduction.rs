@@ -36,8 +36,8 @@ fn spawn_service(data: &Path) -> (Service, String) {
         .arg(data)
         .env("RUST_LOG", "warn")
         .stderr(Stdio::null());
-    let (child, addr) = common::start_binary(cmd);
-    (Service(child), format!("http://{addr}"))
+    let (child, app) = common::start_binary(cmd);
+    (Service(child), app.url())
 }
 
 /// The image links of a Markdown document, resolved against its directory.

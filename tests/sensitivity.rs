@@ -8,7 +8,6 @@ use std::time::Duration;
 
 use arrow_array::{Array, Float64Array, StringArray};
 use common::*;
-use mudcrack::serve;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Value, json};
 
@@ -30,28 +29,27 @@ fn morris_spec() -> Value {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_tiny_morris_sweep_runs_to_done_and_its_sensitivity_has_every_index() {
     let dir = scratch("sensitivity-morris");
-    let svc = serve::start(config(&dir, 2)).await.unwrap();
-    let addr = svc.addr;
-    let (st, created) = post_json(addr, "/api/sweeps", morris_spec().to_string().as_bytes()).await;
+    let app = spawn_app(config(&dir, 2)).await;
+    let (st, created) = app
+        .post_json("/api/sweeps", morris_spec().to_string().as_bytes())
+        .await;
     assert_eq!(st, 201, "{created}");
     // r (D + 1) points, each with 2 replicates.
     assert_eq!(created["case_count"], json!(3 * 3 * 2));
     let id = created["id"].as_i64().unwrap();
 
     // Read while it runs: the answer counts what is done.
-    let (st, early) = get_json(addr, &format!("/api/sweeps/{id}/sensitivity")).await;
+    let (st, early) = app.get_json(&format!("/api/sweeps/{id}/sensitivity")).await;
     assert_eq!(st, 200, "{early}");
     assert!(early["cases_done"].as_u64().unwrap() <= 18);
 
-    let status = wait_finished(addr, id, Duration::from_secs(300)).await;
+    let status = app.wait_finished(id, Duration::from_secs(300)).await;
     assert_eq!(status["counts"]["done"], json!(18), "{status}");
 
     let metric = "metrics.microcracks_total";
-    let (st, v) = get_json(
-        addr,
-        &format!("/api/sweeps/{id}/sensitivity?metric={metric}"),
-    )
-    .await;
+    let (st, v) = app
+        .get_json(&format!("/api/sweeps/{id}/sensitivity?metric={metric}"))
+        .await;
     assert_eq!(st, 200, "{v}");
     assert_eq!(v["mode"], json!("morris"));
     assert_eq!(v["factors"], json!(["base.bond_factor", "drying.alpha"]));
@@ -77,7 +75,7 @@ async fn a_tiny_morris_sweep_runs_to_done_and_its_sensitivity_has_every_index() 
     }
 
     // Every scalar metric without `metric`.
-    let (st, all) = get_json(addr, &format!("/api/sweeps/{id}/sensitivity")).await;
+    let (st, all) = app.get_json(&format!("/api/sweeps/{id}/sensitivity")).await;
     assert_eq!(st, 200);
     let names: Vec<&str> = all["metrics"]
         .as_array()
@@ -92,14 +90,11 @@ async fn a_tiny_morris_sweep_runs_to_done_and_its_sensitivity_has_every_index() 
 
     // The Parquet form: three rows (mu, mu_star, sigma) per factor and metric, agreeing with
     // the JSON.
-    let (st, bytes) = http(
-        addr,
-        "GET",
-        &format!("/api/sweeps/{id}/sensitivity.parquet?metric={metric}"),
-        None,
-        &[],
-    )
-    .await;
+    let (st, bytes) = app
+        .get_bytes(&format!(
+            "/api/sweeps/{id}/sensitivity.parquet?metric={metric}"
+        ))
+        .await;
     assert_eq!(st, 200);
     let batch = ParquetRecordBatchReaderBuilder::try_new(axum::body::Bytes::from(bytes))
         .unwrap()
@@ -120,22 +115,20 @@ async fn a_tiny_morris_sweep_runs_to_done_and_its_sensitivity_has_every_index() 
     assert!(!col("noise_floor").is_null(first_mu_star));
 
     // Errors name what is wrong.
-    let (st, e) = get_json(
-        addr,
-        &format!("/api/sweeps/{id}/sensitivity?metric=metrics.nope"),
-    )
-    .await;
+    let (st, e) = app
+        .get_json(&format!("/api/sweeps/{id}/sensitivity?metric=metrics.nope"))
+        .await;
     assert_eq!((st, e["field"].as_str()), (422, Some("metric")), "{e}");
-    let grid = submit(
-        addr,
-        json!({"name": "grid", "base": tiny_base(), "vary": {"base.bond_factor": [1.0]}}),
-    )
-    .await;
-    let (st, e) = get_json(addr, &format!("/api/sweeps/{grid}/sensitivity")).await;
+    let grid = app
+        .submit(json!({"name": "grid", "base": tiny_base(), "vary": {"base.bond_factor": [1.0]}}))
+        .await;
+    let (st, e) = app
+        .get_json(&format!("/api/sweeps/{grid}/sensitivity"))
+        .await;
     assert_eq!((st, e["field"].as_str()), (409, Some("mode")), "{e}");
-    let (st, e) = get_json(addr, "/api/sweeps/9999/sensitivity").await;
+    let (st, e) = app.get_json("/api/sweeps/9999/sensitivity").await;
     assert_eq!((st, e["field"].as_str()), (404, Some("id")), "{e}");
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -143,8 +136,7 @@ async fn bad_sensitivity_specs_get_a_422_naming_the_field_and_store_nothing() {
     let dir = scratch("sensitivity-bad");
     let mut cfg = config(&dir, 1);
     cfg.max_cases = 50;
-    let svc = serve::start(cfg).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(cfg).await;
     let with = |patch: Value| {
         let mut s = morris_spec();
         for (k, v) in patch.as_object().unwrap() {
@@ -178,26 +170,27 @@ async fn bad_sensitivity_specs_get_a_422_naming_the_field_and_store_nothing() {
         (with(json!({"trajectories": 10})), 413, "vary"),
     ];
     for (spec, status, field) in bad {
-        let (st, e) = post_json(addr, "/api/sweeps", spec.to_string().as_bytes()).await;
+        let (st, e) = app
+            .post_json("/api/sweeps", spec.to_string().as_bytes())
+            .await;
         assert_eq!(
             (st, e["field"].as_str()),
             (status, Some(field)),
             "{spec}: {e}"
         );
     }
-    let (st, sweeps) = get_json(addr, "/api/sweeps").await;
+    let (st, sweeps) = app.get_json("/api/sweeps").await;
     assert_eq!((st, sweeps), (200, json!([])), "nothing stored");
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs a Python (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
 async fn the_table_script_ranks_a_finished_morris_sweep() {
     let dir = scratch("sensitivity-script");
-    let svc = serve::start(config(&dir, 2)).await.unwrap();
-    let addr = svc.addr;
-    let id = submit(addr, morris_spec()).await;
-    wait_finished(addr, id, Duration::from_secs(300)).await;
+    let app = spawn_app(config(&dir, 2)).await;
+    let id = app.submit(morris_spec()).await;
+    app.wait_finished(id, Duration::from_secs(300)).await;
     let metric = "metrics.microcracks_total";
     // The example script turns the answer into ranked Markdown tables.
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -205,7 +198,7 @@ async fn the_table_script_ranks_a_finished_morris_sweep() {
         std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into()),
     )
     .arg(root.join("examples/sensitivity_table.py"))
-    .arg(format!("http://{addr}"))
+    .arg(app.url())
     .arg(id.to_string())
     .arg(metric)
     .output()
@@ -225,5 +218,5 @@ async fn the_table_script_ranks_a_finished_morris_sweep() {
         "{text}"
     );
 
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }

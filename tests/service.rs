@@ -3,7 +3,6 @@
 //! particles, well under a second a case).
 
 use std::collections::BTreeSet;
-use std::net::SocketAddr;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -19,19 +18,16 @@ use common::*;
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
     let dir = scratch("three");
-    let svc = serve::start(config(&dir, 2)).await.unwrap();
-    let addr = svc.addr;
-    let id = submit(
-        addr,
-        json!({"name": "basal radius", "base": tiny_base(),
-               "vary": {"base.particle_radius_mm": [0.1, 0.3, 0.5]}}),
-    )
-    .await;
-    let status = wait_finished(addr, id, Duration::from_secs(120)).await;
+    let app = spawn_app(config(&dir, 2)).await;
+    let id = app
+        .submit(json!({"name": "basal radius", "base": tiny_base(),
+               "vary": {"base.particle_radius_mm": [0.1, 0.3, 0.5]}}))
+        .await;
+    let status = app.wait_finished(id, Duration::from_secs(120)).await;
     assert_eq!(status["counts"]["done"], json!(3), "{status}");
     assert_eq!(status["progress"], json!(1.0));
 
-    let (st, rows) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    let (st, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
     assert_eq!(st, 200);
     let rows = rows.as_array().unwrap().clone();
     assert_eq!(rows.len(), 3);
@@ -42,17 +38,14 @@ async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
         assert!(r["metrics"]["microcracks_total"].is_u64());
         assert!(r["cost"]["steps"].as_u64().unwrap() > 0);
     }
-    let (st, done_only) = get_json(addr, &format!("/api/sweeps/{id}/cases?status=done")).await;
+    let (st, done_only) = app
+        .get_json(&format!("/api/sweeps/{id}/cases?status=done"))
+        .await;
     assert_eq!((st, done_only.as_array().unwrap().len()), (200, 3));
 
-    let (st, bytes) = http(
-        addr,
-        "GET",
-        &format!("/api/sweeps/{id}/results.parquet"),
-        None,
-        &[],
-    )
-    .await;
+    let (st, bytes) = app
+        .get_bytes(&format!("/api/sweeps/{id}/results.parquet"))
+        .await;
     assert_eq!(st, 200);
     let reader = ParquetRecordBatchReaderBuilder::try_new(axum::body::Bytes::from(bytes))
         .unwrap()
@@ -113,23 +106,27 @@ async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
     }
     // The case's own tables are served as JSON.
     let case = rows[0]["id"].as_i64().unwrap();
-    let (st, series) = get_json(addr, &format!("/api/cases/{case}/timeseries")).await;
+    let (st, series) = app.get_json(&format!("/api/cases/{case}/timeseries")).await;
     assert_eq!(st, 200);
     assert!(!series.as_array().unwrap().is_empty());
-    let (st, mc) = get_json(addr, &format!("/api/cases/{case}/microcracks")).await;
+    let (st, mc) = app
+        .get_json(&format!("/api/cases/{case}/microcracks"))
+        .await;
     assert_eq!(st, 200);
     assert_eq!(
         mc.as_array().unwrap().len() as u64,
         rows[0]["metrics"]["microcracks_total"].as_u64().unwrap()
     );
-    let (st, one) = get_json(addr, &format!("/api/cases/{case}")).await;
+    let (st, one) = app.get_json(&format!("/api/cases/{case}")).await;
     assert_eq!(st, 200);
     assert_eq!(one["scene"]["sample"]["length_mm"], json!(6.0));
-    case_result_routes_answer(addr, case, &rows[0]).await;
+    case_result_routes_answer(&app, case, &rows[0]).await;
     // A finished case cannot be cancelled.
-    let (st, v) = post_json(addr, &format!("/api/cases/{case}/cancel"), b"").await;
+    let (st, v) = app
+        .post_json(&format!("/api/cases/{case}/cancel"), b"")
+        .await;
     assert_eq!((st, v["field"].as_str()), (409, Some("id")));
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 const PNG_SIGNATURE: &[u8] = b"\x89PNG\r\n\x1a\n";
@@ -139,24 +136,16 @@ const PNG_SIGNATURE: &[u8] = b"\x89PNG\r\n\x1a\n";
 async fn results_parquet_opens_in_pyarrow() {
     // As a user's notebook would open it.
     let dir = scratch("pyarrow");
-    let svc = serve::start(config(&dir, 2)).await.unwrap();
-    let addr = svc.addr;
-    let id = submit(
-        addr,
-        json!({"name": "pyarrow", "base": tiny_base(),
-               "vary": {"base.particle_radius_mm": [0.1, 0.3]}}),
-    )
-    .await;
-    wait_finished(addr, id, Duration::from_secs(120)).await;
-    let (_, rows) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
-    let (_, raw) = http(
-        addr,
-        "GET",
-        &format!("/api/sweeps/{id}/results.parquet"),
-        None,
-        &[],
-    )
-    .await;
+    let app = spawn_app(config(&dir, 2)).await;
+    let id = app
+        .submit(json!({"name": "pyarrow", "base": tiny_base(),
+               "vary": {"base.particle_radius_mm": [0.1, 0.3]}}))
+        .await;
+    app.wait_finished(id, Duration::from_secs(120)).await;
+    let (_, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
+    let (_, raw) = app
+        .get_bytes(&format!("/api/sweeps/{id}/results.parquet"))
+        .await;
     std::fs::write(dir.join("results.parquet"), raw).unwrap();
     std::fs::write(dir.join("cases.json"), rows.to_string()).unwrap();
     let python = std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into());
@@ -174,11 +163,11 @@ async fn results_parquet_opens_in_pyarrow() {
         "pyarrow check failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 /// The crack, snapshot and picture routes of a done desiccation case, good and bad.
-async fn case_result_routes_answer(addr: SocketAddr, case: i64, row: &Value) {
+async fn case_result_routes_answer(app: &Api, case: i64, row: &Value) {
     let metrics = &row["metrics"];
     let main = metrics["main_cracks"]
         .as_u64()
@@ -189,13 +178,15 @@ async fn case_result_routes_answer(addr: SocketAddr, case: i64, row: &Value) {
         metrics.get("cracks").is_none(),
         "the crack list is a table, not a metric"
     );
-    let (st, cracks) = get_json(addr, &format!("/api/cases/{case}/cracks")).await;
+    let (st, cracks) = app.get_json(&format!("/api/cases/{case}/cracks")).await;
     assert_eq!(st, 200, "{cracks}");
     assert_eq!(cracks.as_array().unwrap().len() as u64, main);
 
     let ws = [26.2, 25.0];
     for (w, expect) in [("26.3", ws[0]), ("24", ws[1])] {
-        let (st, snap) = get_json(addr, &format!("/api/cases/{case}/snapshot?w={w}")).await;
+        let (st, snap) = app
+            .get_json(&format!("/api/cases/{case}/snapshot?w={w}"))
+            .await;
         assert_eq!(st, 200, "{snap}");
         assert!(
             (snap["w_pct"].as_f64().unwrap() - expect).abs() < 1e-9,
@@ -206,7 +197,7 @@ async fn case_result_routes_answer(addr: SocketAddr, case: i64, row: &Value) {
         assert!(snap["particles"][0]["radius_m"].as_f64().unwrap() > 0.0);
     }
     // No w: the final snapshot.
-    let (st, snap) = get_json(addr, &format!("/api/cases/{case}/snapshot")).await;
+    let (st, snap) = app.get_json(&format!("/api/cases/{case}/snapshot")).await;
     assert_eq!((st, snap["w_pct"].as_f64()), (200, Some(25.0)));
 
     for query in [
@@ -215,14 +206,9 @@ async fn case_result_routes_answer(addr: SocketAddr, case: i64, row: &Value) {
         "",
         "?kind=forces",
     ] {
-        let (st, png) = http(
-            addr,
-            "GET",
-            &format!("/api/cases/{case}/image.png{query}"),
-            None,
-            &[],
-        )
-        .await;
+        let (st, png) = app
+            .get_bytes(&format!("/api/cases/{case}/image.png{query}"))
+            .await;
         assert_eq!(st, 200, "{query}: {}", String::from_utf8_lossy(&png));
         assert!(png.len() > 100 && png.starts_with(PNG_SIGNATURE), "{query}");
     }
@@ -234,7 +220,7 @@ async fn case_result_routes_answer(addr: SocketAddr, case: i64, row: &Value) {
         ("snapshot?kind=forces", 400, "kind"),
         ("snapshot?colour=red", 400, "colour"),
     ] {
-        let (st, v) = get_json(addr, &format!("/api/cases/{case}/{query}")).await;
+        let (st, v) = app.get_json(&format!("/api/cases/{case}/{query}")).await;
         assert_eq!(
             (st, v["field"].as_str()),
             (status, Some(field)),
@@ -249,8 +235,7 @@ async fn bad_inputs_get_4xx_naming_the_field_and_store_nothing() {
     let dir = scratch("bad");
     let mut cfg = config(&dir, 1);
     cfg.max_cases = 10_000;
-    let svc = serve::start(cfg).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(cfg).await;
     let thousand: Vec<u32> = (1..=1000).collect();
     let corpus: Vec<(Vec<u8>, u16, &str)> = vec![
         (b"{".to_vec(), 400, "body"),
@@ -296,7 +281,7 @@ async fn bad_inputs_get_4xx_naming_the_field_and_store_nothing() {
         (vec![b' '; 2 << 20], 413, "body"),
     ];
     for (body, status, field) in &corpus {
-        let (st, v) = post_json(addr, "/api/sweeps", body).await;
+        let (st, v) = app.post_json("/api/sweeps", body).await;
         let shown = String::from_utf8_lossy(&body[..body.len().min(80)]).to_string();
         assert_eq!(st, *status, "{shown}: {v}");
         assert_eq!(v["field"].as_str(), Some(*field), "{shown}: {v}");
@@ -317,7 +302,7 @@ async fn bad_inputs_get_4xx_naming_the_field_and_store_nothing() {
         "/api/cases/..%2F..%2Fetc%2Fpasswd/timeseries",
         "/api/nothing",
     ] {
-        let (st, v) = get_json(addr, path).await;
+        let (st, v) = app.get_json(path).await;
         assert_eq!(st, 404, "{path}: {v}");
         assert!(v["field"].is_string(), "{path}: {v}");
     }
@@ -326,29 +311,30 @@ async fn bad_inputs_get_4xx_naming_the_field_and_store_nothing() {
         "/api/sweeps/99/retry-failed",
         "/api/cases/99/cancel",
     ] {
-        let (st, v) = post_json(addr, path, b"").await;
+        let (st, v) = app.post_json(path, b"").await;
         assert_eq!((st, v["field"].as_str()), (404, Some("id")), "{path}: {v}");
     }
-    let (st, v) = get_json(addr, "/api/sweeps/1/cases?colour=red").await;
+    let (st, v) = app.get_json("/api/sweeps/1/cases?colour=red").await;
     assert_eq!(st, 400, "{v}");
     // Nothing of it was stored.
-    let (_, health) = get_json(addr, "/api/health").await;
+    let (_, health) = app.get_json("/api/health").await;
     assert_eq!(
         (health["sweeps"].as_i64(), health["cases"].as_i64()),
         (Some(0), Some(0))
     );
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn identical_cases_are_computed_once() {
     let dir = scratch("twins");
-    let svc = serve::start(config(&dir, 2)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 2)).await;
     // Two identical points in one sweep cannot be what the spec means: refused.
     let twins = json!({"name": "twins", "base": tiny_base(),
                        "vary": {"base.bond_factor": [1.0, 1, 2.0]}});
-    let (st, v) = post_json(addr, "/api/sweeps", twins.to_string().as_bytes()).await;
+    let (st, v) = app
+        .post_json("/api/sweeps", twins.to_string().as_bytes())
+        .await;
     assert_eq!(
         (st, v["field"].as_str()),
         (422, Some("vary.base.bond_factor")),
@@ -357,15 +343,15 @@ async fn identical_cases_are_computed_once() {
     // The same sweep three times, submitted together: each scene runs once.
     let spec = json!({"name": "twins", "base": tiny_base(),
                       "vary": {"base.bond_factor": [1.0, 2.0]}});
-    let a = submit(addr, spec.clone()).await;
-    let b = submit(addr, spec.clone()).await;
-    let c = submit(addr, spec).await;
+    let a = app.submit(spec.clone()).await;
+    let b = app.submit(spec.clone()).await;
+    let c = app.submit(spec).await;
     for id in [a, b, c] {
-        wait_finished(addr, id, Duration::from_secs(120)).await;
+        app.wait_finished(id, Duration::from_secs(120)).await;
     }
     let mut rows = Vec::new();
     for id in [a, b, c] {
-        let (_, v) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+        let (_, v) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
         rows.extend(v.as_array().unwrap().clone());
     }
     assert_eq!(rows.len(), 6);
@@ -397,7 +383,7 @@ async fn identical_cases_are_computed_once() {
         assert_eq!(r["metrics"], twin["metrics"]);
         assert_eq!(r["result_dir"], twin["result_dir"]);
     }
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -409,17 +395,19 @@ async fn a_case_alone_runs_on_every_engine_thread_with_the_same_results() {
         let dir = scratch(name);
         let mut cfg = config(&dir, 2);
         cfg.engine_threads = engine_threads;
-        let svc = serve::start(cfg).await.unwrap();
-        let id = submit(svc.addr, json!({"name": "one", "base": tiny_base()})).await;
-        wait_finished(svc.addr, id, Duration::from_secs(120)).await;
-        let (_, rows) = get_json(svc.addr, &format!("/api/sweeps/{id}/cases")).await;
+        let app = spawn_app(cfg).await;
+        let id = app
+            .submit(json!({"name": "one", "base": tiny_base()}))
+            .await;
+        app.wait_finished(id, Duration::from_secs(120)).await;
+        let (_, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
         let row = &rows[0];
         assert_eq!(row["status"], "done", "{row}");
         assert_eq!(row["cost"]["threads"], json!(engine_threads), "{row}");
         let mut m = row["metrics"].clone();
         m.as_object_mut().unwrap().remove("wall_seconds");
         metrics.push(m);
-        svc.stop().await.unwrap();
+        app.stop().await.unwrap();
     }
     assert_eq!(metrics[0], metrics[1]);
 }
@@ -427,10 +415,11 @@ async fn a_case_alone_runs_on_every_engine_thread_with_the_same_results() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_seed_sweep_runs_the_seeds_asked_for_and_says_what_it_costs() {
     let dir = scratch("seeds");
-    let svc = serve::start(config(&dir, 2)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 2)).await;
     let spec = json!({"name": "seeds", "base": tiny_base(), "vary": {"seed": [11, 12, 13]}});
-    let (st, created) = post_json(addr, "/api/sweeps", spec.to_string().as_bytes()).await;
+    let (st, created) = app
+        .post_json("/api/sweeps", spec.to_string().as_bytes())
+        .await;
     assert_eq!(st, 201, "{created}");
     let est = &created["estimate"];
     // Three cases of about 50 particles: some particle-steps, well under a minute.
@@ -444,14 +433,14 @@ async fn a_seed_sweep_runs_the_seeds_asked_for_and_says_what_it_costs() {
     );
     assert_eq!(created["warnings"], json!([]));
     let id = created["id"].as_i64().unwrap();
-    wait_finished(addr, id, Duration::from_secs(120)).await;
-    let (_, rows) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    app.wait_finished(id, Duration::from_secs(120)).await;
+    let (_, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
     let rows = rows.as_array().unwrap();
     let seeds: Vec<i64> = rows.iter().map(|r| r["seed"].as_i64().unwrap()).collect();
     assert_eq!(seeds, [11, 12, 13]);
     for r in rows {
         assert_eq!(r["status"], "done", "{r}");
-        let (_, case) = get_json(addr, &format!("/api/cases/{}", r["id"])).await;
+        let (_, case) = app.get_json(&format!("/api/cases/{}", r["id"])).await;
         assert_eq!(case["scene"]["seed"], r["params"]["seed"], "{case}");
     }
     let hashes: BTreeSet<&str> = rows
@@ -463,14 +452,18 @@ async fn a_seed_sweep_runs_the_seeds_asked_for_and_says_what_it_costs() {
     // Replicates add to each seed: 11+1 is 12, a case of seed 12 twice.
     let twins = json!({"name": "x", "base": tiny_base(), "vary": {"seed": [11, 12]},
                        "replicates": 2});
-    let (st, v) = post_json(addr, "/api/sweeps", twins.to_string().as_bytes()).await;
+    let (st, v) = app
+        .post_json("/api/sweeps", twins.to_string().as_bytes())
+        .await;
     assert_eq!((st, v["field"].as_str()), (422, Some("vary.seed")), "{v}");
 
     // Without a base every case is the full-size baseline: the answer says so. (Cancelled
     // at once: it is not meant to run here.)
-    let (st, full) = post_json(addr, "/api/sweeps", br#"{"name": "full"}"#).await;
+    let (st, full) = app.post_json("/api/sweeps", br#"{"name": "full"}"#).await;
     assert_eq!(st, 201, "{full}");
-    let (st, _) = post_json(addr, &format!("/api/sweeps/{}/cancel", full["id"]), b"").await;
+    let (st, _) = app
+        .post_json(&format!("/api/sweeps/{}/cancel", full["id"]), b"")
+        .await;
     assert_eq!(st, 200);
     let warning = full["warnings"][0].as_str().unwrap_or_default();
     assert!(warning.contains("no `base`"), "{full}");
@@ -478,7 +471,7 @@ async fn a_seed_sweep_runs_the_seeds_asked_for_and_says_what_it_costs() {
     // One baseline case: its 8,034 particles times 587,234 steps, within a few per cent.
     let ps = full["estimate"]["particle_steps"].as_f64().unwrap();
     assert!((ps / (8_034.0 * 587_234.0) - 1.0).abs() < 0.03, "{full}");
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -487,22 +480,23 @@ async fn cancel_stops_a_sweep_and_retry_failed_touches_only_failed_cases() {
     let mut cfg = config(&dir, 1);
     // No worker may pick the cases up before the cancel: a slow poll and a long first wait.
     cfg.poll = Duration::from_secs(30);
-    let svc = serve::start(cfg).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(cfg).await;
     // Let the single worker find the queue empty and go to sleep.
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let id = submit(
-        addr,
-        json!({"name": "c", "base": tiny_base(), "vary": {"base.bond_factor": [1, 2, 3]}}),
-    )
-    .await;
-    let (st, v) = post_json(addr, &format!("/api/sweeps/{id}/cancel"), b"").await;
+    let id = app
+        .submit(json!({"name": "c", "base": tiny_base(), "vary": {"base.bond_factor": [1, 2, 3]}}))
+        .await;
+    let (st, v) = app
+        .post_json(&format!("/api/sweeps/{id}/cancel"), b"")
+        .await;
     assert_eq!((st, v["cancelled"].as_u64()), (200, Some(3)), "{v}");
-    let (_, s) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+    let (_, s) = app.get_json(&format!("/api/sweeps/{id}")).await;
     assert_eq!(s["counts"]["cancelled"], json!(3), "{s}");
-    let (st, v) = post_json(addr, &format!("/api/sweeps/{id}/retry-failed"), b"").await;
+    let (st, v) = app
+        .post_json(&format!("/api/sweeps/{id}/retry-failed"), b"")
+        .await;
     assert_eq!((st, v["requeued"].as_u64()), (200, Some(0)), "{v}");
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -515,37 +509,37 @@ async fn off_loopback_the_service_needs_a_token() {
         Err(serve::ServeError::NoToken(_))
     ));
     cfg.token = Some("s3cret".into());
-    let svc = serve::start(cfg).await.unwrap();
-    let addr = SocketAddr::from(([127, 0, 0, 1], svc.addr.port()));
+    // Bound to all interfaces; the client reaches it on loopback.
+    let app = spawn_app(cfg).await;
     let spec = json!({"name": "t", "base": tiny_base()}).to_string();
-    let (st, _) = http(addr, "POST", "/api/sweeps", Some(spec.as_bytes()), &[]).await;
+    let (st, _) = app.post_json("/api/sweeps", spec.as_bytes()).await;
     assert_eq!(st, 401);
-    let (st, _) = http(
-        addr,
-        "POST",
-        "/api/sweeps",
-        Some(spec.as_bytes()),
-        &[("Authorization", "Bearer wrong")],
-    )
-    .await;
-    assert_eq!(st, 401);
-    let (st, _) = http(
-        addr,
-        "POST",
-        "/api/sweeps",
-        Some(spec.as_bytes()),
-        &[("Authorization", "Bearer s3cret")],
-    )
-    .await;
-    assert_eq!(st, 201);
+    let r = app
+        .request(
+            "POST",
+            "/api/sweeps",
+            Some(spec.as_bytes()),
+            &[("Authorization", "Bearer wrong")],
+        )
+        .await;
+    assert_eq!(r.status, 401);
+    let r = app
+        .request(
+            "POST",
+            "/api/sweeps",
+            Some(spec.as_bytes()),
+            &[("Authorization", "Bearer s3cret")],
+        )
+        .await;
+    assert_eq!(r.status, 201);
     // Reading needs no token.
-    let (st, _) = get_json(addr, "/api/sweeps").await;
+    let (st, _) = app.get_json("/api/sweeps").await;
     assert_eq!(st, 200);
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
-/// Starts the real binary on port 0 and returns it with the address it printed.
-fn spawn_binary(dir: &Path) -> (std::process::Child, SocketAddr) {
+/// Starts the real binary on port 0 and returns it with a client of the address it printed.
+fn spawn_binary(dir: &Path) -> (std::process::Child, Api) {
     let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
     cmd.args([
         "serve",
@@ -571,33 +565,31 @@ fn spawn_binary(dir: &Path) -> (std::process::Child, SocketAddr) {
 async fn binary_with_sweep(
     name: &str,
     ready: impl Fn(&Value) -> bool,
-) -> (std::path::PathBuf, std::process::Child, SocketAddr, i64) {
+) -> (std::path::PathBuf, std::process::Child, Api, i64) {
     let dir = scratch(name);
-    let (child, addr) = spawn_binary(&dir);
+    let (child, app) = spawn_binary(&dir);
     let values: Vec<f64> = (0..8).map(|k| 0.5 + 0.25 * k as f64).collect();
-    let id = submit(
-        addr,
-        json!({"name": name, "base": tiny_base(), "vary": {"base.bond_factor": values}}),
-    )
-    .await;
+    let id = app
+        .submit(json!({"name": name, "base": tiny_base(), "vary": {"base.bond_factor": values}}))
+        .await;
     let t0 = Instant::now();
     loop {
-        let (_, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+        let (_, v) = app.get_json(&format!("/api/sweeps/{id}")).await;
         if ready(&v) {
             break;
         }
         assert!(t0.elapsed() < Duration::from_secs(60), "{v}");
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
-    (dir, child, addr, id)
+    (dir, child, app, id)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn kill_9_mid_sweep_then_restart_ends_with_every_case_done_once() {
     // Kill it once some, but not all, cases are done.
-    let (dir, mut child, addr, id) =
+    let (dir, mut child, app, id) =
         binary_with_sweep("kill9", |v| v["counts"]["done"].as_i64().unwrap() >= 2).await;
-    let (_, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+    let (_, v) = app.get_json(&format!("/api/sweeps/{id}")).await;
     assert!(
         v["finished"] == json!(false),
         "the sweep finished too soon: {v}"
@@ -605,10 +597,10 @@ async fn kill_9_mid_sweep_then_restart_ends_with_every_case_done_once() {
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
 
-    let (mut child, addr) = spawn_binary(&dir);
-    let status = wait_finished(addr, id, Duration::from_secs(120)).await;
+    let (mut child, app) = spawn_binary(&dir);
+    let status = app.wait_finished(id, Duration::from_secs(120)).await;
     assert_eq!(status["counts"]["done"], json!(8), "{status}");
-    let (_, rows) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    let (_, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
     let rows = rows.as_array().unwrap();
     assert_eq!(rows.len(), 8);
     let idx: BTreeSet<i64> = rows.iter().map(|r| r["index"].as_i64().unwrap()).collect();
@@ -619,7 +611,7 @@ async fn kill_9_mid_sweep_then_restart_ends_with_every_case_done_once() {
         let d = dir.join(r["result_dir"].as_str().unwrap());
         assert!(d.join("summary.json").is_file(), "{}", d.display());
     }
-    let (_, health) = get_json(addr, "/api/health").await;
+    let (_, health) = app.get_json("/api/health").await;
     assert_eq!(health["cases"], json!(8));
     child.kill().unwrap();
     child.wait().unwrap();
@@ -655,18 +647,18 @@ async fn sigterm_hands_running_cases_back_to_the_queue() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn concurrent_submitters_and_readers_while_workers_run() {
     let dir = scratch("concurrent");
-    let svc = serve::start(config(&dir, 2)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 2)).await;
     let mut tasks = Vec::new();
     for k in 0..8 {
+        let app = app.api.clone();
         tasks.push(tokio::spawn(async move {
             let spec = json!({"name": format!("c{k}"), "base": tiny_base(),
                               "vary": {"base.bond_factor": [1.0 + k as f64, 0.5]}});
-            let id = submit(addr, spec).await;
+            let id = app.submit(spec).await;
             for _ in 0..10 {
-                let (st, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+                let (st, v) = app.get_json(&format!("/api/sweeps/{id}")).await;
                 assert_eq!(st, 200, "{v}");
-                let (st, v) = get_json(addr, "/api/sweeps").await;
+                let (st, v) = app.get_json("/api/sweeps").await;
                 assert_eq!(st, 200, "{v}");
             }
             id
@@ -677,86 +669,86 @@ async fn concurrent_submitters_and_readers_while_workers_run() {
         ids.push(t.await.unwrap());
     }
     for id in ids {
-        let s = wait_finished(addr, id, Duration::from_secs(120)).await;
+        let s = app.wait_finished(id, Duration::from_secs(120)).await;
         assert_eq!(s["counts"]["done"], json!(2), "{s}");
     }
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cancelling_a_running_case_stops_the_engine_and_writes_nothing() {
     let dir = scratch("cancel-running");
-    let svc = serve::start(config(&dir, 1)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 1)).await;
     // A 20 mm x 6 mm bar dried to the end takes about 15 s: long enough to catch running.
-    let long = submit(
-        addr,
-        json!({"name": "long", "base": {"sample.length_mm": 20, "sample.height_mm": 6}}),
-    )
-    .await;
-    let (_, cases) = get_json(addr, &format!("/api/sweeps/{long}/cases")).await;
+    let long = app
+        .submit(json!({"name": "long", "base": {"sample.length_mm": 20, "sample.height_mm": 6}}))
+        .await;
+    let (_, cases) = app.get_json(&format!("/api/sweeps/{long}/cases")).await;
     let case = cases[0]["id"].as_i64().unwrap();
     let t0 = Instant::now();
     loop {
-        let (_, c) = get_json(addr, &format!("/api/cases/{case}")).await;
+        let (_, c) = app.get_json(&format!("/api/cases/{case}")).await;
         if c["status"] == "running" {
             break;
         }
         assert!(t0.elapsed() < Duration::from_secs(30), "{c}");
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    let (st, v) = post_json(addr, &format!("/api/cases/{case}/cancel"), b"").await;
+    let (st, v) = app
+        .post_json(&format!("/api/cases/{case}/cancel"), b"")
+        .await;
     assert_eq!(st, 200, "{v}");
     // The single worker is free again at once: a tiny sweep behind it finishes quickly.
-    let tiny = submit(addr, json!({"name": "tiny", "base": tiny_base()})).await;
+    let tiny = app
+        .submit(json!({"name": "tiny", "base": tiny_base()}))
+        .await;
     let t1 = Instant::now();
-    wait_finished(addr, tiny, Duration::from_secs(30)).await;
+    app.wait_finished(tiny, Duration::from_secs(30)).await;
     assert!(t1.elapsed() < Duration::from_secs(8), "{:?}", t1.elapsed());
-    let (_, c) = get_json(addr, &format!("/api/cases/{case}")).await;
+    let (_, c) = app.get_json(&format!("/api/cases/{case}")).await;
     assert_eq!(c["status"], "cancelled", "{c}");
     assert!(c["metrics"].is_null());
     assert!(!dir.join("cases").join(case.to_string()).exists());
     // A case that is not done has no results to serve.
     for route in ["cracks", "snapshot", "image.png", "microcracks"] {
-        let (st, v) = get_json(addr, &format!("/api/cases/{case}/{route}")).await;
+        let (st, v) = app.get_json(&format!("/api/cases/{case}/{route}")).await;
         assert_eq!((st, v["field"].as_str()), (404, Some("id")), "{route}: {v}");
     }
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn retry_failed_reruns_only_the_failed_cases() {
     let dir = scratch("retry");
-    let svc = serve::start(config(&dir, 1)).await.unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(config(&dir, 1)).await;
     // numerics.max_steps = 100 cannot finish: that case fails, the other is done.
-    let id = submit(
-        addr,
-        json!({"name": "r", "base": tiny_base(), "max_attempts": 1,
-               "vary": {"numerics.max_steps": [100, 50_000_000]}}),
-    )
-    .await;
-    let s = wait_finished(addr, id, Duration::from_secs(60)).await;
+    let id = app
+        .submit(json!({"name": "r", "base": tiny_base(), "max_attempts": 1,
+               "vary": {"numerics.max_steps": [100, 50_000_000]}}))
+        .await;
+    let s = app.wait_finished(id, Duration::from_secs(60)).await;
     assert_eq!(
         (s["counts"]["done"].as_i64(), s["counts"]["failed"].as_i64()),
         (Some(1), Some(1)),
         "{s}"
     );
-    let (_, before) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    let (_, before) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
     assert!(
         before[0]["last_error"].as_str().unwrap().contains("step"),
         "{before}"
     );
-    let (st, v) = post_json(addr, &format!("/api/sweeps/{id}/retry-failed"), b"").await;
+    let (st, v) = app
+        .post_json(&format!("/api/sweeps/{id}/retry-failed"), b"")
+        .await;
     assert_eq!((st, v["requeued"].as_u64()), (200, Some(1)), "{v}");
-    let s = wait_finished(addr, id, Duration::from_secs(60)).await;
+    let s = app.wait_finished(id, Duration::from_secs(60)).await;
     assert_eq!(s["counts"]["failed"], json!(1), "{s}");
-    let (_, after) = get_json(addr, &format!("/api/sweeps/{id}/cases")).await;
+    let (_, after) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
     // The failed case ran once more; the done one was not touched.
     assert_eq!(after[0]["attempts"], json!(1));
     assert_ne!(after[0]["finished_at"], before[0]["finished_at"]);
     assert_eq!(after[1], before[1]);
-    let (_, health) = get_json(addr, "/api/health").await;
+    let (_, health) = app.get_json("/api/health").await;
     assert_eq!(health["cases"], json!(2), "no duplicates");
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }

@@ -7,13 +7,12 @@
 //! started a node and set `SLURM_CONF`), and without a cluster they fail. They share one node of two CPUs, so they take turns.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use mudcrack::exec::ExecutorConfig;
 use mudcrack::exec::slurm::SlurmConfig;
-use mudcrack::serve::{self, ServeConfig};
+use mudcrack::serve::ServeConfig;
 use serde_json::{Value, json};
 
 mod common;
@@ -46,14 +45,14 @@ fn service_config(dir: &Path, slurm: SlurmConfig) -> ServeConfig {
     cfg
 }
 
-async fn case(addr: SocketAddr, id: i64) -> Value {
-    let (st, v) = get_json(addr, &format!("/api/cases/{id}")).await;
+async fn case(app: &Api, id: i64) -> Value {
+    let (st, v) = app.get_json(&format!("/api/cases/{id}")).await;
     assert_eq!(st, 200, "{v}");
     v
 }
 
-async fn cases(addr: SocketAddr, sweep: i64) -> Vec<Value> {
-    let (st, v) = get_json(addr, &format!("/api/sweeps/{sweep}/cases")).await;
+async fn cases(app: &Api, sweep: i64) -> Vec<Value> {
+    let (st, v) = app.get_json(&format!("/api/sweeps/{sweep}/cases")).await;
     assert_eq!(st, 200, "{v}");
     v.as_array().unwrap().clone()
 }
@@ -94,17 +93,16 @@ async fn a_sweep_runs_as_throttled_arrays_and_equals_the_in_process_pool() {
     let dir = scratch("slurm-sweep");
     let mut slurm = slurm_config(&dir);
     slurm.array_size = 3;
-    let svc = serve::start(service_config(&dir, slurm)).await.unwrap();
-    let addr = svc.addr;
-    let (_, health) = get_json(addr, "/api/health").await;
+    let app = spawn_app(service_config(&dir, slurm)).await;
+    let (_, health) = app.get_json("/api/health").await;
     assert_eq!(health["executor"], "slurm", "{health}");
     // Four cases in arrays of at most three: two arrays, each --array=0-N%2.
-    let id = submit(addr, cracking_spec()).await;
+    let id = app.submit(cracking_spec()).await;
     let mut seen: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     let t0 = Instant::now();
     loop {
-        for c in cases(addr, id).await {
-            let one = case(addr, c["id"].as_i64().unwrap()).await;
+        for c in cases(&app, id).await {
+            let one = case(&app, c["id"].as_i64().unwrap()).await;
             for t in one["slurm_tasks"].as_array().unwrap() {
                 if let Some(job) = t["job_id"].as_str() {
                     seen.entry(job.to_string())
@@ -113,7 +111,7 @@ async fn a_sweep_runs_as_throttled_arrays_and_equals_the_in_process_pool() {
                 }
             }
         }
-        let (_, s) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+        let (_, s) = app.get_json(&format!("/api/sweeps/{id}")).await;
         if s["finished"] == json!(true) {
             break;
         }
@@ -121,12 +119,12 @@ async fn a_sweep_runs_as_throttled_arrays_and_equals_the_in_process_pool() {
         tokio::time::sleep(Duration::from_millis(150)).await;
     }
     let elapsed = t0.elapsed();
-    let rows = cases(addr, id).await;
+    let rows = cases(&app, id).await;
     let mut arrays = BTreeSet::new();
     for r in &rows {
         assert_eq!(r["status"], "done", "{r}");
         assert_eq!(r["attempts"], json!(1), "{r}");
-        let one = case(addr, r["id"].as_i64().unwrap()).await;
+        let one = case(&app, r["id"].as_i64().unwrap()).await;
         let tasks = one["slurm_tasks"].as_array().unwrap();
         assert_eq!(tasks.len(), 1, "{one}");
         assert_eq!(tasks[0]["state"], "completed", "{one}");
@@ -156,14 +154,14 @@ async fn a_sweep_runs_as_throttled_arrays_and_equals_the_in_process_pool() {
         .map(|s| s.split('/').next().unwrap())
         .collect();
     assert!(all.contains("\"completed\""), "{seen:?}");
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 
     // The same sweep on the in-process pool: the same scenes, seeds and metrics.
     let pool_dir = scratch("slurm-sweep-pool");
-    let pool = serve::start(config(&pool_dir, 2)).await.unwrap();
-    let pid = submit(pool.addr, cracking_spec()).await;
-    wait_finished(pool.addr, pid, Duration::from_secs(120)).await;
-    let pool_rows = cases(pool.addr, pid).await;
+    let pool = spawn_app(config(&pool_dir, 2)).await;
+    let pid = pool.submit(cracking_spec()).await;
+    pool.wait_finished(pid, Duration::from_secs(120)).await;
+    let pool_rows = cases(&pool, pid).await;
     pool.stop().await.unwrap();
     assert_eq!(pool_rows.len(), rows.len());
     let mut cracked = false;
@@ -209,25 +207,22 @@ async fn a_sweep_runs_as_throttled_arrays_and_equals_the_in_process_pool() {
 async fn a_failing_task_shows_its_exit_code_and_stderr_and_is_retried() {
     let _node = NODE.lock().await;
     let dir = scratch("slurm-fail");
-    let svc = serve::start(service_config(&dir, slurm_config(&dir)))
-        .await
-        .unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(service_config(&dir, slurm_config(&dir))).await;
     // numerics.max_steps = 100 cannot finish: `mudcrack run` exits 1 in the task.
-    let id = submit(
-        addr,
-        json!({"name": "fail", "base": tiny_base(), "max_attempts": 2,
+    let id = app
+        .submit(
+            json!({"name": "fail", "base": tiny_base(), "max_attempts": 2,
                "vary": {"numerics.max_steps": [100, 50_000_000]}}),
-    )
-    .await;
-    let s = wait_finished(addr, id, Duration::from_secs(180)).await;
+        )
+        .await;
+    let s = app.wait_finished(id, Duration::from_secs(180)).await;
     assert_eq!(
         (s["counts"]["done"].as_i64(), s["counts"]["failed"].as_i64()),
         (Some(1), Some(1)),
         "{s}"
     );
-    let rows = cases(addr, id).await;
-    let failed = case(addr, rows[0]["id"].as_i64().unwrap()).await;
+    let rows = cases(&app, id).await;
+    let failed = case(&app, rows[0]["id"].as_i64().unwrap()).await;
     assert_eq!(failed["status"], "failed", "{failed}");
     assert_eq!(failed["attempts"], json!(2), "{failed}");
     let tasks = failed["slurm_tasks"].as_array().unwrap();
@@ -250,14 +245,14 @@ async fn a_failing_task_shows_its_exit_code_and_stderr_and_is_retried() {
         "the engine's reason, from stderr: {error}"
     );
     println!("failed case: tasks {tasks:?}; last_error: {error}");
-    let done = case(addr, rows[1]["id"].as_i64().unwrap()).await;
+    let done = case(&app, rows[1]["id"].as_i64().unwrap()).await;
     assert_eq!(done["status"], "done", "{done}");
     // Calibrations run on the in-process pool only: refused here, naming why, not stored.
-    let (st, v) = post_json(addr, "/api/calibrations", b"{}").await;
+    let (st, v) = app.post_json("/api/calibrations", b"{}").await;
     assert_eq!((st, v["field"].as_str()), (409, Some("executor")), "{v}");
-    let (_, list) = get_json(addr, "/api/calibrations").await;
+    let (_, list) = app.get_json("/api/calibrations").await;
     assert_eq!(list, json!([]));
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -265,20 +260,15 @@ async fn a_failing_task_shows_its_exit_code_and_stderr_and_is_retried() {
 async fn cancelling_a_running_case_cancels_its_slurm_task() {
     let _node = NODE.lock().await;
     let dir = scratch("slurm-cancel");
-    let svc = serve::start(service_config(&dir, slurm_config(&dir)))
-        .await
-        .unwrap();
-    let addr = svc.addr;
+    let app = spawn_app(service_config(&dir, slurm_config(&dir))).await;
     // A 20 mm x 6 mm bar dried to the end takes about 15 s: long enough to catch running.
-    let id = submit(
-        addr,
-        json!({"name": "long", "base": {"sample.length_mm": 20, "sample.height_mm": 6}}),
-    )
-    .await;
-    let case_id = cases(addr, id).await[0]["id"].as_i64().unwrap();
+    let id = app
+        .submit(json!({"name": "long", "base": {"sample.length_mm": 20, "sample.height_mm": 6}}))
+        .await;
+    let case_id = cases(&app, id).await[0]["id"].as_i64().unwrap();
     let t0 = Instant::now();
     let job_id = loop {
-        let c = case(addr, case_id).await;
+        let c = case(&app, case_id).await;
         let t = &c["slurm_tasks"][0];
         if t["state"] == "running" {
             assert_eq!(c["status"], "running", "{c}");
@@ -289,7 +279,9 @@ async fn cancelling_a_running_case_cancels_its_slurm_task() {
     };
     let line = scontrol(&job_id);
     assert_eq!(field(&line, "JobState"), Some("RUNNING"), "{line}");
-    let (st, v) = post_json(addr, &format!("/api/cases/{case_id}/cancel"), b"").await;
+    let (st, v) = app
+        .post_json(&format!("/api/cases/{case_id}/cancel"), b"")
+        .await;
     assert_eq!(st, 200, "{v}");
     // Slurm itself says the task was cancelled, within a few polls.
     let t1 = Instant::now();
@@ -306,16 +298,16 @@ async fn cancelling_a_running_case_cancels_its_slurm_task() {
         assert!(t1.elapsed() < Duration::from_secs(20), "{line}");
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
-    let c = case(addr, case_id).await;
+    let c = case(&app, case_id).await;
     assert_eq!(c["status"], "cancelled", "{c}");
     assert_eq!(c["slurm_tasks"][0]["state"], "cancelled", "{c}");
     assert!(c["metrics"].is_null());
     assert!(!dir.join("cases").join(case_id.to_string()).exists());
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }
 
-/// Starts `mudcrack serve --executor slurm` on `dir`; returns it and its address.
-fn spawn_slurm_binary(dir: &Path, log: &str) -> (std::process::Child, SocketAddr) {
+/// Starts `mudcrack serve --executor slurm` on `dir`; returns it and a client of it.
+fn spawn_slurm_binary(dir: &Path, log: &str) -> (std::process::Child, Api) {
     let log = std::fs::File::create(dir.join(log)).unwrap();
     let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
     cmd.args(["serve", "--bind", "127.0.0.1:0", "--executor", "slurm"])
@@ -337,13 +329,13 @@ fn spawn_slurm_binary(dir: &Path, log: &str) -> (std::process::Child, SocketAddr
 async fn killed_and_restarted_mid_sweep_every_case_is_done_once() {
     let _node = NODE.lock().await;
     let dir = scratch("slurm-kill");
-    let (mut child, addr) = spawn_slurm_binary(&dir, "serve-1.log");
-    let id = submit(addr, sweep_spec("kill", 8)).await;
+    let (mut child, app) = spawn_slurm_binary(&dir, "serve-1.log");
+    let id = app.submit(sweep_spec("kill", 8)).await;
     // Kill it once some, but not all, cases are done: the others pending or running in
     // Slurm, some of them finishing while no service watches.
     let t0 = Instant::now();
     loop {
-        let (_, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
+        let (_, v) = app.get_json(&format!("/api/sweeps/{id}")).await;
         if v["counts"]["done"].as_i64().unwrap() >= 2 {
             assert_eq!(v["finished"], json!(false), "finished too soon: {v}");
             break;
@@ -356,10 +348,10 @@ async fn killed_and_restarted_mid_sweep_every_case_is_done_once() {
     // Let tasks end while the service is down.
     tokio::time::sleep(Duration::from_secs(3)).await;
 
-    let (mut child, addr) = spawn_slurm_binary(&dir, "serve-2.log");
-    let status = wait_finished(addr, id, Duration::from_secs(180)).await;
+    let (mut child, app) = spawn_slurm_binary(&dir, "serve-2.log");
+    let status = app.wait_finished(id, Duration::from_secs(180)).await;
     assert_eq!(status["counts"]["done"], json!(8), "{status}");
-    let rows = cases(addr, id).await;
+    let rows = cases(&app, id).await;
     assert_eq!(rows.len(), 8);
     let mut jobs = BTreeSet::new();
     for r in &rows {
@@ -367,7 +359,7 @@ async fn killed_and_restarted_mid_sweep_every_case_is_done_once() {
         // Computed once: one attempt, one Slurm task, its own results.
         assert_eq!(r["attempts"], json!(1), "{r}");
         assert!(r["reused_from"].is_null());
-        let one = case(addr, r["id"].as_i64().unwrap()).await;
+        let one = case(&app, r["id"].as_i64().unwrap()).await;
         let tasks = one["slurm_tasks"].as_array().unwrap();
         assert_eq!(tasks.len(), 1, "{one}");
         assert_eq!(tasks[0]["state"], "completed", "{one}");
@@ -376,7 +368,7 @@ async fn killed_and_restarted_mid_sweep_every_case_is_done_once() {
         assert!(d.join("summary.json").is_file(), "{}", d.display());
     }
     println!("killed and restarted: 8 cases done once, by tasks {jobs:?}");
-    let (_, health) = get_json(addr, "/api/health").await;
+    let (_, health) = app.get_json("/api/health").await;
     assert_eq!(health["cases"], json!(8));
     child.kill().unwrap();
     child.wait().unwrap();
@@ -427,12 +419,11 @@ async fn an_array_recorded_but_not_confirmed_is_attached_once_or_submitted() {
     let by_hand: i64 = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap();
     store.close().await;
 
-    let svc = serve::start(service_config(&dir, slurm)).await.unwrap();
-    let addr = svc.addr;
-    let status = wait_finished(addr, sweep, Duration::from_secs(120)).await;
+    let app = spawn_app(service_config(&dir, slurm)).await;
+    let status = app.wait_finished(sweep, Duration::from_secs(120)).await;
     assert_eq!(status["counts"]["done"], json!(2), "{status}");
-    let rows = cases(addr, sweep).await;
-    let first_case = case(addr, rows[0]["id"].as_i64().unwrap()).await;
+    let rows = cases(&app, sweep).await;
+    let first_case = case(&app, rows[0]["id"].as_i64().unwrap()).await;
     // Attached to the array submitted by hand, not submitted again.
     assert_eq!(first_case["slurm_tasks"][0]["array_job_id"], json!(by_hand));
     assert_eq!(first_case["attempts"], json!(1));
@@ -446,7 +437,7 @@ async fn an_array_recorded_but_not_confirmed_is_attached_once_or_submitted() {
         .map(|l| l.trim().to_string())
         .collect();
     assert_eq!(ids, BTreeSet::from([by_hand.to_string()]), "one array only");
-    let second_case = case(addr, rows[1]["id"].as_i64().unwrap()).await;
+    let second_case = case(&app, rows[1]["id"].as_i64().unwrap()).await;
     let t = &second_case["slurm_tasks"][0];
     assert_eq!(t["state"], "completed", "{second_case}");
     assert_ne!(t["array_job_id"], json!(by_hand));
@@ -454,5 +445,5 @@ async fn an_array_recorded_but_not_confirmed_is_attached_once_or_submitted() {
         "recovered: attached to {by_hand}, submitted {} for the array never sent",
         t["array_job_id"]
     );
-    svc.stop().await.unwrap();
+    app.stop().await.unwrap();
 }

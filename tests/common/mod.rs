@@ -1,14 +1,17 @@
-//! Helpers shared by the end-to-end tests: a fresh data directory, a service on a loopback
-//! port, plain HTTP/1.1 requests and a server-sent-events reader, over real sockets.
+//! Helpers shared by the end-to-end tests: a fresh data directory, the service on a loopback
+//! port (in this process with [`spawn_app`], or the real binary with [`start_binary`]), and
+//! an HTTP client of it ([`Api`], on reqwest) with a server-sent-events reader.
 #![allow(dead_code)]
 
-use std::net::SocketAddr;
+use std::net::{Ipv4Addr, SocketAddr};
+use std::ops::Deref;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use mudcrack::serve::ServeConfig;
+use mudcrack::serve::{self, ServeConfig, ServeError};
+use reqwest::header::{ACCEPT, CONTENT_TYPE, HeaderMap};
+use reqwest::{Method, Response};
 use serde_json::{Value, json};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 pub const TINY_BASE: &str =
     r#"{"sample.length_mm": 6, "sample.height_mm": 3, "drying.w_final_pct": 25}"#;
@@ -27,9 +30,51 @@ pub fn scratch(name: &str) -> PathBuf {
     d
 }
 
+/// The test defaults of a service on `dir`: loopback port 0 (every test its own port),
+/// short leases and a quick poll so that the tests do not wait on the production timings.
+pub fn config(dir: &Path, workers: usize) -> ServeConfig {
+    let mut cfg = ServeConfig::new(dir.to_path_buf());
+    cfg.bind = "127.0.0.1:0".parse().unwrap();
+    cfg.workers = workers;
+    cfg.lease_secs = 5.0;
+    cfg.poll = Duration::from_millis(50);
+    cfg
+}
+
+/// The service started in this process (normally on a [`config`], port 0) with a client of
+/// it; derefs to that client, so `app.get_json(..)` reads as a request to the app.
+#[derive(Debug)]
+pub struct TestApp {
+    pub api: Api,
+    running: serve::Running,
+}
+
+impl Deref for TestApp {
+    type Target = Api;
+    fn deref(&self) -> &Api {
+        &self.api
+    }
+}
+
+impl TestApp {
+    /// Stops the service gracefully: running cases go back to the queue.
+    pub async fn stop(self) -> Result<(), ServeError> {
+        self.running.stop().await
+    }
+}
+
+/// Starts the service as `cfg` says and returns once it listens.
+pub async fn spawn_app(cfg: ServeConfig) -> TestApp {
+    let running = serve::start(cfg).await.expect("the service starts");
+    TestApp {
+        api: Api::new(running.addr),
+        running,
+    }
+}
+
 /// Starts `mudcrack` as `cmd` describes (a `serve` on port 0, stdout left to this function)
-/// and returns it with the address from its first line, `listening on ADDR`.
-pub fn start_binary(mut cmd: std::process::Command) -> (std::process::Child, SocketAddr) {
+/// and returns it with a client of the address from its first line, `listening on ADDR`.
+pub fn start_binary(mut cmd: std::process::Command) -> (std::process::Child, Api) {
     use std::io::BufRead;
     let mut child = cmd
         .stdout(std::process::Stdio::piped())
@@ -45,118 +90,163 @@ pub fn start_binary(mut cmd: std::process::Command) -> (std::process::Child, Soc
         .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
         .parse()
         .unwrap();
-    (child, addr)
+    (child, Api::new(addr))
 }
 
-pub fn config(dir: &Path, workers: usize) -> ServeConfig {
-    let mut cfg = ServeConfig::new(dir.to_path_buf());
-    cfg.bind = "127.0.0.1:0".parse().unwrap();
-    cfg.workers = workers;
-    cfg.lease_secs = 5.0;
-    cfg.poll = Duration::from_millis(50);
-    cfg
+/// A client of one running service. Cheap to clone (the connection pool is shared), so a
+/// spawned task can take its own copy.
+#[derive(Debug, Clone)]
+pub struct Api {
+    /// Where the service listens; one bound to all interfaces is reached on loopback.
+    pub addr: SocketAddr,
+    client: reqwest::Client,
 }
 
-/// One HTTP/1.1 request over a fresh connection; returns status and body.
-pub async fn http(
-    addr: SocketAddr,
-    method: &str,
-    path: &str,
-    body: Option<&[u8]>,
-    headers: &[(&str, &str)],
-) -> (u16, Vec<u8>) {
-    let (status, _, body) = request(addr, method, path, body, headers).await;
-    (status, body)
+/// One response, read to its end.
+#[derive(Debug)]
+pub struct Reply {
+    pub status: u16,
+    pub headers: HeaderMap,
+    pub body: Vec<u8>,
 }
 
-/// One HTTP/1.1 request over a fresh connection; returns status, the response head
-/// (lower-cased) and the body.
-pub async fn request(
-    addr: SocketAddr,
-    method: &str,
-    path: &str,
-    body: Option<&[u8]>,
-    headers: &[(&str, &str)],
-) -> (u16, String, Vec<u8>) {
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let body = body.unwrap_or(b"");
-    let mut req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\
-         Content-Type: application/json\r\nContent-Length: {}\r\n",
-        body.len()
-    );
-    for (k, v) in headers {
-        req.push_str(&format!("{k}: {v}\r\n"));
+impl Reply {
+    /// A header's value, `""` when absent.
+    pub fn header(&self, name: &str) -> &str {
+        self.headers
+            .get(name)
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or_default()
     }
-    req.push_str("\r\n");
-    s.write_all(req.as_bytes()).await.unwrap();
-    // The server may answer (413) before reading the whole body.
-    let _ = s.write_all(body).await;
-    let mut buf = Vec::new();
-    let _ = s.read_to_end(&mut buf).await;
-    let split = buf
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .expect("a complete HTTP response");
-    let head = String::from_utf8_lossy(&buf[..split]).to_lowercase();
-    let status: u16 = head.split_whitespace().nth(1).unwrap().parse().unwrap();
-    let mut rest = buf[split + 4..].to_vec();
-    if head.contains("transfer-encoding: chunked") {
-        let mut out = Vec::new();
+
+    /// The body as JSON, `Null` when it is not JSON (the status then tells what happened).
+    pub fn json(&self) -> Value {
+        serde_json::from_slice(&self.body).unwrap_or(Value::Null)
+    }
+}
+
+impl Api {
+    pub fn new(addr: SocketAddr) -> Api {
+        let addr = if addr.ip().is_unspecified() {
+            SocketAddr::from((Ipv4Addr::LOCALHOST, addr.port()))
+        } else {
+            addr
+        };
+        // Every request goes to loopback: a developer's http_proxy must not reroute it.
+        let client = reqwest::Client::builder()
+            .no_proxy()
+            .build()
+            .expect("a plain HTTP client builds");
+        Api { addr, client }
+    }
+
+    /// `http://ADDR`, for tools (curl, `mudcrack report`) that take the service's URL.
+    pub fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// One request with `body` (sent as JSON, byte for byte: the tests also send malformed
+    /// JSON) and extra `headers`; the whole response.
+    pub async fn request(
+        &self,
+        method: &str,
+        path: &str,
+        body: Option<&[u8]>,
+        headers: &[(&str, &str)],
+    ) -> Reply {
+        let method = Method::from_bytes(method.as_bytes()).unwrap();
+        let mut req = self
+            .client
+            .request(method, format!("{}{path}", self.url()))
+            .header(CONTENT_TYPE, "application/json")
+            .body(body.unwrap_or_default().to_vec());
+        for (k, v) in headers {
+            req = req.header(*k, *v);
+        }
+        let resp = req.send().await.unwrap_or_else(|e| panic!("{path}: {e}"));
+        let status = resp.status().as_u16();
+        let headers = resp.headers().clone();
+        let body = resp.bytes().await.unwrap().to_vec();
+        Reply {
+            status,
+            headers,
+            body,
+        }
+    }
+
+    /// GET `path`: status and body.
+    pub async fn get_bytes(&self, path: &str) -> (u16, Vec<u8>) {
+        let r = self.request("GET", path, None, &[]).await;
+        (r.status, r.body)
+    }
+
+    /// GET `path`: status and the body as JSON (`Null` when it is not JSON).
+    pub async fn get_json(&self, path: &str) -> (u16, Value) {
+        let r = self.request("GET", path, None, &[]).await;
+        (r.status, r.json())
+    }
+
+    /// POST `body` to `path`: status and the answer as JSON (`Null` when it is not JSON).
+    pub async fn post_json(&self, path: &str, body: &[u8]) -> (u16, Value) {
+        let r = self.request("POST", path, Some(body), &[]).await;
+        (r.status, r.json())
+    }
+
+    /// Submits a sweep that must be accepted; its id.
+    pub async fn submit(&self, spec: Value) -> i64 {
+        let (st, v) = self
+            .post_json("/api/sweeps", spec.to_string().as_bytes())
+            .await;
+        assert_eq!(st, 201, "{v}");
+        v["id"].as_i64().unwrap()
+    }
+
+    /// Polls a sweep until no case is queued or running.
+    pub async fn wait_finished(&self, id: i64, limit: Duration) -> Value {
+        let t0 = Instant::now();
         loop {
-            let eol = rest.windows(2).position(|w| w == b"\r\n").unwrap();
-            let n = usize::from_str_radix(std::str::from_utf8(&rest[..eol]).unwrap().trim(), 16)
-                .unwrap();
-            if n == 0 {
-                break;
+            let (st, v) = self.get_json(&format!("/api/sweeps/{id}")).await;
+            assert_eq!(st, 200, "{v}");
+            if v["finished"] == json!(true) {
+                return v;
             }
-            out.extend_from_slice(&rest[eol + 2..eol + 2 + n]);
-            rest = rest[eol + 2 + n + 2..].to_vec();
+            assert!(t0.elapsed() < limit, "sweep {id} did not finish: {v}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
         }
-        rest = out;
     }
-    (status, head, rest)
-}
 
-pub async fn get_json(addr: SocketAddr, path: &str) -> (u16, Value) {
-    let (st, body) = http(addr, "GET", path, None, &[]).await;
-    (st, serde_json::from_slice(&body).unwrap_or(Value::Null))
-}
-
-pub async fn post_json(addr: SocketAddr, path: &str, body: &[u8]) -> (u16, Value) {
-    let (st, body) = http(addr, "POST", path, Some(body), &[]).await;
-    (st, serde_json::from_slice(&body).unwrap_or(Value::Null))
-}
-
-pub async fn submit(addr: SocketAddr, spec: Value) -> i64 {
-    let (st, v) = post_json(addr, "/api/sweeps", spec.to_string().as_bytes()).await;
-    assert_eq!(st, 201, "{v}");
-    v["id"].as_i64().unwrap()
-}
-
-/// Polls a sweep until no case is queued or running.
-pub async fn wait_finished(addr: SocketAddr, id: i64, limit: Duration) -> Value {
-    let t0 = Instant::now();
-    loop {
-        let (st, v) = get_json(addr, &format!("/api/sweeps/{id}")).await;
-        assert_eq!(st, 200, "{v}");
-        if v["finished"] == json!(true) {
-            return v;
+    /// Subscribes to the event stream at `path` (`/api/events?...`).
+    pub async fn events(&self, path: &str) -> Sse {
+        let resp = self
+            .client
+            .get(format!("{}{path}", self.url()))
+            .header(ACCEPT, "text/event-stream")
+            .send()
+            .await
+            .unwrap_or_else(|e| panic!("{path}: {e}"));
+        let head = format!("{:?} {:?}", resp.status(), resp.headers());
+        assert_eq!(resp.status(), 200, "{head}");
+        let header = |name| resp.headers().get(name).and_then(|v| v.to_str().ok());
+        assert!(
+            header("content-type").is_some_and(|t| t.starts_with("text/event-stream")),
+            "{head}"
+        );
+        // Streamed as it happens, not buffered to a length known in advance.
+        assert_eq!(header("transfer-encoding"), Some("chunked"), "{head}");
+        Sse {
+            resp,
+            buf: Vec::new(),
         }
-        assert!(t0.elapsed() < limit, "sweep {id} did not finish: {v}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }
 
-/// A subscriber of `/api/events` over a raw socket: decodes the chunked body and splits it
-/// into server-sent events.
+/// A subscriber of `/api/events`: reads the streamed body as it comes (reqwest's
+/// `Response::chunk`) and splits it into server-sent events.
+#[derive(Debug)]
 pub struct Sse {
-    stream: tokio::net::TcpStream,
-    /// Undecoded bytes of the chunked body.
-    raw: Vec<u8>,
-    /// Decoded text not yet split into events.
-    text: String,
-    pub head: String,
+    resp: Response,
+    /// Body bytes not yet split into events.
+    buf: Vec<u8>,
 }
 
 /// One server-sent event: its name (`message` when none) and data.
@@ -173,91 +263,40 @@ impl SseEvent {
 }
 
 impl Sse {
-    pub async fn connect(addr: SocketAddr, path: &str) -> Sse {
-        let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
-        let req =
-            format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nAccept: text/event-stream\r\n\r\n");
-        stream.write_all(req.as_bytes()).await.unwrap();
-        let mut raw = Vec::new();
-        let split = loop {
-            if let Some(p) = raw.windows(4).position(|w| w == b"\r\n\r\n") {
-                break p;
-            }
-            let mut buf = [0u8; 4096];
-            let n = stream.read(&mut buf).await.unwrap();
-            assert!(n > 0, "connection closed before the response head");
-            raw.extend_from_slice(&buf[..n]);
-        };
-        let head = String::from_utf8_lossy(&raw[..split]).to_lowercase();
-        assert!(head.starts_with("http/1.1 200"), "{head}");
-        assert!(head.contains("text/event-stream"), "{head}");
-        assert!(head.contains("transfer-encoding: chunked"), "{head}");
-        let raw = raw[split + 4..].to_vec();
-        Sse {
-            stream,
-            raw,
-            text: String::new(),
-            head,
-        }
-    }
-
-    /// Moves complete chunks from `raw` to `text`; `false` at the terminating chunk.
-    fn decode(&mut self) -> bool {
-        loop {
-            let Some(eol) = self.raw.windows(2).position(|w| w == b"\r\n") else {
-                return true;
-            };
-            let size = std::str::from_utf8(&self.raw[..eol]).unwrap().trim();
-            let n = usize::from_str_radix(size, 16).unwrap();
-            if n == 0 {
-                return false;
-            }
-            if self.raw.len() < eol + 2 + n + 2 {
-                return true;
-            }
-            let chunk = &self.raw[eol + 2..eol + 2 + n];
-            self.text.push_str(std::str::from_utf8(chunk).unwrap());
-            self.raw.drain(..eol + 2 + n + 2);
-        }
-    }
-
     /// The next event (comments skipped); `None` when the stream ends or after `limit`.
     pub async fn next(&mut self, limit: Duration) -> Option<SseEvent> {
         let t0 = Instant::now();
         loop {
-            while let Some(p) = self.text.find("\n\n") {
-                let block: String = self.text.drain(..p + 2).collect();
-                let (mut event, mut data) = ("message".to_string(), Vec::new());
-                for line in block.lines() {
-                    if let Some(v) = line.strip_prefix("event:") {
-                        event = v.trim().to_string();
-                    } else if let Some(v) = line.strip_prefix("data:") {
-                        data.push(v.strip_prefix(' ').unwrap_or(v).to_string());
-                    }
-                }
-                if !data.is_empty() {
-                    return Some(SseEvent {
-                        event,
-                        data: data.join("\n"),
-                    });
+            // Events end with a blank line; split on bytes, as a chunk may end inside a
+            // multi-byte character.
+            while let Some(p) = self.buf.windows(2).position(|w| w == b"\n\n") {
+                let block: Vec<u8> = self.buf.drain(..p + 2).collect();
+                if let Some(e) = parse_event(std::str::from_utf8(&block).unwrap()) {
+                    return Some(e);
                 }
             }
-            let open = self.decode();
-            if self.text.contains("\n\n") {
-                continue;
-            }
-            if !open {
-                return None;
-            }
-            {
-                let left = limit.checked_sub(t0.elapsed())?;
-                let mut buf = [0u8; 4096];
-                match tokio::time::timeout(left, self.stream.read(&mut buf)).await {
-                    Ok(Ok(0)) | Ok(Err(_)) => return None,
-                    Ok(Ok(n)) => self.raw.extend_from_slice(&buf[..n]),
-                    Err(_) => return None,
-                }
+            let left = limit.checked_sub(t0.elapsed())?;
+            match tokio::time::timeout(left, self.resp.chunk()).await {
+                Ok(Ok(Some(chunk))) => self.buf.extend_from_slice(&chunk),
+                // The end of the stream, a broken connection or the time limit.
+                Ok(Ok(None)) | Ok(Err(_)) | Err(_) => return None,
             }
         }
     }
+}
+
+/// One event's lines; `None` for a block of comments only (the keep-alives).
+fn parse_event(block: &str) -> Option<SseEvent> {
+    let (mut event, mut data) = ("message".to_string(), Vec::new());
+    for line in block.lines() {
+        if let Some(v) = line.strip_prefix("event:") {
+            event = v.trim().to_string();
+        } else if let Some(v) = line.strip_prefix("data:") {
+            data.push(v.strip_prefix(' ').unwrap_or(v).to_string());
+        }
+    }
+    (!data.is_empty()).then(|| SseEvent {
+        event,
+        data: data.join("\n"),
+    })
 }
