@@ -4,6 +4,8 @@ FROM rust:1-bookworm AS build
 WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 COPY engine engine
+# The calibration plot's charts, a dependency of the service.
+COPY charts charts
 COPY server server
 COPY study study
 # The studies' prose, compiled into `mudcrack report`.
