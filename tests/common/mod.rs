@@ -1,6 +1,7 @@
 //! Helpers shared by the end-to-end tests: a fresh data directory, the service on a loopback
 //! port (in this process with [`spawn_app`], or the real binary with [`start_binary`]), and
 //! an HTTP client of it ([`Api`], on reqwest) with a server-sent-events reader.
+// Each test target uses a part of these.
 #![allow(dead_code)]
 
 use std::net::{Ipv4Addr, SocketAddr};
