@@ -13,35 +13,40 @@ use std::time::Duration;
 
 use serde::Serialize;
 use tokio::sync::{broadcast, mpsc, watch};
+use utoipa::ToSchema;
 
 use crate::queue::{self, CaseStatus, Db, StatusCounts};
 
 /// Events a subscriber may fall behind by before it skips.
 pub const CAPACITY: usize = 1024;
 
-/// A case's state: sent when a worker claims it, as its progress moves, and when it ends
-/// (done, failed, back in the queue, cancelled).
-#[derive(Debug, Clone, Serialize, PartialEq)]
+// A case's state: sent when a worker claims it, as its progress moves, and when it ends
+// (done, failed, back in the queue, cancelled).
+#[derive(Debug, Clone, Serialize, PartialEq, ToSchema)]
 pub struct CaseEvent {
     pub id: i64,
     pub sweep_id: i64,
     pub status: CaseStatus,
-    /// Fraction done, 0-1.
+    // Fraction done.
+    #[schema(minimum = 0, maximum = 1)]
     pub progress: f64,
-    /// Current mean water content of the running engine, %; null when not known here.
+    /// Mean water content the engine has reached, %.
+    // Null when not known here.
+    #[schema(required = true)]
     pub w: Option<f64>,
 }
 
-/// A sweep's state: sent after any of its cases changed, and after bulk changes (created,
-/// cancelled, failed cases re-queued).
-#[derive(Debug, Clone, Serialize, PartialEq)]
+// A sweep's state: sent after any of its cases changed, and after bulk changes (created,
+// cancelled, failed cases re-queued).
+#[derive(Debug, Clone, Serialize, PartialEq, ToSchema)]
 pub struct SweepEvent {
     pub id: i64,
     pub counts: StatusCounts,
     pub case_count: i64,
-    /// Fraction of the sweep done, 0-1 (running cases count by their progress).
+    // Fraction of the sweep done (running cases count by their progress).
+    #[schema(minimum = 0, maximum = 1)]
     pub progress: f64,
-    /// No case is queued or running.
+    // No case is queued or running.
     pub finished: bool,
 }
 

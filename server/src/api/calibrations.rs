@@ -2,28 +2,61 @@
 //! them, one with its result (the laws block, the residuals of every round and the check),
 //! its Fig. 7-style plot, and cancel one. The pool's workers run them between cases.
 
+use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
-use axum::{Json, Router};
 use serde_json::{Value, json};
+use utoipa::IntoParams;
+use utoipa::openapi::path::{Parameter, ParameterIn};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
+use super::cases::Cancelled;
+use super::openapi::{BadRequest, Invalid, NotDone, NotFound, NotPool, TooLarge, Unauthorized};
+use super::schemas::Calibration;
 use super::{ApiError, AppState, parse_id};
 use crate::calibration::CalibrationSpec;
 use crate::calibration::job::calibration_dir;
 use crate::queue::{self, CaseStatus, calibrations as sql};
 
-pub fn router() -> Router<AppState> {
-    Router::new()
-        .route("/", post(create).get(list))
-        .route("/{id}", get(show))
-        .route("/{id}/plot.png", get(plot))
-        .route("/{id}/cancel", post(cancel))
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(create, list))
+        .routes(routes!(show))
+        .routes(routes!(plot))
+        .routes(routes!(cancel))
 }
 
+/// The `{id}` of the calibration routes (read by [`parse_id`]: anything else is a 404).
+#[derive(Debug)]
+pub struct CalibrationId;
+
+impl IntoParams for CalibrationId {
+    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
+        vec![super::openapi::id_parameter("calibration")]
+    }
+}
+
+#[utoipa::path(
+    post,
+    path = "/api/calibrations",
+    operation_id = "createCalibration",
+    summary = "Queue a calibration of the bond laws to target tensile strengths and moduli; the \
+        pool's workers run it between cases.",
+    security((), ("bearer" = [])),
+    request_body = CalibrationSpec,
+    responses(
+        (status = 201, description = "The calibration, queued.", body = Calibration),
+        (status = 400, response = BadRequest),
+        (status = 401, response = Unauthorized),
+        (status = 409, response = NotPool),
+        (status = 413, response = TooLarge),
+        (status = 422, response = Invalid),
+    ),
+)]
 async fn create(
     State(s): State<AppState>,
     body: Result<Bytes, BytesRejection>,
@@ -57,6 +90,13 @@ fn invalid(e: crate::sweep::FieldError) -> ApiError {
     ApiError::new(status, error, e.field, e.reason)
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/calibrations",
+    operation_id = "listCalibrations",
+    summary = "All calibrations, newest first.",
+    responses((status = 200, description = "The calibrations.", body = Vec<sql::CalibrationRow>)),
+)]
 async fn list(State(s): State<AppState>) -> Result<Json<Vec<sql::CalibrationRow>>, ApiError> {
     Ok(Json(sql::list(&s.db).await?))
 }
@@ -99,12 +139,37 @@ fn laws_as_base(laws: &Value) -> Value {
     Value::Object(base)
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/calibrations/{id}",
+    operation_id = "getCalibration",
+    summary = "A calibration: its status, spec and result (the laws block, the misfits of every \
+        round and the check), and the laws as a sweep's `base`.",
+    params(CalibrationId),
+    responses(
+        (status = 200, description = "The calibration.", body = Calibration),
+        (status = 404, response = NotFound),
+    ),
+)]
 async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json<Value>, ApiError> {
     let id = parse_id(&raw, "id")?;
     Ok(Json(view(&s, id).await?))
 }
 
-/// The plot of a finished calibration (its file), else of its targets alone.
+// The plot of a finished calibration (its file), else of its targets alone.
+#[utoipa::path(
+    get,
+    path = "/api/calibrations/{id}/plot.png",
+    operation_id = "getCalibrationPlot",
+    summary = "The Fig. 7-style plot: tensile strength and modulus against water content, the \
+        targets, the tests with the start laws and with the calibrated laws (until it ends, the \
+        targets alone).",
+    params(CalibrationId),
+    responses(
+        (status = 200, description = "A PNG.", content((inline(super::Png) = "image/png"))),
+        (status = 404, response = NotFound),
+    ),
+)]
 async fn plot(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Response, ApiError> {
     let id = parse_id(&raw, "id")?;
     let Some((_, spec, _)) = sql::get(&s.db, id).await? else {
@@ -129,18 +194,36 @@ async fn plot(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Resp
     Ok(([(header::CONTENT_TYPE, "image/png")], bytes).into_response())
 }
 
-/// Cancels a queued or running calibration (a running one stops within a second, and
-/// nothing of it is kept); 409 for one that has already ended, as for a case.
+// Cancels a queued or running calibration (a running one stops within a second, and nothing
+// of it is kept); 409 for one that has already ended, as for a case.
+#[utoipa::path(
+    post,
+    path = "/api/calibrations/{id}/cancel",
+    operation_id = "cancelCalibration",
+    summary = "Cancel a queued or running calibration (a running one stops within a second; \
+        nothing is written).",
+    security((), ("bearer" = [])),
+    params(CalibrationId),
+    responses(
+        (status = 200, description = "Cancelled.", body = inline(Cancelled)),
+        (status = 401, response = Unauthorized),
+        (status = 404, response = NotFound),
+        (status = 409, response = NotDone),
+    ),
+)]
 async fn cancel(
     State(s): State<AppState>,
     Path(raw): Path<String>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Cancelled>, ApiError> {
     let id = parse_id(&raw, "id")?;
     let Some((row, _, _)) = sql::get(&s.db, id).await? else {
         return Err(ApiError::not_found("id", format!("no calibration {id}")));
     };
     if sql::cancel(&s.db, id, queue::now()).await? {
-        Ok(Json(json!({"id": id, "status": CaseStatus::Cancelled})))
+        Ok(Json(Cancelled {
+            id,
+            status: CaseStatus::Cancelled,
+        }))
     } else {
         Err(ApiError::conflict(
             "id",

@@ -10,27 +10,92 @@
 
 use std::path::PathBuf;
 
+use axum::Json;
 use axum::extract::{Path, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
-use axum::{Json, Router};
+use serde::Serialize;
 use serde_json::{Value, json};
+use utoipa::openapi::path::{Parameter, ParameterIn};
+use utoipa::openapi::schema::{Object, Type};
+use utoipa::{IntoParams, ToSchema};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
+use super::openapi::{BadRequest, Invalid, NotDone, NotFound, Unauthorized};
+use super::schemas::{constant, of};
 use super::{ApiError, AppState, parse_id};
 use crate::case;
+use crate::queue::slurm::TaskView;
 use crate::queue::{self, CaseRow, CaseStatus};
 use crate::results::{self, ImageKind};
 
-pub fn router() -> Router<AppState> {
-    Router::new()
-        .route("/{id}", get(show))
-        .route("/{id}/cracks", get(cracks))
-        .route("/{id}/microcracks", get(microcracks))
-        .route("/{id}/timeseries", get(timeseries))
-        .route("/{id}/snapshot", get(snapshot))
-        .route("/{id}/image.png", get(image))
-        .route("/{id}/cancel", post(cancel))
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(show))
+        .routes(routes!(cracks))
+        .routes(routes!(snapshot))
+        .routes(routes!(image))
+        .routes(routes!(microcracks))
+        .routes(routes!(timeseries))
+        .routes(routes!(cancel))
+}
+
+/// The `{id}` of the case routes (read by [`parse_id`]: anything else is a 404).
+#[derive(Debug)]
+pub struct CaseId;
+
+impl IntoParams for CaseId {
+    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
+        vec![super::openapi::id_parameter("case")]
+    }
+}
+
+/// The `w` of the snapshot and picture routes (read by [`snapshot_query`]).
+fn w_parameter() -> Parameter {
+    super::openapi::query_parameter(
+        "w",
+        "Mean water content, %: the snapshot nearest to it (default: the final one).",
+        of(Type::Number),
+    )
+}
+
+struct SnapshotParams;
+
+impl IntoParams for SnapshotParams {
+    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
+        vec![w_parameter()]
+    }
+}
+
+struct ImageParams;
+
+impl IntoParams for ImageParams {
+    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
+        let kinds = of(Type::String).enum_values(Some(["cracks", "forces"]));
+        vec![
+            w_parameter(),
+            super::openapi::query_parameter("kind", "Which picture (default cracks).", kinds),
+        ]
+    }
+}
+
+// One case as `GET /api/cases/{id}` shows it.
+#[derive(Serialize, ToSchema)]
+struct CaseDetail {
+    #[serde(flatten)]
+    row: CaseRow,
+    /// The case's full scene, runnable with `mudcrack run --scene`.
+    #[schema(value_type = Object)]
+    scene: Value,
+    /// Mean water content of each snapshot, %, in drying order (the values `/snapshot?w=` and
+    /// `/image.png?w=` pick from); empty until the case is done.
+    #[schema(required = false)]
+    snapshot_w_pct: Vec<f64>,
+    /// The Slurm array tasks that ran the case, one per attempt, oldest first (`serve
+    /// --executor slurm`); empty under the in-process pool.
+    #[schema(required = false)]
+    slurm_tasks: Vec<TaskView>,
 }
 
 async fn load(s: &AppState, raw: &str) -> Result<(CaseRow, String), ApiError> {
@@ -40,24 +105,40 @@ async fn load(s: &AppState, raw: &str) -> Result<(CaseRow, String), ApiError> {
         .ok_or_else(|| ApiError::not_found("id", format!("no case {id}")))
 }
 
-async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(
+    get,
+    path = "/api/cases/{id}",
+    operation_id = "getCase",
+    summary = "One case: its full scene, status, progress, metrics, `last_error`.",
+    params(CaseId),
+    responses(
+        (status = 200, description = "The case.", body = inline(CaseDetail)),
+        (status = 404, response = NotFound),
+    ),
+)]
+async fn show(
+    State(s): State<AppState>,
+    Path(raw): Path<String>,
+) -> Result<Json<CaseDetail>, ApiError> {
     let (row, scene) = load(&s, &raw).await?;
     let scene: Value = serde_json::from_str(&scene).map_err(ApiError::internal)?;
-    let mut v = serde_json::to_value(&row).map_err(ApiError::internal)?;
-    v["scene"] = scene;
     // The snapshots' water contents, for `/snapshot?w=` and `/image.png?w=` (the dashboard's
     // slider); empty until the case is done.
-    let mut ws = Vec::new();
+    let mut snapshot_w_pct = Vec::new();
     if let (CaseStatus::Done, Some(dir)) = (row.status, &row.result_dir) {
         let dir = s.data_dir.join(dir);
         if let Ok(summary) = blocking(move || case::read_summary(&dir)).await {
-            ws = summary.snapshot_w_pct;
+            snapshot_w_pct = summary.snapshot_w_pct;
         }
     }
-    v["snapshot_w_pct"] = json!(ws);
     // The Slurm tasks that ran it, one per attempt (empty under the in-process pool).
-    v["slurm_tasks"] = json!(crate::queue::slurm::case_tasks(&s.db, row.id).await?);
-    Ok(Json(v))
+    let slurm_tasks = crate::queue::slurm::case_tasks(&s.db, row.id).await?;
+    Ok(Json(CaseDetail {
+        row,
+        scene,
+        snapshot_w_pct,
+        slurm_tasks,
+    }))
 }
 
 /// The result directory of a done case.
@@ -82,6 +163,17 @@ async fn blocking<T: Send + 'static>(
         .map_err(ApiError::internal)
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/cases/{id}/cracks",
+    operation_id = "getCaseCracks",
+    summary = "The main cracks of a done desiccation case (its cracks Parquet table as JSON rows).",
+    params(CaseId),
+    responses(
+        (status = 200, description = "One row per main crack.", body = Vec<Object>),
+        (status = 404, response = NotFound),
+    ),
+)]
 async fn cracks(
     State(s): State<AppState>,
     Path(raw): Path<String>,
@@ -166,6 +258,18 @@ async fn pick_snapshot(dir: PathBuf, w: Option<f64>) -> Result<(usize, Vec<f64>)
     Ok((k, ws))
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/cases/{id}/snapshot",
+    operation_id = "getCaseSnapshot",
+    summary = "One snapshot of a done case: its particles and links.",
+    params(CaseId, SnapshotParams),
+    responses(
+        (status = 200, description = "The snapshot.", body = Object),
+        (status = 400, response = BadRequest),
+        (status = 404, response = NotFound),
+    ),
+)]
 async fn snapshot(
     State(s): State<AppState>,
     Path(raw): Path<String>,
@@ -192,6 +296,19 @@ async fn snapshot(
     ))
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/cases/{id}/image.png",
+    operation_id = "getCaseImage",
+    summary = "A snapshot's stored picture: the crack pattern or the force chains.",
+    params(CaseId, ImageParams),
+    responses(
+        (status = 200, description = "A PNG.", content((inline(super::Png) = "image/png"))),
+        (status = 400, response = BadRequest),
+        (status = 404, response = NotFound),
+        (status = 422, response = Invalid),
+    ),
+)]
 async fn image(
     State(s): State<AppState>,
     Path(raw): Path<String>,
@@ -224,6 +341,19 @@ async fn image(
         .into_response())
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/cases/{id}/microcracks",
+    operation_id = "getCaseMicrocracks",
+    summary = "The broken bonds of a done case (its microcracks Parquet table as JSON rows).",
+    params(CaseId),
+    responses(
+        (status = 200, description = "One row per broken bond: time, water content, contact \
+            point, direction, mode, particles.", body = Vec<Object>),
+        (status = 404, response = NotFound),
+        (status = 409, response = NotDone),
+    ),
+)]
 async fn microcracks(
     State(s): State<AppState>,
     Path(raw): Path<String>,
@@ -235,6 +365,18 @@ async fn microcracks(
     ))
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/cases/{id}/timeseries",
+    operation_id = "getCaseTimeseries",
+    summary = "The time series of a done case (its timeseries Parquet table as JSON rows).",
+    params(CaseId),
+    responses(
+        (status = 200, description = "One row per recorded step.", body = Vec<Object>),
+        (status = 404, response = NotFound),
+        (status = 409, response = NotDone),
+    ),
+)]
 async fn timeseries(
     State(s): State<AppState>,
     Path(raw): Path<String>,
@@ -246,15 +388,45 @@ async fn timeseries(
     ))
 }
 
+// The answer of a cancel (of a case or a calibration): the id, and `cancelled`.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Cancelled {
+    pub id: i64,
+    #[schema(schema_with = cancelled)]
+    pub status: CaseStatus,
+}
+
+fn cancelled() -> Object {
+    constant(json!(CaseStatus::Cancelled))
+}
+
+#[utoipa::path(
+    post,
+    path = "/api/cases/{id}/cancel",
+    operation_id = "cancelCase",
+    summary = "Cancel a queued or running case; a running engine stops within a second and \
+        writes nothing.",
+    security((), ("bearer" = [])),
+    params(CaseId),
+    responses(
+        (status = 200, description = "Cancelled.", body = inline(Cancelled)),
+        (status = 401, response = Unauthorized),
+        (status = 404, response = NotFound),
+        (status = 409, response = NotDone),
+    ),
+)]
 async fn cancel(
     State(s): State<AppState>,
     Path(raw): Path<String>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Cancelled>, ApiError> {
     let (row, _) = load(&s, &raw).await?;
     if queue::cancel_case(&s.db, row.id, queue::now()).await? {
         s.running.cancel(&[row.id]);
         s.events.case(row.id);
-        Ok(Json(json!({"id": row.id, "status": CaseStatus::Cancelled})))
+        Ok(Json(Cancelled {
+            id: row.id,
+            status: CaseStatus::Cancelled,
+        }))
     } else {
         Err(ApiError::conflict(
             "id",

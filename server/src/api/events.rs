@@ -9,23 +9,26 @@
 use std::convert::Infallible;
 use std::time::Duration;
 
-use axum::Router;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Query, State};
 use axum::http::StatusCode;
 use axum::response::Sse;
 use axum::response::sse::{Event as SseEvent, KeepAlive};
-use axum::routing::get;
 use futures_util::stream::{self, Stream, StreamExt};
 use serde::Deserialize;
 use tokio::sync::broadcast::error::RecvError;
+use utoipa::IntoParams;
+use utoipa::openapi::path::{Parameter, ParameterIn};
+use utoipa::openapi::schema::Type;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use super::{ApiError, AppState};
 use crate::events::{Event, sweep_event, until_closed};
 use crate::queue;
 
-pub fn router() -> Router<AppState> {
-    Router::new().route("/", get(events))
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new().routes(routes!(events))
 }
 
 #[derive(Debug, Deserialize)]
@@ -34,10 +37,44 @@ struct EventsQuery {
     sweep: Option<i64>,
 }
 
+impl IntoParams for EventsQuery {
+    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
+        vec![super::openapi::query_parameter(
+            "sweep",
+            "Only the events of this sweep.",
+            super::schemas::of(Type::Integer),
+        )]
+    }
+}
+
 fn sse(e: &Event) -> SseEvent {
     SseEvent::default().event(e.name()).data(e.json())
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/events",
+    operation_id = "events",
+    summary = "Server-sent events of case and sweep progress.",
+    description = "A `text/event-stream`. Event `case`: data is a CaseEvent (when a worker \
+        claims a case, as its progress moves, at most 4 times a second, and when it ends or is \
+        cancelled). Event `sweep`: data is a SweepEvent (after any of its cases changed, and \
+        after it was created, cancelled or its failed cases re-queued); on connect one for \
+        every unfinished sweep (or for the sweep asked for). Event `lagged`: data \
+        `{\"skipped\": n}`, this client fell behind and missed n events. Comments keep the \
+        connection alive every 15 s.",
+    params(EventsQuery),
+    responses(
+        (status = 200, description = "The event stream.", content(
+            (String = "text/event-stream", extensions(("x-events" = json!({
+                "case": {"$ref": "#/components/schemas/CaseEvent"},
+                "sweep": {"$ref": "#/components/schemas/SweepEvent"},
+            })))),
+        )),
+        (status = 400, response = super::openapi::BadRequest),
+        (status = 404, response = super::openapi::NotFound),
+    ),
+)]
 async fn events(
     State(s): State<AppState>,
     q: Result<Query<EventsQuery>, QueryRejection>,

@@ -1,25 +1,60 @@
 //! `GET /api/health`: the database answers, and the engine version.
 
+use axum::Json;
 use axum::extract::State;
-use axum::routing::get;
-use axum::{Json, Router};
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::json;
+use utoipa::ToSchema;
+use utoipa::openapi::schema::Object;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
+use super::schemas::{any, constant};
 use super::{ApiError, AppState};
 
-pub fn router() -> Router<AppState> {
-    Router::new().route("/", get(health))
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new().routes(routes!(health))
 }
 
-async fn health(State(s): State<AppState>) -> Result<Json<Value>, ApiError> {
+#[derive(Serialize, ToSchema)]
+struct Health {
+    #[schema(schema_with = ok)]
+    status: &'static str,
+    engine_version: &'static str,
+    mudcrack_version: &'static str,
+    /// Cases run at once: the pool's workers, or the Slurm arrays' throttle.
+    #[schema(value_type = i64)]
+    workers: usize,
+    #[schema(schema_with = executors)]
+    executor: &'static str,
+    sweeps: i64,
+    cases: i64,
+}
+
+fn ok() -> Object {
+    constant(json!("ok"))
+}
+
+fn executors() -> Object {
+    any().enum_values(Some(["pool", "slurm"])).build()
+}
+
+#[utoipa::path(
+    get,
+    path = "/api/health",
+    operation_id = "health",
+    summary = "The database answers; versions, worker count, row counts.",
+    responses((status = 200, description = "Healthy.", body = inline(Health))),
+)]
+async fn health(State(s): State<AppState>) -> Result<Json<Health>, ApiError> {
     let (sweeps, cases) = crate::queue::row_counts(&s.db).await?;
-    Ok(Json(json!({
-        "status": "ok",
-        "engine_version": mudcrack_engine::ENGINE_VERSION,
-        "mudcrack_version": env!("CARGO_PKG_VERSION"),
-        "workers": s.workers,
-        "executor": s.executor,
-        "sweeps": sweeps,
-        "cases": cases,
-    })))
+    Ok(Json(Health {
+        status: "ok",
+        engine_version: mudcrack_engine::ENGINE_VERSION,
+        mudcrack_version: env!("CARGO_PKG_VERSION"),
+        workers: s.workers,
+        executor: s.executor,
+        sweeps,
+        cases,
+    }))
 }

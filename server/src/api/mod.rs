@@ -1,6 +1,7 @@
-//! The HTTP API: one module per resource, each with `router() -> Router<AppState>`;
-//! [`app`] assembles them, so tests can serve it on any listener. Paths outside `/api` are
-//! the dashboard's static files (from [`AppState::web`]).
+//! The HTTP API: one module per resource, each with `router() -> OpenApiRouter<AppState>`
+//! (its routes and their OpenAPI operations, see [`openapi`]); [`app`] assembles them, so
+//! tests can serve it on any listener. Paths outside `/api` are the dashboard's static files
+//! (from [`AppState::web`]).
 //!
 //! Errors are one type, [`ApiError`], answered as `{"error", "field", "reason"}` with
 //! 400/401/404/405/409/413/422; internal failures are logged once and answered 500 without
@@ -17,8 +18,12 @@ use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::any;
 use axum::{Json, Router};
-use serde_json::json;
+use serde::Serialize;
 use tower_http::services::ServeDir;
+use utoipa::openapi::RefOr;
+use utoipa::openapi::schema::{KnownFormat, Schema, SchemaFormat, Type};
+use utoipa::{PartialSchema, ToSchema};
+use utoipa_axum::router::OpenApiRouter;
 
 use crate::queue::Db;
 use crate::sweep::FieldError;
@@ -28,6 +33,7 @@ pub mod cases;
 pub mod events;
 pub mod health;
 pub mod openapi;
+pub mod schemas;
 pub mod sensitivity;
 pub mod sweeps;
 
@@ -54,15 +60,21 @@ pub struct AppState {
     pub web: Option<PathBuf>,
 }
 
+/// Every documented route, with its operation in the OpenAPI document.
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::with_openapi(<openapi::ApiDoc as utoipa::OpenApi>::openapi())
+        .merge(sweeps::router())
+        .merge(cases::router())
+        .merge(calibrations::router())
+        .merge(health::router())
+        .merge(events::router())
+        .merge(openapi::router())
+}
+
 /// The whole API, and the dashboard.
 pub fn app(state: AppState) -> Router {
-    let api = Router::new()
-        .nest("/api/sweeps", sweeps::router())
-        .nest("/api/cases", cases::router())
-        .nest("/api/calibrations", calibrations::router())
-        .nest("/api/health", health::router())
-        .nest("/api/events", events::router())
-        .nest("/api/openapi.json", openapi::router())
+    let (api, _) = router().split_for_parts();
+    let api = api
         // Unknown API paths answer JSON, never a static file.
         .route("/api", any(no_route))
         .route("/api/{*rest}", any(no_route));
@@ -124,6 +136,34 @@ async fn require_token(State(state): State<AppState>, req: Request, next: Next) 
     }
     next.run(req).await
 }
+
+/// A Parquet file's bytes, in the document.
+#[derive(Debug)]
+pub struct ParquetFile;
+
+impl PartialSchema for ParquetFile {
+    fn schema() -> RefOr<Schema> {
+        schemas::of(Type::String)
+            .content_media_type("application/vnd.apache.parquet")
+            .into()
+    }
+}
+
+impl ToSchema for ParquetFile {}
+
+/// A PNG picture's bytes, in the document.
+#[derive(Debug)]
+pub struct Png;
+
+impl PartialSchema for Png {
+    fn schema() -> RefOr<Schema> {
+        schemas::of(Type::String)
+            .format(Some(SchemaFormat::KnownFormat(KnownFormat::Binary)))
+            .into()
+    }
+}
+
+impl ToSchema for Png {}
 
 /// A Parquet file as a download named `file_name`.
 pub fn parquet_download(bytes: Vec<u8>, file_name: &str) -> Response {
@@ -216,10 +256,27 @@ impl From<BytesRejection> for ApiError {
     }
 }
 
+// The body of every refusal (schema `Error`).
+#[derive(Serialize, ToSchema)]
+#[schema(as = Error)]
+struct ErrorBody {
+    /// What kind of error, e.g. `invalid sweep`, `not found`.
+    error: &'static str,
+    /// The field at fault by its dotted path (`base.drying.w_final_pct`), or `body`, `query`,
+    /// `id`, `path`, `method` (405: a method the path does not have), `authorization`; empty
+    /// for internal errors.
+    field: String,
+    reason: String,
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let body = Json(json!({"error": self.error, "field": self.field, "reason": self.reason}));
-        (self.status, body).into_response()
+        let body = ErrorBody {
+            error: self.error,
+            field: self.field,
+            reason: self.reason,
+        };
+        (self.status, Json(body)).into_response()
     }
 }
 

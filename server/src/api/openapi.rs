@@ -1,172 +1,583 @@
-//! `GET /api/openapi.json`: the OpenAPI 3.1 document of the API.
+//! `GET /api/openapi.json`: the OpenAPI 3.1 document of the API, generated.
 //!
-//! The document is maintained by hand in `openapi.json` next to this file and embedded at
-//! build time. It cannot drift from the router unnoticed: a unit test here reads the
-//! `.route(...)` and `.nest(...)` calls of every file of `src/api/` and checks that the
-//! routes and methods registered are exactly the document's, and the end-to-end tests call
-//! every documented operation on a running server. A new route needs its entry in the
-//! document.
+//! Every route is registered with utoipa-axum's `routes!`, which takes the path, the method
+//! and the operation from the handler's `#[utoipa::path]`: the router and the document are
+//! made by the same registration, so neither can have a route the other lacks. The schemas
+//! are those of the types the handlers take and answer, derived (`#[derive(ToSchema)]`) or
+//! written beside them ([`super::schemas`]).
+//!
+//! utoipa 5's model has no place for a few parts of an OpenAPI 3.1 document, which
+//! [`complete`] adds to the serialised document:
+//! - `info.summary`;
+//! - `components.parameters`, and an operation's parameter as a `$ref` to one (an operation
+//!   holds inline parameters only): the handlers declare their parameters inline, and those
+//!   equal to a shared one ([`shared_parameters`]) are replaced by a `$ref` to it;
+//! - `components.links`, and links of responses that refer to them ([`LINKS`]);
+//! - the number formats utoipa gives every Rust number type (`int64`, `double`, ...), which
+//!   are removed: the API promises JSON integers and numbers, and a width it does not check
+//!   would narrow what clients (and the fuzzer) send;
+//! - descriptions taken from doc comments keep the comments' line breaks, which are joined
+//!   into one line, as Markdown renders them.
+//!
+//! Doc comments on the derived types and their fields are the document's descriptions:
+//! where the document says nothing of a type or field, the code's notes on it are plain
+//! comments.
 
-use axum::Router;
+use std::sync::OnceLock;
+
 use axum::http::header;
 use axum::response::IntoResponse;
-use axum::routing::get;
+use serde_json::{Map, Value, json};
+use utoipa::openapi::response::{Response, ResponseBuilder};
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::openapi::{ContentBuilder, Ref, RefOr};
+use utoipa::{IntoParams, Modify, OpenApi, ToResponse};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use super::AppState;
+use crate::events::{CaseEvent, SweepEvent};
 
-/// The document, as served.
-pub const DOCUMENT: &str = include_str!("openapi.json");
-
-pub fn router() -> Router<AppState> {
-    Router::new().route("/", get(document))
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new().routes(routes!(openapi))
 }
 
-async fn document() -> impl IntoResponse {
-    ([(header::CONTENT_TYPE, "application/json")], DOCUMENT)
+#[utoipa::path(
+    get,
+    path = "/api/openapi.json",
+    operation_id = "openapi",
+    summary = "This document.",
+    responses((status = 200, description = "The OpenAPI 3.1 document of the API.", body = Object)),
+)]
+async fn openapi() -> impl IntoResponse {
+    ([(header::CONTENT_TYPE, "application/json")], document())
+}
+
+/// The document, as served: built once, from the routers of [`super::router`].
+pub fn document() -> &'static str {
+    static DOCUMENT: OnceLock<String> = OnceLock::new();
+    DOCUMENT.get_or_init(|| {
+        let mut doc = serde_json::to_value(super::router().into_openapi())
+            .expect("an OpenAPI document serialises");
+        complete(&mut doc);
+        doc.to_string()
+    })
+}
+
+/// What the document has beside its operations: the info block, the components that are
+/// named by no handler's types (the events' data, the shared error answers) and the bearer
+/// scheme.
+#[derive(Debug, OpenApi)]
+#[openapi(
+    info(
+        title = "mudcrack",
+        description = "Submit a sweep of scene parameters; its cases are queued in SQLite, run \
+            by the worker pool and served as JSON and Parquet. Mutating routes (POST) need \
+            `Authorization: Bearer $MUDCRACK_TOKEN` when the server is bound to anything but \
+            loopback.",
+        version = "0.1.0",
+        license(name = "MIT OR Apache-2.0", identifier = "MIT OR Apache-2.0"),
+    ),
+    components(
+        schemas(CaseEvent, SweepEvent, super::ErrorBody),
+        responses(
+            BadRequest,
+            Unauthorized,
+            NotFound,
+            NotSensitivity,
+            NotDone,
+            TooLarge,
+            Invalid,
+            NotPool
+        ),
+    ),
+    modifiers(&Bearer),
+)]
+pub struct ApiDoc;
+
+/// The `bearer` scheme the mutating operations list (beside `{}`: the token is needed only
+/// off loopback).
+struct Bearer;
+
+impl Modify for Bearer {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        let scheme = HttpBuilder::new()
+            .scheme(HttpAuthScheme::Bearer)
+            .description(Some(
+                "MUDCRACK_TOKEN; required on POST routes when the server is not bound to \
+                 loopback.",
+            ))
+            .build();
+        openapi
+            .components
+            .get_or_insert_with(Default::default)
+            .add_security_scheme("bearer", SecurityScheme::Http(scheme));
+    }
+}
+
+/// An error answer: the [`super::ApiError`] body, with what it means for this status.
+fn error_response(description: &str) -> RefOr<Response> {
+    let content = ContentBuilder::new()
+        .schema(Some(Ref::from_schema_name("Error")))
+        .build();
+    ResponseBuilder::new()
+        .description(description)
+        .content("application/json", content)
+        .build()
+        .into()
+}
+
+/// The shared error answers, each a `components.responses` entry the handlers refer to by
+/// type (`(status = 404, response = NotFound)`).
+macro_rules! error_responses {
+    ($($name:ident: $description:literal,)*) => {$(
+        #[derive(Debug)]
+        pub struct $name;
+
+        impl<'r> ToResponse<'r> for $name {
+            fn response() -> (&'r str, RefOr<Response>) {
+                (stringify!($name), error_response($description))
+            }
+        }
+    )*};
+}
+
+error_responses! {
+    BadRequest: "Malformed body or query.",
+    Unauthorized: "A bearer token is required (server bound off loopback).",
+    NotFound: "No such resource or route; `field` names the part of the request at fault.",
+    NotSensitivity: "The sweep is not a morris or sobol study (`field`: mode), or its cases ran \
+        another design than its spec now gives (`field`: design_seed).",
+    NotDone: "The case is not in a state allowing this (no results yet, or already finished).",
+    TooLarge: "The body exceeds the size limit (1 MiB), or the sweep has more cases than the \
+        limit (default 10,000).",
+    Invalid: "Well-formed but invalid: unknown field, wrong type, value out of range, two cases \
+        of one sweep that are the same scene (e.g. seeds that replicates make collide); nothing \
+        is stored.",
+    NotPool: "Calibrations run on the in-process worker pool; this service runs its cases on \
+        Slurm (`field`: executor).",
+}
+
+/// The `{id}` path parameter of a resource (`what`: sweep, case, calibration).
+pub fn id_parameter(what: &str) -> utoipa::openapi::path::Parameter {
+    use utoipa::openapi::Required;
+    use utoipa::openapi::path::{ParameterBuilder, ParameterIn};
+    use utoipa::openapi::schema::Type;
+    ParameterBuilder::new()
+        .name("id")
+        .parameter_in(ParameterIn::Path)
+        .required(Required::True)
+        .description(Some(format!(
+            "A {what} id (a positive integer; anything else is a 404)."
+        )))
+        .schema(Some(super::schemas::of(Type::Integer).minimum(Some(1))))
+        .build()
+}
+
+/// An optional query parameter.
+pub fn query_parameter(
+    name: &str,
+    description: &str,
+    schema: impl Into<RefOr<utoipa::openapi::schema::Schema>>,
+) -> utoipa::openapi::path::Parameter {
+    use utoipa::openapi::Required;
+    use utoipa::openapi::path::{ParameterBuilder, ParameterIn};
+    ParameterBuilder::new()
+        .name(name)
+        .parameter_in(ParameterIn::Query)
+        .required(Required::False)
+        .description(Some(description))
+        .schema(Some(schema))
+        .build()
+}
+
+/// The parameters several operations share, by their `components.parameters` name.
+fn shared_parameters() -> Vec<(&'static str, utoipa::openapi::path::Parameter)> {
+    let one = |mut ps: Vec<utoipa::openapi::path::Parameter>| ps.remove(0);
+    vec![
+        ("SweepId", one(super::sweeps::SweepId::into_params(|| None))),
+        (
+            "SensitivityMetric",
+            one(super::sensitivity::SensitivityQuery::into_params(|| None)),
+        ),
+        ("CaseId", one(super::cases::CaseId::into_params(|| None))),
+        (
+            "CalibrationId",
+            one(super::calibrations::CalibrationId::into_params(|| None)),
+        ),
+    ]
+}
+
+/// `components.links`: (name, the operation linked to, its `id` from the response, why).
+/// A link's name in a response is the operation it links to.
+const LINKS: &[(&str, &str, &str, &str)] = &[
+    (
+        "SweepGet",
+        "getSweep",
+        "$response.body#/id",
+        "The sweep answered.",
+    ),
+    (
+        "SweepCases",
+        "listSweepCases",
+        "$response.body#/id",
+        "Its cases.",
+    ),
+    (
+        "SweepParquet",
+        "getSweepParquet",
+        "$response.body#/id",
+        "Its cases table as Parquet.",
+    ),
+    (
+        "SweepSensitivity",
+        "getSweepSensitivity",
+        "$response.body#/id",
+        "Its sensitivity indices (a morris or sobol sweep; else 409).",
+    ),
+    (
+        "FirstSweepSensitivity",
+        "getSweepSensitivity",
+        "$response.body#/0/id",
+        "The oldest sweep's sensitivity (a morris or sobol sweep; else 409).",
+    ),
+    (
+        "FirstSweepSensitivityParquet",
+        "getSweepSensitivityParquet",
+        "$response.body#/0/id",
+        "The oldest sweep's sensitivity as Parquet.",
+    ),
+    (
+        "SweepCancel",
+        "cancelSweep",
+        "$response.body#/id",
+        "Cancel it.",
+    ),
+    (
+        "SweepRetry",
+        "retryFailed",
+        "$response.body#/id",
+        "Re-queue its failed cases.",
+    ),
+    (
+        "FirstSweepGet",
+        "getSweep",
+        "$response.body#/0/id",
+        "The oldest sweep.",
+    ),
+    (
+        "FirstSweepCases",
+        "listSweepCases",
+        "$response.body#/0/id",
+        "The oldest sweep's cases.",
+    ),
+    (
+        "FirstSweepParquet",
+        "getSweepParquet",
+        "$response.body#/0/id",
+        "The oldest sweep's cases table.",
+    ),
+    (
+        "FirstCaseGet",
+        "getCase",
+        "$response.body#/0/id",
+        "The first case of the list.",
+    ),
+    (
+        "CaseCracks",
+        "getCaseCracks",
+        "$response.body#/id",
+        "Its main cracks.",
+    ),
+    (
+        "CaseSnapshot",
+        "getCaseSnapshot",
+        "$response.body#/id",
+        "Its final snapshot.",
+    ),
+    (
+        "CaseImage",
+        "getCaseImage",
+        "$response.body#/id",
+        "Its final picture.",
+    ),
+    (
+        "CaseMicrocracks",
+        "getCaseMicrocracks",
+        "$response.body#/id",
+        "Its broken bonds.",
+    ),
+    (
+        "CaseTimeseries",
+        "getCaseTimeseries",
+        "$response.body#/id",
+        "Its time series.",
+    ),
+    (
+        "CaseCancel",
+        "cancelCase",
+        "$response.body#/id",
+        "Cancel it.",
+    ),
+    (
+        "CalibrationGet",
+        "getCalibration",
+        "$response.body#/id",
+        "The calibration answered.",
+    ),
+    (
+        "CalibrationCancel",
+        "cancelCalibration",
+        "$response.body#/id",
+        "Cancel it.",
+    ),
+    (
+        "FirstCalibrationGet",
+        "getCalibration",
+        "$response.body#/0/id",
+        "The newest calibration.",
+    ),
+];
+
+/// The responses that carry links: (operation, status, the links).
+const RESPONSE_LINKS: &[(&str, &str, &[&str])] = &[
+    (
+        "createSweep",
+        "201",
+        &[
+            "SweepGet",
+            "SweepCases",
+            "SweepParquet",
+            "SweepSensitivity",
+            "SweepCancel",
+            "SweepRetry",
+        ],
+    ),
+    (
+        "listSweeps",
+        "200",
+        &[
+            "FirstSweepGet",
+            "FirstSweepCases",
+            "FirstSweepParquet",
+            "FirstSweepSensitivity",
+            "FirstSweepSensitivityParquet",
+        ],
+    ),
+    ("listSweepCases", "200", &["FirstCaseGet"]),
+    (
+        "getCase",
+        "200",
+        &[
+            "CaseCracks",
+            "CaseSnapshot",
+            "CaseImage",
+            "CaseMicrocracks",
+            "CaseTimeseries",
+            "CaseCancel",
+        ],
+    ),
+    (
+        "createCalibration",
+        "201",
+        &["CalibrationGet", "CalibrationCancel"],
+    ),
+    ("listCalibrations", "200", &["FirstCalibrationGet"]),
+];
+
+/// Adds to the serialised document what utoipa 5 cannot hold (see the module's doc).
+fn complete(doc: &mut Value) {
+    doc["info"]["summary"] = json!("Parameter studies of soil desiccation cracking (2D DEM).");
+    drop_number_formats(doc);
+    unwrap_descriptions(doc);
+
+    let shared: Vec<(&str, Value)> = shared_parameters()
+        .into_iter()
+        .map(|(name, p)| (name, to_json(&p)))
+        .collect();
+    let links: Map<String, Value> = LINKS
+        .iter()
+        .map(|(name, op, id, why)| {
+            let link = json!({"operationId": op, "parameters": {"id": id}, "description": why});
+            (name.to_string(), link)
+        })
+        .collect();
+    for item in doc["paths"].as_object_mut().expect("paths").values_mut() {
+        for op in item.as_object_mut().expect("a path item").values_mut() {
+            if let Some(Value::Array(params)) = op.get_mut("parameters") {
+                for p in params.iter_mut() {
+                    if let Some((name, _)) = shared.iter().find(|(_, s)| s == p) {
+                        *p = json!({"$ref": format!("#/components/parameters/{name}")});
+                    }
+                }
+            }
+            let op_id = op["operationId"].as_str().unwrap_or_default().to_string();
+            for (_, status, names) in RESPONSE_LINKS.iter().filter(|(o, ..)| *o == op_id) {
+                let response = &mut op["responses"][*status];
+                for name in *names {
+                    let target = &links[*name]["operationId"];
+                    response["links"][target.as_str().expect("an operation id")] =
+                        json!({"$ref": format!("#/components/links/{name}")});
+                }
+            }
+        }
+    }
+    let components = &mut doc["components"];
+    components["parameters"] = Value::Object(
+        shared
+            .into_iter()
+            .map(|(name, p)| (name.to_string(), p))
+            .collect(),
+    );
+    components["links"] = Value::Object(links);
+}
+
+fn to_json(v: &impl serde::Serialize) -> Value {
+    serde_json::to_value(v).expect("an OpenAPI object serialises")
+}
+
+/// Removes `format` where utoipa derived it from a Rust number type.
+fn drop_number_formats(v: &mut Value) {
+    const WIDTHS: [&str; 10] = [
+        "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64", "float", "double",
+    ];
+    match v {
+        Value::Object(m) => {
+            if m.get("format")
+                .and_then(Value::as_str)
+                .is_some_and(|f| WIDTHS.contains(&f))
+            {
+                m.remove("format");
+            }
+            m.values_mut().for_each(drop_number_formats);
+        }
+        Value::Array(a) => a.iter_mut().for_each(drop_number_formats),
+        _ => {}
+    }
+}
+
+/// Joins the lines of every description's paragraphs (doc comments are wrapped at 100
+/// columns; a line break inside a Markdown paragraph is a space).
+fn unwrap_descriptions(v: &mut Value) {
+    match v {
+        Value::Object(m) => {
+            if let Some(Value::String(d)) = m.get_mut("description") {
+                *d = d
+                    .split("\n\n")
+                    .map(|p| p.replace('\n', " "))
+                    .collect::<Vec<_>>()
+                    .join("\n\n");
+            }
+            m.values_mut().for_each(unwrap_descriptions);
+        }
+        Value::Array(a) => a.iter_mut().for_each(unwrap_descriptions),
+        _ => {}
+    }
 }
 
 #[cfg(test)]
 mod tests {
-    use std::collections::{BTreeMap, BTreeSet};
-    use std::path::Path;
+    use std::collections::BTreeSet;
 
     use serde_json::Value;
 
-    use super::DOCUMENT;
+    use super::document;
 
     const METHODS: [&str; 7] = ["get", "post", "put", "delete", "patch", "head", "options"];
 
-    /// The text inside the parentheses opening at `open` (balanced; string literals of the
-    /// router code hold no parentheses).
-    fn inside(s: &str, open: usize) -> &str {
-        let mut depth = 0;
-        for (i, c) in s[open..].char_indices() {
-            match c {
-                '(' => depth += 1,
-                ')' => {
-                    depth -= 1;
-                    if depth == 0 {
-                        return &s[open + 1..open + i];
+    fn doc() -> Value {
+        serde_json::from_str(document()).expect("the document is JSON")
+    }
+
+    /// The JSON pointers where `a` and `b` differ, first ones first.
+    fn differences(a: &Value, b: &Value, at: &str, out: &mut Vec<String>) {
+        match (a, b) {
+            (Value::Object(x), Value::Object(y)) => {
+                let keys: BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+                for k in keys {
+                    let here = format!("{at}/{}", k.replace('~', "~0").replace('/', "~1"));
+                    match (x.get(k), y.get(k)) {
+                        (Some(p), Some(q)) => differences(p, q, &here, out),
+                        (p, q) => out.push(format!("{here}: {p:?} != {q:?}")),
                     }
                 }
-                _ => {}
             }
-        }
-        panic!("unbalanced parentheses")
-    }
-
-    /// `(first string literal, the rest)` of each `.call(...)` in `src`.
-    fn calls<'a>(src: &'a str, call: &str) -> Vec<(String, &'a str)> {
-        let pat = format!(".{call}(");
-        src.match_indices(&pat)
-            .map(|(at, _)| {
-                let args = inside(src, at + pat.len() - 1);
-                let q1 = args.find('"').expect("a path literal");
-                let q2 = q1 + 1 + args[q1 + 1..].find('"').expect("a closed literal");
-                (args[q1 + 1..q2].to_string(), &args[q2 + 1..])
-            })
-            .collect()
-    }
-
-    /// Method names called in a method router expression: `post(create).get(list)`.
-    fn methods(expr: &str) -> Vec<String> {
-        let mut out = Vec::new();
-        let mut depth = 0;
-        let b = expr.as_bytes();
-        for (i, &c) in b.iter().enumerate() {
-            match c {
-                b'(' => {
-                    if depth == 0 {
-                        let start = expr[..i]
-                            .rfind(|ch: char| !(ch.is_ascii_alphanumeric() || ch == '_'))
-                            .map_or(0, |p| p + 1);
-                        out.push(expr[start..i].to_string());
-                    }
-                    depth += 1;
+            (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+                for (i, (p, q)) in x.iter().zip(y).enumerate() {
+                    differences(p, q, &format!("{at}/{i}"), out);
                 }
-                b')' => depth -= 1,
-                _ => {}
             }
+            (p, q) if p != q => out.push(format!("{at}: {p} != {q}")),
+            _ => {}
         }
-        out
     }
 
-    /// Every (path, method) the router source registers; catch-all `any(...)` routes skipped.
-    fn registered() -> BTreeSet<(String, String)> {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/api");
-        // The code without comment lines, and without its tests.
-        let read = |name: &str| {
-            let src = std::fs::read_to_string(dir.join(name)).unwrap();
-            let src = src.split("#[cfg(test)]").next().unwrap().to_string();
-            src.lines()
-                .filter(|l| !l.trim_start().starts_with("//"))
+    #[test]
+    fn the_generated_document_is_the_hand_kept_one() {
+        let before: Value =
+            serde_json::from_str(include_str!("openapi_before.json")).expect("fixture");
+        let mut diffs = Vec::new();
+        differences(&before, &doc(), "", &mut diffs);
+        assert!(
+            diffs.is_empty(),
+            "{} differences (before != generated):\n{}",
+            diffs.len(),
+            diffs
+                .iter()
+                .take(40)
+                .cloned()
                 .collect::<Vec<_>>()
                 .join("\n")
-        };
-        let root = read("mod.rs");
-        let prefixes: BTreeMap<String, String> = calls(&root, "nest")
-            .into_iter()
-            .map(|(prefix, rest)| {
-                let module = rest.trim_start_matches(',').trim();
-                let module = module.split("::").next().unwrap().trim().to_string();
-                (format!("{module}.rs"), prefix)
-            })
-            .collect();
-        let mut out = BTreeSet::new();
-        let mut files: Vec<String> = std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
-            .filter(|n| n.ends_with(".rs"))
-            .collect();
-        files.sort();
-        for file in files {
-            let src = read(&file);
-            let src = src.as_str();
-            let prefix = if file == "mod.rs" {
-                String::new()
-            } else {
-                let routes = calls(src, "route");
-                if routes.is_empty() {
-                    continue;
-                }
-                prefixes
-                    .get(&file)
-                    .unwrap_or_else(|| panic!("{file} has routes but is not nested in mod.rs"))
-                    .clone()
-            };
-            for (path, expr) in calls(src, "route") {
-                let full = match path.as_str() {
-                    "/" if !prefix.is_empty() => prefix.clone(),
-                    _ => format!("{prefix}{path}"),
-                };
-                for m in methods(expr) {
-                    if m == "any" {
-                        continue;
-                    }
-                    assert!(METHODS.contains(&m.as_str()), "{file}: {full}: `{m}`?");
-                    out.insert((full.clone(), m));
-                }
-            }
-        }
-        out
+        );
     }
 
-    fn documented() -> BTreeSet<(String, String)> {
-        let doc: Value = serde_json::from_str(DOCUMENT).expect("openapi.json is JSON");
-        let mut out = BTreeSet::new();
+    /// The document's operations are the router's: both come from the `routes!` calls, so
+    /// this pins the list a change of the API must update on purpose.
+    #[test]
+    fn the_documented_operations_are_the_api() {
+        let doc = doc();
+        let mut documented = BTreeSet::new();
         for (path, item) in doc["paths"].as_object().unwrap() {
             for m in item.as_object().unwrap().keys() {
-                if METHODS.contains(&m.as_str()) {
-                    out.insert((path.clone(), m.clone()));
-                }
+                assert!(METHODS.contains(&m.as_str()), "{path}: {m}");
+                documented.insert(format!("{} {path}", m.to_uppercase()));
             }
         }
-        out
+        let expected: BTreeSet<String> = [
+            "POST /api/sweeps",
+            "GET /api/sweeps",
+            "GET /api/sweeps/{id}",
+            "GET /api/sweeps/{id}/cases",
+            "GET /api/sweeps/{id}/results.parquet",
+            "GET /api/sweeps/{id}/sensitivity",
+            "GET /api/sweeps/{id}/sensitivity.parquet",
+            "POST /api/sweeps/{id}/cancel",
+            "POST /api/sweeps/{id}/retry-failed",
+            "GET /api/cases/{id}",
+            "GET /api/cases/{id}/cracks",
+            "GET /api/cases/{id}/snapshot",
+            "GET /api/cases/{id}/image.png",
+            "GET /api/cases/{id}/microcracks",
+            "GET /api/cases/{id}/timeseries",
+            "POST /api/cases/{id}/cancel",
+            "POST /api/calibrations",
+            "GET /api/calibrations",
+            "GET /api/calibrations/{id}",
+            "GET /api/calibrations/{id}/plot.png",
+            "POST /api/calibrations/{id}/cancel",
+            "GET /api/health",
+            "GET /api/events",
+            "GET /api/openapi.json",
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect();
+        assert_eq!(documented, expected);
     }
 
     #[test]
     fn the_document_is_openapi_3_1_and_its_refs_resolve() {
-        let doc: Value = serde_json::from_str(DOCUMENT).unwrap();
+        let doc = doc();
         assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"));
         fn refs(v: &Value, out: &mut Vec<String>) {
             match v {
@@ -187,9 +598,11 @@ mod tests {
             let pointer = r.strip_prefix('#').expect("local refs only");
             assert!(doc.pointer(pointer).is_some(), "dangling $ref {r}");
         }
-        // Every path parameter is declared.
+        // Every path parameter is declared, and every link names an operation.
+        let mut operations = BTreeSet::new();
         for (path, item) in doc["paths"].as_object().unwrap() {
             for (m, op) in item.as_object().unwrap() {
+                operations.insert(op["operationId"].as_str().unwrap().to_string());
                 let declared: Vec<String> = op["parameters"]
                     .as_array()
                     .map(|ps| {
@@ -212,21 +625,9 @@ mod tests {
                 }
             }
         }
-    }
-
-    #[test]
-    fn every_registered_route_is_documented_and_vice_versa() {
-        let (reg, doc) = (registered(), documented());
-        assert!(
-            reg.contains(&("/api/sweeps".into(), "post".into())),
-            "{reg:?}"
-        );
-        let undocumented: Vec<_> = reg.difference(&doc).collect();
-        let unrouted: Vec<_> = doc.difference(&reg).collect();
-        assert!(
-            undocumented.is_empty() && unrouted.is_empty(),
-            "routes missing from src/api/openapi.json: {undocumented:?}; \
-             documented but not routed: {unrouted:?}"
-        );
+        for (name, link) in doc["components"]["links"].as_object().unwrap() {
+            let op = link["operationId"].as_str().unwrap();
+            assert!(operations.contains(op), "link {name}: no operation {op}");
+        }
     }
 }

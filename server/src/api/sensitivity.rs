@@ -7,7 +7,12 @@ use axum::extract::{Path, Query, State};
 use axum::http::StatusCode;
 use axum::response::Response;
 use serde::Deserialize;
+use utoipa::IntoParams;
+use utoipa::openapi::path::{Parameter, ParameterIn};
+use utoipa::openapi::schema::Type;
 
+use super::openapi::{BadRequest, Invalid, NotFound, NotSensitivity};
+use super::sweeps::SweepId;
 use super::{ApiError, AppState, parse_id};
 use crate::queue;
 use crate::sensitivity::study::{self, Sensitivity, SensitivityError};
@@ -18,6 +23,17 @@ use crate::sweep::SweepSpec;
 pub struct SensitivityQuery {
     /// One metric (`metrics.main_cracks`); every scalar metric when absent.
     metric: Option<String>,
+}
+
+impl IntoParams for SensitivityQuery {
+    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
+        vec![super::openapi::query_parameter(
+            "metric",
+            "One metric by its dotted name (e.g. `metrics.main_cracks`); every scalar metric of \
+             the done cases when absent. An unknown one is a 422 once a case is done.",
+            super::schemas::of(Type::String),
+        )]
+    }
 }
 
 async fn compute(
@@ -51,6 +67,22 @@ async fn compute(
         })
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/sweeps/{id}/sensitivity",
+    operation_id = "getSweepSensitivity",
+    summary = "Sensitivity indices of a morris or sobol sweep on the cases done so far: Morris's \
+        mu, mu* and sigma, or Sobol's S1, ST (and S2), each with a 95 % bootstrap interval, and \
+        the noise floor the seeds' scatter alone gives (from the replicates).",
+    params(SweepId, SensitivityQuery),
+    responses(
+        (status = 200, description = "The indices, per metric.", body = Sensitivity),
+        (status = 400, response = BadRequest),
+        (status = 404, response = NotFound),
+        (status = 409, response = NotSensitivity),
+        (status = 422, response = Invalid),
+    ),
+)]
 pub async fn json(
     State(s): State<AppState>,
     Path(raw): Path<String>,
@@ -59,6 +91,24 @@ pub async fn json(
     Ok(Json(compute(&s, &raw, q).await?))
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/sweeps/{id}/sensitivity.parquet",
+    operation_id = "getSweepSensitivityParquet",
+    summary = "The sensitivity as a long Parquet table: metric, index (mu, mu_star, sigma; s1, \
+        st, s2), factor, factor2, value, ci_low, ci_high, units, noise_floor, above_noise, \
+        cases_done.",
+    params(SweepId, SensitivityQuery),
+    responses(
+        (status = 200, description = "The Parquet file.", content(
+            (inline(super::ParquetFile) = "application/vnd.apache.parquet"),
+        )),
+        (status = 400, response = BadRequest),
+        (status = 404, response = NotFound),
+        (status = 409, response = NotSensitivity),
+        (status = 422, response = Invalid),
+    ),
+)]
 pub async fn parquet(
     State(s): State<AppState>,
     Path(raw): Path<String>,

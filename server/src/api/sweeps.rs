@@ -2,35 +2,106 @@
 //! as Parquet, its sensitivity indices (`morris`, `sobol`; [`super::sensitivity`]), cancel it,
 //! retry its failed cases.
 
+use axum::Json;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
-use axum::{Json, Router};
-use serde::Deserialize;
-use serde_json::{Value, json};
+use serde::{Deserialize, Serialize};
+use utoipa::openapi::path::{Parameter, ParameterIn};
+use utoipa::{IntoParams, ToSchema};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
+use super::openapi::{BadRequest, Invalid, NotFound, TooLarge, Unauthorized};
 use super::{ApiError, AppState, parse_id};
-use crate::queue::{self, CaseStatus, SweepRow};
+use crate::queue::{self, CaseStatus, StatusCounts, SweepRow};
 use crate::sweep::SweepSpec;
 
-pub fn router() -> Router<AppState> {
-    Router::new()
-        .route("/", post(create).get(list))
-        .route("/{id}", get(show))
-        .route("/{id}/cases", get(cases))
-        .route("/{id}/results.parquet", get(parquet))
-        .route("/{id}/sensitivity", get(super::sensitivity::json))
-        .route(
-            "/{id}/sensitivity.parquet",
-            get(super::sensitivity::parquet),
-        )
-        .route("/{id}/cancel", post(cancel))
-        .route("/{id}/retry-failed", post(retry_failed))
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(create, list))
+        .routes(routes!(show))
+        .routes(routes!(cases))
+        .routes(routes!(parquet))
+        .routes(routes!(super::sensitivity::json))
+        .routes(routes!(super::sensitivity::parquet))
+        .routes(routes!(cancel))
+        .routes(routes!(retry_failed))
 }
 
+/// The `{id}` of the sweep routes (read by [`parse_id`]: anything else is a 404).
+#[derive(Debug)]
+pub struct SweepId;
+
+impl IntoParams for SweepId {
+    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
+        vec![super::openapi::id_parameter("sweep")]
+    }
+}
+
+// A sweep with its counts by status, progress and ETA.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct SweepStatus {
+    #[serde(flatten)]
+    sweep: SweepRow,
+    counts: StatusCounts,
+    #[schema(minimum = 0, maximum = 1)]
+    progress: f64,
+    #[schema(required = true)]
+    eta_seconds: Option<f64>,
+    /// No case is queued or running.
+    finished: bool,
+}
+
+// The answer to a new sweep: its status, and what it will cost.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct SweepCreated {
+    #[serde(flatten)]
+    status: SweepStatus,
+    estimate: SweepEstimate,
+    /// What the sweep may not mean to do, e.g. cases of the paper's full-size sample (what a
+    /// sweep without `base` runs): each takes minutes to hours. Empty when none.
+    warnings: Vec<String>,
+}
+
+/// What the sweep's cases will cost, estimated from their scenes without running: particles
+/// from the sample's area, steps from the drying (or loading) time over the time step of the
+/// smallest particle, at a measured rate per worker (docs/PERFORMANCE.md). Deposition, result
+/// files and cases reused from earlier sweeps are not counted.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct SweepEstimate {
+    /// Sum over the cases of free particles times steps.
+    #[schema(value_type = f64)]
+    particle_steps: u64,
+    /// Compute time on one worker (each case runs on one thread), s.
+    seconds: f64,
+    /// Time with this service's workers running cases side by side (at least the longest
+    /// case), s; null under Slurm.
+    #[schema(required = true)]
+    wall_seconds: Option<f64>,
+    /// How the numbers were made.
+    note: String,
+}
+
+#[utoipa::path(
+    post,
+    path = "/api/sweeps",
+    operation_id = "createSweep",
+    summary = "Submit a sweep: every case is validated, then all are stored in one transaction.",
+    security((), ("bearer" = [])),
+    request_body = SweepSpec,
+    responses(
+        (status = 201, description = "The sweep, with its case count and status, what it will \
+            cost and warnings about what may not be meant (full-size cases).",
+            body = SweepCreated),
+        (status = 400, response = BadRequest),
+        (status = 401, response = Unauthorized),
+        (status = 413, response = TooLarge),
+        (status = 422, response = Invalid),
+    ),
+)]
 async fn create(
     State(s): State<AppState>,
     body: Result<Bytes, BytesRejection>,
@@ -50,15 +121,17 @@ async fn create(
     let id = queue::create_sweep(&s.db, &spec, &cases, queue::now()).await?;
     tracing::info!(sweep = id, cases = cases.len(), name = %spec.name, "sweep created");
     s.events.sweep(id);
-    let mut body = status_of(&s, id).await?;
-    body["estimate"] = cost.estimate;
-    body["warnings"] = json!(cost.warnings);
+    let body = SweepCreated {
+        status: status_of(&s, id).await?,
+        estimate: cost.estimate,
+        warnings: cost.warnings,
+    };
     Ok((StatusCode::CREATED, Json(body)).into_response())
 }
 
 /// What `POST /api/sweeps` says a sweep will cost, beside the sweep.
 struct SweepCost {
-    estimate: Value,
+    estimate: SweepEstimate,
     warnings: Vec<String>,
 }
 
@@ -104,12 +177,12 @@ fn sweep_estimate(
             duration(per_case)
         ));
     }
-    let estimate = json!({
+    let estimate = SweepEstimate {
         // A whole number: a count, not a measurement.
-        "particle_steps": particle_steps.round() as u64,
-        "seconds": seconds.round(),
-        "wall_seconds": wall.map(f64::round),
-        "note": format!(
+        particle_steps: particle_steps.round() as u64,
+        seconds: seconds.round(),
+        wall_seconds: wall.map(f64::round),
+        note: format!(
             "approximate: particles from the sample's area, steps from the drying time over \
              the time step of the smallest particle (fitted to the baseline's measured count), \
              at {:.0} M particle-steps/s per worker (docs/PERFORMANCE.md); `seconds` on one \
@@ -118,7 +191,7 @@ fn sweep_estimate(
              earlier sweeps are not counted",
             crate::estimate::PARTICLE_STEPS_PER_SECOND / 1e6
         ),
-    });
+    };
     SweepCost { estimate, warnings }
 }
 
@@ -133,6 +206,13 @@ fn duration(secs: f64) -> String {
     }
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/sweeps",
+    operation_id = "listSweeps",
+    summary = "All sweeps, oldest first.",
+    responses((status = 200, description = "The sweeps.", body = Vec<SweepRow>)),
+)]
 async fn list(State(s): State<AppState>) -> Result<Json<Vec<SweepRow>>, ApiError> {
     Ok(Json(queue::list_sweeps(&s.db).await?))
 }
@@ -145,7 +225,7 @@ async fn load(s: &AppState, raw: &str) -> Result<SweepRow, ApiError> {
 }
 
 /// The sweep with its counts by status, progress (0-1) and an ETA in seconds.
-async fn status_of(s: &AppState, id: i64) -> Result<Value, ApiError> {
+async fn status_of(s: &AppState, id: i64) -> Result<SweepStatus, ApiError> {
     let sweep = queue::get_sweep(&s.db, id)
         .await?
         .ok_or_else(|| ApiError::not_found("id", format!("no sweep {id}")))?;
@@ -158,15 +238,31 @@ async fn status_of(s: &AppState, id: i64) -> Result<Value, ApiError> {
         (true, Some(m)) => Some(m * remaining / s.workers.max(1) as f64),
         (true, None) => None,
     };
-    let mut v = serde_json::to_value(&sweep).map_err(ApiError::internal)?;
-    v["counts"] = serde_json::to_value(&counts).map_err(ApiError::internal)?;
-    v["progress"] = json!(progress);
-    v["eta_seconds"] = json!(eta);
-    v["finished"] = json!(counts.queued + counts.running == 0);
-    Ok(v)
+    let finished = counts.queued + counts.running == 0;
+    Ok(SweepStatus {
+        sweep,
+        counts,
+        progress,
+        eta_seconds: eta,
+        finished,
+    })
 }
 
-async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(
+    get,
+    path = "/api/sweeps/{id}",
+    operation_id = "getSweep",
+    summary = "A sweep with its counts by status, progress and ETA.",
+    params(SweepId),
+    responses(
+        (status = 200, description = "The sweep's status.", body = SweepStatus),
+        (status = 404, response = NotFound),
+    ),
+)]
+async fn show(
+    State(s): State<AppState>,
+    Path(raw): Path<String>,
+) -> Result<Json<SweepStatus>, ApiError> {
     let sweep = load(&s, &raw).await?;
     Ok(Json(status_of(&s, sweep.id).await?))
 }
@@ -175,6 +271,16 @@ async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json
 #[serde(deny_unknown_fields)]
 struct CasesQuery {
     status: Option<String>,
+}
+
+impl IntoParams for CasesQuery {
+    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
+        vec![super::openapi::query_parameter(
+            "status",
+            "Only cases of this status.",
+            super::schemas::refer("Status"),
+        )]
+    }
 }
 
 /// The `status` filter of a sweep's cases: one of the five, or a 422 naming it.
@@ -187,6 +293,19 @@ fn status_filter(raw: Option<&str>) -> Result<Option<CaseStatus>, ApiError> {
     .transpose()
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/sweeps/{id}/cases",
+    operation_id = "listSweepCases",
+    summary = "The cases of a sweep in expansion order: parameters, status, metrics, cost.",
+    params(SweepId, CasesQuery),
+    responses(
+        (status = 200, description = "The case rows.", body = Vec<queue::CaseRow>),
+        (status = 400, response = BadRequest),
+        (status = 404, response = NotFound),
+        (status = 422, response = Invalid),
+    ),
+)]
 async fn cases(
     State(s): State<AppState>,
     Path(raw): Path<String>,
@@ -199,6 +318,20 @@ async fn cases(
     Ok(Json(queue::sweep_cases(&s.db, sweep.id, status).await?))
 }
 
+#[utoipa::path(
+    get,
+    path = "/api/sweeps/{id}/results.parquet",
+    operation_id = "getSweepParquet",
+    summary = "The sweep's cases table as Parquet: one row per case, every parameter a column by \
+        its dotted name, metrics and cost.",
+    params(SweepId),
+    responses(
+        (status = 200, description = "The Parquet file.", content(
+            (inline(super::ParquetFile) = "application/vnd.apache.parquet"),
+        )),
+        (status = 404, response = NotFound),
+    ),
+)]
 async fn parquet(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Response, ApiError> {
     let sweep = load(&s, &raw).await?;
     let rows = queue::sweep_cases(&s.db, sweep.id, None).await?;
@@ -210,23 +343,69 @@ async fn parquet(State(s): State<AppState>, Path(raw): Path<String>) -> Result<R
     Ok(super::parquet_download(bytes, "results.parquet"))
 }
 
+#[derive(Serialize, ToSchema)]
+struct Cancelled {
+    id: i64,
+    #[schema(value_type = i64)]
+    cancelled: usize,
+}
+
+#[utoipa::path(
+    post,
+    path = "/api/sweeps/{id}/cancel",
+    operation_id = "cancelSweep",
+    summary = "Cancel the queued and running cases of a sweep.",
+    security((), ("bearer" = [])),
+    params(SweepId),
+    responses(
+        (status = 200, description = "How many cases were cancelled.", body = inline(Cancelled)),
+        (status = 401, response = Unauthorized),
+        (status = 404, response = NotFound),
+    ),
+)]
 async fn cancel(
     State(s): State<AppState>,
     Path(raw): Path<String>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Cancelled>, ApiError> {
     let sweep = load(&s, &raw).await?;
     let ids = queue::cancel_sweep(&s.db, sweep.id, queue::now()).await?;
     s.running.cancel(&ids);
     s.events.sweep(sweep.id);
-    Ok(Json(json!({"id": sweep.id, "cancelled": ids.len()})))
+    Ok(Json(Cancelled {
+        id: sweep.id,
+        cancelled: ids.len(),
+    }))
 }
 
+#[derive(Serialize, ToSchema)]
+struct Requeued {
+    id: i64,
+    #[schema(value_type = i64)]
+    requeued: u64,
+}
+
+#[utoipa::path(
+    post,
+    path = "/api/sweeps/{id}/retry-failed",
+    operation_id = "retryFailed",
+    summary = "Re-queue only the failed cases of a sweep, with fresh attempts.",
+    security((), ("bearer" = [])),
+    params(SweepId),
+    responses(
+        (status = 200, description = "How many cases were re-queued.", body = inline(Requeued)),
+        (status = 401, response = Unauthorized),
+        (status = 404, response = NotFound),
+    ),
+)]
 async fn retry_failed(
     State(s): State<AppState>,
     Path(raw): Path<String>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Requeued>, ApiError> {
     let sweep = load(&s, &raw).await?;
-    let n = queue::retry_failed(&s.db, sweep.id).await?;
+    let requeued = queue::retry_failed(&s.db, sweep.id).await?;
     s.events.sweep(sweep.id);
-    Ok(Json(json!({"id": sweep.id, "requeued": n})))
+    Ok(Json(Requeued {
+        id: sweep.id,
+        requeued,
+    }))
 }

@@ -5,19 +5,26 @@
 
 use serde::Serialize;
 use sqlx::Row;
+use utoipa::ToSchema;
 
 use super::{CaseStatus, Db};
 
-/// A calibration as listed and shown.
-#[derive(Debug, Clone, Serialize)]
+// A calibration as listed and shown.
+#[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct CalibrationRow {
     pub id: i64,
     pub name: String,
+    #[schema(inline)]
     pub status: CaseStatus,
+    /// Rounds of tensile tests finished.
     pub rounds: i64,
+    #[schema(required = true)]
     pub last_error: Option<String>,
+    /// Unix time, s.
     pub created_at: f64,
+    #[schema(required = true)]
     pub started_at: Option<f64>,
+    #[schema(required = true)]
     pub finished_at: Option<f64>,
 }
 

@@ -17,6 +17,7 @@ use serde::Serialize;
 use serde_json::Value;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{Row, SqlitePool};
+use utoipa::ToSchema;
 
 use crate::sweep::{Case, SweepSpec};
 
@@ -54,9 +55,12 @@ pub fn now() -> f64 {
         .map_or(0.0, |d| d.as_secs_f64())
 }
 
-/// Where a case is in its life. Stored as its lowercase name (the `jobs.status` CHECK
-/// constraint lists the same five), and spelled so in JSON.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, serde::Deserialize, sqlx::Type)]
+// Where a case is in its life. Stored as its lowercase name (the `jobs.status` CHECK
+// constraint lists the same five), and spelled so in JSON.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, serde::Deserialize, sqlx::Type, ToSchema,
+)]
+#[schema(as = Status)]
 #[serde(rename_all = "lowercase")]
 #[sqlx(rename_all = "lowercase")]
 pub enum CaseStatus {
@@ -119,49 +123,62 @@ pub struct Claimed {
     pub max_attempts: i64,
 }
 
-/// One case row as the API shows it.
-#[derive(Debug, Clone, Serialize)]
+// One case row as the API shows it (schema `Case`).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[schema(as = Case)]
 pub struct CaseRow {
     pub id: i64,
     pub sweep_id: i64,
     pub index: i64,
     pub point: i64,
     pub replicate: i64,
+    /// The varied parameters' values by dotted name.
+    #[schema(value_type = Object)]
     pub params: Value,
     pub seed: i64,
     pub scene_hash: String,
     pub engine_version: String,
     pub status: CaseStatus,
-    /// Attempts charged to the case: those that ended by themselves (done, or failed) and
-    /// the running one. An attempt cut short by the death of the process is not one.
+    /// Attempts charged: those that ended by themselves (done or failed) and the running one.
     pub attempts: i64,
     pub max_attempts: i64,
-    /// Attempts cut short by the death of the process running them (not charged).
+    /// Attempts cut short by the death of the process running them (kill -9, a crash, the
+    /// OOM killer, a power loss, a Slurm node failure): not charged. At the service's
+    /// --max-interruptions in a row the case fails.
     pub interruptions: i64,
+    #[schema(minimum = 0, maximum = 1)]
     pub progress: f64,
     pub last_error: Option<String>,
+    /// The identical case whose result this one reuses.
     pub reused_from: Option<i64>,
     pub result_dir: Option<String>,
+    /// Case metrics (flat: numbers or null).
+    #[schema(value_type = Option<Object>)]
     pub metrics: Option<Value>,
+    /// The run's cost: particles, steps, dt, wall seconds.
+    #[schema(value_type = Option<Object>)]
     pub cost: Option<Value>,
     pub created_at: f64,
     pub started_at: Option<f64>,
     pub finished_at: Option<f64>,
 }
 
-/// A sweep row.
-#[derive(Debug, Clone, Serialize)]
+// A sweep row (schema `Sweep`).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[schema(as = Sweep)]
 pub struct SweepRow {
     pub id: i64,
     pub name: String,
     pub varied: Vec<String>,
     pub priority: i64,
     pub case_count: i64,
+    /// Unix time, s.
     pub created_at: f64,
 }
 
-/// Cases of a sweep by status.
-#[derive(Debug, Clone, Default, Serialize, PartialEq, Eq)]
+// Cases of a sweep by status (schema `Counts`).
+#[derive(Debug, Clone, Default, Serialize, PartialEq, Eq, ToSchema)]
+#[schema(as = Counts)]
 pub struct StatusCounts {
     pub queued: i64,
     pub running: i64,

@@ -9,6 +9,7 @@
 
 use serde::Serialize;
 use sqlx::Row;
+use utoipa::ToSchema;
 
 use crate::queue::{Db, backoff_secs};
 
@@ -36,19 +37,44 @@ pub struct OpenTask {
     pub still_owned: bool,
 }
 
-/// One task of a case, as `GET /api/cases/{id}` shows it.
-#[derive(Debug, Clone, Serialize)]
+// One task of a case, as `GET /api/cases/{id}` shows it (schema `SlurmTask`).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+#[schema(as = SlurmTask)]
 pub struct TaskView {
+    /// Slurm's array job id; null until sbatch has answered.
+    #[schema(required = true)]
     pub array_job_id: Option<i64>,
+    /// SLURM_ARRAY_TASK_ID.
     pub task_index: i64,
     /// `<array_job_id>_<task_index>`, as squeue and scancel name it.
+    #[schema(required = true)]
     pub job_id: Option<String>,
+    /// The case's attempt this task ran.
     pub attempt: i64,
+    // A `TaskState` by its name.
+    #[schema(schema_with = task_states)]
     pub state: String,
+    /// Slurm's JobState as last seen (PENDING, RUNNING, COMPLETED, FAILED, OUT_OF_MEMORY, ...).
+    #[schema(required = true)]
     pub slurm_state: Option<String>,
+    /// Exit status of `mudcrack run` in the task.
+    #[schema(required = true)]
     pub exit_code: Option<i64>,
+    #[schema(required = true)]
     pub started_at: Option<f64>,
+    #[schema(required = true)]
     pub ended_at: Option<f64>,
+}
+
+fn task_states() -> utoipa::openapi::schema::Object {
+    use crate::exec::slurm::cli::TaskState::{self, *};
+    let names = [Pending, Running, Completed, Failed, Cancelled, TimedOut].map(TaskState::as_str);
+    crate::api::schemas::any()
+        .enum_values(Some(names))
+        .description(Some(
+            "Slurm's JobState mapped onto the service's task states.",
+        ))
+        .build()
 }
 
 fn array_row(r: &sqlx::sqlite::SqliteRow) -> ArrayRow {
