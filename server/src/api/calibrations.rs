@@ -166,7 +166,7 @@ async fn show(State(s): State<AppState>, Path(raw): Path<String>) -> Result<Json
         targets alone).",
     params(CalibrationId),
     responses(
-        (status = 200, description = "A PNG.", content((inline(super::Png) = "image/png"))),
+        (status = 200, description = "A PNG.", content((inline(super::schemas::Png) = "image/png"))),
         (status = 404, response = NotFound),
     ),
 )]

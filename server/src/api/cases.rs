@@ -303,7 +303,7 @@ async fn snapshot(
     summary = "A snapshot's stored picture: the crack pattern or the force chains.",
     params(CaseId, ImageParams),
     responses(
-        (status = 200, description = "A PNG.", content((inline(super::Png) = "image/png"))),
+        (status = 200, description = "A PNG.", content((inline(super::schemas::Png) = "image/png"))),
         (status = 400, response = BadRequest),
         (status = 404, response = NotFound),
         (status = 422, response = Invalid),

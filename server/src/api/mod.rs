@@ -20,9 +20,7 @@ use axum::routing::any;
 use axum::{Json, Router};
 use serde::Serialize;
 use tower_http::services::ServeDir;
-use utoipa::openapi::RefOr;
-use utoipa::openapi::schema::{KnownFormat, Schema, SchemaFormat, Type};
-use utoipa::{PartialSchema, ToSchema};
+use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
 
 use crate::queue::Db;
@@ -136,34 +134,6 @@ async fn require_token(State(state): State<AppState>, req: Request, next: Next) 
     }
     next.run(req).await
 }
-
-/// A Parquet file's bytes, in the document.
-#[derive(Debug)]
-pub struct ParquetFile;
-
-impl PartialSchema for ParquetFile {
-    fn schema() -> RefOr<Schema> {
-        schemas::of(Type::String)
-            .content_media_type("application/vnd.apache.parquet")
-            .into()
-    }
-}
-
-impl ToSchema for ParquetFile {}
-
-/// A PNG picture's bytes, in the document.
-#[derive(Debug)]
-pub struct Png;
-
-impl PartialSchema for Png {
-    fn schema() -> RefOr<Schema> {
-        schemas::of(Type::String)
-            .format(Some(SchemaFormat::KnownFormat(KnownFormat::Binary)))
-            .into()
-    }
-}
-
-impl ToSchema for Png {}
 
 /// A Parquet file as a download named `file_name`.
 pub fn parquet_download(bytes: Vec<u8>, file_name: &str) -> Response {

@@ -1,4 +1,4 @@
-//! The schemas that are not derived from a Rust type's fields: the request specs, whose
+//! The schemas that are not derived from a Rust type's fields: files, the request specs, whose
 //! rules live in their `parse` and `resolve` (cross-field rules, ranges, unique items), the
 //! engine's types (the engine crate knows nothing of OpenAPI), and the answers assembled from
 //! stored JSON (a calibration's result, a sensitivity's indices). Each is written with
@@ -12,8 +12,8 @@
 use serde_json::{Value, json};
 use utoipa::openapi::extensions::Extensions;
 use utoipa::openapi::schema::{
-    AdditionalProperties, ArrayBuilder, Object, ObjectBuilder, OneOfBuilder, Schema, SchemaType,
-    Type,
+    AdditionalProperties, ArrayBuilder, KnownFormat, Object, ObjectBuilder, OneOfBuilder, Schema,
+    SchemaFormat, SchemaType, Type,
 };
 use utoipa::openapi::{Ref, RefOr};
 use utoipa::{PartialSchema, ToSchema};
@@ -100,6 +100,34 @@ fn overrides(description: &str) -> ObjectBuilder {
         .description(Some(description))
         .additional_properties(Some(AdditionalProperties::FreeForm(true)))
 }
+
+/// A Parquet file's bytes, in the document.
+#[derive(Debug)]
+pub struct ParquetFile;
+
+impl PartialSchema for ParquetFile {
+    fn schema() -> RefOr<Schema> {
+        of(Type::String)
+            .content_media_type("application/vnd.apache.parquet")
+            .into()
+    }
+}
+
+impl ToSchema for ParquetFile {}
+
+/// A PNG picture's bytes, in the document.
+#[derive(Debug)]
+pub struct Png;
+
+impl PartialSchema for Png {
+    fn schema() -> RefOr<Schema> {
+        of(Type::String)
+            .format(Some(SchemaFormat::KnownFormat(KnownFormat::Binary)))
+            .into()
+    }
+}
+
+impl ToSchema for Png {}
 
 impl PartialSchema for Values {
     fn schema() -> RefOr<Schema> {

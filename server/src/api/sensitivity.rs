@@ -101,7 +101,7 @@ pub async fn json(
     params(SweepId, SensitivityQuery),
     responses(
         (status = 200, description = "The Parquet file.", content(
-            (inline(super::ParquetFile) = "application/vnd.apache.parquet"),
+            (inline(super::schemas::ParquetFile) = "application/vnd.apache.parquet"),
         )),
         (status = 400, response = BadRequest),
         (status = 404, response = NotFound),

@@ -327,7 +327,7 @@ async fn cases(
     params(SweepId),
     responses(
         (status = 200, description = "The Parquet file.", content(
-            (inline(super::ParquetFile) = "application/vnd.apache.parquet"),
+            (inline(super::schemas::ParquetFile) = "application/vnd.apache.parquet"),
         )),
         (status = 404, response = NotFound),
     ),
