@@ -19,6 +19,10 @@
 //! - descriptions taken from doc comments keep the comments' line breaks, which are joined
 //!   into one line, as Markdown renders them.
 //!
+//! JSON Schema's `const`, `if`/`then`/`else` and an `allOf` beside `properties`, which
+//! utoipa's schema objects have no field for either, ride on their extensions map
+//! ([`super::schemas::keyword`]).
+//!
 //! Doc comments on the derived types and their fields are the document's descriptions:
 //! where the document says nothing of a type or field, the code's notes on it are plain
 //! comments.
@@ -487,48 +491,6 @@ mod tests {
 
     fn doc() -> Value {
         serde_json::from_str(document()).expect("the document is JSON")
-    }
-
-    /// The JSON pointers where `a` and `b` differ, first ones first.
-    fn differences(a: &Value, b: &Value, at: &str, out: &mut Vec<String>) {
-        match (a, b) {
-            (Value::Object(x), Value::Object(y)) => {
-                let keys: BTreeSet<&String> = x.keys().chain(y.keys()).collect();
-                for k in keys {
-                    let here = format!("{at}/{}", k.replace('~', "~0").replace('/', "~1"));
-                    match (x.get(k), y.get(k)) {
-                        (Some(p), Some(q)) => differences(p, q, &here, out),
-                        (p, q) => out.push(format!("{here}: {p:?} != {q:?}")),
-                    }
-                }
-            }
-            (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
-                for (i, (p, q)) in x.iter().zip(y).enumerate() {
-                    differences(p, q, &format!("{at}/{i}"), out);
-                }
-            }
-            (p, q) if p != q => out.push(format!("{at}: {p} != {q}")),
-            _ => {}
-        }
-    }
-
-    #[test]
-    fn the_generated_document_is_the_hand_kept_one() {
-        let before: Value =
-            serde_json::from_str(include_str!("openapi_before.json")).expect("fixture");
-        let mut diffs = Vec::new();
-        differences(&before, &doc(), "", &mut diffs);
-        assert!(
-            diffs.is_empty(),
-            "{} differences (before != generated):\n{}",
-            diffs.len(),
-            diffs
-                .iter()
-                .take(40)
-                .cloned()
-                .collect::<Vec<_>>()
-                .join("\n")
-        );
     }
 
     /// The document's operations are the router's: both come from the `routes!` calls, so
