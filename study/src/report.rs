@@ -281,6 +281,20 @@ const MAIN: Metric = Metric::Column("metrics.main_cracks");
 
 /// What the baseline (Figs. 8-11) is tested for: the paper's radial pattern from the base,
 /// about three main cracks, the first at w = 24.5 %, both ends curling up.
+/// The baseline's three main cracks (Fig. 11), the first at w = 24.5 % (Fig. 8).
+const PAPER_MAIN_CRACKS: Claim = Claim::Near {
+    metric: MAIN,
+    at: At::First,
+    target: 3.0,
+    tol: 1.0,
+};
+const PAPER_FIRST_MAIN_CRACK_W: Claim = Claim::Near {
+    metric: Metric::FirstMainCrackW,
+    at: At::First,
+    target: 24.5,
+    tol: 0.5,
+};
+
 const BASELINE_CLAIMS: &[Claim] = &[
     Claim::BottomInitiatedShare {
         strong: 0.9,
@@ -291,18 +305,8 @@ const BASELINE_CLAIMS: &[Claim] = &[
         weak: 0.5,
     },
     Claim::MiddleSteeperThanEdge,
-    Claim::Near {
-        metric: MAIN,
-        at: At::First,
-        target: 3.0,
-        tol: 1.0,
-    },
-    Claim::Near {
-        metric: Metric::FirstMainCrackW,
-        at: At::First,
-        target: 24.5,
-        tol: 0.5,
-    },
+    PAPER_MAIN_CRACKS,
+    PAPER_FIRST_MAIN_CRACK_W,
     Claim::Positive {
         metric: Metric::Column("metrics.edge_curling_mm"),
         at: At::First,
@@ -617,18 +621,8 @@ const RADIAL_CLAIMS: &[Claim] = &[
         figure: Figure::MiddleVertical,
         target: 0.75,
     },
-    Claim::Near {
-        metric: MAIN,
-        at: At::First,
-        target: 3.0,
-        tol: 1.0,
-    },
-    Claim::Near {
-        metric: Metric::FirstMainCrackW,
-        at: At::First,
-        target: 24.5,
-        tol: 0.5,
-    },
+    PAPER_MAIN_CRACKS,
+    PAPER_FIRST_MAIN_CRACK_W,
 ];
 
 // ---------------------------------------------------------------------------------------
