@@ -16,7 +16,8 @@
 //! The cracks of one seed are not independent, so each figure's 95 % interval is a
 //! percentile bootstrap over seeds: resample the seeds with replacement, pool their cracks,
 //! compute the figure. `examples/radial_signature.py` computes the same figures from a live
-//! service (with Python's generator, so its intervals differ in the last digits).
+//! service, by the same quantile rule (with Python's generator, so its intervals differ in
+//! the last digits).
 
 use mudcrack_engine::cracks::Crack;
 use mudcrack_engine::rng::Rng;
@@ -172,9 +173,12 @@ pub fn signature(seeds: &[Seed], reading: Reading) -> Signature {
             })
         })
         .collect();
-    let pairs: Vec<(f64, f64)> = cracks.iter().map(|&(x, a, _)| (x, a)).collect();
+    // The angle figures count only cracks with an angle (a summary from before the ends
+    // angle existed has none), so that a missing angle is not read as a miss.
+    let angled: Vec<&(f64, f64, bool)> = cracks.iter().filter(|c| c.1.is_finite()).collect();
+    let pairs: Vec<(f64, f64)> = angled.iter().map(|c| (c.0, c.1)).collect();
     let (outer, middle): (Vec<&(f64, f64, bool)>, Vec<_>) =
-        cracks.iter().partition(|c| c.0.abs() > OUTER);
+        angled.iter().partition(|c| c.0.abs() > OUTER);
     let firsts: Vec<f64> = seeds
         .iter()
         .filter_map(|s| s.cracks.iter().map(|c| c.initiation_w_pct).reduce(f64::max))
@@ -230,8 +234,12 @@ pub fn estimates(seeds: &[Seed], reading: Reading) -> [Estimate; 6] {
             .collect();
         let interval = (value.is_finite() && v.len() >= RESAMPLES / 2).then(|| {
             v.sort_by(f64::total_cmp);
-            let at = |q: f64| v[((q * v.len() as f64) as usize).min(v.len() - 1)];
-            (at(0.025), at(0.975))
+            // As examples/radial_signature.py: as many draws below the lower end as above
+            // the upper one (50 of 2,000 each).
+            let n = v.len();
+            let lo = ((0.025 * n as f64) as usize).min(n - 1);
+            let hi = ((0.975 * n as f64) as usize).saturating_sub(1).min(n - 1);
+            (v[lo], v[hi])
         });
         Estimate { value, interval }
     })
@@ -310,9 +318,10 @@ mod tests {
     #[test]
     fn inward_or_shallow_edge_cracks_do_not_count_as_outward() {
         let cracks = [
-            crack(5.0, 30.0, 25.0, true),  // left end leaning right: inward
-            crack(85.0, 10.0, 25.0, true), // right end, outward but under 20 deg
-            crack(88.0, 25.0, 25.0, true), // right end, outward
+            crack(5.0, 30.0, 25.0, true),      // left end leaning right: inward
+            crack(85.0, 10.0, 25.0, true),     // right end, outward but under 20 deg
+            crack(88.0, 25.0, 25.0, true),     // right end, outward
+            crack(2.0, f64::NAN, 25.0, false), // no angle: left out of the angle figures
         ];
         let seeds = [Seed {
             length_mm: 90.0,
@@ -320,6 +329,11 @@ mod tests {
         }];
         let s = signature(&seeds, Reading::Axis);
         assert!((s.outer_outward - 1.0 / 3.0).abs() < 1e-12);
+        assert!(s.r.is_finite(), "the three angled cracks still correlate");
+        assert_eq!(
+            s.from_base, 0.75,
+            "the share from the base counts every crack"
+        );
         assert!(s.middle_vertical.is_nan(), "no crack in the middle half");
     }
 

@@ -279,8 +279,6 @@ const CRACK_COLUMNS: &[Metric] = &[
 
 const MAIN: Metric = Metric::Column("metrics.main_cracks");
 
-/// What the baseline (Figs. 8-11) is tested for: the paper's radial pattern from the base,
-/// about three main cracks, the first at w = 24.5 %, both ends curling up.
 /// The baseline's three main cracks (Fig. 11), the first at w = 24.5 % (Fig. 8).
 const PAPER_MAIN_CRACKS: Claim = Claim::Near {
     metric: MAIN,
@@ -295,6 +293,8 @@ const PAPER_FIRST_MAIN_CRACK_W: Claim = Claim::Near {
     tol: 0.5,
 };
 
+/// What the baseline (Figs. 8-11) is tested for: the paper's radial pattern from the base,
+/// about three main cracks, the first at w = 24.5 %, both ends curling up.
 const BASELINE_CLAIMS: &[Claim] = &[
     Claim::BottomInitiatedShare {
         strong: 0.9,
@@ -733,8 +733,9 @@ means only** when the paper's value lies within the seeds' range, else **fails**
 **in the means only** at or above the second, else **fails**.\n\
 - *a figure of the radial signature* (the radial ablation's first point: cracks pooled over \
 seeds, a 95 % percentile bootstrap over seeds): **holds** when the figure reaches its target \
-(the correlation also with its interval above 0), **in the means only** when the target lies \
-within the interval, else **fails**.\n\
+(the correlation also with its interval above 0), **in the means only** when the interval \
+reaches the target, else **fails**; **no data** when fewer than half the resamples define the \
+figure (no crack where it counts).\n\
 - *matches an equation* (calibration): **holds** when the mean at every water content is \
 within 10 % of the paper's Eq. 13 or 14, **in the means only** within 25 %, else **fails**.\n\
 \n\
@@ -1989,7 +1990,7 @@ fn estimate_text(f: Figure, e: radial::Estimate) -> String {
 }
 
 /// The radial claim's rule: the figure reaches the target (the correlation with its interval
-/// above 0); else the target within the interval; else it fails.
+/// above 0); else the interval reaches it; else it fails. No interval is no data.
 fn radial_level(f: Figure, e: radial::Estimate, target: f64) -> Level {
     let Some((lo, hi)) = e.interval else {
         return Level::NoData;
