@@ -2635,17 +2635,29 @@ mod tests {
         }
     }
 
+    /// The paper's pattern on the 90 mm bar: a vertical middle crack, a left crack leaning
+    /// left (negative), a right crack leaning right, all from the base.
+    fn radial() -> Vec<Crack> {
+        vec![
+            crack(45.0, 2.0, true),
+            crack(10.0, -61.0, true),
+            crack(80.0, 57.5, true),
+        ]
+    }
+
+    /// Its mirror: edge cracks leaning inward, a steep middle one, none from the base.
+    fn inward() -> Vec<Crack> {
+        vec![
+            crack(45.0, 40.0, false),
+            crack(10.0, 5.0, false),
+            crack(80.0, -5.0, false),
+        ]
+    }
+
     #[test]
     fn radial_claims_read_the_side_and_the_lean_of_each_crack() {
         // The paper's pattern on the 90 mm bar: a vertical middle crack, a left crack
         // leaning left (negative), a right crack leaning right, in three seeds.
-        let radial = || {
-            vec![
-                crack(45.0, 2.0, true),
-                crack(10.0, -61.0, true),
-                crack(80.0, 57.5, true),
-            ]
-        };
         let s = one_point(vec![radial(), radial(), radial()]);
         let lean = Claim::EdgeCracksLeanOutward {
             strong: 0.75,
@@ -2669,13 +2681,6 @@ mod tests {
         };
         assert_eq!(evaluate(&three, &s, "p").level, Level::Holds);
         // Mirrored (edge cracks leaning inward), steep edges and top-initiated: all fail.
-        let inward = || {
-            vec![
-                crack(45.0, 40.0, false),
-                crack(10.0, 5.0, false),
-                crack(80.0, -5.0, false),
-            ]
-        };
         let s = one_point(vec![inward(), inward()]);
         assert_eq!(evaluate(&lean, &s, "p").level, Level::Fails);
         assert_eq!(
@@ -2691,13 +2696,6 @@ mod tests {
 
     #[test]
     fn the_radial_targets_hold_on_the_papers_pattern_and_fail_on_its_mirror() {
-        let radial = || {
-            vec![
-                crack(45.0, 2.0, true),
-                crack(10.0, -61.0, true),
-                crack(80.0, 57.5, true),
-            ]
-        };
         let figures = [
             Figure::FromBase,
             Figure::Correlation,
@@ -2710,13 +2708,6 @@ mod tests {
                 assert_eq!(evaluate(claim, &s, "p").level, Level::Holds, "{figure:?}");
             }
         }
-        let inward = || {
-            vec![
-                crack(45.0, 40.0, false),
-                crack(10.0, 5.0, false),
-                crack(80.0, -5.0, false),
-            ]
-        };
         let s = one_point(vec![inward(), inward()]);
         for figure in figures {
             let claim = Claim::Radial {
