@@ -2,6 +2,7 @@
 //! linear Coulomb contact once broken or never bonded. Pure functions of the geometry and
 //! the contact's history; the step module calls them for every contact in parallel.
 
+use crate::step::lanes::{LaneMask, Lanes};
 use crate::world::{BONDED, BROKEN, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK};
 
 /// Material properties of one contact at this step.
@@ -26,16 +27,11 @@ pub struct LinkForce {
     pub state: u8,
 }
 
-/// Applies the force-displacement law.
+/// Applies the force-displacement law to one contact (the wall contacts, and the tests).
 ///
 /// `gap` is the surface gap (negative = overlap), `gap_ref` the bond's stress-free gap,
 /// `dus` the shear displacement increment of this step (relative tangential velocity *
 /// dt), `fs_old` the shear force of the previous step.
-///
-/// PFC semantics: while bonded, Fn = kn (gap - gap_ref) in tension and compression, shear
-/// is incremental with no friction limit. Tension beyond Tn breaks the bond and zeroes both
-/// forces; shear beyond Ts = Tn breaks it and the contact continues under the Coulomb law.
-/// Unbonded: compression only, |Fs| <= mu |Fn|.
 #[inline(always)]
 pub fn link_force(
     state: u8,
@@ -45,43 +41,78 @@ pub fn link_force(
     fs_old: f64,
     p: LinkProps,
 ) -> LinkForce {
-    let fs_trial = fs_old - p.kn * dus;
-    if state & STATE_MASK == BONDED {
-        let fnorm = p.kn * (gap - gap_ref);
-        if fnorm > p.tn {
-            return LinkForce {
-                fnorm: 0.0,
-                fs: 0.0,
-                state: BROKEN | JUST_BROKE_TENSION,
-            };
-        }
-        if fs_trial.abs() > p.tn {
-            let (fnorm, fs) = coulomb(gap, fs_trial, p);
-            return LinkForce {
-                fnorm,
-                fs,
-                state: BROKEN | JUST_BROKE_SHEAR,
-            };
-        }
-        return LinkForce {
-            fnorm,
-            fs: fs_trial,
-            state,
-        };
+    let bonded = state & STATE_MASK == BONDED;
+    let law = bond_law(true, bonded, gap, gap_ref, dus, fs_old, p.kn, p.tn, p.mu);
+    let state = if law.broke_tension {
+        BROKEN | JUST_BROKE_TENSION
+    } else if law.broke_shear {
+        BROKEN | JUST_BROKE_SHEAR
+    } else {
+        state
+    };
+    LinkForce {
+        fnorm: law.fnorm,
+        fs: law.fs,
+        state,
     }
-    let (fnorm, fs) = coulomb(gap, fs_trial, p);
-    LinkForce { fnorm, fs, state }
 }
 
-/// The linear Coulomb contact (Eqs. 5, 6): compression only, shear capped at mu |Fn|.
+/// What the law gives for N contacts at once (`Lanes`).
+#[derive(Clone, Copy)]
+pub(crate) struct LawOut<L: Lanes> {
+    pub fnorm: L,
+    pub fs: L,
+    pub broke_tension: L::Mask,
+    pub broke_shear: L::Mask,
+}
+
+/// The force-displacement law on N contacts at once, the one statement of it: every kernel
+/// calls this, on one lane or on several.
+///
+/// PFC semantics: while bonded, Fn = kn (gap - gap_ref) in tension and compression, shear
+/// is incremental with no friction limit. Tension beyond Tn breaks the bond and zeroes both
+/// forces; shear beyond Ts = Tn breaks it and the contact continues under the linear
+/// Coulomb law (Eqs. 5, 6): compression only, |Fs| <= mu |Fn|. The branches are masks; each
+/// lane's result is what the branch taken for it computes. Lanes not `active` (no bond and
+/// no touch: the kernels skip them) get zero forces.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn coulomb(gap: f64, fs_trial: f64, p: LinkProps) -> (f64, f64) {
-    if gap >= 0.0 {
-        return (0.0, 0.0);
+pub(crate) fn bond_law<L: Lanes>(
+    active: L::Mask,
+    bonded: L::Mask,
+    gap: L,
+    gap_ref: L,
+    dus: L,
+    fs_old: L,
+    kn: L,
+    tn: L,
+    mu: L,
+) -> LawOut<L> {
+    let fs_trial = fs_old - kn * dus;
+    // Bonded: Fn = kn (gap - gap_ref); a break in tension if Fn > Tn, else in shear if
+    // |fs_trial| > Tn.
+    let fn_bond = kn * (gap - gap_ref);
+    let over_t = fn_bond.gt(tn);
+    let over_s = fs_trial.abs().gt(tn);
+    let broke_tension = bonded.and(over_t);
+    let broke_shear = over_t.and_not(bonded.and(over_s));
+    let intact = over_t.or(over_s).and_not(bonded);
+    // Coulomb (unbonded, or a bond broken in shear): nothing if gap >= 0, else Fn = kn gap
+    // (negative: compression) and the shear clamped to [-limit, limit], limit = -mu Fn.
+    let apart = gap.ge(L::splat(0.0));
+    let fn_c = kn * gap;
+    let limit = -mu * fn_c;
+    let fs_c = limit.min((-limit).max(fs_trial));
+    let zero = L::splat(0.0);
+    let (fn_c, fs_c) = (L::select(apart, zero, fn_c), L::select(apart, zero, fs_c));
+    // Per lane: an intact bond, else Coulomb unless broken in tension (zero).
+    let coulomb = intact.or(broke_tension).and_not(active);
+    LawOut {
+        fnorm: L::select(intact, fn_bond, fn_c.keep(coulomb)),
+        fs: L::select(intact, fs_trial, fs_c.keep(coulomb)),
+        broke_tension,
+        broke_shear,
     }
-    let fnorm = p.kn * gap; // negative: compression
-    let limit = -p.mu * fnorm;
-    (fnorm, fs_trial.clamp(-limit, limit))
 }
 
 #[cfg(test)]

@@ -24,17 +24,19 @@ use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER,
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+mod kernels;
+pub(crate) mod lanes;
 mod skewed;
 
 pub use skewed::{BlockBreak, BlockCommon, BlockOutcome, BlockShape, BlockStats, BlockStep};
 
-/// How many contacts (or particles) the step's kernels take at once on this machine: 4 on
-/// the AVX2 kernels, 1 on the scalar code (no AVX2, or `MUDCRACK_SCALAR=1`).
+/// How many contacts (or particles) the step's kernels take at once on this machine: 4 (or
+/// 8 with `MUDCRACK_LANES=8`) where the CPU has AVX2, 1 on the scalar code (no AVX2, or
+/// `MUDCRACK_SCALAR=1`). All give the same bits (`kernels`).
 pub fn kernel_lanes() -> usize {
     #[cfg(target_arch = "x86_64")]
-    if avx2::available() {
-        return 4;
-    }
+    return avx2::lanes();
+    #[cfg(not(target_arch = "x86_64"))]
     1
 }
 
@@ -710,18 +712,6 @@ fn lowest_id(a: Option<(u32, f64)>, b: Option<(u32, f64)>) -> Option<(u32, f64)>
     }
 }
 
-/// PFC's local non-viscous damping of one force component: F - alpha |F| sign(v), with
-/// sign(0) = 0. (alpha |F|) carried to the sign of v is the same bits as the product with
-/// sign(v) = +-1, without the integer round trip.
-#[inline(always)]
-fn damp(f: f64, v: f64, alpha: f64) -> f64 {
-    if v == 0.0 {
-        f
-    } else {
-        f - (alpha * f.abs()).copysign(v)
-    }
-}
-
 fn fresh_contact(parts: &crate::world::Particles, i: u32, j: u32) -> Contact {
     Contact::new(i, j, parts.is_base[i as usize] || parts.is_base[j as usize])
 }
@@ -782,10 +772,10 @@ struct MotionContext<'a> {
 }
 
 impl MotionContext<'_> {
-    /// `integrate_chunk`, four particles at a time where the CPU has AVX2 (`avx2`); both
-    /// give the same bits. Then the chunk's radii for the next step, if the drying is
-    /// uniform (`StepParams::next_radius_factor`): the same product r0 s, in the same
-    /// bits, as a serial pass between the steps, while the chunk is in this core's cache.
+    /// `integrate_lanes` on the kernels' lanes (`kernel_lanes`); all give the same bits.
+    /// Then the chunk's radii for the next step, if the drying is uniform
+    /// (`StepParams::next_radius_factor`): the same product r0 s, in the same bits, as a
+    /// serial pass between the steps, while the chunk is in this core's cache.
     #[inline(always)]
     fn fastest_integrate_chunk(
         &self,
@@ -796,12 +786,12 @@ impl MotionContext<'_> {
         omega: &mut [f64],
         radius: &mut [f64],
     ) -> (f64, f64, Option<(u32, f64)>) {
-        let found = 'integrate: {
+        let found = match kernel_lanes() {
+            1 => self.integrate_lanes::<f64>(base, force, pos, vel, omega, radius),
             #[cfg(target_arch = "x86_64")]
-            if avx2::available() {
-                break 'integrate avx2::integrate_chunk(self, base, force, pos, vel, omega, radius);
-            }
-            self.integrate_chunk(base, force, pos, vel, omega, radius)
+            lanes => avx2::integrate_chunk(lanes, self, base, force, pos, vel, omega, radius),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => unreachable!("one lane without x86-64"),
         };
         if let Some(s) = self.next_radius_factor {
             let r0 = &self.r0[base..base + radius.len()];
@@ -810,74 +800,6 @@ impl MotionContext<'_> {
             }
         }
         found
-    }
-
-    /// Integrates the free particles `base..base + pos.len()` (their positions, velocities,
-    /// spins and radii are the slices given). Returns the chunk's largest squared
-    /// displacement since the last rebuild, largest squared speed, and first particle beyond
-    /// the bound.
-    #[inline(always)]
-    fn integrate_chunk(
-        &self,
-        base: usize,
-        force: &[LinkLoad],
-        pos: &mut [DVec2],
-        vel: &mut [DVec2],
-        omega: &mut [f64],
-        radius: &[f64],
-    ) -> (f64, f64, Option<(u32, f64)>) {
-        let (dt, alpha, scale, bound2) = (self.dt, self.alpha, self.scale, self.bound2);
-        let len = pos.len();
-        // The chunk's own slices, all of its length, so the loop indexes without bounds
-        // checks.
-        let r = base..base + len;
-        let (radius, inv_mass, inv_inertia) = (
-            &radius[..len],
-            &self.inv_mass[r.clone()],
-            &self.inv_inertia[r.clone()],
-        );
-        let (weight, at_build) = (&self.weight[r.clone()], &self.pos_at_build[r.clone()]);
-        let (i_start, j_start) = (
-            &self.i_start[base..=base + len],
-            &self.j_start[base..=base + len],
-        );
-        let (vel, omega) = (&mut vel[..len], &mut omega[..len]);
-        let mut max_disp2 = 0.0f64;
-        let mut max_v2 = 0.0f64;
-        let mut fault: Option<(u32, f64)> = None;
-        for k in 0..len {
-            let (f, shear_sum) = load_sum(force, i_start, j_start, self.j_list, k);
-            let mut f = f + DVec2::new(0.0, -weight[k] * scale.weight);
-            // Both ends of a contact feel the torque -R fs (see contact_kernel).
-            let mut torque = -radius[k] * shear_sum;
-            if self.has_walls {
-                f += self.ext_force[base + k];
-                torque += self.ext_torque[base + k];
-            }
-            let v = vel[k];
-            let fd = DVec2::new(damp(f.x, v.x, alpha), damp(f.y, v.y, alpha));
-            let td = damp(torque, omega[k], alpha);
-            let vn = v + fd * (inv_mass[k] * scale.inv_mass * dt);
-            vel[k] = vn;
-            pos[k] += vn * dt;
-            omega[k] += td * (inv_inertia[k] * scale.inv_inertia * dt);
-            let v2 = vn.length_squared();
-            // NaN fails every comparison: it must count as beyond the bound.
-            let within = v2 <= bound2;
-            if !within {
-                first_fault(&mut fault, (base + k) as u32, v2);
-            }
-            // Plain comparisons, not `f64::max`: the same result (a NaN never replaces the
-            // running maximum, which starts at 0) without its NaN handling.
-            if v2 > max_v2 {
-                max_v2 = v2;
-            }
-            let disp2 = (pos[k] - at_build[k]).length_squared();
-            if disp2 > max_disp2 {
-                max_disp2 = disp2;
-            }
-        }
-        (max_disp2, max_v2, fault)
     }
 }
 
@@ -909,8 +831,7 @@ fn count_break(breaks: &mut u32) {
     *breaks += 1;
 }
 
-/// The contact kernel, four contacts at a time where the CPU has AVX2 (`avx2`), else
-/// one at a time; both give the same bits.
+/// The contact kernel on the kernels' lanes (`kernel_lanes`); all give the same bits.
 #[inline(always)]
 fn fastest_kernel<S>(
     kin: &Kinematics,
@@ -923,86 +844,11 @@ fn fastest_kernel<S>(
 where
     S: Fn(&Contact) -> (f64, f64),
 {
-    #[cfg(target_arch = "x86_64")]
-    if avx2::available() {
-        return avx2::contact_kernel(kin, contacts, force, dt, mats, strength);
+    match kernel_lanes() {
+        1 => kernels::contact_kernel::<f64, S>(kin, contacts, force, dt, mats, strength),
+        #[cfg(target_arch = "x86_64")]
+        lanes => avx2::contact_kernel(lanes, kin, contacts, force, dt, mats, strength),
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => unreachable!("one lane without x86-64"),
     }
-    contact_kernel(kin, contacts, force, dt, mats, strength)
-}
-
-/// The force-displacement law on a run of contacts; `strength` gives (Ec, Tn) of a
-/// contact. Returns the breaks and the index (in `contacts`) of the first contact whose
-/// particles overlap by more than half the smaller radius.
-#[inline(always)]
-fn contact_kernel<S>(
-    kin: &Kinematics,
-    contacts: &mut [Contact],
-    force: &mut [LinkLoad],
-    dt: f64,
-    mats: Interface,
-    strength: &S,
-) -> (u32, Option<usize>)
-where
-    S: Fn(&Contact) -> (f64, f64),
-{
-    // All four arrays cut to one length, so that the one check of i and j below lets the
-    // compiler drop the eight bounds checks of the loads.
-    let n = kin.pos.len();
-    let (pos, vel, omega, radius) = (kin.pos, &kin.vel[..n], &kin.omega[..n], &kin.radius[..n]);
-    let mut breaks = 0u32;
-    let mut overlap = None;
-    for (k, (c, out)) in contacts.iter_mut().zip(force.iter_mut()).enumerate() {
-        let (i, j) = (c.i as usize, c.j as usize);
-        assert!(i < n && j < n, "contact {k} names a particle beyond {n}");
-        let d_ij = pos[j] - pos[i];
-        let (ri, rj) = (radius[i], radius[j]);
-        let rsum = ri + rj;
-        let dist2 = d_ij.length_squared();
-        if c.state != BONDED && dist2 >= rsum * rsum {
-            c.fnorm = 0.0;
-            c.fs = 0.0;
-            *out = LinkLoad::default();
-            continue;
-        }
-        let dist = dist2.sqrt();
-        // One division for both 1 / dist (the normal) and 1 / rsum (the stiffness).
-        let inv = 1.0 / (dist * rsum);
-        let n = d_ij * (rsum * inv);
-        let t = DVec2::new(-n.y, n.x);
-        let gap = dist - rsum;
-        // Not `f64::min`: radii are never NaN, and its NaN handling costs instructions.
-        let rmin = if ri < rj { ri } else { rj };
-        if gap < -0.5 * rmin {
-            first_overlap(&mut overlap, k);
-        }
-        // Tangential velocity of j's contact point relative to i's: for i the point is at
-        // +R_i n and moves with omega_i R_i t; for j at -R_j n, -omega_j R_j t.
-        let vt = (vel[j] - vel[i]).dot(t) - (omega[i] * ri + omega[j] * rj);
-        let (ec, tn) = strength(c);
-        let props = LinkProps {
-            // kn_ball_ball: 2 min(R) Ec / (R_i + R_j).
-            kn: 2.0 * rmin * ec * (dist * inv),
-            tn: if c.soil_base { mats.d * tn } else { tn },
-            mu: if c.soil_base {
-                mats.mu_base
-            } else {
-                mats.mu_soil
-            },
-        };
-        let lf = link_force(c.state, gap, c.gap_ref, vt * dt, c.fs, props);
-        if lf.state & (JUST_BROKE_TENSION | JUST_BROKE_SHEAR) != 0 {
-            count_break(&mut breaks);
-        }
-        c.state = lf.state;
-        c.fnorm = lf.fnorm;
-        c.fs = lf.fs;
-        // Force on j: tension (fnorm > 0) pulls j back along -n; shear along t. Torque on
-        // either particle: lever R n (or -R n) crossed with the shear force on it gives
-        // -R fs for both.
-        *out = LinkLoad {
-            f: -lf.fnorm * n + lf.fs * t,
-            fs: lf.fs,
-        };
-    }
-    (breaks, overlap)
 }
