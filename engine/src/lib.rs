@@ -7,10 +7,10 @@
 //! same scene and seed, whatever the thread count of the rayon pool it runs in.
 
 pub mod calibrate;
-pub mod contact;
 pub mod control;
 pub mod cracks;
 pub mod drying;
+pub mod law;
 pub mod laws;
 pub mod outcome;
 pub mod phases;

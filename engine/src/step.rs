@@ -17,7 +17,7 @@ use std::time::Instant;
 use glam::DVec2;
 use rayon::prelude::*;
 
-use crate::contact::{LinkProps, link_force};
+use crate::law::{LinkProps, link_force};
 use crate::laws::{Material, kn_ball_ball, kn_ball_wall};
 use crate::phases;
 use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, World};

@@ -1,5 +1,5 @@
 //! The step's two kernels, written once over a lane type (`lanes::Lanes`): the contact
-//! kernel (geometry, then the law of `contact::bond_law`) and the integration (force sums,
+//! kernel (geometry, then the law of `law::bond_law`) and the integration (force sums,
 //! gravity, damping, central differences). `f64` runs them one contact or particle at a
 //! time; the vector types of `avx2` run N at a time with the same bits, and leave the last
 //! `len % N` to `f64`.
@@ -11,7 +11,7 @@ use glam::DVec2;
 
 use super::lanes::{LaneMask, Lanes, most};
 use super::{Interface, Kinematics, LinkLoad, MotionContext, count_break, first_overlap};
-use crate::contact::bond_law;
+use crate::law::bond_law;
 use crate::world::{BONDED, BROKEN, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK};
 
 /// The force-displacement law on a run of contacts, N at a time and the rest one at a time;

@@ -1,6 +1,7 @@
-//! Contact laws, one contact at a time: the PFC linear contact bond while bonded, the
-//! linear Coulomb contact once broken or never bonded. Pure functions of the geometry and
-//! the contact's history; the step module calls them for every contact in parallel.
+//! The contact law: the PFC linear contact bond while bonded, the linear Coulomb contact once
+//! broken or never bonded. Written once (`bond_law`), over a lane type (`step::lanes`), as
+//! pure functions of the geometry and the contact's history: the step's kernels call it on
+//! one contact or on several at once, the wall contacts through `link_force`.
 
 use crate::step::lanes::{LaneMask, Lanes};
 use crate::world::{BONDED, BROKEN, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK};
