@@ -81,7 +81,7 @@ def describe(label, cases):
             })
     n = len(origins)
     if n == 0:
-        print(f"{label}: no main cracks")
+        print(f"{label}: {len(cases)} cases, 0 main cracks")
         return
     band = origins[0]["band_d"]
     above = [o for o in origins if not o["from_band"]]

@@ -336,3 +336,82 @@ fn every_study_names_points_its_sweep_file_has() {
         }
     }
 }
+
+/// `examples/crack_origins.py` on a finished sweep counts the main cracks its cases have, and
+/// as many of them from the base band as the cases flag.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a Python (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
+async fn crack_origins_counts_the_main_cracks_of_a_sweep() {
+    let dir = common::scratch("crack-origins");
+    let app = common::spawn_app(common::config(&dir, 2)).await;
+    // A 20 x 6 mm bar dried 10 times faster: a second or two a case, and a main crack in
+    // about half of the seeds (the 6 x 3 mm bars of the chain above form none).
+    let spec = serde_json::json!({
+        "name": "crack origins",
+        "base": {
+            "kind": "desiccation",
+            "sample.length_mm": 20,
+            "sample.height_mm": 6,
+            "numerics.drying_speedup": 10
+        },
+        "vary": {"base.bond_factor": [1, 10]},
+        "replicates": 3
+    });
+    let id = app.submit(spec).await;
+    app.wait_finished(id, std::time::Duration::from_secs(600))
+        .await;
+    let (mut cracks, mut from_band) = (0, 0);
+    let (_, cases) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
+    for case in cases.as_array().expect("a list of cases") {
+        let (_, list) = app
+            .get_json(&format!("/api/cases/{}/cracks", case["id"]))
+            .await;
+        let list = list.as_array().expect("a list of cracks");
+        cracks += list.len();
+        from_band += list
+            .iter()
+            .filter(|c| c["bottom_initiated"] == serde_json::Value::Bool(true))
+            .count();
+    }
+    assert!(
+        cracks > 0,
+        "no main crack in the sweep: nothing would be checked"
+    );
+
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/crack_origins.py");
+    let url = app.url();
+    let out = tokio::task::spawn_blocking(move || {
+        Command::new(std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into()))
+            .arg(script)
+            .arg(url)
+            .arg(id.to_string())
+            .output()
+            .expect("python3 runs")
+    })
+    .await
+    .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // "<variant>: N cases, M main cracks" and "  first micro-crack in the band (<= 2 D): K (..)".
+    let printed: usize = text
+        .lines()
+        .filter_map(|l| l.strip_suffix(" main cracks"))
+        .map(|l| l.rsplit(' ').next().unwrap().parse::<usize>().unwrap())
+        .sum();
+    let printed_band: usize = text
+        .lines()
+        .filter_map(|l| l.split_once("in the band (<= 2 D): "))
+        .map(|(_, rest)| rest.split(' ').next().unwrap().parse::<usize>().unwrap())
+        .sum();
+    assert_eq!(
+        text.lines().filter(|l| l.ends_with(" main cracks")).count(),
+        2,
+        "one line per variant\n{text}"
+    );
+    assert_eq!((printed, printed_band), (cracks, from_band), "{text}");
+    app.stop().await.unwrap();
+}
