@@ -682,3 +682,67 @@ fn calibrate_refuses_bad_targets_naming_them_and_writes_nothing() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("targets.w_pct"));
     assert!(!out_dir.exists());
 }
+
+/// `examples/tension_profile.py` on a tiny case: at the first snapshot, taken at t = 0 before
+/// any shrinkage, every bond sits at its stress-free gap, so every layer's sigma_xx is 0 (a
+/// column read wrongly, the gap say, would not be); once the bar has dried, shrinkage
+/// against the base puts the soil above it in tension (some layer above 0.5 kPa: about
+/// 1-6 kPa here at w = 24.5 %).
+#[test]
+#[ignore = "needs a Python with pyarrow (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
+fn tension_profile_reads_the_snapshots() {
+    let dir = scratch("tension-profile");
+    let mut args = vec!["run"];
+    args.extend(sets(&[
+        TINY[0],
+        TINY[1],
+        "drying.w_final_pct=24",
+        "numerics.snapshot_w_pct=[26.2,24.5]",
+    ]));
+    args.extend(["--threads", "1", "--out", dir.to_str().unwrap()]);
+    run_ok(&args);
+    let python = std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = Command::new(&python)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../examples/tension_profile.py"
+        ))
+        .arg(&dir)
+        .arg("4")
+        .output()
+        .unwrap_or_else(|e| panic!("{python} does not start: {e}"));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Per snapshot, wettest first: a heading, the layer numbers, then the two regions'
+    // rows: the soil-base links' value and layers 0-3.
+    let blocks: Vec<Vec<f64>> = text
+        .split("w = ")
+        .skip(1)
+        .map(|block| {
+            block
+                .lines()
+                .filter(|l| l.starts_with("  middle") || l.starts_with("  edges"))
+                .flat_map(|l| {
+                    l.split_whitespace()
+                        .skip(1)
+                        .map(|v| v.parse::<f64>().unwrap())
+                })
+                .collect()
+        })
+        .collect();
+    // The two asked for and the final state's.
+    assert_eq!(blocks.len(), 3, "{text}");
+    assert!(blocks.iter().all(|b| b.len() == 2 * 5), "{text}");
+    assert!(
+        blocks[0].iter().all(|&v| v == 0.0),
+        "stress before drying\n{text}"
+    );
+    assert!(
+        blocks[1].iter().any(|&v| v > 0.5),
+        "no tension after drying\n{text}"
+    );
+}
