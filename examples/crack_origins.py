@@ -24,14 +24,10 @@ Only the standard library is used.
 import json
 import statistics
 import sys
-import urllib.request
+
+from radial_signature import get  # the same JSON fetch, beside this script
 
 NEAR_M = 1e-3
-
-
-def get(url):
-    with urllib.request.urlopen(url) as r:
-        return json.load(r)
 
 
 def groups_of(base, sweep_ids):
