@@ -180,3 +180,56 @@ async fn an_unwritable_cases_directory_fails_the_case_with_the_os_error_and_noth
     assert_eq!(status["counts"]["done"], json!(1), "{status}");
     app.stop().await.unwrap();
 }
+
+/// Stops the whole process with `signal` (`-STOP`, `-CONT`).
+fn signal(child: &Child, signal: &str) {
+    let st = std::process::Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success(), "kill {signal}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_process_stopped_longer_than_its_lease_does_not_charge_its_own_running_cases() {
+    // SIGSTOP (a suspended laptop, a paused VM) for 2.5 leases: on resume every lease of the
+    // process's own live workers has expired. Its reaper must not take them for hung
+    // workers (which charges an attempt, and fails the case after three such pauses).
+    let dir = scratch("sigstop");
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
+    cmd.args(["serve", "--bind", "127.0.0.1:0", "--workers", "1"])
+        .args(["--lease-secs", "2"])
+        .arg("--data")
+        .arg(&dir)
+        .env("RUST_LOG", "warn")
+        .stderr(std::process::Stdio::null());
+    let (child, app) = start_binary(cmd);
+    let child = Server(child);
+    let spec = json!({"name": "stops", "base": second_long_base(), "replicates": 6});
+    let id = app.submit(spec).await;
+    let mut pauses = 0;
+    while pauses < 3 {
+        let (_, v) = app.get_json(&format!("/api/sweeps/{id}")).await;
+        if v["finished"] == json!(true) {
+            break;
+        }
+        if v["counts"]["running"].as_i64().unwrap_or(0) == 0 {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            continue;
+        }
+        signal(&child.0, "-STOP");
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        signal(&child.0, "-CONT");
+        pauses += 1;
+        // Let the resumed case run on a while before the next pause.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    assert!(pauses >= 2, "the sweep ended after {pauses} pauses");
+    let status = app.wait_finished(id, Duration::from_secs(120)).await;
+    assert_eq!(status["counts"]["done"], json!(6), "{status}");
+    let (_, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
+    for r in rows.as_array().unwrap() {
+        assert_eq!(r["attempts"], json!(1), "{r}");
+        assert!(r["last_error"].is_null(), "{r}");
+    }
+}

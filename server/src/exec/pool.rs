@@ -126,6 +126,7 @@ impl WorkerPool {
         let reaped = events;
         rt.spawn(async move {
             let every = Duration::from_secs_f64((lease / 4.0).clamp(0.1, 10.0));
+            let mut gate = ReapGate::new(lease);
             while !stop.load(Ordering::Relaxed) {
                 // A dead process's cases first, uncharged; then the expired leases of live
                 // workers that stopped renewing, charged.
@@ -133,7 +134,12 @@ impl WorkerPool {
                     Ok(ids) => ids.iter().for_each(|&id| reaped.case(id)),
                     Err(e) => tracing::error!(error = %e, "recovering dead runs' cases failed"),
                 }
-                match queue::reap(&db2, queue::now()).await {
+                let now = queue::now();
+                if !gate.may_reap(now) {
+                    tokio::time::sleep(every).await;
+                    continue;
+                }
+                match queue::reap(&db2, now).await {
                     Ok(ids) if ids.is_empty() => {}
                     Ok(ids) => {
                         tracing::warn!(cases = ids.len(), "requeued cases whose lease expired");
@@ -417,6 +423,44 @@ impl Worker {
     }
 }
 
+/// Says when the reaper may requeue expired leases. A lease expires when its worker stopped
+/// renewing it, but also when the whole process was stopped (SIGSTOP, a suspended laptop, a
+/// paused VM): then its own workers' leases ran out while none of its threads could run, and
+/// on resume the reaper may wake before the heartbeats. A round that comes more than a lease
+/// after the one before shows such a stall (the rounds are a quarter lease apart); the reaper
+/// then waits one lease, in which every live worker renews (a worker renews every third of
+/// a lease), so that only the leases of workers that are really stuck are reaped.
+#[derive(Debug)]
+struct ReapGate {
+    lease: f64,
+    last_round: Option<f64>,
+    hold_until: f64,
+}
+
+impl ReapGate {
+    fn new(lease: f64) -> ReapGate {
+        ReapGate {
+            lease,
+            last_round: None,
+            hold_until: f64::NEG_INFINITY,
+        }
+    }
+
+    /// Whether a round at wall-clock time `now` (s) may reap.
+    fn may_reap(&mut self, now: f64) -> bool {
+        let gap = self.last_round.map_or(0.0, |last| now - last);
+        if gap > self.lease {
+            tracing::warn!(
+                stalled_secs = gap,
+                "the process was stopped for longer than a lease: reaping waits one lease"
+            );
+            self.hold_until = now + self.lease;
+        }
+        self.last_round = Some(now);
+        now >= self.hold_until
+    }
+}
+
 /// A running case's live progress, for the heartbeat and the events.
 struct Live {
     progress: Arc<AtomicU64>,
@@ -502,4 +546,26 @@ fn write_dir(
     }
     std::fs::rename(&tmp, &target).map_err(|e| e.to_string())?;
     Ok(Some(summary))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ReapGate;
+
+    #[test]
+    fn the_reaper_waits_one_lease_after_the_process_was_stopped() {
+        let mut gate = ReapGate::new(2.0);
+        // Rounds a quarter lease apart reap.
+        assert!(gate.may_reap(100.0));
+        assert!(gate.may_reap(100.5));
+        assert!(gate.may_reap(101.0));
+        // Stopped for 5 s (more than the lease): the next lease (to 108) is left to the
+        // heartbeats, then reaping goes on.
+        assert!(!gate.may_reap(106.0));
+        assert!(!gate.may_reap(106.5));
+        assert!(!gate.may_reap(107.9));
+        assert!(gate.may_reap(108.0));
+        // A gap of exactly a lease is not a stall.
+        assert!(gate.may_reap(110.0));
+    }
 }
