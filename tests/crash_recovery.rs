@@ -198,7 +198,9 @@ async fn a_process_stopped_longer_than_its_lease_does_not_charge_its_own_running
     let dir = scratch("sigstop");
     let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
     cmd.args(["serve", "--bind", "127.0.0.1:0", "--workers", "1"])
-        .args(["--lease-secs", "2"])
+        // As in `service.rs`: short, but long enough that a heartbeat delayed on a loaded
+        // 2-core machine does not lose the lease by itself.
+        .args(["--lease-secs", "3"])
         .arg("--data")
         .arg(&dir)
         .env("RUST_LOG", "warn")
@@ -218,7 +220,7 @@ async fn a_process_stopped_longer_than_its_lease_does_not_charge_its_own_running
             continue;
         }
         signal(&child.0, "-STOP");
-        tokio::time::sleep(Duration::from_secs(5)).await;
+        tokio::time::sleep(Duration::from_millis(7500)).await;
         signal(&child.0, "-CONT");
         pauses += 1;
         // Let the resumed case run on a while before the next pause.
