@@ -16,6 +16,17 @@ sigma_xx of a layer is the Love-Weber sum over the links whose midpoint lies in 
 sum(f_x l_x) / area, with f the link's normal force (tension positive; the shear force is
 left out), l the vector between the two particles' centres, and area the layer's thickness
 times the length of the region, for a unit thickness (the engine's 2D convention, t = 1 m).
+
+Four more rows, of the middle half, say what a layer's sigma_xx is made of, from its
+horizontal bonds (intact soil-soil bonds within 30 deg of horizontal): how many there are
+(h-bonds), their mean surface gap in um (h-gap; negative is an overlap, which a bond made
+closed keeps as compression: docs/MODEL.md, the bond's reference gap), their mean normal
+force in N (h-force) and how much their gap has opened since the first snapshot, in um
+(h-open; 2 dR per bond where the soil cannot contract, dR the radii's shrinkage).
+
+The first snapshot, at the start of drying, is taken before the first step has computed any
+force: its forces (sigma_xx, h-force) read 0, though the closed bonds already carry the
+deposition's compression (h-gap shows it).
 """
 
 import collections
@@ -36,14 +47,23 @@ def read(case_dir):
     return by_w, links_by_w
 
 
-def profile(parts, links, layers):
-    """{region: [sigma_xx in Pa for the links below the base top, then layer 0 .. layers-1]}."""
+def is_horizontal_bond(link, lx, ly):
+    return link["kind"] == "soil_soil" and link["state"] == "bonded" and abs(ly) < 0.5 * (
+        lx * lx + ly * ly
+    ) ** 0.5
+
+
+def profile(parts, links, layers, first_gaps=None):
+    """{region: [sigma_xx in Pa for the links below the base top, then layer 0 .. layers-1]},
+    and the rows of the middle half's horizontal bonds (see the module's text); `first_gaps`
+    maps a link (i, j) to its gap at the first snapshot."""
     soil = [p for p in parts.values() if not p["fixed"]]
     d = 2.0 * sum(p["radius_m"] for p in soil) / len(soil)
     base_top = max(p["y_m"] + p["radius_m"] for p in parts.values() if p["fixed"])
     x0 = min(p["x_m"] - p["radius_m"] for p in soil)
     length = max(p["x_m"] + p["radius_m"] for p in soil) - x0
     sums = collections.defaultdict(float)
+    bonds = collections.defaultdict(list)  # layer -> [(gap, force, opened)]
     for link in links:
         a, b = parts[link["i"]], parts[link["j"]]
         lx, ly = b["x_m"] - a["x_m"], b["y_m"] - a["y_m"]
@@ -58,11 +78,25 @@ def profile(parts, links, layers):
         region = "middle" if 0.25 <= along <= 0.75 else "edges"
         fx = link["normal_force_n"] * lx / dist
         sums[(region, layer)] += fx * lx
+        if region == "middle" and layer >= 0 and is_horizontal_bond(link, lx, ly):
+            first = (first_gaps or {}).get((link["i"], link["j"]), link["gap_m"])
+            bonds[layer].append((link["gap_m"], link["normal_force_n"], link["gap_m"] - first))
     area = 0.5 * length * d  # each region is half the length
-    return d, {
+    stress = {
         region: [sums[(region, k)] / area for k in range(-1, layers)]
         for region in ("middle", "edges")
     }
+
+    def mean(k, col):
+        return sum(b[col] for b in bonds[k]) / len(bonds[k]) if bonds[k] else float("nan")
+
+    fabric = {
+        "h-bonds": [len(bonds[k]) for k in range(layers)],
+        "h-gap": [mean(k, 0) * 1e6 for k in range(layers)],
+        "h-force": [mean(k, 1) for k in range(layers)],
+        "h-open": [mean(k, 2) * 1e6 for k in range(layers)],
+    }
+    return d, stress, fabric
 
 
 def main():
@@ -70,12 +104,18 @@ def main():
         sys.exit(__doc__)
     layers = int(sys.argv[2]) if len(sys.argv) == 3 else 12
     parts_by_w, links_by_w = read(sys.argv[1])
+    first_w = max(parts_by_w)
+    first_gaps = {(link["i"], link["j"]): link["gap_m"] for link in links_by_w[first_w]}
     for w in sorted(parts_by_w, reverse=True):
-        d, rows = profile(parts_by_w[w], links_by_w[w], layers)
+        d, rows, fabric = profile(parts_by_w[w], links_by_w[w], layers, first_gaps)
         print(f"w = {w:.2f} %: sigma_xx, kPa, by layer of D = {d * 1e3:.3f} mm above the base top")
         print("  layer   " + " ".join(f"{k:>6}" for k in ["base"] + list(range(layers))))
         for region, values in rows.items():
             print(f"  {region:<7} " + " ".join(f"{v / 1e3:6.2f}" for v in values))
+        print("  horizontal bonds of the middle half, by layer:")
+        print(f"  {'h-bonds':<14}" + " ".join(f"{v:6d}" for v in fabric["h-bonds"]))
+        for name in ("h-gap", "h-force", "h-open"):
+            print(f"  {name:<14}" + " ".join(f"{v:6.2f}" for v in fabric[name]))
 
 
 if __name__ == "__main__":

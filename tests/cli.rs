@@ -683,11 +683,10 @@ fn calibrate_refuses_bad_targets_naming_them_and_writes_nothing() {
     assert!(!out_dir.exists());
 }
 
-/// `examples/tension_profile.py` on a tiny case: at the first snapshot, taken at t = 0 before
-/// any shrinkage, every bond sits at its stress-free gap, so every layer's sigma_xx is 0 (a
-/// column read wrongly, the gap say, would not be); once the bar has dried, shrinkage
-/// against the base puts the soil above it in tension (some layer above 0.5 kPa: about
-/// 1-6 kPa here at w = 24.5 %).
+/// `examples/tension_profile.py` on a tiny case: the first snapshot, at t = 0, is taken before
+/// the first step has computed a force, so every layer's sigma_xx reads 0 (a column read
+/// wrongly, the gap say, would not); once the bar has dried, shrinkage against the base puts
+/// the soil above it in tension (some layer above 0.5 kPa: about 1-6 kPa here at w = 24.5 %).
 #[test]
 #[ignore = "needs a Python with pyarrow (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
 fn tension_profile_reads_the_snapshots() {
@@ -745,4 +744,27 @@ fn tension_profile_reads_the_snapshots() {
         blocks[1].iter().any(|&v| v > 0.5),
         "no tension after drying\n{text}"
     );
+    // The horizontal bonds of the middle half, per snapshot: how many in layers 0-3, and how
+    // far their gaps opened since the first snapshot (0 there by definition; shrinkage against
+    // the base opens them).
+    let row = |name: &str| -> Vec<Vec<f64>> {
+        text.lines()
+            .filter(|l| l.trim_start().starts_with(name))
+            .map(|l| {
+                l.split_whitespace()
+                    .skip(1)
+                    .map(|v| v.parse::<f64>().unwrap())
+                    .collect()
+            })
+            .collect()
+    };
+    let (bonds, opened) = (row("h-bonds"), row("h-open"));
+    assert_eq!((bonds.len(), opened.len()), (3, 3), "{text}");
+    // A layer without a horizontal bond (a tiny bar has some) has no mean: nan.
+    assert!(
+        bonds[0].len() == 4 && bonds[0].iter().sum::<f64>() >= 4.0,
+        "{text}"
+    );
+    assert!(opened[0].iter().all(|&v| v == 0.0 || v.is_nan()), "{text}");
+    assert!(opened[1].iter().any(|&v| v > 0.0), "{text}");
 }
