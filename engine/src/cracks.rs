@@ -57,6 +57,14 @@
 //!   first).
 //! - Soil particles are the snapshot's particles that are not `fixed` (base particles are;
 //!   in a tensile test so are the grips).
+//! - A soil particle has left the sample when its centre lies more than
+//!   [`LEFT_MARGIN_DIAMETERS`] D outside the sample's box (x from 0 to the sample's length, y
+//!   from the base's lowest point to the sample's height): a bond's elastic release can throw
+//!   a corner particle off the end of the base, and nothing below the base stops its fall
+//!   (case 213 of the radial ablation was 2.8 m down at the end). Such a particle counts as
+//!   missing from the snapshot: its micro-cracks keep their logged points, and the widths of
+//!   its broken bonds are not measured. Inside the sample a particle never comes near the
+//!   margin: the soil shrinks inward, and the corners curl up by about 1 mm.
 //!
 use std::collections::HashMap;
 
@@ -71,6 +79,10 @@ use crate::scene::{CrackRules, Scene};
 
 /// How many particles at each bottom corner give the edge curling.
 pub const CURL_PARTICLES: usize = 3;
+
+/// How far (mean diameters D) outside the sample's box a soil particle's centre must lie for
+/// the particle to count as having left the sample (module documentation).
+pub const LEFT_MARGIN_DIAMETERS: f64 = 2.0;
 
 /// One main crack.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -313,7 +325,7 @@ pub fn find_cracks(
         .filter(|&k| log[k].kind == LinkKind::SoilBase && log[k].time_s <= snapshot.time_s)
         .reduce(|a, b| if earlier(b, a) { b } else { a });
 
-    let view = SnapshotView::new(snapshot);
+    let view = SnapshotView::new(snapshot, packing.length_m, packing.height_m, d);
     let points: Vec<[f64; 2]> = items.iter().map(|&k| view.point(&log[k])).collect();
     let band_top = rules.base_band_diameters * d;
     let clusters = clusters_cut_at_band(&items, &points, log, rules.link_diameters * d, band_top);
@@ -675,14 +687,41 @@ pub fn principal_axis(points: &[[f64; 2]]) -> Axis {
 /// Lookups into one snapshot: particles by id, broken links by pair.
 struct SnapshotView<'a> {
     snapshot: &'a Snapshot,
-    /// Index into `snapshot.particles` by particle id.
+    /// Index into `snapshot.particles` by particle id; `None` for the particles that have
+    /// left the sample.
     index: Vec<Option<u32>>,
     broken: HashMap<(ParticleId, ParticleId), f64>,
 }
 
+/// The largest `coord(p) + radius` of the snapshot's soil particles (0 without any): the
+/// sample's length or height at the start of drying.
+fn soil_extent(snapshot: &Snapshot, coord: impl Fn(&crate::outcome::ParticleState) -> f64) -> f64 {
+    snapshot
+        .particles
+        .iter()
+        .filter(|p| !p.fixed)
+        .map(|p| coord(p) + p.radius_m)
+        .fold(0.0, f64::max)
+}
+
 impl<'a> SnapshotView<'a> {
-    fn new(snapshot: &'a Snapshot) -> Self {
-        let index = snapshot.index_by_id();
+    /// The view of a sample `length` by `height` (m) whose soil has the mean diameter `d`.
+    fn new(snapshot: &'a Snapshot, length: f64, height: f64, d: f64) -> Self {
+        let mut index = snapshot.index_by_id();
+        let base_bottom = snapshot
+            .particles
+            .iter()
+            .filter(|p| p.fixed)
+            .map(|p| p.y_m - p.radius_m)
+            .fold(0.0, f64::min);
+        let margin = LEFT_MARGIN_DIAMETERS * d;
+        for p in snapshot.particles.iter().filter(|p| !p.fixed) {
+            let inside = (-margin..=length + margin).contains(&p.x_m)
+                && (base_bottom - margin..=height + margin).contains(&p.y_m);
+            if !inside && let Some(slot) = index.get_mut(p.id as usize) {
+                *slot = None;
+            }
+        }
         let broken = snapshot
             .links
             .iter()
@@ -716,7 +755,11 @@ impl<'a> SnapshotView<'a> {
         [m.x_m, m.y_m]
     }
 
+    /// The surface gap of a broken bond in this snapshot; `None` when it is not listed or
+    /// either particle has left the sample.
     fn broken_gap(&self, i: ParticleId, j: ParticleId) -> Option<f64> {
+        self.particle(i)?;
+        self.particle(j)?;
         self.broken.get(&(i.min(j), i.max(j))).copied()
     }
 
@@ -747,7 +790,9 @@ pub fn edge_curling(first: &Snapshot, last: &Snapshot) -> Option<(f64, f64)> {
     if n == 0 {
         return None;
     }
-    let view = SnapshotView::new(last);
+    let length = soil_extent(first, |p| p.x_m);
+    let height = soil_extent(first, |p| p.y_m);
+    let view = SnapshotView::new(last, length, height, d);
     let uplift = |ps: &[&crate::outcome::ParticleState]| {
         let du: Vec<f64> = ps
             .iter()

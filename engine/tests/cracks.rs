@@ -459,6 +459,38 @@ fn widths_come_from_the_final_gaps() {
 }
 
 #[test]
+fn a_particle_that_left_the_sample_is_neither_a_point_nor_a_width() {
+    // The crack of the test above, with the upper particle of its first bond (at x = 45 mm,
+    // y = 0.3 mm) fallen far below the base, as a corner particle thrown off the base's end
+    // falls: its point would be 0.5 m away and its gap half a metre wide. Left out, the
+    // first bond keeps its logged point and no width: the other seven give the mean
+    // 0.05 * (1 + ... + 7) / 7 = 0.2 mm, the max 0.35 mm, and the crack stays vertical.
+    let mut s = Synth::new();
+    for k in 0..8 {
+        s.bond(
+            45.0,
+            0.3 + 0.5 * k as f64,
+            0.0,
+            0.05 * k as f64,
+            0.01 * k as f64,
+            BreakMode::Tension,
+        );
+    }
+    let near = s.run().cracks[0].clone();
+    let j = s.log[0].j as usize;
+    s.snap.particles[j].x_m = -200.0 * MM;
+    s.snap.particles[j].y_m = -1000.0 * MM;
+    s.snap.links[0].gap_m = 1.0;
+    let set = s.run();
+    assert_eq!(set.cracks.len(), 1);
+    let c = &set.cracks[0];
+    assert!(close(c.mean_width_mm.unwrap(), 0.2, 1e-12), "{c:?}");
+    assert!(close(c.max_width_mm.unwrap(), 0.35, 1e-12), "{c:?}");
+    assert!(close(c.angle_deg, 0.0, 1e-9), "{c:?}");
+    assert!(close(c.length_mm, near.length_mm, 1e-9), "{c:?} {near:?}");
+}
+
+#[test]
 fn modes_are_counted_per_crack() {
     let mut s = Synth::new();
     for k in 0..10 {
