@@ -47,10 +47,9 @@ def read(case_dir):
     return by_w, links_by_w
 
 
-def is_horizontal_bond(link, lx, ly):
-    return link["kind"] == "soil_soil" and link["state"] == "bonded" and abs(ly) < 0.5 * (
-        lx * lx + ly * ly
-    ) ** 0.5
+def is_horizontal_bond(link, ly, dist):
+    """An intact soil-soil bond within 30 deg of horizontal (|sin| < 0.5)."""
+    return link["kind"] == "soil_soil" and link["state"] == "bonded" and abs(ly) < 0.5 * dist
 
 
 def profile(parts, links, layers, first_gaps=None):
@@ -78,7 +77,7 @@ def profile(parts, links, layers, first_gaps=None):
         region = "middle" if 0.25 <= along <= 0.75 else "edges"
         fx = link["normal_force_n"] * lx / dist
         sums[(region, layer)] += fx * lx
-        if region == "middle" and layer >= 0 and is_horizontal_bond(link, lx, ly):
+        if region == "middle" and layer >= 0 and is_horizontal_bond(link, ly, dist):
             first = (first_gaps or {}).get((link["i"], link["j"]), link["gap_m"])
             bonds[layer].append((link["gap_m"], link["normal_force_n"], link["gap_m"] - first))
     area = 0.5 * length * d  # each region is half the length

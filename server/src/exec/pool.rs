@@ -135,17 +135,15 @@ impl WorkerPool {
                     Err(e) => tracing::error!(error = %e, "recovering dead runs' cases failed"),
                 }
                 let now = queue::now();
-                if !gate.may_reap(now) {
-                    tokio::time::sleep(every).await;
-                    continue;
-                }
-                match queue::reap(&db2, now).await {
-                    Ok(ids) if ids.is_empty() => {}
-                    Ok(ids) => {
-                        tracing::warn!(cases = ids.len(), "requeued cases whose lease expired");
-                        ids.iter().for_each(|&id| reaped.case(id));
+                if gate.may_reap(now) {
+                    match queue::reap(&db2, now).await {
+                        Ok(ids) if ids.is_empty() => {}
+                        Ok(ids) => {
+                            tracing::warn!(cases = ids.len(), "requeued cases whose lease expired");
+                            ids.iter().for_each(|&id| reaped.case(id));
+                        }
+                        Err(e) => tracing::error!(error = %e, "reaper failed"),
                     }
-                    Err(e) => tracing::error!(error = %e, "reaper failed"),
                 }
                 tokio::time::sleep(every).await;
             }
