@@ -768,3 +768,58 @@ fn tension_profile_reads_the_snapshots() {
     assert!(opened[0].iter().all(|&v| v == 0.0 || v.is_nan()), "{text}");
     assert!(opened[1].iter().any(|&v| v > 0.0), "{text}");
 }
+
+/// `examples/tension_profile.py` on a flat base (rb = 0): no fixed particle marks the base's
+/// top (the wall is the plane y = 0), and a soil-base link's `j` is the wall's index, not a
+/// particle's. The script once failed there (no fixed particle to take the top from) and,
+/// given a top, read the wall links as links to particle 0 (about -40 kPa in layer 0 of a
+/// full-size bar). Wall links are vertical, so they add nothing to sigma_xx: the "base"
+/// column reads 0 in every snapshot, while the soil above carries tension once dried.
+#[test]
+#[ignore = "needs a Python with pyarrow (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
+fn tension_profile_reads_a_flat_base() {
+    let dir = scratch("tension-profile-flat");
+    let mut args = vec!["run"];
+    args.extend(sets(&[
+        TINY[0],
+        TINY[1],
+        "base.particle_radius_mm=0",
+        "drying.w_final_pct=24",
+        "numerics.snapshot_w_pct=[26.2,24.5]",
+    ]));
+    args.extend(["--threads", "1", "--out", dir.to_str().unwrap()]);
+    run_ok(&args);
+    let python = std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = Command::new(&python)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../examples/tension_profile.py"
+        ))
+        .arg(&dir)
+        .arg("4")
+        .output()
+        .unwrap_or_else(|e| panic!("{python} does not start: {e}"));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .filter(|l| l.starts_with("  middle") || l.starts_with("  edges"))
+        .map(|l| {
+            l.split_whitespace()
+                .skip(1)
+                .map(|v| v.parse::<f64>().unwrap())
+                .collect()
+        })
+        .collect();
+    // Two regions in each of the three snapshots (the two asked for and the final state).
+    assert_eq!(rows.len(), 6, "{text}");
+    assert!(rows.iter().all(|r| r.len() == 5 && r[0] == 0.0), "{text}");
+    assert!(
+        rows[2..].iter().any(|r| r[1..].iter().any(|&v| v > 0.5)),
+        "no tension after drying\n{text}"
+    );
+}
