@@ -195,6 +195,14 @@ fn small_studies_run_through_the_service_script_and_report() {
             "{}",
             def.key
         );
+        // Every desiccation study shows the radial signature of each of its points.
+        if def.key != "calibration" {
+            assert!(
+                sec.contains("The radial signature, angles along the principal axis"),
+                "{}: no radial signature",
+                def.key
+            );
+        }
         // The table: a row per point whose cells carry numbers (mean +- sd with 2 seeds).
         let rows: Vec<&str> = sec
             .lines()

@@ -7,8 +7,8 @@
 //! and range over the seeds), the crack patterns of every seed side by side, and a verdict
 //! computed from the numbers by the rule of [`verdict`] (documented in the report itself).
 //! The calibration study gets sigma_t and E against w beside the paper's Eqs. 13-14, the
-//! baseline Table 2 beside mudcrack's values, the radial ablation the radial signature of
-//! every variant ([`crate::radial`]).
+//! baseline Table 2 beside mudcrack's values, and every desiccation study the radial
+//! signature of each point ([`crate::radial`]).
 //!
 //! It reads only the collected directory (`<study>/results.parquet`, `cases/<id>/case.json`,
 //! `cracks.json`, the PNGs) and never the service. The output depends only on that input,
@@ -1748,9 +1748,10 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
                     table2(&mut body, &study);
                     baseline_cracks(&mut body, &study);
                 }
-                if def.key == "radial-ablation" {
-                    radial_tables(&mut body, &study);
-                }
+                // The radial signature (a)-(c) of every desiccation study, not only the
+                // ablation's: the target is judged at the default, but a reader of a
+                // study wants to see how its parameter moves the pattern.
+                radial_tables(&mut body, &study);
                 let path = images.join(format!("{}.png", def.key));
                 let rows: Vec<Row> = study
                     .points
