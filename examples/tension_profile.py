@@ -59,16 +59,14 @@ def profile(parts, links, layers, first_gaps=None):
     soil = [p for p in parts.values() if not p["fixed"]]
     d = 2.0 * sum(p["radius_m"] for p in soil) / len(soil)
     # The base row's top; a flat base (rb = 0) has no fixed particle: its wall lies at y = 0.
-    has_base_row = any(p["fixed"] for p in parts.values())
-    base_top = max(
-        (p["y_m"] + p["radius_m"] for p in parts.values() if p["fixed"]), default=0.0
-    )
+    base_row = [p for p in parts.values() if p["fixed"]]
+    base_top = max((p["y_m"] + p["radius_m"] for p in base_row), default=0.0)
     x0 = min(p["x_m"] - p["radius_m"] for p in soil)
     length = max(p["x_m"] + p["radius_m"] for p in soil) - x0
     sums = collections.defaultdict(float)
     bonds = collections.defaultdict(list)  # layer -> [(gap, force, opened)]
     for link in links:
-        if link["kind"] == "soil_base" and not has_base_row:
+        if link["kind"] == "soil_base" and not base_row:
             # On a flat base, j is the wall's index, not a particle's. The wall's links are
             # vertical (the wall is the plane y = 0), so they add nothing to sigma_xx.
             continue

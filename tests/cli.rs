@@ -690,32 +690,7 @@ fn calibrate_refuses_bad_targets_naming_them_and_writes_nothing() {
 #[test]
 #[ignore = "needs a Python with pyarrow (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
 fn tension_profile_reads_the_snapshots() {
-    let dir = scratch("tension-profile");
-    let mut args = vec!["run"];
-    args.extend(sets(&[
-        TINY[0],
-        TINY[1],
-        "drying.w_final_pct=24",
-        "numerics.snapshot_w_pct=[26.2,24.5]",
-    ]));
-    args.extend(["--threads", "1", "--out", dir.to_str().unwrap()]);
-    run_ok(&args);
-    let python = std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into());
-    let out = Command::new(&python)
-        .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../examples/tension_profile.py"
-        ))
-        .arg(&dir)
-        .arg("4")
-        .output()
-        .unwrap_or_else(|e| panic!("{python} does not start: {e}"));
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = tension_profile_of_a_tiny_run("tension-profile", &[]);
     // Per snapshot, wettest first: a heading, the layer numbers, then the two regions'
     // rows: the soil-base links' value and layers 0-3.
     let blocks: Vec<Vec<f64>> = text
@@ -769,24 +744,19 @@ fn tension_profile_reads_the_snapshots() {
     assert!(opened[1].iter().any(|&v| v > 0.0), "{text}");
 }
 
-/// `examples/tension_profile.py` on a flat base (rb = 0): no fixed particle marks the base's
-/// top (the wall is the plane y = 0), and a soil-base link's `j` is the wall's index, not a
-/// particle's. The script once failed there (no fixed particle to take the top from) and,
-/// given a top, read the wall links as links to particle 0 (about -40 kPa in layer 0 of a
-/// full-size bar). Wall links are vertical, so they add nothing to sigma_xx: the "base"
-/// column reads 0 in every snapshot, while the soil above carries tension once dried.
-#[test]
-#[ignore = "needs a Python with pyarrow (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
-fn tension_profile_reads_a_flat_base() {
-    let dir = scratch("tension-profile-flat");
-    let mut args = vec!["run"];
-    args.extend(sets(&[
+/// Runs a tiny bar dried to w = 24 % with snapshots at 26.2 and 24.5 % (and `extra` scene
+/// settings), then `examples/tension_profile.py` on it over 4 layers; returns its output.
+fn tension_profile_of_a_tiny_run(name: &str, extra: &[&str]) -> String {
+    let dir = scratch(name);
+    let mut settings = vec![
         TINY[0],
         TINY[1],
-        "base.particle_radius_mm=0",
         "drying.w_final_pct=24",
         "numerics.snapshot_w_pct=[26.2,24.5]",
-    ]));
+    ];
+    settings.extend_from_slice(extra);
+    let mut args = vec!["run"];
+    args.extend(sets(&settings));
     args.extend(["--threads", "1", "--out", dir.to_str().unwrap()]);
     run_ok(&args);
     let python = std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into());
@@ -799,12 +769,27 @@ fn tension_profile_reads_a_flat_base() {
         .arg("4")
         .output()
         .unwrap_or_else(|e| panic!("{python} does not start: {e}"));
-    let text = String::from_utf8_lossy(&out.stdout);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),
         "{text}{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    text
+}
+
+/// `examples/tension_profile.py` on a flat base (rb = 0): no fixed particle marks the base's
+/// top (the wall is the plane y = 0). The script failed there (no fixed particle to take the
+/// top from: a ValueError), which this test catches. The script also skips the wall's links
+/// (a soil-base link's `j` is then the wall's index, not a particle's; wall links are vertical
+/// and add nothing to sigma_xx); this tiny bar does not tell that apart (the wrong pairing
+/// moves its layer 0 from 7.8 to 9.6 kPa, no bound separates the two), so only the crash, the
+/// table's shape and the tension of the dried soil are checked.
+#[test]
+#[ignore = "needs a Python with pyarrow (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
+fn tension_profile_reads_a_flat_base() {
+    let text =
+        tension_profile_of_a_tiny_run("tension-profile-flat", &["base.particle_radius_mm=0"]);
     let rows: Vec<Vec<f64>> = text
         .lines()
         .filter(|l| l.starts_with("  middle") || l.starts_with("  edges"))
