@@ -1,9 +1,9 @@
 //! The contact law: the PFC linear contact bond while bonded, the linear Coulomb contact once
-//! broken or never bonded. Written once (`bond_law`), over a lane type (`step::lanes`), as
+//! broken or never bonded. Written once (`bond_law`), over a lane type (`crate::lanes`), as
 //! pure functions of the geometry and the contact's history: the step's kernels call it on
 //! one contact or on several at once, the wall contacts through `link_force`.
 
-use crate::step::lanes::{LaneMask, Lanes};
+use crate::lanes::{LaneMask, Lanes};
 use crate::world::{BONDED, BROKEN, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK};
 
 /// Material properties of one contact at this step.
@@ -96,8 +96,8 @@ pub(crate) fn bond_law<L: Lanes>(
     let over_t = fn_bond.gt(tn);
     let over_s = fs_trial.abs().gt(tn);
     let broke_tension = bonded.and(over_t);
-    let broke_shear = over_t.and_not(bonded.and(over_s));
-    let intact = over_t.or(over_s).and_not(bonded);
+    let broke_shear = bonded.and(over_s).and_not(over_t);
+    let intact = bonded.and_not(over_t.or(over_s));
     // Coulomb (unbonded, or a bond broken in shear): nothing if gap >= 0, else Fn = kn gap
     // (negative: compression) and the shear clamped to [-limit, limit], limit = -mu Fn.
     let apart = gap.ge(L::splat(0.0));
@@ -107,7 +107,7 @@ pub(crate) fn bond_law<L: Lanes>(
     let zero = L::splat(0.0);
     let (fn_c, fs_c) = (L::select(apart, zero, fn_c), L::select(apart, zero, fs_c));
     // Per lane: an intact bond, else Coulomb unless broken in tension (zero).
-    let coulomb = intact.or(broke_tension).and_not(active);
+    let coulomb = active.and_not(intact.or(broke_tension));
     LawOut {
         fnorm: L::select(intact, fn_bond, fn_c.keep(coulomb)),
         fs: L::select(intact, fs_trial, fs_c.keep(coulomb)),

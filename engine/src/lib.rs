@@ -10,6 +10,8 @@ pub mod calibrate;
 pub mod control;
 pub mod cracks;
 pub mod drying;
+pub mod exchange;
+pub mod lanes;
 pub mod law;
 pub mod laws;
 pub mod outcome;

@@ -661,18 +661,22 @@ pub fn set_dotted(doc: &mut Value, name: &str, value: Value) -> Result<(), Scene
     if name.is_empty() {
         return Err(SceneError::new(name, "empty parameter name"));
     }
+    let unknown = |doc: &Value| {
+        let reason = match closest_name(doc, name) {
+            Some(near) => format!("is not a scene parameter (did you mean `{near}`?)"),
+            None => "is not a scene parameter".to_string(),
+        };
+        SceneError::new(name, reason)
+    };
+    let names = doc.clone();
     let mut cur = doc;
     let parts: Vec<&str> = name.split('.').collect();
     for (k, part) in parts.iter().enumerate() {
-        let obj = cur
-            .as_object_mut()
-            .ok_or_else(|| SceneError::new(name, "is not a scene parameter"))?;
+        let obj = cur.as_object_mut().ok_or_else(|| unknown(&names))?;
         let last = k + 1 == parts.len();
         // An enum such as `walls.side` is set whole, as JSON:
         // `walls.side={"bonded":{"bond_factor":1,"friction":0.25}}`.
-        let slot = obj
-            .get_mut(*part)
-            .ok_or_else(|| SceneError::new(name, "is not a scene parameter"))?;
+        let slot = obj.get_mut(*part).ok_or_else(|| unknown(&names))?;
         if last {
             *slot = value;
             return Ok(());
@@ -680,6 +684,61 @@ pub fn set_dotted(doc: &mut Value, name: &str, value: Value) -> Result<(), Scene
         cur = slot;
     }
     unreachable!("the loop returns at the last segment")
+}
+
+/// The parameter of `doc` (every dotted path to a value or an object) nearest to the
+/// misspelt `name` by edit distance, if one is near enough to be what was meant: within a
+/// third of the name's length (at least 2 edits).
+fn closest_name(doc: &Value, name: &str) -> Option<String> {
+    let mut paths = Vec::new();
+    fn walk(prefix: &str, v: &Value, out: &mut Vec<String>) {
+        if let Value::Object(map) = v {
+            for (k, child) in map {
+                let path = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                walk(&path, child, out);
+                out.push(path);
+            }
+        }
+    }
+    walk("", doc, &mut paths);
+    let limit = (name.chars().count() / 3).max(2);
+    paths
+        .into_iter()
+        .map(|p| (edit_distance(&p, name), p))
+        .filter(|(d, _)| *d <= limit)
+        .min()
+        .map(|(_, p)| p)
+}
+
+/// Edit distance of two strings, by characters: insertions, deletions, substitutions and
+/// swaps of two neighbours (a typist's `lenght` is one edit from `length`, not two).
+fn edit_distance(a: &str, b: &str) -> usize {
+    let (a, b): (Vec<char>, Vec<char>) = (a.chars().collect(), b.chars().collect());
+    // d[i][j]: the distance of a[..i] and b[..j].
+    let mut d = vec![vec![0usize; b.len() + 1]; a.len() + 1];
+    for (i, row) in d.iter_mut().enumerate() {
+        row[0] = i;
+    }
+    for (j, cell) in d[0].iter_mut().enumerate() {
+        *cell = j;
+    }
+    for i in 1..=a.len() {
+        for j in 1..=b.len() {
+            let cost = usize::from(a[i - 1] != b[j - 1]);
+            let mut best = (d[i - 1][j] + 1)
+                .min(d[i][j - 1] + 1)
+                .min(d[i - 1][j - 1] + cost);
+            if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
+                best = best.min(d[i - 2][j - 2] + 1);
+            }
+            d[i][j] = best;
+        }
+    }
+    d[a.len()][b.len()]
 }
 
 /// Flattens a JSON value into `(dotted name, leaf)` pairs, objects by key order; the scene's
@@ -765,6 +824,25 @@ mod tests {
                 .is_err()
         );
         assert!(Scene::from_json("{not json").is_err());
+    }
+
+    #[test]
+    fn a_misspelt_name_is_answered_with_the_nearest_parameter() {
+        let e = Scene::default()
+            .with_assignments(["sample.lenght_mm=20"])
+            .unwrap_err();
+        assert_eq!(e.field, "sample.lenght_mm");
+        assert!(e.reason.contains("did you mean `sample.length_mm`?"), "{e}");
+        // A name near nothing gets no guess.
+        let e = Scene::default().with_assignments(["colour=3"]).unwrap_err();
+        assert_eq!(e.reason, "is not a scene parameter");
+        // Objects count too: `walls.side` is set whole.
+        let e = Scene::default()
+            .with_assignments(["walls.sides=\"none\""])
+            .unwrap_err();
+        assert!(e.reason.contains("`walls.side`"), "{e}");
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+        assert_eq!(edit_distance("lenght", "length"), 1);
     }
 
     #[test]

@@ -15,7 +15,6 @@ use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::DVec2;
-use rayon::prelude::*;
 
 use crate::law::{LinkProps, link_force};
 use crate::laws::{Material, kn_ball_ball, kn_ball_wall};
@@ -24,15 +23,15 @@ use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER,
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+mod grid;
 mod kernels;
-pub(crate) mod lanes;
 mod skewed;
 
 pub use skewed::{BlockBreak, BlockCommon, BlockOutcome, BlockShape, BlockStats, BlockStep};
 
-/// How many contacts (or particles) the step's kernels take at once on this machine: 4 (or
-/// 8 with `MUDCRACK_LANES=8`) where the CPU has AVX2, 1 on the scalar code (no AVX2, or
-/// `MUDCRACK_SCALAR=1`). All give the same bits (`kernels`).
+/// How many contacts (or particles) the step's kernels take at once on this machine: 4 where
+/// the CPU has AVX2, 1 on the scalar code (no AVX2, or `MUDCRACK_SCALAR=1`). Both give the
+/// same bits (`kernels`).
 pub fn kernel_lanes() -> usize {
     #[cfg(target_arch = "x86_64")]
     return avx2::lanes();
@@ -47,18 +46,9 @@ pub fn kernel_lanes() -> usize {
 // that claim and count it. Sizes do not change the results.
 const CONTACT_CHUNK: usize = 512;
 const PARTICLE_CHUNK: usize = 256;
-// Particles per parallel task of the neighbour search in a rebuild (the baseline's 8,034
-// particles make 16 tasks, enough for two cores to share; sizes do not change the results).
-const REBUILD_BLOCK: usize = 512;
 
-/// The load one contact puts on its `j` particle this step: the force (on `i` it is the
-/// negative) and the shear force, whose torque is -R fs on either particle.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-#[repr(C)]
-pub struct LinkLoad {
-    pub f: DVec2,
-    pub fs: f64,
-}
+/// What the contact kernel writes of each contact (the lane types store it).
+pub use crate::lanes::LinkLoad;
 
 /// How bond stiffness and strength are evaluated this step.
 #[derive(Debug, Clone, Copy)]
@@ -171,8 +161,7 @@ pub struct Stepper {
     stages: Vec<(std::ops::Range<usize>, std::ops::Range<usize>)>,
     stage_step: Vec<usize>,
     pos_at_build: Vec<DVec2>,
-    cell_start: Vec<u32>,
-    cell_items: Vec<u32>,
+    grid: grid::Grid,
     new_contacts: Vec<Contact>,
     /// Force of every contact this step, in contact order (the contact kernel's output).
     force: Vec<LinkLoad>,
@@ -264,81 +253,10 @@ impl Stepper {
         let n = parts.len();
         let n_free = parts.n_free;
         let skin = self.skin;
-        let rmax = parts.radius.iter().copied().fold(0.0, f64::max);
-        let cell = 2.0 * rmax + skin;
-        let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
-        for &x in &parts.pos {
-            lo = lo.min(x);
-            hi = hi.max(x);
-        }
-        let nx = (((hi.x - lo.x) / cell) as usize + 1).max(1);
-        let ny = (((hi.y - lo.y) / cell) as usize + 1).max(1);
-        let cell_of = |x: DVec2| -> (usize, usize) {
-            (
-                (((x.x - lo.x) / cell) as usize).min(nx - 1),
-                (((x.y - lo.y) / cell) as usize).min(ny - 1),
-            )
-        };
-        // Counting sort of particles by cell.
-        self.cell_start.clear();
-        self.cell_start.resize(nx * ny + 1, 0);
-        for &x in &parts.pos {
-            let (cx, cy) = cell_of(x);
-            self.cell_start[cy * nx + cx + 1] += 1;
-        }
-        for k in 0..nx * ny {
-            self.cell_start[k + 1] += self.cell_start[k];
-        }
-        self.cell_items.clear();
-        self.cell_items.resize(n, 0);
-        let mut fill = self.cell_start.clone();
-        for (k, &x) in parts.pos.iter().enumerate() {
-            let (cx, cy) = cell_of(x);
-            let slot = &mut fill[cy * nx + cx];
-            self.cell_items[*slot as usize] = k as u32;
-            *slot += 1;
-        }
-
-        // The candidates j > i of every free particle i, sorted, in parallel by blocks of
-        // particles: each list depends only on the grid, so the split changes nothing.
-        let (cell_start, cell_items) = (&self.cell_start, &self.cell_items);
-        let candidates_of = |i: usize, out: &mut Vec<u32>| {
-            let start = out.len();
-            let xi = parts.pos[i];
-            let ri = parts.radius[i];
-            let (cx, cy) = cell_of(xi);
-            for yy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
-                for xx in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
-                    let c = yy * nx + xx;
-                    let (a, b) = (cell_start[c] as usize, cell_start[c + 1] as usize);
-                    for &j in &cell_items[a..b] {
-                        let j = j as usize;
-                        if j <= i {
-                            continue;
-                        }
-                        let reach = ri + parts.radius[j] + skin;
-                        if (parts.pos[j] - xi).length_squared() < reach * reach {
-                            out.push(j as u32);
-                        }
-                    }
-                }
-            }
-            out[start..].sort_unstable();
-        };
-        // Each block's candidates, and where each of its particles' lists ends.
-        let blocks: Vec<(Vec<u32>, Vec<u32>)> = (0..n_free.div_ceil(REBUILD_BLOCK))
-            .into_par_iter()
-            .map(|b| {
-                let range = b * REBUILD_BLOCK..((b + 1) * REBUILD_BLOCK).min(n_free);
-                let mut found = Vec::with_capacity(8 * range.len());
-                let mut ends = Vec::with_capacity(range.len());
-                for i in range {
-                    candidates_of(i, &mut found);
-                    ends.push(found.len() as u32);
-                }
-                (found, ends)
-            })
-            .collect();
+        self.grid.build(&parts.pos, &parts.radius, skin);
+        let candidates = self
+            .grid
+            .candidates_of_free(&parts.pos, &parts.radius, n_free, skin);
 
         // New list in (i, j) order, merged with the old one.
         let old = std::mem::take(&mut world.contacts);
@@ -346,10 +264,7 @@ impl Stepper {
         let mut o = 0usize;
         for i in 0..n {
             let candidates = if i < n_free {
-                let (found, ends) = &blocks[i / REBUILD_BLOCK];
-                let k = i % REBUILD_BLOCK;
-                let start = if k == 0 { 0 } else { ends[k - 1] as usize };
-                &found[start..ends[k] as usize]
+                candidates.of(i)
             } else {
                 &[][..]
             };
@@ -789,7 +704,7 @@ impl MotionContext<'_> {
         let found = match kernel_lanes() {
             1 => self.integrate_lanes::<f64>(base, force, pos, vel, omega, radius),
             #[cfg(target_arch = "x86_64")]
-            lanes => avx2::integrate_chunk(lanes, self, base, force, pos, vel, omega, radius),
+            _ => avx2::integrate_chunk(self, base, force, pos, vel, omega, radius),
             #[cfg(not(target_arch = "x86_64"))]
             _ => unreachable!("one lane without x86-64"),
         };
@@ -847,7 +762,7 @@ where
     match kernel_lanes() {
         1 => kernels::contact_kernel::<f64, S>(kin, contacts, force, dt, mats, strength),
         #[cfg(target_arch = "x86_64")]
-        lanes => avx2::contact_kernel(lanes, kin, contacts, force, dt, mats, strength),
+        _ => avx2::contact_kernel(kin, contacts, force, dt, mats, strength),
         #[cfg(not(target_arch = "x86_64"))]
         _ => unreachable!("one lane without x86-64"),
     }

@@ -12,6 +12,7 @@ use crate::outcome::{Outcome, TensileResult};
 use crate::sample::{Bottom, Prepared, SampleSpec, prepare};
 use crate::scene::Scene;
 use crate::step::{MassScale, StepParams, Strength};
+use crate::world::World;
 
 /// The specimen of a tensile test (Fig. 5): deposited on a flat wall, unbonded to it, with
 /// a grip of kinematic particles at either end.
@@ -36,6 +37,44 @@ pub(crate) fn tensile_test(scene: &Scene, ctrl: &Control) -> Result<Outcome, Eng
     pull(scene, prepared, ctrl, started)
 }
 
+/// The stress-strain curve is sampled every this much nominal strain.
+pub const STRAIN_STEP: f64 = 2e-5;
+
+/// How the grips of a tensile test move: apart at the scene's nominal strain rate over the
+/// gauge length (the specimen between the grips).
+#[derive(Debug, Clone, Copy)]
+pub struct GripMotion {
+    /// Gauge length, m.
+    pub gauge: f64,
+    /// Speed of one grip relative to the other, m/s (each moves outward at half of it).
+    pub speed: f64,
+}
+
+impl GripMotion {
+    pub fn of(scene: &Scene) -> Self {
+        let t = &scene.tensile;
+        // In this order, for the bits of the curves computed before this type existed.
+        let gauge = t.length_mm * 1e-3 - 2.0 * (t.grip_mm * 1e-3);
+        GripMotion {
+            gauge,
+            speed: t.strain_rate_per_s * gauge,
+        }
+    }
+
+    /// Sets the grips' velocities: the left grip is `n_free..right_grip_start`, the right
+    /// one the rest.
+    pub fn set(&self, world: &mut World, right_grip_start: usize) {
+        let parts = &mut world.particles;
+        for k in parts.n_free..parts.len() {
+            parts.vel[k] = if k < right_grip_start {
+                DVec2::new(-0.5 * self.speed, 0.0)
+            } else {
+                DVec2::new(0.5 * self.speed, 0.0)
+            };
+        }
+    }
+}
+
 /// The tensile test on a prepared specimen (`tensile_spec`; a test may hand it a packing of
 /// its own): the grips move apart at the scene's strain rate until the stress has fallen
 /// well below its peak. `started` is when the case began, for its cost.
@@ -49,7 +88,6 @@ pub fn pull(
     let t = &scene.tensile;
     let length = t.length_mm * 1e-3;
     let width = t.width_mm * 1e-3;
-    let grip = t.grip_mm * 1e-3;
     let Prepared {
         mut world,
         mut stepper,
@@ -59,21 +97,13 @@ pub fn pull(
     } = prepared;
     let stage_started = Instant::now();
     let w = scene.drying.w_initial_pct;
-    let gauge = length - 2.0 * grip;
-    let speed = t.strain_rate_per_s * gauge;
-    {
-        let parts = &mut world.particles;
-        let n = parts.len();
-        let rho = mat.density(w);
-        parts.set_masses(&|_| rho, scene.numerics.mass_scaling, 0.0);
-        for k in parts.n_free..n {
-            parts.vel[k] = if k < right_grip_start {
-                DVec2::new(-0.5 * speed, 0.0)
-            } else {
-                DVec2::new(0.5 * speed, 0.0)
-            };
-        }
-    }
+    let rho = mat.density(w);
+    world
+        .particles
+        .set_masses(&|_| rho, scene.numerics.mass_scaling, 0.0);
+    let motion = GripMotion::of(scene);
+    motion.set(&mut world, right_grip_start);
+    let GripMotion { gauge, speed } = motion;
     let strength = Strength::Uniform {
         ec: mat.ec(w),
         tn: mat.tn(w),
@@ -84,7 +114,6 @@ pub fn pull(
     let (mut peak, mut strain_at_peak) = (0.0f64, 0.0);
     let (mut dt, mut dt_min, mut dt_max) = (0.0, f64::INFINITY, 0.0f64);
     let mut last_rebuilds = u64::MAX;
-    let strain_step = 2e-5;
     loop {
         if world.step >= scene.numerics.max_steps {
             return Err(EngineError::StepLimit(world.step));
@@ -112,7 +141,7 @@ pub fn pull(
             cracks.log_step(&mut world, w, None);
         }
         let strain = speed * world.time / gauge;
-        if strain >= curve.last().map_or(0.0, |c| c.0) + strain_step {
+        if strain >= curve.last().map_or(0.0, |c| c.0) + STRAIN_STEP {
             // Force on the right grip from the free particles: contacts (free i, grip j)
             // carry the force on j.
             let force: f64 = world
@@ -151,15 +180,7 @@ pub fn pull(
             }
         }
     }
-    // Modulus: least-squares slope (with intercept) of the pre-peak curve between 10 % and
-    // 50 % of the peak stress. The first points lag while the load spreads from the grips
-    // into the specimen, so a line through the origin would read low.
-    let linear: Vec<(f64, f64)> = curve
-        .iter()
-        .copied()
-        .filter(|c| c.0 <= strain_at_peak && c.1 >= 0.1 * peak && c.1 <= 0.5 * peak)
-        .collect();
-    let e_mpa = slope(&linear) / 1e3;
+    let e_mpa = modulus_mpa(&curve, peak, strain_at_peak);
     let final_snapshot = snapshot(&world, w);
     Ok(Outcome {
         packing: info,
@@ -184,6 +205,36 @@ pub fn pull(
             curve,
         }),
     })
+}
+
+/// The figures of a stress-strain curve ((nominal strain, stress kPa), in loading order):
+/// the peak stress (kPa, its first occurrence), the strain there, and the modulus (MPa,
+/// [`modulus_mpa`]). Another code's curve is read with this, as mudcrack's own.
+pub fn curve_figures(curve: &[(f64, f64)]) -> (f64, f64, f64) {
+    let (mut peak, mut strain_at_peak) = (0.0f64, 0.0);
+    for &(strain, stress) in curve {
+        if stress > peak {
+            peak = stress;
+            strain_at_peak = strain;
+        }
+    }
+    (
+        peak,
+        strain_at_peak,
+        modulus_mpa(curve, peak, strain_at_peak),
+    )
+}
+
+/// Modulus, MPa: least-squares slope (with intercept) of the pre-peak curve between 10 % and
+/// 50 % of the peak stress. The first points lag while the load spreads from the grips into
+/// the specimen, so a line through the origin would read low.
+pub fn modulus_mpa(curve: &[(f64, f64)], peak: f64, strain_at_peak: f64) -> f64 {
+    let linear: Vec<(f64, f64)> = curve
+        .iter()
+        .copied()
+        .filter(|c| c.0 <= strain_at_peak && c.1 >= 0.1 * peak && c.1 <= 0.5 * peak)
+        .collect();
+    slope(&linear) / 1e3
 }
 
 /// Least-squares slope of y on x; 0 for fewer than two distinct x.

@@ -18,8 +18,8 @@ mod state;
 
 use std::time::Instant;
 
-pub(crate) use recorders::{CrackLog, cost, snapshot};
-pub use state::speed_bound;
+pub(crate) use recorders::{CrackLog, cost, peer_records, snapshot};
+pub use state::{DT_EVERY, speed_bound};
 
 use crate::control::{Control, EngineError, Stage};
 use crate::outcome::{Outcome, PackingInfo};

@@ -337,6 +337,30 @@ fn series_row(
     }
 }
 
+/// The records of another code's run of `begin` ([`crate::exchange::peer`]): a series row
+/// and a snapshot at the start and at the end (`end`, with `log` broken), at the mean water
+/// contents `(w_begin, w_end)`. `mean_radius` is the packing's, for the layers' strains.
+pub(crate) fn peer_records(
+    begin: &World,
+    end: &World,
+    mean_radius: f64,
+    (w_begin, w_end): (f64, f64),
+    log: &[MicroCrack],
+) -> (Vec<SeriesRow>, Vec<Snapshot>) {
+    let layers = Layers::new(begin, mean_radius);
+    let mut broken = Broken::default();
+    let first = series_row(begin, &layers, w_begin, 0.0, &broken, MassScale::ONE);
+    for m in log {
+        broken.all += 1;
+        broken.base += (m.kind == LinkKind::SoilBase) as u64;
+    }
+    let last = series_row(end, &layers, w_end, 0.0, &broken, MassScale::ONE);
+    (
+        vec![first, last],
+        vec![snapshot(begin, w_begin), snapshot(end, w_end)],
+    )
+}
+
 /// Particles and links (intact and broken bonds, touching contacts) with their forces.
 pub(crate) fn snapshot(world: &World, w: f64) -> Snapshot {
     let p = &world.particles;

@@ -13,7 +13,7 @@ use crate::world::World;
 
 /// The critical step shrinks as Ec grows and masses fall: it is re-estimated every this
 /// many steps, and after every neighbour rebuild.
-const DT_EVERY: u64 = 100;
+pub const DT_EVERY: u64 = 100;
 
 /// Everything of a drying's physics that is not in its world.
 #[derive(Debug, Clone)]

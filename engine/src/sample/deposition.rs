@@ -15,13 +15,11 @@
 //!   the compaction: friction only stops the creep of a packing already dense. Without the
 //!   lock this stage alone took 30-80 thousand steps, with it 2-3 thousand (measured at 32 g).
 //!
-//! Measured on the baseline, seeds 1-5 (`cargo run --release -p mudcrack-engine --example
-//! deposit -- SEED`): 31,800-34,200 steps in 6-7 s on 2 threads, where settling at 1 g alone
-//! (`sample.deposition = "at_gravity"`, the protocol of engine 0.2.0) took 293,200 steps and
-//! 48 s for seed 1. Area fraction 0.846-0.847 (0.845), 4.17-4.19 bonds per particle (4.18),
-//! 8,039-8,071 soil particles (8,034; the paper 8,246). A boost of 32 took a fifth fewer steps
-//! but compacted to 0.848-0.851, and 128 to 0.852. docs/PERFORMANCE.md ("Deposition")
-//! compares the cracks that grow from both protocols over seeds.
+//! The protocol keeps the packing's statistics (area fraction, bonds per particle) of a
+//! deposition at true gravity in about a ninth of its steps; docs/PERFORMANCE.md
+//! ("Deposition") has the measurements and compares the cracks that grow from both
+//! protocols over seeds (`cargo run --release -p mudcrack-engine --example deposit -- SEED`
+//! measures one seed).
 
 use glam::DVec2;
 

@@ -1,13 +1,12 @@
-//! The four- and eight-lane types of the step's kernels (`lanes::Lanes`), with AVX2, and
-//! the kernels' entry points that run on them.
+//! The four-lane types of the step's kernels (`lanes::Lanes`), with AVX2, and the kernels'
+//! entry points that run on them.
 //!
 //! Each lane operation is one AVX instruction on four f64: IEEE addition, multiplication,
 //! division and square root are correctly rounded whatever the vector width, nothing is fused
 //! (no FMA), and the comparisons, minima and maxima are those of the one-lane `f64` form
 //! (`lanes`). So the kernels, written once over the lane type (`kernels`), give the bits of
 //! their one-lane form on any lane type (tested below on drawn contacts and particles, and by
-//! the reference cases). Eight lanes are two four-lane halves: the same instructions, twice
-//! as many in flight per loop iteration.
+//! the reference cases).
 //!
 //! `unsafe` is used for three things only: the AVX intrinsics inside the lane types'
 //! methods, the calls into the `#[target_feature]` entry points after checking at run time
@@ -21,8 +20,8 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use glam::DVec2;
 
-use super::lanes::{LaneMask, Lanes};
 use super::{Interface, Kinematics, LinkLoad, MotionContext, kernels};
+use crate::lanes::{LaneMask, Lanes};
 use crate::world::Contact;
 
 /// True when this CPU can run the vector kernels.
@@ -30,10 +29,9 @@ fn cpu_has_avx2() -> bool {
     std::arch::is_x86_feature_detected!("avx2")
 }
 
-/// Lanes of the vector kernels on this CPU: 8 or 4 where it has AVX2 (`MUDCRACK_LANES`
-/// chooses, default 4), 1 without AVX2 or when the environment sets `MUDCRACK_SCALAR=1`.
-/// All give the same bits, so CI runs the engine's tests once more on the scalar code with
-/// it, which a machine with AVX2 would never run.
+/// Lanes of the vector kernels on this CPU: 4 where it has AVX2, 1 without AVX2 or when the
+/// environment sets `MUDCRACK_SCALAR=1`. Both give the same bits, so CI runs the engine's
+/// tests once more on the scalar code with it, which a machine with AVX2 would never run.
 pub(super) fn lanes() -> usize {
     static LANES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     *LANES.get_or_init(|| {
@@ -41,23 +39,16 @@ pub(super) fn lanes() -> usize {
             #[inline(always)]
             |v| v == "1",
         );
-        if scalar || !cpu_has_avx2() {
-            return 1;
-        }
-        match std::env::var("MUDCRACK_LANES").as_deref() {
-            Ok("8") => 8,
-            _ => 4,
-        }
+        if scalar || !cpu_has_avx2() { 1 } else { 4 }
     })
 }
 
-/// The contact kernel on `contacts` (the contract of `kernels::contact_kernel`), on
-/// `lanes` lanes (4 or 8).
+/// The contact kernel on `contacts` (the contract of `kernels::contact_kernel`), four
+/// contacts at a time.
 ///
 /// # Panics
 /// If the CPU lacks AVX2 (check [`lanes`] first).
 pub(super) fn contact_kernel<S>(
-    lanes: usize,
     kin: &Kinematics,
     contacts: &mut [Contact],
     force: &mut [LinkLoad],
@@ -69,14 +60,8 @@ where
     S: Fn(&Contact) -> (f64, f64),
 {
     assert!(cpu_has_avx2(), "the vector kernels need AVX2");
-    // SAFETY: the CPU has AVX2 (checked above), the one requirement of both.
-    unsafe {
-        if lanes == 8 {
-            contacts8(kin, contacts, force, dt, mats, strength)
-        } else {
-            contacts4(kin, contacts, force, dt, mats, strength)
-        }
-    }
+    // SAFETY: the CPU has AVX2 (checked above), the one requirement.
+    unsafe { contacts4(kin, contacts, force, dt, mats, strength) }
 }
 
 #[target_feature(enable = "avx2")]
@@ -94,29 +79,12 @@ where
     kernels::contact_kernel::<F64x4, S>(kin, contacts, force, dt, mats, strength)
 }
 
-#[target_feature(enable = "avx2")]
-fn contacts8<S>(
-    kin: &Kinematics,
-    contacts: &mut [Contact],
-    force: &mut [LinkLoad],
-    dt: f64,
-    mats: Interface,
-    strength: &S,
-) -> (u32, Option<usize>)
-where
-    S: Fn(&Contact) -> (f64, f64),
-{
-    kernels::contact_kernel::<F64x8, S>(kin, contacts, force, dt, mats, strength)
-}
-
-/// `MotionContext::integrate_lanes` on `lanes` lanes (4 or 8): the same contract and the
+/// `MotionContext::integrate_lanes` four particles at a time: the same contract and the
 /// same bits as on one.
 ///
 /// # Panics
 /// If the CPU lacks AVX2 (check [`lanes`] first).
-#[allow(clippy::too_many_arguments)]
 pub(super) fn integrate_chunk(
-    lanes: usize,
     ctx: &MotionContext,
     base: usize,
     force: &[LinkLoad],
@@ -126,14 +94,8 @@ pub(super) fn integrate_chunk(
     radius: &[f64],
 ) -> (f64, f64, Option<(u32, f64)>) {
     assert!(cpu_has_avx2(), "the vector integration needs AVX2");
-    // SAFETY: the CPU has AVX2 (checked above), the one requirement of both.
-    unsafe {
-        if lanes == 8 {
-            integrate8(ctx, base, force, pos, vel, omega, radius)
-        } else {
-            integrate4(ctx, base, force, pos, vel, omega, radius)
-        }
-    }
+    // SAFETY: the CPU has AVX2 (checked above), the one requirement.
+    unsafe { integrate4(ctx, base, force, pos, vel, omega, radius) }
 }
 
 #[target_feature(enable = "avx2")]
@@ -147,19 +109,6 @@ fn integrate4(
     radius: &[f64],
 ) -> (f64, f64, Option<(u32, f64)>) {
     ctx.integrate_lanes::<F64x4>(base, force, pos, vel, omega, radius)
-}
-
-#[target_feature(enable = "avx2")]
-fn integrate8(
-    ctx: &MotionContext,
-    base: usize,
-    force: &[LinkLoad],
-    pos: &mut [DVec2],
-    vel: &mut [DVec2],
-    omega: &mut [f64],
-    radius: &[f64],
-) -> (f64, f64, Option<(u32, f64)>) {
-    ctx.integrate_lanes::<F64x8>(base, force, pos, vel, omega, radius)
 }
 
 /// Four f64 lanes, lane 0 lowest.
@@ -229,7 +178,8 @@ impl LaneMask for M4 {
     }
     #[inline(always)]
     fn and_not(self, o: Self) -> Self {
-        M4(avx!(_mm256_andnot_pd(self.0, o.0)))
+        // andnot(a, b) is !a & b.
+        M4(avx!(_mm256_andnot_pd(o.0, self.0)))
     }
     #[inline(always)]
     fn bits(self) -> u32 {
@@ -439,270 +389,9 @@ impl Lanes for F64x4 {
     }
 }
 
-/// Eight f64 lanes as two four-lane halves, lanes 0-3 in `lo`.
-#[derive(Clone, Copy)]
-struct F64x8 {
-    lo: F64x4,
-    hi: F64x4,
-}
-
-#[derive(Clone, Copy)]
-struct M8 {
-    lo: M4,
-    hi: M4,
-}
-
-/// `$f` of each half.
-macro_rules! halves {
-    ($t:ident, $a:expr, $f:expr) => {
-        $t {
-            lo: $f($a.lo),
-            hi: $f($a.hi),
-        }
-    };
-    ($t:ident, $a:expr, $b:expr, $f:expr) => {
-        $t {
-            lo: $f($a.lo, $b.lo),
-            hi: $f($a.hi, $b.hi),
-        }
-    };
-}
-
-impl Add for F64x8 {
-    type Output = Self;
-    #[inline(always)]
-    fn add(self, o: Self) -> Self {
-        halves!(F64x8, self, o, F64x4::add)
-    }
-}
-impl Sub for F64x8 {
-    type Output = Self;
-    #[inline(always)]
-    fn sub(self, o: Self) -> Self {
-        halves!(F64x8, self, o, F64x4::sub)
-    }
-}
-impl Mul for F64x8 {
-    type Output = Self;
-    #[inline(always)]
-    fn mul(self, o: Self) -> Self {
-        halves!(F64x8, self, o, F64x4::mul)
-    }
-}
-impl Div for F64x8 {
-    type Output = Self;
-    #[inline(always)]
-    fn div(self, o: Self) -> Self {
-        halves!(F64x8, self, o, F64x4::div)
-    }
-}
-impl Neg for F64x8 {
-    type Output = Self;
-    #[inline(always)]
-    fn neg(self) -> Self {
-        halves!(F64x8, self, F64x4::neg)
-    }
-}
-
-impl LaneMask for M8 {
-    #[inline(always)]
-    fn and(self, o: Self) -> Self {
-        halves!(M8, self, o, M4::and)
-    }
-    #[inline(always)]
-    fn or(self, o: Self) -> Self {
-        halves!(M8, self, o, M4::or)
-    }
-    #[inline(always)]
-    fn and_not(self, o: Self) -> Self {
-        halves!(M8, self, o, M4::and_not)
-    }
-    #[inline(always)]
-    fn bits(self) -> u32 {
-        self.lo.bits() | (self.hi.bits() << 4)
-    }
-}
-
-/// The index arrays of the two halves.
-#[inline(always)]
-fn split(idx: [usize; 8]) -> ([usize; 4], [usize; 4]) {
-    (
-        [idx[0], idx[1], idx[2], idx[3]],
-        [idx[4], idx[5], idx[6], idx[7]],
-    )
-}
-
-impl Lanes for F64x8 {
-    const N: usize = 8;
-    type Mask = M8;
-    type Idx = [usize; 8];
-
-    #[inline(always)]
-    fn splat(x: f64) -> Self {
-        let h = F64x4::splat(x);
-        F64x8 { lo: h, hi: h }
-    }
-    #[inline(always)]
-    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
-        let lo = F64x4::from_fn(&mut f);
-        let hi = F64x4::from_fn(
-            #[inline(always)]
-            |l| f(l + 4),
-        );
-        F64x8 { lo, hi }
-    }
-    #[inline(always)]
-    fn from_fn2(mut f: impl FnMut(usize) -> (f64, f64)) -> (Self, Self) {
-        let (a, b) = F64x4::from_fn2(&mut f);
-        let (c, d) = F64x4::from_fn2(
-            #[inline(always)]
-            |l| f(l + 4),
-        );
-        (F64x8 { lo: a, hi: c }, F64x8 { lo: b, hi: d })
-    }
-    #[inline(always)]
-    fn from_fn3(mut f: impl FnMut(usize) -> (f64, f64, f64)) -> (Self, Self, Self) {
-        let (a, b, c) = F64x4::from_fn3(&mut f);
-        let (d, e, g) = F64x4::from_fn3(
-            #[inline(always)]
-            |l| f(l + 4),
-        );
-        (
-            F64x8 { lo: a, hi: d },
-            F64x8 { lo: b, hi: e },
-            F64x8 { lo: c, hi: g },
-        )
-    }
-    #[inline(always)]
-    fn mask_from_fn(mut f: impl FnMut(usize) -> bool) -> M8 {
-        let lo = F64x4::mask_from_fn(&mut f);
-        let hi = F64x4::mask_from_fn(
-            #[inline(always)]
-            |l| f(l + 4),
-        );
-        M8 { lo, hi }
-    }
-    #[inline(always)]
-    fn idx_from_fn(mut f: impl FnMut(usize) -> usize) -> [usize; 8] {
-        [f(0), f(1), f(2), f(3), f(4), f(5), f(6), f(7)]
-    }
-    #[inline(always)]
-    fn gather(v: &[f64], idx: [usize; 8]) -> Self {
-        let (a, b) = split(idx);
-        F64x8 {
-            lo: F64x4::gather(v, a),
-            hi: F64x4::gather(v, b),
-        }
-    }
-    #[inline(always)]
-    fn gather_xy(v: &[DVec2], idx: [usize; 8]) -> (Self, Self) {
-        let (a, b) = split(idx);
-        let ((x0, y0), (x1, y1)) = (F64x4::gather_xy(v, a), F64x4::gather_xy(v, b));
-        (F64x8 { lo: x0, hi: x1 }, F64x8 { lo: y0, hi: y1 })
-    }
-    #[inline(always)]
-    fn load(v: &[f64]) -> Self {
-        let v = &v[..8];
-        F64x8 {
-            lo: F64x4::load(v),
-            hi: F64x4::load(&v[4..]),
-        }
-    }
-    #[inline(always)]
-    fn store(self, v: &mut [f64]) {
-        let v = &mut v[..8];
-        self.lo.store(v);
-        self.hi.store(&mut v[4..]);
-    }
-    #[inline(always)]
-    fn load_xy(v: &[DVec2]) -> (Self, Self) {
-        let v = &v[..8];
-        let ((x0, y0), (x1, y1)) = (F64x4::load_xy(v), F64x4::load_xy(&v[4..]));
-        (F64x8 { lo: x0, hi: x1 }, F64x8 { lo: y0, hi: y1 })
-    }
-    #[inline(always)]
-    fn store_xy(x: Self, y: Self, v: &mut [DVec2]) {
-        let v = &mut v[..8];
-        F64x4::store_xy(x.lo, y.lo, v);
-        F64x4::store_xy(x.hi, y.hi, &mut v[4..]);
-    }
-    #[inline(always)]
-    fn store_loads(fx: Self, fy: Self, fs: Self, out: &mut [LinkLoad]) {
-        let out = &mut out[..8];
-        F64x4::store_loads(fx.lo, fy.lo, fs.lo, out);
-        F64x4::store_loads(fx.hi, fy.hi, fs.hi, &mut out[4..]);
-    }
-    #[inline(always)]
-    fn for_each(self, mut f: impl FnMut(usize, f64)) {
-        self.lo.for_each(&mut f);
-        self.hi.for_each(
-            #[inline(always)]
-            |l, x| f(l + 4, x),
-        );
-    }
-    #[inline(always)]
-    fn sqrt(self) -> Self {
-        halves!(F64x8, self, F64x4::sqrt)
-    }
-    #[inline(always)]
-    fn abs(self) -> Self {
-        halves!(F64x8, self, F64x4::abs)
-    }
-    #[inline(always)]
-    fn copysign(self, sign: Self) -> Self {
-        halves!(F64x8, self, sign, F64x4::copysign)
-    }
-    #[inline(always)]
-    fn min(self, o: Self) -> Self {
-        halves!(F64x8, self, o, F64x4::min)
-    }
-    #[inline(always)]
-    fn max(self, o: Self) -> Self {
-        halves!(F64x8, self, o, F64x4::max)
-    }
-    #[inline(always)]
-    fn lt(self, o: Self) -> M8 {
-        halves!(M8, self, o, F64x4::lt)
-    }
-    #[inline(always)]
-    fn gt(self, o: Self) -> M8 {
-        halves!(M8, self, o, F64x4::gt)
-    }
-    #[inline(always)]
-    fn ge(self, o: Self) -> M8 {
-        halves!(M8, self, o, F64x4::ge)
-    }
-    #[inline(always)]
-    fn eq(self, o: Self) -> M8 {
-        halves!(M8, self, o, F64x4::eq)
-    }
-    #[inline(always)]
-    fn not_ge(self, o: Self) -> M8 {
-        halves!(M8, self, o, F64x4::not_ge)
-    }
-    #[inline(always)]
-    fn not_le(self, o: Self) -> M8 {
-        halves!(M8, self, o, F64x4::not_le)
-    }
-    #[inline(always)]
-    fn select(mask: M8, a: Self, b: Self) -> Self {
-        F64x8 {
-            lo: F64x4::select(mask.lo, a.lo, b.lo),
-            hi: F64x4::select(mask.hi, a.hi, b.hi),
-        }
-    }
-    #[inline(always)]
-    fn keep(self, mask: M8) -> Self {
-        F64x8 {
-            lo: self.lo.keep(mask.lo),
-            hi: self.hi.keep(mask.hi),
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
-    //! The four- and eight-lane code against the one-lane code, bit for bit, on contacts and particles
+    //! The four-lane code against the one-lane code, bit for bit, on contacts and particles
     //! drawn to visit every branch: bonds intact and breaking in tension and in shear,
     //! touching and separated unbonded contacts, soil-base contacts, deep overlaps, zero and
     //! non-zero velocities and spins, speeds beyond the bound, and lengths that are not a
@@ -772,25 +461,15 @@ mod tests {
 
     #[test]
     fn four_lane_kernel_gives_the_scalar_bits() {
-        kernel_gives_the_scalar_bits(4);
-    }
-
-    #[test]
-    fn eight_lane_kernel_gives_the_scalar_bits() {
-        kernel_gives_the_scalar_bits(8);
+        kernel_gives_the_scalar_bits();
     }
 
     #[test]
     fn four_lane_integration_gives_the_scalar_bits() {
-        integration_gives_the_scalar_bits(4);
+        integration_gives_the_scalar_bits();
     }
 
-    #[test]
-    fn eight_lane_integration_gives_the_scalar_bits() {
-        integration_gives_the_scalar_bits(8);
-    }
-
-    fn kernel_gives_the_scalar_bits(lanes: usize) {
+    fn kernel_gives_the_scalar_bits() {
         if !cpu_has_avx2() {
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
@@ -822,7 +501,7 @@ mod tests {
             );
             let ra =
                 kernels::contact_kernel::<f64, _>(&kin, &mut a, &mut fa, 1e-5, mats, &strength);
-            let rb = contact_kernel(lanes, &kin, &mut b, &mut fb, 1e-5, mats, &strength);
+            let rb = contact_kernel(&kin, &mut b, &mut fb, 1e-5, mats, &strength);
             assert_eq!(ra, rb, "breaks and first overlap, round {round}");
             for (k, ((ca, cb), (la, lb))) in a.iter().zip(&b).zip(fa.iter().zip(&fb)).enumerate() {
                 assert_eq!(ca.state, cb.state, "state of contact {k}, round {round}");
@@ -849,7 +528,7 @@ mod tests {
         );
     }
 
-    fn integration_gives_the_scalar_bits(lanes: usize) {
+    fn integration_gives_the_scalar_bits() {
         if !cpu_has_avx2() {
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
@@ -948,7 +627,6 @@ mod tests {
                 &parts.radius[base..],
             );
             let rb = integrate_chunk(
-                lanes,
                 &ctx,
                 base,
                 &loads,

@@ -9,8 +9,8 @@
 
 use glam::DVec2;
 
-use super::lanes::{LaneMask, Lanes, most};
 use super::{Interface, Kinematics, LinkLoad, MotionContext, count_break, first_overlap};
+use crate::lanes::{LaneMask, Lanes, most};
 use crate::law::bond_law;
 use crate::world::{BONDED, BROKEN, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK};
 

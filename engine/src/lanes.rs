@@ -1,6 +1,6 @@
 //! A lane type: N f64 values that the step's kernels work on at once, with the operations
 //! the contact law and the integration need and nothing more. `f64` is the one-lane type;
-//! `avx2` has the four- and eight-lane ones.
+//! `avx2` has the four-lane ones.
 //!
 //! Why one trait: the law and the integration are written once (`kernels`), over any lane
 //! type, so the scalar fallback, the tail of a run and the vector kernels cannot drift
@@ -12,13 +12,21 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use glam::DVec2;
 
-use super::LinkLoad;
+/// The load one contact puts on its `j` particle this step: the force (on `i` it is the
+/// negative) and the shear force, whose torque is -R fs on either particle. The lane types
+/// write it ([`Lanes::store_loads`]); `#[repr(C)]` fixes the layout their stores assume.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C)]
+pub struct LinkLoad {
+    pub f: DVec2,
+    pub fs: f64,
+}
 
 /// N booleans, one per lane.
 pub(crate) trait LaneMask: Copy {
     fn and(self, other: Self) -> Self;
     fn or(self, other: Self) -> Self;
-    /// `!self & other`.
+    /// `self & !other`: true where self is and other is not.
     fn and_not(self, other: Self) -> Self;
     /// Bit l set where lane l is true.
     fn bits(self) -> u32;
@@ -95,7 +103,7 @@ impl LaneMask for bool {
     }
     #[inline(always)]
     fn and_not(self, other: Self) -> Self {
-        !self & other
+        self & !other
     }
     #[inline(always)]
     fn bits(self) -> u32 {
