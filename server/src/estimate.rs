@@ -30,10 +30,11 @@ pub const AREA_FRACTION: f64 = 0.844;
 /// the default"); a particle with five or six bonded neighbours.
 pub const STIFFEST_CONTACTS: f64 = 5.55;
 
-/// Particle-steps per second of one worker (the service runs each case on one thread):
-/// docs/PERFORMANCE.md, session 7's N-scaling, 40.4-42.0 M on one thread from 8 k to 512 k
-/// particles (best of 5; medians 39-40 M). The machine's speed drifts by up to a half, and
-/// small samples pay fixed costs per step, so this is a floor of the time, not a promise.
+/// Particle-steps per second of one thread (docs/PERFORMANCE.md, the N-scaling: 40.4-42.0 M
+/// on one thread from 8 k to 512 k particles, best of 5; medians 39-40 M). The running cases
+/// share the engine's pool, so a worker's case runs on as many threads as the others leave
+/// idle; counting one thread a worker keeps this a floor of the time, not a promise, as do
+/// the machine's drift (by up to a half) and the fixed costs per step of small samples.
 pub const PARTICLE_STEPS_PER_SECOND: f64 = 40.0e6;
 
 /// Intervals of water content over which the step count is integrated.

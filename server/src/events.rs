@@ -265,7 +265,12 @@ async fn publish(
                 continue;
             }
         };
-        let Some((sweep_id, stored_status, stored)) = queue::case_brief(db, id).await? else {
+        let Some(queue::CaseBrief {
+            sweep_id,
+            status: stored_status,
+            progress: stored,
+        }) = queue::case_brief(db, id).await?
+        else {
             continue;
         };
         let status = known.unwrap_or(stored_status);

@@ -1,19 +1,16 @@
-//! The service side of mudcrack: result files of a case (Parquet tables and
-//! `summary.json`), sweeps, the SQLite job queue, the worker pool and the HTTP API.
-//! The `mudcrack` binary's commands are built on this library.
+//! mudcrack's service: sweeps and their designs, the SQLite job queue, the executors (the
+//! in-process worker pool, Slurm), calibration jobs, the event stream and the HTTP API. A
+//! case's files are the store's (`mudcrack-store`); the command line (`cli/`) wires this
+//! library to the engine, the store and the study tools.
 
 pub mod api;
 pub mod calibration;
-pub mod case;
-pub mod cases_table;
 pub mod estimate;
 pub mod events;
 pub mod exec;
-pub mod packings;
 pub mod queue;
 pub mod reanalyse;
-pub mod results;
 pub mod runs;
-pub mod sensitivity;
+pub mod schema_kit;
 pub mod serve;
 pub mod sweep;

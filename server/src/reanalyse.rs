@@ -3,7 +3,7 @@
 //!
 //! A case's metrics are computed once, when it finishes, and stored three times: in its
 //! `summary.json` (`metrics`), in its `cracks.parquet`, and in `jobs.metrics` (through
-//! [`crate::case::metrics_of`]). After the analysis changes they are stale. This re-runs
+//! [`mudcrack_store::case::metrics_of`]). After the analysis changes they are stale. This re-runs
 //! the analysis of every done desiccation case from its files, with the job's stored scene
 //! (the crack rules are part of it), and stores the result in all three places: the files
 //! by [`case::store_reanalysis`], then the jobs that point at the directory (the case that
@@ -20,8 +20,8 @@ use std::path::Path;
 
 use mudcrack_engine::{Kind, Scene};
 
-use crate::case;
 use crate::queue::{self, Db, DoneResult};
+use mudcrack_store::case;
 
 /// One case whose stored metrics changed.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -134,7 +134,9 @@ fn reanalyse_dir(
         .metrics
         .as_ref()
         .map_or(0, |m| u64::from(m.main_cracks));
-    let metrics = crate::case::metrics_of(&stored.summary).0.to_string();
+    let metrics = mudcrack_store::case::metrics_of(&stored.summary)
+        .0
+        .to_string();
     let updated = rt.block_on(queue::set_result_metrics(db, dir, &metrics))?;
     let mut changes: Vec<Change> = updated
         .iter()

@@ -156,16 +156,8 @@ fn liveness(data_dir: &Path, id: &str) -> Liveness {
     }
 }
 
-/// The name of a temporary written for run `run`: `.<stem>.<run>.tmp`.
-pub fn temporary_name(stem: &str, run: &str) -> String {
-    format!(".{stem}.{run}.tmp")
-}
-
-/// The run id in a temporary's name (see [`temporary_name`]).
-fn temporary_run(name: &str) -> Option<&str> {
-    let inner = name.strip_prefix('.')?.strip_suffix(".tmp")?;
-    inner.rsplit_once('.').map(|(_, run)| run)
-}
+pub use mudcrack_store::temporary::name as temporary_name;
+use mudcrack_store::temporary::run_of as temporary_run;
 
 /// Removes the temporaries (`.*.tmp`, files or directories) in `dir` that no live run is
 /// writing: those of dead runs at once, those without a run's lock file once they are older

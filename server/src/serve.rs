@@ -139,7 +139,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
             token.map(Arc::from)
         },
         workers: executor.concurrency().max(1),
-        executor: executor.name(),
+        executor: executor.kind(),
         running,
         events,
         web: cfg.web.clone(),
@@ -161,7 +161,8 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
         Some(web) => tracing::info!(web = %web.display(), "dashboard at http://{addr}/"),
         None => tracing::warn!("no web/ directory found: no dashboard (see --web)"),
     }
-    tracing::info!(%addr, data = %cfg.data_dir.display(), "listening on {addr}");
+    // The address itself goes to stdout once (`serve`), where scripts read it.
+    tracing::info!(%addr, data = %cfg.data_dir.display(), "service started");
     Ok(Running { addr, stop, done })
 }
 

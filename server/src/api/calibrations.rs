@@ -9,13 +9,12 @@ use axum::extract::{Path, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde_json::{Value, json};
-use utoipa::IntoParams;
-use utoipa::openapi::path::{Parameter, ParameterIn};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::cases::Cancelled;
 use super::openapi::{BadRequest, Invalid, NotDone, NotFound, NotPool, TooLarge, Unauthorized};
+use super::params::CalibrationId;
 use super::schemas::Calibration;
 use super::{ApiError, AppState, parse_id};
 use crate::calibration::CalibrationSpec;
@@ -30,16 +29,6 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(cancel))
 }
 
-/// The `{id}` of the calibration routes (read by [`parse_id`]: anything else is a 404).
-#[derive(Debug)]
-pub struct CalibrationId;
-
-impl IntoParams for CalibrationId {
-    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
-        vec![super::openapi::id_parameter("calibration")]
-    }
-}
-
 #[utoipa::path(
     post,
     path = "/api/calibrations",
@@ -47,7 +36,7 @@ impl IntoParams for CalibrationId {
     summary = "Queue a calibration of the bond laws to target tensile strengths and moduli; the \
         pool's workers run it between cases.",
     security((), ("bearer" = [])),
-    request_body = CalibrationSpec,
+    request_body = super::schemas::CalibrationBody,
     responses(
         (status = 201, description = "The calibration, queued.", body = Calibration),
         (status = 400, response = BadRequest),
@@ -64,7 +53,7 @@ async fn create(
     let body = body?;
     let spec = CalibrationSpec::parse(&body).map_err(invalid)?;
     spec.resolve().map_err(invalid)?;
-    if s.executor != "pool" {
+    if s.executor != crate::queue::ExecutorKind::Pool {
         return Err(ApiError::conflict(
             "executor",
             format!(

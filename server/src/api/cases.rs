@@ -23,12 +23,13 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::openapi::{BadRequest, Invalid, NotDone, NotFound, Unauthorized};
+use super::params::CaseId;
 use super::schemas::{constant, of};
 use super::{ApiError, AppState, parse_id};
-use crate::case;
 use crate::queue::slurm::TaskView;
 use crate::queue::{self, CaseRow, CaseStatus};
-use crate::results::{self, ImageKind};
+use mudcrack_store::case;
+use mudcrack_store::results::{self, ImageKind};
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
@@ -38,22 +39,13 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(image))
         .routes(routes!(microcracks))
         .routes(routes!(timeseries))
+        .routes(routes!(start_state))
         .routes(routes!(cancel))
-}
-
-/// The `{id}` of the case routes (read by [`parse_id`]: anything else is a 404).
-#[derive(Debug)]
-pub struct CaseId;
-
-impl IntoParams for CaseId {
-    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
-        vec![super::openapi::id_parameter("case")]
-    }
 }
 
 /// The `w` of the snapshot and picture routes (read by [`snapshot_query`]).
 fn w_parameter() -> Parameter {
-    super::openapi::query_parameter(
+    super::params::query_parameter(
         "w",
         "Mean water content, %: the snapshot nearest to it (default: the final one).",
         of(Type::Number),
@@ -75,7 +67,7 @@ impl IntoParams for ImageParams {
         let kinds = of(Type::String).enum_values(Some(["cracks", "forces"]));
         vec![
             w_parameter(),
-            super::openapi::query_parameter("kind", "Which picture (default cracks).", kinds),
+            super::params::query_parameter("kind", "Which picture (default cracks).", kinds),
         ]
     }
 }
@@ -385,6 +377,61 @@ async fn timeseries(
     let rows = blocking(move || results::read_timeseries(&dir.join(results::TIMESERIES))).await?;
     Ok(Json(
         serde_json::to_value(rows).map_err(ApiError::internal)?,
+    ))
+}
+
+#[utoipa::path(
+    get,
+    path = "/api/cases/{id}/start-state",
+    operation_id = "getCaseStartState",
+    summary = "The start state of a done case: its prepared sample (every particle, every bond \
+        with its reference gap, the base) and its laws in SI, as JSON for another DEM code \
+        (`mudcrack export`; peers/yade/mudcrack_peer.py reads it).",
+    params(CaseId),
+    responses(
+        (status = 200, description = "The start state (`format` mudcrack-start-state, \
+            `format_version` 1).", body = Object),
+        (status = 404, response = NotFound),
+        (status = 409, response = NotDone),
+    ),
+)]
+async fn start_state(
+    State(s): State<AppState>,
+    Path(raw): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    let (row, _) = load(&s, &raw).await?;
+    let dir = match (row.status, &row.result_dir) {
+        (CaseStatus::Done, Some(dir)) => s.data_dir.join(dir),
+        (status, _) => {
+            return Err(ApiError::conflict(
+                "status",
+                format!(
+                    "case {} is {status}: its start state is exported once it is done",
+                    row.id
+                ),
+            ));
+        }
+    };
+    // The sample is prepared again from the case's scene: from the stored packing (a
+    // fraction of a second), or by a deposition as long as the case's own.
+    let packings = s.data_dir.join("packings");
+    let start = tokio::task::spawn_blocking(move || {
+        let store = mudcrack_store::packings::PackingDir::new(packings);
+        let ctrl = mudcrack_engine::Control {
+            packings: Some(&store),
+            ..Default::default()
+        };
+        mudcrack_store::peer::start_state_of_case(&dir, &ctrl)
+    })
+    .await
+    .map_err(ApiError::internal)?
+    .map_err(|e| match e {
+        // The reason, without the data directory's paths.
+        mudcrack_store::peer::PeerError::Input { reason, .. } => ApiError::conflict("id", reason),
+        other => ApiError::internal(other),
+    })?;
+    Ok(Json(
+        serde_json::to_value(start).map_err(ApiError::internal)?,
     ))
 }
 

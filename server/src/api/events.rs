@@ -39,7 +39,7 @@ struct EventsQuery {
 
 impl IntoParams for EventsQuery {
     fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
-        vec![super::openapi::query_parameter(
+        vec![super::params::query_parameter(
             "sweep",
             "Only the events of this sweep.",
             super::schemas::of(Type::Integer),

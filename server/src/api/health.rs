@@ -9,7 +9,7 @@ use utoipa::openapi::schema::Object;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use super::schemas::{any, constant};
+use super::schemas::constant;
 use super::{ApiError, AppState};
 
 pub fn router() -> OpenApiRouter<AppState> {
@@ -25,18 +25,13 @@ struct Health {
     /// Cases run at once: the pool's workers, or the Slurm arrays' throttle.
     #[schema(value_type = i64)]
     workers: usize,
-    #[schema(schema_with = executors)]
-    executor: &'static str,
+    executor: crate::queue::ExecutorKind,
     sweeps: i64,
     cases: i64,
 }
 
 fn ok() -> Object {
     constant(json!("ok"))
-}
-
-fn executors() -> Object {
-    any().enum_values(Some(["pool", "slurm"])).build()
 }
 
 #[utoipa::path(

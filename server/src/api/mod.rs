@@ -31,6 +31,7 @@ pub mod cases;
 pub mod events;
 pub mod health;
 pub mod openapi;
+pub mod params;
 pub mod schemas;
 pub mod sensitivity;
 pub mod sweeps;
@@ -48,8 +49,8 @@ pub struct AppState {
     /// When set, mutating routes need `Authorization: Bearer <token>`.
     pub token: Option<Arc<str>>,
     pub workers: usize,
-    /// Where cases run: `pool` or `slurm`.
-    pub executor: &'static str,
+    /// Where cases run.
+    pub executor: crate::queue::ExecutorKind,
     /// Cancel flags of the engine runs of this process.
     pub running: crate::exec::pool::RunningCases,
     /// Progress events of cases and sweeps, for `/api/events`.

@@ -40,6 +40,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::AppState;
+use super::params::{CalibrationId, CaseId, SensitivityQuery, SweepId};
 use crate::events::{CaseEvent, SweepEvent};
 
 pub fn router() -> OpenApiRouter<AppState> {
@@ -162,53 +163,17 @@ error_responses! {
         Slurm (`field`: executor).",
 }
 
-/// The `{id}` path parameter of a resource (`what`: sweep, case, calibration).
-pub fn id_parameter(what: &str) -> utoipa::openapi::path::Parameter {
-    use utoipa::openapi::Required;
-    use utoipa::openapi::path::{ParameterBuilder, ParameterIn};
-    use utoipa::openapi::schema::Type;
-    ParameterBuilder::new()
-        .name("id")
-        .parameter_in(ParameterIn::Path)
-        .required(Required::True)
-        .description(Some(format!(
-            "A {what} id (a positive integer; anything else is a 404)."
-        )))
-        .schema(Some(super::schemas::of(Type::Integer).minimum(Some(1))))
-        .build()
-}
-
-/// An optional query parameter.
-pub fn query_parameter(
-    name: &str,
-    description: &str,
-    schema: impl Into<RefOr<utoipa::openapi::schema::Schema>>,
-) -> utoipa::openapi::path::Parameter {
-    use utoipa::openapi::Required;
-    use utoipa::openapi::path::{ParameterBuilder, ParameterIn};
-    ParameterBuilder::new()
-        .name(name)
-        .parameter_in(ParameterIn::Query)
-        .required(Required::False)
-        .description(Some(description))
-        .schema(Some(schema))
-        .build()
-}
-
 /// The parameters several operations share, by their `components.parameters` name.
 fn shared_parameters() -> Vec<(&'static str, utoipa::openapi::path::Parameter)> {
     let one = |mut ps: Vec<utoipa::openapi::path::Parameter>| ps.remove(0);
     vec![
-        ("SweepId", one(super::sweeps::SweepId::into_params(|| None))),
+        ("SweepId", one(SweepId::into_params(|| None))),
         (
             "SensitivityMetric",
-            one(super::sensitivity::SensitivityQuery::into_params(|| None)),
+            one(SensitivityQuery::into_params(|| None)),
         ),
-        ("CaseId", one(super::cases::CaseId::into_params(|| None))),
-        (
-            "CalibrationId",
-            one(super::calibrations::CalibrationId::into_params(|| None)),
-        ),
+        ("CaseId", one(CaseId::into_params(|| None))),
+        ("CalibrationId", one(CalibrationId::into_params(|| None))),
     ]
 }
 
@@ -521,6 +486,7 @@ mod tests {
             "GET /api/cases/{id}/image.png",
             "GET /api/cases/{id}/microcracks",
             "GET /api/cases/{id}/timeseries",
+            "GET /api/cases/{id}/start-state",
             "POST /api/cases/{id}/cancel",
             "POST /api/calibrations",
             "GET /api/calibrations",

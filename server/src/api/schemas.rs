@@ -5,101 +5,24 @@
 //! utoipa's builders as `PartialSchema`/`ToSchema` of the type it describes, so a handler
 //! names that type and the document refers to it.
 //!
-//! utoipa 5's `Object` has no field for JSON Schema's `const`, `if`/`then`/`else`, nor an
-//! `allOf` beside `properties`: [`keyword`] puts them into the object's extensions map, which
-//! utoipa writes flat into the object.
+//! The builders they use are `crate::schema_kit`'s.
 
 use serde_json::{Value, json};
-use utoipa::openapi::extensions::Extensions;
+use utoipa::openapi::RefOr;
 use utoipa::openapi::schema::{
-    AdditionalProperties, ArrayBuilder, KnownFormat, Object, ObjectBuilder, OneOfBuilder, Schema,
+    AdditionalProperties, ArrayBuilder, KnownFormat, ObjectBuilder, OneOfBuilder, Schema,
     SchemaFormat, SchemaType, Type,
 };
-use utoipa::openapi::{Ref, RefOr};
 use utoipa::{PartialSchema, ToSchema};
 
 use crate::calibration::CalibrationSpec;
-use crate::sensitivity::indices::Estimate;
-use crate::sensitivity::study::Sensitivity;
+use crate::sweep::sensitivity::indices::Estimate;
+use crate::sweep::sensitivity::study::Sensitivity;
 use crate::sweep::{SweepSpec, Values};
 
-/// A schema of JSON type `t`.
-pub fn of(t: Type) -> ObjectBuilder {
-    ObjectBuilder::new().schema_type(t)
-}
-
-/// A schema of JSON type `t` or null.
-pub fn or_null(t: Type) -> ObjectBuilder {
-    ObjectBuilder::new().schema_type(SchemaType::from_iter([t, Type::Null]))
-}
-
-/// A schema without a type (any value, or one narrowed by `enum`, `const`, `oneOf`).
-pub fn any() -> ObjectBuilder {
-    ObjectBuilder::new().schema_type(SchemaType::AnyValue)
-}
-
-/// A `$ref` to the component schema `name`.
-pub fn refer(name: &str) -> RefOr<Schema> {
-    Ref::from_schema_name(name).into()
-}
-
-/// `object` plus a JSON Schema keyword utoipa's `Object` has no field for.
-pub fn keyword(object: impl Into<Object>, key: &str, value: Value) -> Object {
-    let mut object = object.into();
-    object
-        .extensions
-        .get_or_insert_with(Extensions::default)
-        .insert(key.to_string(), value);
-    object
-}
-
-/// `{"const": value}`.
-pub fn constant(value: Value) -> Object {
-    keyword(any(), "const", value)
-}
-
-/// An array of `items`.
-fn array(items: impl Into<RefOr<Schema>>) -> ArrayBuilder {
-    let items: RefOr<Schema> = items.into();
-    ArrayBuilder::new().items(items)
-}
-
-/// A percent water content: above 0, below 100.
-fn water_content() -> ObjectBuilder {
-    of(Type::Number)
-        .exclusive_minimum(Some(0))
-        .exclusive_maximum(Some(100))
-}
-
-/// A `u32` field of a spec.
-fn count(minimum: u32) -> ObjectBuilder {
-    or_null(Type::Integer)
-        .minimum(Some(minimum))
-        .maximum(Some(u32::MAX))
-}
-
-/// A `u64` seed.
-fn seed() -> ObjectBuilder {
-    of(Type::Integer)
-        .minimum(Some(0))
-        .maximum(Some(u64::MAX as usize))
-}
-
-/// A spec's `name`.
-fn name(description: &str) -> ObjectBuilder {
-    of(Type::String)
-        .min_length(Some(1))
-        .max_length(Some(200))
-        .pattern(Some("\\S"))
-        .description(Some(description))
-}
-
-/// Scene overrides by dotted name.
-fn overrides(description: &str) -> ObjectBuilder {
-    of(Type::Object)
-        .description(Some(description))
-        .additional_properties(Some(AdditionalProperties::FreeForm(true)))
-}
+pub use crate::schema_kit::{
+    any, array, constant, count, keyword, of, or_null, refer, seed, water_content,
+};
 
 /// A Parquet file's bytes, in the document.
 #[derive(Debug)]
@@ -192,103 +115,25 @@ fn mode_rules() -> Value {
     ])
 }
 
-impl PartialSchema for SweepSpec {
+/// A sweep request in the document: [`SweepSpec`]'s fields as its derive describes them,
+/// with the rules between them that `SweepSpec::from_value` checks (`mode_rules`).
+#[derive(Debug)]
+pub struct SweepBody;
+
+impl PartialSchema for SweepBody {
     fn schema() -> RefOr<Schema> {
-        let spec = of(Type::Object)
-            .required("name")
-            .additional_properties(Some(AdditionalProperties::FreeForm(false)))
-            .property("name", name("Not blank; at most 200 characters."))
-            .property(
-                "base",
-                overrides(
-                    "Scene overrides by dotted name (e.g. `sample.length_mm`), applied to the \
-                     default scene (`mudcrack scene`).",
-                ),
-            )
-            .property(
-                "vary",
-                of(Type::Object)
-                    .description(Some("Varied parameters by dotted name."))
-                    .additional_properties(Some(refer("Values"))),
-            )
-            .property(
-                "mode",
-                of(Type::String)
-                    .enum_values(Some(["grid", "zip", "lhs", "morris", "sobol"]))
-                    .default(Some(json!("grid")))
-                    .description(Some(
-                        "grid: cartesian product; zip: pairwise; lhs: Latin hypercube of `n` \
-                         points over the ranges; morris: `trajectories` r of elementary effects, \
-                         r(D+1) points; sobol: Saltelli's scheme with base sample `n`, N(D+2) \
-                         points (N(2D+2) with `second_order`). The last two are read at \
-                         `/api/sweeps/{id}/sensitivity`; their factors are numeric scene \
-                         parameters other than `seed`.",
-                    )),
-            )
-            .property(
-                "n",
-                count(1).description(Some(
-                    "Points of the Latin hypercube (`lhs`), or Saltelli's base sample N, a power \
-                     of two (`sobol`); null is the same as absent.",
-                )),
-            )
-            .property("lhs_seed", seed().default(Some(json!(0))))
-            .property(
-                "trajectories",
-                count(1).description(Some("Morris trajectories r (`morris` only).")),
-            )
-            .property(
-                "levels",
-                count(2)
-                    .maximum(Some(u32::MAX - 1))
-                    .multiple_of(Some(2))
-                    .description(Some(
-                        "Levels p of Morris's grid, even (`morris` only; default 4).",
-                    )),
-            )
-            .property(
-                "second_order",
-                of(Type::Boolean)
-                    .default(Some(json!(false)))
-                    .description(Some("Second-order Sobol indices too (`sobol` only).")),
-            )
-            .property(
-                "design_seed",
-                seed()
-                    .default(Some(json!(0)))
-                    .description(Some("Seed of a `morris` or `sobol` design.")),
-            )
-            .property(
-                "replicates",
-                of(Type::Integer)
-                    .minimum(Some(1))
-                    .maximum(Some(u32::MAX))
-                    .default(Some(json!(1)))
-                    .description(Some(
-                        "Seeds per point: the point's seed (a varied `seed`, else the base \
-                         scene's) + 0 .. replicates-1.",
-                    )),
-            )
-            .property(
-                "priority",
-                of(Type::Integer)
-                    .minimum(Some(i64::MIN as isize))
-                    .maximum(Some(i64::MAX as isize))
-                    .default(Some(json!(0)))
-                    .description(Some("Higher runs first.")),
-            )
-            .property(
-                "max_attempts",
-                of(Type::Integer)
-                    .minimum(Some(1))
-                    .maximum(Some(100))
-                    .default(Some(json!(3))),
-            );
-        keyword(spec, "allOf", mode_rules()).into()
+        let RefOr::T(Schema::Object(fields)) = <SweepSpec as PartialSchema>::schema() else {
+            unreachable!("a struct's derived schema is an object")
+        };
+        keyword(fields, "allOf", mode_rules()).into()
     }
 }
 
-impl ToSchema for SweepSpec {
+impl ToSchema for SweepBody {
+    fn name() -> std::borrow::Cow<'static, str> {
+        "SweepSpec".into()
+    }
+
     fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
         schemas.push(("Values".to_string(), Values::schema()));
     }
@@ -346,95 +191,22 @@ impl PartialSchema for TargetPoint {
 
 impl ToSchema for TargetPoint {}
 
-impl PartialSchema for CalibrationSpec {
+/// A calibration request in the document: the derived [`CalibrationSpec`], with the
+/// components its targets refer to.
+#[derive(Debug)]
+pub struct CalibrationBody;
+
+impl PartialSchema for CalibrationBody {
     fn schema() -> RefOr<Schema> {
-        // `CalibrationSpec::parse` tells the two shapes apart by `points`.
-        let laws = of(Type::Object)
-            .additional_properties(Some(AdditionalProperties::FreeForm(false)))
-            .required("sigma_t_kpa")
-            .required("e_mpa")
-            .property("sigma_t_kpa", refer("ExpLaw"))
-            .property("e_mpa", refer("ExpLaw"))
-            .property(
-                "w_pct",
-                array(water_content())
-                    .min_items(Some(3))
-                    .max_items(Some(100))
-                    .unique_items(true),
-            );
-        let points = of(Type::Object)
-            .additional_properties(Some(AdditionalProperties::FreeForm(false)))
-            .required("points")
-            .property(
-                "points",
-                array(refer("TargetPoint"))
-                    .min_items(Some(3))
-                    .max_items(Some(100)),
-            );
-        let targets = OneOfBuilder::new()
-            .description(Some(
-                "The laboratory's laws in the bond laws' own form (kPa and MPa, evaluated at \
-                 `w_pct`), or a table of points. Each law has three unknowns, so at least 3 \
-                 distinct water contents; every target must be positive over them.",
-            ))
-            .item(laws)
-            .item(points);
-        of(Type::Object)
-            .additional_properties(Some(AdditionalProperties::FreeForm(false)))
-            .description(Some(
-                "A calibration of the bond laws (laws.tn, laws.ec) to a soil's laboratory laws: \
-                 every field is optional; the default is the paper's Eqs. 13-14 at five water \
-                 contents of the drying range, on the baseline scene's tensile specimen.",
-            ))
-            .property(
-                "name",
-                name("Not blank; at most 200 characters. Default `calibration`."),
-            )
-            .property(
-                "base",
-                overrides(
-                    "Scene overrides by dotted name, as a sweep's `base`: the tensile specimen \
-                     (`tensile.*`), the packing recipe (`sample.*`), the numerics and the start \
-                     laws (`laws.tn.*`, `laws.ec.*`).",
-                ),
-            )
-            .property("targets", targets)
-            .property(
-                "seeds",
-                array(seed())
-                    .min_items(Some(1))
-                    .max_items(Some(64))
-                    .unique_items(true)
-                    .description(Some(
-                        "Seeds (packings) of the tensile tests at each water content. Default \
-                         [1, 2, 3].",
-                    )),
-            )
-            .property(
-                "tolerance",
-                of(Type::Number)
-                    .exclusive_minimum(Some(0))
-                    .exclusive_maximum(Some(1))
-                    .description(Some(
-                        "Largest accepted |mean / target - 1| of either quantity at any water \
-                         content. Default 0.03.",
-                    )),
-            )
-            .property(
-                "max_iterations",
-                of(Type::Integer)
-                    .minimum(Some(1))
-                    .maximum(Some(50))
-                    .description(Some(
-                        "Rounds of tensile tests before giving up; the first measures the start \
-                         laws. Default 8.",
-                    )),
-            )
-            .into()
+        <CalibrationSpec as PartialSchema>::schema()
     }
 }
 
-impl ToSchema for CalibrationSpec {
+impl ToSchema for CalibrationBody {
+    fn name() -> std::borrow::Cow<'static, str> {
+        "CalibrationSpec".into()
+    }
+
     fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
         schemas.push(("ExpLaw".to_string(), ExpLaw::schema()));
         schemas.push(("TargetPoint".to_string(), TargetPoint::schema()));
@@ -524,8 +296,8 @@ impl PartialSchema for Calibration {
 
 impl ToSchema for Calibration {
     fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
-        schemas.push(("CalibrationSpec".to_string(), CalibrationSpec::schema()));
-        <CalibrationSpec as ToSchema>::schemas(schemas);
+        schemas.push(("CalibrationSpec".to_string(), CalibrationBody::schema()));
+        <CalibrationBody as ToSchema>::schemas(schemas);
     }
 }
 
@@ -561,6 +333,11 @@ impl PartialSchema for Sensitivity {
     fn schema() -> RefOr<Schema> {
         // A factor's indices: Morris's (mu, mu_star, sigma, effects) or Sobol's (s1, st, rows).
         let factor = of(Type::Object)
+            .required("factor")
+            .property(
+                "factor",
+                of(Type::String).description(Some("The factor, by its dotted name.")),
+            )
             .property("mu", refer("Estimate"))
             .property("mu_star", refer("Estimate"))
             .property("sigma", refer("Estimate"))

@@ -1,40 +1,18 @@
 //! `/api/sweeps/{id}/sensitivity[.parquet]`: the Morris or Sobol indices of a sensitivity
-//! sweep ([`crate::sensitivity::study`]), on the cases done so far.
+//! sweep ([`crate::sweep::sensitivity::study`]), on the cases done so far.
 
 use axum::Json;
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::StatusCode;
 use axum::response::Response;
-use serde::Deserialize;
-use utoipa::IntoParams;
-use utoipa::openapi::path::{Parameter, ParameterIn};
-use utoipa::openapi::schema::Type;
 
 use super::openapi::{BadRequest, Invalid, NotFound, NotSensitivity};
-use super::sweeps::SweepId;
+use super::params::{SensitivityQuery, SweepId};
 use super::{ApiError, AppState, parse_id};
 use crate::queue;
-use crate::sensitivity::study::{self, Sensitivity, SensitivityError};
 use crate::sweep::SweepSpec;
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SensitivityQuery {
-    /// One metric (`metrics.main_cracks`); every scalar metric when absent.
-    metric: Option<String>,
-}
-
-impl IntoParams for SensitivityQuery {
-    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
-        vec![super::openapi::query_parameter(
-            "metric",
-            "One metric by its dotted name (e.g. `metrics.main_cracks`); every scalar metric of \
-             the done cases when absent. An unknown one is a 422 once a case is done.",
-            super::schemas::of(Type::String),
-        )]
-    }
-}
+use crate::sweep::sensitivity::study::{self, Sensitivity, SensitivityError};
 
 async fn compute(
     s: &AppState,

@@ -15,8 +15,11 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::openapi::{BadRequest, Invalid, NotFound, TooLarge, Unauthorized};
+use super::params::SweepId;
 use super::{ApiError, AppState, parse_id};
-use crate::queue::{self, CaseStatus, StatusCounts, SweepRow};
+use mudcrack_store::cases_table;
+
+use crate::queue::{self, CaseRow, CaseStatus, StatusCounts, SweepRow};
 use crate::sweep::SweepSpec;
 
 pub fn router() -> OpenApiRouter<AppState> {
@@ -29,16 +32,6 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(super::sensitivity::parquet))
         .routes(routes!(cancel))
         .routes(routes!(retry_failed))
-}
-
-/// The `{id}` of the sweep routes (read by [`parse_id`]: anything else is a 404).
-#[derive(Debug)]
-pub struct SweepId;
-
-impl IntoParams for SweepId {
-    fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
-        vec![super::openapi::id_parameter("sweep")]
-    }
 }
 
 // A sweep with its counts by status, progress and ETA.
@@ -75,7 +68,7 @@ pub struct SweepEstimate {
     /// Sum over the cases of free particles times steps.
     #[schema(value_type = f64)]
     particle_steps: u64,
-    /// Compute time on one worker (each case runs on one thread), s.
+    /// Compute time of the cases one after another on one engine thread, s.
     seconds: f64,
     /// Time with this service's workers running cases side by side (at least the longest
     /// case), s; null under Slurm.
@@ -91,7 +84,7 @@ pub struct SweepEstimate {
     operation_id = "createSweep",
     summary = "Submit a sweep: every case is validated, then all are stored in one transaction.",
     security((), ("bearer" = [])),
-    request_body = SweepSpec,
+    request_body = super::schemas::SweepBody,
     responses(
         (status = 201, description = "The sweep, with its case count and status, what it will \
             cost and warnings about what may not be meant (full-size cases).",
@@ -109,7 +102,7 @@ async fn create(
     let body = body?;
     let max = s.max_cases;
     // Parsing and validating up to `max_cases` scenes is CPU work: off the runtime.
-    let workers = (s.executor == "pool").then_some(s.workers);
+    let workers = (s.executor == crate::queue::ExecutorKind::Pool).then_some(s.workers);
     let (spec, cases, cost) = tokio::task::spawn_blocking(move || {
         let spec = SweepSpec::parse(&body)?;
         let cases = spec.expand(max)?;
@@ -118,7 +111,7 @@ async fn create(
     })
     .await
     .map_err(ApiError::internal)??;
-    let id = queue::create_sweep(&s.db, &spec, &cases, queue::now()).await?;
+    let id = crate::sweep::create(&s.db, &spec, &cases, queue::now()).await?;
     tracing::info!(sweep = id, cases = cases.len(), name = %spec.name, "sweep created");
     s.events.sweep(id);
     let body = SweepCreated {
@@ -275,7 +268,7 @@ struct CasesQuery {
 
 impl IntoParams for CasesQuery {
     fn into_params(_: impl Fn() -> Option<ParameterIn>) -> Vec<Parameter> {
-        vec![super::openapi::query_parameter(
+        vec![super::params::query_parameter(
             "status",
             "Only cases of this status.",
             super::schemas::refer("Status"),
@@ -336,7 +329,8 @@ async fn parquet(State(s): State<AppState>, Path(raw): Path<String>) -> Result<R
     let sweep = load(&s, &raw).await?;
     let rows = queue::sweep_cases(&s.db, sweep.id, None).await?;
     let scenes = queue::sweep_scenes(&s.db, sweep.id).await?;
-    let bytes = tokio::task::spawn_blocking(move || crate::cases_table::to_parquet(&rows, &scenes))
+    let rows: Vec<_> = rows.iter().map(CaseRow::table_row).collect();
+    let bytes = tokio::task::spawn_blocking(move || cases_table::to_parquet(&rows, &scenes))
         .await
         .map_err(ApiError::internal)?
         .map_err(ApiError::internal)?;

@@ -14,9 +14,9 @@ use mudcrack_engine::Control;
 use mudcrack_engine::calibrate::{CalibrationError, calibrate};
 
 use super::CalibrationSpec;
-use crate::packings::PackingDir;
 use crate::queue::calibrations as sql;
 use crate::queue::{self, CaseStatus, Db};
+use mudcrack_store::packings::PackingDir;
 
 /// A calibration's directory, relative to the data directory.
 pub fn calibration_dir(id: i64) -> PathBuf {

@@ -23,31 +23,106 @@ use std::path::Path;
 use mudcrack_engine::Scene;
 use mudcrack_engine::calibrate::{Calibration, CalibrationError, Options, TargetPoint, Targets};
 use serde::{Deserialize, Serialize};
+use utoipa::openapi::RefOr;
+use utoipa::openapi::schema::{AdditionalProperties, OneOfBuilder, Schema, Type};
+
+use crate::schema_kit::{array, of, refer, seed, water_content};
 use serde_json::Value;
 
 use crate::sweep::{FieldError, serde_field_error};
 
-/// A calibration as submitted.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// A calibration of the bond laws (laws.tn, laws.ec) to a soil's laboratory laws: every
+/// field is optional; the default is the paper's Eqs. 13-14 at five water contents of the
+/// drying range, on the baseline scene's tensile specimen.
+// The fields' doc comments and `schema` attributes are the API's description of them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CalibrationSpec {
+    /// Not blank; at most 200 characters. Default `calibration`.
     #[serde(default = "default_name")]
+    #[schema(min_length = 1, max_length = 200, pattern = r"\S")]
     pub name: String,
-    /// Scene overrides by dotted name, as a sweep's `base`: the tensile specimen, the packing
-    /// recipe, the numerics, and the start laws (`laws.tn.*`, `laws.ec.*`).
+    /// Scene overrides by dotted name, as a sweep's `base`: the tensile specimen
+    /// (`tensile.*`), the packing recipe (`sample.*`), the numerics and the start laws
+    /// (`laws.tn.*`, `laws.ec.*`).
     #[serde(default)]
+    #[schema(value_type = Object)]
     pub base: BTreeMap<String, Value>,
-    /// Default: the paper's Eqs. 13-14 at five water contents of the drying range. Read by
-    /// [`Self::parse`] by its shape (so that an error names the field inside it), not by
-    /// serde's derive.
-    #[serde(skip_deserializing, default = "Targets::paper")]
+    // Default: the paper's Eqs. 13-14 at five water contents of the drying range. Read by
+    // its shape (`parse_targets`; `Self::parse` reads it apart, so that an error names the
+    // field inside it); its schema is `targets_schema`.
+    #[serde(default = "Targets::paper", deserialize_with = "targets_of")]
+    #[schema(schema_with = targets_schema)]
     pub targets: Targets,
+    /// Seeds (packings) of the tensile tests at each water content. Default [1, 2, 3].
     #[serde(default = "default_seeds")]
+    // utoipa has no `unique_items` for a field: `seeds_schema` says it.
+    #[schema(schema_with = seeds_schema)]
     pub seeds: Vec<u64>,
+    /// Largest accepted |mean / target - 1| of either quantity at any water content.
+    /// Default 0.03.
     #[serde(default = "default_tolerance")]
+    #[schema(exclusive_minimum = 0, exclusive_maximum = 1)]
     pub tolerance: f64,
+    /// Rounds of tensile tests before giving up; the first measures the start laws. Default
+    /// 8.
     #[serde(default = "default_max_iterations")]
+    #[schema(minimum = 1, maximum = 50)]
     pub max_iterations: usize,
+}
+
+/// The `targets` of a calibration: `CalibrationSpec::parse` tells the two shapes apart by
+/// `points`.
+pub fn targets_schema() -> RefOr<Schema> {
+    let laws = of(Type::Object)
+        .additional_properties(Some(AdditionalProperties::FreeForm(false)))
+        .required("sigma_t_kpa")
+        .required("e_mpa")
+        .property("sigma_t_kpa", refer("ExpLaw"))
+        .property("e_mpa", refer("ExpLaw"))
+        .property(
+            "w_pct",
+            array(water_content())
+                .min_items(Some(3))
+                .max_items(Some(100))
+                .unique_items(true),
+        );
+    let points = of(Type::Object)
+        .additional_properties(Some(AdditionalProperties::FreeForm(false)))
+        .required("points")
+        .property(
+            "points",
+            array(refer("TargetPoint"))
+                .min_items(Some(3))
+                .max_items(Some(100)),
+        );
+    OneOfBuilder::new()
+        .description(Some(
+            "The laboratory's laws in the bond laws' own form (kPa and MPa, evaluated at \
+             `w_pct`), or a table of points. Each law has three unknowns, so at least 3 \
+             distinct water contents; every target must be positive over them.",
+        ))
+        .item(laws)
+        .item(points)
+        .into()
+}
+
+/// The `seeds` of a calibration: distinct `u64` seeds, 1 to 64 of them.
+pub fn seeds_schema() -> RefOr<Schema> {
+    array(seed())
+        .min_items(Some(1))
+        .max_items(Some(64))
+        .unique_items(true)
+        .description(Some(
+            "Seeds (packings) of the tensile tests at each water content. Default [1, 2, 3].",
+        ))
+        .into()
+}
+
+/// `targets` read by [`parse_targets`].
+fn targets_of<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Targets, D::Error> {
+    let v = Value::deserialize(d)?;
+    parse_targets(v).map_err(|e| serde::de::Error::custom(format!("{}: {}", e.field, e.reason)))
 }
 
 fn default_name() -> String {
@@ -93,11 +168,20 @@ impl CalibrationSpec {
             return Err(FieldError::new("body", "expected a JSON object"));
         };
         // JSON Schema's integers include `2.0`; serde's do not (as for a sweep).
-        if let Some(v) = top.get_mut("max_iterations") {
-            crate::sweep::integral_to_integer(v);
+        // Every integer field, and every array of integers, as the derived schema lists them.
+        static INTEGERS: std::sync::OnceLock<(Vec<String>, Vec<String>)> =
+            std::sync::OnceLock::new();
+        let (scalars, arrays) =
+            INTEGERS.get_or_init(crate::schema_kit::integer_fields::<CalibrationSpec>);
+        for key in scalars {
+            if let Some(v) = top.get_mut(key) {
+                crate::sweep::integral_to_integer(v);
+            }
         }
-        if let Some(Value::Array(seeds)) = top.get_mut("seeds") {
-            seeds.iter_mut().for_each(crate::sweep::integral_to_integer);
+        for key in arrays {
+            if let Some(Value::Array(items)) = top.get_mut(key) {
+                items.iter_mut().for_each(crate::sweep::integral_to_integer);
+            }
         }
         // `targets` is one of two shapes: tell them apart by `points`, so that an error
         // names the field inside it (serde's untagged enums only say "no variant matched").

@@ -25,7 +25,7 @@ pub enum ExecutorConfig {
 /// A started executor.
 pub trait Executor: std::fmt::Debug + Send {
     /// What `GET /api/health` calls it: `pool` or `slurm`.
-    fn name(&self) -> &'static str;
+    fn kind(&self) -> crate::queue::ExecutorKind;
 
     /// Most cases it runs at once: the divisor of a sweep's ETA.
     fn concurrency(&self) -> usize;

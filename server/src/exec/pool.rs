@@ -4,7 +4,7 @@
 //! parallel steps use the idle ones, so the last case of a sweep has every core. A case's
 //! results do not depend on its thread count (`engine/tests/same_bits.rs`).
 //!
-//! A worker writes a case's files with [`crate::case::write_case_dir`] into a temporary
+//! A worker writes a case's files with [`mudcrack_store::case::write_case_dir`] into a temporary
 //! directory, renames it to `DIR/cases/<id>`, and only then marks the job done (fenced by its
 //! lease). A heartbeat task on the runtime renews the lease while the engine runs; when the
 //! lease is lost (the case was cancelled, or reaped) it sets the engine's cancel flag.
@@ -24,11 +24,11 @@ use std::time::Duration;
 
 use mudcrack_engine::{Control, EngineError, Progress, Scene, Stage};
 
-use crate::case::{Summary, case_dir, metrics_of};
 use crate::events::Events;
-use crate::packings::PackingDir;
 use crate::queue::{self, Claimant, Completion, Db};
 use crate::runs::{self, ServerRun};
+use mudcrack_store::case::{Summary, case_dir, metrics_of};
+use mudcrack_store::packings::PackingDir;
 
 /// How the pool runs.
 #[derive(Debug, Clone)]
@@ -171,8 +171,8 @@ impl WorkerPool {
 }
 
 impl crate::exec::Executor for WorkerPool {
-    fn name(&self) -> &'static str {
-        "pool"
+    fn kind(&self) -> crate::queue::ExecutorKind {
+        crate::queue::ExecutorKind::Pool
     }
 
     fn concurrency(&self) -> usize {
@@ -265,16 +265,16 @@ impl Worker {
             .rt
             .block_on(queue::done_twin(&self.db, &job.scene_hash, id))
         {
-            Ok(Some((twin, dir, metrics, cost))) => {
+            Ok(Some(twin)) => {
                 let done = Completion {
-                    result_dir: &dir,
-                    metrics: metrics.as_deref().unwrap_or("{}"),
-                    cost: cost.as_deref().unwrap_or("{}"),
-                    reused_from: Some(twin),
+                    result_dir: &twin.result_dir,
+                    metrics: twin.metrics.as_deref().unwrap_or("{}"),
+                    cost: twin.cost.as_deref().unwrap_or("{}"),
+                    reused_from: Some(twin.id),
                 };
                 self.finish(id, &done);
                 tracing::info!(
-                    reused_from = twin,
+                    reused_from = twin.id,
                     "identical case already computed: reused"
                 );
                 return;
@@ -531,7 +531,7 @@ fn write_dir(
     let tmp = target.with_file_name(tmp_name);
     let _ = std::fs::remove_dir_all(&tmp);
     let summary = pool
-        .install(|| crate::case::write_case_dir(&tmp, scene, outcome))
+        .install(|| mudcrack_store::case::write_case_dir(&tmp, scene, outcome))
         .map_err(|e| e.to_string())?;
     if !still_mine() {
         let _ = std::fs::remove_dir_all(&tmp);

@@ -19,8 +19,6 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::{Row, SqlitePool};
 use utoipa::ToSchema;
 
-use crate::sweep::{Case, SweepSpec};
-
 pub mod calibrations;
 pub mod slurm;
 
@@ -57,6 +55,26 @@ pub fn now() -> f64 {
 
 // Where a case is in its life. Stored as its lowercase name (the `jobs.status` CHECK
 // constraint lists the same five), and spelled so in JSON.
+/// Where a service runs its cases: the in-process worker pool, or Slurm job arrays.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, sqlx::Type, ToSchema,
+)]
+#[serde(rename_all = "lowercase")]
+#[sqlx(rename_all = "lowercase")]
+pub enum ExecutorKind {
+    Pool,
+    Slurm,
+}
+
+impl std::fmt::Display for ExecutorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ExecutorKind::Pool => "pool",
+            ExecutorKind::Slurm => "slurm",
+        })
+    }
+}
+
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, serde::Deserialize, sqlx::Type, ToSchema,
 )]
@@ -163,12 +181,39 @@ pub struct CaseRow {
     pub finished_at: Option<f64>,
 }
 
+impl CaseRow {
+    /// The case as its row of the sweep's cases table (`results.parquet`).
+    pub fn table_row(&self) -> mudcrack_store::cases_table::CaseRow {
+        mudcrack_store::cases_table::CaseRow {
+            id: self.id,
+            sweep_id: self.sweep_id,
+            index: self.index,
+            point: self.point,
+            replicate: self.replicate,
+            seed: self.seed,
+            scene_hash: self.scene_hash.clone(),
+            engine_version: self.engine_version.clone(),
+            status: self.status.to_string(),
+            attempts: self.attempts,
+            interruptions: self.interruptions,
+            reused_from: self.reused_from,
+            last_error: self.last_error.clone(),
+            metrics: self.metrics.clone(),
+            cost: self.cost.clone(),
+        }
+    }
+}
+
 // A sweep row (schema `Sweep`).
 #[derive(Debug, Clone, Serialize, ToSchema)]
 #[schema(as = Sweep)]
 pub struct SweepRow {
     pub id: i64,
     pub name: String,
+    /// How the varied parameters are combined: `grid`, `zip`, `lhs`, or a sensitivity
+    /// design, `morris` or `sobol` (whose indices `/sensitivity` serves).
+    #[schema(example = "grid")]
+    pub mode: String,
     pub varied: Vec<String>,
     pub priority: i64,
     pub case_count: i64,
@@ -227,6 +272,9 @@ fn sweep_row(row: &sqlx::sqlite::SqliteRow) -> SweepRow {
     SweepRow {
         id: row.get("id"),
         name: row.get("name"),
+        mode: row
+            .get::<Option<String>, _>("mode")
+            .unwrap_or_else(|| "grid".to_string()),
         varied: json_col(row, "varied")
             .and_then(|v| serde_json::from_value(v).ok())
             .unwrap_or_default(),
@@ -236,25 +284,47 @@ fn sweep_row(row: &sqlx::sqlite::SqliteRow) -> SweepRow {
     }
 }
 
+/// A sweep as it is stored (`sweep::SweepSpec::stored` makes it).
+#[derive(Debug, Clone)]
+pub struct NewSweep {
+    pub name: String,
+    /// The parsed spec as JSON, and the names of the varied parameters as a JSON list.
+    pub spec_json: String,
+    pub varied_json: String,
+    pub priority: i64,
+    pub max_attempts: i64,
+}
+
+/// One case of a new sweep as it is stored (`sweep::Case::stored` makes it).
+#[derive(Debug, Clone)]
+pub struct NewCase {
+    pub index: i64,
+    pub point: i64,
+    pub replicate: i64,
+    /// The canonical scene JSON, and the varied parameters' values as a JSON object.
+    pub scene_json: String,
+    pub params_json: String,
+    pub scene_hash: String,
+    pub seed: u64,
+}
+
 /// Stores a sweep and all its (already validated) cases in one transaction.
 pub async fn create_sweep(
     db: &Db,
-    spec: &SweepSpec,
-    cases: &[Case],
+    spec: &NewSweep,
+    cases: &[NewCase],
     now: f64,
 ) -> Result<i64, sqlx::Error> {
     // IMMEDIATE: take the write lock up front, so the transaction never fails half-way
     // on a read-to-write upgrade.
     let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
-    let spec_json = serde_json::to_string(spec).expect("a SweepSpec serialises");
-    let varied = serde_json::to_string(&spec.varied()).expect("names serialise");
     let id: i64 = sqlx::query(
         "INSERT INTO sweeps (name, spec, varied, priority, case_count, created_at) \
          VALUES (?, ?, ?, ?, ?, ?) RETURNING id",
     )
     .bind(&spec.name)
-    .bind(spec_json)
-    .bind(varied)
+    .bind(&spec.spec_json)
+    .bind(&spec.varied_json)
     .bind(spec.priority)
     .bind(cases.len() as i64)
     .bind(now)
@@ -268,17 +338,17 @@ pub async fn create_sweep(
              VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(id)
-        .bind(c.index as i64)
-        .bind(c.point as i64)
-        .bind(c.replicate as i64)
-        .bind(c.scene.canonical_json())
-        .bind(serde_json::to_string(&c.params).expect("values serialise"))
-        .bind(&c.hash)
+        .bind(c.index)
+        .bind(c.point)
+        .bind(c.replicate)
+        .bind(&c.scene_json)
+        .bind(&c.params_json)
+        .bind(&c.scene_hash)
         .bind(mudcrack_engine::ENGINE_VERSION)
         // SQLite integers are signed 64-bit: store the seed's bits.
-        .bind(c.scene.seed as i64)
+        .bind(c.seed as i64)
         .bind(spec.priority)
-        .bind(spec.max_attempts as i64)
+        .bind(spec.max_attempts)
         .bind(now)
         .execute(&mut *tx)
         .await?;
@@ -357,12 +427,18 @@ pub async fn heartbeat(
     Ok(r.rows_affected() == 1)
 }
 
-/// A done case of the same scene hash (other than `id`): its result directory, metrics, cost.
-pub async fn done_twin(
-    db: &Db,
-    scene_hash: &str,
-    id: i64,
-) -> Result<Option<(i64, String, Option<String>, Option<String>)>, sqlx::Error> {
+/// A done case whose result another case of the same scene can reuse.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Twin {
+    pub id: i64,
+    pub result_dir: String,
+    /// JSON text, as the twin stored them.
+    pub metrics: Option<String>,
+    pub cost: Option<String>,
+}
+
+/// A done case of the same scene hash (other than `id`).
+pub async fn done_twin(db: &Db, scene_hash: &str, id: i64) -> Result<Option<Twin>, sqlx::Error> {
     let row = sqlx::query(
         "SELECT id, result_dir, metrics, cost FROM jobs \
          WHERE scene_hash = ? AND status = 'done' AND id <> ? AND result_dir IS NOT NULL \
@@ -372,13 +448,11 @@ pub async fn done_twin(
     .bind(id)
     .fetch_optional(db)
     .await?;
-    Ok(row.map(|r| {
-        (
-            r.get("id"),
-            r.get("result_dir"),
-            r.get("metrics"),
-            r.get("cost"),
-        )
+    Ok(row.map(|r| Twin {
+        id: r.get("id"),
+        result_dir: r.get("result_dir"),
+        metrics: r.get("metrics"),
+        cost: r.get("cost"),
     }))
 }
 
@@ -662,7 +736,8 @@ pub async fn retry_failed(db: &Db, sweep_id: i64) -> Result<u64, sqlx::Error> {
 
 pub async fn get_sweep(db: &Db, id: i64) -> Result<Option<SweepRow>, sqlx::Error> {
     let row = sqlx::query(
-        "SELECT id, name, varied, priority, case_count, created_at FROM sweeps WHERE id = ?",
+        "SELECT id, name, json_extract(spec, '$.mode') AS mode, varied, priority, case_count, \
+         created_at FROM sweeps WHERE id = ?",
     )
     .bind(id)
     .fetch_optional(db)
@@ -680,7 +755,8 @@ pub async fn sweep_spec(db: &Db, id: i64) -> Result<Option<String>, sqlx::Error>
 
 pub async fn list_sweeps(db: &Db) -> Result<Vec<SweepRow>, sqlx::Error> {
     let rows = sqlx::query(
-        "SELECT id, name, varied, priority, case_count, created_at FROM sweeps ORDER BY id",
+        "SELECT id, name, json_extract(spec, '$.mode') AS mode, varied, priority, case_count, \
+         created_at FROM sweeps ORDER BY id",
     )
     .fetch_all(db)
     .await?;
@@ -762,12 +838,23 @@ pub async fn running_progress(db: &Db, sweep_id: i64) -> Result<Vec<(i64, f64)>,
 }
 
 /// A case's sweep, status and stored progress.
-pub async fn case_brief(db: &Db, id: i64) -> Result<Option<(i64, CaseStatus, f64)>, sqlx::Error> {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CaseBrief {
+    pub sweep_id: i64,
+    pub status: CaseStatus,
+    pub progress: f64,
+}
+
+pub async fn case_brief(db: &Db, id: i64) -> Result<Option<CaseBrief>, sqlx::Error> {
     let row = sqlx::query("SELECT sweep_id, status, progress FROM jobs WHERE id = ?")
         .bind(id)
         .fetch_optional(db)
         .await?;
-    Ok(row.map(|r| (r.get("sweep_id"), r.get("status"), r.get("progress"))))
+    Ok(row.map(|r| CaseBrief {
+        sweep_id: r.get("sweep_id"),
+        status: r.get("status"),
+        progress: r.get("progress"),
+    }))
 }
 
 /// The cases of a sweep in expansion order, optionally of one status.
@@ -823,6 +910,7 @@ pub async fn row_counts(db: &Db) -> Result<(i64, i64), sqlx::Error> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sweep::SweepSpec;
     use serde_json::json;
 
     async fn temp_db(name: &str) -> Db {
@@ -840,7 +928,7 @@ mod tests {
         }))
         .unwrap();
         let cases = spec.expand(10).unwrap();
-        create_sweep(db, &spec, &cases, 0.0).await.unwrap()
+        crate::sweep::create(db, &spec, &cases, 0.0).await.unwrap()
     }
 
     /// Worker `owner` of the server run "r1".
@@ -938,11 +1026,11 @@ mod tests {
         };
         assert!(complete(&db, a.id, "w", &first, 1.0).await.unwrap());
         let b = claim(&db, by("w"), 10.0, 2.0).await.unwrap().unwrap();
-        let (twin, dir, metrics, cost) =
-            done_twin(&db, &b.scene_hash, b.id).await.unwrap().unwrap();
-        assert_eq!((twin, metrics.as_deref()), (a.id, Some(old)));
+        let twin = done_twin(&db, &b.scene_hash, b.id).await.unwrap().unwrap();
+        assert_eq!((twin.id, twin.metrics.as_deref()), (a.id, Some(old)));
+        let dir = &twin.result_dir;
         // `mudcrack reanalyse` stores new metrics between the lookup and the completion.
-        let changed = set_result_metrics(&db, &dir, new).await.unwrap();
+        let changed = set_result_metrics(&db, dir, new).await.unwrap();
         let before = MetricsChange {
             id: a.id,
             reused_from: None,
@@ -950,16 +1038,16 @@ mod tests {
         };
         assert_eq!(changed, vec![before]);
         let reused = Completion {
-            result_dir: &dir,
-            metrics: metrics.as_deref().unwrap(),
-            cost: cost.as_deref().unwrap(),
-            reused_from: Some(twin),
+            result_dir: dir,
+            metrics: twin.metrics.as_deref().unwrap(),
+            cost: twin.cost.as_deref().unwrap(),
+            reused_from: Some(twin.id),
         };
         assert!(complete(&db, b.id, "w", &reused, 3.0).await.unwrap());
         let (row, _) = get_case(&db, b.id).await.unwrap().unwrap();
         assert_eq!(row.metrics, Some(json!({"main_cracks": 2})));
         // Both hold them now: storing them again changes nothing.
-        assert!(set_result_metrics(&db, &dir, new).await.unwrap().is_empty());
+        assert!(set_result_metrics(&db, dir, new).await.unwrap().is_empty());
     }
 
     #[tokio::test]

@@ -27,12 +27,34 @@ pub struct ArrayRow {
     pub task_count: i64,
 }
 
+/// What the service makes of a Slurm task's JobState (`exec::slurm::cli::task_state` maps
+/// Slurm's names onto it), stored in `slurm_tasks.state` by its snake_case name.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, sqlx::Type, ToSchema,
+)]
+#[serde(rename_all = "snake_case")]
+#[sqlx(rename_all = "snake_case")]
+pub enum TaskState {
+    Pending,
+    Running,
+    Completed,
+    Failed,
+    Cancelled,
+    TimedOut,
+}
+
+impl TaskState {
+    pub fn is_live(self) -> bool {
+        matches!(self, TaskState::Pending | TaskState::Running)
+    }
+}
+
 /// An unsettled task and what its case looks like now.
 #[derive(Debug, Clone)]
 pub struct OpenTask {
     pub task_index: i64,
     pub case_id: i64,
-    pub state: String,
+    pub state: TaskState,
     /// The case is still held by this task (not cancelled, not re-queued).
     pub still_owned: bool,
 }
@@ -51,9 +73,8 @@ pub struct TaskView {
     pub job_id: Option<String>,
     /// The case's attempt this task ran.
     pub attempt: i64,
-    // A `TaskState` by its name.
-    #[schema(schema_with = task_states)]
-    pub state: String,
+    /// Slurm's JobState mapped onto the service's task states.
+    pub state: TaskState,
     /// Slurm's JobState as last seen (PENDING, RUNNING, COMPLETED, FAILED, OUT_OF_MEMORY, ...).
     #[schema(required = true)]
     pub slurm_state: Option<String>,
@@ -64,17 +85,6 @@ pub struct TaskView {
     pub started_at: Option<f64>,
     #[schema(required = true)]
     pub ended_at: Option<f64>,
-}
-
-fn task_states() -> utoipa::openapi::schema::Object {
-    use crate::exec::slurm::cli::TaskState::{self, *};
-    let names = [Pending, Running, Completed, Failed, Cancelled, TimedOut].map(TaskState::as_str);
-    crate::api::schemas::any()
-        .enum_values(Some(names))
-        .description(Some(
-            "Slurm's JobState mapped onto the service's task states.",
-        ))
-        .build()
 }
 
 fn array_row(r: &sqlx::sqlite::SqliteRow) -> ArrayRow {
@@ -306,7 +316,7 @@ pub async fn note_live(
     array: i64,
     task: i64,
     case: i64,
-    state: &str,
+    state: TaskState,
     slurm_state: &str,
     now: f64,
 ) -> Result<bool, sqlx::Error> {
@@ -324,7 +334,7 @@ pub async fn note_live(
     .execute(&mut *tx)
     .await?;
     let mut changed = false;
-    if state == "running" {
+    if state == TaskState::Running {
         changed = sqlx::query(
             "UPDATE jobs SET status = 'running', started_at = ?1 \
              WHERE id = ?2 AND lease_owner = ?3 AND status = 'queued'",
@@ -371,7 +381,7 @@ pub async fn settle(
     array: i64,
     task: i64,
     case: i64,
-    state: &str,
+    state: TaskState,
     slurm_state: Option<&str>,
     exit_code: Option<i64>,
     outcome: Outcome<'_>,
@@ -527,9 +537,7 @@ mod tests {
         }))
         .unwrap();
         let cases = spec.expand(10).unwrap();
-        crate::queue::create_sweep(&db, &spec, &cases, 0.0)
-            .await
-            .unwrap();
+        crate::sweep::create(&db, &spec, &cases, 0.0).await.unwrap();
         db
     }
 
@@ -543,7 +551,7 @@ mod tests {
                 batch.array.id,
                 task,
                 case,
-                "failed",
+                TaskState::Failed,
                 Some("NODE_FAIL"),
                 None,
                 outcome,

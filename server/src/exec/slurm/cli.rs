@@ -9,6 +9,8 @@ use std::collections::HashMap;
 use std::ffi::OsString;
 use std::time::Duration;
 
+use crate::queue::slurm::TaskState;
+
 /// How long a Slurm client may take before it counts as failed (a busy controller answers
 /// in well under a second; a dead one makes clients retry for a long time).
 const CLIENT_TIMEOUT: Duration = Duration::from_secs(60);
@@ -68,52 +70,23 @@ pub fn parse_sbatch(out: &str) -> Option<i64> {
     out.trim().split(';').next()?.trim().parse().ok()
 }
 
-/// What the service makes of a Slurm JobState.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TaskState {
-    Pending,
-    Running,
-    Completed,
-    Failed,
-    Cancelled,
-    TimedOut,
-}
-
-impl TaskState {
-    /// The name stored in `slurm_tasks.state` and shown by the API.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            TaskState::Pending => "pending",
-            TaskState::Running => "running",
-            TaskState::Completed => "completed",
-            TaskState::Failed => "failed",
-            TaskState::Cancelled => "cancelled",
-            TaskState::TimedOut => "timed_out",
+/// Maps a JobState (`squeue --format=%T`, `scontrol`'s `JobState=`; see
+/// <https://slurm.schedmd.com/squeue.html#SECTION_JOB-STATE-CODES>).
+pub fn task_state(state: &str) -> TaskState {
+    // scontrol may append flags after a '+' in some versions (CANCELLED+, ...).
+    let base = state.split('+').next().unwrap_or(state).trim();
+    match base {
+        "PENDING" | "REQUEUED" | "REQUEUE_HOLD" | "REQUEUE_FED" | "RESV_DEL_HOLD" => {
+            TaskState::Pending
         }
-    }
-
-    pub fn is_live(self) -> bool {
-        matches!(self, TaskState::Pending | TaskState::Running)
-    }
-
-    /// Maps a JobState (`squeue --format=%T`, `scontrol`'s `JobState=`; see
-    /// <https://slurm.schedmd.com/squeue.html#SECTION_JOB-STATE-CODES>).
-    pub fn from_slurm(state: &str) -> TaskState {
-        // scontrol may append flags after a '+' in some versions (CANCELLED+, ...).
-        let base = state.split('+').next().unwrap_or(state).trim();
-        match base {
-            "PENDING" | "REQUEUED" | "REQUEUE_HOLD" | "REQUEUE_FED" | "RESV_DEL_HOLD" => {
-                TaskState::Pending
-            }
-            "RUNNING" | "CONFIGURING" | "COMPLETING" | "SUSPENDED" | "STAGE_OUT" | "SIGNALING"
-            | "RESIZING" | "STOPPED" => TaskState::Running,
-            "COMPLETED" => TaskState::Completed,
-            "CANCELLED" | "REVOKED" => TaskState::Cancelled,
-            "TIMEOUT" | "DEADLINE" => TaskState::TimedOut,
-            // FAILED, NODE_FAIL, BOOT_FAIL, OUT_OF_MEMORY, PREEMPTED (submitted with
-            // --no-requeue, so final), SPECIAL_EXIT, and anything newer: a failed attempt.
-            _ => TaskState::Failed,
-        }
+        "RUNNING" | "CONFIGURING" | "COMPLETING" | "SUSPENDED" | "STAGE_OUT" | "SIGNALING"
+        | "RESIZING" | "STOPPED" => TaskState::Running,
+        "COMPLETED" => TaskState::Completed,
+        "CANCELLED" | "REVOKED" => TaskState::Cancelled,
+        "TIMEOUT" | "DEADLINE" => TaskState::TimedOut,
+        // FAILED, NODE_FAIL, BOOT_FAIL, OUT_OF_MEMORY, PREEMPTED (submitted with
+        // --no-requeue, so final), SPECIAL_EXIT, and anything newer: a failed attempt.
+        _ => TaskState::Failed,
     }
 }
 
@@ -262,7 +235,7 @@ JobId=9 ArrayJobId=8 ArrayTaskId=0 JobState=COMPLETED ExitCode=0:0
 
     #[test]
     fn job_states_map_onto_the_services_states() {
-        use TaskState::*;
+        use crate::queue::slurm::TaskState::*;
         for (s, want) in [
             ("PENDING", Pending),
             ("REQUEUED", Pending),
@@ -278,7 +251,7 @@ JobId=9 ArrayJobId=8 ArrayTaskId=0 JobState=COMPLETED ExitCode=0:0
             ("TIMEOUT", TimedOut),
             ("DEADLINE", TimedOut),
         ] {
-            assert_eq!(TaskState::from_slurm(s), want, "{s}");
+            assert_eq!(task_state(s), want, "{s}");
         }
         // A dead node or a preemption is no fault of the case; running out of memory is.
         for s in ["NODE_FAIL", "BOOT_FAIL", "PREEMPTED", "PREEMPTED+"] {

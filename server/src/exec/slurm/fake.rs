@@ -15,6 +15,7 @@ use serde_json::json;
 use super::cli::{CliError, TaskInfo};
 use super::{Machine, SlurmClient, SlurmConfig, db};
 use crate::events::{Closer, Events};
+use crate::queue::slurm::TaskState;
 use crate::queue::{self, CaseRow, Db};
 use crate::runs::ServerRun;
 use crate::sweep::SweepSpec;
@@ -122,7 +123,7 @@ impl FakeCluster {
         let text = std::fs::read_to_string(dir.join("scene.json")).expect("the scene is written");
         let scene = mudcrack_engine::Scene::from_json(&text).unwrap();
         let outcome = mudcrack_engine::run(&scene, &Default::default()).unwrap();
-        crate::case::write_case_dir(&dir.join("out.tmp"), &scene, &outcome).unwrap();
+        mudcrack_store::case::write_case_dir(&dir.join("out.tmp"), &scene, &outcome).unwrap();
         std::fs::rename(dir.join("out.tmp"), dir.join("out")).unwrap();
         std::fs::write(dir.join("stderr"), "").unwrap();
         std::fs::write(dir.join("exit_code"), "0\n").unwrap();
@@ -231,7 +232,7 @@ async fn setup(name: &str, n: usize, max_attempts: i64) -> Setup {
         "max_attempts": max_attempts,
     }))
     .unwrap();
-    let sweep = queue::create_sweep(&db, &spec, &spec.expand(10).unwrap(), 0.0)
+    let sweep = crate::sweep::create(&db, &spec, &spec.expand(10).unwrap(), 0.0)
         .await
         .unwrap();
     let cases = queue::sweep_cases(&db, sweep, None).await.unwrap();
@@ -345,13 +346,13 @@ async fn a_failing_task_is_charged_retried_and_failed_after_max_attempts() {
     let tasks = db::case_tasks(&s.db, case).await.unwrap();
     let seen: Vec<_> = tasks
         .iter()
-        .map(|t| (t.array_job_id, t.attempt, t.state.as_str(), t.exit_code))
+        .map(|t| (t.array_job_id, t.attempt, t.state, t.exit_code))
         .collect();
     assert_eq!(
         seen,
         [
-            (Some(first), 1, "failed", Some(3)),
-            (Some(second), 2, "failed", Some(3))
+            (Some(first), 1, TaskState::Failed, Some(3)),
+            (Some(second), 2, TaskState::Failed, Some(3))
         ]
     );
 }
@@ -467,7 +468,7 @@ async fn a_case_cancelled_through_the_queue_has_its_task_scancelled_and_stays_ca
     assert_eq!(s.cluster.scancelled(), [(job, 0)], "scancelled once");
     assert_eq!(s.state(s.cases[0]).await, st("cancelled", 1, 0));
     let tasks = db::case_tasks(&s.db, s.cases[0]).await.unwrap();
-    assert_eq!(tasks[0].state, "cancelled");
+    assert_eq!(tasks[0].state, TaskState::Cancelled);
     // Its neighbour in the array runs on.
     s.cluster.complete(job, 1);
     tick(&mut ex).await;

@@ -41,7 +41,8 @@ mod fake;
 
 pub use client::{SlurmClient, SlurmCommands};
 
-use cli::{CliError, TaskState};
+use crate::queue::slurm::TaskState;
+use cli::CliError;
 
 /// The job script template (written to `<shared-dir>/mudcrack-task.sh` at start).
 pub const JOB_SCRIPT: &str = include_str!("mudcrack-task.sh");
@@ -240,8 +241,8 @@ impl SlurmExecutor {
 }
 
 impl crate::exec::Executor for SlurmExecutor {
-    fn name(&self) -> &'static str {
-        "slurm"
+    fn kind(&self) -> crate::queue::ExecutorKind {
+        crate::queue::ExecutorKind::Slurm
     }
 
     /// An array runs at most `throttle` tasks at once.
@@ -342,8 +343,8 @@ fn ingest_files(
     data_dir: &Path,
     case: i64,
     tmp_name: &str,
-) -> Result<crate::case::Summary, String> {
-    let rel = crate::case::case_dir(case);
+) -> Result<mudcrack_store::case::Summary, String> {
+    let rel = mudcrack_store::case::case_dir(case);
     let target = data_dir.join(&rel);
     if src.is_dir() {
         match std::fs::remove_dir_all(&target) {
@@ -363,7 +364,7 @@ fn ingest_files(
     } else if !target.join("summary.json").is_file() {
         return Err(format!("the task left no results in {}", src.display()));
     }
-    crate::case::read_summary(&target).map_err(|e| format!("cannot read its summary: {e}"))
+    mudcrack_store::case::read_summary(&target).map_err(|e| format!("cannot read its summary: {e}"))
 }
 
 /// Removes what killed tasks left in the task directories of arrays whose tasks have all
@@ -537,7 +538,7 @@ impl<C: SlurmClient> Machine<C> {
                         a.id,
                         t.task_index,
                         t.case_id,
-                        "failed",
+                        TaskState::Failed,
                         None,
                         None,
                         outcome,
@@ -617,7 +618,7 @@ impl<C: SlurmClient> Machine<C> {
                     a.id,
                     t.task_index,
                     t.case_id,
-                    "cancelled",
+                    TaskState::Cancelled,
                     None,
                     None,
                     db::Outcome::Orphaned,
@@ -630,16 +631,16 @@ impl<C: SlurmClient> Machine<C> {
         let shown = self.client.tasks(job).await?;
         for t in tasks.iter().filter(|t| t.still_owned) {
             let info = shown.get(&t.task_index);
-            let state = info.map(|i| TaskState::from_slurm(&i.state));
+            let state = info.map(|i| cli::task_state(&i.state));
             match (state, info) {
                 (Some(s), Some(i)) if s.is_live() => {
-                    if s.as_str() != t.state
+                    if s != t.state
                         && db::note_live(
                             &self.db,
                             a.id,
                             t.task_index,
                             t.case_id,
-                            s.as_str(),
+                            s,
                             &i.state,
                             queue::now(),
                         )
@@ -721,14 +722,14 @@ impl<C: SlurmClient> Machine<C> {
                         .map_err(std::io::Error::other)?;
                 match ingested {
                     Ok(summary) => {
-                        let (metrics, cost) = crate::case::metrics_of(&summary);
-                        let rel = crate::case::case_dir(t.case_id);
+                        let (metrics, cost) = mudcrack_store::case::metrics_of(&summary);
+                        let rel = mudcrack_store::case::case_dir(t.case_id);
                         let changed = db::settle(
                             &self.db,
                             a.id,
                             t.task_index,
                             t.case_id,
-                            "completed",
+                            TaskState::Completed,
                             slurm_state,
                             Some(0),
                             db::Outcome::Done {
@@ -743,11 +744,14 @@ impl<C: SlurmClient> Machine<C> {
                         self.events.case(t.case_id);
                         return Ok(());
                     }
-                    Err(e) => ("failed", format!("Slurm task {job_id} completed but {e}")),
+                    Err(e) => (
+                        TaskState::Failed,
+                        format!("Slurm task {job_id} completed but {e}"),
+                    ),
                 }
             }
             TaskState::TimedOut => (
-                "timed_out",
+                TaskState::TimedOut,
                 failed(format!(
                     "Slurm task {job_id} timed out ({}; --slurm-time-limit {})",
                     slurm_state.unwrap_or("TIMEOUT"),
@@ -764,7 +768,7 @@ impl<C: SlurmClient> Machine<C> {
                     a.id,
                     t.task_index,
                     t.case_id,
-                    "cancelled",
+                    TaskState::Cancelled,
                     slurm_state,
                     exit_code,
                     db::Outcome::Cancelled { error: &error },
@@ -796,7 +800,7 @@ impl<C: SlurmClient> Machine<C> {
                         a.id,
                         t.task_index,
                         t.case_id,
-                        "failed",
+                        TaskState::Failed,
                         slurm_state,
                         exit_code,
                         outcome,
@@ -807,7 +811,7 @@ impl<C: SlurmClient> Machine<C> {
                     self.events.case(t.case_id);
                     return Ok(());
                 }
-                ("failed", failed(what))
+                (TaskState::Failed, failed(what))
             }
         };
         db::settle(

@@ -20,7 +20,7 @@
 //! all lists the same length), `lhs` (a Latin hypercube of `n` points over the ranges,
 //! drawn with `lhs_seed`, so the same spec gives the same points). Two modes are
 //! sensitivity studies over ranges `{"from", "to"}` (with `"log": true` for a log scale),
-//! read by `GET /api/sweeps/{id}/sensitivity` ([`crate::sensitivity`]): `morris`,
+//! read by `GET /api/sweeps/{id}/sensitivity` ([`crate::sweep::sensitivity`]): `morris`,
 //! `trajectories` r of Morris's elementary effects on a grid of `levels` p (even; default
 //! 4), r(D+1) points; `sobol`, Saltelli's scheme with a base sample of `n` N points (a
 //! power of two), N(D+2) points, N(2D+2) with `second_order`. Both are drawn with
@@ -33,13 +33,15 @@
 //! what it says and is refused, naming the varied field that collides; the same scene in two
 //! sweeps is fine and computed once (`reused_from`).
 
+pub mod sensitivity;
+
 use std::collections::{BTreeMap, HashMap};
 
 use mudcrack_engine::Scene;
 use mudcrack_engine::rng::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::sensitivity::design::{MorrisDesign, SOBOL_MAX_FACTORS, SaltelliDesign};
+use crate::sweep::sensitivity::design::{MorrisDesign, SOBOL_MAX_FACTORS, SaltelliDesign};
 use serde_json::Value;
 
 /// The default largest number of cases of one sweep.
@@ -65,9 +67,14 @@ impl FieldError {
     }
 }
 
-/// How the varied parameters are combined.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+/// grid: cartesian product; zip: pairwise; lhs: Latin hypercube of `n` points over the
+/// ranges; morris: `trajectories` r of elementary effects, r(D+1) points; sobol: Saltelli's
+/// scheme with base sample `n`, N(D+2) points (N(2D+2) with `second_order`). The last two
+/// are read at `/api/sweeps/{id}/sensitivity`; their factors are numeric scene parameters
+/// other than `seed`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
+#[schema(default = "grid")]
 pub enum Mode {
     #[default]
     Grid,
@@ -78,7 +85,7 @@ pub enum Mode {
 }
 
 impl Mode {
-    /// A sensitivity study, whose points come from [`crate::sensitivity::design`].
+    /// A sensitivity study, whose points come from [`crate::sweep::sensitivity::design`].
     pub fn is_sensitivity(self) -> bool {
         matches!(self, Mode::Morris | Mode::Sobol)
     }
@@ -117,42 +124,62 @@ impl Range {
     }
 }
 
-/// A parsed sweep request.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+// Its fields' doc comments and `schema` attributes are the API's description of them;
+// `api::schemas::SweepBody` adds the rules between fields.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SweepSpec {
+    /// Not blank; at most 200 characters.
+    #[schema(min_length = 1, max_length = 200, pattern = r"\S")]
     pub name: String,
-    /// Scene overrides by dotted name, applied to the default scene.
+    /// Scene overrides by dotted name (e.g. `sample.length_mm`), applied to the default scene
+    /// (`mudcrack scene`).
     #[serde(default)]
+    #[schema(value_type = Object)]
     pub base: BTreeMap<String, Value>,
+    /// Varied parameters by dotted name.
     #[serde(default)]
     pub vary: BTreeMap<String, Values>,
     #[serde(default)]
+    #[schema(inline)]
     pub mode: Mode,
-    /// Points of a Latin hypercube (`lhs`), or Saltelli's base sample N (`sobol`).
+    /// Points of the Latin hypercube (`lhs`), or Saltelli's base sample N, a power of two
+    /// (`sobol`); null is the same as absent.
     #[serde(default)]
+    #[schema(minimum = 1, maximum = 4294967295_u32)]
     pub n: Option<u32>,
     /// Seed of the Latin hypercube's draws (`lhs` only).
     #[serde(default)]
+    #[schema(maximum = 18446744073709551615_u64, default = 0)]
     pub lhs_seed: u64,
     /// Morris trajectories r (`morris` only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1, maximum = 4294967295_u32)]
     pub trajectories: Option<u32>,
-    /// Levels p of Morris's grid (`morris` only; even; default 4).
+    /// Levels p of Morris's grid, even (`morris` only; default 4).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 2, maximum = 4294967294_u32, multiple_of = 2)]
     pub levels: Option<u32>,
     /// Second-order Sobol indices too (`sobol` only).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    #[schema(default = false)]
     pub second_order: bool,
     /// Seed of a `morris` or `sobol` design.
     #[serde(default)]
+    #[schema(maximum = 18446744073709551615_u64, default = 0)]
     pub design_seed: u64,
+    /// Seeds per point: the point's seed (a varied `seed`, else the base scene's) + 0 ..
+    /// replicates-1.
     #[serde(default = "one")]
+    #[schema(minimum = 1, maximum = 4294967295_u32, default = 1)]
     pub replicates: u32,
+    /// Higher runs first.
     #[serde(default)]
+    #[schema(minimum = -9223372036854775808_i64, maximum = 9223372036854775807_i64, default = 0)]
     pub priority: i64,
     /// Attempts of a failing case before it is marked failed.
     #[serde(default = "three")]
+    #[schema(minimum = 1, maximum = 100, default = 3)]
     pub max_attempts: u32,
 }
 
@@ -177,7 +204,45 @@ pub struct Case {
     pub hash: String,
 }
 
+/// Stores `spec` and its expanded `cases` (already validated) in one transaction; the
+/// sweep's id.
+pub async fn create(
+    db: &crate::queue::Db,
+    spec: &SweepSpec,
+    cases: &[Case],
+    now: f64,
+) -> Result<i64, sqlx::Error> {
+    let rows: Vec<_> = cases.iter().map(Case::stored).collect();
+    crate::queue::create_sweep(db, &spec.stored(), &rows, now).await
+}
+
+impl Case {
+    /// The case as the queue stores it.
+    pub fn stored(&self) -> crate::queue::NewCase {
+        crate::queue::NewCase {
+            index: self.index as i64,
+            point: self.point as i64,
+            replicate: self.replicate as i64,
+            scene_json: self.scene.canonical_json(),
+            params_json: serde_json::to_string(&self.params).expect("values serialise"),
+            scene_hash: self.hash.clone(),
+            seed: self.scene.seed,
+        }
+    }
+}
+
 impl SweepSpec {
+    /// The sweep as the queue stores it.
+    pub fn stored(&self) -> crate::queue::NewSweep {
+        crate::queue::NewSweep {
+            name: self.name.clone(),
+            spec_json: serde_json::to_string(self).expect("a SweepSpec serialises"),
+            varied_json: serde_json::to_string(&self.varied()).expect("names serialise"),
+            priority: self.priority,
+            max_attempts: self.max_attempts as i64,
+        }
+    }
+
     /// Parses a request body.
     pub fn parse(json: &[u8]) -> Result<SweepSpec, FieldError> {
         let value: Value = serde_json::from_slice(json)
@@ -193,16 +258,10 @@ impl SweepSpec {
         // JSON has one number type: `2.0` is the integer 2 to JSON Schema (and so to the API
         // document), but not to serde's integer fields. The scene's own fields are checked by
         // the engine, which reads numbers as it documents them.
-        for key in [
-            "n",
-            "lhs_seed",
-            "trajectories",
-            "levels",
-            "design_seed",
-            "replicates",
-            "priority",
-            "max_attempts",
-        ] {
+        // Every integer field of the struct, as its derived schema lists them.
+        static INTEGERS: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+        let integers = INTEGERS.get_or_init(|| crate::schema_kit::integer_fields::<SweepSpec>().0);
+        for key in integers {
             if let Some(v) = top.get_mut(key) {
                 integral_to_integer(v);
             }

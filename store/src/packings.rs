@@ -6,7 +6,7 @@
 //! A file is written under a temporary name and renamed, so a reader never sees half of
 //! one; two workers depositing the same packing at once both write it, and either copy
 //! is the same. A file that does not parse is ignored (the case deposits afresh). The
-//! temporary's name carries the writer's server run (see [`crate::runs`]), so a restarted
+//! temporary's name carries the writer's server run (see [`crate::temporary`]), so a restarted
 //! service removes what a killed one left half-written.
 
 use std::path::PathBuf;
@@ -47,10 +47,9 @@ impl PackingDir {
     fn write(&self, key: &str, settled: &Settled) -> std::io::Result<()> {
         std::fs::create_dir_all(&self.dir)?;
         let n = NEXT_TEMPORARY.fetch_add(1, Ordering::Relaxed);
-        let tmp = self.dir.join(crate::runs::temporary_name(
-            &format!("{key}.{n}"),
-            &self.run,
-        ));
+        let tmp = self
+            .dir
+            .join(crate::temporary::name(&format!("{key}.{n}"), &self.run));
         let text = serde_json::to_vec(settled).map_err(std::io::Error::other)?;
         std::fs::write(&tmp, text)?;
         std::fs::rename(&tmp, self.path(key))

@@ -101,6 +101,8 @@ pub fn analyse(
         None => known.iter().map(|s| s.to_string()).collect(),
     };
     let replicates = spec.replicates as usize;
+    // The factors in the design's order: every index entry names its own.
+    let factors = spec.varied();
     let mut metrics = Vec::with_capacity(names.len());
     for name in names {
         let mut outputs = vec![vec![None; replicates]; points.len()];
@@ -117,8 +119,8 @@ pub fn analyse(
             }
         }
         let result = match (&morris, &sobol) {
-            (Some(d), _) => MetricResult::Morris(indices::morris(d, &outputs)),
-            (_, Some(d)) => MetricResult::Sobol(indices::sobol(d, &outputs)),
+            (Some(d), _) => MetricResult::Morris(indices::morris(d, &outputs, &factors)),
+            (_, Some(d)) => MetricResult::Sobol(indices::sobol(d, &outputs, &factors)),
             _ => unreachable!("checked above"),
         };
         metrics.push(MetricSensitivity {
@@ -144,7 +146,7 @@ pub fn analyse(
     Ok(Sensitivity {
         sweep,
         mode: spec.mode,
-        factors: spec.varied(),
+        factors,
         cases: cases.len(),
         cases_done: done.len(),
         replicates: spec.replicates,
@@ -314,7 +316,7 @@ pub fn to_parquet(s: &Sensitivity) -> Result<Vec<u8>, String> {
             )),
         ),
     ];
-    crate::cases_table::columns_to_parquet(
+    mudcrack_store::cases_table::columns_to_parquet(
         cols.into_iter().map(|(n, a)| (n.to_string(), a)).collect(),
     )
 }

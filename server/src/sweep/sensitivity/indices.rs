@@ -32,6 +32,8 @@ pub struct Estimate {
 /// (an elementary effect on the unit cube).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct MorrisIndex {
+    /// The factor, by its dotted name.
+    pub factor: String,
     pub mu: Estimate,
     pub mu_star: Estimate,
     pub sigma: Estimate,
@@ -52,8 +54,13 @@ pub struct MorrisResult {
 
 /// Morris's elementary effects EE = (y(x + step e_i) - y(x)) / step; mu is their mean, mu*
 /// the mean of |EE| (Campolongo et al. 2007), sigma their standard deviation (n - 1).
-/// The bootstrap resamples each factor's effects, one per trajectory.
-pub fn morris(design: &MorrisDesign, outputs: &[Vec<Option<f64>>]) -> MorrisResult {
+/// The bootstrap resamples each factor's effects, one per trajectory. `names` are the
+/// factors' names in the design's order.
+pub fn morris(
+    design: &MorrisDesign,
+    outputs: &[Vec<Option<f64>>],
+    names: &[String],
+) -> MorrisResult {
     let d = design.factors;
     let stride = d + 1;
     // effects[i]: (trajectory, EE) of factor i.
@@ -79,7 +86,8 @@ pub fn morris(design: &MorrisDesign, outputs: &[Vec<Option<f64>>]) -> MorrisResu
     let mut rng = Rng::new(BOOTSTRAP_SEED);
     let factors = effects
         .iter()
-        .map(|ee| {
+        .zip(names)
+        .map(|(ee, name)| {
             let values: Vec<f64> = ee.iter().map(|e| e.1).collect();
             let measures = |v: &[f64]| {
                 let abs: Vec<f64> = v.iter().map(|x| x.abs()).collect();
@@ -96,6 +104,7 @@ pub fn morris(design: &MorrisDesign, outputs: &[Vec<Option<f64>>]) -> MorrisResu
             };
             let mu_star = est(1);
             MorrisIndex {
+                factor: name.clone(),
                 mu: est(0),
                 above_noise: noise_floor.and_then(|f| mu_star.ci.map(|ci| ci[0] > f)),
                 mu_star,
@@ -113,6 +122,8 @@ pub fn morris(design: &MorrisDesign, outputs: &[Vec<Option<f64>>]) -> MorrisResu
 /// Sobol's indices of one factor.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct SobolIndex {
+    /// The factor, by its dotted name.
+    pub factor: String,
     pub s1: Estimate,
     pub st: Estimate,
     /// Sample rows it is computed from (rows with A, B and AB_i).
@@ -141,7 +152,11 @@ pub struct SobolResult {
 /// the mean of yA and yB first, which leaves the indices' expectations as they are and
 /// lowers their variance. yAB_i - yA is paired by seed (module doc); S2's products of
 /// points cannot be, and use each point's mean. The bootstrap resamples sample rows.
-pub fn sobol(design: &SaltelliDesign, outputs: &[Vec<Option<f64>>]) -> SobolResult {
+pub fn sobol(
+    design: &SaltelliDesign,
+    outputs: &[Vec<Option<f64>>],
+    names: &[String],
+) -> SobolResult {
     let d = design.factors;
     let stride = design.stride();
     let mean = point_means(outputs);
@@ -182,7 +197,7 @@ pub fn sobol(design: &SaltelliDesign, outputs: &[Vec<Option<f64>>]) -> SobolResu
         (!noise.is_empty() && variance > 0.0).then(|| mean_of(&noise) / (2.0 * variance));
     let mut rng = Rng::new(BOOTSTRAP_SEED);
     let mut factors = Vec::with_capacity(d);
-    for column in &shift {
+    for (column, name) in shift.iter().zip(names) {
         // (yA, yB, yAB_i) per usable row, yAB_i as yA plus the paired difference.
         let triples: Vec<[f64; 3]> = rows
             .iter()
@@ -209,6 +224,7 @@ pub fn sobol(design: &SaltelliDesign, outputs: &[Vec<Option<f64>>]) -> SobolResu
         };
         let st = est(1);
         factors.push(SobolIndex {
+            factor: name.clone(),
             s1: est(0),
             above_noise: noise_floor.and_then(|f| st.ci.map(|ci| ci[0] > f)),
             st,
@@ -356,6 +372,11 @@ fn percentile_interval(boots: &[Vec<f64>], m: usize) -> [f64; 2] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Factor names `f0`, `f1`, ... for designs of `d` factors.
+    fn names(d: usize) -> Vec<String> {
+        (0..d).map(|i| format!("f{i}")).collect()
+    }
     use std::f64::consts::PI;
 
     /// Outputs of a deterministic function: one replicate per point.
@@ -389,7 +410,11 @@ mod tests {
             let x: Vec<f64> = u.iter().map(|u| -PI + 2.0 * PI * u).collect();
             x[0].sin() + a * x[1].sin().powi(2) + b * x[2].powi(4) * x[0].sin()
         };
-        let r = sobol(&design, &outputs_of(&design.points(), f));
+        let r = sobol(
+            &design,
+            &outputs_of(&design.points(), f),
+            &names(design.factors),
+        );
         for i in 0..3 {
             let got = &r.factors[i];
             assert!(
@@ -426,7 +451,11 @@ mod tests {
         let widths = [0.4, 10.0, 1.0];
         let design = MorrisDesign::new(3, 10, 4, 2);
         let f = |u: &[f64]| (0..3).map(|i| slopes[i] * widths[i] * u[i]).sum::<f64>();
-        let r = morris(&design, &outputs_of(&design.points(), f));
+        let r = morris(
+            &design,
+            &outputs_of(&design.points(), f),
+            &names(design.factors),
+        );
         for i in 0..3 {
             let m = &r.factors[i];
             let truth = slopes[i] * widths[i];
@@ -454,7 +483,7 @@ mod tests {
             .iter()
             .map(|x| (0..4).map(|_| Some(2.0 * x[0] + 0.3 * gauss())).collect())
             .collect();
-        let r = morris(&design, &outputs);
+        let r = morris(&design, &outputs, &names(design.factors));
         let expect = (2.0 / PI).sqrt() * (2.0_f64 * 0.09 / 4.0).sqrt() / (2.0 / 3.0);
         let floor = r.noise_floor.unwrap();
         assert!(
@@ -484,7 +513,7 @@ mod tests {
         for o in outputs.iter_mut().skip(1).step_by(3) {
             o[1] = None;
         }
-        let r = morris(&design, &outputs);
+        let r = morris(&design, &outputs, &names(design.factors));
         assert!(
             (r.factors[0].mu.value - 1.0).abs() < 1e-12,
             "{:?}",
@@ -508,7 +537,7 @@ mod tests {
         for o in outputs.iter_mut().skip(9) {
             o[0] = None;
         }
-        let r = morris(&design, &outputs);
+        let r = morris(&design, &outputs, &names(design.factors));
         assert_eq!(r.factors[0].effects + r.factors[1].effects, 6);
         assert!((r.factors[0].mu.value - 1.0).abs() < 1e-12);
     }

@@ -438,6 +438,15 @@ pub fn export_vtk(dir: &Path) -> Result<Vec<PathBuf>, ResultsError> {
     Ok(paths)
 }
 
+/// Why [`run_or_reuse`] has no case to give.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Engine(#[from] mudcrack_engine::EngineError),
+    #[error(transparent)]
+    Results(#[from] ResultsError),
+}
+
 /// The case of `scene` in `dir`: the one kept there if it ran the same scene (same content
 /// hash) and `rerun` is false, else run now and written there.
 pub fn run_or_reuse(
@@ -445,7 +454,7 @@ pub fn run_or_reuse(
     scene: &Scene,
     packings: &dyn mudcrack_engine::run::PackingStore,
     rerun: bool,
-) -> anyhow::Result<Summary> {
+) -> Result<Summary, RunError> {
     if !rerun
         && let Ok(s) = read_summary(dir)
         && s.content_hash == scene.content_hash()

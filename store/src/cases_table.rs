@@ -20,17 +20,41 @@
 //!   ...).
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
 use std::sync::Arc;
 
 use arrow_array::{
-    ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray, UInt64Array,
+    Array, ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray, UInt64Array,
 };
 use arrow_schema::{Field, Schema};
 use mudcrack_engine::scene::flatten_json;
 use parquet::arrow::ArrowWriter;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::Value;
 
-use crate::queue::CaseRow;
+use crate::results::ResultsError;
+
+/// One case of a sweep as its row of the table shows it (the service's queue holds more).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseRow {
+    pub id: i64,
+    pub sweep_id: i64,
+    pub index: i64,
+    pub point: i64,
+    pub replicate: i64,
+    pub seed: i64,
+    pub scene_hash: String,
+    pub engine_version: String,
+    /// The case's status by its name (`queued`, `running`, `done`, `failed`, `cancelled`).
+    pub status: String,
+    pub attempts: i64,
+    pub interruptions: i64,
+    pub reused_from: Option<i64>,
+    pub last_error: Option<String>,
+    /// Case metrics and cost (JSON objects), until the case is done `None`.
+    pub metrics: Option<Value>,
+    pub cost: Option<Value>,
+}
 
 /// Builds the Parquet file of `rows`; `scenes` holds each case's scene JSON by case id.
 pub fn to_parquet(rows: &[CaseRow], scenes: &[(i64, String)]) -> Result<Vec<u8>, String> {
@@ -65,7 +89,7 @@ pub fn to_parquet(rows: &[CaseRow], scenes: &[(i64, String)]) -> Result<Vec<u8>,
             "engine_version".into(),
             strs(rows, |r| Some(r.engine_version.clone())),
         ),
-        ("status".into(), strs(rows, |r| Some(r.status.to_string()))),
+        ("status".into(), strs(rows, |r| Some(r.status.clone()))),
         ("attempts".into(), ints(rows, |r| Some(r.attempts))),
         (
             "interruptions".into(),
@@ -169,10 +193,84 @@ fn json_column(values: &[Option<&Value>]) -> ArrayRef {
     }
 }
 
+/// One cell of a cases table, read back.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Cell {
+    Null,
+    Num(f64),
+    Bool(bool),
+    Str(String),
+}
+
+/// A cases table (any Parquet file of flat columns) read back: its columns, and its rows by
+/// column name.
+#[derive(Debug, Clone, Default)]
+pub struct Table {
+    pub columns: BTreeSet<String>,
+    pub rows: Vec<BTreeMap<String, Cell>>,
+}
+
+/// Reads a cases table (as `to_parquet` writes it, or any file of flat columns).
+pub fn read(path: &Path) -> Result<Table, ResultsError> {
+    let io = |e: std::io::Error| ResultsError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    };
+    let format = |e: parquet::errors::ParquetError| ResultsError::Format {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let builder = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).map_err(io)?)
+        .map_err(format)?;
+    // From the schema, so that a table without rows has its columns too.
+    let columns = builder
+        .schema()
+        .fields()
+        .iter()
+        .map(|f| f.name().clone())
+        .collect();
+    let mut rows = Vec::new();
+    for batch in builder.build().map_err(format)? {
+        let b = batch.map_err(|e| ResultsError::Format {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+        let schema = b.schema();
+        let mut out = vec![BTreeMap::new(); b.num_rows()];
+        for (i, field) in schema.fields().iter().enumerate() {
+            let col = b.column(i);
+            for (r, row) in out.iter_mut().enumerate() {
+                row.insert(field.name().clone(), cell(col.as_ref(), r));
+            }
+        }
+        rows.extend(out);
+    }
+    Ok(Table { columns, rows })
+}
+
+fn cell(a: &dyn Array, r: usize) -> Cell {
+    if a.is_null(r) {
+        return Cell::Null;
+    }
+    let any = a.as_any();
+    if let Some(x) = any.downcast_ref::<Float64Array>() {
+        Cell::Num(x.value(r))
+    } else if let Some(x) = any.downcast_ref::<Int64Array>() {
+        Cell::Num(x.value(r) as f64)
+    } else if let Some(x) = any.downcast_ref::<UInt64Array>() {
+        Cell::Num(x.value(r) as f64)
+    } else if let Some(x) = any.downcast_ref::<BooleanArray>() {
+        Cell::Bool(x.value(r))
+    } else if let Some(x) = any.downcast_ref::<StringArray>() {
+        Cell::Str(x.value(r).to_string())
+    } else {
+        Cell::Null
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::queue::CaseStatus;
     use arrow_array::Array;
     use arrow_schema::DataType;
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -185,27 +283,16 @@ mod tests {
             index: id - 1,
             point: id - 1,
             replicate: 0,
-            params: json!({}),
             seed: 7,
             scene_hash: format!("h{id}"),
             engine_version: "e".into(),
-            status: if metrics.is_some() {
-                CaseStatus::Done
-            } else {
-                CaseStatus::Queued
-            },
+            status: if metrics.is_some() { "done" } else { "queued" }.into(),
             attempts: 1,
-            max_attempts: 3,
             interruptions: 0,
-            progress: 1.0,
             last_error: None,
             reused_from: None,
-            result_dir: None,
             metrics,
             cost: None,
-            created_at: 0.0,
-            started_at: None,
-            finished_at: None,
         }
     }
 
@@ -226,7 +313,7 @@ mod tests {
             row(3, None),
         ];
         let bytes = to_parquet(&rows, &[]).unwrap();
-        let batch = ParquetRecordBatchReaderBuilder::try_new(axum::body::Bytes::from(bytes))
+        let batch = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(bytes))
             .unwrap()
             .build()
             .unwrap()
