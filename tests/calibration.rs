@@ -9,7 +9,7 @@ mod common;
 use std::time::{Duration, Instant};
 
 use common::*;
-use mudcrack::queue::{self, CaseStatus, calibrations};
+use mudcrack_service::queue::{self, CaseStatus, calibrations};
 use serde_json::{Value, json};
 
 /// A 6 x 3 mm specimen (50 particles): a tensile test takes well under a second.
@@ -284,15 +284,15 @@ async fn a_calibration_of_a_dead_process_goes_back_to_the_queue() {
         .await
         .unwrap();
     assert_eq!(claimed.map(|c| c.0), Some(id));
-    let me = mudcrack::runs::ServerRun::start(&dir).unwrap();
-    mudcrack::runs::recover_dead_runs(&db, &me, 3)
+    let me = mudcrack_service::runs::ServerRun::start(&dir).unwrap();
+    mudcrack_service::runs::recover_dead_runs(&db, &me, 3)
         .await
         .unwrap();
     let (row, _, _) = calibrations::get(&db, id).await.unwrap().unwrap();
     assert_eq!(row.status, CaseStatus::Queued);
     // And a live run's is left alone.
     calibrations::claim(&db, me.id(), "w0", 3.0).await.unwrap();
-    mudcrack::runs::recover_dead_runs(&db, &me, 3)
+    mudcrack_service::runs::recover_dead_runs(&db, &me, 3)
         .await
         .unwrap();
     let (row, _, _) = calibrations::get(&db, id).await.unwrap().unwrap();

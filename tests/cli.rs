@@ -1,11 +1,13 @@
 //! The `mudcrack` binary end to end, on scenes small enough to run in about a second.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use mudcrack::case::{self, Summary};
-use mudcrack::results;
 use mudcrack_engine::Scene;
+use mudcrack_store::case::{self, Summary};
+use mudcrack_store::results;
 
 /// A 6 mm x 3 mm bar (about 50 soil particles) dried to the end of the schedule: it breaks
 /// bonds of both modes, soil-soil and soil-base, within a second.
@@ -13,13 +15,8 @@ const TINY: [&str; 2] = ["sample.length_mm=6", "sample.height_mm=3"];
 const TINY_W_FINAL: &str = "drying.w_final_pct=16.4";
 
 fn mudcrack(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+    common::mudcrack_command()
         .args(args)
-        // `run` keeps packings in the user's cache by default: the tests' own, here.
-        .env(
-            "XDG_CACHE_HOME",
-            Path::new(env!("CARGO_TARGET_TMPDIR")).join("mudcrack-cli-cache"),
-        )
         .output()
         .expect("the mudcrack binary runs")
 }
@@ -196,7 +193,9 @@ fn rejected(bad: &str) -> String {
 fn unknown_parameter_is_rejected_by_name() {
     let err = rejected("sample.lenght_mm=6");
     assert!(
-        err.contains("sample.lenght_mm: is not a scene parameter"),
+        err.contains(
+            "sample.lenght_mm: is not a scene parameter (did you mean `sample.length_mm`?)"
+        ),
         "{err}"
     );
 }
@@ -469,7 +468,7 @@ fn an_output_path_that_cannot_be_written_fails_before_any_work_saying_so_once() 
         ),
     ];
     for (args, reason) in cases {
-        let child = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+        let child = common::mudcrack_command()
             .args(&args)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -497,7 +496,7 @@ fn an_output_path_that_cannot_be_written_fails_before_any_work_saying_so_once() 
 /// buffer) and returns its exit and stderr.
 fn with_stdout_closed(args: &[&str]) -> (std::process::ExitStatus, String) {
     use std::process::Stdio;
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+    let mut child = common::mudcrack_command()
         .args(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -540,7 +539,7 @@ fn log_lines_into_a_file_carry_no_colour_codes() {
     use std::process::Stdio;
     let dir = scratch("log-colour");
     let log = dir.join("serve.log");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+    let mut child = common::mudcrack_command()
         .args(["serve", "--bind", "127.0.0.1:0", "--workers", "1", "--data"])
         .arg(dir.join("data"))
         // Not NO_COLOR's doing: a file is not a terminal.
@@ -558,8 +557,12 @@ fn log_lines_into_a_file_carry_no_colour_codes() {
     child.kill().unwrap();
     child.wait().unwrap();
     let text = std::fs::read_to_string(&log).unwrap();
-    // The startup lines are written before the address is printed.
-    assert!(text.contains("listening on"), "{text}");
+    // The startup lines are written before the address is printed; the address is said once,
+    // on stdout, and the log names it as a field.
+    let addr = line.trim().strip_prefix("listening on ").unwrap();
+    assert!(text.contains("service started"), "{text}");
+    assert!(text.contains(&format!("addr={addr}")), "{text}");
+    assert!(!text.contains("listening on"), "{text}");
     assert!(text.contains("INFO"), "{text}");
     assert!(!text.contains("\x1b["), "{text:?}");
 }

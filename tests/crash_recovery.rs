@@ -34,7 +34,7 @@ fn spawn(dir: &Path) -> (Server, Api) {
         .append(true)
         .open(dir.with_extension("log"))
         .unwrap();
-    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
+    let mut cmd = common::mudcrack_command();
     cmd.args(["serve", "--bind", "127.0.0.1:0", "--workers", "2"])
         .args(["--lease-secs", "600"])
         .args(["--max-interruptions", &(KILLS + 1).to_string()])
@@ -77,7 +77,7 @@ fn temporaries(dir: &Path) -> Vec<String> {
 }
 
 async fn integrity_check(dir: &Path) -> String {
-    let db = mudcrack::queue::open(dir).await.unwrap();
+    let db = mudcrack_service::queue::open(dir).await.unwrap();
     let row: (String,) = sqlx::query_as("PRAGMA integrity_check")
         .fetch_one(&db)
         .await
@@ -196,7 +196,7 @@ async fn a_process_stopped_longer_than_its_lease_does_not_charge_its_own_running
     // process's own live workers has expired. Its reaper must not take them for hung
     // workers (which charges an attempt, and fails the case after three such pauses).
     let dir = scratch("sigstop");
-    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
+    let mut cmd = common::mudcrack_command();
     cmd.args(["serve", "--bind", "127.0.0.1:0", "--workers", "1"])
         // As in `service.rs`: short, but long enough that a heartbeat delayed on a loaded
         // 2-core machine does not lose the lease by itself.

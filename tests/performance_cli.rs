@@ -1,10 +1,12 @@
 //! `mudcrack bench`, `mudcrack fidelity` and packing reuse, end to end through the binary on
 //! scenes of a few dozen particles.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-use mudcrack::case;
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
+use mudcrack_store::case;
 
 const TINY: [&str; 3] = [
     "--set=sample.length_mm=6",
@@ -22,7 +24,7 @@ fn scratch_cache() -> PathBuf {
 }
 
 fn mudcrack_with_cache(args: &[&str], cache_home: &Path) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+    let out = common::mudcrack_command()
         .args(args)
         .env("XDG_CACHE_HOME", cache_home)
         .output()

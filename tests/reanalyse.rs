@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 use std::time::{Duration, SystemTime};
 
-use mudcrack::case::{self, Summary};
-use mudcrack::results;
+use mudcrack_store::case::{self, Summary};
+use mudcrack_store::results;
 use serde_json::{Value, json};
 
 mod common;
@@ -32,7 +32,7 @@ async fn run_sweep(app: &Api, name: &str, base: Value) -> Value {
 async fn reanalyse(dir: &Path) -> Output {
     let dir = dir.to_path_buf();
     let out = tokio::task::spawn_blocking(move || {
-        std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+        common::mudcrack_command()
             .arg("reanalyse")
             .arg("--data")
             .arg(dir)
@@ -93,7 +93,7 @@ async fn reanalyse_restores_stale_metrics_and_a_second_run_changes_nothing() {
 
     // Spoil all three stores: the database (every case, the tensile one too), the summary's
     // metrics and the crack table.
-    let db = mudcrack::queue::open(&data).await.unwrap();
+    let db = mudcrack_service::queue::open(&data).await.unwrap();
     sqlx::query("UPDATE jobs SET metrics = json_set(metrics, '$.main_cracks', 99)")
         .execute(&db)
         .await
@@ -162,7 +162,7 @@ async fn reanalyse_restores_stale_metrics_and_a_second_run_changes_nothing() {
 #[test]
 fn reanalyse_without_a_database_is_refused_and_creates_none() {
     let data = scratch("reanalyse-missing");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+    let out = common::mudcrack_command()
         .args(["reanalyse", "--data"])
         .arg(data.join("typo"))
         .output()

@@ -7,7 +7,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
-use mudcrack::sweep::SweepSpec;
+use mudcrack_service::sweep::SweepSpec;
 use mudcrack_study::report::{At, Claim, STUDIES, value_label};
 
 /// Kills the service when the test ends, passed or not.
@@ -30,7 +30,7 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn spawn_service(data: &Path) -> (Service, String) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_mudcrack"));
+    let mut cmd = common::mudcrack_command();
     cmd.args(["serve", "--bind", "127.0.0.1:0", "--workers", "2"])
         .arg("--data")
         .arg(data)
@@ -72,7 +72,7 @@ fn small_studies_run_through_the_service_script_and_report() {
     // within a minute or two of CPU: a 6 x 3 mm bar still forms main cracks often enough to
     // exercise the crack tables, and a 5 x 3 mm tensile specimen still peaks and fails.
     let small_base = r#""sample.length_mm": 6, "sample.height_mm": 3, "numerics.drying_speedup": 20, "tensile.length_mm": 5, "tensile.width_mm": 3, "tensile.grip_mm": 1"#;
-    let status = Command::new("bash")
+    let script = Command::new("bash")
         .arg(repo.join("examples/reproduce.sh"))
         .arg("--small")
         .arg("--out")
@@ -81,9 +81,16 @@ fn small_studies_run_through_the_service_script_and_report() {
         .env("MUDCRACK_SMALL_BASE", small_base)
         .env("MUDCRACK_SMALL_REPLICATES", "2")
         .env("MUDCRACK_TIMEOUT_SECS", "900")
-        .status()
+        // Its progress lines are shown only if it fails: cargo test's output is the tests'.
+        .output()
         .expect("bash runs");
-    assert!(status.success(), "reproduce.sh failed: {status:?}");
+    assert!(
+        script.status.success(),
+        "reproduce.sh failed: {:?}\n{}{}",
+        script.status,
+        String::from_utf8_lossy(&script.stdout),
+        String::from_utf8_lossy(&script.stderr)
+    );
     drop(service);
 
     // What the script collected.
@@ -128,7 +135,7 @@ fn small_studies_run_through_the_service_script_and_report() {
     // The report.
     let docs = root.join("docs");
     let md_path = docs.join("REPRODUCTION.md");
-    let run = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+    let run = common::mudcrack_command()
         .arg("report")
         .arg("--input")
         .arg(&out)
@@ -256,7 +263,7 @@ fn small_studies_run_through_the_service_script_and_report() {
 
     // The same input gives the same document and pictures.
     let again = docs.join("again.md");
-    let run2 = Command::new(env!("CARGO_BIN_EXE_mudcrack"))
+    let run2 = common::mudcrack_command()
         .arg("report")
         .arg("--input")
         .arg(&out)

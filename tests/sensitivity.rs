@@ -65,6 +65,17 @@ async fn a_tiny_morris_sweep_runs_to_done_and_its_sensitivity_has_every_index() 
     assert_eq!(m[0]["cases_with_value"], json!(18));
     // Two replicates per point: the seeds' scatter is measured, so there is a floor.
     assert!(m[0]["noise_floor"].as_f64().unwrap() >= 0.0, "{}", m[0]);
+    // Each entry names its factor, in the order of the top-level list.
+    let named: Vec<&Value> = m[0]["factors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| &f["factor"])
+        .collect();
+    assert_eq!(
+        named,
+        v["factors"].as_array().unwrap().iter().collect::<Vec<_>>()
+    );
     for f in m[0]["factors"].as_array().unwrap() {
         assert_eq!(f["effects"], json!(3), "one effect per trajectory: {f}");
         let mu_star = f["mu_star"]["value"].as_f64().unwrap();
@@ -96,7 +107,7 @@ async fn a_tiny_morris_sweep_runs_to_done_and_its_sensitivity_has_every_index() 
         ))
         .await;
     assert_eq!(st, 200);
-    let batch = ParquetRecordBatchReaderBuilder::try_new(axum::body::Bytes::from(bytes))
+    let batch = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(bytes))
         .unwrap()
         .build()
         .unwrap()

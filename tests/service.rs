@@ -7,8 +7,8 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use arrow_array::{Array, Float64Array, Int64Array, StringArray};
-use mudcrack::queue::CaseStatus;
-use mudcrack::serve;
+use mudcrack_service::queue::CaseStatus;
+use mudcrack_service::serve;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Value, json};
 
@@ -47,7 +47,7 @@ async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
         .get_bytes(&format!("/api/sweeps/{id}/results.parquet"))
         .await;
     assert_eq!(st, 200);
-    let reader = ParquetRecordBatchReaderBuilder::try_new(axum::body::Bytes::from(bytes))
+    let reader = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(bytes))
         .unwrap()
         .build()
         .unwrap();
@@ -287,6 +287,21 @@ async fn bad_inputs_get_4xx_naming_the_field_and_store_nothing() {
         assert_eq!(v["field"].as_str(), Some(*field), "{shown}: {v}");
         assert!(v["error"].is_string() && v["reason"].is_string(), "{v}");
     }
+    // A misspelt name is answered with the parameter it is nearest to.
+    let (_, v) = app
+        .post_json(
+            "/api/sweeps",
+            br#"{"name": "x", "vary": {"base.bond_factr": [1, 2]}}"#,
+        )
+        .await;
+    assert_eq!(v["field"], "vary.base.bond_factr", "{v}");
+    assert!(
+        v["reason"]
+            .as_str()
+            .unwrap()
+            .contains("did you mean `base.bond_factor`?"),
+        "{v}"
+    );
     for path in [
         "/api/sweeps/99",
         "/api/sweeps/99/cases",
@@ -540,7 +555,7 @@ async fn off_loopback_the_service_needs_a_token() {
 
 /// Starts the real binary on port 0 and returns it with a client of the address it printed.
 fn spawn_binary(dir: &Path) -> (std::process::Child, Api) {
-    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
+    let mut cmd = common::mudcrack_command();
     cmd.args([
         "serve",
         "--bind",
@@ -629,8 +644,10 @@ async fn sigterm_hands_running_cases_back_to_the_queue() {
     let exit = child.wait().unwrap();
     assert!(exit.success(), "{exit:?}");
     // Nothing is left running and no attempt was spent on the interrupted case.
-    let db = mudcrack::queue::open(&dir).await.unwrap();
-    let rows = mudcrack::queue::sweep_cases(&db, id, None).await.unwrap();
+    let db = mudcrack_service::queue::open(&dir).await.unwrap();
+    let rows = mudcrack_service::queue::sweep_cases(&db, id, None)
+        .await
+        .unwrap();
     assert_eq!(rows.len(), 8);
     for r in &rows {
         assert!(

@@ -10,9 +10,9 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use mudcrack::exec::ExecutorConfig;
-use mudcrack::exec::slurm::SlurmConfig;
-use mudcrack::serve::ServeConfig;
+use mudcrack_service::exec::ExecutorConfig;
+use mudcrack_service::exec::slurm::SlurmConfig;
+use mudcrack_service::serve::ServeConfig;
 use serde_json::{Value, json};
 
 mod common;
@@ -309,7 +309,7 @@ async fn cancelling_a_running_case_cancels_its_slurm_task() {
 /// Starts `mudcrack serve --executor slurm` on `dir`; returns it and a client of it.
 fn spawn_slurm_binary(dir: &Path, log: &str) -> (std::process::Child, Api) {
     let log = std::fs::File::create(dir.join(log)).unwrap();
-    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
+    let mut cmd = common::mudcrack_command();
     cmd.args(["serve", "--bind", "127.0.0.1:0", "--executor", "slurm"])
         .args(["--slurm-partition", &partition()])
         .arg("--shared-dir")
@@ -378,24 +378,24 @@ async fn killed_and_restarted_mid_sweep_every_case_is_done_once() {
 #[ignore = "needs a Slurm node: eval \"$(bash .ci/slurm-up.sh)\", then cargo test -- --include-ignored"]
 async fn an_array_recorded_but_not_confirmed_is_attached_once_or_submitted() {
     let _node = NODE.lock().await;
-    use mudcrack::queue::slurm as db;
+    use mudcrack_service::queue::slurm as db;
     let dir = scratch("slurm-recover");
     let slurm = slurm_config(&dir);
     // As a service killed mid-submission leaves it: two cases claimed into two arrays; the
     // first one's sbatch ran but its job id was never stored, the second never ran sbatch.
-    let store = mudcrack::queue::open(&dir).await.unwrap();
-    let spec = mudcrack::sweep::SweepSpec::from_value(sweep_spec("recover", 2)).unwrap();
-    let sweep = mudcrack::queue::create_sweep(&store, &spec, &spec.expand(10).unwrap(), 0.0)
+    let store = mudcrack_service::queue::open(&dir).await.unwrap();
+    let spec = mudcrack_service::sweep::SweepSpec::from_value(sweep_spec("recover", 2)).unwrap();
+    let sweep = mudcrack_service::sweep::create(&store, &spec, &spec.expand(10).unwrap(), 0.0)
         .await
         .unwrap();
     let shared = slurm.shared_dir.join("arrays");
     std::fs::create_dir_all(&shared).unwrap();
     std::fs::write(
         slurm.shared_dir.join("mudcrack-task.sh"),
-        mudcrack::exec::slurm::JOB_SCRIPT,
+        mudcrack_service::exec::slurm::JOB_SCRIPT,
     )
     .unwrap();
-    let now = mudcrack::queue::now();
+    let now = mudcrack_service::queue::now();
     let first = shared.join(format!("recover-a-{}", std::process::id()));
     let second = shared.join(format!("recover-b-{}", std::process::id()));
     let (a, _) = db::claim_batch(&store, 1, &first.to_string_lossy(), now)

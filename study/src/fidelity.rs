@@ -17,11 +17,10 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::Context;
-use mudcrack_engine::cracks::CaseMetrics;
-use mudcrack_engine::outcome::Cost;
 use mudcrack_engine::run::{PackingStore, desiccation_spec};
 use mudcrack_engine::sample::{self, DepositionInputs};
 use mudcrack_engine::{Control, Scene};
+use mudcrack_store::case::{self, Summary};
 use serde::Serialize;
 
 use mudcrack_charts::{Chart, LegendAt, Marker, Scale, Series, Style};
@@ -51,30 +50,6 @@ pub struct FidelityArgs {
     /// Particle-steps per timed repetition when measuring each setting's time per step.
     #[arg(long, default_value_t = 2.0e7)]
     pub work: f64,
-}
-
-/// What fidelity reads of a finished case.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CaseRecord {
-    pub metrics: Option<CaseMetrics>,
-    /// Bonds broken in all (micro-cracks).
-    pub bonds_broken: u64,
-    pub cost: Cost,
-}
-
-/// Where fidelity's cases are run and kept. The `mudcrack` binary passes the service's case
-/// directories (summary.json, Parquet tables, pictures): this crate cannot depend on the
-/// service, whose package holds the binary that depends on this crate.
-pub trait CaseStore: Sync {
-    /// The case of `scene` in `dir`: the one kept there if its scene is the same and
-    /// `rerun` is false, else run now (with settled packings from `packings`) and kept.
-    fn run_or_reuse(
-        &self,
-        dir: &Path,
-        scene: &Scene,
-        packings: &dyn PackingStore,
-        rerun: bool,
-    ) -> anyhow::Result<CaseRecord>;
 }
 
 /// Turns of the per-step timing (see [`fidelity`]).
@@ -118,7 +93,7 @@ pub const METRICS: &[(&str, Option<f64>)] = &[
     ("bonds broken", None),
 ];
 
-fn metric_values(s: &CaseRecord) -> [f64; 5] {
+fn metric_values(s: &Summary) -> [f64; 5] {
     let m = s.metrics.as_ref();
     let cracks = m.map(|m| m.cracks.as_slice()).unwrap_or(&[]);
     let angle = if cracks.is_empty() {
@@ -131,7 +106,7 @@ fn metric_values(s: &CaseRecord) -> [f64; 5] {
         angle,
         m.and_then(|m| m.first_microcrack_w_pct).unwrap_or(f64::NAN),
         m.and_then(|m| m.mean_width_mm).unwrap_or(0.0),
-        s.bonds_broken as f64,
+        s.microcracks.total as f64,
     ]
 }
 
@@ -177,7 +152,6 @@ pub fn fidelity(
     args: &FidelityArgs,
     base: &Scene,
     store: &dyn PackingStore,
-    cases: &dyn CaseStore,
 ) -> anyhow::Result<FidelityReport> {
     anyhow::ensure!(
         args.seeds.len() >= 2,
@@ -215,14 +189,13 @@ pub fn fidelity(
     let summaries = on_workers(
         args.jobs,
         &work,
-        |(label, scene)| -> anyhow::Result<CaseRecord> {
+        |(label, scene)| -> anyhow::Result<Summary> {
             let dir = args
                 .out
                 .join("cases")
                 .join(label)
                 .join(format!("seed{}", scene.seed));
-            let summary = cases
-                .run_or_reuse(&dir, scene, store, args.rerun)
+            let summary = case::run_or_reuse(&dir, scene, store, args.rerun)
                 .with_context(|| format!("{label}, seed {}", scene.seed))?;
             eprintln!(
                 "{label:>18} seed {}: {:.1} s, {} main cracks",
@@ -313,7 +286,7 @@ fn on_workers<T: Sync, R: Send>(
 
 fn tabulate(
     args: &FidelityArgs,
-    summaries: &[CaseRecord],
+    summaries: &[Summary],
     deposition_seconds: Vec<f64>,
     step_seconds: &[f64],
 ) -> FidelityReport {
@@ -388,7 +361,7 @@ fn tabulate(
     }
 }
 
-fn steps_mean(cases: &[CaseRecord]) -> f64 {
+fn steps_mean(cases: &[Summary]) -> f64 {
     cases.iter().map(|c| c.cost.steps as f64).sum::<f64>() / cases.len() as f64
 }
 

@@ -11,3 +11,4 @@ pub mod bench;
 pub mod fidelity;
 pub mod radial;
 pub mod report;
+pub mod verify;

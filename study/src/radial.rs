@@ -97,6 +97,18 @@ impl Figure {
         Figure::FirstW,
     ];
 
+    /// The figure's name in the report's tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            Figure::FromBase => "(a) share of main cracks from the base",
+            Figure::Correlation => "(b) correlation of angle with the lower end's position",
+            Figure::OuterOutward => "(b) share of outer-quarter cracks leaning outward >= 20 deg",
+            Figure::MiddleVertical => "(b) share of middle-half cracks within 15 deg of vertical",
+            Figure::PerSeed => "(c) main cracks per seed",
+            Figure::FirstW => "(c) w at the first main crack (%)",
+        }
+    }
+
     pub fn of(self, s: &Signature) -> f64 {
         match self {
             Figure::FromBase => s.from_base,

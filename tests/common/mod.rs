@@ -9,7 +9,7 @@ use std::ops::Deref;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use mudcrack::serve::{self, ServeConfig, ServeError};
+use mudcrack_service::serve::{self, ServeConfig, ServeError};
 use reqwest::header::{ACCEPT, CONTENT_TYPE, HeaderMap};
 use reqwest::{Method, Response};
 use serde_json::{Value, json};
@@ -19,6 +19,19 @@ pub const TINY_BASE: &str =
 
 pub fn tiny_base() -> Value {
     serde_json::from_str(TINY_BASE).unwrap()
+}
+
+/// The `mudcrack` binary under test, with the tests' own cache: `run` keeps packings in the
+/// user's cache by default (`$XDG_CACHE_HOME/mudcrack/packings`), and a test must not write
+/// there. Every test starts the binary through this (`.ci/run` checks that none does
+/// otherwise).
+pub fn mudcrack_command() -> std::process::Command {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_mudcrack"));
+    cmd.env(
+        "XDG_CACHE_HOME",
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join("mudcrack-test-cache"),
+    );
+    cmd
 }
 
 /// A fresh, empty directory under cargo's per-target scratch directory.
