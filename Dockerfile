@@ -4,10 +4,12 @@ FROM rust:1-bookworm AS build
 WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 COPY engine engine
+COPY store store
 # The calibration plot's charts, a dependency of the service.
 COPY charts charts
 COPY server server
 COPY study study
+COPY cli cli
 # The studies' prose, compiled into `mudcrack report`.
 COPY examples/studies examples/studies
 COPY migrations migrations

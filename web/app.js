@@ -373,7 +373,8 @@ function sweepPage(root, id) {
       renderTable();
       renderThumbs();
       renderPlot();
-      sens.refresh(metricKeys(), metricVaries);
+      // Only a sensitivity design has indices: a grid sweep's page asks for none.
+      if (sweep.mode === 'morris' || sweep.mode === 'sobol') sens.refresh(metricKeys(), metricVaries);
     } catch (e) {
       if (alive) setChildren(head, errorBox(e));
     }
@@ -591,10 +592,9 @@ function sensitivityPanel(box, id) {
     const table = h('table', { class: 'grid', id: 'sens-table' },
       h('thead', {}, h('tr', {}, h('th', {}, 'factor'), cols.map(([, l]) => h('th', { class: 'num' }, `${l} [95 %]`)),
         h('th', { class: 'num' }, morris ? 'effects' : 'rows'), h('th', {}, 'above noise'))),
-      h('tbody', {}, r.factors.map((f, i) => {
-        const ix = m.factors[i];
+      h('tbody', {}, m.factors.map((ix) => {
         const above = ix.above_noise === null ? '–' : (ix.above_noise ? 'yes' : 'no');
-        return h('tr', { class: ix.above_noise === false ? 'within-noise' : '' }, h('td', {}, f),
+        return h('tr', { class: ix.above_noise === false ? 'within-noise' : '' }, h('td', {}, ix.factor),
           cols.map(([k]) => h('td', { class: 'num' }, est(ix[k]))),
           h('td', { class: 'num' }, morris ? ix.effects : ix.rows), h('td', {}, above));
       })));

@@ -59,6 +59,11 @@ const BAD_SWEEP = {
 
 let server, serverLog = '', base, dataDir, browser, page, sweepId, cases;
 const pageErrors = [];
+// The answers of 400 or more that a test provokes on purpose; any other is an error.
+const EXPECTED_FAILURES = [
+  { method: 'POST', path: /^\/api\/sweeps$/, status: 422 }, // the bad sweep of the submit form
+  { method: 'POST', path: /^\/api\/calibrations$/, status: 422 }, // the bad calibration
+];
 
 function freePort() {
   return new Promise((ok, fail) => {
@@ -111,7 +116,17 @@ before(async () => {
   });
   page = await browser.newPage({ viewport: { width: 1280, height: 900 } });
   page.on('pageerror', (e) => pageErrors.push(`pageerror: ${e.message}`));
+  // The browser logs every failed request as "Failed to load resource"; those are judged by
+  // their responses below, so that an expected one is no error and any other is.
   page.on('console', (m) => { if (m.type() === 'error' && !/Failed to load resource/.test(m.text())) pageErrors.push(`console: ${m.text()}`); });
+  page.on('response', (r) => {
+    if (r.status() < 400) return;
+    const { pathname } = new URL(r.url());
+    const method = r.request().method();
+    if (!EXPECTED_FAILURES.some((e) => e.method === method && e.path.test(pathname) && e.status === r.status())) {
+      pageErrors.push(`response: ${method} ${pathname} answered ${r.status()}`);
+    }
+  });
   page.setDefaultTimeout(20000);
 });
 
