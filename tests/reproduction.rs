@@ -373,15 +373,19 @@ async fn crack_origins_counts_the_main_cracks_of_a_sweep() {
         "replicates": 3
     });
     let id = app.submit(spec).await;
-    app.wait_finished(id, std::time::Duration::from_secs(600))
+    let status = app
+        .wait_finished(id, std::time::Duration::from_secs(600))
         .await;
+    assert_eq!(status["counts"]["done"], serde_json::json!(6), "{status}");
     let (mut cracks, mut from_band) = (0, 0);
     let (_, cases) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
     for case in cases.as_array().expect("a list of cases") {
         let (_, list) = app
             .get_json(&format!("/api/cases/{}/cracks", case["id"]))
             .await;
-        let list = list.as_array().expect("a list of cracks");
+        let list = list
+            .as_array()
+            .unwrap_or_else(|| panic!("case {}: {list}", case["id"]));
         cracks += list.len();
         from_band += list
             .iter()

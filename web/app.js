@@ -152,12 +152,13 @@ function wallTime(c) {
 
 /** The metrics a person looks at first, in this order, when the case has them. */
 const MAIN_METRICS = [
-  'main_cracks', 'mean_width_mm', 'max_width_mm', 'first_microcrack_w_pct', 'microcracks',
-  'microcracks_total', 'edge_curling_mm', 'volumetric_strain', 'sigma_t_kpa', 'e_mpa',
+  'main_cracks', 'mean_width_mm', 'max_width_mm', 'first_microcrack_w_pct',
+  'first_main_crack_w_pct', 'second_main_crack_w_pct', 'microcracks', 'microcracks_total',
+  'edge_curling_mm', 'volumetric_strain', 'sigma_t_kpa', 'e_mpa',
 ];
 
 /** The metrics of the cases table, when the cases have them. */
-const TABLE_METRICS = ['main_cracks', 'mean_width_mm', 'first_microcrack_w_pct', 'microcracks', 'microcracks_total', 'edge_curling_mm', 'sigma_t_kpa', 'e_mpa'];
+const TABLE_METRICS = ['main_cracks', 'mean_width_mm', 'first_microcrack_w_pct', 'first_main_crack_w_pct', 'microcracks', 'microcracks_total', 'edge_curling_mm', 'sigma_t_kpa', 'e_mpa'];
 
 /** A dotted_snake label that may wrap after its dots and underscores. */
 function breakable(label) {
@@ -350,10 +351,13 @@ function sweepPage(root, id) {
   const thumbs = h('div', { class: 'thumbs', id: 'thumbs' });
   // Shown once the API says this is a morris or sobol sweep.
   const sensBox = h('section', { id: 'sensitivity', hidden: true });
+  // Shown once the API says this is a target sweep.
+  const targetBox = h('section', { id: 'target', hidden: true });
   root.append(
     h('p', { class: 'crumbs' }, h('a', { href: '#/' }, 'Sweeps'), ' / ', `sweep ${id}`),
     head,
     sensBox,
+    targetBox,
     h('section', {}, h('h2', {}, 'Metric against parameter'), plotControls, plotBox,
       h('p', { class: 'muted small' }, 'Points: the mean over replicates (seeds) of a parameter point; band: their min–max spread.')),
     h('section', {}, h('h2', {}, 'Final crack patterns'), h('p', { class: 'muted small' }, 'In parameter order, as the paper’s Figs. 14–19.'), thumbs),
@@ -362,6 +366,7 @@ function sweepPage(root, id) {
   let plot = null;
   let alive = true;
   const sens = sensitivityPanel(sensBox, id);
+  const target = targetPanel(targetBox, id);
 
   const refresh = async () => {
     try {
@@ -375,6 +380,7 @@ function sweepPage(root, id) {
       renderPlot();
       // Only a sensitivity design has indices: a grid sweep's page asks for none.
       if (sweep.mode === 'morris' || sweep.mode === 'sobol') sens.refresh(metricKeys(), metricVaries);
+      if (sweep.mode === 'target') target.refresh();
     } catch (e) {
       if (alive) setChildren(head, errorBox(e));
     }
@@ -527,7 +533,86 @@ function sweepPage(root, id) {
 
   refresh();
   const unsub = live.subscribe(throttle(refresh, 1000));
-  return () => { alive = false; unsub(); if (plot) plot.destroy(); sens.destroy(); };
+  return () => { alive = false; unsub(); if (plot) plot.destroy(); sens.destroy(); target.destroy(); };
+}
+
+// ---------------------------------------------------------------------------------------
+// The search of a target sweep (GET /api/sweeps/ID/target)
+
+const TARGET_STATES = {
+  running: 'running', converged: 'converged', not_bracketed: 'not bracketed',
+  not_monotone: 'not monotone', budget_spent: 'budget spent', cancelled: 'cancelled',
+};
+
+/**
+ * Draws into `box` the search: the metric's seed mean against the factor at every point
+ * run, with its 95 % interval, the target line and the estimate with its interval (on the
+ * target line), then the state, the notes and a table of the points.
+ */
+function targetPanel(box, id) {
+  const state = { busy: false, again: false, plot: null };
+  const destroy = () => { if (state.plot) { state.plot.destroy(); state.plot = null; } };
+
+  async function refresh() {
+    if (state.busy) { state.again = true; return; }
+    state.busy = true;
+    try {
+      render(await api(`/api/sweeps/${id}/target`));
+    } catch (e) {
+      box.hidden = false;
+      setChildren(box, h('h2', {}, 'Target search'), errorBox(e));
+    } finally {
+      state.busy = false;
+    }
+    if (state.again) { state.again = false; refresh(); }
+  }
+
+  function render(t) {
+    destroy();
+    box.hidden = false;
+    const est = t.estimate;
+    const summary = h('p', { id: 'target-summary' },
+      h('strong', {}, TARGET_STATES[t.state] || t.state), ' · ',
+      `${t.metric} = ${fmtNum(t.target)} at ${t.factor} `,
+      est ? h('strong', {}, `${fmtNum(est.value, 4)} [${fmtNum(est.ci[0], 4)}, ${fmtNum(est.ci[1], 4)}]`) : '–',
+      ` · ${t.points.length} of ${t.budget} points · tolerance ${fmtNum(t.tolerance)}`,
+      t.open_cases ? ` · ${t.open_cases} case(s) to finish` : '');
+    const notes = t.notes.length ? h('ul', { class: 'muted small', id: 'target-notes' }, t.notes.map((n) => h('li', {}, n))) : null;
+    const plotBox = h('div', { class: 'plot', id: 'target-plot' });
+    const rows = [...t.points].sort((a, b) => a.value - b.value);
+    const table = h('table', { class: 'grid', id: 'target-table' },
+      h('thead', {}, h('tr', {}, h('th', {}, 'point'), h('th', { class: 'num' }, t.factor),
+        h('th', { class: 'num' }, 'mean [95 %]'), h('th', { class: 'num' }, 'with a value'),
+        h('th', { class: 'num' }, 'undefined'), h('th', { class: 'num' }, 'failed'), h('th', {}, 'cases'))),
+      h('tbody', {}, rows.map((p) => h('tr', {}, h('td', {}, p.point), h('td', { class: 'num' }, fmtNum(p.value, 4)),
+        h('td', { class: 'num' }, p.mean === null ? '–' : `${fmtNum(p.mean)}${p.ci ? ` [${fmtNum(p.ci[0])}, ${fmtNum(p.ci[1])}]` : ''}`),
+        h('td', { class: 'num' }, p.defined), h('td', { class: 'num' }, p.undefined), h('td', { class: 'num' }, p.failed),
+        h('td', {}, p.cases.flatMap((c, i) => [i ? ' ' : '', h('a', { href: `#/cases/${c}` }, String(c))]))))));
+    setChildren(box, h('h2', {}, 'Target search'), summary, notes, plotBox,
+      h('p', { class: 'muted small' }, 'Points: the seed mean at each value run, whiskers its 95 % interval; dashed: the target; on it, the estimate and its 95 % interval.'),
+      table);
+    const xs = [...new Set([...rows.map((p) => p.value), ...(est ? [est.value, est.ci[0], est.ci[1]] : [])])].sort((a, b) => a - b);
+    if (!xs.length) return;
+    const at = (x) => rows.find((p) => p.value === x);
+    const col = (f) => xs.map((x) => { const p = at(x); return p ? f(p) : null; });
+    const onRoot = (x) => (est && x >= est.ci[0] && x <= est.ci[1] ? t.target : null);
+    const data = [xs, col((p) => p.mean), col((p) => (p.ci ? p.ci[0] : null)), col((p) => (p.ci ? p.ci[1] : null)),
+      xs.map(() => t.target), xs.map(onRoot)];
+    const width = Math.max(320, Math.min(1100, box.clientWidth || 800));
+    state.plot = new uPlot({
+      width, height: 300,
+      scales: { x: { time: false, distr: t.log ? 3 : 1 } },
+      axes: [{ label: t.factor }, { label: t.metric, size: 70 }],
+      series: [{},
+        { label: 'mean', stroke: '#1f77b4', width: 0, points: { size: 8 } },
+        { label: 'low 95 %', stroke: '#1f77b4', dash: [2, 3], width: 1, points: { size: 4 }, spanGaps: true },
+        { label: 'high 95 %', stroke: '#1f77b4', dash: [2, 3], width: 1, points: { size: 4 }, spanGaps: true },
+        { label: 'target', stroke: '#888', dash: [6, 4], width: 1, points: { show: false } },
+        { label: 'estimate [95 %]', stroke: '#d62728', width: 3, points: { size: 6 }, spanGaps: false }],
+    }, data, plotBox);
+  }
+
+  return { refresh, destroy };
 }
 
 // ---------------------------------------------------------------------------------------

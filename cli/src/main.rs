@@ -14,6 +14,7 @@ mod render;
 mod run;
 mod serve;
 mod study;
+mod target;
 mod verify;
 
 use common::BadInput;
@@ -73,6 +74,9 @@ enum Command {
     /// Read another code's run of a start state (broken bonds, final state) into a new case
     /// directory, which `analyse` measures as any case.
     ImportPeer(verify::ImportArgs),
+    /// A target sweep's search from the data directory: its state, the estimate with its
+    /// 95 % interval, and every point run (what `GET /api/sweeps/{id}/target` answers).
+    Target(target::TargetArgs),
     /// The engine against another code: exact cases, their traces, and comparisons.
     #[command(subcommand)]
     Verify(verify::VerifyCommand),
@@ -97,6 +101,7 @@ fn main() -> ExitCode {
         Command::Export(args) => verify::export(&args),
         Command::ImportPeer(args) => verify::import(&args),
         Command::Verify(cmd) => verify::verify(&cmd),
+        Command::Target(args) => target::target(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -154,7 +154,9 @@ pub struct CrackSet {
 
 /// One case summed up. Lengths a person reads are in mm, positions in m (the frame of the
 /// micro-crack log); `None` where the quantity is undefined (no crack, no series, ...).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+// `Default` gives every field's name to whoever lists the metrics (the service's target
+// sweeps check a metric's name against it).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct CaseMetrics {
     pub main_cracks: u32,
     pub bottom_initiated_cracks: u32,
@@ -169,6 +171,14 @@ pub struct CaseMetrics {
     pub first_microcrack_y_m: Option<f64>,
     /// Mean water content at the first soil-base break.
     pub first_debonding_w_pct: Option<f64>,
+    /// Mean water content at the initiation of the first and the second main crack, in
+    /// order of initiation (the paper's Fig. 8: 24.5 % and 24.1 %). Summaries written
+    /// before these two existed lack them and read null until `mudcrack reanalyse`
+    /// recomputes them.
+    #[serde(default)]
+    pub first_main_crack_w_pct: Option<f64>,
+    #[serde(default)]
+    pub second_main_crack_w_pct: Option<f64>,
     /// Soil-soil micro-cracks, all and by mode.
     pub microcracks: u32,
     pub tension_microcracks: u32,
@@ -253,6 +263,8 @@ pub fn analyse(scene: &Scene, outcome: &Outcome) -> CaseMetrics {
         first_microcrack_x_m: first.map(|m| m.x_m),
         first_microcrack_y_m: first.map(|m| m.y_m),
         first_debonding_w_pct: set.first_debonding.map(|k| log[k].w_pct),
+        first_main_crack_w_pct: set.cracks.first().map(|c| c.initiation_w_pct),
+        second_main_crack_w_pct: set.cracks.get(1).map(|c| c.initiation_w_pct),
         microcracks: set.tension + set.shear,
         tension_microcracks: set.tension,
         shear_microcracks: set.shear,

@@ -743,6 +743,9 @@ fn analyse_sums_up_a_case() {
     assert!(close(m.first_microcrack_time_s.unwrap(), 0.5, 1e-12));
     assert!(close(m.first_microcrack_w_pct.unwrap(), 23.7, 1e-12));
     assert!(close(m.first_debonding_w_pct.unwrap(), 25.2, 1e-12));
+    // The one main crack starts with that break; there is no second.
+    assert!(close(m.first_main_crack_w_pct.unwrap(), 23.7, 1e-12));
+    assert_eq!(m.second_main_crack_w_pct, None);
     assert_eq!((m.bottom_strain, m.top_strain), (Some(-0.01), Some(-0.05)));
     assert!(
         close(m.edge_curling_mm.unwrap(), 0.3, 1e-9),

@@ -103,6 +103,7 @@ mod tests {
     fn the_integer_fields_are_read_off_the_derived_schemas() {
         let (scalars, arrays) = integer_fields::<crate::sweep::SweepSpec>();
         let want = [
+            "budget",
             "design_seed",
             "levels",
             "lhs_seed",

@@ -128,6 +128,14 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
             .await?,
         ),
     };
+    // Target sweeps grow as their points finish: one driver for all of them.
+    let (_, closed) = events.subscribe();
+    tokio::spawn(crate::sweep::target::drive(
+        db.clone(),
+        events.clone(),
+        cfg.poll,
+        closed,
+    ));
     let state = AppState {
         db: db.clone(),
         data_dir: cfg.data_dir.clone(),

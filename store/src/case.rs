@@ -496,6 +496,55 @@ pub fn case_dir(id: i64) -> String {
 /// name a quantity (`first_microcrack_w_pct`, ...), the crack metric's definition wins: the
 /// first soil-soil break, debonding excluded.
 pub fn metrics_of(s: &Summary) -> (Value, Value) {
+    let (metrics, cost) = metrics_and_cost(s);
+    debug_assert!(
+        metrics
+            .as_object()
+            .is_some_and(|m| m.keys().all(|k| metric_names().contains(k.as_str()))),
+        "metric_names() lists every metric of metrics_of"
+    );
+    (metrics, cost)
+}
+
+/// The metrics of the summary's own counts (the rest are the engine's `CaseMetrics`).
+const SUMMARY_METRICS: [&str; 12] = [
+    "microcracks_total",
+    "microcracks_tension",
+    "microcracks_shear",
+    "microcracks_soil_soil",
+    "microcracks_soil_base",
+    "microcracks_soil_wall",
+    "first_microcrack_w_pct",
+    "first_microcrack_time_s",
+    "w_final_pct",
+    "soil_particles",
+    "bonds_per_particle",
+    "area_fraction",
+];
+
+/// The name of every scalar metric a case can have (as `metrics_of` stores them, without
+/// the `metrics.` prefix of the tables): what a target sweep may aim at.
+pub fn metric_names() -> &'static std::collections::BTreeSet<String> {
+    static NAMES: std::sync::OnceLock<std::collections::BTreeSet<String>> =
+        std::sync::OnceLock::new();
+    NAMES.get_or_init(|| {
+        let mut names: std::collections::BTreeSet<String> =
+            SUMMARY_METRICS.iter().map(|s| s.to_string()).collect();
+        names.extend(["sigma_t_kpa".to_string(), "e_mpa".to_string()]);
+        let crack = serde_json::to_value(CaseMetrics::default()).expect("metrics serialise");
+        if let Value::Object(fields) = crack {
+            names.extend(
+                fields
+                    .into_iter()
+                    .filter(|(_, v)| v.is_number() || v.is_null() || v.is_boolean())
+                    .map(|(k, _)| k),
+            );
+        }
+        names
+    })
+}
+
+fn metrics_and_cost(s: &Summary) -> (Value, Value) {
     let m = &s.microcracks;
     let first = m.first.as_ref();
     let mut metrics = json!({

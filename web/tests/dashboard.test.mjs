@@ -267,6 +267,35 @@ test('a Sobol sweep\'s panel shows ST bars with S1 dots', async () => {
   await shot('sensitivity-sobol');
 });
 
+test('a target sweep\'s page draws the search: points, target line and estimate', async () => {
+  // w_final_pct = 25.4 at drying.w_final_pct: every seed stops where it is told, so the
+  // root is 25.4 exactly (tests/target.rs runs the same search without the browser).
+  const spec = {
+    name: 'browser test: target',
+    base: { 'sample.length_mm': 6, 'sample.height_mm': 3 },
+    mode: 'target',
+    vary: { 'drying.w_final_pct': { from: 25, to: 26 } },
+    target: { metric: 'metrics.w_final_pct', value: 25.4 },
+    replicates: 2, budget: 6, tolerance: 0.05,
+  };
+  const r = await fetch(`${base}/api/sweeps`, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(spec) });
+  assert.equal(r.status, 201);
+  const { id } = await r.json();
+  await waitFor('the search to converge', async () => (await (await fetch(`${base}/api/sweeps/${id}/target`)).json()).state === 'converged', 240000, 500);
+  await page.goto(`${base}/#/sweeps/${id}`);
+  await page.waitForSelector('#target:not([hidden]) #target-plot .uplot canvas');
+  await waitFor('the summary to say converged', async () => /converged/.test(await page.textContent('#target-summary')), 20000);
+  assert.match(await page.textContent('#target-summary'), /metrics\.w_final_pct = 25\.4 at drying\.w_final_pct 25\.4/);
+  const legend = await page.$$eval('#target-plot .u-legend .u-series', (s) => s.map((e) => e.textContent));
+  assert.ok(legend.some((t) => /target/.test(t)) && legend.some((t) => /estimate/.test(t)), `legend ${legend}`);
+  const api = await (await fetch(`${base}/api/sweeps/${id}/target`)).json();
+  const rows = await page.$$eval('#target-table tbody tr', (t) => t.length);
+  assert.equal(rows, api.points.length);
+  // No sensitivity panel on a target sweep.
+  assert.equal(await page.$eval('#sensitivity', (e) => e.hidden), true);
+  await shot('target');
+});
+
 test('the cancel button cancels a sweep', async () => {
   const r = await fetch(`${base}/api/sweeps`, {
     method: 'POST', headers: { 'content-type': 'application/json' },

@@ -35,6 +35,7 @@ pub mod params;
 pub mod schemas;
 pub mod sensitivity;
 pub mod sweeps;
+pub mod target;
 
 /// Largest request body accepted, bytes.
 pub const BODY_LIMIT: usize = 1 << 20;

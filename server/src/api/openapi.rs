@@ -90,6 +90,7 @@ pub fn document() -> &'static str {
             Unauthorized,
             NotFound,
             NotSensitivity,
+            NotTarget,
             NotDone,
             TooLarge,
             Invalid,
@@ -153,6 +154,7 @@ error_responses! {
     NotFound: "No such resource or route; `field` names the part of the request at fault.",
     NotSensitivity: "The sweep is not a morris or sobol study (`field`: mode), or its cases ran \
         another design than its spec now gives (`field`: design_seed).",
+    NotTarget: "The sweep is not a target sweep (`field`: mode).",
     NotDone: "The case is not in a state allowing this (no results yet, or already finished).",
     TooLarge: "The body exceeds the size limit (1 MiB), or the sweep has more cases than the \
         limit (default 10,000).",
@@ -215,6 +217,12 @@ const LINKS: &[(&str, &str, &str, &str)] = &[
         "getSweepSensitivityParquet",
         "$response.body#/0/id",
         "The oldest sweep's sensitivity as Parquet.",
+    ),
+    (
+        "SweepTarget",
+        "getSweepTarget",
+        "$response.body#/id",
+        "Its target search (a target sweep; else 409).",
     ),
     (
         "SweepCancel",
@@ -318,6 +326,7 @@ const RESPONSE_LINKS: &[(&str, &str, &[&str])] = &[
             "SweepCases",
             "SweepParquet",
             "SweepSensitivity",
+            "SweepTarget",
             "SweepCancel",
             "SweepRetry",
         ],
@@ -478,6 +487,7 @@ mod tests {
             "GET /api/sweeps/{id}/results.parquet",
             "GET /api/sweeps/{id}/sensitivity",
             "GET /api/sweeps/{id}/sensitivity.parquet",
+            "GET /api/sweeps/{id}/target",
             "POST /api/sweeps/{id}/cancel",
             "POST /api/sweeps/{id}/retry-failed",
             "GET /api/cases/{id}",

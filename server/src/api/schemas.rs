@@ -112,6 +112,13 @@ fn mode_rules() -> Value {
                                  "vary": {"minProperties": 1,
                                           "additionalProperties": {"type": "object"}}}},
          "else": {"properties": {"trajectories": {"type": "null"}, "levels": {"type": "null"}}}},
+        {"if": when(json!({"const": "target"})),
+         "then": {"required": ["target", "tolerance", "vary"],
+                  "properties": {"replicates": {"minimum": 2},
+                                 "vary": {"minProperties": 1, "maxProperties": 1,
+                                          "additionalProperties": {"type": "object"}}}},
+         "else": {"properties": {"target": {"type": "null"}, "budget": {"type": "null"},
+                                 "tolerance": {"type": "null"}}}},
     ])
 }
 
@@ -136,6 +143,10 @@ impl ToSchema for SweepBody {
 
     fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
         schemas.push(("Values".to_string(), Values::schema()));
+        schemas.push((
+            "Goal".to_string(),
+            <crate::sweep::target::Goal as PartialSchema>::schema(),
+        ));
     }
 }
 

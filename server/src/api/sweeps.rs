@@ -30,6 +30,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(parquet))
         .routes(routes!(super::sensitivity::json))
         .routes(routes!(super::sensitivity::parquet))
+        .routes(routes!(super::target::json))
         .routes(routes!(cancel))
         .routes(routes!(retry_failed))
 }

@@ -332,29 +332,81 @@ pub async fn create_sweep(
     .await?
     .get(0);
     for c in cases {
-        sqlx::query(
-            "INSERT INTO jobs (sweep_id, idx, point, replicate, scene, params, scene_hash, \
-             engine_version, seed, priority, max_attempts, created_at) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        )
-        .bind(id)
-        .bind(c.index)
-        .bind(c.point)
-        .bind(c.replicate)
-        .bind(&c.scene_json)
-        .bind(&c.params_json)
-        .bind(&c.scene_hash)
-        .bind(mudcrack_engine::ENGINE_VERSION)
-        // SQLite integers are signed 64-bit: store the seed's bits.
-        .bind(c.seed as i64)
-        .bind(spec.priority)
-        .bind(spec.max_attempts)
-        .bind(now)
-        .execute(&mut *tx)
-        .await?;
+        insert_job(&mut tx, id, c, spec.priority, spec.max_attempts, now).await?;
     }
     tx.commit().await?;
     Ok(id)
+}
+
+/// Adds `cases` to sweep `sweep_id` if its case count is still `expected` (a target
+/// search's next point), in one transaction, with the sweep's priority and attempts (`spec`,
+/// as stored). False, with nothing stored, when the count has changed: someone added them
+/// first, so a driver that runs twice adds a point once.
+pub async fn append_cases(
+    db: &Db,
+    sweep_id: i64,
+    expected: i64,
+    spec: &NewSweep,
+    cases: &[NewCase],
+    now: f64,
+) -> Result<bool, sqlx::Error> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    let updated = sqlx::query(
+        "UPDATE sweeps SET case_count = case_count + ? WHERE id = ? AND case_count = ?",
+    )
+    .bind(cases.len() as i64)
+    .bind(sweep_id)
+    .bind(expected)
+    .execute(&mut *tx)
+    .await?
+    .rows_affected();
+    if updated == 0 {
+        return Ok(false);
+    }
+    for c in cases {
+        insert_job(&mut tx, sweep_id, c, spec.priority, spec.max_attempts, now).await?;
+    }
+    tx.commit().await?;
+    Ok(true)
+}
+
+async fn insert_job(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    sweep_id: i64,
+    c: &NewCase,
+    priority: i64,
+    max_attempts: i64,
+    now: f64,
+) -> Result<(), sqlx::Error> {
+    sqlx::query(
+        "INSERT INTO jobs (sweep_id, idx, point, replicate, scene, params, scene_hash, \
+         engine_version, seed, priority, max_attempts, created_at) \
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+    )
+    .bind(sweep_id)
+    .bind(c.index)
+    .bind(c.point)
+    .bind(c.replicate)
+    .bind(&c.scene_json)
+    .bind(&c.params_json)
+    .bind(&c.scene_hash)
+    .bind(mudcrack_engine::ENGINE_VERSION)
+    // SQLite integers are signed 64-bit: store the seed's bits.
+    .bind(c.seed as i64)
+    .bind(priority)
+    .bind(max_attempts)
+    .bind(now)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
+}
+
+/// The ids of the sweeps in target mode (`sweep::target` drives them).
+pub async fn target_sweeps(db: &Db) -> Result<Vec<i64>, sqlx::Error> {
+    let rows = sqlx::query("SELECT id FROM sweeps WHERE json_extract(spec, '$.mode') = 'target'")
+        .fetch_all(db)
+        .await?;
+    Ok(rows.iter().map(|r| r.get(0)).collect())
 }
 
 /// Who claims a case: a worker `owner` of the server run `run` (see [`crate::runs`]).
@@ -943,6 +995,38 @@ mod tests {
             cost: "{}",
             reused_from: None,
         }
+    }
+
+    #[tokio::test]
+    async fn cases_are_appended_once_to_a_sweep_whose_count_is_as_expected() {
+        let db = temp_db("append").await;
+        let spec = SweepSpec::from_value(json!({
+            "name": "q", "base": {"sample.length_mm": 6, "sample.height_mm": 3},
+            "max_attempts": 2, "priority": 7
+        }))
+        .unwrap();
+        let first = spec.expand(10).unwrap();
+        let sweep = crate::sweep::create(&db, &spec, &first, 0.0).await.unwrap();
+        let mut more = first[0].stored();
+        (more.index, more.point, more.scene_hash) = (1, 1, "other".into());
+        let stored = spec.stored();
+        assert!(
+            append_cases(&db, sweep, 1, &stored, &[more.clone()], 1.0)
+                .await
+                .unwrap()
+        );
+        // A second driver that read the same count adds nothing.
+        assert!(
+            !append_cases(&db, sweep, 1, &stored, &[more], 1.0)
+                .await
+                .unwrap()
+        );
+        let cases = sweep_cases(&db, sweep, None).await.unwrap();
+        assert_eq!(cases.len(), 2);
+        assert_eq!((cases[1].point, cases[1].max_attempts), (1, 2));
+        assert_eq!(get_sweep(&db, sweep).await.unwrap().unwrap().case_count, 2);
+        // The appended case is claimed as any other.
+        assert!(claim(&db, by("a"), 10.0, 2.0).await.unwrap().is_some());
     }
 
     #[tokio::test]

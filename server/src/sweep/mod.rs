@@ -34,6 +34,7 @@
 //! sweeps is fine and computed once (`reused_from`).
 
 pub mod sensitivity;
+pub mod target;
 
 use std::collections::{BTreeMap, HashMap};
 
@@ -71,7 +72,9 @@ impl FieldError {
 /// ranges; morris: `trajectories` r of elementary effects, r(D+1) points; sobol: Saltelli's
 /// scheme with base sample `n`, N(D+2) points (N(2D+2) with `second_order`). The last two
 /// are read at `/api/sweeps/{id}/sensitivity`; their factors are numeric scene parameters
-/// other than `seed`.
+/// other than `seed`. target: the value of one factor at which a metric reaches
+/// `target.value`, by a noisy search that adds points as the earlier ones finish (read at
+/// `/api/sweeps/{id}/target`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 #[schema(default = "grid")]
@@ -82,6 +85,7 @@ pub enum Mode {
     Lhs,
     Morris,
     Sobol,
+    Target,
 }
 
 impl Mode {
@@ -181,6 +185,19 @@ pub struct SweepSpec {
     #[serde(default = "three")]
     #[schema(minimum = 1, maximum = 100, default = 3)]
     pub max_attempts: u32,
+    /// The metric and the value it should reach (`target` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target: Option<target::Goal>,
+    /// Points the search may run, the range's two ends included (`target` only; at least
+    /// 3; default 8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 3, maximum = 1000)]
+    pub budget: Option<u32>,
+    /// The widest 95 % interval of the root that counts as converged, in the factor's own
+    /// units (`target` only; above 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0)]
+    pub tolerance: Option<f64>,
 }
 
 fn one() -> u32 {
@@ -280,6 +297,7 @@ impl SweepSpec {
     }
 
     fn check(&self) -> Result<(), FieldError> {
+        self.check_target()?;
         if self.name.trim().is_empty() {
             return Err(FieldError::new("name", "must not be empty"));
         }
@@ -340,6 +358,7 @@ impl SweepSpec {
                         }
                     }
                     if self.mode != Mode::Lhs
+                        && self.mode != Mode::Target
                         && !self.mode.is_sensitivity()
                         && r.steps.unwrap_or(0) == 0
                     {
@@ -498,6 +517,8 @@ impl SweepSpec {
                 let per_row = if self.second_order { 2 * d + 2 } else { d + 2 };
                 (self.n.unwrap_or(0) as u128).saturating_mul(per_row)
             }
+            // The two ends first; the search adds the rest.
+            Mode::Target => 2,
             Mode::Zip => self
                 .vary
                 .values()
@@ -531,7 +552,11 @@ impl SweepSpec {
 
     /// Expands into validated cases; refuses more than `max_cases` before building any.
     pub fn expand(&self, max_cases: usize) -> Result<Vec<Case>, FieldError> {
-        let count = self.case_count();
+        // A target sweep may grow to its budget.
+        let count = match self.mode {
+            Mode::Target => (self.budget() as u128).saturating_mul(self.replicates as u128),
+            _ => self.case_count(),
+        };
         if count > max_cases as u128 {
             return Err(FieldError {
                 field: "vary".into(),
@@ -545,15 +570,47 @@ impl SweepSpec {
         // Content hash -> index of the first case with it, to refuse twins.
         let mut seen: HashMap<String, usize> = HashMap::with_capacity(count as usize);
         for (p, params) in points.into_iter().enumerate() {
-            let mut point_doc = doc.clone();
-            for (name, value) in &params {
-                mudcrack_engine::scene::set_dotted(&mut point_doc, name, value.clone())
-                    .map_err(|e| FieldError::new(format!("vary.{name}"), e.reason))?;
+            for case in self.point_cases(&doc, p, &params, cases.len())? {
+                let hash = case.hash.clone();
+                // A design's repeated point is one scene run once; elsewhere twins mean
+                // the spec does not say what it means.
+                if let Some(&first) = seen.get(&hash).filter(|_| !self.mode.is_sensitivity()) {
+                    return Err(twin_error(
+                        self,
+                        &cases[first],
+                        cases.len(),
+                        p,
+                        case.replicate,
+                        &params,
+                        &case.scene,
+                    ));
+                }
+                seen.insert(hash, cases.len());
+                cases.push(case);
             }
-            // The point's seed: a varied `seed` is set above, else the base scene's. A value
-            // that is not a u64 is left as it is, for the scene's validation to name.
-            let point_seed = point_doc.get("seed").and_then(Value::as_u64);
-            for r in 0..self.replicates {
+        }
+        Ok(cases)
+    }
+
+    /// The replicates of one point, validated, numbered from `first_index`: replicate r
+    /// runs on the point's seed + r. `doc` is the base scene as JSON.
+    pub(crate) fn point_cases(
+        &self,
+        doc: &Value,
+        p: usize,
+        params: &BTreeMap<String, Value>,
+        first_index: usize,
+    ) -> Result<Vec<Case>, FieldError> {
+        let mut point_doc = doc.clone();
+        for (name, value) in params {
+            mudcrack_engine::scene::set_dotted(&mut point_doc, name, value.clone())
+                .map_err(|e| FieldError::new(format!("vary.{name}"), e.reason))?;
+        }
+        // The point's seed: a varied `seed` is set above, else the base scene's. A value
+        // that is not a u64 is left as it is, for the scene's validation to name.
+        let point_seed = point_doc.get("seed").and_then(Value::as_u64);
+        (0..self.replicates)
+            .map(|r| {
                 let mut d = point_doc.clone();
                 if let (Some(seed), Some(s0)) = (d.get_mut("seed"), point_seed) {
                     *seed = Value::from(s0.wrapping_add(r as u64));
@@ -565,35 +622,25 @@ impl SweepSpec {
                         "base"
                     };
                     let mut fe = prefixed(prefix, e);
-                    fe.reason = format!("{} (case {}: {})", fe.reason, p, show(&params));
+                    fe.reason = format!("{} (case {}: {})", fe.reason, p, show(params));
                     fe
                 })?;
                 let hash = scene.content_hash();
-                // A design's repeated point is one scene run once; elsewhere twins mean
-                // the spec does not say what it means.
-                if let Some(&first) = seen.get(&hash).filter(|_| !self.mode.is_sensitivity()) {
-                    return Err(twin_error(
-                        self,
-                        &cases[first],
-                        cases.len(),
-                        p,
-                        r,
-                        &params,
-                        &scene,
-                    ));
-                }
-                seen.insert(hash.clone(), cases.len());
-                cases.push(Case {
-                    index: cases.len(),
+                Ok(Case {
+                    index: first_index + r as usize,
                     point: p,
                     replicate: r,
                     params: params.clone(),
                     scene,
                     hash,
-                });
-            }
-        }
-        Ok(cases)
+                })
+            })
+            .collect()
+    }
+
+    /// The base scene of the spec as JSON (the default scene with `base` applied).
+    pub(crate) fn base_doc(&self) -> Result<Value, FieldError> {
+        Ok(base_scene(&Scene::default(), &self.base)?.0)
     }
 
     /// The parameter values of every point, in order.
@@ -653,6 +700,10 @@ impl SweepSpec {
                     })
                     .collect()
             }
+            Mode::Target => [0.0, 1.0]
+                .into_iter()
+                .map(|u| self.target_point(u))
+                .collect(),
             Mode::Lhs => {
                 let n = self.n.unwrap_or(0) as usize;
                 let mut rng = Rng::new(self.lhs_seed);
