@@ -45,7 +45,7 @@ pub struct SweepStatus {
     progress: f64,
     #[schema(required = true)]
     eta_seconds: Option<f64>,
-    /// No case is queued or running.
+    /// No case is queued or running (and a target sweep's search has ended).
     finished: bool,
 }
 
@@ -232,7 +232,11 @@ async fn status_of(s: &AppState, id: i64) -> Result<SweepStatus, ApiError> {
         (true, Some(m)) => Some(m * remaining / s.workers.max(1) as f64),
         (true, None) => None,
     };
-    let finished = counts.queued + counts.running == 0;
+    let mut finished = counts.queued + counts.running == 0;
+    // A target search between two points has no case open, yet is not finished.
+    if finished && sweep.mode == "target" {
+        finished = target_search_ended(s, id).await?;
+    }
     Ok(SweepStatus {
         sweep,
         counts,
@@ -240,6 +244,16 @@ async fn status_of(s: &AppState, id: i64) -> Result<SweepStatus, ApiError> {
         eta_seconds: eta,
         finished,
     })
+}
+
+/// Whether target sweep `id`'s search has reached a final state.
+async fn target_search_ended(s: &AppState, id: i64) -> Result<bool, ApiError> {
+    let Some(spec) = queue::sweep_spec(&s.db, id).await? else {
+        return Ok(true);
+    };
+    let spec: SweepSpec = serde_json::from_str(&spec).map_err(ApiError::internal)?;
+    let cases = queue::sweep_cases(&s.db, id, None).await?;
+    Ok(crate::sweep::target::status(id, &spec, &cases).is_none_or(|(t, _)| t.state.is_final()))
 }
 
 #[utoipa::path(

@@ -310,6 +310,13 @@ impl SweepSpec {
         if self.max_attempts == 0 || self.max_attempts > 100 {
             return Err(FieldError::new("max_attempts", "must be 1 to 100"));
         }
+        self.check_vary()?;
+        self.check_mode_fields()
+    }
+
+    /// Each varied parameter's values: a list that is not empty, a range with finite ends
+    /// (above 0 for a log range), and what the mode needs of it.
+    fn check_vary(&self) -> Result<(), FieldError> {
         for (name, values) in &self.vary {
             let field = format!("vary.{name}");
             match values {
@@ -373,6 +380,11 @@ impl SweepSpec {
                 return Err(FieldError::new(field, "is also set in base"));
             }
         }
+        Ok(())
+    }
+
+    /// The fields each mode needs, and those it does not use.
+    fn check_mode_fields(&self) -> Result<(), FieldError> {
         match self.mode {
             Mode::Lhs => match self.n {
                 None | Some(0) => {
@@ -468,6 +480,11 @@ impl SweepSpec {
                 "second-order indices need at least two factors",
             ));
         }
+        self.check_zip_lengths()
+    }
+
+    /// A zip's lists have one length.
+    fn check_zip_lengths(&self) -> Result<(), FieldError> {
         if self.mode == Mode::Zip {
             let mut len = None;
             for (name, values) in &self.vary {

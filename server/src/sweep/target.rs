@@ -61,8 +61,11 @@ pub struct Observed {
 }
 
 /// What the search asks for, given the points so far.
+// Schema names are global in the document: the calibration has its own `TargetPoint` and
+// the sensitivity its `Estimate`, so these carry the search's name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
+#[schema(as = TargetState)]
 pub enum State {
     /// More points are to run (or are running).
     Running,
@@ -81,7 +84,7 @@ impl State {
 }
 
 /// A point's seed mean and its 95 % interval (over the replicates), in the metric's units.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct PointStats {
     pub u: f64,
     /// Null unless every replicate has a value.
@@ -638,6 +641,7 @@ impl Range {
 
 /// The search's estimate in the factor's units.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[schema(as = TargetEstimate)]
 pub struct Estimate {
     pub value: f64,
     /// The 95 % interval (low, high).
@@ -646,6 +650,7 @@ pub struct Estimate {
 
 /// One point of the search as the API shows it.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[schema(as = TargetSearchPoint)]
 pub struct TargetPoint {
     /// The sweep's point index.
     pub point: i64,
