@@ -462,7 +462,7 @@ fn resolve_range<'a>(
             hi = hi.max(v);
         }
     }
-    match (lo.is_finite(), lo == hi, log) {
+    let (a, b) = match (lo.is_finite(), lo == hi, log) {
         (false, _, false) => (0.0, 1.0),
         (false, _, true) => (1.0, 10.0),
         (true, true, false) => {
@@ -478,6 +478,17 @@ fn resolve_range<'a>(
             let m = (hi / lo).powf(0.05);
             (lo / m, hi * m)
         }
+    };
+    // Values near f64's limits (a target of 1.8e308 kPa) overflow the margin to infinity, and
+    // an axis with an infinite end never finishes its ticks: drop the margin, and halve a
+    // span that is itself past the limit.
+    let usable = |a: f64, b: f64| a.is_finite() && b.is_finite() && (b - a).is_finite() && a < b;
+    if usable(a, b) && (!log || a > 0.0) {
+        (a, b)
+    } else if usable(lo, hi) {
+        (lo, hi)
+    } else {
+        (lo / 2.0, hi / 2.0)
     }
 }
 
@@ -694,6 +705,32 @@ mod tests {
             reds(&shown),
             reds(&hidden)
         );
+    }
+
+    #[test]
+    fn values_at_the_limits_of_f64_get_a_finite_range() {
+        let pts = |v: &[f64]| -> Vec<Point> {
+            v.iter()
+                .map(|&y| Point {
+                    x: 0.0,
+                    y,
+                    y_err: None,
+                })
+                .collect()
+        };
+        let r = |axis: &Axis, v: &[f64]| resolve_range(axis, pts(v).iter(), |p| vec![p.y]);
+        let lin = Axis::default();
+        // A margin of 5 % would take f64::MAX to infinity.
+        assert_eq!(r(&lin, &[5e-324, f64::MAX]), (5e-324, f64::MAX));
+        assert_eq!(
+            r(&lin, &[-f64::MAX, f64::MAX]),
+            (-f64::MAX / 2.0, f64::MAX / 2.0)
+        );
+        let log = Axis {
+            scale: Scale::Log10,
+            ..Axis::default()
+        };
+        assert_eq!(r(&log, &[5e-324, f64::MAX]), (5e-324, f64::MAX));
     }
 
     #[test]
