@@ -9,7 +9,7 @@ use mudcrack_engine::cracks::Crack;
 use mudcrack_store::case;
 
 use crate::DEFAULT_DATA_DIR;
-use crate::common::{BadInput, bad_input};
+use crate::common::bad_input;
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct AnalyseArgs {
@@ -48,18 +48,7 @@ pub(crate) fn analyse(args: &AnalyseArgs) -> anyhow::Result<()> {
 }
 
 pub(crate) fn reanalyse(args: &ReanalyseArgs) -> anyhow::Result<()> {
-    // Opening creates a missing database: a mistyped --data must not leave an empty one.
-    let db_file = args.data.join(mudcrack_service::queue::DB_FILE);
-    if !db_file.is_file() {
-        return Err(BadInput(format!("--data: no database {}", db_file.display())).into());
-    }
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
-    let db = rt
-        .block_on(mudcrack_service::queue::open(&args.data))
-        .context("cannot open the database")?;
+    let (rt, db) = crate::common::open_data_dir(&args.data)?;
     let totals = mudcrack_service::reanalyse::reanalyse_all(
         &rt,
         &db,

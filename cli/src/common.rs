@@ -129,3 +129,23 @@ pub(crate) fn print_paths(paths: &[PathBuf]) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// The service's database in `data`, on a runtime of this thread: refused when `data` has
+/// none, since opening creates a missing database and a mistyped --data must not leave an
+/// empty one.
+pub(crate) fn open_data_dir(
+    data: &Path,
+) -> anyhow::Result<(tokio::runtime::Runtime, mudcrack_service::queue::Db)> {
+    let db_file = data.join(mudcrack_service::queue::DB_FILE);
+    if !db_file.is_file() {
+        return Err(BadInput(format!("--data: no database {}", db_file.display())).into());
+    }
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let db = rt
+        .block_on(mudcrack_service::queue::open(data))
+        .context("cannot open the database")?;
+    Ok((rt, db))
+}

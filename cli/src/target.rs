@@ -4,9 +4,6 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::Context;
-use mudcrack_service::queue;
-use mudcrack_service::sweep::SweepSpec;
 use mudcrack_service::sweep::target::{self, TargetStatus};
 
 use crate::DEFAULT_DATA_DIR;
@@ -25,24 +22,11 @@ pub(crate) struct TargetArgs {
 }
 
 pub(crate) fn target(args: &TargetArgs) -> anyhow::Result<()> {
-    // Opening creates a missing database: a mistyped --data must not leave an empty one.
-    let db_file = args.data.join(queue::DB_FILE);
-    if !db_file.is_file() {
-        return Err(BadInput(format!("--data: no database {}", db_file.display())).into());
-    }
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .context("cannot start the async runtime")?;
+    let (rt, db) = crate::common::open_data_dir(&args.data)?;
     let status = rt.block_on(async {
-        let db = queue::open(&args.data)
-            .await
-            .context("cannot open the database")?;
-        let spec = queue::sweep_spec(&db, args.sweep)
+        let (spec, cases) = target::load(&db, args.sweep)
             .await?
             .ok_or_else(|| BadInput(format!("no sweep {}", args.sweep)))?;
-        let spec: SweepSpec = serde_json::from_str(&spec).context("the stored spec")?;
-        let cases = queue::sweep_cases(&db, args.sweep, None).await?;
         db.close().await;
         target::status(args.sweep, &spec, &cases)
             .map(|(s, _)| s)

@@ -248,11 +248,12 @@ async fn status_of(s: &AppState, id: i64) -> Result<SweepStatus, ApiError> {
 
 /// Whether target sweep `id`'s search has reached a final state.
 async fn target_search_ended(s: &AppState, id: i64) -> Result<bool, ApiError> {
-    let Some(spec) = queue::sweep_spec(&s.db, id).await? else {
+    let Some((spec, cases)) = crate::sweep::target::load(&s.db, id)
+        .await
+        .map_err(ApiError::internal)?
+    else {
         return Ok(true);
     };
-    let spec: SweepSpec = serde_json::from_str(&spec).map_err(ApiError::internal)?;
-    let cases = queue::sweep_cases(&s.db, id, None).await?;
     Ok(crate::sweep::target::status(id, &spec, &cases).is_none_or(|(t, _)| t.state.is_final()))
 }
 

@@ -7,8 +7,6 @@ use axum::extract::{Path, State};
 use super::openapi::{NotFound, NotTarget};
 use super::params::SweepId;
 use super::{ApiError, AppState, parse_id};
-use crate::queue;
-use crate::sweep::SweepSpec;
 use crate::sweep::target::{self, TargetStatus};
 
 #[utoipa::path(
@@ -31,11 +29,10 @@ pub async fn json(
     Path(raw): Path<String>,
 ) -> Result<Json<TargetStatus>, ApiError> {
     let id = parse_id(&raw, "id")?;
-    let spec = queue::sweep_spec(&s.db, id)
-        .await?
+    let (spec, cases) = target::load(&s.db, id)
+        .await
+        .map_err(ApiError::internal)?
         .ok_or_else(|| ApiError::not_found("id", format!("no sweep {id}")))?;
-    let spec: SweepSpec = serde_json::from_str(&spec).map_err(ApiError::internal)?;
-    let cases = queue::sweep_cases(&s.db, id, None).await?;
     let (status, _) = target::status(id, &spec, &cases).ok_or_else(|| {
         ApiError::conflict(
             "mode",

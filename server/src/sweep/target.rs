@@ -811,14 +811,21 @@ pub fn status(
     Some((st, next))
 }
 
+/// Sweep `id`'s stored spec and its cases (None: no such sweep): what [`status`] reads.
+pub async fn load(db: &Db, id: i64) -> Result<Option<(SweepSpec, Vec<CaseRow>)>, AdvanceError> {
+    let Some(spec) = queue::sweep_spec(db, id).await? else {
+        return Ok(None);
+    };
+    let spec: SweepSpec = serde_json::from_str(&spec)?;
+    Ok(Some((spec, queue::sweep_cases(db, id, None).await?)))
+}
+
 /// Adds the next point of target sweep `id` when its cases have all finished and the
 /// search goes on. True when it added one.
 pub async fn advance(db: &Db, id: i64) -> Result<bool, AdvanceError> {
-    let Some(spec) = queue::sweep_spec(db, id).await? else {
+    let Some((spec, cases)) = load(db, id).await? else {
         return Ok(false);
     };
-    let spec: SweepSpec = serde_json::from_str(&spec)?;
-    let cases = queue::sweep_cases(db, id, None).await?;
     let Some((_, Some(u))) = status(id, &spec, &cases) else {
         return Ok(false);
     };
