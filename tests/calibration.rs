@@ -280,7 +280,7 @@ async fn a_calibration_of_a_dead_process_goes_back_to_the_queue() {
     let db = queue::open(&dir).await.unwrap();
     let id = calibrations::create(&db, "c", "{}", 1.0).await.unwrap();
     // Claimed by a run that has no lock file: a process that died.
-    let claimed = calibrations::claim(&db, "1-dead", "1-dead-w0", 2.0)
+    let claimed = calibrations::claim(&db, "1-dead", "1-dead-w0", 600.0, 2.0)
         .await
         .unwrap();
     assert_eq!(claimed.map(|c| c.0), Some(id));
@@ -291,7 +291,9 @@ async fn a_calibration_of_a_dead_process_goes_back_to_the_queue() {
     let (row, _, _) = calibrations::get(&db, id).await.unwrap().unwrap();
     assert_eq!(row.status, CaseStatus::Queued);
     // And a live run's is left alone.
-    calibrations::claim(&db, me.id(), "w0", 3.0).await.unwrap();
+    calibrations::claim(&db, me.id(), "w0", 600.0, 3.0)
+        .await
+        .unwrap();
     mudcrack_service::runs::recover_dead_runs(&db, &me, 3)
         .await
         .unwrap();

@@ -5,7 +5,7 @@
 //! lives. The kernel drops that lock when the process ends, however it ends (exit, panic,
 //! `kill -9`, the OOM killer), so a run whose lock file can be locked by someone else is
 //! dead, at once and for certain, with no timeout to wait for. That is what lets a restart
-//! give a dead run's cases back to the queue uncharged (see `queue::recover_interrupted`)
+//! give a dead run's cases back to the queue uncharged (see `queue::lease::recover_dead_run`)
 //! instead of waiting for their leases to run out and charging them an attempt.
 //!
 //! A power loss ends every process and every lock alike. Locks are `flock`s: sound on a
@@ -20,6 +20,8 @@ use std::fs::{File, TryLockError};
 use std::io;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+
+use crate::queue::{self, JobKind, lease};
 
 /// The directory of the runs' lock files inside a data directory.
 const RUNS_DIR: &str = "runs";
@@ -86,8 +88,8 @@ impl ServerRun {
     }
 }
 
-/// Gives back, uncharged, the running cases of every server run that has died (see
-/// [`crate::queue::recover_interrupted`]); returns their ids. Cheap: one query, and a lock
+/// Gives back the running jobs of every server run that has died, cases uncharged (see
+/// [`crate::queue::lease::recover_dead_run`]); returns the cases' ids. Cheap: one query, and a lock
 /// attempt per run that holds leases.
 pub async fn recover_dead_runs(
     db: &crate::queue::Db,
@@ -95,32 +97,31 @@ pub async fn recover_dead_runs(
     max_in_row: i64,
 ) -> Result<Vec<i64>, sqlx::Error> {
     let mut ids = Vec::new();
-    for run in crate::queue::leased_runs(db).await? {
+    for run in lease::leased_runs(db).await? {
         if !me.is_dead(&run) {
             continue;
         }
-        let recovered =
-            crate::queue::recover_interrupted(db, &run, max_in_row, crate::queue::now()).await?;
-        if !recovered.is_empty() {
-            tracing::warn!(
-                run,
-                cases = ?recovered,
-                "the process running these cases died: back in the queue, attempts not charged"
-            );
-        }
-        ids.extend(recovered);
-    }
-    for run in crate::queue::calibrations::leased_runs(db).await? {
-        if !me.is_dead(&run) {
-            continue;
-        }
-        let back = crate::queue::calibrations::recover(db, &run).await?;
-        if !back.is_empty() {
-            tracing::warn!(
-                run,
-                calibrations = ?back,
-                "the process running these calibrations died: back in the queue"
-            );
+        for kind in JobKind::ALL {
+            let back = lease::recover_dead_run(db, kind, &run, max_in_row, queue::now()).await?;
+            if back.is_empty() {
+                continue;
+            }
+            match kind {
+                JobKind::Case => {
+                    tracing::warn!(
+                        run,
+                        cases = ?back,
+                        "the process running these cases died: back in the queue, attempts \
+                         not charged"
+                    );
+                    ids.extend(back);
+                }
+                JobKind::Calibration => tracing::warn!(
+                    run,
+                    calibrations = ?back,
+                    "the process running these calibrations died: back in the queue"
+                ),
+            }
         }
     }
     Ok(ids)

@@ -2,7 +2,8 @@
 //! the engine's threads, its files written to `DIR/calibrations/<id>` (under a temporary
 //! name, then renamed) before it is marked ended. A cancel through the API or a shutdown
 //! stops the engine within a second; on shutdown the job goes back to the queue, and if the
-//! process dies the next run's recovery gives it back (see [`crate::runs`]).
+//! process dies the next run's recovery gives it back (see [`crate::runs`]). The job holds
+//! the lease a case holds ([`crate::queue::lease`]), renewed by the watch below.
 
 use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
@@ -15,6 +16,7 @@ use mudcrack_engine::calibrate::{CalibrationError, calibrate};
 
 use super::CalibrationSpec;
 use crate::queue::calibrations as sql;
+use crate::queue::lease::{self, JobKind};
 use crate::queue::{self, CaseStatus, Db};
 use mudcrack_store::packings::PackingDir;
 
@@ -32,13 +34,15 @@ pub struct Worker<'a> {
     pub data_dir: &'a Path,
     pub run: &'a str,
     pub owner: &'a str,
+    /// Lease length, s (the service's, as for cases).
+    pub lease_secs: f64,
     pub shutdown: &'a Arc<AtomicBool>,
 }
 
 /// Claims the oldest queued calibration and runs it to its end; `false` if none was queued.
 pub fn claim_and_run(w: &Worker) -> Result<bool, sqlx::Error> {
     let Some((id, spec)) =
-        w.rt.block_on(sql::claim(w.db, w.run, w.owner, queue::now()))?
+        w.rt.block_on(sql::claim(w.db, w.run, w.owner, w.lease_secs, queue::now()))?
     else {
         return Ok(false);
     };
@@ -71,15 +75,36 @@ fn run(w: &Worker, id: i64, spec: &str) {
     let finished = Arc::new(AtomicBool::new(false));
     // Ends the watch below when this function returns, a panic's unwinding included.
     let _stop_watch = SetOnDrop(finished.clone());
-    // Every 200 ms: a shutdown or a cancel through the API stops the engine.
+    // Every 200 ms a shutdown stops the engine; the lease is renewed as a case's is, at least
+    // every third of it and once a second, and a lost one (a cancel through the API, an
+    // expiry) stops the engine too.
     let watch = w.rt.spawn({
-        let (db, owner) = (w.db.clone(), w.owner.to_string());
+        let (db, owner, lease_secs) = (w.db.clone(), w.owner.to_string(), w.lease_secs);
         let (cancel, finished, shutdown) = (cancel.clone(), finished.clone(), w.shutdown.clone());
         async move {
+            let tick = Duration::from_millis(200);
+            let every = Duration::from_secs_f64((lease_secs / 3.0).clamp(0.2, 1.0));
+            let mut since = Duration::ZERO;
             while !finished.load(Ordering::SeqCst) {
-                tokio::time::sleep(Duration::from_millis(200)).await;
-                let gone = matches!(sql::held(&db, id, &owner).await, Ok(false));
-                if shutdown.load(Ordering::SeqCst) || gone {
+                tokio::time::sleep(tick).await;
+                since += tick;
+                if shutdown.load(Ordering::SeqCst) {
+                    cancel.store(true, Ordering::SeqCst);
+                }
+                if since < every {
+                    continue;
+                }
+                since = Duration::ZERO;
+                let renewed = lease::renew(
+                    &db,
+                    JobKind::Calibration,
+                    id,
+                    &owner,
+                    lease_secs,
+                    queue::now(),
+                    None,
+                );
+                if matches!(renewed.await, Ok(false)) {
                     cancel.store(true, Ordering::SeqCst);
                 }
             }
@@ -109,7 +134,9 @@ fn run(w: &Worker, id: i64, spec: &str) {
     let _ = w.rt.block_on(watch);
     match result {
         Err(CalibrationError::Cancelled) if w.shutdown.load(Ordering::SeqCst) => {
-            let released = retried(w, || sql::release(w.db, id, w.owner));
+            let released = retried(w, || {
+                lease::release(w.db, JobKind::Calibration, id, w.owner)
+            });
             match released {
                 Ok(_) => tracing::info!("shutting down: calibration back in the queue"),
                 Err(e) => tracing::error!(error = %e, "cannot release the calibration"),
@@ -172,7 +199,8 @@ fn end(w: &Worker, id: i64, status: CaseStatus, result: Option<&str>, error: Opt
         }
         Err(e) => {
             tracing::error!(error = %e, "cannot record the calibration's end; giving it back");
-            let _ = w.rt.block_on(sql::release(w.db, id, w.owner));
+            let _ =
+                w.rt.block_on(lease::release(w.db, JobKind::Calibration, id, w.owner));
         }
     }
 }

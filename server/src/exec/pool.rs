@@ -25,6 +25,7 @@ use std::time::Duration;
 use mudcrack_engine::{Control, EngineError, Progress, Scene, Stage};
 
 use crate::events::Events;
+use crate::queue::lease::{self, JobKind};
 use crate::queue::{self, Claimant, Completion, Db};
 use crate::runs::{self, ServerRun};
 use mudcrack_store::case::{Summary, case_dir, metrics_of};
@@ -136,13 +137,19 @@ impl WorkerPool {
                 }
                 let now = queue::now();
                 if gate.may_reap(now) {
-                    match queue::reap(&db2, now).await {
-                        Ok(ids) if ids.is_empty() => {}
-                        Ok(ids) => {
-                            tracing::warn!(cases = ids.len(), "requeued cases whose lease expired");
-                            ids.iter().for_each(|&id| reaped.case(id));
+                    for kind in JobKind::ALL {
+                        match lease::reap(&db2, kind, now).await {
+                            Ok(ids) if ids.is_empty() => {}
+                            Ok(ids) if kind == JobKind::Case => {
+                                tracing::warn!(cases = ?ids, "requeued cases whose lease expired");
+                                ids.iter().for_each(|&id| reaped.case(id));
+                            }
+                            Ok(ids) => tracing::warn!(
+                                calibrations = ?ids,
+                                "requeued calibrations whose lease expired"
+                            ),
+                            Err(e) => tracing::error!(error = %e, "reaper failed"),
                         }
-                        Err(e) => tracing::error!(error = %e, "reaper failed"),
                     }
                 }
                 tokio::time::sleep(every).await;
@@ -213,6 +220,7 @@ impl Worker {
                 data_dir: &self.cfg.data_dir,
                 run: self.cfg.run.id(),
                 owner: &self.owner,
+                lease_secs: self.cfg.lease_secs,
                 shutdown: &self.shutdown,
             };
             match crate::calibration::job::claim_and_run(&lent) {
@@ -336,7 +344,10 @@ impl Worker {
             Err(_) => self.fail(id, "the engine panicked"),
             Ok(Err(EngineError::Cancelled)) => {
                 if self.shutdown.load(Ordering::SeqCst) {
-                    match self.rt.block_on(queue::release(&self.db, id, &self.owner)) {
+                    match self
+                        .rt
+                        .block_on(lease::release(&self.db, JobKind::Case, id, &self.owner))
+                    {
                         Ok(_) => tracing::info!("shutting down: case back in the queue"),
                         Err(e) => tracing::error!(error = %e, "cannot release the case"),
                     }
@@ -356,13 +367,14 @@ impl Worker {
                     let lease = self.cfg.lease_secs;
                     let now = queue::now();
                     matches!(
-                        self.rt.block_on(queue::heartbeat(
+                        self.rt.block_on(lease::renew(
                             &self.db,
+                            JobKind::Case,
                             id,
                             &self.owner,
-                            p,
                             lease,
-                            now
+                            now,
+                            Some(p)
                         )),
                         Ok(true)
                     )
@@ -502,7 +514,16 @@ async fn heartbeat_loop(
             continue;
         }
         since = 0.0;
-        match queue::heartbeat(&db, id, &owner, p, lease_secs, queue::now()).await {
+        let renewed = lease::renew(
+            &db,
+            JobKind::Case,
+            id,
+            &owner,
+            lease_secs,
+            queue::now(),
+            Some(p),
+        );
+        match renewed.await {
             Ok(true) => {}
             Ok(false) => {
                 tracing::info!(id, "lease lost (cancelled or reaped): stopping the engine");

@@ -1,7 +1,7 @@
 //! The SQL of calibration jobs (`calibrations` table): submit, claim, record a round, end,
-//! give back, recover from a dead run, list and show. A calibration is claimed by one worker
-//! of one server run and fenced by it, as a case is; it has no lease to renew, since it is
-//! given back when its run dies (the run's lock file says so at once).
+//! cancel, list and show. A calibration is claimed by one worker of one server run and held
+//! with the same lease as a case; renewing, giving back, expiry and the recovery from a dead
+//! run are [`super::lease`]'s, written once for both kinds of job.
 
 use serde::Serialize;
 use sqlx::Row;
@@ -56,22 +56,25 @@ pub async fn create(db: &Db, name: &str, spec: &str, now: f64) -> Result<i64, sq
     Ok(r.get(0))
 }
 
-/// Claims the oldest queued calibration for worker `owner` of run `run`: its id and spec.
+/// Claims the oldest queued calibration for worker `owner` of run `run`, leased until
+/// `now + lease_secs`: its id and spec.
 pub async fn claim(
     db: &Db,
     run: &str,
     owner: &str,
+    lease_secs: f64,
     now: f64,
 ) -> Result<Option<(i64, String)>, sqlx::Error> {
     let r = sqlx::query(
         "UPDATE calibrations SET status = 'running', lease_run = ?1, lease_owner = ?2, \
-             started_at = ?3, rounds = 0 \
+             started_at = ?3, heartbeat_at = ?3, lease_expires = ?3 + ?4, rounds = 0 \
          WHERE id = (SELECT id FROM calibrations WHERE status = 'queued' ORDER BY id LIMIT 1) \
          RETURNING id, spec",
     )
     .bind(run)
     .bind(owner)
     .bind(now)
+    .bind(lease_secs)
     .fetch_optional(db)
     .await?;
     Ok(r.map(|r| (r.get("id"), r.get("spec"))))
@@ -104,7 +107,7 @@ pub async fn finish(
 ) -> Result<bool, sqlx::Error> {
     let r = sqlx::query(
         "UPDATE calibrations SET status = ?3, result = ?4, last_error = ?5, finished_at = ?6, \
-             lease_owner = NULL \
+             lease_owner = NULL, lease_expires = NULL \
          WHERE id = ?1 AND lease_owner = ?2 AND status = 'running'",
     )
     .bind(id)
@@ -118,48 +121,11 @@ pub async fn finish(
     Ok(r.rows_affected() == 1)
 }
 
-/// Gives a running calibration back to the queue (its worker is shutting down).
-pub async fn release(db: &Db, id: i64, owner: &str) -> Result<bool, sqlx::Error> {
-    let r = sqlx::query(
-        "UPDATE calibrations SET status = 'queued', lease_run = NULL, lease_owner = NULL, \
-             started_at = NULL, rounds = 0 \
-         WHERE id = ?1 AND lease_owner = ?2 AND status = 'running'",
-    )
-    .bind(id)
-    .bind(owner)
-    .execute(db)
-    .await?;
-    Ok(r.rows_affected() == 1)
-}
-
-/// The server runs that hold running calibrations.
-pub async fn leased_runs(db: &Db) -> Result<Vec<String>, sqlx::Error> {
-    let rows = sqlx::query(
-        "SELECT DISTINCT lease_run FROM calibrations \
-         WHERE status = 'running' AND lease_run IS NOT NULL",
-    )
-    .fetch_all(db)
-    .await?;
-    Ok(rows.iter().map(|r| r.get(0)).collect())
-}
-
-/// Gives back the running calibrations of the dead run `run`; returns their ids.
-pub async fn recover(db: &Db, run: &str) -> Result<Vec<i64>, sqlx::Error> {
-    let rows = sqlx::query(
-        "UPDATE calibrations SET status = 'queued', lease_run = NULL, lease_owner = NULL, \
-             started_at = NULL, rounds = 0 \
-         WHERE status = 'running' AND lease_run = ?1 RETURNING id",
-    )
-    .bind(run)
-    .fetch_all(db)
-    .await?;
-    Ok(rows.iter().map(|r| r.get(0)).collect())
-}
-
 /// Cancels a queued or running calibration; `false` if it had already ended (or is unknown).
 pub async fn cancel(db: &Db, id: i64, now: f64) -> Result<bool, sqlx::Error> {
     let r = sqlx::query(
-        "UPDATE calibrations SET status = 'cancelled', finished_at = ?2, lease_owner = NULL \
+        "UPDATE calibrations SET status = 'cancelled', finished_at = ?2, lease_owner = NULL, \
+             lease_expires = NULL \
          WHERE id = ?1 AND status IN ('queued', 'running')",
     )
     .bind(id)
@@ -187,16 +153,4 @@ pub async fn get(
         .fetch_optional(db)
         .await?;
     Ok(r.map(|r| (row_of(&r), r.get("spec"), r.get("result"))))
-}
-
-/// Whether the worker `owner` still holds calibration `id` (not cancelled).
-pub async fn held(db: &Db, id: i64, owner: &str) -> Result<bool, sqlx::Error> {
-    let r = sqlx::query(
-        "SELECT 1 FROM calibrations WHERE id = ?1 AND lease_owner = ?2 AND status = 'running'",
-    )
-    .bind(id)
-    .bind(owner)
-    .fetch_optional(db)
-    .await?;
-    Ok(r.is_some())
 }

@@ -6,6 +6,8 @@
 //! completes or fails it only while it still holds the lease: every write of a worker is
 //! fenced by `WHERE id = ? AND lease_owner = ?`, and `rows_affected() == 0` means the lease
 //! was lost (expired and reaped, or the case was cancelled), so the worker writes nothing.
+//! The lease itself (renewal, release, expiry, a dead process's leases) is [`lease`]'s, one
+//! implementation for cases and calibrations.
 //!
 //! Times are unix seconds passed in by the caller, so tests can move the clock.
 
@@ -20,7 +22,10 @@ use sqlx::{Row, SqlitePool};
 use utoipa::ToSchema;
 
 pub mod calibrations;
+pub mod lease;
 pub mod slurm;
+
+pub use lease::JobKind;
 
 pub type Db = SqlitePool;
 
@@ -455,30 +460,6 @@ pub async fn claim(
     }))
 }
 
-/// Renews a lease and records progress; `false` when the lease is lost (reaped or
-/// cancelled): the worker must stop and write nothing.
-pub async fn heartbeat(
-    db: &Db,
-    id: i64,
-    owner: &str,
-    progress: f64,
-    lease_secs: f64,
-    now: f64,
-) -> Result<bool, sqlx::Error> {
-    let r = sqlx::query(
-        "UPDATE jobs SET heartbeat_at = ?1, lease_expires = ?1 + ?2, progress = ?3 \
-         WHERE id = ?4 AND lease_owner = ?5 AND status = 'running'",
-    )
-    .bind(now)
-    .bind(lease_secs)
-    .bind(progress)
-    .bind(id)
-    .bind(owner)
-    .execute(db)
-    .await?;
-    Ok(r.rows_affected() == 1)
-}
-
 /// A done case whose result another case of the same scene can reuse.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Twin {
@@ -652,97 +633,6 @@ pub async fn fail(
     .execute(db)
     .await?;
     Ok(r.rows_affected() == 1)
-}
-
-/// Gives a running case back to the queue without counting the attempt (shutdown).
-pub async fn release(db: &Db, id: i64, owner: &str) -> Result<bool, sqlx::Error> {
-    let r = sqlx::query(
-        "UPDATE jobs SET status = 'queued', attempts = max(attempts - 1, 0), \
-             lease_owner = NULL, lease_expires = NULL, progress = 0 \
-         WHERE id = ? AND lease_owner = ? AND status = 'running'",
-    )
-    .bind(id)
-    .bind(owner)
-    .execute(db)
-    .await?;
-    Ok(r.rows_affected() == 1)
-}
-
-/// Returns cases whose lease expired to the queue (or marks them failed when their
-/// attempts are used up). Returns the ids of the cases reaped.
-///
-/// This charges the attempt: it is meant for a worker that lives but stopped renewing (a
-/// hung engine, a stalled disk). The leases of a process that died are given back
-/// uncharged by [`recover_interrupted`] first, as soon as the death is known.
-pub async fn reap(db: &Db, now: f64) -> Result<Vec<i64>, sqlx::Error> {
-    let rows = sqlx::query(
-        "UPDATE jobs SET \
-             status = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END, \
-             finished_at = CASE WHEN attempts >= max_attempts THEN ?1 ELSE NULL END, \
-             last_error = 'lease expired (worker lost)', interruptions_in_row = 0, \
-             lease_owner = NULL, lease_expires = NULL \
-         WHERE status = 'running' AND lease_expires < ?1 RETURNING id",
-    )
-    .bind(now)
-    .fetch_all(db)
-    .await?;
-    Ok(rows.iter().map(|r| r.get(0)).collect())
-}
-
-/// The server runs whose workers hold leases of running cases.
-pub async fn leased_runs(db: &Db) -> Result<Vec<String>, sqlx::Error> {
-    let rows = sqlx::query(
-        "SELECT DISTINCT lease_run FROM jobs WHERE status = 'running' AND lease_run IS NOT NULL",
-    )
-    .fetch_all(db)
-    .await?;
-    Ok(rows.iter().map(|r| r.get(0)).collect())
-}
-
-/// The assignments of an interrupted attempt, shared with the Slurm executor's node
-/// failures: `?2` is the most interruptions in a row, `?3` the time, `?4` the last error of
-/// a case that goes back to the queue. The claim's `attempts + 1` is undone. SQLite
-/// evaluates every SET expression on the row as it was, so `interruptions_in_row + 1` is the
-/// count including this interruption throughout.
-pub(crate) const INTERRUPTED_SET: &str = "\
-    interruptions = interruptions + 1, \
-    interruptions_in_row = interruptions_in_row + 1, \
-    attempts = max(attempts - 1, 0), \
-    status = CASE WHEN interruptions_in_row + 1 >= ?2 THEN 'failed' ELSE 'queued' END, \
-    finished_at = CASE WHEN interruptions_in_row + 1 >= ?2 THEN ?3 ELSE NULL END, \
-    last_error = CASE WHEN interruptions_in_row + 1 >= ?2 \
-        THEN 'interrupted ' || (interruptions_in_row + 1) || \
-             ' times: the process died while running it each time' \
-        ELSE ?4 END, \
-    run_after = ?3, progress = 0, lease_owner = NULL, lease_expires = NULL, lease_run = NULL";
-
-/// The last error of a case given back to the queue by an interruption.
-pub const INTERRUPTED: &str =
-    "interrupted: the process running it died (not counted as an attempt)";
-
-/// Gives back the running cases of the dead server run `run`: each attempt was cut short
-/// by the death of its process, so it is not charged (the claim's `attempts + 1` is undone)
-/// and the case is claimable at once. The interruption is counted; at `max_in_row`
-/// interruptions in a row the case is failed instead, since a case that kills its process
-/// every time would otherwise be retried for ever. Returns the ids of the cases.
-pub async fn recover_interrupted(
-    db: &Db,
-    run: &str,
-    max_in_row: i64,
-    now: f64,
-) -> Result<Vec<i64>, sqlx::Error> {
-    let sql = format!(
-        "UPDATE jobs SET {INTERRUPTED_SET} WHERE status = 'running' AND lease_run = ?1 \
-         RETURNING id"
-    );
-    let rows = sqlx::query(sqlx::AssertSqlSafe(sql))
-        .bind(run)
-        .bind(max_in_row.max(1))
-        .bind(now)
-        .bind(INTERRUPTED)
-        .fetch_all(db)
-        .await?;
-    Ok(rows.iter().map(|r| r.get(0)).collect())
 }
 
 /// Cancels the queued and running cases of a sweep; returns their ids.
@@ -963,6 +853,7 @@ pub async fn row_counts(db: &Db) -> Result<(i64, i64), sqlx::Error> {
 mod tests {
     use super::*;
     use crate::sweep::SweepSpec;
+    use JobKind::Case;
     use serde_json::json;
 
     async fn temp_db(name: &str) -> Db {
@@ -1035,10 +926,18 @@ mod tests {
         let sweep = one_case_sweep(&db, 0.3).await;
         let a = claim(&db, by("a"), 10.0, 100.0).await.unwrap().unwrap();
         // 4 % in after 4 s: too early to estimate.
-        assert!(heartbeat(&db, a.id, "a", 0.04, 10.0, 104.0).await.unwrap());
+        assert!(
+            lease::renew(&db, Case, a.id, "a", 10.0, 104.0, Some(0.04))
+                .await
+                .unwrap()
+        );
         assert_eq!(sweep_counts(&db, sweep, 104.0).await.unwrap().2, None);
         // 25 % in after 10 s: a case takes about 10 / 0.25 = 40 s.
-        assert!(heartbeat(&db, a.id, "a", 0.25, 10.0, 110.0).await.unwrap());
+        assert!(
+            lease::renew(&db, Case, a.id, "a", 10.0, 110.0, Some(0.25))
+                .await
+                .unwrap()
+        );
         let mean = sweep_counts(&db, sweep, 110.0).await.unwrap().2.unwrap();
         assert!((mean - 40.0).abs() < 1e-9, "{mean}");
         // Once a case is done, its real duration is used: 100 -> 150 = 50 s.
@@ -1054,19 +953,27 @@ mod tests {
         let a = claim(&db, by("a"), 10.0, 100.0).await.unwrap().unwrap();
         assert!(claim(&db, by("b"), 10.0, 100.0).await.unwrap().is_none());
         // Worker a is stuck: its lease (expiring at 110) runs out and the reaper requeues.
-        assert_eq!(reap(&db, 111.0).await.unwrap().len(), 1);
+        assert_eq!(lease::reap(&db, Case, 111.0).await.unwrap().len(), 1);
         let b = claim(&db, by("b"), 10.0, 112.0).await.unwrap().unwrap();
         assert_eq!(a.id, b.id);
         assert_eq!(b.attempts, 2);
         // a wakes up: its heartbeat and completion are refused, nothing is written.
-        assert!(!heartbeat(&db, a.id, "a", 0.5, 10.0, 113.0).await.unwrap());
+        assert!(
+            !lease::renew(&db, Case, a.id, "a", 10.0, 113.0, Some(0.5))
+                .await
+                .unwrap()
+        );
         assert!(!complete(&db, a.id, "a", &done(), 113.0).await.unwrap());
         assert!(!fail(&db, a.id, "a", "x", 113.0).await.unwrap());
         let (row, _) = get_case(&db, a.id).await.unwrap().unwrap();
         assert_eq!(row.status, CaseStatus::Running);
         assert!(row.metrics.is_none());
         // b holds the lease and completes.
-        assert!(heartbeat(&db, b.id, "b", 0.5, 10.0, 114.0).await.unwrap());
+        assert!(
+            lease::renew(&db, Case, b.id, "b", 10.0, 114.0, Some(0.5))
+                .await
+                .unwrap()
+        );
         assert!(complete(&db, b.id, "b", &done(), 115.0).await.unwrap());
         let (row, _) = get_case(&db, a.id).await.unwrap().unwrap();
         assert_eq!(row.status, CaseStatus::Done);
@@ -1143,7 +1050,11 @@ mod tests {
         // The twin waits while a runs.
         assert!(claim(&db, by("b"), 10.0, 0.0).await.unwrap().is_none());
         assert!(cancel_case(&db, a.id, 1.0).await.unwrap());
-        assert!(!heartbeat(&db, a.id, "a", 0.1, 10.0, 1.0).await.unwrap());
+        assert!(
+            !lease::renew(&db, Case, a.id, "a", 10.0, 1.0, Some(0.1))
+                .await
+                .unwrap()
+        );
         assert!(!complete(&db, a.id, "a", &done(), 1.0).await.unwrap());
         let b = claim(&db, by("b"), 10.0, 1.0).await.unwrap().unwrap();
         assert!(done_twin(&db, &b.scene_hash, b.id).await.unwrap().is_none());
@@ -1156,17 +1067,22 @@ mod tests {
         one_case_sweep(&db, 0.3).await;
         let a = claim(&db, by("a"), 600.0, 100.0).await.unwrap().unwrap();
         assert_eq!(a.attempts, 1);
-        assert_eq!(leased_runs(&db).await.unwrap(), vec!["r1".to_string()]);
+        assert_eq!(
+            lease::leased_runs(&db).await.unwrap(),
+            vec!["r1".to_string()]
+        );
         // Another run's leases are not touched.
         assert!(
-            recover_interrupted(&db, "r2", 5, 101.0)
+            lease::recover_dead_run(&db, Case, "r2", 5, 101.0)
                 .await
                 .unwrap()
                 .is_empty()
         );
         // Run r1 died long before its 600 s lease runs out.
         assert_eq!(
-            recover_interrupted(&db, "r1", 5, 101.0).await.unwrap(),
+            lease::recover_dead_run(&db, Case, "r1", 5, 101.0)
+                .await
+                .unwrap(),
             vec![a.id]
         );
         let (row, _) = get_case(&db, a.id).await.unwrap().unwrap();
@@ -1174,8 +1090,8 @@ mod tests {
             (row.status.as_str(), row.attempts, row.interruptions),
             ("queued", 0, 1)
         );
-        assert_eq!(row.last_error.as_deref(), Some(INTERRUPTED));
-        assert!(leased_runs(&db).await.unwrap().is_empty());
+        assert_eq!(row.last_error.as_deref(), Some(lease::INTERRUPTED));
+        assert!(lease::leased_runs(&db).await.unwrap().is_empty());
         // No backoff: claimable in the same second; the new attempt is attempt 1 again.
         let again = claim(&db, by("b"), 600.0, 101.0).await.unwrap().unwrap();
         assert_eq!((again.id, again.attempts), (a.id, 1));
@@ -1194,7 +1110,9 @@ mod tests {
         one_case_sweep(&db, 0.5).await;
         let first = claim(&db, by("w"), 600.0, 0.0).await.unwrap().unwrap();
         assert_eq!(first.id, 1);
-        recover_interrupted(&db, "r1", 5, 0.0).await.unwrap();
+        lease::recover_dead_run(&db, Case, "r1", 5, 0.0)
+            .await
+            .unwrap();
         let next = claim(&db, by("w"), 600.0, 0.0).await.unwrap().unwrap();
         assert_eq!(next.id, 2, "the fresh case goes first");
         let last = claim(&db, by("v"), 600.0, 0.0).await.unwrap().unwrap();
@@ -1208,7 +1126,9 @@ mod tests {
         for k in 1..=3 {
             let c = claim(&db, by("w"), 600.0, k as f64).await.unwrap().unwrap();
             assert_eq!(c.attempts, 1, "interruption {k} was charged");
-            recover_interrupted(&db, "r1", 3, k as f64).await.unwrap();
+            lease::recover_dead_run(&db, Case, "r1", 3, k as f64)
+                .await
+                .unwrap();
         }
         let (row, _) = get_case(&db, 1).await.unwrap().unwrap();
         assert_eq!(
@@ -1227,7 +1147,9 @@ mod tests {
         let db = temp_db("charged").await;
         one_case_sweep(&db, 0.3).await; // max_attempts 2
         claim(&db, by("w"), 600.0, 0.0).await.unwrap().unwrap();
-        recover_interrupted(&db, "r1", 2, 0.0).await.unwrap();
+        lease::recover_dead_run(&db, Case, "r1", 2, 0.0)
+            .await
+            .unwrap();
         let c = claim(&db, by("w"), 600.0, 0.0).await.unwrap().unwrap();
         assert!(
             fail(&db, c.id, "w", "the engine panicked", 1.0)
@@ -1242,7 +1164,9 @@ mod tests {
         // The failure reset the row of interruptions: one more is not the second in a row.
         let c = claim(&db, by("w"), 600.0, 10.0).await.unwrap().unwrap();
         assert_eq!(c.attempts, 2);
-        recover_interrupted(&db, "r1", 2, 10.0).await.unwrap();
+        lease::recover_dead_run(&db, Case, "r1", 2, 10.0)
+            .await
+            .unwrap();
         let (row, _) = get_case(&db, c.id).await.unwrap().unwrap();
         assert_eq!(
             (row.status.as_str(), row.attempts, row.interruptions),

@@ -457,7 +457,7 @@ pub async fn settle(
             let sql = format!(
                 "UPDATE jobs SET {} \
                  WHERE id = ?1 AND lease_owner = ?5 AND status IN ('queued', 'running')",
-                crate::queue::INTERRUPTED_SET
+                crate::queue::lease::INTERRUPTED_SET
             );
             sqlx::query(sqlx::AssertSqlSafe(sql))
                 .bind(case)

@@ -482,7 +482,7 @@ impl<C: SlurmClient> Machine<C> {
         for id in runs::recover_dead_runs(&self.db, &self.run, self.max_interruptions).await? {
             self.events.case(id);
         }
-        for id in queue::reap(&self.db, queue::now()).await? {
+        for id in queue::lease::reap(&self.db, queue::JobKind::Case, queue::now()).await? {
             self.events.case(id);
         }
         for a in db::unsubmitted_arrays(&self.db).await? {
