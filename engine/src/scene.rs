@@ -467,23 +467,35 @@ impl Scene {
         flatten_json(&self.to_value())
     }
 
-    /// Checks that the scene makes physical and numerical sense.
+    /// Checks that the scene makes physical and numerical sense; the first rule broken is
+    /// the error, in the order below (numbers finite first: the other rules assume it).
     pub fn validate(&self) -> Result<(), SceneError> {
-        let err = |f: &str, r: &str| Err(SceneError::new(f, r));
         if self.schema_version != SCHEMA_VERSION {
-            return err(
+            return Err(SceneError::new(
                 "schema_version",
-                &format!("this engine reads schema version {SCHEMA_VERSION}"),
-            );
+                format!("this engine reads schema version {SCHEMA_VERSION}"),
+            ));
         }
-        // Every number must be finite first: the range checks below assume it.
+        self.check_finite()?;
+        self.check_signs()?;
+        self.check_ranges()?;
+        self.check_size()
+    }
+
+    /// Every number is finite.
+    fn check_finite(&self) -> Result<(), SceneError> {
         for (name, v) in self.flatten() {
             if let Value::Number(n) = &v
                 && !n.as_f64().is_some_and(f64::is_finite)
             {
-                return err(&name, "must be a finite number");
+                return Err(SceneError::new(name, "must be a finite number"));
             }
         }
+        Ok(())
+    }
+
+    /// Lengths, rates and strengths are positive; friction, offsets and factors not negative.
+    fn check_signs(&self) -> Result<(), SceneError> {
         let positive = [
             ("sample.length_mm", self.sample.length_mm),
             ("sample.height_mm", self.sample.height_mm),
@@ -518,7 +530,7 @@ impl Scene {
         ];
         for (name, v) in positive {
             if v <= 0.0 {
-                return err(name, "must be greater than 0");
+                return Err(SceneError::new(name, "must be greater than 0"));
             }
         }
         let non_negative = [
@@ -544,9 +556,15 @@ impl Scene {
         ];
         for (name, v) in non_negative {
             if v < 0.0 {
-                return err(name, "must not be negative");
+                return Err(SceneError::new(name, "must not be negative"));
             }
         }
+        Ok(())
+    }
+
+    /// Fields with a range of their own, and the pairs of fields that must agree.
+    fn check_ranges(&self) -> Result<(), SceneError> {
+        let err = |f: &str, r: &str| Err(SceneError::new(f, r));
         if self.laws.ec.offset + self.laws.ec.scale <= 0.0 {
             return err("laws.ec.scale", "Ec(w) must be positive");
         }
@@ -606,7 +624,13 @@ impl Scene {
                 );
             }
         }
-        // Size limits keep a typo from asking for billions of particles.
+        Ok(())
+    }
+
+    /// The sample is at least two particles across and at most about 5 million particles (a
+    /// typo must not ask for billions).
+    fn check_size(&self) -> Result<(), SceneError> {
+        let err = |f: &str, r: &str| Err(SceneError::new(f, r));
         let r = self.sample.radius_min_mm;
         let (l, h) = match self.kind {
             Kind::Desiccation => (self.sample.length_mm, self.sample.height_mm),

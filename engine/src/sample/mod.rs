@@ -75,31 +75,67 @@ pub fn prepare(scene: &Scene, spec: SampleSpec, ctrl: &Control) -> Result<Prepar
 /// stage that follows and bonds the touching pairs.
 pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
     let rmin = scene.sample.radius_min_mm * 1e-3;
-    let rmax = scene.sample.radius_max_mm * 1e-3;
-    let (length, height) = (spec.length, spec.height);
-    let settle_steps = settled.steps;
-    let ratio = settled.ratio;
+    let (settle_steps, settle_ratio) = (settled.steps, settled.ratio);
     let mut world = World {
         particles: settled.particles,
         walls: settled.walls,
         ..Default::default()
     };
     let mut stepper = Stepper::new(scene.numerics.skin_ratio * rmin);
-
-    // Trim to the sample height (particle centres at most `height` above the base) and
-    // order: free soil by columns of 2 R_max cells, left to right and each column bottom
-    // to top; then grips, then base particles. In a layer much longer than it is thick,
-    // this keeps every contact's two particles within about two columns of each other in
-    // memory (the baseline: at most 84-116 places apart, where a Morton curve gave up to
-    // 3,795), which is what the time-skewed steps need (`step::Stepper::step_block`); a
-    // neighbour's data is as near in memory as along a Morton curve.
     if spec.bottom == Bottom::SettledLayer {
         fix_bottom_layer(&mut world, rmin);
     }
+    let right_grip_start = trim_and_order(&mut world, scene, &spec);
+    start_at_rest(&mut world, scene);
+    set_stage_walls(&mut world, scene, &spec);
+    stepper.invalidate();
+    stepper.ensure_neighbours(&mut world);
+    let bonds = bond_touching_pairs(&mut world, scene, &spec);
+    let parts = &world.particles;
+    let soil: Vec<usize> = (0..parts.len()).filter(|&k| !parts.is_base[k]).collect();
+    let soil_area: f64 = soil
+        .iter()
+        .map(|&k| std::f64::consts::PI * parts.radius[k] * parts.radius[k])
+        .sum();
+    let mean_radius = soil.iter().map(|&k| parts.radius[k]).sum::<f64>() / soil.len() as f64;
+    let info = PackingInfo {
+        soil_particles: soil.len() as u32,
+        base_particles: (parts.len() - soil.len()) as u32,
+        bonds: bonds.soil_soil + bonds.soil_base + bonds.wall,
+        soil_base_bonds: bonds.soil_base,
+        wall_bonds: bonds.wall,
+        bonds_per_particle: 2.0 * bonds.soil_soil as f64 / soil.len() as f64,
+        area_fraction: soil_area / (spec.length * spec.height),
+        length_m: spec.length,
+        height_m: spec.height,
+        mean_radius_m: mean_radius,
+        settle_steps,
+        settle_ratio,
+    };
+    Prepared {
+        world,
+        stepper,
+        info,
+        right_grip_start,
+        reused: false,
+    }
+}
+
+/// Trims the packing to the sample height (particle centres at most `height` above the
+/// base) and orders it: free soil by columns of 2 R_max cells, left to right and each column
+/// bottom to top; then grips, then base particles. Returns the first index of the right grip.
+///
+/// In a layer much longer than it is thick, this keeps every contact's two particles within
+/// about two columns of each other in memory (the baseline: at most 84-116 places apart,
+/// where a Morton curve gave up to 3,795), which is what the time-skewed steps need
+/// (`step::Stepper::step_block`); a neighbour's data is as near in memory as along a Morton
+/// curve.
+fn trim_and_order(world: &mut World, scene: &Scene, spec: &SampleSpec) -> usize {
+    let rmax = scene.sample.radius_max_mm * 1e-3;
     let parts = &world.particles;
     let column_cell = 2.0 * rmax;
     let mut keyed: Vec<(u8, (u32, u32), usize)> = (0..parts.len())
-        .filter(|&k| parts.is_base[k] || parts.pos[k].y <= height)
+        .filter(|&k| parts.is_base[k] || parts.pos[k].y <= spec.height)
         .map(|k| {
             let x = parts.pos[k];
             let group = if parts.is_base[k] {
@@ -107,7 +143,7 @@ pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
             } else {
                 match spec.grips {
                     Some(gl) if x.x < gl => 1,
-                    Some(gl) if x.x > length - gl => 2,
+                    Some(gl) if x.x > spec.length - gl => 2,
                     _ => 0,
                 }
             };
@@ -122,7 +158,12 @@ pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
     let right_grip_start = n_free + keyed.iter().filter(|e| e.0 == 1).count();
     world.particles.reorder(&order);
     world.particles.n_free = n_free;
-    // The deposition used real masses; the stage that follows may scale them.
+    right_grip_start
+}
+
+/// The stage that follows starts at rest, at time 0, with no contacts, and with the masses
+/// of its initial water content. (The deposition used real masses; the stage may scale them.)
+fn start_at_rest(world: &mut World, scene: &Scene) {
     let rho0 = crate::laws::Material::new(scene).density(scene.drying.w_initial_pct);
     world.particles.set_masses(
         &|_| rho0,
@@ -139,10 +180,12 @@ pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
     world.wall_contacts.clear();
     world.time = 0.0;
     world.step = 0;
+}
 
-    // Walls of the drying stage: the container's side walls go (the sample has detached)
-    // unless bonded side walls are asked for; a flat base stays, unless the settled layer
-    // on it has become the base.
+/// Walls of the drying stage: the container's side walls go (the sample has detached)
+/// unless bonded side walls are asked for; a flat base stays, unless the settled layer on it
+/// has become the base. A tensile specimen has no walls (its grips hold it).
+fn set_stage_walls(world: &mut World, scene: &Scene, spec: &SampleSpec) {
     world
         .walls
         .retain(|w| w.id == WallId::Base && spec.bottom != Bottom::SettledLayer);
@@ -156,7 +199,7 @@ pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
         });
         world.walls.push(Wall {
             id: WallId::Right,
-            point: DVec2::new(length, 0.0),
+            point: DVec2::new(spec.length, 0.0),
             normal: -DVec2::X,
             bond_factor: factor,
             friction,
@@ -174,15 +217,28 @@ pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
     world.base_bond_factor = spec.bond_bottom.unwrap_or(0.0);
     world.friction_soil = scene.soil.friction;
     world.friction_base = scene.base.friction;
-    stepper.invalidate();
-    stepper.ensure_neighbours(&mut world);
+}
 
-    // Bonds: pairs whose surface gap is at most bond_gap_ratio * the smaller radius. The
-    // bond is stress-free at its gap if open; an overlap (from the weight above) keeps its
-    // compression.
+/// Bonds made by [`bond_touching_pairs`].
+struct BondCounts {
+    soil_soil: u32,
+    /// To base particles or to a flat base.
+    soil_base: u32,
+    /// To bonded side walls.
+    wall: u32,
+}
+
+/// Bonds the pairs whose surface gap is at most `bond_gap_ratio` times the smaller radius
+/// (a particle and a wall: its radius). A bond is stress-free at its gap if open; an overlap
+/// (from the weight above) keeps its compression.
+fn bond_touching_pairs(world: &mut World, scene: &Scene, spec: &SampleSpec) -> BondCounts {
     let ratio_b = scene.sample.bond_gap_ratio;
     let parts = &world.particles;
-    let (mut bonds, mut soil_soil, mut soil_base) = (0u32, 0u32, 0u32);
+    let mut n = BondCounts {
+        soil_soil: 0,
+        soil_base: 0,
+        wall: 0,
+    };
     for c in &mut world.contacts {
         let (i, j) = (c.i as usize, c.j as usize);
         let (ri, rj) = (parts.radius[i], parts.radius[j]);
@@ -193,15 +249,13 @@ pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
         if gap <= ratio_b * ri.min(rj) {
             c.state = BONDED;
             c.gap_ref = gap.max(0.0);
-            bonds += 1;
             if c.soil_base {
-                soil_base += 1;
+                n.soil_base += 1;
             } else {
-                soil_soil += 1;
+                n.soil_soil += 1;
             }
         }
     }
-    let mut wall_bonds = 0u32;
     for wc in &mut world.wall_contacts {
         let wall = &world.walls[wc.wall as usize];
         if wall.bond_factor <= 0.0 && !(wall.id == WallId::Base && spec.bond_bottom.is_some()) {
@@ -213,41 +267,14 @@ pub fn finish(scene: &Scene, spec: SampleSpec, settled: Settled) -> Prepared {
         if gap <= ratio_b * r {
             wc.state = BONDED;
             wc.gap_ref = gap.max(0.0);
-            bonds += 1;
             if wall.id == WallId::Base {
-                soil_base += 1;
+                n.soil_base += 1;
             } else {
-                wall_bonds += 1;
+                n.wall += 1;
             }
         }
     }
-    let soil: Vec<usize> = (0..parts.len()).filter(|&k| !parts.is_base[k]).collect();
-    let soil_area: f64 = soil
-        .iter()
-        .map(|&k| std::f64::consts::PI * parts.radius[k] * parts.radius[k])
-        .sum();
-    let mean_radius = soil.iter().map(|&k| parts.radius[k]).sum::<f64>() / soil.len() as f64;
-    let info = PackingInfo {
-        soil_particles: soil.len() as u32,
-        base_particles: (parts.len() - soil.len()) as u32,
-        bonds,
-        soil_base_bonds: soil_base,
-        wall_bonds,
-        bonds_per_particle: 2.0 * soil_soil as f64 / soil.len() as f64,
-        area_fraction: soil_area / (length * height),
-        length_m: length,
-        height_m: height,
-        mean_radius_m: mean_radius,
-        settle_steps,
-        settle_ratio: ratio,
-    };
-    Prepared {
-        world,
-        stepper,
-        info,
-        right_grip_start,
-        reused: false,
-    }
+    n
 }
 
 /// The bottom layer of a packing settled on a flat floor becomes the fixed base: the soil

@@ -674,10 +674,82 @@ impl<C: SlurmClient> Machine<C> {
                 .await
                 .map_err(std::io::Error::other)?
         };
-        let key = (a.id, t.task_index);
-        // A task that ran to its end wrote exit_code; allow the shared filesystem a moment.
-        // One whose node failed or that was preempted was killed with its script, and never
-        // writes one.
+        if self.awaits_exit_file((a.id, t.task_index), &files, state, info) {
+            return Ok(());
+        }
+        let end = TaskEnd {
+            array: a.id,
+            task: t.task_index,
+            case: t.case_id,
+            job_id: format!("{job}_{}", t.task_index),
+            slurm_state: info.map(|i| i.state.clone()),
+            exit_code: files.exit_code.or(info.and_then(|i| i.exit_code)),
+        };
+        let state = state.unwrap_or(match files.exit_code {
+            Some(0) => TaskState::Completed,
+            _ => TaskState::Failed,
+        });
+        let slurm_state = end.slurm_state.as_deref();
+        let with_stderr = |mut e: String| {
+            if !files.stderr_tail.is_empty() {
+                e.push_str("; stderr: ");
+                e.push_str(&files.stderr_tail);
+            }
+            e
+        };
+        let (stored, error) = match state {
+            TaskState::Completed => match self.ingest(&end, &task_dir).await? {
+                Ok(()) => return Ok(()),
+                Err(e) => (TaskState::Failed, e),
+            },
+            TaskState::TimedOut => (
+                TaskState::TimedOut,
+                with_stderr(format!(
+                    "Slurm task {} timed out ({}; --slurm-time-limit {})",
+                    end.job_id,
+                    slurm_state.unwrap_or("TIMEOUT"),
+                    self.cfg.time_limit
+                )),
+            ),
+            TaskState::Cancelled => {
+                let error = format!(
+                    "Slurm task {} was cancelled outside the service (scancel or an \
+                     administrator)",
+                    end.job_id
+                );
+                let outcome = db::Outcome::Cancelled { error: &error };
+                self.settle(&end, TaskState::Cancelled, outcome).await?;
+                tracing::warn!(case = end.case, %error);
+                return Ok(());
+            }
+            _ if slurm_state.is_some_and(cli::is_interruption) => {
+                let error = format!("{}: interrupted, not counted as an attempt", end.failure());
+                let outcome = db::Outcome::Interrupted {
+                    error: &error,
+                    max_in_row: self.max_interruptions,
+                };
+                self.settle(&end, TaskState::Failed, outcome).await?;
+                tracing::warn!(case = end.case, %error);
+                return Ok(());
+            }
+            _ => (TaskState::Failed, with_stderr(end.failure())),
+        };
+        self.settle(&end, stored, db::Outcome::Failed { error: &error })
+            .await?;
+        tracing::warn!(case = end.case, %error, "attempt failed");
+        Ok(())
+    }
+
+    /// Whether to wait for the `exit_code` file of a task that ran its script to the end: the
+    /// shared filesystem may show it a moment late (up to `--slurm-grace`). A task whose node
+    /// failed or that was preempted was killed with its script, and never writes one.
+    fn awaits_exit_file(
+        &mut self,
+        key: (i64, i64),
+        files: &TaskFiles,
+        state: Option<TaskState>,
+        info: Option<&cli::TaskInfo>,
+    ) -> bool {
         let interrupted = info.is_some_and(|i| cli::is_interruption(&i.state));
         let runs_script_end = !interrupted
             && matches!(
@@ -690,145 +762,96 @@ impl<C: SlurmClient> Machine<C> {
                 .entry(key)
                 .or_insert_with(Instant::now);
             if since.elapsed() < self.cfg.grace {
-                return Ok(());
+                return true;
             }
         }
         self.ended_without_file.remove(&key);
-        let slurm_state = info.map(|i| i.state.as_str());
-        let job_id = format!("{job}_{}", t.task_index);
-        let state = state.unwrap_or(match files.exit_code {
-            Some(0) => TaskState::Completed,
-            _ => TaskState::Failed,
-        });
-        let exit_code = files.exit_code.or(info.and_then(|i| i.exit_code));
-        let now = queue::now();
-        let failed = |what: String| {
-            let mut e = what;
-            if !files.stderr_tail.is_empty() {
-                e.push_str("; stderr: ");
-                e.push_str(&files.stderr_tail);
-            }
-            e
+        false
+    }
+
+    /// Moves a completed task's results into its case's directory and records the case done;
+    /// `Err` with the reason when its files cannot be ingested (the attempt failed).
+    async fn ingest(
+        &self,
+        end: &TaskEnd,
+        task_dir: &Path,
+    ) -> Result<Result<(), String>, TickError> {
+        let src = task_dir.join("out");
+        let (data, case) = (self.data_dir.clone(), end.case);
+        let tmp = runs::temporary_name(&format!("{case}.ingest"), self.run.id());
+        let ingested = tokio::task::spawn_blocking(move || ingest_files(&src, &data, case, &tmp))
+            .await
+            .map_err(std::io::Error::other)?;
+        let summary = match ingested {
+            Ok(summary) => summary,
+            Err(e) => return Ok(Err(format!("Slurm task {} completed but {e}", end.job_id))),
         };
-        let (stored, error) = match state {
-            TaskState::Completed => {
-                let src = task_dir.join("out");
-                let data = self.data_dir.clone();
-                let case = t.case_id;
-                let tmp = runs::temporary_name(&format!("{case}.ingest"), self.run.id());
-                let ingested =
-                    tokio::task::spawn_blocking(move || ingest_files(&src, &data, case, &tmp))
-                        .await
-                        .map_err(std::io::Error::other)?;
-                match ingested {
-                    Ok(summary) => {
-                        let (metrics, cost) = mudcrack_store::case::metrics_of(&summary);
-                        let rel = mudcrack_store::case::case_dir(t.case_id);
-                        let changed = db::settle(
-                            &self.db,
-                            a.id,
-                            t.task_index,
-                            t.case_id,
-                            TaskState::Completed,
-                            slurm_state,
-                            Some(0),
-                            db::Outcome::Done {
-                                result_dir: &rel,
-                                metrics: &metrics.to_string(),
-                                cost: &cost.to_string(),
-                            },
-                            now,
-                        )
-                        .await?;
-                        tracing::info!(case = t.case_id, %job_id, changed, "done: results ingested");
-                        self.events.case(t.case_id);
-                        return Ok(());
-                    }
-                    Err(e) => (
-                        TaskState::Failed,
-                        format!("Slurm task {job_id} completed but {e}"),
-                    ),
-                }
-            }
-            TaskState::TimedOut => (
-                TaskState::TimedOut,
-                failed(format!(
-                    "Slurm task {job_id} timed out ({}; --slurm-time-limit {})",
-                    slurm_state.unwrap_or("TIMEOUT"),
-                    self.cfg.time_limit
-                )),
-            ),
-            TaskState::Cancelled => {
-                let error = format!(
-                    "Slurm task {job_id} was cancelled outside the service (scancel or an \
-                     administrator)"
-                );
-                db::settle(
-                    &self.db,
-                    a.id,
-                    t.task_index,
-                    t.case_id,
-                    TaskState::Cancelled,
-                    slurm_state,
-                    exit_code,
-                    db::Outcome::Cancelled { error: &error },
-                    now,
-                )
-                .await?;
-                tracing::warn!(case = t.case_id, %error);
-                self.events.case(t.case_id);
-                return Ok(());
-            }
-            _ => {
-                let what = match (slurm_state, exit_code) {
-                    (Some(s), Some(c)) => format!("Slurm task {job_id} {s}: exit code {c}"),
-                    (Some(s), None) => format!("Slurm task {job_id} {s}"),
-                    (None, Some(c)) => format!("Slurm task {job_id}: exit code {c}"),
-                    (None, None) => format!(
-                        "Slurm task {job_id} ended without an exit status (killed, or its \
-                         node failed) and Slurm no longer knows it"
-                    ),
-                };
-                if slurm_state.is_some_and(cli::is_interruption) {
-                    let error = format!("{what}: interrupted, not counted as an attempt");
-                    let outcome = db::Outcome::Interrupted {
-                        error: &error,
-                        max_in_row: self.max_interruptions,
-                    };
-                    db::settle(
-                        &self.db,
-                        a.id,
-                        t.task_index,
-                        t.case_id,
-                        TaskState::Failed,
-                        slurm_state,
-                        exit_code,
-                        outcome,
-                        now,
-                    )
-                    .await?;
-                    tracing::warn!(case = t.case_id, %error);
-                    self.events.case(t.case_id);
-                    return Ok(());
-                }
-                (TaskState::Failed, failed(what))
-            }
+        let (metrics, cost) = mudcrack_store::case::metrics_of(&summary);
+        let rel = mudcrack_store::case::case_dir(case);
+        let outcome = db::Outcome::Done {
+            result_dir: &rel,
+            metrics: &metrics.to_string(),
+            cost: &cost.to_string(),
         };
-        db::settle(
+        let changed = self.settle(end, TaskState::Completed, outcome).await?;
+        tracing::info!(case, job_id = %end.job_id, changed, "done: results ingested");
+        Ok(Ok(()))
+    }
+
+    /// Settles the task as `stored` and its case as `outcome` says ([`db::settle`]), and
+    /// tells the case's watchers; whether the case changed.
+    async fn settle(
+        &self,
+        end: &TaskEnd,
+        stored: TaskState,
+        outcome: db::Outcome<'_>,
+    ) -> Result<bool, TickError> {
+        let exit_code = match outcome {
+            db::Outcome::Done { .. } => Some(0),
+            _ => end.exit_code,
+        };
+        let changed = db::settle(
             &self.db,
-            a.id,
-            t.task_index,
-            t.case_id,
+            end.array,
+            end.task,
+            end.case,
             stored,
-            slurm_state,
+            end.slurm_state.as_deref(),
             exit_code,
-            db::Outcome::Failed { error: &error },
-            now,
+            outcome,
+            queue::now(),
         )
         .await?;
-        tracing::warn!(case = t.case_id, %error, "attempt failed");
-        self.events.case(t.case_id);
-        Ok(())
+        self.events.case(end.case);
+        Ok(changed)
+    }
+}
+
+/// A task that has ended, as `Machine::finish` applies it.
+struct TaskEnd {
+    array: i64,
+    task: i64,
+    case: i64,
+    /// `JOB_TASK`, as Slurm names it.
+    job_id: String,
+    /// Slurm's state name, if Slurm still knows the task.
+    slurm_state: Option<String>,
+    exit_code: Option<i64>,
+}
+
+impl TaskEnd {
+    /// What Slurm and the exit code say of a task that failed.
+    fn failure(&self) -> String {
+        let job_id = &self.job_id;
+        match (self.slurm_state.as_deref(), self.exit_code) {
+            (Some(s), Some(c)) => format!("Slurm task {job_id} {s}: exit code {c}"),
+            (Some(s), None) => format!("Slurm task {job_id} {s}"),
+            (None, Some(c)) => format!("Slurm task {job_id}: exit code {c}"),
+            (None, None) => format!(
+                "Slurm task {job_id} ended without an exit status (killed, or its node failed) \
+                 and Slurm no longer knows it"
+            ),
+        }
     }
 }
 
