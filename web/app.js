@@ -1324,6 +1324,31 @@ function flash(msg, isError) {
   setTimeout(() => el.remove(), 5000);
 }
 
+// ---------------------------------------------------------------------------------------
+// The header's disk note: shown while the service is low on space (/api/health's `disk`),
+// when it claims no case.
+
+const disk = {
+  start() {
+    this.poll();
+    setInterval(() => this.poll(), 10000);
+  },
+
+  async poll() {
+    const el = document.getElementById('disk');
+    let health;
+    try { health = await api('/api/health'); } catch { return; /* the live note shows a lost service */ }
+    const d = health.disk || {};
+    el.hidden = !d.low;
+    if (!d.low) return;
+    const mib = (b) => (b == null ? '?' : `${fmtNum(b / 2 ** 20, 3)} MiB`);
+    el.textContent = `● disk low: ${mib(d.free_bytes)} free`;
+    el.title = `the data directory has ${mib(d.free_bytes)} free, below the floor of ${mib(d.min_free_bytes)} `
+      + '(serve --min-free-mib), or a write just found it full: no case is claimed until there is room';
+  },
+};
+
 window.addEventListener('hashchange', route);
 live.start();
+disk.start();
 route();

@@ -39,6 +39,11 @@ pub(crate) struct ServeArgs {
     /// Largest sweep accepted, cases.
     #[arg(long, value_name = "N", default_value_t = mudcrack_service::sweep::DEFAULT_MAX_CASES)]
     max_cases: usize,
+    /// Free space of the data directory, MiB, below which no case is claimed (and
+    /// /api/health says `degraded`); claiming resumes by itself when space returns. A write
+    /// that finds the disk full hands its case back without charging the attempt.
+    #[arg(long, value_name = "MIB", default_value_t = mudcrack_service::disk::DEFAULT_MIN_FREE_MIB)]
+    min_free_mib: u64,
     /// The dashboard's static files, served at `/`. Default: the first `web/` with an
     /// index.html in the current directory, next to the binary or in one of its parent
     /// directories, else the source tree's `web/`.
@@ -162,6 +167,7 @@ pub(crate) fn serve(args: ServeArgs) -> anyhow::Result<()> {
     cfg.lease_secs = args.lease_secs;
     cfg.max_interruptions = args.max_interruptions;
     cfg.max_cases = args.max_cases;
+    cfg.min_free_bytes = args.min_free_mib.saturating_mul(1 << 20);
     cfg.token = std::env::var("MUDCRACK_TOKEN").ok();
     cfg.executor = args.executor.config().map_err(anyhow::Error::msg)?;
     if let Some(web) = args.web {

@@ -5,6 +5,7 @@
 
 pub mod api;
 pub mod calibration;
+pub mod disk;
 pub mod estimate;
 pub mod events;
 pub mod exec;

@@ -33,6 +33,8 @@ pub struct ServeConfig {
     /// The dashboard's static files, served at `/`; `None` serves none.
     pub web: Option<PathBuf>,
     pub executor: ExecutorConfig,
+    /// Free space of the data directory below which nothing is claimed, bytes.
+    pub min_free_bytes: u64,
 }
 
 impl ServeConfig {
@@ -49,6 +51,7 @@ impl ServeConfig {
             poll: Duration::from_millis(200),
             web: find_web_dir(),
             executor: ExecutorConfig::Pool,
+            min_free_bytes: crate::disk::DEFAULT_MIN_FREE_MIB << 20,
         }
     }
 }
@@ -100,6 +103,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
     let addr = listener.local_addr()?;
     let running = RunningCases::default();
     let (events, closer) = Events::start(db.clone());
+    let disk = crate::disk::DiskWatch::new(&cfg.data_dir, cfg.min_free_bytes);
     let executor: Box<dyn Executor> = match &cfg.executor {
         ExecutorConfig::Pool => Box::new(WorkerPool::start(
             db.clone(),
@@ -111,6 +115,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
                 poll: cfg.poll,
                 run: run.clone(),
                 max_interruptions: cfg.max_interruptions,
+                disk: disk.clone(),
             },
             running.clone(),
             events.clone(),
@@ -119,7 +124,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
             SlurmExecutor::start(
                 db.clone(),
                 sc.clone(),
-                cfg.data_dir.clone(),
+                disk.clone(),
                 run.clone(),
                 cfg.max_interruptions,
                 events.clone(),
@@ -151,6 +156,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
         running,
         events,
         web: cfg.web.clone(),
+        disk,
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let done = tokio::spawn(async move {

@@ -51,8 +51,13 @@ impl PackingDir {
             .dir
             .join(crate::temporary::name(&format!("{key}.{n}"), &self.run));
         let text = serde_json::to_vec(settled).map_err(std::io::Error::other)?;
-        std::fs::write(&tmp, text)?;
-        std::fs::rename(&tmp, self.path(key))
+        // A write cut short (a full disk) leaves no half-written temporary behind.
+        let written =
+            std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, self.path(key)));
+        if written.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        written
     }
 }
 

@@ -403,6 +403,31 @@ test('without server-sent events the list falls back to polling', async () => {
   }
 });
 
+test('the header says when the data directory is low on space', async () => {
+  // Not low here: no note.
+  assert.equal(await page.isHidden('#disk'), true);
+  // A second service whose floor no disk meets (10^9 MiB): /api/health says degraded.
+  const low = mkdtempSync(join(tmpdir(), 'mudcrack-dashboard-low-'));
+  const port = await freePort();
+  const s2 = spawn(BIN, ['serve', '--data', low, '--bind', `127.0.0.1:${port}`, '--min-free-mib', '1000000000'], {
+    cwd: ROOT, env: { ...process.env, RUST_LOG: 'warn' }, stdio: ['ignore', 'ignore', 'ignore'],
+  });
+  const p2 = await browser.newPage({ viewport: { width: 1280, height: 600 } });
+  try {
+    await waitFor('the low-disk server to answer', async () => (await fetch(`http://127.0.0.1:${port}/api/health`)).ok, 30000);
+    const health = await (await fetch(`http://127.0.0.1:${port}/api/health`)).json();
+    assert.equal(health.status, 'degraded');
+    await p2.goto(`http://127.0.0.1:${port}/#/`);
+    await p2.waitForSelector('#disk:not([hidden])');
+    assert.match(await p2.textContent('#disk'), /disk low: [\d.]+ \w*MiB free/);
+    assert.match(await p2.getAttribute('#disk', 'title'), /below the floor of 1000000000 MiB/);
+  } finally {
+    await p2.close();
+    s2.kill('SIGKILL');
+    rmSync(low, { recursive: true, force: true });
+  }
+});
+
 test('no script errors in the page', () => {
   assert.deepEqual(pageErrors, []);
 });

@@ -58,6 +58,8 @@ pub struct AppState {
     pub events: crate::events::Events,
     /// The dashboard's static files, served at `/`.
     pub web: Option<PathBuf>,
+    /// The data directory's free space, for `/api/health`.
+    pub disk: crate::disk::DiskWatch,
 }
 
 /// Every documented route, with its operation in the OpenAPI document.

@@ -12,9 +12,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use mudcrack_engine::Control;
-use mudcrack_engine::calibrate::{CalibrationError, calibrate};
+use mudcrack_engine::calibrate::{Calibration, CalibrationError, calibrate};
 
 use super::CalibrationSpec;
+use crate::disk;
 use crate::queue::calibrations as sql;
 use crate::queue::lease::{self, JobKind};
 use crate::queue::{self, CaseStatus, Db};
@@ -37,6 +38,8 @@ pub struct Worker<'a> {
     /// Lease length, s (the service's, as for cases).
     pub lease_secs: f64,
     pub shutdown: &'a Arc<AtomicBool>,
+    /// Where a write that finds the disk full says so (the reaper then waits).
+    pub disk: &'a disk::DiskWatch,
 }
 
 /// Claims the oldest queued calibration and runs it to its end; `false` if none was queued.
@@ -135,7 +138,7 @@ fn run(w: &Worker, id: i64, spec: &str) {
     match result {
         Err(CalibrationError::Cancelled) if w.shutdown.load(Ordering::SeqCst) => {
             let released = retried(w, || {
-                lease::release(w.db, JobKind::Calibration, id, w.owner)
+                lease::release(w.db, JobKind::Calibration, id, w.owner, None)
             });
             match released {
                 Ok(_) => tracing::info!("shutting down: calibration back in the queue"),
@@ -152,17 +155,40 @@ fn run(w: &Worker, id: i64, spec: &str) {
             let rel = calibration_dir(id);
             let target = w.data_dir.join(&rel);
             let tmp = target.with_file_name(crate::runs::temporary_name(&id.to_string(), w.run));
-            let written = super::write_dir(&tmp, &cal).and_then(|()| {
-                match std::fs::remove_dir_all(&target) {
-                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e.into()),
-                    _ => {}
+            // A full disk costs the calibration nothing: its result waits in memory for space.
+            let mut told = false;
+            let written = loop {
+                let written = write_files(&tmp, &target, &cal);
+                match &written {
+                    Err(e) if e.disk_full && !w.shutdown.load(Ordering::SeqCst) => {
+                        w.disk.note_full();
+                        if !told {
+                            tracing::warn!(error = %e.text, "no space for the files: waiting");
+                            told = true;
+                        }
+                        std::thread::sleep(Duration::from_secs(1));
+                    }
+                    _ => break written,
                 }
-                Ok(std::fs::rename(&tmp, &target)?)
-            });
-            if let Err(e) = written {
-                let _ = std::fs::remove_dir_all(&tmp);
-                let why = format!("cannot write the calibration's files: {e}");
-                return end(w, id, CaseStatus::Failed, Some(&json), Some(&why));
+            };
+            match written {
+                Ok(()) => {}
+                Err(e) if e.disk_full => {
+                    // Shutting down with the disk still full: back in the queue.
+                    let reason = format!("the disk was full ({}): given back", e.text);
+                    let _ = w.rt.block_on(lease::release(
+                        w.db,
+                        JobKind::Calibration,
+                        id,
+                        w.owner,
+                        Some(&reason),
+                    ));
+                    return;
+                }
+                Err(e) => {
+                    let why = format!("cannot write the calibration's files: {}", e.text);
+                    return end(w, id, CaseStatus::Failed, Some(&json), Some(&why));
+                }
             }
             if cal.converged {
                 end(w, id, CaseStatus::Done, Some(&json), None);
@@ -199,10 +225,43 @@ fn end(w: &Worker, id: i64, status: CaseStatus, result: Option<&str>, error: Opt
         }
         Err(e) => {
             tracing::error!(error = %e, "cannot record the calibration's end; giving it back");
-            let _ =
-                w.rt.block_on(lease::release(w.db, JobKind::Calibration, id, w.owner));
+            let _ = w.rt.block_on(lease::release(
+                w.db,
+                JobKind::Calibration,
+                id,
+                w.owner,
+                None,
+            ));
         }
     }
+}
+
+/// Writes a calibration's files under `tmp` and renames them to `target`; a write cut
+/// short leaves no temporary.
+fn write_files(tmp: &Path, target: &Path, cal: &Calibration) -> Result<(), WriteError> {
+    let written = super::write_dir(tmp, cal).and_then(|()| {
+        match std::fs::remove_dir_all(target) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e.into()),
+            _ => {}
+        }
+        Ok(std::fs::rename(tmp, target)?)
+    });
+    written.map_err(|e| {
+        let _ = std::fs::remove_dir_all(tmp);
+        let text = format!("{e:#}");
+        let disk_full = e.chain().any(|c| {
+            c.downcast_ref::<std::io::Error>()
+                .is_some_and(disk::io_is_full)
+        }) || disk::text_says_full(&text);
+        WriteError { text, disk_full }
+    })
+}
+
+/// Why a calibration's files could not be written, and whether for want of space.
+#[derive(Debug)]
+struct WriteError {
+    text: String,
+    disk_full: bool,
 }
 
 /// Sets its flag when dropped.
@@ -214,19 +273,29 @@ impl Drop for SetOnDrop {
     }
 }
 
-/// `op` tried up to 5 times, 0.2 s, 0.4 s, ... apart (a busy database).
+/// `op` tried up to 5 times, 0.2 s, 0.4 s, ... apart (a busy database), and every second
+/// for as long as the database says the disk is full (until shutdown).
 fn retried<T, F>(w: &Worker, op: impl Fn() -> F) -> Result<T, sqlx::Error>
 where
     F: std::future::Future<Output = Result<T, sqlx::Error>>,
 {
     let mut wait = Duration::from_millis(200);
-    for _ in 0..4 {
+    let mut tries = 0;
+    loop {
         match w.rt.block_on(op()) {
             Ok(v) => return Ok(v),
-            Err(e) => tracing::warn!(error = %e, "database write failed; retrying"),
+            Err(e) if disk::sqlx_is_full(&e) && !w.shutdown.load(Ordering::SeqCst) => {
+                w.disk.note_full();
+                tracing::warn!(error = %e, "the database's disk is full: waiting for space");
+                std::thread::sleep(Duration::from_secs(1));
+            }
+            Err(e) if tries >= 4 => return Err(e),
+            Err(e) => {
+                tracing::warn!(error = %e, "database write failed; retrying");
+                std::thread::sleep(wait);
+                wait *= 2;
+                tries += 1;
+            }
         }
-        std::thread::sleep(wait);
-        wait *= 2;
     }
-    w.rt.block_on(op())
 }

@@ -24,6 +24,7 @@ use std::time::Duration;
 
 use mudcrack_engine::{Control, EngineError, Progress, Scene, Stage};
 
+use crate::disk::{self, DiskWatch};
 use crate::events::Events;
 use crate::queue::lease::{self, JobKind};
 use crate::queue::{self, Claimant, Completion, Db};
@@ -46,6 +47,8 @@ pub struct WorkerConfig {
     pub run: Arc<ServerRun>,
     /// Interruptions in a row after which a case is failed.
     pub max_interruptions: i64,
+    /// The data directory's free space: below its floor, workers claim nothing.
+    pub disk: DiskWatch,
 }
 
 /// The cancel flags of the cases running in this process, by case id: a cancel through the
@@ -124,6 +127,7 @@ impl WorkerPool {
         }
         let (db2, stop, lease) = (db, shutdown.clone(), cfg.lease_secs);
         let (run, max_interruptions) = (cfg.run.clone(), cfg.max_interruptions);
+        let disk = cfg.disk.clone();
         let reaped = events;
         rt.spawn(async move {
             let every = Duration::from_secs_f64((lease / 4.0).clamp(0.1, 10.0));
@@ -136,7 +140,7 @@ impl WorkerPool {
                     Err(e) => tracing::error!(error = %e, "recovering dead runs' cases failed"),
                 }
                 let now = queue::now();
-                if gate.may_reap(now) {
+                if gate.may_reap(now, disk.check().is_low()) {
                     for kind in JobKind::ALL {
                         match lease::reap(&db2, kind, now).await {
                             Ok(ids) if ids.is_empty() => {}
@@ -148,7 +152,12 @@ impl WorkerPool {
                                 calibrations = ?ids,
                                 "requeued calibrations whose lease expired"
                             ),
-                            Err(e) => tracing::error!(error = %e, "reaper failed"),
+                            Err(e) => {
+                                if disk::sqlx_is_full(&e) {
+                                    disk.note_full();
+                                }
+                                tracing::error!(error = %e, "reaper failed");
+                            }
                         }
                     }
                 }
@@ -211,7 +220,25 @@ struct Worker {
 
 impl Worker {
     fn run(self) {
+        let mut waiting_for_space = false;
         while !self.shutdown.load(Ordering::SeqCst) {
+            let space = self.cfg.disk.check();
+            if space.is_low() {
+                if !waiting_for_space {
+                    tracing::warn!(
+                        free_bytes = space.free_bytes,
+                        floor_bytes = space.floor_bytes,
+                        "the data directory is low on space: claiming nothing until it has more"
+                    );
+                    waiting_for_space = true;
+                }
+                self.idle(self.cfg.poll.max(Duration::from_secs(1)));
+                continue;
+            }
+            if waiting_for_space {
+                tracing::info!(free_bytes = space.free_bytes, "space again: claiming");
+                waiting_for_space = false;
+            }
             // Calibrations first: one is a handful of tensile tests that a user waits for.
             let lent = crate::calibration::job::Worker {
                 db: &self.db,
@@ -222,6 +249,7 @@ impl Worker {
                 owner: &self.owner,
                 lease_secs: self.cfg.lease_secs,
                 shutdown: &self.shutdown,
+                disk: &self.cfg.disk,
             };
             match crate::calibration::job::claim_and_run(&lent) {
                 Ok(true) => continue,
@@ -249,6 +277,9 @@ impl Worker {
                 }
                 Ok(None) => self.idle(self.cfg.poll),
                 Err(e) => {
+                    if disk::sqlx_is_full(&e) {
+                        self.cfg.disk.note_full();
+                    }
                     tracing::error!(error = %e, "claim failed");
                     self.idle(self.cfg.poll.max(Duration::from_millis(500)));
                 }
@@ -310,6 +341,7 @@ impl Worker {
                 progress: progress.clone(),
                 water: water.clone(),
                 events: self.events.clone(),
+                disk: self.cfg.disk.clone(),
             },
             finished.clone(),
             self.shutdown.clone(),
@@ -344,10 +376,14 @@ impl Worker {
             Err(_) => self.fail(id, "the engine panicked"),
             Ok(Err(EngineError::Cancelled)) => {
                 if self.shutdown.load(Ordering::SeqCst) {
-                    match self
-                        .rt
-                        .block_on(lease::release(&self.db, JobKind::Case, id, &self.owner))
-                    {
+                    let released = self.rt.block_on(lease::release(
+                        &self.db,
+                        JobKind::Case,
+                        id,
+                        &self.owner,
+                        None,
+                    ));
+                    match released {
                         Ok(_) => tracing::info!("shutting down: case back in the queue"),
                         Err(e) => tracing::error!(error = %e, "cannot release the case"),
                     }
@@ -400,20 +436,17 @@ impl Worker {
                         };
                         self.finish(id, &done);
                     }
-                    Err(e) => self.fail(id, &format!("cannot write results: {e}")),
+                    Err(e) if e.disk_full => self.give_back(id, &e.text),
+                    Err(e) => self.fail(id, &format!("cannot write results: {}", e.text)),
                 }
             }
         }
     }
 
     fn finish(&self, id: i64, done: &Completion<'_>) {
-        match self.rt.block_on(queue::complete(
-            &self.db,
-            id,
-            &self.owner,
-            done,
-            queue::now(),
-        )) {
+        let completed =
+            self.while_disk_full(|| queue::complete(&self.db, id, &self.owner, done, queue::now()));
+        match completed {
             Ok(true) => tracing::info!("done"),
             Ok(false) => tracing::warn!("lease lost before completion: result not recorded"),
             Err(e) => tracing::error!(error = %e, "cannot record completion"),
@@ -422,13 +455,55 @@ impl Worker {
 
     fn fail(&self, id: i64, error: &str) {
         tracing::warn!(error, "case failed");
-        match self
-            .rt
-            .block_on(queue::fail(&self.db, id, &self.owner, error, queue::now()))
-        {
+        let failed =
+            self.while_disk_full(|| queue::fail(&self.db, id, &self.owner, error, queue::now()));
+        match failed {
             Ok(true) => {}
             Ok(false) => tracing::warn!("lease lost: failure not recorded"),
             Err(e) => tracing::error!(error = %e, "cannot record failure"),
+        }
+    }
+
+    /// The case's results could not be written for want of space: back to the queue, the
+    /// attempt not charged (its temporary directory is already gone).
+    fn give_back(&self, id: i64, error: &str) {
+        self.cfg.disk.note_full();
+        tracing::warn!(
+            error,
+            "the disk is full: case back in the queue, attempt not charged"
+        );
+        let reason = format!("the disk was full ({error}): given back, not counted as an attempt");
+        let released = self.while_disk_full(|| {
+            lease::release(&self.db, JobKind::Case, id, &self.owner, Some(&reason))
+        });
+        match released {
+            Ok(true) => {}
+            Ok(false) => tracing::warn!("lease lost before the case was given back"),
+            Err(e) => tracing::error!(error = %e, "cannot give the case back"),
+        }
+    }
+
+    /// `op`, tried again every second while the database says the disk is full, until it
+    /// is written or the service shuts down: so a full disk ends no case in a wrong state
+    /// (the reaper waits while space is low, so the lease is not taken meanwhile). Other
+    /// errors are returned at once.
+    fn while_disk_full<T, F>(&self, op: impl Fn() -> F) -> Result<T, sqlx::Error>
+    where
+        F: std::future::Future<Output = Result<T, sqlx::Error>>,
+    {
+        let mut told = false;
+        loop {
+            match self.rt.block_on(op()) {
+                Err(e) if disk::sqlx_is_full(&e) && !self.shutdown.load(Ordering::SeqCst) => {
+                    self.cfg.disk.note_full();
+                    if !told {
+                        tracing::warn!(error = %e, "the database's disk is full: waiting for space");
+                        told = true;
+                    }
+                    self.idle(Duration::from_secs(1));
+                }
+                other => return other,
+            }
         }
     }
 }
@@ -456,8 +531,10 @@ impl ReapGate {
         }
     }
 
-    /// Whether a round at wall-clock time `now` (s) may reap.
-    fn may_reap(&mut self, now: f64) -> bool {
+    /// Whether a round at wall-clock time `now` (s) may reap. While the data directory is
+    /// low on space (`disk_low`) heartbeats may fail to be written, so nothing is reaped then,
+    /// nor for one lease after.
+    fn may_reap(&mut self, now: f64, disk_low: bool) -> bool {
         let gap = self.last_round.map_or(0.0, |last| now - last);
         if gap > self.lease {
             tracing::warn!(
@@ -465,6 +542,9 @@ impl ReapGate {
                 "the process was stopped for longer than a lease: reaping waits one lease"
             );
             self.hold_until = now + self.lease;
+        }
+        if disk_low {
+            self.hold_until = self.hold_until.max(now + self.lease);
         }
         self.last_round = Some(now);
         now >= self.hold_until
@@ -476,6 +556,8 @@ struct Live {
     progress: Arc<AtomicU64>,
     water: Arc<AtomicU64>,
     events: Events,
+    /// A heartbeat that finds the disk full says so here (the reaper then waits).
+    disk: DiskWatch,
 }
 
 /// Live progress events of a running case: at most this often.
@@ -530,7 +612,12 @@ async fn heartbeat_loop(
                 cancel.store(true, Ordering::SeqCst);
                 return;
             }
-            Err(e) => tracing::warn!(id, error = %e, "heartbeat failed"),
+            Err(e) => {
+                if disk::sqlx_is_full(&e) {
+                    live.disk.note_full();
+                }
+                tracing::warn!(id, error = %e, "heartbeat failed");
+            }
         }
     }
 }
@@ -547,24 +634,59 @@ fn write_dir(
     scene: &Scene,
     outcome: &mudcrack_engine::Outcome,
     still_mine: impl Fn() -> bool,
-) -> Result<Option<Summary>, String> {
+) -> Result<Option<Summary>, WriteError> {
     let target = data.join(rel);
     let tmp = target.with_file_name(tmp_name);
     let _ = std::fs::remove_dir_all(&tmp);
-    let summary = pool
-        .install(|| mudcrack_store::case::write_case_dir(&tmp, scene, outcome))
-        .map_err(|e| e.to_string())?;
+    let summary = match pool.install(|| mudcrack_store::case::write_case_dir(&tmp, scene, outcome))
+    {
+        Ok(s) => s,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(WriteError::of_results(&e));
+        }
+    };
     if !still_mine() {
         let _ = std::fs::remove_dir_all(&tmp);
         return Ok(None);
     }
     // A directory left by an attempt that never completed is replaced.
-    match std::fs::remove_dir_all(&target) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e.to_string()),
-        _ => {}
+    let placed = match std::fs::remove_dir_all(&target) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+        _ => std::fs::rename(&tmp, &target),
+    };
+    if let Err(e) = placed {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(WriteError::of_io(&e));
     }
-    std::fs::rename(&tmp, &target).map_err(|e| e.to_string())?;
     Ok(Some(summary))
+}
+
+/// Why a case's directory could not be written, and whether for want of space.
+#[derive(Debug)]
+struct WriteError {
+    text: String,
+    disk_full: bool,
+}
+
+impl WriteError {
+    fn of_io(e: &std::io::Error) -> WriteError {
+        WriteError {
+            text: e.to_string(),
+            disk_full: disk::io_is_full(e),
+        }
+    }
+
+    fn of_results(e: &mudcrack_store::results::ResultsError) -> WriteError {
+        use mudcrack_store::results::ResultsError;
+        let text = e.to_string();
+        let disk_full = match e {
+            ResultsError::Io { source, .. } => disk::io_is_full(source),
+            // Parquet's and the PNG encoder's errors carry the OS's only as text.
+            ResultsError::Format { .. } => disk::text_says_full(&text),
+        };
+        WriteError { text, disk_full }
+    }
 }
 
 #[cfg(test)]
@@ -575,16 +697,28 @@ mod tests {
     fn the_reaper_waits_one_lease_after_the_process_was_stopped() {
         let mut gate = ReapGate::new(2.0);
         // Rounds a quarter lease apart reap.
-        assert!(gate.may_reap(100.0));
-        assert!(gate.may_reap(100.5));
-        assert!(gate.may_reap(101.0));
+        assert!(gate.may_reap(100.0, false));
+        assert!(gate.may_reap(100.5, false));
+        assert!(gate.may_reap(101.0, false));
         // Stopped for 5 s (more than the lease): the next lease (to 108) is left to the
         // heartbeats, then reaping goes on.
-        assert!(!gate.may_reap(106.0));
-        assert!(!gate.may_reap(106.5));
-        assert!(!gate.may_reap(107.9));
-        assert!(gate.may_reap(108.0));
+        assert!(!gate.may_reap(106.0, false));
+        assert!(!gate.may_reap(106.5, false));
+        assert!(!gate.may_reap(107.9, false));
+        assert!(gate.may_reap(108.0, false));
         // A gap of exactly a lease is not a stall.
-        assert!(gate.may_reap(110.0));
+        assert!(gate.may_reap(110.0, false));
+    }
+
+    #[test]
+    fn the_reaper_waits_while_the_disk_is_low_and_one_lease_after() {
+        let mut gate = ReapGate::new(2.0);
+        assert!(gate.may_reap(100.0, false));
+        assert!(!gate.may_reap(100.5, true));
+        assert!(!gate.may_reap(101.0, true));
+        // Space again at 101.5: heartbeats get a lease (to 103) to be written first.
+        assert!(!gate.may_reap(101.5, false));
+        assert!(!gate.may_reap(102.9, false));
+        assert!(gate.may_reap(103.0, false));
     }
 }

@@ -51,9 +51,10 @@ pub async fn create(db: &Db, name: &str, spec: &str, now: f64) -> Result<i64, sq
     .bind(name)
     .bind(spec)
     .bind(now)
-    .fetch_one(db)
+    // Every row: see `queue::claim` (a failed autocommit goes unreported after the first).
+    .fetch_all(db)
     .await?;
-    Ok(r.get(0))
+    r.first().map(|r| r.get(0)).ok_or(sqlx::Error::RowNotFound)
 }
 
 /// Claims the oldest queued calibration for worker `owner` of run `run`, leased until
@@ -75,9 +76,10 @@ pub async fn claim(
     .bind(owner)
     .bind(now)
     .bind(lease_secs)
-    .fetch_optional(db)
+    // Every row: see `queue::claim` (a failed autocommit goes unreported after the first).
+    .fetch_all(db)
     .await?;
-    Ok(r.map(|r| (r.get("id"), r.get("spec"))))
+    Ok(r.first().map(|r| (r.get("id"), r.get("spec"))))
 }
 
 /// Records that a round of tests ended; `false` if the worker no longer holds it.

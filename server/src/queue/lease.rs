@@ -146,17 +146,26 @@ pub async fn renew(
     Ok(r.rows_affected() == 1)
 }
 
-/// Gives a running job back to the queue (its worker is shutting down); `false` if the
-/// worker no longer held it.
-pub async fn release(db: &Db, kind: JobKind, id: i64, owner: &str) -> Result<bool, sqlx::Error> {
+/// Gives a running job back to the queue, uncharged: its worker is shutting down, or could
+/// not write the job's results for want of disk space (`reason` then becomes its last
+/// error). `false` if the worker no longer held it.
+pub async fn release(
+    db: &Db,
+    kind: JobKind,
+    id: i64,
+    owner: &str,
+    reason: Option<&str>,
+) -> Result<bool, sqlx::Error> {
     let sql = format!(
-        "UPDATE {} SET {}, {ENDED} WHERE id = ?1 AND lease_owner = ?2 AND status = 'running'",
+        "UPDATE {} SET {}, {ENDED}, last_error = coalesce(?3, last_error) \
+         WHERE id = ?1 AND lease_owner = ?2 AND status = 'running'",
         kind.table(),
         kind.released()
     );
     let r = sqlx::query(sqlx::AssertSqlSafe(sql))
         .bind(id)
         .bind(owner)
+        .bind(reason)
         .execute(db)
         .await?;
     Ok(r.rows_affected() == 1)
@@ -291,9 +300,10 @@ mod tests {
             .await
             .unwrap()
             .unwrap();
-        assert!(!release(&db, cal, id, "a").await.unwrap());
-        assert!(release(&db, cal, id, "c").await.unwrap());
+        assert!(!release(&db, cal, id, "a", None).await.unwrap());
+        assert!(release(&db, cal, id, "c", Some("full")).await.unwrap());
         assert_eq!(status(&db, id).await.0, CaseStatus::Queued);
+        assert_eq!(status(&db, id).await.2.as_deref(), Some("full"));
         assert!(reap(&db, cal, 1e9).await.unwrap().is_empty());
     }
 }

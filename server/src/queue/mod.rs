@@ -449,8 +449,13 @@ pub async fn claim(
     .bind(now)
     .bind(lease_secs)
     .bind(by.run)
-    .fetch_optional(db)
-    .await?;
+    // Every row, not the first: the autocommit of an `UPDATE ... RETURNING` happens when the
+    // statement runs to its end, and a commit that fails there (SQLITE_FULL) would go
+    // unreported after the first row, leaving a claim the database never stored.
+    .fetch_all(db)
+    .await?
+    .into_iter()
+    .next();
     Ok(row.map(|r| Claimed {
         id: r.get("id"),
         scene: r.get("scene"),

@@ -271,7 +271,7 @@ impl Setup {
         Machine::prepare(
             self.db.clone(),
             cfg,
-            self.dir.clone(),
+            crate::disk::DiskWatch::new(&self.dir, 0),
             Arc::new(ServerRun::start(&self.dir).unwrap()),
             MAX_INTERRUPTIONS,
             self.events.clone(),
@@ -533,7 +533,7 @@ async fn start_writes_the_job_script_and_shutdown_stops_the_rounds() {
     let ex = super::SlurmExecutor::start(
         s.db.clone(),
         cfg,
-        s.dir.clone(),
+        crate::disk::DiskWatch::new(&s.dir, 0),
         Arc::new(ServerRun::start(&s.dir).unwrap()),
         MAX_INTERRUPTIONS,
         s.events.clone(),

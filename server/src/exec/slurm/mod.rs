@@ -29,6 +29,7 @@ use std::time::{Duration, Instant};
 
 use std::sync::Arc;
 
+use crate::disk::{self, DiskWatch};
 use crate::events::Events;
 use crate::queue::slurm as db;
 use crate::queue::{self, Db};
@@ -198,17 +199,17 @@ pub struct SlurmExecutor {
 
 impl SlurmExecutor {
     /// Starts watching `client`'s cluster: the rounds of the module's doc, every `cfg.poll`.
+    /// `data` is the data directory, with the free space below which no case is submitted.
     pub async fn start<C: SlurmClient>(
         db: Db,
         cfg: SlurmConfig,
-        data_dir: PathBuf,
+        data: DiskWatch,
         run: Arc<ServerRun>,
         max_interruptions: i64,
         events: Events,
         client: C,
     ) -> Result<SlurmExecutor, StartError> {
-        let mut m =
-            Machine::prepare(db, cfg, data_dir, run, max_interruptions, events, client).await?;
+        let mut m = Machine::prepare(db, cfg, data, run, max_interruptions, events, client).await?;
         let throttle = m.cfg.throttle;
         let (stop, mut stopped) = tokio::sync::watch::channel(false);
         let task = tokio::spawn(async move {
@@ -273,6 +274,9 @@ struct Machine<C> {
     db: Db,
     cfg: SlurmConfig,
     data_dir: PathBuf,
+    /// The data directory's free space: below its floor no case is submitted, and a
+    /// completed task whose results find no room waits in its directory.
+    disk: DiskWatch,
     /// This process's server run: the in-process pool's leases of dead runs are recovered,
     /// and temporaries named, by it.
     run: Arc<ServerRun>,
@@ -343,28 +347,63 @@ fn ingest_files(
     data_dir: &Path,
     case: i64,
     tmp_name: &str,
-) -> Result<mudcrack_store::case::Summary, String> {
+) -> Result<mudcrack_store::case::Summary, IngestError> {
     let rel = mudcrack_store::case::case_dir(case);
     let target = data_dir.join(&rel);
     if src.is_dir() {
         match std::fs::remove_dir_all(&target) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e.to_string()),
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(IngestError::io(e.to_string(), &e));
+            }
             _ => {}
         }
         if let Err(e) = std::fs::rename(src, &target) {
             if e.kind() != std::io::ErrorKind::CrossesDevices {
-                return Err(format!("cannot move {}: {e}", src.display()));
+                return Err(IngestError::io(
+                    format!("cannot move {}: {e}", src.display()),
+                    &e,
+                ));
             }
             let tmp = target.with_file_name(tmp_name);
             let _ = std::fs::remove_dir_all(&tmp);
-            copy_dir(src, &tmp).map_err(|e| format!("cannot copy {}: {e}", src.display()))?;
-            std::fs::rename(&tmp, &target).map_err(|e| e.to_string())?;
+            let copied = copy_dir(src, &tmp).and_then(|()| std::fs::rename(&tmp, &target));
+            if let Err(e) = copied {
+                // A copy cut short (a full disk) leaves no temporary behind.
+                let _ = std::fs::remove_dir_all(&tmp);
+                return Err(IngestError::io(
+                    format!("cannot copy {}: {e}", src.display()),
+                    &e,
+                ));
+            }
             let _ = std::fs::remove_dir_all(src);
         }
     } else if !target.join("summary.json").is_file() {
-        return Err(format!("the task left no results in {}", src.display()));
+        return Err(IngestError {
+            text: format!("the task left no results in {}", src.display()),
+            disk_full: false,
+        });
     }
-    mudcrack_store::case::read_summary(&target).map_err(|e| format!("cannot read its summary: {e}"))
+    mudcrack_store::case::read_summary(&target).map_err(|e| IngestError {
+        text: format!("cannot read its summary: {e}"),
+        disk_full: false,
+    })
+}
+
+/// Why a completed task's results could not be moved into its case, and whether for want
+/// of space (then the task waits, its results kept where it wrote them).
+#[derive(Debug)]
+struct IngestError {
+    text: String,
+    disk_full: bool,
+}
+
+impl IngestError {
+    fn io(text: String, e: &std::io::Error) -> IngestError {
+        IngestError {
+            text,
+            disk_full: disk::io_is_full(e),
+        }
+    }
 }
 
 /// Removes what killed tasks left in the task directories of arrays whose tasks have all
@@ -435,13 +474,14 @@ impl<C: SlurmClient> Machine<C> {
     async fn prepare(
         db: Db,
         mut cfg: SlurmConfig,
-        data_dir: PathBuf,
+        disk: DiskWatch,
         run: Arc<ServerRun>,
         max_interruptions: i64,
         events: Events,
         client: C,
     ) -> Result<Machine<C>, StartError> {
         cfg.check().map_err(StartError::Config)?;
+        let data_dir = disk.dir().to_path_buf();
         std::fs::create_dir_all(cfg.shared_dir.join("arrays"))?;
         std::fs::create_dir_all(data_dir.join("cases"))?;
         cfg.shared_dir = cfg.shared_dir.canonicalize()?;
@@ -467,6 +507,7 @@ impl<C: SlurmClient> Machine<C> {
             db,
             cfg,
             data_dir,
+            disk,
             run,
             max_interruptions,
             events,
@@ -490,6 +531,9 @@ impl<C: SlurmClient> Machine<C> {
         }
         for a in db::open_arrays(&self.db).await? {
             self.poll_array(&a).await?;
+        }
+        if self.disk.check().is_low() {
+            return Ok(());
         }
         self.submit_queued().await
     }
@@ -699,8 +743,14 @@ impl<C: SlurmClient> Machine<C> {
         };
         let (stored, error) = match state {
             TaskState::Completed => match self.ingest(&end, &task_dir).await? {
-                Ok(()) => return Ok(()),
-                Err(e) => (TaskState::Failed, e),
+                Ingested::Done => return Ok(()),
+                Ingested::NoSpace(e) => {
+                    self.disk.note_full();
+                    // Left unsettled: the next round tries again, the results kept meanwhile.
+                    tracing::warn!(case = end.case, error = %e, "no space to ingest: waiting");
+                    return Ok(());
+                }
+                Ingested::Failed(e) => (TaskState::Failed, e),
             },
             TaskState::TimedOut => (
                 TaskState::TimedOut,
@@ -769,13 +819,8 @@ impl<C: SlurmClient> Machine<C> {
         false
     }
 
-    /// Moves a completed task's results into its case's directory and records the case done;
-    /// `Err` with the reason when its files cannot be ingested (the attempt failed).
-    async fn ingest(
-        &self,
-        end: &TaskEnd,
-        task_dir: &Path,
-    ) -> Result<Result<(), String>, TickError> {
+    /// Moves a completed task's results into its case's directory and records the case done.
+    async fn ingest(&self, end: &TaskEnd, task_dir: &Path) -> Result<Ingested, TickError> {
         let src = task_dir.join("out");
         let (data, case) = (self.data_dir.clone(), end.case);
         let tmp = runs::temporary_name(&format!("{case}.ingest"), self.run.id());
@@ -784,7 +829,11 @@ impl<C: SlurmClient> Machine<C> {
             .map_err(std::io::Error::other)?;
         let summary = match ingested {
             Ok(summary) => summary,
-            Err(e) => return Ok(Err(format!("Slurm task {} completed but {e}", end.job_id))),
+            Err(e) if e.disk_full => return Ok(Ingested::NoSpace(e.text)),
+            Err(e) => {
+                let why = format!("Slurm task {} completed but {}", end.job_id, e.text);
+                return Ok(Ingested::Failed(why));
+            }
         };
         let (metrics, cost) = mudcrack_store::case::metrics_of(&summary);
         let rel = mudcrack_store::case::case_dir(case);
@@ -795,7 +844,7 @@ impl<C: SlurmClient> Machine<C> {
         };
         let changed = self.settle(end, TaskState::Completed, outcome).await?;
         tracing::info!(case, job_id = %end.job_id, changed, "done: results ingested");
-        Ok(Ok(()))
+        Ok(Ingested::Done)
     }
 
     /// Settles the task as `stored` and its case as `outcome` says ([`db::settle`]), and
@@ -825,6 +874,16 @@ impl<C: SlurmClient> Machine<C> {
         self.events.case(end.case);
         Ok(changed)
     }
+}
+
+/// What became of a completed task's results.
+enum Ingested {
+    /// In the case's directory, and the case done.
+    Done,
+    /// Not moved for want of space: the task waits, unsettled.
+    NoSpace(String),
+    /// Not usable: the attempt failed, with this reason.
+    Failed(String),
 }
 
 /// A task that has ended, as `Machine::finish` applies it.
