@@ -252,3 +252,103 @@ async fn a_write_that_finds_the_disk_full_hands_its_case_back_uncharged() {
     assert_eq!(h["disk"]["min_free_bytes"], json!(0), "{h}");
     assert!(filled.count(HANDED_BACK) >= 1, "{}", filled.log);
 }
+
+// A calibration whose files find the disk full keeps its result and waits for room: it ends
+// done, with its files, once there is space, not failed and not started again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs root to mount a tmpfs: run as root with cargo test -- --include-ignored"]
+async fn a_calibration_waits_for_room_to_write_its_files() {
+    let dir = scratch("disk-calibration");
+    let data = dir.join("data");
+    let tmpfs = match Tmpfs::mount(&data, 8) {
+        Ok(t) => t,
+        Err(why) => panic!("cannot mount a tmpfs at {} ({why})", data.display()),
+    };
+    let log_path = dir.join("serve.log");
+    let mut cmd = mudcrack_command();
+    cmd.args(["serve", "--bind", "127.0.0.1:0", "--workers", "1"])
+        .args(["--lease-secs", "3", "--min-free-mib", "0"])
+        .arg("--data")
+        .arg(&data)
+        .env("RUST_LOG", "warn")
+        .stderr(std::fs::File::create(&log_path).unwrap());
+    let (child, app) = start_binary(cmd);
+    let server = Server(child);
+    // A few rounds of three tests on a 6 x 3 mm specimen: seconds.
+    let spec = json!({
+        "name": "full disk",
+        "base": {"tensile.length_mm": 6, "tensile.width_mm": 3, "tensile.grip_mm": 1},
+        "targets": {
+            "sigma_t_kpa": {"offset": 0, "scale": 680.143, "rate": 0.124},
+            "e_mpa": {"offset": 0.736, "scale": 229.3, "rate": 0.27},
+            "w_pct": [16.4, 21.3, 26.2],
+        },
+        "seeds": [1],
+    });
+    let (st, created) = app
+        .post_json("/api/calibrations", spec.to_string().as_bytes())
+        .await;
+    assert_eq!(st, 201, "{created}");
+    let id = created["id"].as_i64().unwrap();
+    let t0 = Instant::now();
+    loop {
+        let (_, v) = app.get_json(&format!("/api/calibrations/{id}")).await;
+        if v["status"] == json!("running") {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "never claimed: {v}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // Fill the disk while it runs: one file as large as the free space.
+    let free = mudcrack_service::disk::DiskWatch::new(&data, 0)
+        .check()
+        .free_bytes;
+    let filler = data.join("filler");
+    let _ = std::fs::write(&filler, vec![0u8; free.unwrap() as usize]);
+    // A submission now stores nothing and says why.
+    let (st, refused) = app
+        .post_json("/api/calibrations", spec.to_string().as_bytes())
+        .await;
+    assert_eq!(
+        (st, refused["error"].as_str()),
+        (507, Some("disk full")),
+        "{refused}"
+    );
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(&log_path)
+        .unwrap()
+        .contains("no space for the files: waiting")
+    {
+        let (_, v) = app.get_json(&format!("/api/calibrations/{id}")).await;
+        assert_eq!(v["status"], json!("running"), "{v}");
+        assert!(t0.elapsed() < Duration::from_secs(180), "never waited: {v}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let (_, health) = app.get_json("/api/health").await;
+    assert_eq!(health["status"], json!("degraded"), "{health}");
+    std::fs::remove_file(&filler).unwrap();
+    let v = loop {
+        let (_, v) = app.get_json(&format!("/api/calibrations/{id}")).await;
+        if !matches!(v["status"].as_str(), Some("queued" | "running")) {
+            break v;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(300), "still open: {v}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    assert!(
+        matches!(v["status"].as_str(), Some("done" | "failed")) && v["result"].is_object(),
+        "{v}"
+    );
+    // Ended by its targets, not by the disk: its files are there, no temporary is left,
+    // and only the one calibration was stored.
+    if let Some(e) = v["last_error"].as_str() {
+        assert!(!e.contains("space") && !e.contains("full"), "{e}");
+    }
+    let files = data.join("calibrations").join(id.to_string());
+    assert!(files.join("calibration.json").is_file());
+    assert!(temporaries(&data.join("calibrations")).is_empty());
+    let (_, list) = app.get_json("/api/calibrations").await;
+    assert_eq!(list.as_array().unwrap().len(), 1, "{list}");
+    drop(server);
+    drop(tmpfs);
+}

@@ -201,6 +201,17 @@ impl ApiError {
 
 impl From<sqlx::Error> for ApiError {
     fn from(e: sqlx::Error) -> Self {
+        if crate::disk::sqlx_is_full(&e) {
+            // A transaction that fails for want of space stores nothing.
+            tracing::warn!(error = %e, "a request found the database's disk full");
+            return Self::new(
+                StatusCode::INSUFFICIENT_STORAGE,
+                "disk full",
+                "",
+                "the data directory's disk is full: nothing was stored; try again when there \
+                 is room",
+            );
+        }
         ApiError::internal(e)
     }
 }
