@@ -4,8 +4,10 @@
 //! `degraded` meanwhile, and once there is room again every case ends done on its first
 //! attempt, with no temporary left and the database sound.
 //!
-//! Mounting needs root (CI runs as root): the test is `#[ignore]`d, so a plain `cargo test`
-//! lists it as ignored with what it needs, and `cargo test -- --include-ignored` runs it.
+//! Mounting needs root (CI runs as root): the tests are `#[ignore]`d, so a plain `cargo test`
+//! lists them as ignored with what they need, and `cargo test -- --include-ignored` runs them.
+//! Where even root cannot mount (a container without CAP_SYS_ADMIN), each prints
+//! `skipped: cannot mount a tmpfs ...` with the reason and returns.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
@@ -41,6 +43,17 @@ impl Tmpfs {
             return Err(String::from_utf8_lossy(&out.stderr).trim().to_string());
         }
         Ok(Tmpfs(at.to_path_buf()))
+    }
+
+    /// The tmpfs, or `None` after printing why the test is skipped.
+    fn mount_or_skip(at: &Path, mib: u64) -> Option<Tmpfs> {
+        match Tmpfs::mount(at, mib) {
+            Ok(t) => Some(t),
+            Err(why) => {
+                eprintln!("skipped: cannot mount a tmpfs at {} ({why})", at.display());
+                None
+            }
+        }
     }
 
     fn resize(&self, mib: u64) {
@@ -104,13 +117,10 @@ impl Filled {
 /// grows the tmpfs and waits for the end. Asserts what holds whatever the floor: nothing is
 /// charged or failed while full; at the end every case is done on attempt 1 without an
 /// interruption, no temporary is left and the database is sound.
-async fn fill_then_grow(name: &str, floor_mib: u64) -> Filled {
+async fn fill_then_grow(name: &str, floor_mib: u64) -> Option<Filled> {
     let dir = scratch(name);
     let data = dir.join("data");
-    let tmpfs = match Tmpfs::mount(&data, FULL_MIB) {
-        Ok(t) => t,
-        Err(why) => panic!("cannot mount a tmpfs at {} ({why})", data.display()),
-    };
+    let tmpfs = Tmpfs::mount_or_skip(&data, FULL_MIB)?;
     let log = std::fs::File::create(dir.join("serve.log")).unwrap();
     let mut cmd = mudcrack_command();
     // A short lease: were the cases whose heartbeats cannot be written while the disk is
@@ -218,7 +228,7 @@ async fn fill_then_grow(name: &str, floor_mib: u64) -> Filled {
         filled.count("the database's disk is full: waiting for space"),
         filled.count(NOT_CLAIMING)
     );
-    filled
+    Some(filled)
 }
 
 /// What the service logs when a case's results find no room, and when it stops claiming.
@@ -229,7 +239,9 @@ const NOT_CLAIMING: &str = "low on space: claiming nothing";
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs root to mount a tmpfs: run as root with cargo test -- --include-ignored"]
 async fn below_the_floor_nothing_is_claimed_and_health_says_degraded() {
-    let filled = fill_then_grow("disk-floor", FLOOR_MIB).await;
+    let Some(filled) = fill_then_grow("disk-floor", FLOOR_MIB).await else {
+        return;
+    };
     let h = &filled.health;
     assert_eq!(h["status"], json!("degraded"), "{h}");
     assert_eq!(h["disk"]["low"], json!(true), "{h}");
@@ -246,7 +258,9 @@ async fn below_the_floor_nothing_is_claimed_and_health_says_degraded() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs root to mount a tmpfs: run as root with cargo test -- --include-ignored"]
 async fn a_write_that_finds_the_disk_full_hands_its_case_back_uncharged() {
-    let filled = fill_then_grow("disk-no-floor", 0).await;
+    let Some(filled) = fill_then_grow("disk-no-floor", 0).await else {
+        return;
+    };
     let h = &filled.health;
     assert_eq!(h["status"], json!("degraded"), "{h}");
     assert_eq!(h["disk"]["min_free_bytes"], json!(0), "{h}");
@@ -260,9 +274,8 @@ async fn a_write_that_finds_the_disk_full_hands_its_case_back_uncharged() {
 async fn a_calibration_waits_for_room_to_write_its_files() {
     let dir = scratch("disk-calibration");
     let data = dir.join("data");
-    let tmpfs = match Tmpfs::mount(&data, 8) {
-        Ok(t) => t,
-        Err(why) => panic!("cannot mount a tmpfs at {} ({why})", data.display()),
+    let Some(tmpfs) = Tmpfs::mount_or_skip(&data, 8) else {
+        return;
     };
     let log_path = dir.join("serve.log");
     let mut cmd = mudcrack_command();
