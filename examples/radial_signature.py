@@ -166,7 +166,7 @@ def metric_row(seeds):
         col(lambda case, cs: statistics.fmean(abs(angle(c)) for c in cs) if cs else None),
         col(lambda case, cs: max(c["initiation_w_pct"] for c in cs) if cs else None),
         col(lambda case, cs: m(case, "mean_width_mm")),
-        col(lambda case, cs: (m(case, "microcracks") or 0) + (m(case, "debonding") or 0)),
+        col(lambda case, cs: (m(case, "microcracks_soil_soil") or 0) + (m(case, "debonding") or 0)),
     ]
 
 

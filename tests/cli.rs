@@ -394,7 +394,7 @@ fn analyse_recomputes_the_metrics_with_other_thresholds() {
     assert!(String::from_utf8_lossy(&same.stderr).contains("angle deg"));
     let same = metrics_of(&same);
     assert_eq!(same["main_cracks"], stored.main_cracks);
-    assert_eq!(same["microcracks"], stored.microcracks);
+    assert_eq!(same["microcracks_soil_soil"], stored.microcracks_soil_soil);
     // A length threshold no cluster can reach leaves no main crack; the breaks stay.
     let none = run_ok(&[
         "analyse",
@@ -404,7 +404,7 @@ fn analyse_recomputes_the_metrics_with_other_thresholds() {
     ]);
     let none = metrics_of(&none);
     assert_eq!(none["main_cracks"], 0);
-    assert_eq!(none["microcracks"], stored.microcracks);
+    assert_eq!(none["microcracks_soil_soil"], stored.microcracks_soil_soil);
     // A misspelt threshold is bad input, naming it.
     let bad = mudcrack(&[
         "analyse",

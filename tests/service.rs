@@ -38,6 +38,30 @@ async fn a_three_case_sweep_runs_to_done_and_json_agrees_with_parquet() {
         assert!(r["metrics"]["microcracks_total"].is_u64());
         assert!(r["cost"]["steps"].as_u64().unwrap() > 0);
     }
+    // Every metric a case has is listed, with its line, at /api/metrics; the list holds
+    // nothing else but the tensile test's two.
+    let (st, listed) = app.get_json("/api/metrics").await;
+    assert_eq!(st, 200, "{listed}");
+    let listed: std::collections::BTreeSet<String> = listed
+        .as_array()
+        .unwrap()
+        .iter()
+        .inspect(|m| {
+            assert!(
+                m["description"].as_str().is_some_and(|d| d.len() > 10),
+                "{m}"
+            )
+        })
+        .map(|m| m["name"].as_str().unwrap().to_string())
+        .collect();
+    let mut has: std::collections::BTreeSet<String> = rows[0]["metrics"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .cloned()
+        .collect();
+    has.extend(["sigma_t_kpa".to_string(), "e_mpa".to_string()]);
+    assert_eq!(listed, has);
     let (st, done_only) = app
         .get_json(&format!("/api/sweeps/{id}/cases?status=done"))
         .await;

@@ -137,7 +137,7 @@ fn a_run_imported_as_another_codes_is_analysed_as_its_own() {
     run_ok(&["import-peer", s(&start), s(&peer), "--out", s(&imported)]);
     let (a, b) = (metrics(&case), metrics(&imported));
     assert!(
-        a["microcracks"].as_u64().unwrap() + a["debonding"].as_u64().unwrap() > 5,
+        a["microcracks_soil_soil"].as_u64().unwrap() + a["debonding"].as_u64().unwrap() > 5,
         "the bar breaks bonds: {a}"
     );
     // The cost is the other code's own; every crack figure must be the same.
@@ -145,9 +145,9 @@ fn a_run_imported_as_another_codes_is_analysed_as_its_own() {
         "main_cracks",
         "bottom_initiated_cracks",
         "minor_clusters",
-        "microcracks",
-        "tension_microcracks",
-        "shear_microcracks",
+        "microcracks_soil_soil",
+        "microcracks_soil_soil_tension",
+        "microcracks_soil_soil_shear",
         "debonding",
         "first_microcrack_w_pct",
         "first_debonding_w_pct",
@@ -534,7 +534,8 @@ fn a_small_tensile_test_and_a_small_drying_agree_with_yade() {
     let (a, b) = (metrics(&case), metrics(&seed.join("yade")));
     // One seed of a fast drying: the codes break about as many bonds, first at about the
     // same water content.
-    let broken = |m: &Value| m["microcracks"].as_f64().unwrap() + m["debonding"].as_f64().unwrap();
+    let broken =
+        |m: &Value| m["microcracks_soil_soil"].as_f64().unwrap() + m["debonding"].as_f64().unwrap();
     let (na, nb) = (broken(&a), broken(&b));
     assert!((na - nb).abs() <= 0.5 * na.max(nb), "{na} {nb}");
     let (wa, wb) = (

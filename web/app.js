@@ -150,15 +150,30 @@ function wallTime(c) {
   return null;
 }
 
+/** One line on each metric, by name, from /api/metrics (the service's one table of them). */
+const metricLines = {
+  map: new Map(),
+  ready: null,
+  load() {
+    if (!this.ready) {
+      this.ready = api('/api/metrics')
+        .then((list) => { this.map = new Map(list.map((m) => [m.name, m.description])); })
+        .catch(() => { /* names alone, then */ });
+    }
+    return this.ready;
+  },
+  of(name) { return this.map.get(name) || ''; },
+};
+
 /** The metrics a person looks at first, in this order, when the case has them. */
 const MAIN_METRICS = [
   'main_cracks', 'mean_width_mm', 'max_width_mm', 'first_microcrack_w_pct',
-  'first_main_crack_w_pct', 'second_main_crack_w_pct', 'microcracks', 'microcracks_total',
+  'first_main_crack_w_pct', 'second_main_crack_w_pct', 'microcracks_soil_soil', 'microcracks_total',
   'edge_curling_mm', 'volumetric_strain', 'sigma_t_kpa', 'e_mpa',
 ];
 
 /** The metrics of the cases table, when the cases have them. */
-const TABLE_METRICS = ['main_cracks', 'mean_width_mm', 'first_microcrack_w_pct', 'first_main_crack_w_pct', 'microcracks', 'microcracks_total', 'edge_curling_mm', 'sigma_t_kpa', 'e_mpa'];
+const TABLE_METRICS = ['main_cracks', 'mean_width_mm', 'first_microcrack_w_pct', 'first_main_crack_w_pct', 'microcracks_soil_soil', 'microcracks_total', 'edge_curling_mm', 'sigma_t_kpa', 'e_mpa'];
 
 /** A dotted_snake label that may wrap after its dots and underscores. */
 function breakable(label) {
@@ -430,7 +445,7 @@ function sweepPage(root, id) {
   function columns() {
     const varied = state.sweep.varied || [];
     let metrics = metricKeys().filter((k) => TABLE_METRICS.includes(k));
-    if (metrics.includes('microcracks')) metrics = metrics.filter((k) => k !== 'microcracks_total');
+    if (metrics.includes('microcracks_soil_soil')) metrics = metrics.filter((k) => k !== 'microcracks_total');
     metrics = metrics.slice(0, 5);
     return [
       { key: 'id', label: 'Case', get: (c) => c.id, cell: (c) => h('a', { href: `#/cases/${c.id}` }, c.id) },
@@ -458,7 +473,8 @@ function sweepPage(root, id) {
     });
     const th = (c) => h('th', {
       class: `sortable${c.num ? ' num' : ''}${state.sortKey === c.key ? (state.sortDir > 0 ? ' asc' : ' desc') : ''}`,
-      title: 'sort', dataset: { key: c.key },
+      title: c.key.startsWith('m:') && metricLines.of(c.label) ? `${metricLines.of(c.label)} (click to sort)` : 'sort',
+      dataset: { key: c.key },
       onclick: () => {
         if (state.sortKey === c.key) state.sortDir = -state.sortDir; else { state.sortKey = c.key; state.sortDir = 1; }
         renderTable();
@@ -897,14 +913,20 @@ function casePage(root, id) {
       c.last_error ? h('div', { class: 'error', id: 'case-error' }, h('strong', {}, c.status === 'failed' ? 'Failed: ' : 'Last error: '), h('pre', {}, c.last_error)) : null);
   }
 
-  function kvTable(obj, id) {
-    return h('dl', { class: 'kv', id }, Object.entries(obj || {}).map(([k, v]) =>
-      h('div', {}, h('dt', {}, k), h('dd', {}, typeof v === 'object' && v !== null ? JSON.stringify(v) : fmtNum(v, 4)))));
+  /** A definition list of `obj`; with `lines`, each name carries its one-line description. */
+  function kvTable(obj, id, lines) {
+    return h('dl', { class: 'kv', id }, Object.entries(obj || {}).map(([k, v]) => {
+      const what = lines ? lines(k) : '';
+      return h('div', {}, h('dt', what ? { title: what } : {}, k, what ? h('span', { class: 'what' }, what) : null),
+        h('dd', {}, typeof v === 'object' && v !== null ? JSON.stringify(v) : fmtNum(v, 4)));
+    }));
   }
 
   function renderDetails(c) {
-    setChildren(details, 
-      h('h2', {}, 'Metrics'), c.metrics ? kvTable(c.metrics, 'case-metrics') : h('p', { class: 'muted' }, 'None yet.'),
+    // The descriptions come once; a page drawn before they arrive is drawn again.
+    if (!metricLines.map.size) metricLines.load().then(() => { if (metricLines.map.size && alive) renderDetails(c); });
+    setChildren(details,
+      h('h2', {}, 'Metrics'), c.metrics ? kvTable(c.metrics, 'case-metrics', (k) => metricLines.of(k)) : h('p', { class: 'muted' }, 'None yet.'),
       h('h2', {}, 'Cost'), c.cost ? kvTable(c.cost, 'case-cost') : h('p', { class: 'muted' }, 'None yet.'),
       h('h2', {}, 'Scene'),
       h('p', { class: 'muted small' }, 'The full scene: reproduce this case alone with ', h('code', {}, 'mudcrack run'), '.'),
@@ -1351,4 +1373,5 @@ const disk = {
 window.addEventListener('hashchange', route);
 live.start();
 disk.start();
+metricLines.load();
 route();

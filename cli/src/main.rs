@@ -37,6 +37,8 @@ struct Cli {
 enum Command {
     /// Print the default scene (the paper's baseline) as JSON.
     Scene,
+    /// Print every case metric with a line on what it is, as Markdown (docs/METRICS.md).
+    Metrics,
     /// Run one case and write its results into a directory.
     Run(run::RunArgs),
     /// Start the HTTP API and the worker pool on a data directory.
@@ -88,6 +90,12 @@ fn main() -> ExitCode {
     let quiet_on_closed_stdout = !matches!(cli.command, Command::Serve(_));
     let result = match cli.command {
         Command::Scene => run::print_scene(),
+        Command::Metrics => {
+            use std::io::Write;
+            std::io::stdout()
+                .write_all(mudcrack_store::case::metrics_markdown().as_bytes())
+                .map_err(anyhow::Error::from)
+        }
         Command::Run(args) => run::run(&args),
         Command::Serve(args) => serve::serve(args),
         Command::Render(args) => render::render(&args),

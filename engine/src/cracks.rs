@@ -179,10 +179,14 @@ pub struct CaseMetrics {
     pub first_main_crack_w_pct: Option<f64>,
     #[serde(default)]
     pub second_main_crack_w_pct: Option<f64>,
-    /// Soil-soil micro-cracks, all and by mode.
-    pub microcracks: u32,
-    pub tension_microcracks: u32,
-    pub shear_microcracks: u32,
+    /// Soil-soil micro-cracks, all and by mode (debonding is not counted here). Summaries
+    /// written before these names read under the old ones.
+    #[serde(alias = "microcracks")]
+    pub microcracks_soil_soil: u32,
+    #[serde(alias = "tension_microcracks")]
+    pub microcracks_soil_soil_tension: u32,
+    #[serde(alias = "shear_microcracks")]
+    pub microcracks_soil_soil_shear: u32,
     /// Soil-base plus soil-wall breaks, and the soil-wall part alone.
     pub debonding: u32,
     pub wall_debonding: u32,
@@ -265,9 +269,9 @@ pub fn analyse(scene: &Scene, outcome: &Outcome) -> CaseMetrics {
         first_debonding_w_pct: set.first_debonding.map(|k| log[k].w_pct),
         first_main_crack_w_pct: set.cracks.first().map(|c| c.initiation_w_pct),
         second_main_crack_w_pct: set.cracks.get(1).map(|c| c.initiation_w_pct),
-        microcracks: set.tension + set.shear,
-        tension_microcracks: set.tension,
-        shear_microcracks: set.shear,
+        microcracks_soil_soil: set.tension + set.shear,
+        microcracks_soil_soil_tension: set.tension,
+        microcracks_soil_soil_shear: set.shear,
         debonding: set.base_debonding + set.wall_debonding,
         wall_debonding: set.wall_debonding,
         bottom_strain: series_end.map(|s| s.bottom_strain),

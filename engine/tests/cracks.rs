@@ -734,7 +734,11 @@ fn analyse_sums_up_a_case() {
         (1, 1, 0)
     );
     assert_eq!(
-        (m.microcracks, m.tension_microcracks, m.debonding),
+        (
+            m.microcracks_soil_soil,
+            m.microcracks_soil_soil_tension,
+            m.debonding
+        ),
         (8, 8, 1)
     );
     assert!(close(m.mean_width_mm.unwrap(), 0.1, 1e-12));
@@ -791,9 +795,9 @@ fn a_small_real_run_analyses_renders_and_exports() {
         .iter()
         .filter(|c| c.kind == LinkKind::SoilSoil)
         .count();
-    assert_eq!(m.microcracks as usize, logged_soil);
+    assert_eq!(m.microcracks_soil_soil as usize, logged_soil);
     assert_eq!(
-        (m.microcracks + m.debonding) as usize,
+        (m.microcracks_soil_soil + m.debonding) as usize,
         out.microcracks.len()
     );
     // Uniform drying: the disks' area strain is Eq. 9's 1 - exp(-2 alpha) = 0.156.

@@ -506,42 +506,202 @@ pub fn metrics_of(s: &Summary) -> (Value, Value) {
     (metrics, cost)
 }
 
-/// The metrics of the summary's own counts (the rest are the engine's `CaseMetrics`).
-const SUMMARY_METRICS: [&str; 12] = [
-    "microcracks_total",
-    "microcracks_tension",
-    "microcracks_shear",
-    "microcracks_soil_soil",
-    "microcracks_soil_base",
-    "microcracks_soil_wall",
-    "first_microcrack_w_pct",
-    "first_microcrack_time_s",
-    "w_final_pct",
-    "soil_particles",
-    "bonds_per_particle",
-    "area_fraction",
+/// Every scalar metric a case can have, as `metrics_of` stores it (without the `metrics.`
+/// prefix of the tables), with what it counts or measures: the one table the dashboard
+/// (`GET /api/metrics`), the target sweeps' check and docs/METRICS.md (`mudcrack metrics`)
+/// all read. Counts of broken bonds say which bonds: `microcracks_total*` count every break,
+/// debonding included; `microcracks_soil_soil*` only the breaks inside the soil.
+pub const METRICS: &[(&str, &str)] = &[
+    (
+        "main_cracks",
+        "main cracks: linked soil-soil micro-cracks at least cracks.main_min_length_diameters long, in the final state",
+    ),
+    (
+        "bottom_initiated_cracks",
+        "main cracks whose first micro-crack lies within cracks.base_band_diameters of the base",
+    ),
+    (
+        "minor_clusters",
+        "linked soil-soil micro-cracks too short to be a main crack",
+    ),
+    (
+        "mean_width_mm",
+        "mean over the main cracks of each crack's mean opening (surface gap across its broken bonds), mm",
+    ),
+    (
+        "max_width_mm",
+        "largest opening across any main crack's broken bonds, mm",
+    ),
+    (
+        "first_main_crack_w_pct",
+        "mean water content at the initiation of the first main crack, % (the paper's Fig. 8: 24.5)",
+    ),
+    (
+        "second_main_crack_w_pct",
+        "mean water content at the initiation of the second main crack, % (the paper's Fig. 8: 24.1)",
+    ),
+    (
+        "first_microcrack_w_pct",
+        "mean water content at the first soil-soil micro-crack, % (a tensile test: at its first break of any kind)",
+    ),
+    (
+        "first_microcrack_time_s",
+        "time of the first soil-soil micro-crack, s (a tensile test: of its first break)",
+    ),
+    (
+        "first_microcrack_x_m",
+        "x of the first soil-soil micro-crack's contact point, m",
+    ),
+    (
+        "first_microcrack_y_m",
+        "y of the first soil-soil micro-crack's contact point, m",
+    ),
+    (
+        "first_debonding_w_pct",
+        "mean water content at the first break of a soil-base bond, %",
+    ),
+    (
+        "microcracks_total",
+        "broken bonds of every kind: soil-soil, soil-base and soil-wall",
+    ),
+    (
+        "microcracks_total_tension",
+        "broken bonds of every kind that broke in tension",
+    ),
+    (
+        "microcracks_total_shear",
+        "broken bonds of every kind that broke in shear",
+    ),
+    (
+        "microcracks_soil_soil",
+        "broken soil-soil bonds: the micro-cracks inside the soil",
+    ),
+    (
+        "microcracks_soil_soil_tension",
+        "broken soil-soil bonds that broke in tension",
+    ),
+    (
+        "microcracks_soil_soil_shear",
+        "broken soil-soil bonds that broke in shear",
+    ),
+    (
+        "microcracks_soil_base",
+        "broken soil-base bonds (debonding along the base)",
+    ),
+    (
+        "microcracks_soil_wall",
+        "broken soil-wall bonds (bonded side walls only)",
+    ),
+    ("debonding", "broken soil-base plus soil-wall bonds"),
+    (
+        "wall_debonding",
+        "broken soil-wall bonds (as microcracks_soil_wall, from the crack analysis)",
+    ),
+    (
+        "bottom_strain",
+        "horizontal strain of the bottom layer at the end (negative: shortened)",
+    ),
+    (
+        "top_strain",
+        "horizontal strain of the top layer at the end (negative: shortened)",
+    ),
+    (
+        "edge_curling_mm",
+        "uplift of the bottom corners between the first and the final snapshot, mean of both sides, mm",
+    ),
+    ("left_curling_mm", "uplift of the left bottom corner, mm"),
+    ("right_curling_mm", "uplift of the right bottom corner, mm"),
+    (
+        "final_mean_radius_mm",
+        "mean soil particle radius at the end, mm",
+    ),
+    (
+        "volumetric_strain",
+        "1 - final over initial area of the soil disks (Eq. 9 under uniform drying)",
+    ),
+    (
+        "final_density_kg_m3",
+        "saturated density at the final mean water content (Eq. 11), kg/m^3",
+    ),
+    ("w_final_pct", "mean water content at the end, %"),
+    (
+        "soil_particles",
+        "soil particles of the sample (base particles not counted)",
+    ),
+    ("particles", "particles in the run, base particles included"),
+    (
+        "bonds_per_particle",
+        "soil-soil bonds per soil particle at the start (2 x bonds / particles)",
+    ),
+    (
+        "area_fraction",
+        "soil disks' area over the sample's area at the start",
+    ),
+    ("steps", "time steps of the run"),
+    ("dt_min_s", "smallest time step of the run, s"),
+    ("dt_max_s", "largest time step of the run, s"),
+    ("wall_seconds", "wall-clock time of the run, s"),
+    (
+        "sigma_t_kpa",
+        "tensile test: tensile strength, the peak of the stress on the grips, kPa",
+    ),
+    (
+        "e_mpa",
+        "tensile test: Young's modulus, the slope between 10 and 50 % of the peak, MPa",
+    ),
 ];
+
+/// Metric names of earlier versions, and what each is called now: stored results keep the
+/// old names, and [`upgrade_metric_names`] reads them under the new ones.
+pub const RENAMED_METRICS: &[(&str, &str)] = &[
+    ("microcracks", "microcracks_soil_soil"),
+    ("tension_microcracks", "microcracks_soil_soil_tension"),
+    ("shear_microcracks", "microcracks_soil_soil_shear"),
+    ("microcracks_tension", "microcracks_total_tension"),
+    ("microcracks_shear", "microcracks_total_shear"),
+];
+
+/// Renames the metrics of an earlier version in `metrics` (an object of a stored case) to
+/// today's names; a metric stored under both keeps today's value.
+pub fn upgrade_metric_names(metrics: &mut Value) {
+    let Value::Object(m) = metrics else { return };
+    for (old, new) in RENAMED_METRICS {
+        if let Some(v) = m.remove(*old) {
+            m.entry(new.to_string()).or_insert(v);
+        }
+    }
+}
+
+/// The one-line description of a metric (today's name), if it is one.
+pub fn metric_description(name: &str) -> Option<&'static str> {
+    METRICS.iter().find(|(n, _)| *n == name).map(|(_, d)| *d)
+}
 
 /// The name of every scalar metric a case can have (as `metrics_of` stores them, without
 /// the `metrics.` prefix of the tables): what a target sweep may aim at.
 pub fn metric_names() -> &'static std::collections::BTreeSet<String> {
     static NAMES: std::sync::OnceLock<std::collections::BTreeSet<String>> =
         std::sync::OnceLock::new();
-    NAMES.get_or_init(|| {
-        let mut names: std::collections::BTreeSet<String> =
-            SUMMARY_METRICS.iter().map(|s| s.to_string()).collect();
-        names.extend(["sigma_t_kpa".to_string(), "e_mpa".to_string()]);
-        let crack = serde_json::to_value(CaseMetrics::default()).expect("metrics serialise");
-        if let Value::Object(fields) = crack {
-            names.extend(
-                fields
-                    .into_iter()
-                    .filter(|(_, v)| v.is_number() || v.is_null() || v.is_boolean())
-                    .map(|(k, _)| k),
-            );
-        }
-        names
-    })
+    NAMES.get_or_init(|| METRICS.iter().map(|(n, _)| n.to_string()).collect())
+}
+
+/// [`METRICS`] as a Markdown table: docs/METRICS.md is this (`mudcrack metrics`).
+pub fn metrics_markdown() -> String {
+    let mut out = String::from(
+        "# Case metrics\n\n\
+         Every scalar metric of a case, as the API, the Parquet tables (`metrics.<name>`) and \
+         the dashboard name it. Written by `mudcrack metrics` from the table in \
+         store/src/case.rs; a test checks that this file is that table.\n\n\
+         | metric | what it is |\n|---|---|\n",
+    );
+    for (name, what) in METRICS {
+        out.push_str(&format!("| `{name}` | {what} |\n"));
+    }
+    out.push_str("\nRenamed (stored results keep the old name; it is read as the new one):\n\n");
+    for (old, new) in RENAMED_METRICS {
+        out.push_str(&format!("- `{old}` is now `{new}`\n"));
+    }
+    out
 }
 
 fn metrics_and_cost(s: &Summary) -> (Value, Value) {
@@ -549,8 +709,8 @@ fn metrics_and_cost(s: &Summary) -> (Value, Value) {
     let first = m.first.as_ref();
     let mut metrics = json!({
         "microcracks_total": m.total,
-        "microcracks_tension": m.tension,
-        "microcracks_shear": m.shear,
+        "microcracks_total_tension": m.tension,
+        "microcracks_total_shear": m.shear,
         "microcracks_soil_soil": m.soil_soil,
         "microcracks_soil_base": m.soil_base,
         "microcracks_soil_wall": m.soil_wall,
@@ -578,4 +738,66 @@ fn metrics_and_cost(s: &Summary) -> (Value, Value) {
     }
     let cost = serde_json::to_value(s.cost).unwrap_or(Value::Null);
     (metrics, cost)
+}
+
+#[cfg(test)]
+mod metric_table_tests {
+    use super::*;
+
+    #[test]
+    fn every_crack_metric_has_a_line_and_no_old_name_is_listed() {
+        let crack = serde_json::to_value(CaseMetrics::default()).unwrap();
+        for (k, v) in crack.as_object().unwrap() {
+            if v.is_number() || v.is_null() || v.is_boolean() {
+                assert!(
+                    metric_description(k).is_some(),
+                    "{k} has no line in METRICS"
+                );
+            }
+        }
+        for (old, new) in RENAMED_METRICS {
+            assert!(metric_description(old).is_none(), "{old} is listed");
+            assert!(metric_description(new).is_some(), "{new} is not listed");
+        }
+        let names: std::collections::BTreeSet<_> = METRICS.iter().map(|(n, _)| n).collect();
+        assert_eq!(names.len(), METRICS.len(), "a metric is listed twice");
+    }
+
+    #[test]
+    fn a_stored_case_reads_under_the_new_names() {
+        let mut old = json!({"microcracks": 9, "tension_microcracks": 8, "microcracks_shear": 2,
+                             "main_cracks": 1});
+        upgrade_metric_names(&mut old);
+        assert_eq!(
+            old,
+            json!({"microcracks_soil_soil": 9, "microcracks_soil_soil_tension": 8,
+                   "microcracks_total_shear": 2, "main_cracks": 1})
+        );
+        // Stored under both (a metric renamed, the old key still there): today's wins.
+        let mut both = json!({"microcracks": 1, "microcracks_soil_soil": 9});
+        upgrade_metric_names(&mut both);
+        assert_eq!(both, json!({"microcracks_soil_soil": 9}));
+        // A summary.json of an earlier version reads too.
+        let mut earlier = serde_json::to_value(CaseMetrics::default()).unwrap();
+        let fields = earlier.as_object_mut().unwrap();
+        fields.remove("microcracks_soil_soil");
+        fields.remove("microcracks_soil_soil_shear");
+        fields.insert("microcracks".into(), json!(9));
+        fields.insert("shear_microcracks".into(), json!(1));
+        let m: CaseMetrics = serde_json::from_value(earlier).unwrap();
+        assert_eq!(
+            (m.microcracks_soil_soil, m.microcracks_soil_soil_shear),
+            (9, 1)
+        );
+    }
+
+    #[test]
+    fn docs_metrics_md_is_the_table() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/METRICS.md");
+        let doc = std::fs::read_to_string(path).unwrap_or_default();
+        assert!(
+            doc == metrics_markdown(),
+            "docs/METRICS.md is not the metric table: run `mudcrack metrics > docs/METRICS.md`"
+        );
+    }
 }

@@ -222,13 +222,19 @@ pub fn read(path: &Path) -> Result<Table, ResultsError> {
     };
     let builder = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).map_err(io)?)
         .map_err(format)?;
-    // From the schema, so that a table without rows has its columns too.
-    let columns = builder
+    // From the schema, so that a table without rows has its columns too. A metric column
+    // of an earlier version reads under today's name (dropped if today's is there too).
+    let stored: BTreeSet<String> = builder
         .schema()
         .fields()
         .iter()
         .map(|f| f.name().clone())
         .collect();
+    let name_of = |stored_name: &str| -> Option<String> {
+        let today = today_name(stored_name);
+        (today == stored_name || !stored.contains(&today)).then_some(today)
+    };
+    let columns = stored.iter().filter_map(|c| name_of(c)).collect();
     let mut rows = Vec::new();
     for batch in builder.build().map_err(format)? {
         let b = batch.map_err(|e| ResultsError::Format {
@@ -238,14 +244,29 @@ pub fn read(path: &Path) -> Result<Table, ResultsError> {
         let schema = b.schema();
         let mut out = vec![BTreeMap::new(); b.num_rows()];
         for (i, field) in schema.fields().iter().enumerate() {
+            let Some(name) = name_of(field.name()) else {
+                continue;
+            };
             let col = b.column(i);
             for (r, row) in out.iter_mut().enumerate() {
-                row.insert(field.name().clone(), cell(col.as_ref(), r));
+                row.insert(name.clone(), cell(col.as_ref(), r));
             }
         }
         rows.extend(out);
     }
     Ok(Table { columns, rows })
+}
+
+/// A column's name today: `metrics.<old>` of a renamed metric becomes `metrics.<new>`.
+fn today_name(column: &str) -> String {
+    column
+        .strip_prefix("metrics.")
+        .and_then(|m| {
+            crate::case::RENAMED_METRICS
+                .iter()
+                .find(|(old, _)| *old == m)
+        })
+        .map_or_else(|| column.to_string(), |(_, new)| format!("metrics.{new}"))
 }
 
 fn cell(a: &dyn Array, r: usize) -> Cell {
@@ -294,6 +315,42 @@ mod tests {
             metrics,
             cost: None,
         }
+    }
+
+    #[test]
+    fn a_table_of_an_earlier_version_reads_under_todays_metric_names() {
+        let rows = [
+            row(1, Some(json!({"microcracks": 9, "tension_microcracks": 8}))),
+            // Both names stored: today's column is kept, the old one dropped.
+            row(
+                2,
+                Some(json!({"microcracks_total_shear": 3, "microcracks_shear": 1})),
+            ),
+        ];
+        let path =
+            std::env::temp_dir().join(format!("mudcrack-old-names-{}.parquet", std::process::id()));
+        std::fs::write(&path, to_parquet(&rows, &[]).unwrap()).unwrap();
+        let table = read(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        for gone in [
+            "metrics.microcracks",
+            "metrics.tension_microcracks",
+            "metrics.microcracks_shear",
+        ] {
+            assert!(!table.columns.contains(gone), "{gone}");
+        }
+        assert_eq!(
+            table.rows[0]["metrics.microcracks_soil_soil"],
+            Cell::Num(9.0)
+        );
+        assert_eq!(
+            table.rows[0]["metrics.microcracks_soil_soil_tension"],
+            Cell::Num(8.0)
+        );
+        assert_eq!(
+            table.rows[1]["metrics.microcracks_total_shear"],
+            Cell::Num(3.0)
+        );
     }
 
     #[test]

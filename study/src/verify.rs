@@ -87,10 +87,10 @@ fn per_seed_figures() -> Vec<PerSeed> {
             "shear breaks, share of soil-soil".into(),
             Box::new(|r: &Run| {
                 let m = &r.metrics;
-                if m.microcracks == 0 {
+                if m.microcracks_soil_soil == 0 {
                     f64::NAN
                 } else {
-                    m.shear_microcracks as f64 / m.microcracks as f64
+                    m.microcracks_soil_soil_shear as f64 / m.microcracks_soil_soil as f64
                 }
             }),
         ),

@@ -319,6 +319,10 @@ test('a case page shows its pictures, cracks and time series', async () => {
   await page.waitForSelector('#scene-json');
   assert.match(await page.textContent('#scene-json'), /particle_radius_mm/);
   await page.waitForSelector('#cracks-table, #no-cracks');
+  // Each metric's name carries its line from /api/metrics.
+  await page.waitForSelector('#case-metrics dt .what');
+  const soil = await page.$$eval('#case-metrics dt', (dts) => dts.map((d) => d.textContent).find((t) => t.startsWith('microcracks_soil_soil')));
+  assert.match(soil || '', /broken soil-soil bonds/);
   await shot('case');
   // The slider moves to an earlier snapshot and the pictures follow.
   if (await page.$('#w-slider')) {

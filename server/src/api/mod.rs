@@ -30,6 +30,7 @@ pub mod calibrations;
 pub mod cases;
 pub mod events;
 pub mod health;
+pub mod metrics;
 pub mod openapi;
 pub mod params;
 pub mod schemas;
@@ -69,6 +70,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .merge(cases::router())
         .merge(calibrations::router())
         .merge(health::router())
+        .merge(metrics::router())
         .merge(events::router())
         .merge(openapi::router())
 }

@@ -504,6 +504,7 @@ mod tests {
             "GET /api/calibrations/{id}/plot.png",
             "POST /api/calibrations/{id}/cancel",
             "GET /api/health",
+            "GET /api/metrics",
             "GET /api/events",
             "GET /api/openapi.json",
         ]

@@ -265,7 +265,11 @@ fn case_row(row: &sqlx::sqlite::SqliteRow) -> CaseRow {
         last_error: row.get("last_error"),
         reused_from: row.get("reused_from"),
         result_dir: row.get("result_dir"),
-        metrics: json_col(row, "metrics"),
+        // Stored by an earlier version, a metric may carry its old name.
+        metrics: json_col(row, "metrics").map(|mut m| {
+            mudcrack_store::case::upgrade_metric_names(&mut m);
+            m
+        }),
         cost: json_col(row, "cost"),
         created_at: row.get("created_at"),
         started_at: row.get("started_at"),
