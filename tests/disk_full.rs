@@ -100,7 +100,8 @@ fn temporaries(dir: &Path) -> Vec<String> {
 
 /// What a run of [`fill_then_grow`] saw.
 struct Filled {
-    /// `/api/health` when the sweep stood still on the full disk.
+    /// `/api/health` as it last said `degraded` before the sweep stood still on the full
+    /// disk.
     health: Value,
     /// Lines of the service's log.
     log: String,
@@ -148,9 +149,11 @@ async fn fill_then_grow(name: &str, floor_mib: u64) -> Option<Filled> {
         }))
         .await;
 
-    // The disk fills, and the sweep stops gaining done cases for 8 s (several leases).
+    // The disk fills: health says degraded, and the sweep stops gaining done cases for 8 s
+    // (several leases) after that.
     let t0 = Instant::now();
     let (mut done, mut since) = (-1, Instant::now());
+    let mut degraded: Option<Value> = None;
     let health = loop {
         let (st, h) = app.get_json("/api/health").await;
         assert_eq!(st, 200, "{h}");
@@ -160,15 +163,21 @@ async fn fill_then_grow(name: &str, floor_mib: u64) -> Option<Filled> {
             "the sweep finished on {FULL_MIB} MiB: {s}"
         );
         assert_eq!(s["counts"]["failed"], json!(0), "{s}");
+        if h["status"] == json!("degraded") {
+            degraded = Some(h);
+        }
         let now_done = s["counts"]["done"].as_i64().unwrap();
         if now_done != done {
             (done, since) = (now_done, Instant::now());
-        } else if since.elapsed() > Duration::from_secs(8) {
+        } else if let Some(h) = degraded
+            .as_ref()
+            .filter(|_| since.elapsed() > Duration::from_secs(8))
+        {
             println!("while full: health {h}\nsweep {s}");
-            break h;
+            break h.clone();
         }
         assert!(
-            t0.elapsed() < Duration::from_secs(120),
+            t0.elapsed() < Duration::from_secs(180),
             "the disk never filled: {s}"
         );
         tokio::time::sleep(Duration::from_millis(200)).await;
