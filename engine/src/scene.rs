@@ -628,7 +628,8 @@ impl Scene {
     }
 
     /// The sample is at least two particles across and at most about 5 million particles (a
-    /// typo must not ask for billions).
+    /// typo must not ask for billions), its base particles not vanishingly small, and a
+    /// tensile specimen's grips leave a gauge length.
     fn check_size(&self) -> Result<(), SceneError> {
         let err = |f: &str, r: &str| Err(SceneError::new(f, r));
         let r = self.sample.radius_min_mm;

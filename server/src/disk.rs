@@ -11,8 +11,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// For this long after a write found the disk full, the space counts as low whatever the
-/// floor says (with `--min-free-mib 0`, or a disk that fills between two checks), s.
+/// floor says (with `--min-free-mib 0`, a quota, or a disk that fills between two checks), s.
+/// Each case given back in a row for want of room doubles it, up to [`FULL_MEMORY_MAX_SECS`]:
+/// where `statvfs` shows room that a write does not get (a quota, a floor smaller than one
+/// case's files), a case is not recomputed every few seconds.
 const FULL_MEMORY_SECS: f64 = 5.0;
+const FULL_MEMORY_MAX_SECS: f64 = 300.0;
 
 /// `serve --min-free-mib` unless given: room for a few dozen full-size cases (a baseline
 /// case's directory holds 5-10 MB) and for SQLite's write-ahead log (a few MB).
@@ -25,6 +29,8 @@ pub struct DiskWatch {
     floor_bytes: u64,
     /// When a write last found the disk full (unix s, as f64 bits; 0: never).
     full_at: Arc<AtomicU64>,
+    /// Cases given back for want of room since one was last written.
+    no_room_in_row: Arc<AtomicU64>,
 }
 
 /// What [`DiskWatch::check`] found.
@@ -50,7 +56,20 @@ impl DiskWatch {
             dir: dir.to_path_buf(),
             floor_bytes,
             full_at: Arc::new(AtomicU64::new(0)),
+            no_room_in_row: Arc::new(AtomicU64::new(0)),
         }
+    }
+
+    /// Records that a case's results found no room (it is given back): as [`Self::note_full`],
+    /// and the wait before the next claim doubles.
+    pub fn note_no_room(&self) {
+        self.no_room_in_row.fetch_add(1, Ordering::Relaxed);
+        self.note_full();
+    }
+
+    /// Records that a case's results were written: the wait is short again.
+    pub fn note_room(&self) {
+        self.no_room_in_row.store(0, Ordering::Relaxed);
     }
 
     /// Records that a write found the disk full.
@@ -70,10 +89,12 @@ impl DiskWatch {
             .ok()
             .map(|s| s.f_bavail.saturating_mul(s.f_frsize));
         let full_at = f64::from_bits(self.full_at.load(Ordering::Relaxed));
+        let in_row = self.no_room_in_row.load(Ordering::Relaxed).min(16) as i32;
+        let memory = (FULL_MEMORY_SECS * 2f64.powi((in_row - 1).max(0))).min(FULL_MEMORY_MAX_SECS);
         Space {
             free_bytes,
             floor_bytes: self.floor_bytes,
-            recently_full: full_at > 0.0 && crate::queue::now() - full_at < FULL_MEMORY_SECS,
+            recently_full: full_at > 0.0 && crate::queue::now() - full_at < memory,
         }
     }
 }

@@ -727,6 +727,11 @@ fn metrics_and_cost(s: &Summary) -> (Value, Value) {
         .and_then(|m| serde_json::to_value(m).ok())
     {
         for (k, v) in crack_metrics {
+            // The soil-soil count of the whole log, not of the analysed snapshot's time (the
+            // two agree when the analysed snapshot is the last, as `run` writes it).
+            if k == "microcracks_soil_soil" {
+                continue;
+            }
             if v.is_number() || v.is_null() || v.is_boolean() {
                 metrics[k.as_str()] = v;
             }

@@ -83,6 +83,7 @@ fn run(w: &Worker, id: i64, spec: &str) {
     // expiry) stops the engine too.
     let watch = w.rt.spawn({
         let (db, owner, lease_secs) = (w.db.clone(), w.owner.to_string(), w.lease_secs);
+        let disk = w.disk.clone();
         let (cancel, finished, shutdown) = (cancel.clone(), finished.clone(), w.shutdown.clone());
         async move {
             let tick = Duration::from_millis(200);
@@ -107,8 +108,10 @@ fn run(w: &Worker, id: i64, spec: &str) {
                     queue::now(),
                     None,
                 );
-                if matches!(renewed.await, Ok(false)) {
-                    cancel.store(true, Ordering::SeqCst);
+                match renewed.await {
+                    Ok(false) => cancel.store(true, Ordering::SeqCst),
+                    Err(e) if disk::sqlx_is_full(&e) => disk.note_full(),
+                    _ => {}
                 }
             }
         }
@@ -155,7 +158,8 @@ fn run(w: &Worker, id: i64, spec: &str) {
             let rel = calibration_dir(id);
             let target = w.data_dir.join(&rel);
             let tmp = target.with_file_name(crate::runs::temporary_name(&id.to_string(), w.run));
-            // A full disk costs the calibration nothing: its result waits in memory for space.
+            // A full disk costs the calibration nothing: its result waits in memory for
+            // space, its lease renewed meanwhile (a cancel ends the wait).
             let mut told = false;
             let written = loop {
                 let written = write_files(&tmp, &target, &cal);
@@ -167,6 +171,19 @@ fn run(w: &Worker, id: i64, spec: &str) {
                             told = true;
                         }
                         std::thread::sleep(Duration::from_secs(1));
+                        let renewed = w.rt.block_on(lease::renew(
+                            w.db,
+                            JobKind::Calibration,
+                            id,
+                            w.owner,
+                            w.lease_secs,
+                            queue::now(),
+                            None,
+                        ));
+                        if matches!(renewed, Ok(false)) {
+                            tracing::info!("cancelled while waiting for space: nothing written");
+                            return;
+                        }
                     }
                     _ => break written,
                 }

@@ -254,7 +254,12 @@ impl Worker {
             match crate::calibration::job::claim_and_run(&lent) {
                 Ok(true) => continue,
                 Ok(false) => {}
-                Err(e) => tracing::error!(error = %e, "claiming a calibration failed"),
+                Err(e) => {
+                    if disk::sqlx_is_full(&e) {
+                        self.cfg.disk.note_full();
+                    }
+                    tracing::error!(error = %e, "claiming a calibration failed");
+                }
             }
             let by = Claimant {
                 run: self.cfg.run.id(),
@@ -398,22 +403,23 @@ impl Worker {
             Ok(Ok(outcome)) => {
                 let rel = case_dir(id);
                 // Fence the rename too: a worker that lost its lease leaves no files behind.
+                // A renewal the full database cannot take waits for room: the lease is not
+                // lost, and the results are kept.
                 let still_mine = || {
                     let p = f64::from_bits(progress.load(Ordering::Relaxed));
                     let lease = self.cfg.lease_secs;
-                    let now = queue::now();
-                    matches!(
-                        self.rt.block_on(lease::renew(
+                    let renewed = self.while_disk_full(|| {
+                        lease::renew(
                             &self.db,
                             JobKind::Case,
                             id,
                             &self.owner,
                             lease,
-                            now,
-                            Some(p)
-                        )),
-                        Ok(true)
-                    )
+                            queue::now(),
+                            Some(p),
+                        )
+                    });
+                    matches!(renewed, Ok(true))
                 };
                 let tmp = runs::temporary_name(&format!("{id}.w{}", self.slot), self.cfg.run.id());
                 match write_dir(
@@ -447,7 +453,10 @@ impl Worker {
         let completed =
             self.while_disk_full(|| queue::complete(&self.db, id, &self.owner, done, queue::now()));
         match completed {
-            Ok(true) => tracing::info!("done"),
+            Ok(true) => {
+                self.cfg.disk.note_room();
+                tracing::info!("done");
+            }
             Ok(false) => tracing::warn!("lease lost before completion: result not recorded"),
             Err(e) => tracing::error!(error = %e, "cannot record completion"),
         }
@@ -467,7 +476,7 @@ impl Worker {
     /// The case's results could not be written for want of space: back to the queue, the
     /// attempt not charged (its temporary directory is already gone).
     fn give_back(&self, id: i64, error: &str) {
-        self.cfg.disk.note_full();
+        self.cfg.disk.note_no_room();
         tracing::warn!(
             error,
             "the disk is full: case back in the queue, attempt not charged"

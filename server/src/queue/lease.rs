@@ -7,8 +7,9 @@
 //! `false` back from a fenced write means the lease is lost (cancelled, reaped, recovered),
 //! and the worker stops and writes nothing. A lease ends in one of three ways besides the
 //! job's own end, each the same for both kinds:
-//! - [`release`]: the worker gives the job back (its service is shutting down);
-//! - [`recover_dead_runs`]: the process that held it died, which its run's lock file tells at
+//! - [`release`]: the worker gives the job back (its service is shutting down, or the
+//!   job's results found no room on the disk);
+//! - [`recover_dead_run`]: the process that held it died, which its run's lock file tells at
 //!   once ([`crate::runs`]); the job goes back uncharged;
 //! - [`reap`]: the lease ran out while its process lives (a hung engine, a stalled disk).
 //!

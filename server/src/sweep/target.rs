@@ -703,6 +703,12 @@ pub fn status(
     let (factor, range) = spec.target_factor()?;
     let goal = spec.target.as_ref()?;
     let metric = goal.metric.trim_start_matches("metrics.");
+    // A sweep stored before a metric was renamed aims at it under its new name (the cases'
+    // metrics are read under today's names).
+    let metric = mudcrack_store::case::RENAMED_METRICS
+        .iter()
+        .find(|(old, _)| *old == metric)
+        .map_or(metric, |(_, new)| *new);
     let mut by_point: BTreeMap<i64, Vec<&CaseRow>> = BTreeMap::new();
     for c in cases {
         by_point.entry(c.point).or_default().push(c);
