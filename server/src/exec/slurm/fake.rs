@@ -521,6 +521,103 @@ async fn a_node_failure_requeues_the_case_uncharged_and_counts_an_interruption()
     assert_eq!(s.cluster.submissions().len(), MAX_INTERRUPTIONS as usize);
 }
 
+/// A tmpfs of `kib` KiB mounted at a directory, unmounted (lazily) when dropped.
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    /// Needs root; `None` after saying why not.
+    fn mount(at: &std::path::Path, kib: u64) -> Option<Tmpfs> {
+        std::fs::create_dir_all(at).unwrap();
+        let out = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
+            .arg(at)
+            .output();
+        match out {
+            Ok(o) if o.status.success() => Some(Tmpfs(at.to_path_buf())),
+            Ok(o) => {
+                let why = String::from_utf8_lossy(&o.stderr);
+                eprintln!(
+                    "skipped: cannot mount a tmpfs at {} ({})",
+                    at.display(),
+                    why.trim()
+                );
+                None
+            }
+            Err(e) => {
+                eprintln!("skipped: cannot run mount ({e})");
+                None
+            }
+        }
+    }
+
+    fn resize(&self, kib: u64) {
+        let out = std::process::Command::new("mount")
+            .args(["-o", &format!("remount,size={kib}k")])
+            .arg(&self.0)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount")
+            .arg("-l")
+            .arg(&self.0)
+            .status();
+    }
+}
+
+// The cases directory on a file system of its own, too small for a case: the completed
+// task's results cannot be copied in. The task waits unsettled, its results kept, the case
+// uncharged and not submitted again; once there is room the next round ingests them.
+#[tokio::test]
+#[ignore = "needs root to mount a tmpfs: run as root with cargo test -- --include-ignored"]
+async fn a_completed_task_whose_results_find_no_room_waits_and_is_ingested_later() {
+    let s = setup("ingest-full", 1, 1).await;
+    // 64 KiB: a case's directory holds about 0.6 MiB. Another file system than the shared
+    // directory's, so the results are copied (a rename across them is not possible).
+    let Some(cases) = Tmpfs::mount(&s.dir.join("cases"), 64) else {
+        return;
+    };
+    let mut ex = s.executor(Duration::from_secs(30)).await;
+    tick(&mut ex).await;
+    let job = s.cluster.last_job();
+    s.cluster.complete(job, 0);
+    for _ in 0..3 {
+        tick(&mut ex).await;
+    }
+    // Still the submitted attempt (Slurm went from pending to completed): not settled, not
+    // charged again, no error, no result.
+    let c = s.case(s.cases[0]).await;
+    assert_eq!(s.state(s.cases[0]).await, st("queued", 1, 0));
+    assert_eq!((c.last_error, c.result_dir), (None, None));
+    assert_eq!(db::open_arrays(&s.db).await.unwrap().len(), 1);
+    assert_eq!(s.cluster.submissions().len(), 1);
+    let left: Vec<_> = std::fs::read_dir(s.dir.join("cases"))
+        .unwrap()
+        .flatten()
+        .collect();
+    assert!(left.is_empty(), "the cases directory holds {left:?}");
+    assert!(ex.disk.check().is_low(), "the full disk is noted");
+    cases.resize(64 * 1024);
+    tick(&mut ex).await;
+    assert_eq!(s.state(s.cases[0]).await, st("done", 1, 0));
+    let summary = s
+        .dir
+        .join("cases")
+        .join(s.cases[0].to_string())
+        .join("summary.json");
+    assert!(summary.is_file());
+    drop(ex);
+    drop(cases);
+}
+
 #[tokio::test]
 async fn start_writes_the_job_script_and_shutdown_stops_the_rounds() {
     let s = setup("start", 1, 1).await;
