@@ -64,28 +64,6 @@ fn uniform(state: &mut u64) -> f64 {
     (*state >> 11) as f64 / (1u64 << 53) as f64
 }
 
-/// The temporaries (`.*.tmp`) left in a directory.
-fn temporaries(dir: &Path) -> Vec<String> {
-    std::fs::read_dir(dir)
-        .map(|it| {
-            it.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n.starts_with('.') && n.ends_with(".tmp"))
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
-async fn integrity_check(dir: &Path) -> String {
-    let db = mudcrack_service::queue::open(dir).await.unwrap();
-    let row: (String,) = sqlx::query_as("PRAGMA integrity_check")
-        .fetch_one(&db)
-        .await
-        .unwrap();
-    db.close().await;
-    row.0
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn killed_at_random_moments_every_case_is_done_once_and_no_attempt_is_charged() {
     let dir = scratch("kill-random");

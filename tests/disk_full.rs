@@ -86,18 +86,6 @@ impl Drop for Server {
     }
 }
 
-/// The temporaries (`.*.tmp`) left in a directory.
-fn temporaries(dir: &Path) -> Vec<String> {
-    std::fs::read_dir(dir)
-        .map(|it| {
-            it.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n.starts_with('.') && n.ends_with(".tmp"))
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
 /// What a run of [`fill_then_grow`] saw.
 struct Filled {
     /// `/api/health` as it last said `degraded` before the sweep stood still on the full
@@ -218,13 +206,7 @@ async fn fill_then_grow(name: &str, floor_mib: u64) -> Option<Filled> {
         let left = temporaries(&data.join(sub));
         assert!(left.is_empty(), "{sub}/ still holds {left:?}");
     }
-    let db = mudcrack_service::queue::open(&data).await.unwrap();
-    let row: (String,) = sqlx::query_as("PRAGMA integrity_check")
-        .fetch_one(&db)
-        .await
-        .unwrap();
-    db.close().await;
-    assert_eq!(row.0, "ok");
+    assert_eq!(integrity_check(&data).await, "ok");
     drop(tmpfs);
     let filled = Filled {
         health,

@@ -99,6 +99,54 @@ impl DiskWatch {
     }
 }
 
+/// A write that failed: what went wrong, and whether for want of space (then the job waits
+/// or goes back uncharged instead of failing).
+#[derive(Debug)]
+pub struct WriteFailure {
+    pub text: String,
+    pub disk_full: bool,
+}
+
+impl WriteFailure {
+    /// An I/O error, described by `text`.
+    pub fn io(text: String, e: &std::io::Error) -> WriteFailure {
+        WriteFailure {
+            text,
+            disk_full: io_is_full(e),
+        }
+    }
+
+    /// A failure that has nothing to do with space.
+    pub fn other(text: String) -> WriteFailure {
+        WriteFailure {
+            text,
+            disk_full: false,
+        }
+    }
+
+    /// A failure of a case directory's writers: Parquet's and the PNG encoder's errors carry
+    /// the OS's only as text.
+    pub fn of_results(e: &mudcrack_store::results::ResultsError) -> WriteFailure {
+        use mudcrack_store::results::ResultsError;
+        let text = e.to_string();
+        let disk_full = match e {
+            ResultsError::Io { source, .. } => io_is_full(source),
+            ResultsError::Format { .. } => text_says_full(&text),
+        };
+        WriteFailure { text, disk_full }
+    }
+
+    /// An `anyhow` chain: full if any I/O error in it, or its text, says so.
+    pub fn of_anyhow(e: &anyhow::Error) -> WriteFailure {
+        let text = format!("{e:#}");
+        let disk_full = e
+            .chain()
+            .any(|c| c.downcast_ref::<std::io::Error>().is_some_and(io_is_full))
+            || text_says_full(&text);
+        WriteFailure { text, disk_full }
+    }
+}
+
 /// Whether an I/O error says the disk is full (ENOSPC) or a quota is used up (EDQUOT).
 pub fn io_is_full(e: &std::io::Error) -> bool {
     const ENOSPC: i32 = 28;

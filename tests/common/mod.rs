@@ -314,3 +314,26 @@ fn parse_event(block: &str) -> Option<SseEvent> {
         data: data.join("\n"),
     })
 }
+
+/// The temporaries (`.*.tmp`) left in a directory.
+pub fn temporaries(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .map(|it| {
+            it.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with('.') && n.ends_with(".tmp"))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// `PRAGMA integrity_check` of a data directory's database: `ok` when sound.
+pub async fn integrity_check(dir: &Path) -> String {
+    let db = mudcrack_service::queue::open(dir).await.unwrap();
+    let row: (String,) = sqlx::query_as("PRAGMA integrity_check")
+        .fetch_one(&db)
+        .await
+        .unwrap();
+    db.close().await;
+    row.0
+}

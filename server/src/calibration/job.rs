@@ -255,7 +255,7 @@ fn end(w: &Worker, id: i64, status: CaseStatus, result: Option<&str>, error: Opt
 
 /// Writes a calibration's files under `tmp` and renames them to `target`; a write cut
 /// short leaves no temporary.
-fn write_files(tmp: &Path, target: &Path, cal: &Calibration) -> Result<(), WriteError> {
+fn write_files(tmp: &Path, target: &Path, cal: &Calibration) -> Result<(), disk::WriteFailure> {
     let written = super::write_dir(tmp, cal).and_then(|()| {
         match std::fs::remove_dir_all(target) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e.into()),
@@ -265,20 +265,8 @@ fn write_files(tmp: &Path, target: &Path, cal: &Calibration) -> Result<(), Write
     });
     written.map_err(|e| {
         let _ = std::fs::remove_dir_all(tmp);
-        let text = format!("{e:#}");
-        let disk_full = e.chain().any(|c| {
-            c.downcast_ref::<std::io::Error>()
-                .is_some_and(disk::io_is_full)
-        }) || disk::text_says_full(&text);
-        WriteError { text, disk_full }
+        disk::WriteFailure::of_anyhow(&e)
     })
-}
-
-/// Why a calibration's files could not be written, and whether for want of space.
-#[derive(Debug)]
-struct WriteError {
-    text: String,
-    disk_full: bool,
 }
 
 /// Sets its flag when dropped.

@@ -24,7 +24,7 @@ use std::time::Duration;
 
 use mudcrack_engine::{Control, EngineError, Progress, Scene, Stage};
 
-use crate::disk::{self, DiskWatch};
+use crate::disk::{self, DiskWatch, WriteFailure};
 use crate::events::Events;
 use crate::queue::lease::{self, JobKind};
 use crate::queue::{self, Claimant, Completion, Db};
@@ -643,7 +643,7 @@ fn write_dir(
     scene: &Scene,
     outcome: &mudcrack_engine::Outcome,
     still_mine: impl Fn() -> bool,
-) -> Result<Option<Summary>, WriteError> {
+) -> Result<Option<Summary>, WriteFailure> {
     let target = data.join(rel);
     let tmp = target.with_file_name(tmp_name);
     let _ = std::fs::remove_dir_all(&tmp);
@@ -652,7 +652,7 @@ fn write_dir(
         Ok(s) => s,
         Err(e) => {
             let _ = std::fs::remove_dir_all(&tmp);
-            return Err(WriteError::of_results(&e));
+            return Err(WriteFailure::of_results(&e));
         }
     };
     if !still_mine() {
@@ -666,36 +666,9 @@ fn write_dir(
     };
     if let Err(e) = placed {
         let _ = std::fs::remove_dir_all(&tmp);
-        return Err(WriteError::of_io(&e));
+        return Err(WriteFailure::io(e.to_string(), &e));
     }
     Ok(Some(summary))
-}
-
-/// Why a case's directory could not be written, and whether for want of space.
-#[derive(Debug)]
-struct WriteError {
-    text: String,
-    disk_full: bool,
-}
-
-impl WriteError {
-    fn of_io(e: &std::io::Error) -> WriteError {
-        WriteError {
-            text: e.to_string(),
-            disk_full: disk::io_is_full(e),
-        }
-    }
-
-    fn of_results(e: &mudcrack_store::results::ResultsError) -> WriteError {
-        use mudcrack_store::results::ResultsError;
-        let text = e.to_string();
-        let disk_full = match e {
-            ResultsError::Io { source, .. } => disk::io_is_full(source),
-            // Parquet's and the PNG encoder's errors carry the OS's only as text.
-            ResultsError::Format { .. } => disk::text_says_full(&text),
-        };
-        WriteError { text, disk_full }
-    }
 }
 
 #[cfg(test)]

@@ -29,7 +29,7 @@ use std::time::{Duration, Instant};
 
 use std::sync::Arc;
 
-use crate::disk::{self, DiskWatch};
+use crate::disk::{DiskWatch, WriteFailure};
 use crate::events::Events;
 use crate::queue::slurm as db;
 use crate::queue::{self, Db};
@@ -347,19 +347,19 @@ fn ingest_files(
     data_dir: &Path,
     case: i64,
     tmp_name: &str,
-) -> Result<mudcrack_store::case::Summary, IngestError> {
+) -> Result<mudcrack_store::case::Summary, WriteFailure> {
     let rel = mudcrack_store::case::case_dir(case);
     let target = data_dir.join(&rel);
     if src.is_dir() {
         match std::fs::remove_dir_all(&target) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                return Err(IngestError::io(e.to_string(), &e));
+                return Err(WriteFailure::io(e.to_string(), &e));
             }
             _ => {}
         }
         if let Err(e) = std::fs::rename(src, &target) {
             if e.kind() != std::io::ErrorKind::CrossesDevices {
-                return Err(IngestError::io(
+                return Err(WriteFailure::io(
                     format!("cannot move {}: {e}", src.display()),
                     &e,
                 ));
@@ -370,7 +370,7 @@ fn ingest_files(
             if let Err(e) = copied {
                 // A copy cut short (a full disk) leaves no temporary behind.
                 let _ = std::fs::remove_dir_all(&tmp);
-                return Err(IngestError::io(
+                return Err(WriteFailure::io(
                     format!("cannot copy {}: {e}", src.display()),
                     &e,
                 ));
@@ -378,32 +378,13 @@ fn ingest_files(
             let _ = std::fs::remove_dir_all(src);
         }
     } else if !target.join("summary.json").is_file() {
-        return Err(IngestError {
-            text: format!("the task left no results in {}", src.display()),
-            disk_full: false,
-        });
+        return Err(WriteFailure::other(format!(
+            "the task left no results in {}",
+            src.display()
+        )));
     }
-    mudcrack_store::case::read_summary(&target).map_err(|e| IngestError {
-        text: format!("cannot read its summary: {e}"),
-        disk_full: false,
-    })
-}
-
-/// Why a completed task's results could not be moved into its case, and whether for want
-/// of space (then the task waits, its results kept where it wrote them).
-#[derive(Debug)]
-struct IngestError {
-    text: String,
-    disk_full: bool,
-}
-
-impl IngestError {
-    fn io(text: String, e: &std::io::Error) -> IngestError {
-        IngestError {
-            text,
-            disk_full: disk::io_is_full(e),
-        }
-    }
+    mudcrack_store::case::read_summary(&target)
+        .map_err(|e| WriteFailure::other(format!("cannot read its summary: {e}")))
 }
 
 /// Removes what killed tasks left in the task directories of arrays whose tasks have all
