@@ -452,6 +452,30 @@ async fn a_case_alone_runs_on_every_engine_thread_with_the_same_results() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_case_that_waits_for_an_engine_thread_to_write_keeps_its_lease() {
+    // Two workers, one engine thread, leases of half a second: the case that runs first
+    // waits to write its files until the other's run (about two seconds, four leases) gives
+    // the thread back. Its lease must not run out meanwhile (it did: the finished case was
+    // discarded and run again, until its attempts were spent).
+    let dir = scratch("write-waits");
+    let mut cfg = config(&dir, 2);
+    cfg.engine_threads = 1;
+    cfg.lease_secs = 0.5;
+    let app = spawn_app(cfg).await;
+    let base = json!({"sample.length_mm": 12, "sample.height_mm": 4, "drying.w_final_pct": 24});
+    let id = app
+        .submit(json!({"name": "two", "base": base, "vary": {"seed": [1, 2]}}))
+        .await;
+    app.wait_finished(id, Duration::from_secs(300)).await;
+    let (_, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
+    for row in rows.as_array().unwrap() {
+        assert_eq!(row["status"], "done", "{row}");
+        assert_eq!(row["attempts"], 1, "{row}");
+    }
+    app.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_seed_sweep_runs_the_seeds_asked_for_and_says_what_it_costs() {
     let dir = scratch("seeds");
     let app = spawn_app(config(&dir, 2)).await;

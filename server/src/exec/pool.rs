@@ -6,8 +6,9 @@
 //!
 //! A worker writes a case's files with [`mudcrack_store::case::write_case_dir`] into a temporary
 //! directory, renames it to `DIR/cases/<id>`, and only then marks the job done (fenced by its
-//! lease). A heartbeat task on the runtime renews the lease while the engine runs; when the
-//! lease is lost (the case was cancelled, or reaped) it sets the engine's cancel flag.
+//! lease). A heartbeat task on the runtime renews the lease while the engine runs and while
+//! the results are written; when the lease is lost (the case was cancelled, or reaped) it
+//! sets the engine's cancel flag.
 //! On shutdown running cases are cancelled and handed back to the queue, uncounted. A
 //! process that dies without a shutdown leaves its leases behind; the reaper of any live
 //! run on the data directory (this one's at start) gives them back uncharged as soon as
@@ -169,6 +170,13 @@ impl WorkerPool {
             engine_threads = engine.current_num_threads(),
             "worker pool started"
         );
+        if threads.len() > engine.current_num_threads() {
+            tracing::warn!(
+                "more workers than engine threads: a claimed case waits for a thread, so at \
+                 most {} cases compute at once",
+                engine.current_num_threads()
+            );
+        }
         Ok(WorkerPool { shutdown, threads })
     }
 
@@ -371,10 +379,20 @@ impl Worker {
         let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
             pool.install(|| mudcrack_engine::run(&scene, &ctrl))
         }));
-        finished.store(true, Ordering::SeqCst);
         let w = f64::from_bits(water.load(Ordering::Relaxed));
         self.last_w.set(w.is_finite().then_some(w));
         self.running.remove(id);
+        // The heartbeat goes on while the results are written: the write waits for a thread
+        // of the engine pool, which the other running cases may hold for minutes, and a
+        // lease that ran out meanwhile would discard a finished case.
+        let rel = case_dir(id);
+        let written = match &result {
+            Ok(Ok(outcome)) if !cancel.load(Ordering::SeqCst) => {
+                Some(self.write_results(pool, id, &rel, &scene, outcome, &progress))
+            }
+            _ => None,
+        };
+        finished.store(true, Ordering::SeqCst);
         let _ = self.rt.block_on(beat);
 
         match result {
@@ -397,56 +415,67 @@ impl Worker {
                 }
             }
             Ok(Err(e)) => self.fail(id, &e.to_string()),
-            Ok(Ok(_)) if cancel.load(Ordering::SeqCst) => {
-                tracing::info!("cancelled (or lease lost) as the run ended: nothing written");
-            }
-            Ok(Ok(outcome)) => {
-                let rel = case_dir(id);
-                // Fence the rename too: a worker that lost its lease leaves no files behind.
-                // A renewal the full database cannot take waits for room: the lease is not
-                // lost, and the results are kept.
-                let still_mine = || {
-                    let p = f64::from_bits(progress.load(Ordering::Relaxed));
-                    let lease = self.cfg.lease_secs;
-                    let renewed = self.while_disk_full(|| {
-                        lease::renew(
-                            &self.db,
-                            JobKind::Case,
-                            id,
-                            &self.owner,
-                            lease,
-                            queue::now(),
-                            Some(p),
-                        )
-                    });
-                    matches!(renewed, Ok(true))
-                };
-                let tmp = runs::temporary_name(&format!("{id}.w{}", self.slot), self.cfg.run.id());
-                match write_dir(
-                    pool,
-                    &self.cfg.data_dir,
-                    &rel,
-                    &tmp,
-                    &scene,
-                    &outcome,
-                    still_mine,
-                ) {
-                    Ok(None) => tracing::warn!("lease lost before the rename: results discarded"),
-                    Ok(Some(summary)) => {
-                        let (metrics, cost) = metrics_of(&summary);
-                        let done = Completion {
-                            result_dir: &rel,
-                            metrics: &metrics.to_string(),
-                            cost: &cost.to_string(),
-                            reused_from: None,
-                        };
-                        self.finish(id, &done);
-                    }
-                    Err(e) if e.disk_full => self.give_back(id, &e.text),
-                    Err(e) => self.fail(id, &format!("cannot write results: {}", e.text)),
+            Ok(Ok(_)) => match written {
+                None => {
+                    tracing::info!("cancelled (or lease lost) as the run ended: nothing written")
                 }
-            }
+                Some(Ok(None)) => {
+                    tracing::warn!("lease lost before the rename: results discarded")
+                }
+                Some(Ok(Some(summary))) => {
+                    let (metrics, cost) = metrics_of(&summary);
+                    let done = Completion {
+                        result_dir: &rel,
+                        metrics: &metrics.to_string(),
+                        cost: &cost.to_string(),
+                        reused_from: None,
+                    };
+                    self.finish(id, &done);
+                }
+                Some(Err(e)) if e.disk_full => self.give_back(id, &e.text),
+                Some(Err(e)) => self.fail(id, &format!("cannot write results: {}", e.text)),
+            },
         }
+    }
+
+    /// Writes a finished case's directory `rel`, fenced by its lease: `None` if the lease
+    /// was lost before the rename (nothing kept). A renewal the full database cannot take
+    /// waits for room: the lease is not lost, and the results are kept.
+    fn write_results(
+        &self,
+        pool: &rayon::ThreadPool,
+        id: i64,
+        rel: &str,
+        scene: &Scene,
+        outcome: &mudcrack_engine::Outcome,
+        progress: &AtomicU64,
+    ) -> Result<Option<Summary>, WriteFailure> {
+        let still_mine = || {
+            let p = f64::from_bits(progress.load(Ordering::Relaxed));
+            let lease = self.cfg.lease_secs;
+            let renewed = self.while_disk_full(|| {
+                lease::renew(
+                    &self.db,
+                    JobKind::Case,
+                    id,
+                    &self.owner,
+                    lease,
+                    queue::now(),
+                    Some(p),
+                )
+            });
+            matches!(renewed, Ok(true))
+        };
+        let tmp = runs::temporary_name(&format!("{id}.w{}", self.slot), self.cfg.run.id());
+        write_dir(
+            pool,
+            &self.cfg.data_dir,
+            rel,
+            &tmp,
+            scene,
+            outcome,
+            still_mine,
+        )
     }
 
     fn finish(&self, id: i64, done: &Completion<'_>) {
