@@ -37,7 +37,11 @@ Where YADE differs from mudcrack by construction (VERIFICATION.md measures each)
   R - pen/2, where mudcrack's is R;
 - `dry` and `tensile` use YADE's own damping (NewtonIntegrator.cundallDamp2nd: the sign of
   v + a dt/2, where PFC and mudcrack take v at the half step) and refresh the laws every
-  --every steps instead of every step.
+  --every steps instead of every step;
+- `dry` labels a break with the mode YADE broke it in: the bonds loaded to WATCH_LOAD of their
+  strength at a refresh are checked at every step of the next period (run.json counts the
+  breaks of bonds that were not, `breaks_unwatched`, labelled at the refresh). The time and
+  w written for a break are still those of the refresh that finds it.
 
 KINEMATICS. Two definitions differ by a factor of order gap / R, and `trace
 --mudcrack-kinematics` corrects both in Python to show that nothing else differs:
@@ -515,12 +519,59 @@ def real_interaction(i, j):
         return False
 
 
+# A bond whose load is at least this share of its strength at a refresh is watched at every
+# step of the next period, so that its break is seen when it happens. The mode can only be
+# read then: YADE erases a bond broken in tension at once, and one broken in shear while its
+# pair is in tension on the next step (normalAdhesion is 0 after SetBreakingState), so at the
+# next refresh both are simply gone. Labelled there, every shear break in tension would be
+# called a tension break (it was, before this watch: VERIFICATION.md part c).
+WATCH_LOAD = 0.5
+
+
+def load_share(I):
+    """The larger of tension / Tn and |Fs| / Ts of a bonded interaction, at its last step."""
+    ph = I.phys
+    if ph.normalAdhesion <= 0.0:
+        return 1.0
+    tension = -ph.kn * (I.geom.penetrationDepth - ph.unp)
+    return max(tension / ph.normalAdhesion, ph.shearForce.norm() / ph.shearAdhesion)
+
+
+def broke_how(p):
+    """'tension' if bond p is gone, 'shear' if it is a contact whose cohesion broke, None if
+    it is still bonded."""
+    try:
+        I = O.interactions[p[0], p[1]]
+    except IndexError:
+        return 'tension'
+    if not I.isReal:
+        return 'tension'
+    return 'shear' if I.phys.cohesionBroken else None
+
+
+def run_watched(steps, watched, seen):
+    """Runs `steps` steps, one at a time while any bond is watched, and puts in `seen` the
+    mode of each watched bond that breaks."""
+    if not watched:
+        O.run(steps, True)
+        return
+    for _ in range(steps):
+        O.step()
+        for p in list(watched):
+            mode = broke_how(p)
+            if mode is not None:
+                seen[p] = mode
+                watched.discard(p)
+
+
 def run_dry():
     os.makedirs(args.out, exist_ok=True)
     t_end = (W0 - (WF if args.w_end is None else max(args.w_end, WF))) / RATE
     t_schedule = (W0 - WF) / RATE
     bonded = set(BONDS0)
     breaks = []
+    seen = {}
+    unwatched = 0
     dts = []
     wall0 = time.time()
     python_s = 0.0
@@ -528,14 +579,19 @@ def run_dry():
         t0 = time.time()
         w = w_at(O.time)
         refresh(w, density(w))
-        now = set(pair(I) for I in O.interactions if is_bonded(I))
+        intact = [I for I in O.interactions if is_bonded(I)]
+        now = set(pair(I) for I in intact)
         for (i, j) in sorted(bonded - now):
-            # A bond broken in shear stays as a contact; one broken in tension is erased
-            # (unless it broke in shear and separated within the same refresh period).
-            mode = 'shear' if real_interaction(i, j) else 'tension'
+            # The mode seen at the step of the break (WATCH_LOAD). A bond not watched is
+            # labelled here as before: a contact left means shear, none tension.
+            mode = seen.pop((i, j), None)
+            if mode is None:
+                unwatched += 1
+                mode = 'shear' if real_interaction(i, j) else 'tension'
             x, y = contact_point(i, j)
             breaks.append([repr(O.time), repr(w)] + floats(x, y) + [i, j, mode])
         bonded &= now
+        watched = set(pair(I) for I in intact if load_share(I) >= WATCH_LOAD)
         if O.time >= t_end - 1e-12 or time.time() - wall0 > args.max_wall:
             break
         O.dt = critical_dt(w)
@@ -543,10 +599,11 @@ def run_dry():
         python_s += time.time() - t0
         # Up to the end of the schedule, never beyond it by more than a step.
         steps = max(1, min(args.every, int(math.ceil((t_end - O.time) / O.dt))))
-        O.run(steps, True)
+        run_watched(steps, watched, seen)
         if O.iter % (args.every * 200) < steps:
-            print('DRY w=%.3f t=%.4f iter=%d dt=%.3e bonds=%d broken=%d wall=%.0f s (python %.0f s)' %
-                  (w, O.time, O.iter, O.dt, len(bonded), len(breaks), time.time() - wall0, python_s))
+            print('DRY w=%.3f t=%.4f iter=%d dt=%.3e bonds=%d broken=%d (unwatched %d) wall=%.0f s '
+                  '(python %.0f s)' % (w, O.time, O.iter, O.dt, len(bonded), len(breaks), unwatched,
+                                       time.time() - wall0, python_s))
             sys.stdout.flush()
     wall = time.time() - wall0
     write_csv(os.path.join(args.out, 'breaks.csv'),
@@ -562,6 +619,7 @@ def run_dry():
                    'time_s': O.time, 'steps': O.iter, 'dt_min_s': min(dts, default=O.dt),
                    'dt_max_s': max(dts, default=O.dt),
                    'wall_seconds': wall, 'python_seconds': python_s, 'refresh_every_steps': args.every,
+                   'watch_load': WATCH_LOAD, 'breaks_unwatched': unwatched,
                    'complete': O.time >= t_schedule - 1e-12}, f, indent=1)
     print('DRYRESULT steps=%d broken=%d wall=%.1f s' % (O.iter, len(breaks), wall))
 
