@@ -84,7 +84,7 @@ async fn a_tiny_target_sweep_grows_point_by_point_and_converges_on_its_root() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}");
     assert!(
-        text.contains("state: Converged") && text.contains("estimate: 25.4000"),
+        text.contains("state: converged") && text.contains("estimate: 25.4000"),
         "{text}"
     );
     // The search is in the cases alone: a service started again on the data directory

@@ -50,12 +50,16 @@ pub(crate) fn target(args: &TargetArgs) -> anyhow::Result<()> {
 fn table(t: &TargetStatus) -> String {
     let num = |v: f64| format!("{v:.4}");
     let mut s = format!(
-        "sweep {}: {} = {} at {}\nstate: {:?}\nestimate: {}\n",
+        "sweep {}: {} = {} at {}\nstate: {}\nestimate: {}\n",
         t.sweep_id,
         t.metric,
         t.target,
         t.factor,
-        t.state,
+        // The API's name of the state (`budget_spent`), not the Rust variant's.
+        serde_json::to_value(t.state)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default(),
         t.estimate.as_ref().map_or("none".to_string(), |e| format!(
             "{} (95 % interval {} to {})",
             num(e.value),
