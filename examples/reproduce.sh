@@ -89,6 +89,9 @@ curl -fsS -o "$out/health.json" "$url/api/health" \
 studies=()
 for f in "$studies_dir"/*.json; do
     name=$(basename "$f" .json)
+    # A scene file beside the studies (laws-pattern.json: bond laws for --scene or a
+    # sweep's base) is not a sweep: it has no name.
+    grep -q '"name" *:' "$f" || continue
     if [ -n "$only" ] && ! printf ',%s,' "$only" | grep -q ",$name,"; then
         continue
     fi

@@ -811,3 +811,32 @@ fn tension_profile_reads_a_flat_base() {
         "no tension after drying\n{text}"
     );
 }
+
+#[test]
+fn the_pattern_laws_run_as_a_scene_and_are_the_pattern_studys_base() {
+    // examples/studies/laws-pattern.json is a scene file (--scene) holding the laws that the
+    // baseline-pattern study sets through its base: both must give the same scene.
+    let studies = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/studies");
+    let dir = scratch("laws-pattern");
+    let out = dir.join("out");
+    let mut args = vec!["run", "--scene"];
+    let laws = studies.join("laws-pattern.json");
+    args.push(laws.to_str().unwrap());
+    args.extend(sets(&TINY));
+    args.extend(sets(&["drying.w_final_pct=25"]));
+    args.extend(["--threads", "1", "--out", out.to_str().unwrap()]);
+    run_ok(&args);
+    let s: Summary = case::read_summary(&out).unwrap();
+
+    let study: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(studies.join("baseline-pattern.json")).unwrap(),
+    )
+    .unwrap();
+    let mut doc = Scene::default().to_value();
+    for (name, value) in study["base"].as_object().unwrap() {
+        mudcrack_engine::scene::set_dotted(&mut doc, name, value.clone()).unwrap();
+    }
+    let from_study = Scene::from_value(doc).unwrap();
+    assert_eq!(s.scene.laws, from_study.laws);
+    assert_ne!(s.scene.laws, Scene::default().laws);
+}

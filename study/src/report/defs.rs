@@ -49,6 +49,7 @@ impl Metric {
                 "metrics.max_width_mm" => "max crack width (mm)",
                 "metrics.first_microcrack_w_pct" => "w at first soil-soil break (%)",
                 "metrics.first_debonding_w_pct" => "w at first soil-base break (%)",
+                "metrics.second_main_crack_w_pct" => "w at second main crack (%)",
                 "metrics.microcracks_soil_soil" => "soil-soil bonds broken",
                 "metrics.debonding" => "soil-base/wall bonds broken",
                 "metrics.wall_debonding" => "soil-wall bonds broken",
@@ -283,8 +284,9 @@ pub(crate) const BASELINE_COLUMNS: &[Metric] = &[
 ];
 
 /// The paper's eight studies, in the report's order; one that shows both sides of a choice
-/// the paper leaves open; the baseline again on bond laws calibrated to Eqs. 13-14; and the
-/// ablation over the base that asks what the radial pattern of Fig. 11 needs.
+/// the paper leaves open; the baseline again on bond laws calibrated to Eqs. 13-14, and at
+/// the strength scale that puts its first main crack where Fig. 8 does; and the ablation
+/// over the base that asks what the radial pattern of Fig. 11 needs.
 pub const STUDIES: &[StudyDef] = &[
     StudyDef {
         key: "calibration",
@@ -546,6 +548,14 @@ pub const STUDIES: &[StudyDef] = &[
         columns: BASELINE_COLUMNS,
     },
     StudyDef {
+        key: "baseline-pattern",
+        prose: prose!("baseline-pattern"),
+        param: None,
+        param_label: "",
+        claims: PATTERN_CLAIMS,
+        columns: PATTERN_COLUMNS,
+    },
+    StudyDef {
         key: "radial-ablation",
         prose: prose!("radial-ablation"),
         param: None,
@@ -579,6 +589,50 @@ pub(crate) const RADIAL_CLAIMS: &[Claim] = &[
     },
     PAPER_MAIN_CRACKS,
     PAPER_FIRST_MAIN_CRACK_W,
+];
+
+/// The baseline at the strength scale k* that the target study finds (the first main crack
+/// at w = 24.5 %, examples/studies/laws-pattern.json): the radial-cracks target, and the
+/// paper's second main crack (Crack 2 of Fig. 8 at w = 24.1 %).
+pub(crate) const PATTERN_CLAIMS: &[Claim] = &[
+    Claim::Radial {
+        figure: Figure::FromBase,
+        target: 0.9,
+    },
+    Claim::Radial {
+        figure: Figure::Correlation,
+        target: 0.6,
+    },
+    Claim::Radial {
+        figure: Figure::OuterOutward,
+        target: 0.75,
+    },
+    Claim::Radial {
+        figure: Figure::MiddleVertical,
+        target: 0.75,
+    },
+    PAPER_MAIN_CRACKS,
+    PAPER_FIRST_MAIN_CRACK_W,
+    Claim::Near {
+        metric: Metric::Column("metrics.second_main_crack_w_pct"),
+        at: At::First,
+        target: 24.1,
+        tol: 0.5,
+    },
+];
+
+pub(crate) const PATTERN_COLUMNS: &[Metric] = &[
+    Metric::Column("metrics.main_cracks"),
+    Metric::Column("metrics.bottom_initiated_cracks"),
+    Metric::Column("metrics.first_microcrack_w_pct"),
+    Metric::FirstMainCrackW,
+    Metric::Column("metrics.second_main_crack_w_pct"),
+    Metric::MeanAbsAngle,
+    Metric::MeanHeight,
+    Metric::Column("metrics.mean_width_mm"),
+    Metric::Column("metrics.microcracks_soil_soil"),
+    Metric::Column("metrics.debonding"),
+    Metric::Column("metrics.edge_curling_mm"),
 ];
 
 // ---------------------------------------------------------------------------------------
