@@ -359,6 +359,7 @@ impl Worker {
             finished.clone(),
             self.shutdown.clone(),
         ));
+        let stop_beat = StopBeat(finished);
         let on_progress = |p: &Progress| {
             let f = p.fraction.clamp(0.0, 1.0);
             let overall = match p.stage {
@@ -385,14 +386,20 @@ impl Worker {
         // The heartbeat goes on while the results are written: the write waits for a thread
         // of the engine pool, which the other running cases may hold for minutes, and a
         // lease that ran out meanwhile would discard a finished case.
+        // A run that ended as the service began to shut down is written all the same: the
+        // lease is still held (the rename checks it), and its result is kept. A write that
+        // panics fails the case, and the heartbeat stops either way.
         let rel = case_dir(id);
+        let shutting_down = self.shutdown.load(Ordering::SeqCst);
         let written = match &result {
-            Ok(Ok(outcome)) if !cancel.load(Ordering::SeqCst) => {
-                Some(self.write_results(pool, id, &rel, &scene, outcome, &progress))
+            Ok(Ok(outcome)) if shutting_down || !cancel.load(Ordering::SeqCst) => {
+                Some(std::panic::catch_unwind(AssertUnwindSafe(|| {
+                    self.write_results(pool, id, &rel, &scene, outcome, &progress)
+                })))
             }
             _ => None,
         };
-        finished.store(true, Ordering::SeqCst);
+        drop(stop_beat);
         let _ = self.rt.block_on(beat);
 
         match result {
@@ -419,10 +426,11 @@ impl Worker {
                 None => {
                     tracing::info!("cancelled (or lease lost) as the run ended: nothing written")
                 }
-                Some(Ok(None)) => {
+                Some(Err(_)) => self.fail(id, "writing the results panicked"),
+                Some(Ok(Ok(None))) => {
                     tracing::warn!("lease lost before the rename: results discarded")
                 }
-                Some(Ok(Some(summary))) => {
+                Some(Ok(Ok(Some(summary)))) => {
                     let (metrics, cost) = metrics_of(&summary);
                     let done = Completion {
                         result_dir: &rel,
@@ -432,8 +440,8 @@ impl Worker {
                     };
                     self.finish(id, &done);
                 }
-                Some(Err(e)) if e.disk_full => self.give_back(id, &e.text),
-                Some(Err(e)) => self.fail(id, &format!("cannot write results: {}", e.text)),
+                Some(Ok(Err(e))) if e.disk_full => self.give_back(id, &e.text),
+                Some(Ok(Err(e))) => self.fail(id, &format!("cannot write results: {}", e.text)),
             },
         }
     }
@@ -660,10 +668,19 @@ async fn heartbeat_loop(
     }
 }
 
+/// Ends a case's heartbeat when dropped, so that it ends even if the write panics.
+struct StopBeat(Arc<AtomicBool>);
+
+impl Drop for StopBeat {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+}
+
 /// Writes the case directory under a temporary name and renames it to `data/rel` if
 /// `still_mine()` (the lease is still held) after the write; `None` if not (nothing kept).
-/// The files are drawn and written on the worker's own engine thread (`pool`), as one
-/// case per core, not on rayon's global pool beside the other workers' cases.
+/// The files are drawn and written on the shared engine pool (`pool`), not on rayon's global
+/// pool; the write may wait there for a thread while other cases run.
 fn write_dir(
     pool: &rayon::ThreadPool,
     data: &Path,
