@@ -426,13 +426,13 @@ async fn identical_cases_are_computed_once() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_case_alone_runs_on_every_engine_thread_with_the_same_results() {
-    // Two workers share three engine threads: a case that runs alone uses all three (its
-    // cost says so), and gives the metrics a one-thread service gives.
+async fn a_case_gives_the_same_results_on_its_workers_share_of_the_threads() {
+    // One worker with all three engine threads, then two workers with one each: the case
+    // runs on three threads, then on one (its cost says so), with the same metrics.
     let mut metrics = Vec::new();
-    for (name, engine_threads) in [("shared3", 3), ("shared1", 1)] {
+    for (name, workers, engine_threads, threads) in [("three", 1, 3, 3), ("split", 2, 2, 1)] {
         let dir = scratch(name);
-        let mut cfg = config(&dir, 2);
+        let mut cfg = config(&dir, workers);
         cfg.engine_threads = engine_threads;
         let app = spawn_app(cfg).await;
         let id = app
@@ -442,7 +442,7 @@ async fn a_case_alone_runs_on_every_engine_thread_with_the_same_results() {
         let (_, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
         let row = &rows[0];
         assert_eq!(row["status"], "done", "{row}");
-        assert_eq!(row["cost"]["threads"], json!(engine_threads), "{row}");
+        assert_eq!(row["cost"]["threads"], json!(threads), "{row}");
         let mut m = row["metrics"].clone();
         m.as_object_mut().unwrap().remove("wall_seconds");
         metrics.push(m);
@@ -453,10 +453,11 @@ async fn a_case_alone_runs_on_every_engine_thread_with_the_same_results() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_case_that_waits_for_an_engine_thread_to_write_keeps_its_lease() {
-    // Two workers, one engine thread, leases of half a second: the case that runs first
-    // waits to write its files until the other's run (about two seconds, four leases) gives
-    // the thread back. Its lease must not run out meanwhile (it did: the finished case was
-    // discarded and run again, until its attempts were spent).
+    // Two workers, one engine thread asked for, leases of half a second. With one engine
+    // pool shared by the workers, the case that ran first waited to write its files until
+    // the other's run (about two seconds, four leases) gave the thread back, and its lease
+    // ran out (the finished case was discarded and run again until its attempts were
+    // spent). Now the heartbeat lasts through the write, and each worker has a thread.
     let dir = scratch("write-waits");
     let mut cfg = config(&dir, 2);
     cfg.engine_threads = 1;

@@ -22,9 +22,8 @@ pub(crate) struct ServeArgs {
     /// Worker threads running cases; default: the machine's cores.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     workers: Option<u32>,
-    /// Threads of the engine, shared by the running cases: a case uses the threads the
-    /// others leave idle, so the last case of a sweep runs on all of them. Fewer than
-    /// `--workers`: the extra workers' cases wait for a thread. Default: the machine's cores.
+    /// Threads of the engine in all, split among the workers: each worker runs its cases on
+    /// its share (at least one). Default: the machine's cores.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     engine_threads: Option<u32>,
     /// Lease of a running case, s: a case whose worker stops heartbeating is requeued after it.

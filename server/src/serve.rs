@@ -20,7 +20,7 @@ pub struct ServeConfig {
     pub data_dir: PathBuf,
     pub bind: SocketAddr,
     pub workers: usize,
-    /// Threads of the engine, shared by the pool's running cases.
+    /// Threads of the engine in all, split among the workers (each at least one).
     pub engine_threads: usize,
     pub lease_secs: f64,
     /// Interruptions in a row (the process died while running the case) after which a

@@ -1,8 +1,11 @@
 //! The worker pool: N OS threads, each claiming cases from the queue and running them in
-//! the engine, never on the async runtime's threads. The running cases share one rayon pool
-//! of `engine_threads` threads: while fewer cases run than there are threads, each case's
-//! parallel steps use the idle ones, so the last case of a sweep has every core. A case's
-//! results do not depend on its thread count (`engine/tests/same_bits.rs`).
+//! the engine, never on the async runtime's threads. Each worker has a rayon pool of its
+//! own, its share of `engine_threads`. One pool shared by every worker gave the last case of
+//! a sweep every core, but a rayon thread that waits inside one case's parallel step takes
+//! up other cases' whole runs from the shared queue and nests them on its stack: the waiting
+//! case stalled until every case nested above it had finished (a case stood at progress 0
+//! for twenty minutes while others ran), and a core went idle. A case's results do not
+//! depend on its thread count (`engine/tests/same_bits.rs`).
 //!
 //! A worker writes a case's files with [`mudcrack_store::case::write_case_dir`] into a temporary
 //! directory, renames it to `DIR/cases/<id>`, and only then marks the job done (fenced by its
@@ -37,7 +40,7 @@ use mudcrack_store::packings::PackingDir;
 #[derive(Debug, Clone)]
 pub struct WorkerConfig {
     pub workers: usize,
-    /// Threads of the engine, shared by the running cases.
+    /// Threads of the engine in all, split among the workers (each at least one).
     pub engine_threads: usize,
     pub data_dir: PathBuf,
     /// Lease length, s; a worker renews it every `lease_secs / 3` (at most 1 s apart).
@@ -99,18 +102,19 @@ impl WorkerPool {
         let rt = tokio::runtime::Handle::current();
         let shutdown = Arc::new(AtomicBool::new(false));
         std::fs::create_dir_all(cfg.data_dir.join("cases"))?;
-        let engine = rayon::ThreadPoolBuilder::new()
-            .num_threads(cfg.engine_threads.max(1))
-            .thread_name(|k| format!("mudcrack-engine-{k}"))
-            .build()
-            .map_err(std::io::Error::other)?;
-        let engine = Arc::new(engine);
+        let workers = cfg.workers.max(1);
+        let shares = thread_shares(cfg.engine_threads, workers);
         let mut threads = Vec::new();
-        for k in 0..cfg.workers.max(1) {
+        for (k, &share) in shares.iter().enumerate() {
+            let engine = rayon::ThreadPoolBuilder::new()
+                .num_threads(share)
+                .thread_name(move |t| format!("mudcrack-engine-{k}.{t}"))
+                .build()
+                .map_err(std::io::Error::other)?;
             let w = Worker {
                 db: db.clone(),
                 cfg: cfg.clone(),
-                engine: engine.clone(),
+                engine,
                 rt: rt.clone(),
                 slot: k,
                 // Unique per process: leases of an earlier (killed) process never match.
@@ -167,14 +171,14 @@ impl WorkerPool {
         });
         tracing::info!(
             workers = threads.len(),
-            engine_threads = engine.current_num_threads(),
+            engine_threads = ?shares,
             "worker pool started"
         );
-        if threads.len() > engine.current_num_threads() {
+        if workers > cfg.engine_threads {
             tracing::warn!(
-                "more workers than engine threads: a claimed case waits for a thread, so at \
-                 most {} cases compute at once",
-                engine.current_num_threads()
+                "more workers than engine threads: each worker runs on a thread of its own, {} \
+                 in all",
+                workers
             );
         }
         Ok(WorkerPool { shutdown, threads })
@@ -213,8 +217,8 @@ impl crate::exec::Executor for WorkerPool {
 struct Worker {
     db: Db,
     cfg: WorkerConfig,
-    /// The engine's threads, shared with the other workers.
-    engine: Arc<rayon::ThreadPool>,
+    /// The engine's threads of this worker's cases.
+    engine: rayon::ThreadPool,
     rt: tokio::runtime::Handle,
     /// The worker's number in the pool.
     slot: usize,
@@ -383,9 +387,9 @@ impl Worker {
         let w = f64::from_bits(water.load(Ordering::Relaxed));
         self.last_w.set(w.is_finite().then_some(w));
         self.running.remove(id);
-        // The heartbeat goes on while the results are written: the write waits for a thread
-        // of the engine pool, which the other running cases may hold for minutes, and a
-        // lease that ran out meanwhile would discard a finished case.
+        // The heartbeat goes on while the results are written: a write that outlasted the
+        // lease (it did, waiting minutes for a thread of the once shared engine pool) would
+        // otherwise discard a finished case.
         // A run that ended as the service began to shut down is written all the same: the
         // lease is still held (the rename checks it), and its result is kept. A write that
         // panics fails the case, and the heartbeat stops either way.
@@ -668,6 +672,14 @@ async fn heartbeat_loop(
     }
 }
 
+/// The engine threads of each of `workers` workers: `engine_threads` split as evenly as it
+/// goes, at least one each.
+fn thread_shares(engine_threads: usize, workers: usize) -> Vec<usize> {
+    (0..workers)
+        .map(|k| (engine_threads / workers + usize::from(k < engine_threads % workers)).max(1))
+        .collect()
+}
+
 /// Ends a case's heartbeat when dropped, so that it ends even if the write panics.
 struct StopBeat(Arc<AtomicBool>);
 
@@ -679,8 +691,8 @@ impl Drop for StopBeat {
 
 /// Writes the case directory under a temporary name and renames it to `data/rel` if
 /// `still_mine()` (the lease is still held) after the write; `None` if not (nothing kept).
-/// The files are drawn and written on the shared engine pool (`pool`), not on rayon's global
-/// pool; the write may wait there for a thread while other cases run.
+/// The files are drawn and written on the worker's engine pool (`pool`), not on rayon's global
+/// pool.
 fn write_dir(
     pool: &rayon::ThreadPool,
     data: &Path,
@@ -720,6 +732,15 @@ fn write_dir(
 #[cfg(test)]
 mod tests {
     use super::ReapGate;
+
+    #[test]
+    fn engine_threads_are_split_among_the_workers() {
+        assert_eq!(super::thread_shares(2, 2), vec![1, 1]);
+        assert_eq!(super::thread_shares(3, 2), vec![2, 1]);
+        assert_eq!(super::thread_shares(4, 1), vec![4]);
+        // Fewer threads than workers: one each all the same.
+        assert_eq!(super::thread_shares(1, 2), vec![1, 1]);
+    }
 
     #[test]
     fn the_reaper_waits_one_lease_after_the_process_was_stopped() {
