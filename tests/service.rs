@@ -452,12 +452,14 @@ async fn a_case_gives_the_same_results_on_its_workers_share_of_the_threads() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_case_that_waits_for_an_engine_thread_to_write_keeps_its_lease() {
-    // Two workers, one engine thread asked for, leases of half a second. With one engine
-    // pool shared by the workers, the case that ran first waited to write its files until
-    // the other's run (about two seconds, four leases) gave the thread back, and its lease
-    // ran out (the finished case was discarded and run again until its attempts were
-    // spent). Now the heartbeat lasts through the write, and each worker has a thread.
+async fn two_workers_given_one_engine_thread_finish_both_cases_on_the_first_attempt() {
+    // Two workers, one engine thread asked for, leases of half a second: each worker gets a
+    // thread of its own, and both cases finish on their first attempt. With one engine pool
+    // shared by the workers and a heartbeat that ended with the run, the case that ran first
+    // waited to write its files until the other's run (about two seconds, four leases) gave
+    // the thread back, its lease ran out, and the finished case was discarded and run again
+    // until its attempts were spent. (The heartbeat through the write is not what this test
+    // tells apart any more: no write here waits longer than a lease.)
     let dir = scratch("write-waits");
     let mut cfg = config(&dir, 2);
     cfg.engine_threads = 1;

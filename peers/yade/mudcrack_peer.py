@@ -551,17 +551,21 @@ def broke_how(p):
 
 def run_watched(steps, watched, seen):
     """Runs `steps` steps, one at a time while any bond is watched, and puts in `seen` the
-    mode of each watched bond that breaks."""
+    mode of each watched bond that breaks. Returns the seconds spent checking, in Python."""
     if not watched:
         O.run(steps, True)
-        return
+        return 0.0
+    checking = 0.0
     for _ in range(steps):
         O.step()
+        t0 = time.time()
         for p in list(watched):
             mode = broke_how(p)
             if mode is not None:
                 seen[p] = mode
                 watched.discard(p)
+        checking += time.time() - t0
+    return checking
 
 
 def run_dry():
@@ -599,7 +603,7 @@ def run_dry():
         python_s += time.time() - t0
         # Up to the end of the schedule, never beyond it by more than a step.
         steps = max(1, min(args.every, int(math.ceil((t_end - O.time) / O.dt))))
-        run_watched(steps, watched, seen)
+        python_s += run_watched(steps, watched, seen)
         if O.iter % (args.every * 200) < steps:
             print('DRY w=%.3f t=%.4f iter=%d dt=%.3e bonds=%d broken=%d (unwatched %d) wall=%.0f s '
                   '(python %.0f s)' % (w, O.time, O.iter, O.dt, len(bonded), len(breaks), unwatched,

@@ -77,7 +77,7 @@ fn run(w: &Worker, id: i64, spec: &str) {
     let cancel = Arc::new(AtomicBool::new(false));
     let finished = Arc::new(AtomicBool::new(false));
     // Ends the watch below when this function returns, a panic's unwinding included.
-    let _stop_watch = SetOnDrop(finished.clone());
+    let _stop_watch = lease::StopRenewal(finished.clone());
     // Every 200 ms a shutdown stops the engine; the lease is renewed as a case's is, at least
     // every third of it and once a second, and a lost one (a cancel through the API, an
     // expiry) stops the engine too.
@@ -267,15 +267,6 @@ fn write_files(tmp: &Path, target: &Path, cal: &Calibration) -> Result<(), disk:
         let _ = std::fs::remove_dir_all(tmp);
         disk::WriteFailure::of_anyhow(&e)
     })
-}
-
-/// Sets its flag when dropped.
-struct SetOnDrop(Arc<AtomicBool>);
-
-impl Drop for SetOnDrop {
-    fn drop(&mut self) {
-        self.0.store(true, Ordering::SeqCst);
-    }
 }
 
 /// `op` tried up to 5 times, 0.2 s, 0.4 s, ... apart (a busy database), and every second

@@ -1,11 +1,10 @@
 //! The worker pool: N OS threads, each claiming cases from the queue and running them in
 //! the engine, never on the async runtime's threads. Each worker has a rayon pool of its
-//! own, its share of `engine_threads`. One pool shared by every worker gave the last case of
-//! a sweep every core, but a rayon thread that waits inside one case's parallel step takes
-//! up other cases' whole runs from the shared queue and nests them on its stack: the waiting
-//! case stalled until every case nested above it had finished (a case stood at progress 0
-//! for twenty minutes while others ran), and a core went idle. A case's results do not
-//! depend on its thread count (`engine/tests/same_bits.rs`).
+//! own, its share of `engine_threads`, and not one pool for all: a rayon thread that waits
+//! inside one case's parallel step takes up other jobs of its pool, so in a shared pool it
+//! would run other cases' whole runs nested on its stack, and the waiting case would stall
+//! until they had all finished. A case's results do not depend on its thread count
+//! (`engine/tests/same_bits.rs`).
 //!
 //! A worker writes a case's files with [`mudcrack_store::case::write_case_dir`] into a temporary
 //! directory, renames it to `DIR/cases/<id>`, and only then marks the job done (fenced by its
@@ -363,7 +362,7 @@ impl Worker {
             finished.clone(),
             self.shutdown.clone(),
         ));
-        let stop_beat = StopBeat(finished);
+        let stop_beat = lease::StopRenewal(finished);
         let on_progress = |p: &Progress| {
             let f = p.fraction.clamp(0.0, 1.0);
             let overall = match p.stage {
@@ -387,12 +386,11 @@ impl Worker {
         let w = f64::from_bits(water.load(Ordering::Relaxed));
         self.last_w.set(w.is_finite().then_some(w));
         self.running.remove(id);
-        // The heartbeat goes on while the results are written: a write that outlasted the
-        // lease (it did, waiting minutes for a thread of the once shared engine pool) would
-        // otherwise discard a finished case.
-        // A run that ended as the service began to shut down is written all the same: the
-        // lease is still held (the rename checks it), and its result is kept. A write that
-        // panics fails the case, and the heartbeat stops either way.
+        // The heartbeat goes on while the results are written, so that a write that takes
+        // longer than a lease does not lose a finished case. A run that ended as the service
+        // began to shut down is written all the same: the lease is still held (the rename
+        // checks it), and its result is kept. A write that panics fails the case, and the
+        // heartbeat stops either way.
         let rel = case_dir(id);
         let shutting_down = self.shutdown.load(Ordering::SeqCst);
         let written = match &result {
@@ -678,15 +676,6 @@ fn thread_shares(engine_threads: usize, workers: usize) -> Vec<usize> {
     (0..workers)
         .map(|k| (engine_threads / workers + usize::from(k < engine_threads % workers)).max(1))
         .collect()
-}
-
-/// Ends a case's heartbeat when dropped, so that it ends even if the write panics.
-struct StopBeat(Arc<AtomicBool>);
-
-impl Drop for StopBeat {
-    fn drop(&mut self) {
-        self.0.store(true, Ordering::SeqCst);
-    }
 }
 
 /// Writes the case directory under a temporary name and renames it to `data/rel` if

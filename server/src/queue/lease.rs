@@ -27,6 +27,17 @@ use sqlx::Row;
 
 use super::Db;
 
+/// Ends a job's lease-renewing task when dropped: the task watches the flag, and the guard
+/// sets it when the job's work ends, a panic's unwinding included.
+#[derive(Debug)]
+pub struct StopRenewal(pub std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl Drop for StopRenewal {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
 /// The two kinds of job a worker leases.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum JobKind {

@@ -249,6 +249,13 @@ pub(crate) const PAPER_FIRST_MAIN_CRACK_W: Claim = Claim::Near {
     target: 24.5,
     tol: 0.5,
 };
+/// Crack 2 of Fig. 8, at the left edge.
+pub(crate) const PAPER_SECOND_MAIN_CRACK_W: Claim = Claim::Near {
+    metric: Metric::Column("metrics.second_main_crack_w_pct"),
+    at: At::First,
+    target: 24.1,
+    tol: 0.5,
+};
 
 /// What the baseline (Figs. 8-11) is tested for: the paper's radial pattern from the base,
 /// about three main cracks, the first at w = 24.5 %, both ends curling up.
@@ -270,7 +277,8 @@ pub(crate) const BASELINE_CLAIMS: &[Claim] = &[
     },
 ];
 
-pub(crate) const BASELINE_COLUMNS: &[Metric] = &[
+pub(crate) const BASELINE_COLUMNS: &[Metric] = &BASELINE_TABLE;
+const BASELINE_TABLE: [Metric; 10] = [
     Metric::Column("metrics.main_cracks"),
     Metric::Column("metrics.bottom_initiated_cracks"),
     Metric::Column("metrics.first_microcrack_w_pct"),
@@ -570,7 +578,8 @@ pub const STUDIES: &[StudyDef] = &[
 /// least 0.6 (its interval above 0), 75 % of the outer quarters' cracks leaning outward by
 /// 20 deg, 75 % of the middle half's within 15 deg of vertical; (c) 3 +- 1 main cracks a
 /// seed, the first at w = 24.5 +- 0.5 % (the paper's Fig. 11 and Table 2).
-pub(crate) const RADIAL_CLAIMS: &[Claim] = &[
+pub(crate) const RADIAL_CLAIMS: &[Claim] = &RADIAL_TARGET;
+const RADIAL_TARGET: [Claim; 6] = [
     Claim::Radial {
         figure: Figure::FromBase,
         target: 0.9,
@@ -594,46 +603,27 @@ pub(crate) const RADIAL_CLAIMS: &[Claim] = &[
 /// The baseline at the strength scale k* that the target study finds (the first main crack
 /// at w = 24.5 %, examples/studies/laws-pattern.json): the radial-cracks target, and the
 /// paper's second main crack (Crack 2 of Fig. 8 at w = 24.1 %).
-pub(crate) const PATTERN_CLAIMS: &[Claim] = &[
-    Claim::Radial {
-        figure: Figure::FromBase,
-        target: 0.9,
-    },
-    Claim::Radial {
-        figure: Figure::Correlation,
-        target: 0.6,
-    },
-    Claim::Radial {
-        figure: Figure::OuterOutward,
-        target: 0.75,
-    },
-    Claim::Radial {
-        figure: Figure::MiddleVertical,
-        target: 0.75,
-    },
-    PAPER_MAIN_CRACKS,
-    PAPER_FIRST_MAIN_CRACK_W,
-    Claim::Near {
-        metric: Metric::Column("metrics.second_main_crack_w_pct"),
-        at: At::First,
-        target: 24.1,
-        tol: 0.5,
-    },
-];
+pub(crate) const PATTERN_CLAIMS: &[Claim] = &{
+    let r = RADIAL_TARGET;
+    [
+        r[0],
+        r[1],
+        r[2],
+        r[3],
+        r[4],
+        r[5],
+        PAPER_SECOND_MAIN_CRACK_W,
+    ]
+};
 
-pub(crate) const PATTERN_COLUMNS: &[Metric] = &[
-    Metric::Column("metrics.main_cracks"),
-    Metric::Column("metrics.bottom_initiated_cracks"),
-    Metric::Column("metrics.first_microcrack_w_pct"),
-    Metric::FirstMainCrackW,
-    Metric::Column("metrics.second_main_crack_w_pct"),
-    Metric::MeanAbsAngle,
-    Metric::MeanHeight,
-    Metric::Column("metrics.mean_width_mm"),
-    Metric::Column("metrics.microcracks_soil_soil"),
-    Metric::Column("metrics.debonding"),
-    Metric::Column("metrics.edge_curling_mm"),
-];
+/// The baseline's table with the second main crack's w beside the first's.
+pub(crate) const PATTERN_COLUMNS: &[Metric] = &{
+    let b = BASELINE_TABLE;
+    let second = Metric::Column("metrics.second_main_crack_w_pct");
+    [
+        b[0], b[1], b[2], b[3], second, b[4], b[5], b[6], b[7], b[8], b[9],
+    ]
+};
 
 // ---------------------------------------------------------------------------------------
 // Statistics and the verdict rule.
