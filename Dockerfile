@@ -5,6 +5,7 @@ WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 COPY engine engine
 COPY store store
+COPY design design
 # The calibration plot's charts, a dependency of the service.
 COPY charts charts
 COPY server server

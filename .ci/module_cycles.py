@@ -12,10 +12,10 @@ Tests (`#[cfg(test)]` to the end of a file) are left out: a test may use its nei
 A dependency of a module on its own parent (`super::`) is the normal shape and not counted.
 """
 import re
+import tomllib
 import sys
 from pathlib import Path
 
-CRATES = ["engine", "store", "server", "study", "charts", "cli"]
 
 
 def top_module(src: Path, f: Path) -> str:
@@ -107,7 +107,10 @@ def cycles(deps: dict) -> list:
 
 def main() -> int:
     root = Path(__file__).resolve().parent.parent
-    dirs = [Path(a) for a in sys.argv[1:]] or [root / c / "src" for c in CRATES]
+    # Every member of the workspace, read from its Cargo.toml so that a new crate is not missed.
+    with open(root / "Cargo.toml", "rb") as f:
+        members = tomllib.load(f)["workspace"]["members"]
+    dirs = [Path(a) for a in sys.argv[1:]] or [root / c / "src" for c in members]
     bad = 0
     for src in dirs:
         graphs = [("", graph(src))] + [(f"{d}/", g) for d, g in child_graphs(src)]

@@ -16,8 +16,7 @@ use utoipa::openapi::schema::{
 use utoipa::{PartialSchema, ToSchema};
 
 use crate::calibration::CalibrationSpec;
-use crate::sweep::sensitivity::indices::Estimate;
-use crate::sweep::sensitivity::study::Sensitivity;
+use crate::sweep::sensitivity::Sensitivity;
 use crate::sweep::{SweepSpec, Values};
 
 pub use crate::schema_kit::{
@@ -313,7 +312,12 @@ impl ToSchema for Calibration {
     }
 }
 
-impl PartialSchema for Estimate {
+/// A sensitivity index with its interval (`mudcrack_design::indices::Estimate`, whose crate
+/// knows nothing of OpenAPI).
+#[derive(Debug)]
+pub struct EstimateDoc;
+
+impl PartialSchema for EstimateDoc {
     fn schema() -> RefOr<Schema> {
         of(Type::Object)
             .required("value")
@@ -338,8 +342,6 @@ impl PartialSchema for Estimate {
             .into()
     }
 }
-
-impl ToSchema for Estimate {}
 
 impl PartialSchema for Sensitivity {
     fn schema() -> RefOr<Schema> {
@@ -429,6 +431,6 @@ impl PartialSchema for Sensitivity {
 
 impl ToSchema for Sensitivity {
     fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
-        schemas.push(("Estimate".to_string(), Estimate::schema()));
+        schemas.push(("Estimate".to_string(), EstimateDoc::schema()));
     }
 }

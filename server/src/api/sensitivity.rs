@@ -1,5 +1,5 @@
 //! `/api/sweeps/{id}/sensitivity[.parquet]`: the Morris or Sobol indices of a sensitivity
-//! sweep ([`crate::sweep::sensitivity::study`]), on the cases done so far.
+//! sweep ([`crate::sweep::sensitivity`]), on the cases done so far.
 
 use axum::Json;
 use axum::extract::rejection::QueryRejection;
@@ -12,7 +12,7 @@ use super::params::{SensitivityQuery, SweepId};
 use super::{ApiError, AppState, parse_id};
 use crate::queue;
 use crate::sweep::SweepSpec;
-use crate::sweep::sensitivity::study::{self, Sensitivity, SensitivityError};
+use crate::sweep::sensitivity::{self, Sensitivity, SensitivityError};
 
 async fn compute(
     s: &AppState,
@@ -28,21 +28,21 @@ async fn compute(
     let spec: SweepSpec = serde_json::from_str(&spec).map_err(ApiError::internal)?;
     let cases = queue::sweep_cases(&s.db, id, None).await?;
     // Thousands of bootstrap resamples per index: CPU work, off the runtime.
-    tokio::task::spawn_blocking(move || study::analyse(id, &spec, &cases, q.metric.as_deref()))
-        .await
-        .map_err(ApiError::internal)?
-        .map_err(|e| match e {
-            SensitivityError::NotASensitivityStudy(_) => ApiError::conflict("mode", e.to_string()),
-            SensitivityError::UnknownMetric { .. } => ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "unknown metric",
-                "metric",
-                e.to_string(),
-            ),
-            SensitivityError::DesignChanged { .. } => {
-                ApiError::conflict("design_seed", e.to_string())
-            }
-        })
+    tokio::task::spawn_blocking(move || {
+        sensitivity::analyse(id, &spec, &cases, q.metric.as_deref())
+    })
+    .await
+    .map_err(ApiError::internal)?
+    .map_err(|e| match e {
+        SensitivityError::NotASensitivityStudy(_) => ApiError::conflict("mode", e.to_string()),
+        SensitivityError::UnknownMetric { .. } => ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "unknown metric",
+            "metric",
+            e.to_string(),
+        ),
+        SensitivityError::DesignChanged { .. } => ApiError::conflict("design_seed", e.to_string()),
+    })
 }
 
 #[utoipa::path(
@@ -93,7 +93,7 @@ pub async fn parquet(
     q: Result<Query<SensitivityQuery>, QueryRejection>,
 ) -> Result<Response, ApiError> {
     let result = compute(&s, &raw, q).await?;
-    let bytes = tokio::task::spawn_blocking(move || study::to_parquet(&result))
+    let bytes = tokio::task::spawn_blocking(move || sensitivity::to_parquet(&result))
         .await
         .map_err(ApiError::internal)?
         .map_err(ApiError::internal)?;

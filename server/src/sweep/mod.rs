@@ -42,7 +42,7 @@ use mudcrack_engine::Scene;
 use mudcrack_engine::rng::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::sweep::sensitivity::design::{MorrisDesign, SOBOL_MAX_FACTORS, SaltelliDesign};
+use mudcrack_design::sampling::{MorrisDesign, SOBOL_MAX_FACTORS, SaltelliDesign};
 use serde_json::Value;
 
 /// The default largest number of cases of one sweep.
@@ -89,7 +89,7 @@ pub enum Mode {
 }
 
 impl Mode {
-    /// A sensitivity study, whose points come from [`crate::sweep::sensitivity::design`].
+    /// A sensitivity study, whose points come from `mudcrack_design::sampling`.
     pub fn is_sensitivity(self) -> bool {
         matches!(self, Mode::Morris | Mode::Sobol)
     }

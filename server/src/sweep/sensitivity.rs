@@ -1,5 +1,6 @@
-//! The sensitivity of a stored `morris` or `sobol` sweep: its design rebuilt from the spec,
-//! its done cases' metrics as the outputs, [`super::indices`] on every scalar metric.
+//! The sensitivity of a stored `morris` or `sobol` sweep (which factor drives a metric): its
+//! design rebuilt from the spec, its done cases' metrics as the outputs,
+//! `mudcrack_design::indices` on every scalar metric.
 //! Computed on the cases done so far, with their count, so a running study can be read.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -9,9 +10,9 @@ use arrow_array::{ArrayRef, BooleanArray, Float64Array, Int64Array, StringArray}
 use serde::Serialize;
 use serde_json::Value;
 
-use super::indices::{self, Estimate, MorrisResult, SobolResult};
 use crate::queue::{CaseRow, CaseStatus};
 use crate::sweep::{Mode, SweepSpec};
+use mudcrack_design::indices::{self, Estimate, MorrisResult, SobolResult};
 
 /// Why a sweep's sensitivity cannot be read.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -13,7 +13,7 @@
 
 use mudcrack_engine::rng::Rng;
 
-use super::design::{MorrisDesign, Role, SaltelliDesign};
+use crate::sampling::{MorrisDesign, Role, SaltelliDesign};
 
 /// Resamples of every bootstrap interval.
 pub const BOOTSTRAP_RESAMPLES: usize = 1000;
