@@ -293,8 +293,9 @@ const BASELINE_TABLE: [Metric; 10] = [
 
 /// The paper's eight studies, in the report's order; one that shows both sides of a choice
 /// the paper leaves open; the baseline again on bond laws calibrated to Eqs. 13-14, and at
-/// the strength scale that puts its first main crack where Fig. 8 does; and the ablation
-/// over the base that asks what the radial pattern of Fig. 11 needs.
+/// the strength scale k* that puts its first main crack where Fig. 8 does, with five of the
+/// paper's studies again at k*, held to the same claims as on the printed laws; and the
+/// ablation over the base that asks what the radial pattern of Fig. 11 needs.
 pub const STUDIES: &[StudyDef] = &[
     StudyDef {
         key: "calibration",
@@ -338,109 +339,10 @@ pub const STUDIES: &[StudyDef] = &[
         claims: BASELINE_CLAIMS,
         columns: BASELINE_COLUMNS,
     },
-    StudyDef {
-        key: "basal-radius",
-        prose: prose!("basal-radius"),
-        param: Some("base.particle_radius_mm"),
-        param_label: "rb (mm)",
-        claims: &[
-            Claim::Zero {
-                metric: MAIN,
-                at: At::Label("0"),
-            },
-            Claim::Less {
-                metric: MAIN,
-                lo: At::Label("0"),
-                hi: At::Label("0.1"),
-            },
-            Claim::Less {
-                metric: MAIN,
-                lo: At::Label("0.1"),
-                hi: At::Label("0.3"),
-            },
-            Claim::Less {
-                metric: MAIN,
-                lo: At::Label("0.5"),
-                hi: At::Label("0.3"),
-            },
-        ],
-        columns: CRACK_COLUMNS,
-    },
-    StudyDef {
-        key: "interfacial-friction",
-        prose: prose!("interfacial-friction"),
-        param: Some("base.friction"),
-        param_label: "base friction",
-        claims: &[Claim::Same { metric: MAIN }],
-        columns: CRACK_COLUMNS,
-    },
-    StudyDef {
-        key: "bond-factor",
-        prose: prose!("bond-factor"),
-        param: Some("base.bond_factor"),
-        param_label: "d",
-        claims: &[
-            Claim::Zero {
-                metric: MAIN,
-                at: At::Label("0.1"),
-            },
-            Claim::Less {
-                metric: MAIN,
-                lo: At::Label("0.1"),
-                hi: At::Label("1"),
-            },
-            Claim::Less {
-                metric: MAIN,
-                lo: At::Label("0.1"),
-                hi: At::Label("10"),
-            },
-            Claim::Less {
-                metric: Metric::Column("metrics.debonding"),
-                lo: At::Label("10"),
-                hi: At::Label("0.1"),
-            },
-            Claim::Less {
-                metric: Metric::Column("metrics.first_debonding_w_pct"),
-                lo: At::Label("10"),
-                hi: At::Label("0.1"),
-            },
-        ],
-        columns: &[
-            Metric::Column("metrics.main_cracks"),
-            Metric::Column("metrics.bottom_initiated_cracks"),
-            Metric::Column("metrics.first_microcrack_w_pct"),
-            Metric::Column("metrics.first_debonding_w_pct"),
-            Metric::Column("metrics.mean_width_mm"),
-            Metric::Column("metrics.microcracks_soil_soil"),
-            Metric::Column("metrics.debonding"),
-        ],
-    },
-    StudyDef {
-        key: "side-walls",
-        prose: prose!("side-walls"),
-        param: Some("walls.side"),
-        param_label: "side walls",
-        claims: &[
-            Claim::Positive {
-                metric: Metric::Column("metrics.wall_debonding"),
-                at: At::Label("bonded"),
-            },
-            Claim::Positive {
-                metric: Metric::Column("metrics.bottom_initiated_cracks"),
-                at: At::Label("bonded"),
-            },
-        ],
-        columns: &[
-            Metric::Column("metrics.main_cracks"),
-            Metric::Column("metrics.bottom_initiated_cracks"),
-            Metric::Column("metrics.first_microcrack_w_pct"),
-            Metric::FirstMainCrackW,
-            Metric::MeanAbsAngle,
-            Metric::Column("metrics.microcracks_soil_soil"),
-            Metric::Column("metrics.wall_debonding"),
-            Metric::Column("metrics.debonding"),
-        ],
-    },
+    BASAL_RADIUS,
+    INTERFACIAL_FRICTION,
+    BOND_FACTOR,
+    SIDE_WALLS,
     StudyDef {
         key: "evaporation-gradient",
         prose: prose!("evaporation-gradient"),
@@ -479,50 +381,7 @@ pub const STUDIES: &[StudyDef] = &[
             Metric::Column("metrics.debonding"),
         ],
     },
-    StudyDef {
-        key: "shrinkage-alpha",
-        prose: prose!("shrinkage-alpha"),
-        param: Some("drying.alpha"),
-        param_label: "alpha",
-        claims: &[
-            Claim::Less {
-                metric: MAIN,
-                lo: At::Label("0.065"),
-                hi: At::Label("0.085"),
-            },
-            Claim::Less {
-                metric: MAIN,
-                lo: At::Label("0.085"),
-                hi: At::Label("0.105"),
-            },
-            Claim::Less {
-                metric: Metric::Column("metrics.mean_width_mm"),
-                lo: At::Label("0.065"),
-                hi: At::Label("0.085"),
-            },
-            Claim::Less {
-                metric: Metric::Column("metrics.mean_width_mm"),
-                lo: At::Label("0.085"),
-                hi: At::Label("0.105"),
-            },
-            Claim::Less {
-                metric: Metric::MeanHeight,
-                lo: At::Label("0.065"),
-                hi: At::Label("0.105"),
-            },
-        ],
-        columns: &[
-            Metric::Column("metrics.main_cracks"),
-            Metric::Column("metrics.bottom_initiated_cracks"),
-            Metric::Column("metrics.first_microcrack_w_pct"),
-            Metric::FirstMainCrackW,
-            Metric::MeanAbsAngle,
-            Metric::Column("metrics.mean_width_mm"),
-            Metric::MeanHeight,
-            Metric::Column("metrics.microcracks_soil_soil"),
-            Metric::Column("metrics.debonding"),
-        ],
-    },
+    SHRINKAGE_ALPHA,
     StudyDef {
         key: "flat-base",
         prose: prose!("flat-base"),
@@ -563,6 +422,31 @@ pub const STUDIES: &[StudyDef] = &[
         claims: PATTERN_CLAIMS,
         columns: PATTERN_COLUMNS,
     },
+    at_k_star(
+        BASAL_RADIUS,
+        "basal-radius-pattern",
+        prose!("basal-radius-pattern"),
+    ),
+    at_k_star(
+        INTERFACIAL_FRICTION,
+        "interfacial-friction-pattern",
+        prose!("interfacial-friction-pattern"),
+    ),
+    at_k_star(
+        BOND_FACTOR,
+        "bond-factor-pattern",
+        prose!("bond-factor-pattern"),
+    ),
+    at_k_star(
+        SIDE_WALLS,
+        "side-walls-pattern",
+        prose!("side-walls-pattern"),
+    ),
+    at_k_star(
+        SHRINKAGE_ALPHA,
+        "shrinkage-alpha-pattern",
+        prose!("shrinkage-alpha-pattern"),
+    ),
     StudyDef {
         key: "radial-ablation",
         prose: prose!("radial-ablation"),
@@ -572,6 +456,164 @@ pub const STUDIES: &[StudyDef] = &[
         columns: BASELINE_COLUMNS,
     },
 ];
+
+/// A study of the paper held to the same claims on the laws at the strength scale k* (section
+/// 11, `examples/studies/laws-pattern.json`): only its file and prose differ.
+const fn at_k_star(def: StudyDef, key: &'static str, prose: &'static str) -> StudyDef {
+    StudyDef { key, prose, ..def }
+}
+
+const BASAL_RADIUS: StudyDef = StudyDef {
+    key: "basal-radius",
+    prose: prose!("basal-radius"),
+    param: Some("base.particle_radius_mm"),
+    param_label: "rb (mm)",
+    claims: &[
+        Claim::Zero {
+            metric: MAIN,
+            at: At::Label("0"),
+        },
+        Claim::Less {
+            metric: MAIN,
+            lo: At::Label("0"),
+            hi: At::Label("0.1"),
+        },
+        Claim::Less {
+            metric: MAIN,
+            lo: At::Label("0.1"),
+            hi: At::Label("0.3"),
+        },
+        Claim::Less {
+            metric: MAIN,
+            lo: At::Label("0.5"),
+            hi: At::Label("0.3"),
+        },
+    ],
+    columns: CRACK_COLUMNS,
+};
+
+const INTERFACIAL_FRICTION: StudyDef = StudyDef {
+    key: "interfacial-friction",
+    prose: prose!("interfacial-friction"),
+    param: Some("base.friction"),
+    param_label: "base friction",
+    claims: &[Claim::Same { metric: MAIN }],
+    columns: CRACK_COLUMNS,
+};
+
+const BOND_FACTOR: StudyDef = StudyDef {
+    key: "bond-factor",
+    prose: prose!("bond-factor"),
+    param: Some("base.bond_factor"),
+    param_label: "d",
+    claims: &[
+        Claim::Zero {
+            metric: MAIN,
+            at: At::Label("0.1"),
+        },
+        Claim::Less {
+            metric: MAIN,
+            lo: At::Label("0.1"),
+            hi: At::Label("1"),
+        },
+        Claim::Less {
+            metric: MAIN,
+            lo: At::Label("0.1"),
+            hi: At::Label("10"),
+        },
+        Claim::Less {
+            metric: Metric::Column("metrics.debonding"),
+            lo: At::Label("10"),
+            hi: At::Label("0.1"),
+        },
+        Claim::Less {
+            metric: Metric::Column("metrics.first_debonding_w_pct"),
+            lo: At::Label("10"),
+            hi: At::Label("0.1"),
+        },
+    ],
+    columns: &[
+        Metric::Column("metrics.main_cracks"),
+        Metric::Column("metrics.bottom_initiated_cracks"),
+        Metric::Column("metrics.first_microcrack_w_pct"),
+        Metric::Column("metrics.first_debonding_w_pct"),
+        Metric::Column("metrics.mean_width_mm"),
+        Metric::Column("metrics.microcracks_soil_soil"),
+        Metric::Column("metrics.debonding"),
+    ],
+};
+
+const SIDE_WALLS: StudyDef = StudyDef {
+    key: "side-walls",
+    prose: prose!("side-walls"),
+    param: Some("walls.side"),
+    param_label: "side walls",
+    claims: &[
+        Claim::Positive {
+            metric: Metric::Column("metrics.wall_debonding"),
+            at: At::Label("bonded"),
+        },
+        Claim::Positive {
+            metric: Metric::Column("metrics.bottom_initiated_cracks"),
+            at: At::Label("bonded"),
+        },
+    ],
+    columns: &[
+        Metric::Column("metrics.main_cracks"),
+        Metric::Column("metrics.bottom_initiated_cracks"),
+        Metric::Column("metrics.first_microcrack_w_pct"),
+        Metric::FirstMainCrackW,
+        Metric::MeanAbsAngle,
+        Metric::Column("metrics.microcracks_soil_soil"),
+        Metric::Column("metrics.wall_debonding"),
+        Metric::Column("metrics.debonding"),
+    ],
+};
+
+const SHRINKAGE_ALPHA: StudyDef = StudyDef {
+    key: "shrinkage-alpha",
+    prose: prose!("shrinkage-alpha"),
+    param: Some("drying.alpha"),
+    param_label: "alpha",
+    claims: &[
+        Claim::Less {
+            metric: MAIN,
+            lo: At::Label("0.065"),
+            hi: At::Label("0.085"),
+        },
+        Claim::Less {
+            metric: MAIN,
+            lo: At::Label("0.085"),
+            hi: At::Label("0.105"),
+        },
+        Claim::Less {
+            metric: Metric::Column("metrics.mean_width_mm"),
+            lo: At::Label("0.065"),
+            hi: At::Label("0.085"),
+        },
+        Claim::Less {
+            metric: Metric::Column("metrics.mean_width_mm"),
+            lo: At::Label("0.085"),
+            hi: At::Label("0.105"),
+        },
+        Claim::Less {
+            metric: Metric::MeanHeight,
+            lo: At::Label("0.065"),
+            hi: At::Label("0.105"),
+        },
+    ],
+    columns: &[
+        Metric::Column("metrics.main_cracks"),
+        Metric::Column("metrics.bottom_initiated_cracks"),
+        Metric::Column("metrics.first_microcrack_w_pct"),
+        Metric::FirstMainCrackW,
+        Metric::MeanAbsAngle,
+        Metric::Column("metrics.mean_width_mm"),
+        Metric::MeanHeight,
+        Metric::Column("metrics.microcracks_soil_soil"),
+        Metric::Column("metrics.debonding"),
+    ],
+};
 
 /// The radial-cracks target, tested at the ablation's first point (today's default scene):
 /// (a) 90 % of the main cracks from the base; (b) a correlation of angle with position of at
