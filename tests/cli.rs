@@ -840,3 +840,38 @@ fn the_pattern_laws_run_as_a_scene_and_are_the_pattern_studys_base() {
     assert_eq!(s.scene.laws, from_study.laws);
     assert_ne!(s.scene.laws, Scene::default().laws);
 }
+
+#[test]
+fn each_study_at_k_star_is_its_printed_law_study_on_the_pattern_laws() {
+    // examples/studies/<study>-pattern.json must stay <study>.json with only the baseline
+    // pattern's strength scale added to its base (and its name marked), or its report
+    // section would compare unlike studies.
+    let studies = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/studies");
+    let read = |name: &str| -> serde_json::Value {
+        let text = std::fs::read_to_string(studies.join(format!("{name}.json"))).unwrap();
+        serde_json::from_str(&text).unwrap()
+    };
+    let scale = read("baseline-pattern")["base"]["laws.tn.scale"].clone();
+    assert!(scale.is_number());
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&studies).unwrap() {
+        let path = entry.unwrap().path();
+        let stem = path.file_stem().unwrap().to_str().unwrap().to_string();
+        let Some(printed) = stem.strip_suffix("-pattern") else {
+            continue;
+        };
+        if path.extension().is_none_or(|e| e != "json")
+            || printed == "baseline"
+            || printed == "laws"
+        {
+            continue;
+        }
+        let at_k = read(&stem);
+        let mut expected = read(printed);
+        expected["base"]["laws.tn.scale"] = scale.clone();
+        expected["name"] = format!("{} at k* = 1.7", expected["name"].as_str().unwrap()).into();
+        assert_eq!(at_k, expected, "{stem}.json");
+        seen += 1;
+    }
+    assert_eq!(seen, 5, "the five studies at k*");
+}
