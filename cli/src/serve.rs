@@ -19,7 +19,8 @@ pub(crate) struct ServeArgs {
     /// Address to listen on. Anything but loopback needs MUDCRACK_TOKEN.
     #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
     bind: std::net::SocketAddr,
-    /// Worker threads running cases; default: the machine's cores.
+    /// Worker threads running cases, each one case at a time; default: one per two cores
+    /// (each case on two engine threads).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     workers: Option<u32>,
     /// Threads of the engine in all, split among the workers: each worker runs its cases on

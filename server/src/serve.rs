@@ -39,11 +39,12 @@ pub struct ServeConfig {
 
 impl ServeConfig {
     pub fn new(data_dir: PathBuf) -> Self {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         ServeConfig {
             data_dir,
             bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
-            workers: std::thread::available_parallelism().map_or(1, |n| n.get()),
-            engine_threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            workers: default_workers(cores),
+            engine_threads: cores,
             lease_secs: 30.0,
             max_interruptions: DEFAULT_MAX_INTERRUPTIONS,
             max_cases: crate::sweep::DEFAULT_MAX_CASES,
@@ -54,6 +55,16 @@ impl ServeConfig {
             min_free_bytes: crate::disk::DEFAULT_MIN_FREE_MIB << 20,
         }
     }
+}
+
+/// Workers unless `--workers` is given: one per two cores, so that each case runs on two
+/// engine threads. Two threads dry a baseline case 1.9x as fast as one, so a long study
+/// loses almost nothing against one case per core, and a short one gains the cores that one
+/// case per core leaves idle at its end: the 5-seed baseline study took 415 s on one worker
+/// of two threads against 491 s on two workers of one (2 cores, in turns from empty data
+/// directories; docs/PERFORMANCE.md). More than two threads a case were not measured.
+pub fn default_workers(cores: usize) -> usize {
+    (cores / 2).max(1)
 }
 
 /// `--max-interruptions` unless given.
@@ -268,4 +279,15 @@ pub fn find_web_dir() -> Option<PathBuf> {
         .into_iter()
         .find(|d| has_index(d))
         .map(|d| d.canonicalize().unwrap_or(d))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_case_gets_two_cores_by_default_and_a_one_core_machine_one_worker() {
+        let workers: Vec<usize> = [1, 2, 3, 4, 8].map(default_workers).to_vec();
+        assert_eq!(workers, [1, 1, 1, 2, 4]);
+    }
 }
