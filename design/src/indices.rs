@@ -9,7 +9,7 @@
 //! the noise floor measured from the same differences, also where a seed is missing at one
 //! of them (a width is undefined for a seed without a crack). A point's own output (Sobol's
 //! yA, yB and the variance V) is the mean of the replicates it has.
-//! Nothing here knows of the engine or the service.
+//! Nothing here knows of the service; of the engine it uses only the seeded generator.
 
 use mudcrack_engine::rng::Rng;
 
