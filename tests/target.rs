@@ -12,7 +12,7 @@ use serde_json::{Value, json};
 
 /// The final water content as a function of `drying.w_final_pct`: every seed stops at the
 /// value it is given, so the root of `w_final_pct = 25.4` is 25.4 exactly. The search's
-/// statistics are tested on noisy functions in `sweep::target`; this tests the plumbing
+/// statistics are tested on noisy functions in `mudcrack_design::root_search`; this tests the plumbing
 /// (the driver, the queue, the endpoint) on a root known by construction.
 fn target_spec() -> Value {
     json!({

@@ -20,7 +20,8 @@ pub(crate) struct ServeArgs {
     #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
     bind: std::net::SocketAddr,
     /// Worker threads running cases, each one case at a time; default: one per two cores
-    /// (each case on two engine threads).
+    /// (each case on two engine threads on an even core count). Sweeps of small scenes run
+    /// faster with one per core.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     workers: Option<u32>,
     /// Threads of the engine in all, split among the workers: each worker runs its cases on

@@ -52,9 +52,9 @@ pub struct Observed {
     pub samples: Vec<Sample>,
 }
 
-/// What the search asks for, given the points so far.
-// Schema names are global in the document: the calibration has its own `TargetPoint` and
-// the sensitivity its `Estimate`, so these carry the search's name.
+/// What the search asks for, given the points so far. It is part of the service's OpenAPI
+/// document (`GET /api/sweeps/{id}/target`), where schema names are global: other answers
+/// there have a `TargetPoint` and an `Estimate` of their own, so this one is `TargetState`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 #[schema(as = TargetState)]
@@ -65,7 +65,8 @@ pub enum State {
     NotBracketed,
     NotMonotone,
     BudgetSpent,
-    /// A case of the sweep was cancelled: the search adds nothing more.
+    /// A case of the sweep was cancelled, so the search adds nothing more. The search never
+    /// returns it: the caller, which sees the cases' states, says so.
     Cancelled,
 }
 
@@ -128,7 +129,7 @@ impl std::fmt::Debug for Settings<'_> {
 }
 
 /// Decides what comes next from the finished points. `points` must hold every point run,
-/// in the order they were added (the driver waits until all their cases have finished).
+/// in the order they were added, each with all of its replicates finished.
 pub fn assess(points: &[Observed], s: &Settings) -> Assessment {
     let mut a = search(points, s);
     if a.state != State::Running || a.next_u.is_none() {

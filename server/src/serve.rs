@@ -62,7 +62,9 @@ impl ServeConfig {
 /// loses almost nothing against one case per core, and a short one gains the cores that one
 /// case per core leaves idle at its end: the 5-seed baseline study took 415 s on one worker
 /// of two threads against 491 s on two workers of one (2 cores, in turns from empty data
-/// directories; docs/PERFORMANCE.md). More than two threads a case were not measured.
+/// directories; docs/PERFORMANCE.md). Small cases, which cannot keep two threads busy, run
+/// about 20 % faster one per core; the default is for the paper's full-size scenes. More
+/// than two threads a case were not measured.
 pub fn default_workers(cores: usize) -> usize {
     (cores / 2).max(1)
 }

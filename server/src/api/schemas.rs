@@ -312,8 +312,8 @@ impl ToSchema for Calibration {
     }
 }
 
-/// A sensitivity index with its interval (`mudcrack_design::indices::Estimate`, whose crate
-/// knows nothing of OpenAPI).
+/// A sensitivity index with its interval (`mudcrack_design::indices::Estimate`, a type of
+/// another crate, so its schema is written here on a marker type).
 #[derive(Debug)]
 pub struct EstimateDoc;
 

@@ -458,7 +458,8 @@ pub const STUDIES: &[StudyDef] = &[
 ];
 
 /// A study of the paper held to the same claims on the laws at the strength scale k* (section
-/// 11, `examples/studies/laws-pattern.json`): only its file and prose differ.
+/// 11, `examples/studies/laws-pattern.json`): its file and prose differ, and the report draws
+/// the crack sequence (Figs. 8, 10) only for the printed-law baseline and side walls.
 const fn at_k_star(def: StudyDef, key: &'static str, prose: &'static str) -> StudyDef {
     StudyDef { key, prose, ..def }
 }
