@@ -68,7 +68,7 @@ fn small_studies_run_through_the_service_script_and_report() {
     let out = root.join("collected");
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
 
-    // Smaller than the script's own small mode, so the whole chain (about 40 cases) stays
+    // Smaller than the script's own small mode, so the whole chain (about 140 cases) stays
     // within a minute or two of CPU: a 6 x 3 mm bar still forms main cracks often enough to
     // exercise the crack tables, and a 5 x 3 mm tensile specimen still peaks and fails.
     let small_base = r#""sample.length_mm": 6, "sample.height_mm": 3, "numerics.drying_speedup": 20, "tensile.length_mm": 5, "tensile.width_mm": 3, "tensile.grip_mm": 1"#;
