@@ -16,7 +16,7 @@ use mudcrack_engine::rng::Rng;
 use crate::sampling::{MorrisDesign, Role, SaltelliDesign};
 
 /// Resamples of every bootstrap interval.
-pub const BOOTSTRAP_RESAMPLES: usize = 1000;
+const BOOTSTRAP_RESAMPLES: usize = 1000;
 /// Seed of the bootstrap's draws, so an answer reads the same every time.
 const BOOTSTRAP_SEED: u64 = 0x5eed_5eed;
 

@@ -434,7 +434,7 @@ fn within_seed_slope(points: &[&Observed], n: usize) -> Option<(f64, f64)> {
 }
 
 /// Student's t, two-sided 95 % (the 0.975 quantile), for `df` degrees of freedom.
-pub fn t975(df: usize) -> f64 {
+fn t975(df: usize) -> f64 {
     const T: [f64; 30] = [
         12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
         2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,

@@ -243,7 +243,7 @@ fn directions(dim: usize) -> [u32; 32] {
 /// shift keeps the net's balance (every dyadic box of the first 2^k points holds its share)
 /// and makes the design depend on its seed. Points are the centres of their 2^-32 cells,
 /// so none is exactly 0 or 1.
-pub fn sobol_points(n: usize, dims: usize, seed: u64) -> Vec<Vec<f64>> {
+fn sobol_points(n: usize, dims: usize, seed: u64) -> Vec<Vec<f64>> {
     assert!(dims <= JOE_KUO.len() + 1, "at most 24 Sobol dimensions");
     let dirs: Vec<[u32; 32]> = (0..dims).map(directions).collect();
     let mut rng = Rng::new(seed);
