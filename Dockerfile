@@ -6,6 +6,7 @@ COPY Cargo.toml Cargo.lock ./
 COPY engine engine
 COPY store store
 COPY design design
+COPY queue queue
 # The calibration plot's charts, a dependency of the service.
 COPY charts charts
 COPY server server

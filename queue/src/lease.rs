@@ -10,7 +10,7 @@
 //! - [`release`]: the worker gives the job back (its service is shutting down, or the
 //!   job's results found no room on the disk);
 //! - [`recover_dead_run`]: the process that held it died, which its run's lock file tells at
-//!   once ([`crate::runs`]); the job goes back uncharged;
+//!   once (the service's `runs`); the job goes back uncharged;
 //! - [`reap`]: the lease ran out while its process lives (a hung engine, a stalled disk).
 //!
 //! What differs between the kinds is only what each of these does to the job's own counters:
@@ -244,7 +244,7 @@ pub async fn recover_dead_run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::queue::{CaseStatus, calibrations, open};
+    use crate::{CaseStatus, calibrations, open};
 
     async fn temp_db(name: &str) -> Db {
         let dir =

@@ -11,7 +11,7 @@ use serde::Serialize;
 use sqlx::Row;
 use utoipa::ToSchema;
 
-use crate::queue::{Db, backoff_secs};
+use crate::{Db, backoff_secs};
 
 /// The `jobs.lease_owner` of a case held by task `task` of array row `array`.
 pub fn owner(array: i64, task: i64) -> String {
@@ -297,7 +297,7 @@ pub async fn open_tasks(db: &Db, array: i64) -> Result<Vec<OpenTask>, sqlx::Erro
         .map(|r| {
             let idx: i64 = r.get("task_index");
             let lease: Option<String> = r.get("lease_owner");
-            let status: crate::queue::CaseStatus = r.get("status");
+            let status: crate::CaseStatus = r.get("status");
             OpenTask {
                 task_index: idx,
                 case_id: r.get("case_id"),
@@ -457,7 +457,7 @@ pub async fn settle(
             let sql = format!(
                 "UPDATE jobs SET {} \
                  WHERE id = ?1 AND lease_owner = ?5 AND status IN ('queued', 'running')",
-                crate::queue::lease::INTERRUPTED_SET
+                crate::lease::INTERRUPTED_SET
             );
             sqlx::query(sqlx::AssertSqlSafe(sql))
                 .bind(case)
@@ -524,24 +524,17 @@ pub async fn case_tasks(db: &Db, case: i64) -> Result<Vec<TaskView>, sqlx::Error
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sweep::SweepSpec;
-    use serde_json::json;
 
     async fn one_case(name: &str) -> Db {
         let dir =
             std::env::temp_dir().join(format!("mudcrack-slurm-db-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let db = crate::queue::open(&dir).await.unwrap();
-        let spec = SweepSpec::from_value(json!({
-            "name": "s", "base": {"sample.length_mm": 6, "sample.height_mm": 3}, "max_attempts": 2
-        }))
-        .unwrap();
-        let cases = spec.expand(10).unwrap();
-        crate::sweep::create(&db, &spec, &cases, 0.0).await.unwrap();
+        let db = crate::open(&dir).await.unwrap();
+        crate::testing::one_case_sweep(&db, "s").await;
         db
     }
 
-    async fn submit_and_end(db: &Db, outcome: Outcome<'_>, now: f64) -> crate::queue::CaseRow {
+    async fn submit_and_end(db: &Db, outcome: Outcome<'_>, now: f64) -> crate::CaseRow {
         let (batch, _) = claim_batch(db, 10, "/shared/arrays/a", now).await.unwrap();
         let batch = batch.expect("the case is claimable");
         let (task, case, _) = batch.tasks[0].clone();
@@ -560,7 +553,7 @@ mod tests {
             .await
             .unwrap()
         );
-        crate::queue::get_case(db, case).await.unwrap().unwrap().0
+        crate::get_case(db, case).await.unwrap().unwrap().0
     }
 
     #[tokio::test]

@@ -1,4 +1,4 @@
-//! The SQLite job queue: every SQL statement of the service lives here (the Slurm
+//! mudcrack's job queue in SQLite: every SQL statement of the service lives here (the Slurm
 //! executor's own tables in [`slurm`], the calibration jobs in [`calibrations`]).
 //!
 //! A case is a row of `jobs`. A worker claims one with a single `UPDATE ... RETURNING`
@@ -418,7 +418,7 @@ pub async fn target_sweeps(db: &Db) -> Result<Vec<i64>, sqlx::Error> {
     Ok(rows.iter().map(|r| r.get(0)).collect())
 }
 
-/// Who claims a case: a worker `owner` of the server run `run` (see [`crate::runs`]).
+/// Who claims a case: a worker `owner` of the server run `run` (the service's `runs` module).
 #[derive(Debug, Clone, Copy)]
 pub struct Claimant<'a> {
     pub run: &'a str,
@@ -858,10 +858,47 @@ pub async fn row_counts(db: &Db) -> Result<(i64, i64), sqlx::Error> {
     Ok((s, j))
 }
 
+/// Sweeps and cases as the service would store them, for the tests of this crate (the
+/// service's own tests store real expanded sweeps).
+#[cfg(test)]
+mod testing {
+    use super::*;
+
+    /// A sweep of at most two attempts a case, priority 0.
+    pub fn sweep() -> NewSweep {
+        NewSweep {
+            name: "q".into(),
+            spec_json: r#"{"name":"q"}"#.into(),
+            varied_json: "[]".into(),
+            priority: 0,
+            max_attempts: 2,
+        }
+    }
+
+    /// Case 0 of point 0 whose scene hashes as `hash`.
+    pub fn case(hash: &str) -> NewCase {
+        NewCase {
+            index: 0,
+            point: 0,
+            replicate: 0,
+            scene_json: "{}".into(),
+            params_json: "{}".into(),
+            scene_hash: hash.into(),
+            seed: 1,
+        }
+    }
+
+    /// A stored sweep of one case whose scene hashes as `hash`.
+    pub async fn one_case_sweep(db: &Db, hash: &str) -> i64 {
+        create_sweep(db, &sweep(), &[case(hash)], 0.0)
+            .await
+            .unwrap()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sweep::SweepSpec;
     use JobKind::Case;
     use serde_json::json;
 
@@ -872,15 +909,10 @@ mod tests {
         open(&dir).await.unwrap()
     }
 
-    async fn one_case_sweep(db: &Db, radius: f64) -> i64 {
-        let spec = SweepSpec::from_value(json!({
-            "name": "q",
-            "base": {"sample.length_mm": 6, "sample.height_mm": 3, "base.particle_radius_mm": radius},
-            "max_attempts": 2
-        }))
-        .unwrap();
-        let cases = spec.expand(10).unwrap();
-        crate::sweep::create(db, &spec, &cases, 0.0).await.unwrap()
+    /// A sweep of one case whose scene hashes as `hash` (so two sweeps with one hash are
+    /// twins), at most two attempts.
+    async fn one_case_sweep(db: &Db, hash: &str) -> i64 {
+        testing::one_case_sweep(db, hash).await
     }
 
     /// Worker `owner` of the server run "r1".
@@ -900,18 +932,20 @@ mod tests {
     #[tokio::test]
     async fn cases_are_appended_once_to_a_sweep_whose_count_is_as_expected() {
         let db = temp_db("append").await;
-        let spec = SweepSpec::from_value(json!({
-            "name": "q", "base": {"sample.length_mm": 6, "sample.height_mm": 3},
-            "max_attempts": 2, "priority": 7
-        }))
-        .unwrap();
-        let first = spec.expand(10).unwrap();
-        let sweep = crate::sweep::create(&db, &spec, &first, 0.0).await.unwrap();
-        let mut more = first[0].stored();
-        (more.index, more.point, more.scene_hash) = (1, 1, "other".into());
-        let stored = spec.stored();
+        let stored = NewSweep {
+            priority: 7,
+            ..testing::sweep()
+        };
+        let sweep = create_sweep(&db, &stored, &[testing::case("one")], 0.0)
+            .await
+            .unwrap();
+        let more = NewCase {
+            index: 1,
+            point: 1,
+            ..testing::case("other")
+        };
         assert!(
-            append_cases(&db, sweep, 1, &stored, &[more.clone()], 1.0)
+            append_cases(&db, sweep, 1, &stored, std::slice::from_ref(&more), 1.0)
                 .await
                 .unwrap()
         );
@@ -932,7 +966,7 @@ mod tests {
     #[tokio::test]
     async fn mean_case_time_is_estimated_from_running_cases_before_any_finishes() {
         let db = temp_db("eta").await;
-        let sweep = one_case_sweep(&db, 0.3).await;
+        let sweep = one_case_sweep(&db, "r0.3").await;
         let a = claim(&db, by("a"), 10.0, 100.0).await.unwrap().unwrap();
         // 4 % in after 4 s: too early to estimate.
         assert!(
@@ -958,7 +992,7 @@ mod tests {
     #[tokio::test]
     async fn a_stale_workers_completion_is_refused() {
         let db = temp_db("stale").await;
-        one_case_sweep(&db, 0.3).await;
+        one_case_sweep(&db, "r0.3").await;
         let a = claim(&db, by("a"), 10.0, 100.0).await.unwrap().unwrap();
         assert!(claim(&db, by("b"), 10.0, 100.0).await.unwrap().is_none());
         // Worker a is stuck: its lease (expiring at 110) runs out and the reaper requeues.
@@ -992,8 +1026,8 @@ mod tests {
     #[tokio::test]
     async fn failures_back_off_then_fail_and_retry_failed_requeues_only_them() {
         let db = temp_db("retry").await;
-        let sweep = one_case_sweep(&db, 0.3).await;
-        let other = one_case_sweep(&db, 0.5).await;
+        let sweep = one_case_sweep(&db, "r0.3").await;
+        let other = one_case_sweep(&db, "r0.5").await;
         let c = claim(&db, by("w"), 10.0, 0.0).await.unwrap().unwrap();
         assert!(fail(&db, c.id, "w", "boom", 1.0).await.unwrap());
         // Backoff after attempt 1 is 2 s: the other sweep's case is claimed first.
@@ -1016,8 +1050,8 @@ mod tests {
     #[tokio::test]
     async fn a_reused_case_takes_its_twins_metrics_as_they_are_when_it_completes() {
         let db = temp_db("reuse").await;
-        one_case_sweep(&db, 0.3).await;
-        one_case_sweep(&db, 0.3).await;
+        one_case_sweep(&db, "r0.3").await;
+        one_case_sweep(&db, "r0.3").await;
         let (old, new) = (r#"{"main_cracks":1}"#, r#"{"main_cracks":2}"#);
         let a = claim(&db, by("w"), 10.0, 0.0).await.unwrap().unwrap();
         let first = Completion {
@@ -1053,8 +1087,8 @@ mod tests {
     #[tokio::test]
     async fn identical_cases_never_run_at_once_and_cancel_fences_the_worker() {
         let db = temp_db("twins").await;
-        one_case_sweep(&db, 0.3).await;
-        one_case_sweep(&db, 0.3).await;
+        one_case_sweep(&db, "r0.3").await;
+        one_case_sweep(&db, "r0.3").await;
         let a = claim(&db, by("a"), 10.0, 0.0).await.unwrap().unwrap();
         // The twin waits while a runs.
         assert!(claim(&db, by("b"), 10.0, 0.0).await.unwrap().is_none());
@@ -1073,7 +1107,7 @@ mod tests {
     #[tokio::test]
     async fn an_interruption_is_not_charged_and_the_case_is_claimable_at_once() {
         let db = temp_db("interrupted").await;
-        one_case_sweep(&db, 0.3).await;
+        one_case_sweep(&db, "r0.3").await;
         let a = claim(&db, by("a"), 600.0, 100.0).await.unwrap().unwrap();
         assert_eq!(a.attempts, 1);
         assert_eq!(
@@ -1115,8 +1149,8 @@ mod tests {
     #[tokio::test]
     async fn an_interrupted_case_waits_behind_fresh_ones() {
         let db = temp_db("interrupted-last").await;
-        one_case_sweep(&db, 0.3).await;
-        one_case_sweep(&db, 0.5).await;
+        one_case_sweep(&db, "r0.3").await;
+        one_case_sweep(&db, "r0.5").await;
         let first = claim(&db, by("w"), 600.0, 0.0).await.unwrap().unwrap();
         assert_eq!(first.id, 1);
         lease::recover_dead_run(&db, Case, "r1", 5, 0.0)
@@ -1131,7 +1165,7 @@ mod tests {
     #[tokio::test]
     async fn a_case_interrupted_k_times_in_a_row_fails_with_its_reason() {
         let db = temp_db("always-interrupted").await;
-        one_case_sweep(&db, 0.3).await;
+        one_case_sweep(&db, "r0.3").await;
         for k in 1..=3 {
             let c = claim(&db, by("w"), 600.0, k as f64).await.unwrap().unwrap();
             assert_eq!(c.attempts, 1, "interruption {k} was charged");
@@ -1154,7 +1188,7 @@ mod tests {
     #[tokio::test]
     async fn a_failure_of_the_case_itself_is_charged_and_ends_the_run_of_interruptions() {
         let db = temp_db("charged").await;
-        one_case_sweep(&db, 0.3).await; // max_attempts 2
+        one_case_sweep(&db, "r0.3").await; // max_attempts 2
         claim(&db, by("w"), 600.0, 0.0).await.unwrap().unwrap();
         lease::recover_dead_run(&db, Case, "r1", 2, 0.0)
             .await
