@@ -169,6 +169,76 @@ fn a_run_imported_as_another_codes_is_analysed_as_its_own() {
 }
 
 #[test]
+fn a_peer_run_stopped_early_is_compared_down_to_the_water_content_it_reached() {
+    // mudcrack's own run as a peer's that stopped half-way (as `mudcrack_peer.py --max-wall`
+    // leaves it): its breaks down to the cut, run.json's w_end_pct at the cut. The
+    // comparison reads both runs down to the cut only, so they agree exactly there, and
+    // leaves out what the stopped run cannot tell: the end state and the later counts.
+    let dir = scratch("cut-pair");
+    let seed = dir.join("seed1");
+    let case = run_bar(&seed);
+    let start = seed.join("start.json");
+    run_ok(&["export", s(&case), "--out", s(&start)]);
+    let peer = seed.join("peer-run");
+    own_run_as_peer(&case, &peer);
+    let breaks = std::fs::read_to_string(peer.join("breaks.csv")).unwrap();
+    let w_of = |line: &str| line.split(',').nth(1).unwrap().parse::<f64>().unwrap();
+    let rows: Vec<&str> = breaks.lines().skip(1).collect();
+    let w_cut = w_of(rows[rows.len() / 2]);
+    let kept: Vec<&str> = rows.iter().copied().filter(|l| w_of(l) >= w_cut).collect();
+    assert!(
+        kept.len() < rows.len(),
+        "the bar breaks bonds after the cut"
+    );
+    let header = breaks.lines().next().unwrap();
+    std::fs::write(
+        peer.join("breaks.csv"),
+        format!("{header}\n{}\n", kept.join("\n")),
+    )
+    .unwrap();
+    let mut run = read_json(&peer.join("run.json"));
+    run["w_end_pct"] = json!(w_cut);
+    run["complete"] = json!(false);
+    std::fs::write(peer.join("run.json"), run.to_string()).unwrap();
+    let imported = seed.join("yade");
+    let import = ["import-peer", s(&start), s(&peer), "--out", s(&imported)];
+    let refused = mudcrack(&import);
+    assert!(!refused.status.success() && !imported.exists());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("--stopped-early"),
+        "the refusal says how to import it"
+    );
+    run_ok(&[&import[..], &["--stopped-early"]].concat());
+    let out = run_ok(&["verify", "compare", s(&dir), "--json"]);
+    let rows: Vec<Value> = serde_json::from_slice(&out.stdout).unwrap();
+    let row = |name: &str| rows.iter().find(|r| r["figure"] == name);
+    for name in [
+        "first soil-soil micro-crack, w %",
+        "soil-base bonds broken (debonding)",
+        "shear breaks, share of soil-soil",
+    ] {
+        if let Some(r) = row(name) {
+            assert_eq!(r["seeds"], 1, "{name}");
+            assert_eq!(r["ours"], r["peer"], "{name}: {r}");
+        }
+    }
+    assert!(row("first soil-soil micro-crack, w %").is_some());
+    for name in [
+        "main cracks",
+        "edge curling, mm",
+        "bottom strain at the end",
+    ] {
+        assert!(row(name).is_none(), "{name} is of the end state");
+    }
+    assert!(
+        !rows
+            .iter()
+            .any(|r| r["figure"].as_str().unwrap().starts_with("radial")),
+        "the radial figures are of the end state"
+    );
+}
+
+#[test]
 fn a_malformed_import_is_refused_naming_what_is_wrong_and_writes_nothing() {
     let dir = scratch("bad-import");
     let case = run_bar(&dir);

@@ -43,6 +43,11 @@ pub struct ImportArgs {
     /// The case directory to make (must not exist).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// Import a run that stopped before the final water content (`mudcrack_peer.py
+    /// --max-wall`, `--w-end`; refused without this). Its case ends at the run's w_end_pct,
+    /// and `verify compare` reads it only down to there.
+    #[arg(long)]
+    stopped_early: bool,
 }
 
 #[derive(Debug, clap::Subcommand)]
@@ -79,6 +84,8 @@ pub enum VerifyCommand {
     /// Both codes' runs of every seed in DIR (peers/yade/compare.sh dry: DIR/seedK/mudcrack
     /// and DIR/seedK/yade), analysed alike: each figure's means and the paired difference
     /// with its 95 % seed-bootstrap interval, as a Markdown table (and JSON with --json).
+    /// A seed whose peer run stopped early (`mudcrack_peer.py --max-wall`) is compared down
+    /// to the water content it reached, on the figures defined there.
     Compare {
         #[arg(value_name = "DIR")]
         dir: PathBuf,
@@ -140,7 +147,8 @@ fn bad_peer_input(e: PeerError) -> anyhow::Error {
 
 pub fn import(args: &ImportArgs) -> anyhow::Result<()> {
     let start = peer::read_start_state(&args.start).map_err(bad_peer_input)?;
-    let summary = peer::import(&start, &args.run, &args.out).map_err(bad_peer_input)?;
+    let summary =
+        peer::import(&start, &args.run, &args.out, args.stopped_early).map_err(bad_peer_input)?;
     let m = summary.metrics.as_ref();
     writeln!(
         std::io::stdout().lock(),
@@ -330,8 +338,12 @@ fn seed_pairs(
         let microcracks = mudcrack_store::results::read_microcracks(
             &d.join(mudcrack_store::results::MICROCRACKS),
         )?;
+        // A peer run given a wall-time limit stops above the schedule's end (`run.json`'s
+        // w_end_pct); mudcrack's own runs dry to it.
+        let stopped = summary.w_final_pct > summary.scene.drying.w_final_pct + 1e-6;
         Ok(mudcrack_study::verify::Run {
             length_mm: summary.scene.sample.length_mm,
+            stopped_at_pct: stopped.then_some(summary.w_final_pct),
             metrics,
             microcracks,
         })

@@ -377,8 +377,15 @@ pub struct PeerRecord {
 
 /// Imports another code's run of `start` from `run_dir` into a new case directory `out`,
 /// which `mudcrack analyse`, `render` and `export-vtk` then read like any case. Everything
-/// is read and checked first; `out` must not exist, and appears whole or not at all.
-pub fn import(start: &StartState, run_dir: &Path, out: &Path) -> Result<Summary, PeerError> {
+/// is read and checked first; `out` must not exist, and appears whole or not at all. A run
+/// that stopped before the final water content is refused unless `stopped_early` allows it
+/// (its case then ends at the run's `w_end_pct`).
+pub fn import(
+    start: &StartState,
+    run_dir: &Path,
+    out: &Path,
+    stopped_early: bool,
+) -> Result<Summary, PeerError> {
     if out.exists() {
         return Err(PeerError::input(
             out,
@@ -395,10 +402,11 @@ pub fn import(start: &StartState, run_dir: &Path, out: &Path) -> Result<Summary,
             ),
         ));
     }
-    if !info.complete {
+    if !info.complete && !stopped_early {
         return Err(PeerError::input(
             &run_dir.join(RUN),
-            "complete: the run did not reach the final water content",
+            "complete: the run did not reach the final water content (--stopped-early \
+             imports it)",
         ));
     }
     let outcome = exchange::peer::outcome(start, &run)?;
