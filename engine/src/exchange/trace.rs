@@ -311,14 +311,10 @@ impl Worst {
     }
 }
 
-/// Compares trace `b` with trace `a` of `case` (the scales are `a`'s): displacements from
-/// the start, velocities, spins, normal and shear forces (a link recorded in one trace only
-/// counts as zero force in the other), and the step at which each bond breaks.
-pub fn diff(case: &ExactCase, a: &Trace, b: &Trace) -> TraceDiff {
-    diff_until(case, a, b, u64::MAX)
-}
-
-/// [`diff`] of the steps up to `last_step`.
+/// Compares trace `b` with trace `a` of `case` (the scales are `a`'s) over the steps up to
+/// `last_step`: displacements from the start, velocities, spins, normal and shear forces (a
+/// link recorded in one trace only counts as zero force in the other), and the step at which
+/// each bond breaks.
 pub fn diff_until(case: &ExactCase, a: &Trace, b: &Trace, last_step: u64) -> TraceDiff {
     use std::collections::{BTreeMap, BTreeSet};
     let start = &case.start.particles;

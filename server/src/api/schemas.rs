@@ -20,7 +20,7 @@ use crate::sweep::sensitivity::Sensitivity;
 use crate::sweep::{SweepSpec, Values};
 
 pub use crate::schema_kit::{
-    any, array, constant, count, keyword, of, or_null, refer, seed, water_content,
+    any, array, constant, count, keyword, of, or_null, refer, water_content,
 };
 
 /// A Parquet file's bytes, in the document.
