@@ -12,7 +12,10 @@
 #                  network namespace (YADE's launcher opens two ports);
 #   4. yade/       (dry) `mudcrack import-peer`: YADE's run as a case directory.
 # Then `mudcrack verify compare DIR` (dry) or `mudcrack verify tensile` (tensile) compares.
-# MUDCRACK names the binary (default: target/release/mudcrack of this checkout).
+# MUDCRACK names the binary (default: target/release/mudcrack of this checkout). PEER_ARGS
+# adds arguments to the peer script, e.g. PEER_ARGS="--max-wall 6000" to stop each YADE run
+# in time; a dry run stopped that way is imported with --stopped-early, and `verify compare`
+# reads that seed down to the water content it reached.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/../.." && pwd)
@@ -46,8 +49,9 @@ for seed in ${seeds//,/ }; do
             --out "$case_dir/start.json" > /dev/null
     fi
     if [ ! -f "$case_dir/yade-run/run.json" ]; then
+        # PEER_ARGS unquoted: a list of words.
         $ns yade -j1 -n -x "$here/mudcrack_peer.py" "$mode" "$case_dir/start.json" \
-            "$case_dir/yade-run" > "$case_dir/yade-run.log" 2>&1
+            "$case_dir/yade-run" ${PEER_ARGS:-} > "$case_dir/yade-run.log" 2>&1
         # YADE's launcher exits 0 even when the script fails.
         if [ ! -f "$case_dir/yade-run/run.json" ]; then
             echo "seed $seed: YADE failed, see $case_dir/yade-run.log" >&2
@@ -56,7 +60,10 @@ for seed in ${seeds//,/ }; do
         fi
     fi
     if [ "$mode" = dry ] && [ ! -f "$case_dir/yade/summary.json" ]; then
-        "$mudcrack" import-peer "$case_dir/start.json" "$case_dir/yade-run" --out "$case_dir/yade"
+        stopped=()
+        if grep -q '"complete": false' "$case_dir/yade-run/run.json"; then stopped=(--stopped-early); fi
+        "$mudcrack" import-peer "$case_dir/start.json" "$case_dir/yade-run" --out "$case_dir/yade" \
+            "${stopped[@]}"
     fi
     echo "seed $seed done: $case_dir"
 done
