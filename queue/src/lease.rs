@@ -244,14 +244,8 @@ pub async fn recover_dead_run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{CaseStatus, calibrations, open};
-
-    async fn temp_db(name: &str) -> Db {
-        let dir =
-            std::env::temp_dir().join(format!("mudcrack-lease-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        open(&dir).await.unwrap()
-    }
+    use crate::testing::temp_db;
+    use crate::{CaseStatus, calibrations};
 
     async fn status(db: &Db, id: i64) -> (CaseStatus, i64, Option<String>) {
         let (row, _, _) = calibrations::get(db, id).await.unwrap().unwrap();
@@ -262,7 +256,7 @@ mod tests {
     // reaped when it runs out, given back at once when its run dies.
     #[tokio::test]
     async fn a_calibration_holds_the_same_lease_as_a_case() {
-        let db = temp_db("calibration").await;
+        let db = temp_db("lease-calibration").await;
         let cal = JobKind::Calibration;
         let id = calibrations::create(&db, "c", "{}", 0.0).await.unwrap();
         let (got, _) = calibrations::claim(&db, "r1", "a", 10.0, 100.0)

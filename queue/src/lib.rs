@@ -858,11 +858,19 @@ pub async fn row_counts(db: &Db) -> Result<(i64, i64), sqlx::Error> {
     Ok((s, j))
 }
 
-/// Sweeps and cases as the service would store them, for the tests of this crate (the
-/// service's own tests store real expanded sweeps).
+/// A fresh database and sweeps and cases as the service would store them, for the tests of
+/// this crate (the service's own tests store real expanded sweeps).
 #[cfg(test)]
 mod testing {
     use super::*;
+
+    /// An empty database in a temporary directory of its own, `name` unique per test.
+    pub async fn temp_db(name: &str) -> Db {
+        let dir =
+            std::env::temp_dir().join(format!("mudcrack-queue-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        open(&dir).await.unwrap()
+    }
 
     /// A sweep of at most two attempts a case, priority 0.
     pub fn sweep() -> NewSweep {
@@ -899,21 +907,10 @@ mod testing {
 #[cfg(test)]
 mod tests {
     use super::*;
+    // Two sweeps whose cases hash alike are twins.
+    use crate::testing::{one_case_sweep, temp_db};
     use JobKind::Case;
     use serde_json::json;
-
-    async fn temp_db(name: &str) -> Db {
-        let dir =
-            std::env::temp_dir().join(format!("mudcrack-queue-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        open(&dir).await.unwrap()
-    }
-
-    /// A sweep of one case whose scene hashes as `hash` (so two sweeps with one hash are
-    /// twins), at most two attempts.
-    async fn one_case_sweep(db: &Db, hash: &str) -> i64 {
-        testing::one_case_sweep(db, hash).await
-    }
 
     /// Worker `owner` of the server run "r1".
     fn by(owner: &str) -> Claimant<'_> {

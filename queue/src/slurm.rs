@@ -526,10 +526,7 @@ mod tests {
     use super::*;
 
     async fn one_case(name: &str) -> Db {
-        let dir =
-            std::env::temp_dir().join(format!("mudcrack-slurm-db-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let db = crate::open(&dir).await.unwrap();
+        let db = crate::testing::temp_db(&format!("slurm-{name}")).await;
         crate::testing::one_case_sweep(&db, "s").await;
         db
     }

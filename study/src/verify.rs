@@ -117,21 +117,14 @@ fn per_seed_figures() -> Vec<PerSeed> {
         (
             "shear breaks, share of soil-soil".into(),
             Box::new(|r: &Run, cut| {
-                // The case's metrics count the whole run; a cut pair counts its log.
-                let (soil, shear) = if cut.is_none() {
-                    let m = &r.metrics;
-                    (m.microcracks_soil_soil, m.microcracks_soil_soil_shear)
-                } else {
-                    let soil: Vec<_> = before_cut(r, cut)
-                        .filter(|m| m.kind == LinkKind::SoilSoil)
-                        .collect();
-                    let shear = soil.iter().filter(|m| m.mode == BreakMode::Shear).count();
-                    (soil.len() as u32, shear as u32)
-                };
-                if soil == 0 {
+                let soil: Vec<_> = before_cut(r, cut)
+                    .filter(|m| m.kind == LinkKind::SoilSoil)
+                    .collect();
+                let shear = soil.iter().filter(|m| m.mode == BreakMode::Shear).count();
+                if soil.is_empty() {
                     f64::NAN
                 } else {
-                    shear as f64 / soil as f64
+                    shear as f64 / soil.len() as f64
                 }
             }),
         ),
