@@ -90,6 +90,9 @@ pub(crate) trait Lanes:
     fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
     /// `self` where the mask is true, else +0.
     fn keep(self, mask: Self::Mask) -> Self;
+    /// 2^k for lanes that hold integers k with |k| <= 1022: exact, the exponent field set
+    /// directly (for [`exp`]).
+    fn exp2i(self) -> Self;
 }
 
 impl LaneMask for bool {
@@ -235,6 +238,10 @@ impl Lanes for f64 {
     fn keep(self, mask: bool) -> Self {
         if mask { self } else { 0.0 }
     }
+    #[inline(always)]
+    fn exp2i(self) -> Self {
+        f64::from_bits(((self as i64 + 1023) as u64) << 52)
+    }
 }
 
 /// The largest of `tail` and the lanes of `v`, by the scalar running maximum's rule (a NaN
@@ -251,4 +258,141 @@ pub(crate) fn most<L: Lanes>(v: L, tail: f64) -> f64 {
         },
     );
     m
+}
+
+/// Where [`exp`] computes e^x itself: |x| <= 700, so that 2^k stays a normal number.
+const EXP_RANGE: f64 = 700.0;
+
+/// 1/n! for n = 0..=13, the Taylor coefficients of [`exp`]'s polynomial.
+const INV_FACTORIAL: [f64; 14] = [
+    1.0,
+    1.0,
+    1.0 / 2.0,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5040.0,
+    1.0 / 40320.0,
+    1.0 / 362880.0,
+    1.0 / 3628800.0,
+    1.0 / 39916800.0,
+    1.0 / 479001600.0,
+    1.0 / 6227020800.0,
+];
+
+/// e^x on N lanes, with the same bits on every lane type (and so on every machine: it does
+/// not call the C library, whose `exp` differs between its versions and between CPUs with and
+/// without FMA).
+///
+/// Why the project has its own: under an evaporation gradient every particle needs three
+/// exponentials a step (docs/PERFORMANCE.md), and the C library's take one value at a time.
+///
+/// Cody and Waite's reduction: x = k ln 2 + r with k = round(x / ln 2) and |r| <= ln 2 / 2,
+/// ln 2 split in a high part of 32 significant bits (fdlibm's `ln2HI`, so k ln2_hi is exact
+/// for |k| < 2^21) and the rest; then e^r by its Taylor polynomial of degree 13 in Horner's
+/// form (the first term left out is r^14 / 14! < 4.3e-18 at |r| = 0.347, below a twentieth
+/// of a unit in the last place), and e^x = 2^k e^r. Within 1 unit in the last place of the C
+/// library's value on the drying's arguments (-10 to 1), within 2 over the whole range
+/// (`exp_is_within_one_unit_in_the_last_place_on_the_dryings_arguments`). Outside |x| <= 700, and for NaN, a lane takes the C library's value.
+#[inline(always)]
+pub(crate) fn exp<L: Lanes>(x: L) -> L {
+    // 1.5 * 2^52: adding it rounds a value below 2^51 to an integer, ties to even.
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    // fdlibm's ln2_hi (the low 21 bits of its significand zero) and ln2_lo.
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    let k = (x * L::splat(std::f64::consts::LOG2_E) + L::splat(SHIFT)) - L::splat(SHIFT);
+    let r = (x - k * L::splat(LN2_HI)) - k * L::splat(LN2_LO);
+    let mut p = L::splat(INV_FACTORIAL[13]);
+    for &c in INV_FACTORIAL[..13].iter().rev() {
+        p = p * r + L::splat(c);
+    }
+    let y = p * k.exp2i();
+    let outside = x.abs().not_le(L::splat(EXP_RANGE)).bits();
+    if outside != 0 {
+        return exp_outside_range(x, y, outside);
+    }
+    y
+}
+
+/// The lanes of `outside` (bits) from the C library's `exp` of `x`, the rest from `y`.
+#[cold]
+#[inline(never)]
+fn exp_outside_range<L: Lanes>(x: L, y: L, outside: u32) -> L {
+    let (mut xs, mut ys) = ([0.0; 8], [0.0; 8]);
+    x.for_each(|l, v| xs[l] = v);
+    y.for_each(|l, v| ys[l] = v);
+    L::from_fn(|l| {
+        if outside & (1 << l) != 0 {
+            xs[l].exp()
+        } else {
+            ys[l]
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// Distance in units in the last place between two finite doubles of one sign.
+    fn ulps(a: f64, b: f64) -> u64 {
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    #[test]
+    fn exp_is_within_one_unit_in_the_last_place_on_the_dryings_arguments() {
+        // The C library's exp is within 0.51 ulp of e^x (glibc's claim). On the drying's
+        // arguments (-10..1: the laws' -c w / 2 and Eq. 8's exponent) this one is within 1 ulp
+        // of it; over the whole range within 2 (measured; the largest differences are
+        // printed). Estrin's scheme, tried for its shorter chain, was 2 ulp off on the
+        // drying's arguments and no faster.
+        let mut rng = Rng::new(3);
+        let mut worst = [0, 0];
+        for k in 0..300_000 {
+            // The drying's arguments, then the whole range, then near its edges.
+            let (x, most) = match k % 3 {
+                0 => (-10.0 + 11.0 * rng.uniform(), 1),
+                1 => ((rng.uniform() - 0.5) * 2.0 * EXP_RANGE, 2),
+                _ => (
+                    (EXP_RANGE - rng.uniform()) * if k % 2 == 0 { 1.0 } else { -1.0 },
+                    2,
+                ),
+            };
+            let d = ulps(exp::<f64>(x), x.exp());
+            assert!(
+                d <= most,
+                "exp({x:e}): {:e} against {:e}",
+                exp::<f64>(x),
+                x.exp()
+            );
+            let w = &mut worst[usize::from(most == 2)];
+            *w = (*w).max(d);
+        }
+        // Exact where it must be, and the C library's value outside the range.
+        assert_eq!(exp::<f64>(0.0), 1.0);
+        assert_eq!(exp::<f64>(-0.0), 1.0);
+        for x in [
+            -745.0,
+            -701.0,
+            701.0,
+            709.0,
+            710.0,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ] {
+            assert_eq!(exp::<f64>(x).to_bits(), x.exp().to_bits(), "exp({x})");
+        }
+        assert!(exp::<f64>(f64::NAN).is_nan());
+        eprintln!("largest differences from the C library: {worst:?} ulp (drying, all)");
+    }
+
+    #[test]
+    fn exp2i_is_the_power_of_two() {
+        for k in -1022..=1022 {
+            assert_eq!((k as f64).exp2i(), 2f64.powi(k), "2^{k}");
+        }
+    }
 }

@@ -196,7 +196,7 @@ impl<'a, T> Shared<'a, T> {
 
 /// Runs two phases as one parallel region on the current rayon pool.
 ///
-/// `a` is four slices of one length, `b` two. Phase 1 goes over the items `0..len_b` of `b`
+/// `a` is five slices of one length, `b` two. Phase 1 goes over the items `0..len_b` of `b`
 /// in chunks of `chunk_b`: `first(a, r, b_r)` reads all of `a` and writes chunk `r` of `b`.
 /// Once every chunk of phase 1 is done, phase 2 goes over `0..len_a` of `a` in chunks of
 /// `chunk_a`: `second(b, r, a_r)` reads all of `b` and writes chunk `r` of `a`. `len_a` and
@@ -205,8 +205,8 @@ impl<'a, T> Shared<'a, T> {
 /// documentation). Returns when the calling thread saw phase 1 done (`None` if a panic cut
 /// it short), for the step's timings.
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
-pub fn two_phases<A1, A2, A3, A4, B1, B2, F1, F2>(
-    a: (&mut [A1], &mut [A2], &mut [A3], &mut [A4]),
+pub fn two_phases<A1, A2, A3, A4, A5, B1, B2, F1, F2>(
+    a: (&mut [A1], &mut [A2], &mut [A3], &mut [A4], &mut [A5]),
     len_a: usize,
     chunk_a: usize,
     b: (&mut [B1], &mut [B2]),
@@ -220,17 +220,24 @@ where
     A2: Send + Sync,
     A3: Send + Sync,
     A4: Send + Sync,
+    A5: Send + Sync,
     B1: Send + Sync,
     B2: Send + Sync,
     F1: for<'s> Fn(
-            (&'s [A1], &'s [A2], &'s [A3], &'s [A4]),
+            (&'s [A1], &'s [A2], &'s [A3], &'s [A4], &'s [A5]),
             Range<usize>,
             (&'s mut [B1], &'s mut [B2]),
         ) + Sync,
     F2: for<'s> Fn(
             (&'s [B1], &'s [B2]),
             Range<usize>,
-            (&'s mut [A1], &'s mut [A2], &'s mut [A3], &'s mut [A4]),
+            (
+                &'s mut [A1],
+                &'s mut [A2],
+                &'s mut [A3],
+                &'s mut [A4],
+                &'s mut [A5],
+            ),
         ) + Sync,
 {
     phase_pairs(
@@ -252,8 +259,8 @@ where
 /// `a`); and once all of that is done, the next stage starts. So every stage sees all of
 /// the stages before it, in order, as on one thread. As [`two_phases`] otherwise.
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
-pub fn phase_pairs<A1, A2, A3, A4, B1, B2, F1, F2>(
-    a: (&mut [A1], &mut [A2], &mut [A3], &mut [A4]),
+pub fn phase_pairs<A1, A2, A3, A4, A5, B1, B2, F1, F2>(
+    a: (&mut [A1], &mut [A2], &mut [A3], &mut [A4], &mut [A5]),
     chunk_a: usize,
     b: (&mut [B1], &mut [B2]),
     chunk_b: usize,
@@ -266,10 +273,11 @@ where
     A2: Send + Sync,
     A3: Send + Sync,
     A4: Send + Sync,
+    A5: Send + Sync,
     B1: Send + Sync,
     B2: Send + Sync,
     F1: for<'s> Fn(
-            (&'s [A1], &'s [A2], &'s [A3], &'s [A4]),
+            (&'s [A1], &'s [A2], &'s [A3], &'s [A4], &'s [A5]),
             Range<usize>,
             (&'s mut [B1], &'s mut [B2]),
             usize,
@@ -277,13 +285,23 @@ where
     F2: for<'s> Fn(
             (&'s [B1], &'s [B2]),
             Range<usize>,
-            (&'s mut [A1], &'s mut [A2], &'s mut [A3], &'s mut [A4]),
+            (
+                &'s mut [A1],
+                &'s mut [A2],
+                &'s mut [A3],
+                &'s mut [A4],
+                &'s mut [A5],
+            ),
             usize,
         ) + Sync,
 {
     let (n_a, n_b) = (a.0.len(), b.0.len());
     assert!(
-        a.1.len() == n_a && a.2.len() == n_a && a.3.len() == n_a && b.1.len() == n_b,
+        a.1.len() == n_a
+            && a.2.len() == n_a
+            && a.3.len() == n_a
+            && a.4.len() == n_a
+            && b.1.len() == n_b,
         "slices of one length"
     );
     assert!(
@@ -313,6 +331,7 @@ where
         Shared::new(a.1),
         Shared::new(a.2),
         Shared::new(a.3),
+        Shared::new(a.4),
     );
     let b = (Shared::new(b.0), Shared::new(b.1));
     let poisoned = AtomicBool::new(false);
@@ -329,7 +348,13 @@ where
                 // for the whole of `phase_pairs`.
                 unsafe {
                     first(
-                        (a.0.whole(), a.1.whole(), a.2.whole(), a.3.whole()),
+                        (
+                            a.0.whole(),
+                            a.1.whole(),
+                            a.2.whole(),
+                            a.3.whole(),
+                            a.4.whole(),
+                        ),
                         r.clone(),
                         (b.0.part(r.clone()), b.1.part(r)),
                         k,
@@ -353,7 +378,8 @@ where
                             a.0.part(r.clone()),
                             a.1.part(r.clone()),
                             a.2.part(r.clone()),
-                            a.3.part(r),
+                            a.3.part(r.clone()),
+                            a.4.part(r),
                         ),
                         k,
                     );
@@ -406,13 +432,18 @@ mod tests {
             .num_threads(2)
             .build()
             .unwrap();
-        let (mut a, mut a2, mut a3, mut a4) =
-            (vec![0u8; 64], vec![0u8; 64], vec![0u8; 64], vec![0u8; 64]);
+        let (mut a, mut a2, mut a3, mut a4, mut a5) = (
+            vec![0u8; 64],
+            vec![0u8; 64],
+            vec![0u8; 64],
+            vec![0u8; 64],
+            vec![0u8; 64],
+        );
         let (mut b, mut b2) = (vec![0u8; 64], vec![0u8; 64]);
         let r = pool.install(|| {
             std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 two_phases(
-                    (&mut a, &mut a2, &mut a3, &mut a4),
+                    (&mut a, &mut a2, &mut a3, &mut a4, &mut a5),
                     64,
                     8,
                     (&mut b, &mut b2),
@@ -450,21 +481,22 @@ mod tests {
                 .build()
                 .unwrap();
             let mut a: Vec<u64> = (0..n as u64).collect();
-            let (mut a2, mut a3, mut a4) = (vec![0u8; n], vec![0u8; n], vec![0u8; n]);
+            let (mut a2, mut a3, mut a4, mut a5) =
+                (vec![0u8; n], vec![0u8; n], vec![0u8; n], vec![0u8; n]);
             let (mut b, mut b2) = (vec![0u64; n], vec![0u8; n]);
             pool.install(|| {
                 phase_pairs(
-                    (&mut a, &mut a2, &mut a3, &mut a4),
+                    (&mut a, &mut a2, &mut a3, &mut a4, &mut a5),
                     37,
                     (&mut b, &mut b2),
                     53,
                     &stages,
-                    |(a, _, _, _), r, (b, _), k| {
+                    |(a, _, _, _, _), r, (b, _), k| {
                         for (x, i) in b.iter_mut().zip(r) {
                             *x = a[i] + a[(i + 1) % n] + k as u64;
                         }
                     },
-                    |(b, _), r, (a, _, _, _), _| {
+                    |(b, _), r, (a, _, _, _, _), _| {
                         for (x, i) in a.iter_mut().zip(r) {
                             *x = b[i] ^ b[(i + n - 1) % n];
                         }
@@ -487,23 +519,24 @@ mod tests {
                 .unwrap();
             let n = 10_000;
             let mut a: Vec<u64> = (0..n as u64).collect();
-            let (mut a2, mut a3, mut a4) = (vec![0u8; n], vec![0u8; n], vec![0u8; n]);
+            let (mut a2, mut a3, mut a4, mut a5) =
+                (vec![0u8; n], vec![0u8; n], vec![0u8; n], vec![0u8; n]);
             let (mut b, mut b2) = (vec![0u64; n / 2], vec![0u8; n / 2]);
             pool.install(|| {
                 two_phases(
-                    (&mut a, &mut a2, &mut a3, &mut a4),
+                    (&mut a, &mut a2, &mut a3, &mut a4, &mut a5),
                     n,
                     64,
                     (&mut b, &mut b2),
                     n / 2,
                     48,
-                    |(a, _, _, _), r, (b, _)| {
+                    |(a, _, _, _, _), r, (b, _)| {
                         for (k, x) in b.iter_mut().enumerate() {
                             let q = 2 * (r.start + k);
                             *x = a[q] + a[q + 1];
                         }
                     },
-                    |(b, _), _, (a, _, _, _)| {
+                    |(b, _), _, (a, _, _, _, _)| {
                         let sum: u64 = b.iter().sum();
                         a.iter_mut().for_each(|x| *x = sum);
                     },

@@ -17,16 +17,18 @@ use std::time::Instant;
 use glam::DVec2;
 
 use crate::law::{LinkProps, link_force};
-use crate::laws::{Material, kn_ball_ball, kn_ball_wall};
+use crate::laws::{kn_ball_ball, kn_ball_wall};
 use crate::phases;
 use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, World};
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+mod gradient;
 mod grid;
 mod kernels;
 mod skewed;
 
+pub use gradient::{Gradient, GradientLaws};
 pub use skewed::{BlockBreak, BlockCommon, BlockOutcome, BlockShape, BlockStats, BlockStep};
 
 /// How many contacts (or particles) the step's kernels take at once on this machine: 4 where
@@ -56,8 +58,8 @@ pub enum Strength<'a> {
     /// One water content for the whole sample: Ec (Pa) and soil-soil Tn (N).
     Uniform { ec: f64, tn: f64 },
     /// Per-particle water content (evaporation gradient): a bond uses the mean w of its
-    /// two particles, a soil-base or wall bond the soil particle's w.
-    PerParticle(&'a Material),
+    /// two particles, a soil-base or wall bond the soil particle's w (`gradient`).
+    Gradient(Gradient<'a>),
 }
 
 /// Settings of one step.
@@ -175,6 +177,10 @@ pub struct Stepper {
     ext_torque: Vec<f64>,
     /// Per-particle stiffness sums of the time-step estimate.
     stiffness: Vec<f64>,
+    /// Evaporation gradient: every particle's law factors (`gradient`), and the time whose
+    /// radii and law factors the free particles have (`None`: not set yet).
+    law_factor: Vec<DVec2>,
+    gradient_time: Option<f64>,
 }
 
 impl Stepper {
@@ -208,6 +214,9 @@ impl Stepper {
     pub fn step(&mut self, world: &mut World, p: &StepParams) -> Result<StepReport, StepFault> {
         let t0 = Instant::now();
         self.ensure_neighbours(world);
+        if let Strength::Gradient(g) = p.strength {
+            self.fill_gradient(world, &g);
+        }
         let t1 = Instant::now();
         let mut breaks = 0;
         if !world.walls.is_empty() {
@@ -235,6 +244,10 @@ impl Stepper {
         breaks += motion.breaks;
         let max_disp2 = motion.max_disp2;
         let max_speed = motion.max_v2.sqrt();
+        if let Strength::Gradient(g) = p.strength {
+            // The integration set the radii and law factors of the next step's time.
+            self.gradient_time = Some(g.time + p.dt);
+        }
         world.time += p.dt;
         world.step += 1;
         let half_skin = 0.5 * self.skin;
@@ -376,7 +389,7 @@ impl Stepper {
             let vt = parts.vel[k].dot(t) - parts.omega[k] * r;
             let (ec, tn) = match p.strength {
                 Strength::Uniform { ec, tn } => (ec, tn),
-                Strength::PerParticle(m) => (m.ec(parts.w[k]), m.tn(parts.w[k])),
+                Strength::Gradient(g) => g.laws.laws_of(self.law_factor[k], self.law_factor[k]),
             };
             let props = LinkProps {
                 kn: kn_ball_wall(ec),
@@ -419,12 +432,14 @@ impl Stepper {
             inv_mass,
             inv_inertia,
             weight,
-            w,
             is_base,
             n_free,
             ..
         } = parts;
         let n_free = *n_free;
+        // Under uniform drying the law factors are not read, but the phases take a slice of
+        // every particle.
+        self.law_factor.resize(pos.len(), DVec2::ONE);
         let n_contacts = contacts.len();
         let mats = Interface {
             mu_soil: *friction_soil,
@@ -442,6 +457,13 @@ impl Stepper {
             pos_at_build: &self.pos_at_build,
             r0,
             next_radius_factor: p.next_radius_factor,
+            gradient: match p.strength {
+                Strength::Gradient(g) => Some(GradientStep {
+                    now: g,
+                    next_time: g.time + p.dt,
+                }),
+                Strength::Uniform { .. } => None,
+            },
             inv_mass,
             inv_inertia,
             weight,
@@ -449,18 +471,18 @@ impl Stepper {
             j_start: &self.j_start,
             j_list: &self.j_list,
         };
-        let (w, is_base) = (&w[..], &is_base[..]);
+        let is_base = &is_base[..];
         let breaks = AtomicU32::new(0);
         let first_overlap = AtomicUsize::new(usize::MAX);
         let reduced = Mutex::new((0.0f64, 0.0f64, None));
         let contacts_done = phases::two_phases(
-            (pos, vel, omega, radius),
+            (pos, vel, omega, radius, &mut self.law_factor),
             n_free,
             PARTICLE_CHUNK,
             (contacts, &mut self.force[..n_contacts]),
             n_contacts,
             CONTACT_CHUNK,
-            |(pos, vel, omega, radius), r, (cs, out)| {
+            |(pos, vel, omega, radius, factor), r, (cs, out)| {
                 let kin = Kinematics {
                     pos,
                     vel,
@@ -470,20 +492,21 @@ impl Stepper {
                 // One kernel per strength mode, so the inner loop has no mode branch.
                 let (b, overlap) = match p.strength {
                     Strength::Uniform { ec, tn } => {
-                        fastest_kernel(&kin, cs, out, p.dt, mats, &|_| (ec, tn))
+                        fastest_kernel(&kin, cs, out, p.dt, mats, &kernels::UniformLaws { ec, tn })
                     }
-                    Strength::PerParticle(m) => fastest_kernel(&kin, cs, out, p.dt, mats, &|c| {
-                        let w = bond_w(w, is_base, c);
-                        (m.ec(w), m.tn(w))
-                    }),
+                    Strength::Gradient(g) => {
+                        let bonds = g.laws.bonds(factor, is_base);
+                        fastest_kernel(&kin, cs, out, p.dt, mats, &bonds)
+                    }
                 };
                 breaks.fetch_add(b, Ordering::Relaxed);
                 if let Some(k) = overlap {
                     first_overlap.fetch_min(r.start + k, Ordering::Relaxed);
                 }
             },
-            |(_, force), r, (pos, vel, omega, radius)| {
-                let m = ctx.fastest_integrate_chunk(r.start, force, pos, vel, omega, radius);
+            |(_, force), r, (pos, vel, omega, radius, factor)| {
+                let m =
+                    ctx.fastest_integrate_chunk(r.start, force, pos, vel, omega, radius, factor);
                 let mut red = reduced.lock().expect("no panic holds the lock");
                 *red = (red.0.max(m.0), red.1.max(m.1), lowest_id(red.2, m.2));
             },
@@ -516,13 +539,16 @@ impl Stepper {
     /// of a falling particle is resolved.
     pub fn critical_dt(&mut self, world: &mut World, strength: Strength, scale: MassScale) -> f64 {
         self.ensure_neighbours(world);
+        if let Strength::Gradient(g) = strength {
+            self.fill_gradient(world, &g);
+        }
         let parts = &world.particles;
-        let ktot = &mut self.stiffness;
+        let (ktot, factor) = (&mut self.stiffness, &self.law_factor);
         ktot.clear();
         ktot.resize(parts.n_free, 0.0);
         let ec_of = |c: &Contact| match strength {
             Strength::Uniform { ec, .. } => ec,
-            Strength::PerParticle(m) => m.ec(bond_w(&parts.w, &parts.is_base, c)),
+            Strength::Gradient(g) => g.laws.bond(factor, &parts.is_base, c).0,
         };
         for c in &world.contacts {
             let kn = kn_ball_ball(
@@ -539,20 +565,31 @@ impl Stepper {
         for wc in &world.wall_contacts {
             let ec = match strength {
                 Strength::Uniform { ec, .. } => ec,
-                Strength::PerParticle(m) => m.ec(parts.w[wc.p as usize]),
+                Strength::Gradient(g) => {
+                    let f = factor[wc.p as usize];
+                    g.laws.laws_of(f, f).0
+                }
             };
             ktot[wc.p as usize] += kn_ball_wall(ec);
         }
         let mut dt2 = f64::INFINITY;
         for (q, &k) in ktot.iter().enumerate() {
-            let ec_self = match strength {
-                Strength::Uniform { ec, .. } => ec,
-                Strength::PerParticle(m) => m.ec(parts.w[q]),
+            let r = parts.radius[q];
+            // The particle's own Ec, and its masses as the integration has them.
+            let (ec_self, inv_mass, inv_inertia) = match strength {
+                Strength::Uniform { ec, .. } => (ec, parts.inv_mass[q], parts.inv_inertia[q]),
+                Strength::Gradient(g) => {
+                    let (inv_mass, inv_inertia, _) = g.laws.masses::<f64>(g.w(q), r);
+                    (
+                        g.laws.laws_of(factor[q], factor[q]).0,
+                        inv_mass,
+                        inv_inertia,
+                    )
+                }
             };
             let k = k.max(ec_self);
-            let r = parts.radius[q];
-            let tran = 1.0 / (parts.inv_mass[q] * scale.inv_mass * k);
-            let rot = 1.0 / (parts.inv_inertia[q] * scale.inv_inertia * k * r * r);
+            let tran = 1.0 / (inv_mass * scale.inv_mass * k);
+            let rot = 1.0 / (inv_inertia * scale.inv_inertia * k * r * r);
             dt2 = dt2.min(tran).min(rot);
         }
         dt2.sqrt()
@@ -631,18 +668,6 @@ fn fresh_contact(parts: &crate::world::Particles, i: u32, j: u32) -> Contact {
     Contact::new(i, j, parts.is_base[i as usize] || parts.is_base[j as usize])
 }
 
-/// Water content of a bond under an evaporation gradient: the mean of its two particles,
-/// or the soil particle's own for a soil-base bond.
-#[inline(always)]
-fn bond_w(w: &[f64], is_base: &[bool], c: &Contact) -> f64 {
-    let (wi, wj) = (w[c.i as usize], w[c.j as usize]);
-    if c.soil_base {
-        if is_base[c.i as usize] { wj } else { wi }
-    } else {
-        0.5 * (wi + wj)
-    }
-}
-
 /// What the contact kernel reads of the particles: slices, not `&Vec`s, so the loop keeps
 /// each array's pointer and length in registers instead of reloading them at every contact.
 struct Kinematics<'a> {
@@ -678,6 +703,9 @@ struct MotionContext<'a> {
     pos_at_build: &'a [DVec2],
     r0: &'a [f64],
     next_radius_factor: Option<f64>,
+    /// Evaporation gradient: the masses come from each particle's w and radius, and the
+    /// integration sets the next step's radii and law factors (`gradient`).
+    gradient: Option<GradientStep<'a>>,
     inv_mass: &'a [f64],
     inv_inertia: &'a [f64],
     weight: &'a [f64],
@@ -686,11 +714,20 @@ struct MotionContext<'a> {
     j_list: &'a [u32],
 }
 
+/// A step under an evaporation gradient: its time and laws, and the next step's time.
+#[derive(Debug, Clone, Copy)]
+struct GradientStep<'a> {
+    now: Gradient<'a>,
+    next_time: f64,
+}
+
 impl MotionContext<'_> {
     /// `integrate_lanes` on the kernels' lanes (`kernel_lanes`); all give the same bits.
-    /// Then the chunk's radii for the next step, if the drying is uniform
-    /// (`StepParams::next_radius_factor`): the same product r0 s, in the same bits, as a
-    /// serial pass between the steps, while the chunk is in this core's cache.
+    /// It also sets the chunk's radii for the next step, while the chunk is in this core's
+    /// cache: the same product r0 s, in the same bits, as a serial pass between the steps if
+    /// the drying is uniform (`StepParams::next_radius_factor`), or each particle's radius and
+    /// law factors at the next step's time under a gradient.
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn fastest_integrate_chunk(
         &self,
@@ -700,21 +737,40 @@ impl MotionContext<'_> {
         vel: &mut [DVec2],
         omega: &mut [f64],
         radius: &mut [f64],
+        factor: &mut [DVec2],
     ) -> (f64, f64, Option<(u32, f64)>) {
-        let found = match kernel_lanes() {
-            1 => self.integrate_lanes::<f64>(base, force, pos, vel, omega, radius),
+        match kernel_lanes() {
+            1 => self.integrate_lanes::<f64>(base, force, pos, vel, omega, radius, factor),
             #[cfg(target_arch = "x86_64")]
-            _ => avx2::integrate_chunk(self, base, force, pos, vel, omega, radius),
+            _ => avx2::integrate_chunk(self, base, force, pos, vel, omega, radius, factor),
             #[cfg(not(target_arch = "x86_64"))]
             _ => unreachable!("one lane without x86-64"),
-        };
-        if let Some(s) = self.next_radius_factor {
-            let r0 = &self.r0[base..base + radius.len()];
-            for (r, &r0) in radius.iter_mut().zip(r0) {
-                *r = r0 * s;
-            }
         }
-        found
+    }
+}
+
+impl Stepper {
+    /// Evaporation gradient: sets the free particles' radii and law factors at the step's
+    /// time `g.time` unless they are of that time already (a step sets them for the next
+    /// one; this is the first step, or a fresh stepper).
+    fn fill_gradient(&mut self, world: &mut World, g: &Gradient) {
+        let parts = &mut world.particles;
+        if self.gradient_time == Some(g.time) && self.law_factor.len() == parts.len() {
+            return;
+        }
+        self.law_factor.resize(parts.len(), DVec2::ONE);
+        let n = parts.n_free;
+        let (radius, factor) = (&mut parts.radius[..n], &mut self.law_factor[..n]);
+        match kernel_lanes() {
+            1 => g
+                .laws
+                .set_particles::<f64>(g.time, 0, g.rates, &parts.r0, radius, factor),
+            #[cfg(target_arch = "x86_64")]
+            _ => avx2::set_gradient_particles(g.laws, g.time, g.rates, &parts.r0, radius, factor),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => unreachable!("one lane without x86-64"),
+        }
+        self.gradient_time = Some(g.time);
     }
 }
 
@@ -757,7 +813,7 @@ fn fastest_kernel<S>(
     strength: &S,
 ) -> (u32, Option<usize>)
 where
-    S: Fn(&Contact) -> (f64, f64),
+    S: kernels::BondLaws,
 {
     match kernel_lanes() {
         1 => kernels::contact_kernel::<f64, S>(kin, contacts, force, dt, mats, strength),

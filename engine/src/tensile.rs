@@ -6,7 +6,7 @@ use std::time::Instant;
 use glam::DVec2;
 
 use crate::control::{Control, EngineError, Stage};
-use crate::drying::{CrackLog, cost, snapshot, speed_bound};
+use crate::drying::{CrackLog, StepRadii, cost, snapshot, speed_bound};
 use crate::laws::Material;
 use crate::outcome::{Outcome, TensileResult};
 use crate::sample::{Bottom, Prepared, SampleSpec, prepare};
@@ -138,7 +138,7 @@ pub fn pull(
             .step(&mut world, &params)
             .map_err(|f| EngineError::unstable(&world, w, f.to_string()))?;
         if report.breaks > 0 {
-            cracks.log_step(&mut world, w, None);
+            cracks.log_step(&mut world, w, StepRadii::Stored);
         }
         let strain = speed * world.time / gauge;
         if strain >= curve.last().map_or(0.0, |c| c.0) + STRAIN_STEP {

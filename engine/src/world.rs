@@ -34,8 +34,6 @@ pub struct Particles {
     pub inv_inertia: Vec<f64>,
     /// Weight (real mass * g), N, acting in -y.
     pub weight: Vec<f64>,
-    /// Water content per particle, %; empty when the drying is uniform (one global w).
-    pub w: Vec<f64>,
     /// Base particles (soil-base links) are flagged; soil particles are not.
     pub is_base: Vec<bool>,
     /// Number of force-driven particles (they come first).
@@ -77,9 +75,6 @@ impl Particles {
         self.inv_inertia = pick(&self.inv_inertia, order);
         self.weight = pick(&self.weight, order);
         self.is_base = pick(&self.is_base, order);
-        if !self.w.is_empty() {
-            self.w = pick(&self.w, order);
-        }
     }
 
     /// Sets masses from density (kg/m^3) for disks of unit thickness: m = rho pi R^2 t,

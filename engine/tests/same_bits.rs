@@ -64,10 +64,14 @@ fn small_dryings_keep_their_bits() {
     // One deposition (it costs more than the dryings) for a 40 x 4 mm bar, dried fast to
     // 24 %: uniformly in blocks of steps (breaks inside blocks, undone blocks, records
     // cutting them short), and under an evaporation gradient between bonded side walls
-    // (per-particle laws and wall bonds in the micro-crack log, single steps only).
+    // (per-particle laws and wall bonds in the micro-crack log, single steps only: walls
+    // take no blocks).
     // The packing settles by the protocol of engine 0.2.0 (`at_gravity`), so these bits are
     // the ones 0.2.0 gave: the staged protocol that is now the default left both the old
-    // protocol and the drying unchanged.
+    // protocol and the drying unchanged. Engine 0.4.0 changed the gradient's bits (one
+    // exponential per particle and law, `step::gradient`); the uniform drying's digest
+    // passed unchanged with that code, and changed only when the world lost its unused
+    // per-particle `w` (an empty list in the uniform world's JSON).
     let uniform = Scene::default()
         .with_assignments([
             r#"sample.deposition="at_gravity""#,
@@ -85,8 +89,8 @@ fn small_dryings_keep_their_bits() {
         .unwrap();
     let inputs = DepositionInputs::new(&uniform, &desiccation_spec(&uniform));
     let (settled, _) = sample::deposit(&inputs, &Control::default()).unwrap();
-    let uniform_bits = "f03f510a2f33f486553b8adb8e1552edf46f6464c5e51ca8bec78dc7ba436acc";
-    let walled_bits = "46a5f773a7b979c4ac5df8c3b22b50a053e23c06c23369b29117964f84da67b1";
+    let uniform_bits = "2c34d063c2d8a1d0288f8d6066f8e3af93335ad8f394c441b2338c50e7861325";
+    let walled_bits = "5136ec959c25f80d2fa5b949dc994e5e8d289f8a1a778e5821dcfabfb5313595";
     for threads in [1, 2] {
         let got = dried(&uniform, &settled, threads, Drive::Advance);
         assert_eq!(got, uniform_bits, "uniform, {threads} threads");

@@ -107,3 +107,22 @@ fn two_threads_sharing_each_stage_of_a_block_give_the_bits_of_single_steps() {
         .unwrap();
     blocks_match_single_steps(&scene, 512, 4, 2);
 }
+
+#[test]
+fn blocks_under_an_evaporation_gradient_give_the_bits_of_single_steps() {
+    // The first test's bar drying under a steep gradient (g = 1: the top dries twice as fast
+    // as the base), four times as fast: each particle's radius, masses and law factors are
+    // set inside the blocks' integration for the next step (`step::gradient`), and the
+    // micro-crack log computes the radii and water contents of a past step again.
+    let scene = Scene::default()
+        .with_assignments([
+            "sample.length_mm=48",
+            "sample.height_mm=4",
+            "drying.w_final_pct=16.4",
+            "drying.evaporation_gradient=1",
+            "numerics.drying_speedup=4",
+            "numerics.snapshot_w_pct=[26.2, 20]",
+        ])
+        .unwrap();
+    blocks_match_single_steps(&scene, 128, 4, 1);
+}

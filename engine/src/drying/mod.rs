@@ -18,7 +18,7 @@ mod state;
 
 use std::time::Instant;
 
-pub(crate) use recorders::{CrackLog, cost, peer_records, snapshot};
+pub(crate) use recorders::{CrackLog, StepRadii, cost, peer_records, snapshot};
 pub use state::{DT_EVERY, speed_bound};
 
 use crate::control::{Control, EngineError, Stage};
@@ -156,9 +156,15 @@ impl<'a> Desiccation<'a> {
         if planner.advance(world, stepper, state, recorders, last_step) {
             return Ok(true);
         }
+        let step_time = world.time;
         let (report, step_radius_factor) = state.step(world, stepper, now)?;
         if report.breaks > 0 {
-            recorders.cracks.log_step(world, w, step_radius_factor);
+            let radii = match (step_radius_factor, state.gradient_at(step_time)) {
+                (Some(s), _) => StepRadii::Uniform(s),
+                (None, Some(g)) => StepRadii::Gradient(g),
+                (None, None) => StepRadii::Stored,
+            };
+            recorders.cracks.log_step(world, w, radii);
         }
         Ok(true)
     }

@@ -1,4 +1,4 @@
-//! The block planner of uniform drying: from a step whose records are done and whose dt is
+//! The block planner of a drying: from a step whose records are done and whose dt is
 //! set, it plans the steps up to, not including, the next one that has something else to
 //! do (a record, by asking the recorders; the end, the step limit or a dt estimate, by
 //! asking the state; the caller's last step), at most `Stepper::block_steps`, and takes
@@ -6,8 +6,8 @@
 //! as a plain step computes them, from the same clock, so the bits are those of single
 //! steps.
 
-use super::recorders::Recorders;
-use super::state::State;
+use super::recorders::{Recorders, StepRadii};
+use super::state::{State, UniformState};
 use crate::step::{BlockBreak, BlockOutcome, BlockStep, Stepper};
 use crate::world::World;
 
@@ -26,15 +26,16 @@ pub(super) struct Planner {
 #[derive(Debug, Clone, Copy)]
 struct StepRecord {
     w: f64,
+    /// Uniform drying: the step's radius factor.
     radius_factor: f64,
-    /// The world's clock after the step.
+    /// The world's clock at the step and after it.
+    time: f64,
     time_after: f64,
 }
 
 impl Planner {
     /// Takes a block of steps from this one, never beyond step `last_step`, and logs its
-    /// breaks. Returns false, with the world unchanged, if the drying is not uniform, the
-    /// steps since an undone block are not yet taken, there is no room for two steps or the
+    /// breaks. Returns false, with the world unchanged, if the steps since an undone block are not yet taken, there is no room for two steps or the
     /// block was undone: the caller then takes one plain step.
     pub fn advance(
         &mut self,
@@ -46,7 +47,8 @@ impl Planner {
     ) -> bool {
         self.steps.clear();
         self.records.clear();
-        if self.plain_steps == 0 && state.radius_factor.is_some() {
+        let gradient = state.gradient_at(world.time).is_some();
+        if self.plain_steps == 0 && (state.radius_factor.is_some() || gradient) {
             let most = stepper.block_steps(world);
             let (mut time, mut w) = (world.time, state.w);
             while self.steps.len() < most {
@@ -55,17 +57,25 @@ impl Planner {
                 if step >= last_step || (!first && (recorders.due(w) || state.due(step, w))) {
                     break;
                 }
-                let u = state.uniform(w);
                 let next_time = time + state.dt;
+                // Under a gradient the step's laws are each particle's, from its time.
+                let (u, next_radius_factor) = if gradient {
+                    (UniformState::UNUSED, f64::NAN)
+                } else {
+                    let next = state.mat.radius_factor(state.w_at(next_time));
+                    (state.uniform(w), next)
+                };
                 self.steps.push(BlockStep {
                     ec: u.ec,
                     tn: u.tn,
                     scale: u.scale,
-                    next_radius_factor: state.mat.radius_factor(state.w_at(next_time)),
+                    next_radius_factor,
+                    time,
                 });
                 self.records.push(StepRecord {
                     w,
                     radius_factor: u.s,
+                    time,
                     time_after: next_time,
                 });
                 time = next_time;
@@ -98,19 +108,31 @@ impl Planner {
             BlockOutcome::Done { breaks } => breaks,
         };
         let cracks = &mut recorders.cracks;
+        let radii = |r: &StepRecord| match state.gradient_at(r.time) {
+            Some(g) => StepRadii::Gradient(g),
+            None => StepRadii::Uniform(r.radius_factor),
+        };
         for b in &self.breaks {
             let (r, pos) = (&self.records[b.step], (b.pos_i, b.pos_j));
-            let s = Some(r.radius_factor);
-            cracks.bond_broke(&world.particles, &b.contact, pos, s, r.w, r.time_after);
+            cracks.bond_broke(
+                &world.particles,
+                &b.contact,
+                pos,
+                radii(r),
+                r.w,
+                r.time_after,
+            );
         }
         let (last, last_step) = (
             self.records.last().expect("a block has steps"),
             self.steps.last().expect("a block has steps"),
         );
-        state.w = last.w;
-        state.radius_factor = Some(last_step.next_radius_factor);
         if breaks > 0 {
-            cracks.log_step(world, last.w, Some(last.radius_factor));
+            cracks.log_step(world, last.w, radii(last));
+        }
+        state.w = last.w;
+        if state.radius_factor.is_some() {
+            state.radius_factor = Some(last_step.next_radius_factor);
         }
         true
     }

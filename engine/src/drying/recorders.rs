@@ -9,7 +9,7 @@ use glam::DVec2;
 
 use crate::outcome::*;
 use crate::scene::Scene;
-use crate::step::{MassScale, Stepper};
+use crate::step::{Gradient, MassScale, Stepper};
 use crate::world::{
     BONDED, BROKEN, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, Particles, STATE_MASK,
     World,
@@ -110,19 +110,18 @@ pub(crate) struct CrackLog {
 
 impl CrackLog {
     /// Moves the bonds that broke in the last step into the micro-crack log, at the geometry
-    /// of its end: the positions it reached and the radii it used. `step_radius_factor` is
-    /// that step's s if the drying is uniform (the step has already set the free particles'
-    /// radii for the next one).
-    pub fn log_step(&mut self, world: &mut World, w: f64, step_radius_factor: Option<f64>) {
+    /// of its end: the positions it reached and the radii it used (`radii`: the step has
+    /// already set the free particles' radii for the next one).
+    pub fn log_step(&mut self, world: &mut World, w: f64, radii: StepRadii) {
         let parts = &world.particles;
         let just = JUST_BROKE_TENSION | JUST_BROKE_SHEAR;
         for c in world.contacts.iter_mut().filter(|c| c.state & just != 0) {
             let pos = (parts.pos[c.i as usize], parts.pos[c.j as usize]);
-            self.bond_broke(parts, c, pos, step_radius_factor, w, world.time);
+            self.bond_broke(parts, c, pos, radii, w, world.time);
             c.state &= STATE_MASK;
         }
-        let radius = |k: usize| step_radius(parts, k, step_radius_factor);
-        let w_of = |k: usize| water_of(parts, k, w);
+        let radius = |k: usize| radii.radius(parts, k);
+        let w_of = |k: usize| radii.water(parts, k, w);
         for wc in world
             .wall_contacts
             .iter_mut()
@@ -157,12 +156,11 @@ impl CrackLog {
         parts: &Particles,
         c: &Contact,
         pos: (DVec2, DVec2),
-        step_radius_factor: Option<f64>,
+        radii: StepRadii,
         w: f64,
         time: f64,
     ) {
-        self.log
-            .push(micro_crack(parts, c, pos, step_radius_factor, w, time));
+        self.log.push(micro_crack(parts, c, pos, radii, w, time));
         self.broken.count(c);
     }
 }
@@ -190,33 +188,52 @@ fn break_mode(state: u8) -> BreakMode {
     }
 }
 
-/// The radius particle `k` had in a step whose uniform radius factor was
-/// `step_radius_factor` (see `CrackLog::log_step`).
-fn step_radius(parts: &Particles, k: usize, step_radius_factor: Option<f64>) -> f64 {
-    match step_radius_factor {
-        Some(s) if k < parts.n_free => parts.r0[k] * s,
-        _ => parts.radius[k],
-    }
+/// The radii and water contents of a logged step's particles. A drying step has set the
+/// free particles' radii for the next step already, so its own are computed again, by the
+/// operations the step used.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum StepRadii<'a> {
+    /// The particles' radii are the step's, and every particle has the mean w (a tensile
+    /// test: no drying).
+    Stored,
+    /// Uniform drying with radius factor s: r = r0 s, every particle at the mean w.
+    Uniform(f64),
+    /// Evaporation gradient: each free particle's own at the step's time.
+    Gradient(Gradient<'a>),
 }
 
-/// Particle `k`'s water content: its own under a gradient, else the mean `w`.
-fn water_of(parts: &Particles, k: usize, w: f64) -> f64 {
-    parts.w.get(k).copied().unwrap_or(w)
+impl StepRadii<'_> {
+    /// The radius particle `k` had in the step.
+    fn radius(&self, parts: &Particles, k: usize) -> f64 {
+        match self {
+            StepRadii::Uniform(s) if k < parts.n_free => parts.r0[k] * s,
+            StepRadii::Gradient(g) if k < parts.n_free => g.radius(parts.r0[k], k),
+            _ => parts.radius[k],
+        }
+    }
+
+    /// Particle `k`'s water content: its own under a gradient, else the mean `w`.
+    fn water(&self, parts: &Particles, k: usize, w: f64) -> f64 {
+        match self {
+            StepRadii::Gradient(g) if k < parts.n_free => g.w(k),
+            _ => w,
+        }
+    }
 }
 
 /// The micro-crack of ball-ball bond `c` that just broke, at the end of its step (time
 /// `time`, mean water content `w`): its particles at `pos` (i's, j's), with the radii
-/// that step used (`step_radius_factor`: see `CrackLog::log_step`).
+/// that step used (`radii`).
 fn micro_crack(
     parts: &Particles,
     c: &Contact,
     (pos_i, pos_j): (DVec2, DVec2),
-    step_radius_factor: Option<f64>,
+    radii: StepRadii,
     w: f64,
     time: f64,
 ) -> MicroCrack {
-    let radius = |k: usize| step_radius(parts, k, step_radius_factor);
-    let w_of = |k: usize| water_of(parts, k, w);
+    let radius = |k: usize| radii.radius(parts, k);
+    let w_of = |k: usize| radii.water(parts, k, w);
     let (i, j) = (c.i as usize, c.j as usize);
     let d = pos_j - pos_i;
     let dist = d.length();

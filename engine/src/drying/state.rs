@@ -2,13 +2,13 @@
 //! what follows it (radii, Eq. 8; masses, Eq. 11; bond stiffness and strength, Eqs. 15-16),
 //! the time step, and one plain step under them.
 
-use rayon::prelude::*;
-
 use crate::control::EngineError;
 use crate::laws::Material;
 use crate::sample::SampleSpec;
 use crate::scene::{Kind, Scene};
-use crate::step::{BlockCommon, MassScale, StepParams, StepReport, Stepper, Strength};
+use crate::step::{
+    BlockCommon, Gradient, GradientLaws, MassScale, StepParams, StepReport, Stepper, Strength,
+};
 use crate::world::World;
 
 /// The critical step shrinks as Ec grows and masses fall: it is re-estimated every this
@@ -20,7 +20,9 @@ pub const DT_EVERY: u64 = 100;
 pub(super) struct State<'a> {
     pub scene: &'a Scene,
     pub mat: Material,
-    /// Per-particle loss rates (%/s) under an evaporation gradient; empty when uniform.
+    /// Evaporation gradient: its laws, and every free particle's loss rate (%/s; empty when
+    /// uniform). The step sets the particles' radii and laws from them (`step::gradient`).
+    gradient: Option<GradientLaws>,
     rates: Vec<f64>,
     /// Density at the start, to which uniform drying's mass factors are relative.
     rho0: f64,
@@ -58,6 +60,16 @@ pub(super) struct UniformState {
     pub scale: MassScale,
 }
 
+impl UniformState {
+    /// The values of a block step under a gradient, where nothing reads them.
+    pub const UNUSED: UniformState = UniformState {
+        s: f64::NAN,
+        ec: f64::NAN,
+        tn: f64::NAN,
+        scale: MassScale::ONE,
+    };
+}
+
 impl<'a> State<'a> {
     /// The state at the start of drying of `world`, a sample made to `spec`; under an
     /// evaporation gradient, gives its particles their own water content.
@@ -75,13 +87,13 @@ impl<'a> State<'a> {
                 .collect();
             let mean_s = s.iter().sum::<f64>() / n_free as f64;
             let c = rate / (1.0 + grad * mean_s);
-            world.particles.w = vec![mat.w0; world.particles.len()];
             s.iter().map(|&sk| c * (1.0 + grad * sk)).collect()
         } else {
             Vec::new()
         };
         State {
             scene,
+            gradient: (grad > 0.0).then(|| GradientLaws::new(scene)),
             rates,
             rho0: mat.density(mat.w0),
             v_bound: speed_bound(scene, spec.length.max(spec.height)),
@@ -103,11 +115,10 @@ impl<'a> State<'a> {
 
     /// Sets the water content to the world's clock, and the radii and masses that follow
     /// it. Uniform drying scales all masses alike, so one factor replaces per-particle
-    /// updates.
+    /// updates; under a gradient the step sets each particle's own (`step::gradient`).
     pub fn follow_clock(&mut self, world: &mut World) -> Conditions {
         self.w = self.w_at(world.time);
-        if !self.rates.is_empty() {
-            self.update_particles_for_gradient(world);
+        if self.gradient.is_some() {
             return Conditions {
                 uniform: None,
                 scale: MassScale::ONE,
@@ -127,8 +138,21 @@ impl<'a> State<'a> {
         }
     }
 
-    fn strength(&self, now: Conditions) -> Strength<'_> {
-        now.uniform.unwrap_or(Strength::PerParticle(&self.mat))
+    /// The bonds' laws of a step at `time`.
+    fn strength(&self, now: Conditions, time: f64) -> Strength<'_> {
+        now.uniform
+            .or_else(|| self.gradient_at(time).map(Strength::Gradient))
+            .expect("uniform drying or a gradient")
+    }
+
+    /// Under an evaporation gradient, its laws at `time` (`None`: uniform drying).
+    pub fn gradient_at(&self, time: f64) -> Option<Gradient<'_>> {
+        let laws = self.gradient.as_ref()?;
+        Some(Gradient {
+            laws,
+            rates: &self.rates,
+            time,
+        })
     }
 
     /// Whether the step `step`, at water content `w`, has something to do before it other
@@ -142,8 +166,9 @@ impl<'a> State<'a> {
         if world.step.is_multiple_of(DT_EVERY) || stepper.rebuilds != self.last_rebuilds {
             stepper.ensure_neighbours(world);
             self.last_rebuilds = stepper.rebuilds;
-            self.dt = self.scene.numerics.dt_safety
-                * stepper.critical_dt(world, self.strength(now), now.scale);
+            let strength = self.strength(now, world.time);
+            self.dt =
+                self.scene.numerics.dt_safety * stepper.critical_dt(world, strength, now.scale);
             self.dt_min = self.dt_min.min(self.dt);
             self.dt_max = self.dt_max.max(self.dt);
         }
@@ -165,7 +190,7 @@ impl<'a> State<'a> {
         let params = StepParams {
             dt: self.dt,
             damping: self.scene.numerics.damping,
-            strength: self.strength(now),
+            strength: self.strength(now, world.time),
             v_bound: self.v_bound,
             scale: now.scale,
             next_radius_factor,
@@ -194,49 +219,14 @@ impl<'a> State<'a> {
         }
     }
 
-    /// What every step of a block of uniform drying shares (`planner`).
-    pub fn block_common(&self) -> BlockCommon {
+    /// What every step of a block shares (`planner`).
+    pub fn block_common(&self) -> BlockCommon<'_> {
         BlockCommon {
             dt: self.dt,
             damping: self.scene.numerics.damping,
             v_bound: self.v_bound,
+            gradient: self.gradient.as_ref().map(|g| (g, &self.rates[..])),
         }
-    }
-
-    /// Evaporation gradient: each particle's water content, radius and masses at the
-    /// world's time.
-    fn update_particles_for_gradient(&mut self, world: &mut World) {
-        let mat = &self.mat;
-        let parts = &mut world.particles;
-        let (ms, g) = (
-            self.scene.numerics.mass_scaling,
-            self.scene.numerics.gravity,
-        );
-        // In parallel: two exponentials per particle per step make this loop as long
-        // as the contact kernel. Each particle's values depend on its own inputs only.
-        let time = world.time;
-        let n = self.rates.len();
-        self.rates
-            .par_iter()
-            .zip(&parts.r0[..n])
-            .zip(&mut parts.w[..n])
-            .zip(&mut parts.radius[..n])
-            .zip(&mut parts.inv_mass[..n])
-            .zip(&mut parts.inv_inertia[..n])
-            .zip(&mut parts.weight[..n])
-            .with_min_len(1024)
-            .for_each(
-                |((((((&rk, &r0), w), radius), inv_mass), inv_inertia), weight)| {
-                    let wk = mat.w0 - rk * time;
-                    let r = r0 * mat.radius_factor(wk);
-                    let m = mat.density(wk) * std::f64::consts::PI * r * r;
-                    *w = wk;
-                    *radius = r;
-                    *inv_mass = 1.0 / (m * ms);
-                    *inv_inertia = 2.0 / (m * r * r * ms);
-                    *weight = m * g;
-                },
-            );
     }
 }
 

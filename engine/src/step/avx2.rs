@@ -20,7 +20,7 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use glam::DVec2;
 
-use super::{Interface, Kinematics, LinkLoad, MotionContext, kernels};
+use super::{GradientLaws, Interface, Kinematics, LinkLoad, MotionContext, kernels};
 use crate::lanes::{LaneMask, Lanes};
 use crate::world::Contact;
 
@@ -57,7 +57,7 @@ pub(super) fn contact_kernel<S>(
     strength: &S,
 ) -> (u32, Option<usize>)
 where
-    S: Fn(&Contact) -> (f64, f64),
+    S: kernels::BondLaws,
 {
     assert!(cpu_has_avx2(), "the vector kernels need AVX2");
     // SAFETY: the CPU has AVX2 (checked above), the one requirement.
@@ -74,7 +74,7 @@ fn contacts4<S>(
     strength: &S,
 ) -> (u32, Option<usize>)
 where
-    S: Fn(&Contact) -> (f64, f64),
+    S: kernels::BondLaws,
 {
     kernels::contact_kernel::<F64x4, S>(kin, contacts, force, dt, mats, strength)
 }
@@ -84,6 +84,7 @@ where
 ///
 /// # Panics
 /// If the CPU lacks AVX2 (check [`lanes`] first).
+#[allow(clippy::too_many_arguments)]
 pub(super) fn integrate_chunk(
     ctx: &MotionContext,
     base: usize,
@@ -91,13 +92,15 @@ pub(super) fn integrate_chunk(
     pos: &mut [DVec2],
     vel: &mut [DVec2],
     omega: &mut [f64],
-    radius: &[f64],
+    radius: &mut [f64],
+    factor: &mut [DVec2],
 ) -> (f64, f64, Option<(u32, f64)>) {
     assert!(cpu_has_avx2(), "the vector integration needs AVX2");
     // SAFETY: the CPU has AVX2 (checked above), the one requirement.
-    unsafe { integrate4(ctx, base, force, pos, vel, omega, radius) }
+    unsafe { integrate4(ctx, base, force, pos, vel, omega, radius, factor) }
 }
 
+#[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2")]
 fn integrate4(
     ctx: &MotionContext,
@@ -106,9 +109,40 @@ fn integrate4(
     pos: &mut [DVec2],
     vel: &mut [DVec2],
     omega: &mut [f64],
-    radius: &[f64],
+    radius: &mut [f64],
+    factor: &mut [DVec2],
 ) -> (f64, f64, Option<(u32, f64)>) {
-    ctx.integrate_lanes::<F64x4>(base, force, pos, vel, omega, radius)
+    ctx.integrate_lanes::<F64x4>(base, force, pos, vel, omega, radius, factor)
+}
+
+/// `GradientLaws::set_particles` from particle 0, four particles at a time: the same bits as
+/// on one.
+///
+/// # Panics
+/// If the CPU lacks AVX2 (check [`lanes`] first).
+pub(super) fn set_gradient_particles(
+    laws: &GradientLaws,
+    time: f64,
+    rates: &[f64],
+    r0: &[f64],
+    radius: &mut [f64],
+    factor: &mut [DVec2],
+) {
+    assert!(cpu_has_avx2(), "the vector kernels need AVX2");
+    // SAFETY: the CPU has AVX2 (checked above), the one requirement.
+    unsafe { set_gradient4(laws, time, rates, r0, radius, factor) }
+}
+
+#[target_feature(enable = "avx2")]
+fn set_gradient4(
+    laws: &GradientLaws,
+    time: f64,
+    rates: &[f64],
+    r0: &[f64],
+    radius: &mut [f64],
+    factor: &mut [DVec2],
+) {
+    laws.set_particles::<F64x4>(time, 0, rates, r0, radius, factor);
 }
 
 /// Four f64 lanes, lane 0 lowest.
@@ -387,6 +421,21 @@ impl Lanes for F64x4 {
     fn keep(self, mask: M4) -> Self {
         F64x4(avx!(_mm256_and_pd(self.0, mask.0)))
     }
+    /// k + 1.5 * 2^52 holds k in the low bits of its significand (its exponent is that of
+    /// 2^52 for |k| < 2^51), so the difference of the two bit patterns is k as an integer;
+    /// k + 1023 shifted into the exponent field is 2^k.
+    #[inline(always)]
+    fn exp2i(self) -> Self {
+        avx!({
+            let shift = _mm256_set1_pd(6_755_399_441_055_744.0);
+            let k = _mm256_sub_epi64(
+                _mm256_castpd_si256(_mm256_add_pd(self.0, shift)),
+                _mm256_castpd_si256(shift),
+            );
+            let e = _mm256_slli_epi64::<52>(_mm256_add_epi64(k, _mm256_set1_epi64x(1023)));
+            F64x4(_mm256_castsi256_pd(e))
+        })
+    }
 }
 
 #[cfg(test)]
@@ -398,7 +447,7 @@ mod tests {
     //! multiple of the lanes.
     use super::*;
     use crate::rng::Rng;
-    use crate::step::MassScale;
+    use crate::step::{Gradient, GradientStep, MassScale};
     use crate::world::{BONDED, BROKEN, NEVER, Particles};
 
     /// `n` particles 1 mm apart in a row of rows, jittered so that neighbours overlap,
@@ -493,31 +542,19 @@ mod tests {
             // Stiff enough that some bonds break, weak enough that some hold.
             let ec = 2.0e6 + 4.0e6 * rng.uniform();
             let tn = 0.5 + rng.uniform();
-            let strength = |c: &Contact| (ec * (1.0 + 1e-3 * c.i as f64), tn);
-            let (mut a, mut b) = (cs.clone(), cs.clone());
-            let (mut fa, mut fb) = (
-                vec![LinkLoad::default(); a.len()],
-                vec![LinkLoad::default(); b.len()],
-            );
-            let ra =
-                kernels::contact_kernel::<f64, _>(&kin, &mut a, &mut fa, 1e-5, mats, &strength);
-            let rb = contact_kernel(&kin, &mut b, &mut fb, 1e-5, mats, &strength);
-            assert_eq!(ra, rb, "breaks and first overlap, round {round}");
-            for (k, ((ca, cb), (la, lb))) in a.iter().zip(&b).zip(fa.iter().zip(&fb)).enumerate() {
-                assert_eq!(ca.state, cb.state, "state of contact {k}, round {round}");
-                for (x, y) in [
-                    (ca.fnorm, cb.fnorm),
-                    (ca.fs, cb.fs),
-                    (la.f.x, lb.f.x),
-                    (la.f.y, lb.f.y),
-                    (la.fs, lb.fs),
-                ] {
-                    assert!(
-                        same_bits(x, y),
-                        "contact {k}, round {round}: {x:e} against {y:e}"
-                    );
-                }
-            }
+            let ra = if round % 2 == 0 {
+                let strength = |c: &Contact| (ec * (1.0 + 1e-3 * c.i as f64), tn);
+                compare_kernels(&kin, &cs, mats, &strength, round)
+            } else {
+                // The gradient's bond laws (Ec 0.5 + 200.3 h_i h_j MPa: 2-6 MPa for these
+                // factors; Tn 150.6 g_i g_j N), from drawn law factors.
+                let laws = GradientLaws::new(&crate::scene::Scene::default());
+                let factor: Vec<DVec2> = (0..parts.len())
+                    .map(|_| DVec2::new(0.1 + 0.07 * rng.uniform(), 0.07 + 0.03 * rng.uniform()))
+                    .collect();
+                let bonds = laws.bonds(&factor, &parts.is_base);
+                compare_kernels(&kin, &cs, mats, &bonds, round)
+            };
             seen.0 += ra.0;
             seen.1 += usize::from(ra.1.is_some());
         }
@@ -526,6 +563,75 @@ mod tests {
             seen.0 > 20 && seen.1 > 3,
             "breaks and overlaps seen: {seen:?}"
         );
+    }
+
+    /// Runs the contact kernel on one lane and on four, and asserts the same bits.
+    fn compare_kernels<S: kernels::BondLaws>(
+        kin: &Kinematics,
+        cs: &[Contact],
+        mats: Interface,
+        strength: &S,
+        round: usize,
+    ) -> (u32, Option<usize>) {
+        let (mut a, mut b) = (cs.to_vec(), cs.to_vec());
+        let (mut fa, mut fb) = (
+            vec![LinkLoad::default(); a.len()],
+            vec![LinkLoad::default(); b.len()],
+        );
+        let ra = kernels::contact_kernel::<f64, _>(kin, &mut a, &mut fa, 1e-5, mats, strength);
+        let rb = contact_kernel(kin, &mut b, &mut fb, 1e-5, mats, strength);
+        assert_eq!(ra, rb, "breaks and first overlap, round {round}");
+        for (k, ((ca, cb), (la, lb))) in a.iter().zip(&b).zip(fa.iter().zip(&fb)).enumerate() {
+            assert_eq!(ca.state, cb.state, "state of contact {k}, round {round}");
+            for (x, y) in [
+                (ca.fnorm, cb.fnorm),
+                (ca.fs, cb.fs),
+                (la.f.x, lb.f.x),
+                (la.f.y, lb.f.y),
+                (la.fs, lb.fs),
+            ] {
+                assert!(
+                    same_bits(x, y),
+                    "contact {k}, round {round}: {x:e} against {y:e}"
+                );
+            }
+        }
+        ra
+    }
+
+    #[target_feature(enable = "avx2")]
+    fn exp4(x: [f64; 4]) -> [f64; 4] {
+        let mut y = [0.0; 4];
+        crate::lanes::exp(F64x4::load(&x)).store(&mut y);
+        y
+    }
+
+    #[test]
+    fn four_lane_exp_gives_the_scalar_bits() {
+        if !cpu_has_avx2() {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        }
+        let mut rng = Rng::new(5);
+        for k in 0..50_000 {
+            // Mostly the drying's arguments; every fifth group has a lane outside the range.
+            let mut x = [0.0; 4].map(|_| -12.0 + 14.0 * rng.uniform());
+            if k % 5 == 0 {
+                x[k % 4] = [-745.0, 705.0, f64::NAN, -1e4][k % 4];
+            }
+            // SAFETY: the CPU has AVX2 (checked above).
+            let y = unsafe { exp4(x) };
+            for l in 0..4 {
+                let one = crate::lanes::exp::<f64>(x[l]);
+                assert!(
+                    same_bits(y[l], one) || (one.is_nan() && y[l].is_nan()),
+                    "exp({:e}): {:e} against {:e}",
+                    x[l],
+                    y[l],
+                    one
+                );
+            }
+        }
     }
 
     fn integration_gives_the_scalar_bits() {
@@ -550,9 +656,8 @@ mod tests {
                 d: 1.0,
             };
             let mut loads = vec![LinkLoad::default(); cs.len()];
-            kernels::contact_kernel::<f64, _>(&kin, &mut cs, &mut loads, 1e-5, mats, &|_| {
-                (4e6, 1.0)
-            });
+            let uniform = kernels::UniformLaws { ec: 4e6, tn: 1.0 };
+            kernels::contact_kernel::<f64, _>(&kin, &mut cs, &mut loads, 1e-5, mats, &uniform);
             // The per-particle ranges of the force sums, as `Stepper::rebuild` makes them.
             let (mut i_start, mut j_start) = (vec![0u32; n + 1], vec![0u32; n + 1]);
             for c in &cs {
@@ -590,6 +695,8 @@ mod tests {
                     |p| *p * 0.999,
                 )
                 .collect();
+            let laws = GradientLaws::new(&crate::scene::Scene::default());
+            let rates: Vec<f64> = (0..n).map(|_| 0.4 + 0.2 * rng.uniform()).collect();
             let ctx = MotionContext {
                 dt: 1e-5,
                 alpha: 0.7,
@@ -605,7 +712,17 @@ mod tests {
                 ext_torque: &ext_torque,
                 pos_at_build: &at_build,
                 r0: &parts.r0,
-                next_radius_factor: None,
+                // Every third round dries under a gradient: masses from each particle's w,
+                // and the next step's radii and law factors written after the integration.
+                next_radius_factor: (round % 3 == 1).then_some(0.97),
+                gradient: (round % 3 == 2).then_some(GradientStep {
+                    now: Gradient {
+                        laws: &laws,
+                        rates: &rates,
+                        time: 20.0,
+                    },
+                    next_time: 20.0 + 1e-5,
+                }),
                 inv_mass: &parts.inv_mass,
                 inv_inertia: &parts.inv_inertia,
                 weight: &parts.weight,
@@ -618,13 +735,16 @@ mod tests {
             let (mut pa, mut va, mut oa) =
                 (parts.pos.clone(), parts.vel.clone(), parts.omega.clone());
             let (mut pb, mut vb, mut ob) = (pa.clone(), va.clone(), oa.clone());
+            let (mut radius_a, mut radius_b) = (parts.radius.clone(), parts.radius.clone());
+            let (mut factor_a, mut factor_b) = (vec![DVec2::ONE; n], vec![DVec2::ONE; n]);
             let ra = ctx.integrate_lanes::<f64>(
                 base,
                 &loads,
                 &mut pa[base..],
                 &mut va[base..],
                 &mut oa[base..],
-                &parts.radius[base..],
+                &mut radius_a[base..],
+                &mut factor_a[base..],
             );
             let rb = integrate_chunk(
                 &ctx,
@@ -633,7 +753,8 @@ mod tests {
                 &mut pb[base..],
                 &mut vb[base..],
                 &mut ob[base..],
-                &parts.radius[base..],
+                &mut radius_b[base..],
+                &mut factor_b[base..],
             );
             assert!(
                 same_bits(ra.0, rb.0) && same_bits(ra.1, rb.1),
@@ -661,6 +782,9 @@ mod tests {
                     (va[k].x, vb[k].x),
                     (va[k].y, vb[k].y),
                     (oa[k], ob[k]),
+                    (radius_a[k], radius_b[k]),
+                    (factor_a[k].x, factor_b[k].x),
+                    (factor_a[k].y, factor_b[k].y),
                 ] {
                     assert!(
                         same_bits(x, y),

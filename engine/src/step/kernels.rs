@@ -14,6 +14,38 @@ use crate::lanes::{LaneMask, Lanes, most};
 use crate::law::bond_law;
 use crate::world::{BONDED, BROKEN, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK};
 
+/// Ec (Pa) and Tn (N, soil-soil) of the contacts the kernel takes at once.
+pub(super) trait BondLaws {
+    /// The laws of contacts `cs` (the first N), whose particles are `ii` and `jj`, and which
+    /// are soil-base where `soil_base` is true.
+    fn laws<L: Lanes>(&self, cs: &[Contact], ii: L::Idx, jj: L::Idx, soil_base: L::Mask) -> (L, L);
+}
+
+/// One Ec and Tn for every bond: uniform drying.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct UniformLaws {
+    pub ec: f64,
+    pub tn: f64,
+}
+
+impl BondLaws for UniformLaws {
+    #[inline(always)]
+    fn laws<L: Lanes>(&self, _: &[Contact], _: L::Idx, _: L::Idx, _: L::Mask) -> (L, L) {
+        (L::splat(self.ec), L::splat(self.tn))
+    }
+}
+
+/// Any law of one contact at a time (the tests draw their own).
+impl<F: Fn(&Contact) -> (f64, f64)> BondLaws for F {
+    #[inline(always)]
+    fn laws<L: Lanes>(&self, cs: &[Contact], _: L::Idx, _: L::Idx, _: L::Mask) -> (L, L) {
+        L::from_fn2(
+            #[inline(always)]
+            |l| self(&cs[l]),
+        )
+    }
+}
+
 /// The force-displacement law on a run of contacts, N at a time and the rest one at a time;
 /// `strength` gives (Ec, Tn) of a contact. Returns the breaks and the index (in `contacts`)
 /// of the first contact whose particles overlap by more than half the smaller radius.
@@ -27,7 +59,7 @@ pub(super) fn contact_kernel<L: Lanes, S>(
     strength: &S,
 ) -> (u32, Option<usize>)
 where
-    S: Fn(&Contact) -> (f64, f64),
+    S: BondLaws,
 {
     let len = contacts.len().min(force.len());
     let full = len - len % L::N;
@@ -78,7 +110,7 @@ fn contacts_at<L: Lanes, S>(
     breaks: &mut u32,
     overlap: &mut Option<usize>,
 ) where
-    S: Fn(&Contact) -> (f64, f64),
+    S: BondLaws,
 {
     // All four arrays cut to one length, so that the checks of i and j below let the
     // compiler drop the bounds checks of the loads.
@@ -140,14 +172,11 @@ fn contacts_at<L: Lanes, S>(
     let spin = L::gather(omega, ii) * ri + L::gather(omega, jj) * rj;
     let vt = ((vjx - vix) * tx + (vjy - viy) * ty) - spin;
 
-    let (ec, tn) = L::from_fn2(
-        #[inline(always)]
-        |l| strength(&cs[l]),
-    );
     let soil_base = L::mask_from_fn(
         #[inline(always)]
         |l| cs[l].soil_base,
     );
+    let (ec, tn) = strength.laws::<L>(cs, ii, jj, soil_base);
     let tn = L::select(soil_base, L::splat(mats.d) * tn, tn);
     let mu = L::select(soil_base, L::splat(mats.mu_base), L::splat(mats.mu_soil));
     // kn_ball_ball: 2 min(R) Ec / (R_i + R_j).
@@ -207,9 +236,11 @@ fn contacts_at<L: Lanes, S>(
 
 impl MotionContext<'_> {
     /// Integrates the free particles `base..base + pos.len()` (their positions, velocities,
-    /// spins and radii are the slices given), N at a time and the rest one at a time.
-    /// Returns the chunk's largest squared displacement since the last rebuild, largest
-    /// squared speed, and first particle beyond the bound.
+    /// spins, radii and law factors are the slices given), N at a time and the rest one at a
+    /// time; then sets their radii (and under a gradient their law factors) for the next
+    /// step (`fastest_integrate_chunk`). Returns the chunk's largest squared displacement
+    /// since the last rebuild, largest squared speed, and first particle beyond the bound.
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     pub(super) fn integrate_lanes<L: Lanes>(
         &self,
@@ -218,7 +249,8 @@ impl MotionContext<'_> {
         pos: &mut [DVec2],
         vel: &mut [DVec2],
         omega: &mut [f64],
-        radius: &[f64],
+        radius: &mut [f64],
+        factor: &mut [DVec2],
     ) -> (f64, f64, Option<(u32, f64)>) {
         let len = pos.len();
         let full = len - len % L::N;
@@ -226,16 +258,26 @@ impl MotionContext<'_> {
         let mut fault = None;
         for k in (0..full).step_by(L::N) {
             let (d, v) =
-                self.particles_at::<L>(base, k, force, pos, vel, omega, radius, &mut fault);
+                self.particles_at::<L>(base, k, force, pos, vel, omega, &*radius, &mut fault);
             max_disp2 = d.max(max_disp2);
             max_v2 = v.max(max_v2);
         }
         let (mut tail_disp2, mut tail_v2) = (0.0f64, 0.0f64);
         for k in full..len {
             let (d, v) =
-                self.particles_at::<f64>(base, k, force, pos, vel, omega, radius, &mut fault);
+                self.particles_at::<f64>(base, k, force, pos, vel, omega, &*radius, &mut fault);
             tail_disp2 = d.max(tail_disp2);
             tail_v2 = v.max(tail_v2);
+        }
+        if let Some(s) = self.next_radius_factor {
+            let r0 = &self.r0[base..base + radius.len()];
+            for (r, &r0) in radius.iter_mut().zip(r0) {
+                *r = r0 * s;
+            }
+        }
+        if let Some(g) = &self.gradient {
+            let (laws, rates) = (g.now.laws, g.now.rates);
+            laws.set_particles::<L>(g.next_time, base, rates, self.r0, radius, factor);
         }
         // A maximum does not depend on the order of its terms.
         (most(max_disp2, tail_disp2), most(max_v2, tail_v2), fault)
@@ -268,9 +310,23 @@ impl MotionContext<'_> {
             },
         );
         let s = self.scale;
+        // Uniform drying scales the stored masses; under a gradient they follow the
+        // particle's own w and radius at this step.
+        let (neg_weight, inv_mass, inv_inertia) = match &self.gradient {
+            None => (
+                -L::load(&self.weight[r.clone()]) * L::splat(s.weight),
+                L::load(&self.inv_mass[r.clone()]) * L::splat(s.inv_mass),
+                L::load(&self.inv_inertia[r.clone()]) * L::splat(s.inv_inertia),
+            ),
+            Some(g) => {
+                let w = g.now.laws.w(L::load(&g.now.rates[q..]), g.now.time);
+                let (inv_mass, inv_inertia, weight) = g.now.laws.masses(w, L::load(&radius[k..]));
+                (-weight, inv_mass, inv_inertia)
+            }
+        };
         // f + (0, -weight * scale): the x component gets + 0.0 too (it turns -0 into +0).
         let mut fx = sx + L::splat(0.0);
-        let mut fy = sy + -L::load(&self.weight[r.clone()]) * L::splat(s.weight);
+        let mut fy = sy + neg_weight;
         // Both ends of a contact feel the torque -R fs (see `contacts_at`).
         let mut torque = -L::load(&radius[k..]) * shear_sum;
         if self.has_walls {
@@ -288,11 +344,11 @@ impl MotionContext<'_> {
             damp(fy, vy, alpha),
             damp(torque, om, alpha),
         );
-        let gain = L::load(&self.inv_mass[r.clone()]) * L::splat(s.inv_mass) * dt;
+        let gain = inv_mass * dt;
         let (vnx, vny) = (vx + fdx * gain, vy + fdy * gain);
         let (px, py) = L::load_xy(&pos[k..]);
         let (px, py) = (px + vnx * dt, py + vny * dt);
-        let spin_gain = L::load(&self.inv_inertia[r.clone()]) * L::splat(s.inv_inertia) * dt;
+        let spin_gain = inv_inertia * dt;
         L::store_xy(vnx, vny, &mut vel[k..]);
         L::store_xy(px, py, &mut pos[k..]);
         (om + td * spin_gain).store(&mut omega[k..]);

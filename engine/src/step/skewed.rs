@@ -43,8 +43,8 @@ use std::time::Instant;
 use glam::DVec2;
 
 use super::{
-    CONTACT_CHUNK, Interface, Kinematics, MassScale, MotionContext, PARTICLE_CHUNK, Stepper,
-    fastest_kernel, lowest_id,
+    CONTACT_CHUNK, Gradient, GradientLaws, GradientStep, Interface, Kinematics, MassScale,
+    MotionContext, PARTICLE_CHUNK, Stepper, fastest_kernel, kernels, lowest_id,
 };
 use crate::phases;
 use crate::world::{Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, STATE_MASK, World};
@@ -84,23 +84,28 @@ pub struct BlockStats {
     pub breaks_handed_over: u64,
 }
 
-/// What changes from one step of a block to the next under uniform drying.
+/// What changes from one step of a block to the next.
 #[derive(Debug, Clone, Copy)]
 pub struct BlockStep {
-    /// Bond stiffness Ec (Pa) and soil-soil strength Tn (N) at this step's water content.
+    /// Uniform drying: bond stiffness Ec (Pa) and soil-soil strength Tn (N) at this step's
+    /// water content, the factors on the stored masses, and the radius factor of the next
+    /// step (`StepParams::next_radius_factor`). Not read under a gradient.
     pub ec: f64,
     pub tn: f64,
     pub scale: MassScale,
-    /// The radius factor of the next step (`StepParams::next_radius_factor`).
     pub next_radius_factor: f64,
+    /// The step's time, s (under a gradient, the particles' own laws follow it).
+    pub time: f64,
 }
 
 /// What every step of a block shares.
 #[derive(Debug, Clone, Copy)]
-pub struct BlockCommon {
+pub struct BlockCommon<'a> {
     pub dt: f64,
     pub damping: f64,
     pub v_bound: f64,
+    /// Evaporation gradient: its laws and every free particle's loss rate (`None`: uniform).
+    pub gradient: Option<(&'a GradientLaws, &'a [f64])>,
 }
 
 /// A bond that broke at step `step` of a block (not its last): the contact as the step
@@ -134,27 +139,30 @@ pub(super) struct Snapshot {
     vel: Vec<DVec2>,
     omega: Vec<f64>,
     radius: Vec<f64>,
+    law_factor: Vec<DVec2>,
     contacts: Vec<Contact>,
 }
 
 impl Snapshot {
-    fn take(&mut self, world: &World) {
+    fn take(&mut self, world: &World, law_factor: &[DVec2]) {
         let p = &world.particles;
         let n = p.n_free;
         copy_into(&mut self.pos, &p.pos[..n]);
         copy_into(&mut self.vel, &p.vel[..n]);
         copy_into(&mut self.omega, &p.omega[..n]);
         copy_into(&mut self.radius, &p.radius[..n]);
+        copy_into(&mut self.law_factor, &law_factor[..n]);
         copy_into(&mut self.contacts, &world.contacts);
     }
 
-    fn restore(&self, world: &mut World) {
+    fn restore(&self, world: &mut World, law_factor: &mut [DVec2]) {
         let p = &mut world.particles;
         let n = p.n_free;
         p.pos[..n].copy_from_slice(&self.pos);
         p.vel[..n].copy_from_slice(&self.vel);
         p.omega[..n].copy_from_slice(&self.omega);
         p.radius[..n].copy_from_slice(&self.radius);
+        law_factor[..n].copy_from_slice(&self.law_factor);
         world.contacts.copy_from_slice(&self.contacts);
     }
 }
@@ -203,8 +211,8 @@ impl Stepper {
         }
     }
 
-    /// Takes `steps.len()` steps of uniform drying (at most `block_steps`) in tiles, on the
-    /// current rayon pool; see the module comment. Bonds that break before the last step are
+    /// Takes `steps.len()` steps of drying (at most `block_steps`) in tiles, on the current
+    /// rayon pool; see the module comment. Bonds that break before the last step are
     /// appended to `broke`, by step and then in contact order (the order `run` logs them
     /// in after plain steps).
     pub fn step_block(
@@ -221,7 +229,12 @@ impl Stepper {
             self.block_steps(world)
         );
         let t0 = Instant::now();
-        self.snapshot.take(world);
+        if let Some((laws, rates)) = common.gradient {
+            let time = steps[0].time;
+            self.fill_gradient(world, &super::Gradient { laws, rates, time });
+        }
+        self.law_factor.resize(world.particles.len(), DVec2::ONE);
+        self.snapshot.take(world, &self.law_factor);
         let broke_before = broke.len();
         self.found.clear();
         self.found.resize(steps.len(), StepFound::default());
@@ -237,7 +250,7 @@ impl Stepper {
         });
         self.stats.blocks_s += t0.elapsed().as_secs_f64();
         if let Some((s, _)) = stop {
-            self.snapshot.restore(world);
+            self.snapshot.restore(world, &mut self.law_factor);
             broke.truncate(broke_before);
             self.block_stats.undone += 1;
             return BlockOutcome::Undone { plain_steps: s + 1 };
@@ -252,6 +265,10 @@ impl Stepper {
         }
         world.step += steps.len() as u64;
         self.stats.steps += steps.len() as u64;
+        if common.gradient.is_some() {
+            // The block's last integration set the radii and law factors of this time.
+            self.gradient_time = Some(steps[last].time + common.dt);
+        }
         if self.found[last].max_disp2 > half_skin * half_skin {
             self.needs_rebuild = true;
         }
@@ -322,14 +339,26 @@ impl Stepper {
             .map(|step| MotionContext {
                 dt: common.dt,
                 alpha: common.damping,
-                scale: step.scale,
+                scale: if common.gradient.is_some() {
+                    MassScale::ONE
+                } else {
+                    step.scale
+                },
                 bound2: common.v_bound * common.v_bound,
                 has_walls: false,
                 ext_force: &[],
                 ext_torque: &[],
                 pos_at_build: &self.pos_at_build,
                 r0: &parts.r0,
-                next_radius_factor: Some(step.next_radius_factor),
+                next_radius_factor: common.gradient.is_none().then_some(step.next_radius_factor),
+                gradient: common.gradient.map(|(laws, rates)| GradientStep {
+                    now: Gradient {
+                        laws,
+                        rates,
+                        time: step.time,
+                    },
+                    next_time: step.time + common.dt,
+                }),
                 inv_mass: &parts.inv_mass,
                 inv_inertia: &parts.inv_inertia,
                 weight: &parts.weight,
@@ -348,18 +377,20 @@ impl Stepper {
         } else {
             (PARTICLE_CHUNK, CONTACT_CHUNK)
         };
+        let is_base = &parts.is_base[..];
         phases::phase_pairs(
             (
                 &mut parts.pos,
                 &mut parts.vel,
                 &mut parts.omega,
                 &mut parts.radius,
+                &mut self.law_factor,
             ),
             particle_chunk,
             (contacts, &mut self.force[..n_contacts]),
             contact_chunk,
             &self.stages,
-            |(pos, vel, omega, radius), r, (cs, out), k| {
+            |(pos, vel, omega, radius, factor), r, (cs, out), k| {
                 let s = stage_step[k];
                 // Bonds that broke at the step before: this is the last moment their
                 // particles are where that step left them. The counts of the earlier stages
@@ -379,9 +410,19 @@ impl Stepper {
                     omega,
                     radius,
                 };
-                let (ec, tn) = (steps[s].ec, steps[s].tn);
-                let (breaks, overlap) =
-                    fastest_kernel(&kin, cs, out, common.dt, mats, &|_| (ec, tn));
+                let (breaks, overlap) = match common.gradient {
+                    None => {
+                        let laws = kernels::UniformLaws {
+                            ec: steps[s].ec,
+                            tn: steps[s].tn,
+                        };
+                        fastest_kernel(&kin, cs, out, common.dt, mats, &laws)
+                    }
+                    Some((laws, _)) => {
+                        let bonds = laws.bonds(factor, is_base);
+                        fastest_kernel(&kin, cs, out, common.dt, mats, &bonds)
+                    }
+                };
                 let mut f = found.lock().expect("no panic holds the lock");
                 let f = &mut f[s];
                 f.breaks += breaks;
@@ -390,10 +431,10 @@ impl Stepper {
                     f.first_overlap = Some(f.first_overlap.map_or(o, |x| x.min(o)));
                 }
             },
-            |(_, force), r, (pos, vel, omega, radius), k| {
+            |(_, force), r, (pos, vel, omega, radius, factor), k| {
                 let s = stage_step[k];
-                let (disp2, _, fault) =
-                    ctxs[s].fastest_integrate_chunk(r.start, force, pos, vel, omega, radius);
+                let (disp2, _, fault) = ctxs[s]
+                    .fastest_integrate_chunk(r.start, force, pos, vel, omega, radius, factor);
                 let mut f = found.lock().expect("no panic holds the lock");
                 let f = &mut f[s];
                 f.max_disp2 = f.max_disp2.max(disp2);

@@ -1,0 +1,287 @@
+//! Drying under an evaporation gradient, inside the step's kernels.
+//!
+//! Each free particle k loses water at its own rate: w_k(t) = w0 - rate_k t (`drying::state`
+//! draws the rates). Its radius (Eq. 8), its masses (Eq. 11) and the laws of its bonds (Eqs.
+//! 15-16, at the mean w of the two particles) follow its w, so they change every step for
+//! every particle. Until engine 0.4.0 a pass of their own set w, radius and masses before
+//! each step, and every contact evaluated two exponentials at its bond's w: a gradient case
+//! cost 2.3-2.8x a uniform one (docs/PERFORMANCE.md). Now:
+//!
+//! - **The next step's values are written by the integration**, as uniform drying writes its
+//!   radii (`StepParams::next_radius_factor`): once the integration has used a particle's
+//!   radius, it writes the radius and the law factors (below) of the next step's time, while
+//!   the particle is in that core's cache. So no pass of its own, and time-skewed blocks
+//!   (`skewed`) run under a gradient as under uniform drying.
+//! - **The masses are computed where they are used**, in the integration, from the step's w
+//!   and radius (three divisions a particle), instead of being stored and read back.
+//! - **One exponential per particle and law, not per bond.** A law offset + scale e^(-c w)
+//!   at a bond's w = (w_i + w_j) / 2 has e^(-c w) = e^(-c w_i / 2) e^(-c w_j / 2): each
+//!   particle carries h = e^(-c w / 2) of both laws (`Stepper::law_factor`), and a bond
+//!   multiplies its two particles' factors (a soil-base bond, whose w is its soil
+//!   particle's, squares that one's). Equal in real arithmetic; in floating point the two
+//!   forms differ by a few units in the last place, which is why engine 0.4.0's gradient
+//!   dryings differ in their bits from 0.3.1's. Uniform drying is untouched: its bits are
+//!   0.3.1's.
+//! - **The exponentials are the project's own** (`lanes::exp`), on the kernels' lanes.
+//!
+//! Every value is computed by the functions below, on any lane type, from the particle's
+//! rate and the step's time alone: the integration's next-step values, the stepper's fill
+//! at the start (`Stepper::fill_gradient`) and the micro-crack log's radii and water
+//! contents of a past step are the same bits.
+
+use glam::DVec2;
+
+use super::kernels::BondLaws;
+use crate::lanes::{LaneMask, Lanes, exp};
+use crate::scene::Scene;
+use crate::world::Contact;
+
+/// The constants of a gradient drying's per-particle laws, from its scene.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GradientLaws {
+    w0: f64,
+    /// alpha / (w0 - wf): Eq. 8 is R / R0 = exp(-shrink (w0 - w)).
+    shrink: f64,
+    /// Eq. 11 with x = w / 100: rho = (1 + x) / (solid + x / rho_w), solid = 1 / (Gs rho_w).
+    solid: f64,
+    mass_scaling: f64,
+    gravity: f64,
+    /// Eq. 16 (Ec in MPa) and Eq. 15 (Tn in N): offset + scale e^(-rate w).
+    ec_offset: f64,
+    ec_scale: f64,
+    ec_half_rate: f64,
+    tn_offset: f64,
+    tn_scale: f64,
+    tn_half_rate: f64,
+}
+
+/// 1 / rho_w, m^3/kg.
+const INV_RHO_WATER: f64 = 1.0 / crate::laws::RHO_WATER;
+
+impl GradientLaws {
+    pub fn new(scene: &Scene) -> Self {
+        let d = &scene.drying;
+        let (ec, tn) = (&scene.laws.ec, &scene.laws.tn);
+        GradientLaws {
+            w0: d.w_initial_pct,
+            shrink: scene.alpha() / (d.w_initial_pct - d.w_final_pct),
+            solid: 1.0 / (d.specific_gravity * crate::laws::RHO_WATER),
+            mass_scaling: scene.numerics.mass_scaling,
+            gravity: scene.numerics.gravity,
+            ec_offset: ec.offset,
+            ec_scale: ec.scale,
+            ec_half_rate: 0.5 * ec.rate,
+            tn_offset: tn.offset,
+            tn_scale: tn.scale,
+            tn_half_rate: 0.5 * tn.rate,
+        }
+    }
+
+    /// Water content (%) of particles losing `rate` %/s, at `time`.
+    #[inline(always)]
+    pub(crate) fn w<L: Lanes>(&self, rate: L, time: f64) -> L {
+        L::splat(self.w0) - rate * L::splat(time)
+    }
+
+    /// Eq. 8: R / R0 at water content `w`.
+    #[inline(always)]
+    pub(crate) fn radius_factor<L: Lanes>(&self, w: L) -> L {
+        exp(L::splat(-self.shrink) * (L::splat(self.w0) - w))
+    }
+
+    /// The law factors (h of Ec's law, h of Tn's) at water content `w`: e^(-c w / 2).
+    #[inline(always)]
+    fn law_factors<L: Lanes>(&self, w: L) -> (L, L) {
+        (
+            exp(L::splat(-self.ec_half_rate) * w),
+            exp(L::splat(-self.tn_half_rate) * w),
+        )
+    }
+
+    /// Inverse inertial mass, inverse moment of inertia and weight of disks of unit
+    /// thickness with water content `w` and radius `r` (Eq. 11; m = rho pi r^2, I = m r^2 / 2;
+    /// the inertial masses scaled, the weight not), as `Particles::set_masses` has them.
+    /// Two divisions, not three: with d = 1 / (m r^2), 1 / m = d r^2 and 2 / (m r^2) = 2 d.
+    #[inline(always)]
+    pub(super) fn masses<L: Lanes>(&self, w: L, r: L) -> (L, L, L) {
+        let x = w * L::splat(0.01);
+        let rho = (L::splat(1.0) + x) / (L::splat(self.solid) + x * L::splat(INV_RHO_WATER));
+        let r2 = r * r;
+        let m = rho * L::splat(std::f64::consts::PI) * r2;
+        let d = L::splat(1.0) / (m * L::splat(self.mass_scaling) * r2);
+        (d * r2, L::splat(2.0) * d, m * L::splat(self.gravity))
+    }
+
+    /// Ec (Pa) and Tn (N) of a bond whose two particles have the law factors `a` and `b`
+    /// (x: Ec's, y: Tn's).
+    #[inline(always)]
+    pub(super) fn laws_of(&self, a: DVec2, b: DVec2) -> (f64, f64) {
+        (
+            (self.ec_offset + self.ec_scale * (a.x * b.x)) * 1.0e6,
+            self.tn_offset + self.tn_scale * (a.y * b.y),
+        )
+    }
+
+    /// Ec and Tn of contact `c`: at the mean w of its particles, or its soil particle's for
+    /// a soil-base contact.
+    #[inline(always)]
+    pub(super) fn bond(&self, factor: &[DVec2], is_base: &[bool], c: &Contact) -> (f64, f64) {
+        let (i, j) = (c.i as usize, c.j as usize);
+        let (fi, fj) = (factor[i], factor[j]);
+        if c.soil_base {
+            let soil = if is_base[i] { fj } else { fi };
+            self.laws_of(soil, soil)
+        } else {
+            self.laws_of(fi, fj)
+        }
+    }
+
+    /// The laws of the bonds between particles with the law factors `factor`, for the
+    /// contact kernel.
+    pub(super) fn bonds<'a>(&'a self, factor: &'a [DVec2], is_base: &'a [bool]) -> Bonds<'a> {
+        Bonds {
+            laws: self,
+            factor,
+            is_base,
+        }
+    }
+
+    /// Sets the radii and law factors of particles `base..base + radius.len()` at `time`:
+    /// R = R0 R/R0(w) and the factors of w, N at a time and the rest one at a time.
+    #[inline(always)]
+    pub(super) fn set_particles<L: Lanes>(
+        &self,
+        time: f64,
+        base: usize,
+        rates: &[f64],
+        r0: &[f64],
+        radius: &mut [f64],
+        factor: &mut [DVec2],
+    ) {
+        let len = radius.len().min(factor.len());
+        let full = len - len % L::N;
+        for k in (0..full).step_by(L::N) {
+            self.set_at::<L>(time, base, k, rates, r0, radius, factor);
+        }
+        for k in full..len {
+            self.set_at::<f64>(time, base, k, rates, r0, radius, factor);
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn set_at<L: Lanes>(
+        &self,
+        time: f64,
+        base: usize,
+        k: usize,
+        rates: &[f64],
+        r0: &[f64],
+        radius: &mut [f64],
+        factor: &mut [DVec2],
+    ) {
+        let q = base + k;
+        let w = self.w(L::load(&rates[q..]), time);
+        (L::load(&r0[q..]) * self.radius_factor(w)).store(&mut radius[k..]);
+        let (ec, tn) = self.law_factors(w);
+        L::store_xy(ec, tn, &mut factor[k..]);
+    }
+}
+
+/// The bond laws of the contact kernel under a gradient: `GradientLaws::bond` on N contacts
+/// at once, with the same bits.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Bonds<'a> {
+    laws: &'a GradientLaws,
+    factor: &'a [DVec2],
+    is_base: &'a [bool],
+}
+
+impl BondLaws for Bonds<'_> {
+    #[inline(always)]
+    fn laws<L: Lanes>(&self, cs: &[Contact], ii: L::Idx, jj: L::Idx, soil_base: L::Mask) -> (L, L) {
+        let ((ei, ti), (ej, tj)) = (L::gather_xy(self.factor, ii), L::gather_xy(self.factor, jj));
+        // A bond multiplies its particles' factors (i's by j's); a soil-base bond its soil
+        // particle's by themselves.
+        let base_i = if soil_base.bits() == 0 {
+            soil_base
+        } else {
+            soil_base.and(L::mask_from_fn(
+                #[inline(always)]
+                |l| self.is_base[cs[l].i as usize],
+            ))
+        };
+        let (ae, at) = (L::select(base_i, ej, ei), L::select(base_i, tj, ti));
+        let (be, bt) = (L::select(soil_base, ae, ej), L::select(soil_base, at, tj));
+        let g = self.laws;
+        (
+            (L::splat(g.ec_offset) + L::splat(g.ec_scale) * (ae * be)) * L::splat(1.0e6),
+            L::splat(g.tn_offset) + L::splat(g.tn_scale) * (at * bt),
+        )
+    }
+}
+
+/// What a step under an evaporation gradient needs beyond the laws: every free particle's
+/// loss rate and the step's time.
+#[derive(Debug, Clone, Copy)]
+pub struct Gradient<'a> {
+    pub laws: &'a GradientLaws,
+    /// %/s, one per free particle.
+    pub rates: &'a [f64],
+    /// The step's time, s: the particles' radii and law factors are those of this time.
+    pub time: f64,
+}
+
+impl Gradient<'_> {
+    /// Particle k's water content at the step's time, %.
+    pub fn w(&self, k: usize) -> f64 {
+        self.laws.w::<f64>(self.rates[k], self.time)
+    }
+
+    /// Free particle k's radius at the step's time, as the step used it.
+    pub fn radius(&self, r0: f64, k: usize) -> f64 {
+        r0 * self.laws.radius_factor::<f64>(self.w(k))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::laws::Material;
+
+    #[test]
+    fn the_gradient_laws_are_the_papers_laws() {
+        // Each per-particle form against the scalar laws of `laws` (which the paper's Table 2
+        // checks): equal within a few units in the last place, as the module says.
+        let scene = Scene::default();
+        let (g, m) = (GradientLaws::new(&scene), Material::new(&scene));
+        let close = |a: f64, b: f64| ((a - b) / b).abs() < 1e-14;
+        for w in [26.2, 24.0, 21.3, 16.4, 12.0] {
+            assert!(
+                close(g.radius_factor::<f64>(w), m.radius_factor(w)),
+                "R/R0 at {w}"
+            );
+            let h = g.law_factors::<f64>(w);
+            let (ec, tn) = g.laws_of(DVec2::new(h.0, h.1), DVec2::new(h.0, h.1));
+            assert!(close(ec, m.ec(w)) && close(tn, m.tn(w)), "laws at {w}");
+            // A bond between particles at w and w - 2 has the laws of w - 1.
+            let h2 = g.law_factors::<f64>(w - 2.0);
+            let (ec, tn) = g.laws_of(DVec2::new(h.0, h.1), DVec2::new(h2.0, h2.1));
+            assert!(
+                close(ec, m.ec(w - 1.0)) && close(tn, m.tn(w - 1.0)),
+                "bond at {w}"
+            );
+            // Masses of a disk of 0.3 mm: rho pi r^2 and its inverse, I = m r^2 / 2.
+            let r = 3e-4;
+            let mass = m.density(w) * std::f64::consts::PI * r * r;
+            let (inv_m, inv_i, weight) = g.masses::<f64>(w, r);
+            let ms = scene.numerics.mass_scaling;
+            assert!(close(inv_m, 1.0 / (mass * ms)), "mass at {w}");
+            assert!(close(inv_i, 2.0 / (mass * r * r * ms)), "inertia at {w}");
+            assert!(
+                close(weight, mass * scene.numerics.gravity),
+                "weight at {w}"
+            );
+        }
+    }
+}
