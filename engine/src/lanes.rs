@@ -240,7 +240,9 @@ impl Lanes for f64 {
     }
     #[inline(always)]
     fn exp2i(self) -> Self {
-        f64::from_bits(((self as i64 + 1023) as u64) << 52)
+        // Wrapping: a lane outside `exp`'s range (k infinite or NaN) makes garbage here,
+        // which `exp` replaces.
+        f64::from_bits(((self as i64).wrapping_add(1023) as u64) << 52)
     }
 }
 

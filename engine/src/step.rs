@@ -201,6 +201,7 @@ impl Stepper {
     /// removed or reordered).
     pub fn invalidate(&mut self) {
         self.needs_rebuild = true;
+        self.gradient_time = None;
     }
 
     /// Rebuilds now if needed, so the contact list is current.
@@ -223,6 +224,9 @@ impl Stepper {
             breaks += self.wall_forces(world, p);
         }
         let t2 = Instant::now();
+        // The integration overwrites the radii and law factors: of no known time until the
+        // step succeeds (a failed step leaves them half-written).
+        let gradient_time = self.gradient_time.take();
         let motion = self.forces_and_motion(world, p);
         let t4 = Instant::now();
         let st = &mut self.stats;
@@ -247,6 +251,8 @@ impl Stepper {
         if let Strength::Gradient(g) = p.strength {
             // The integration set the radii and law factors of the next step's time.
             self.gradient_time = Some(g.time + p.dt);
+        } else {
+            self.gradient_time = gradient_time;
         }
         world.time += p.dt;
         world.step += 1;

@@ -90,7 +90,7 @@ fn small_dryings_keep_their_bits() {
     let inputs = DepositionInputs::new(&uniform, &desiccation_spec(&uniform));
     let (settled, _) = sample::deposit(&inputs, &Control::default()).unwrap();
     let uniform_bits = "2c34d063c2d8a1d0288f8d6066f8e3af93335ad8f394c441b2338c50e7861325";
-    let walled_bits = "5136ec959c25f80d2fa5b949dc994e5e8d289f8a1a778e5821dcfabfb5313595";
+    let walled_bits = "14c66cc13e69d69724f0929a4a0388e593cf00834d5fcb5d5b093a83881fe345";
     for threads in [1, 2] {
         let got = dried(&uniform, &settled, threads, Drive::Advance);
         assert_eq!(got, uniform_bits, "uniform, {threads} threads");

@@ -126,3 +126,20 @@ fn blocks_under_an_evaporation_gradient_give_the_bits_of_single_steps() {
         .unwrap();
     blocks_match_single_steps(&scene, 128, 4, 1);
 }
+
+#[test]
+fn two_threads_sharing_the_blocks_of_a_gradient_drying_give_the_bits_of_single_steps() {
+    // The second test's long bar under the gradient of the one before: both threads write
+    // law factors and radii of the next step in every stage.
+    let scene = Scene::default()
+        .with_assignments([
+            "sample.length_mm=192",
+            "sample.height_mm=4",
+            "drying.w_final_pct=16.4",
+            "drying.evaporation_gradient=1",
+            "numerics.drying_speedup=4",
+            "numerics.snapshot_w_pct=[26.2, 20]",
+        ])
+        .unwrap();
+    blocks_match_single_steps(&scene, 512, 4, 2);
+}

@@ -18,7 +18,7 @@ mod state;
 
 use std::time::Instant;
 
-pub(crate) use recorders::{CrackLog, StepRadii, cost, peer_records, snapshot};
+pub(crate) use recorders::{CrackLog, Masses, StepRadii, cost, peer_records, snapshot};
 pub use state::{DT_EVERY, speed_bound};
 
 use crate::control::{Control, EngineError, Stage};
@@ -144,7 +144,11 @@ impl<'a> Desiccation<'a> {
         let now = self.state.follow_clock(world);
         let (w, dt) = (self.state.w, self.state.dt);
         let end = w <= self.state.mat.wf;
-        self.recorders.record(world, w, dt, now.scale, end);
+        let masses = match self.state.gradient_at(world.time) {
+            Some(g) => Masses::Gradient(g),
+            None => Masses::Scaled(now.scale),
+        };
+        self.recorders.record(world, w, dt, masses, end);
         if end {
             return Ok(false);
         }

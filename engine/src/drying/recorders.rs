@@ -68,8 +68,9 @@ impl Recorders {
     /// Takes the records due before a step at `w`, of the world as that step starts (`dt`
     /// and `scale`: the time step and mass factors in force), and at the end of drying
     /// (`end`) the series' last row.
-    pub fn record(&mut self, world: &World, w: f64, dt: f64, scale: MassScale, end: bool) {
-        let row = |r: &Self| series_row(world, &r.layers, w, dt, &r.cracks.broken, scale);
+    /// `masses`: the free particles' inertial masses now (`Masses`).
+    pub fn record(&mut self, world: &World, w: f64, dt: f64, masses: Masses, end: bool) {
+        let row = |r: &Self| series_row(world, &r.layers, w, dt, &r.cracks.broken, masses);
         if self.series_due(w) {
             self.series.push(row(self));
             // Step from the target, not from the sampled w (always a little below it), so
@@ -308,13 +309,22 @@ fn layer_strain(world: &World, layer: &[(u32, f64)]) -> f64 {
     sxy / sxx - 1.0
 }
 
+/// The inertial masses of the free particles: the stored ones times the uniform drying's
+/// factors, or under a gradient each particle's own at the step's time (the stored ones are
+/// then those of the start; `step::gradient`).
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Masses<'a> {
+    Scaled(MassScale),
+    Gradient(Gradient<'a>),
+}
+
 fn series_row(
     world: &World,
     layers: &Layers,
     w: f64,
     dt: f64,
     broken: &Broken,
-    scale: MassScale,
+    masses: Masses,
 ) -> SeriesRow {
     let p = &world.particles;
     let mut ke = 0.0;
@@ -328,8 +338,14 @@ fn series_row(
         n_soil += 1;
         if k < p.n_free {
             // Kinetic energy with the inertial (possibly scaled) mass.
-            let m = 1.0 / (p.inv_mass[k] * scale.inv_mass);
-            let i = 1.0 / (p.inv_inertia[k] * scale.inv_inertia);
+            let (inv_mass, inv_inertia) = match masses {
+                Masses::Scaled(s) => (p.inv_mass[k] * s.inv_mass, p.inv_inertia[k] * s.inv_inertia),
+                Masses::Gradient(g) => {
+                    let (inv_mass, inv_inertia, _) = g.laws.masses::<f64>(g.w(k), p.radius[k]);
+                    (inv_mass, inv_inertia)
+                }
+            };
+            let (m, i) = (1.0 / inv_mass, 1.0 / inv_inertia);
             ke += 0.5 * m * p.vel[k].length_squared() + 0.5 * i * p.omega[k] * p.omega[k];
         }
     }
@@ -366,12 +382,26 @@ pub(crate) fn peer_records(
 ) -> (Vec<SeriesRow>, Vec<Snapshot>) {
     let layers = Layers::new(begin, mean_radius);
     let mut broken = Broken::default();
-    let first = series_row(begin, &layers, w_begin, 0.0, &broken, MassScale::ONE);
+    let first = series_row(
+        begin,
+        &layers,
+        w_begin,
+        0.0,
+        &broken,
+        Masses::Scaled(MassScale::ONE),
+    );
     for m in log {
         broken.all += 1;
         broken.base += (m.kind == LinkKind::SoilBase) as u64;
     }
-    let last = series_row(end, &layers, w_end, 0.0, &broken, MassScale::ONE);
+    let last = series_row(
+        end,
+        &layers,
+        w_end,
+        0.0,
+        &broken,
+        Masses::Scaled(MassScale::ONE),
+    );
     (
         vec![first, last],
         vec![snapshot(begin, w_begin), snapshot(end, w_end)],

@@ -5,7 +5,7 @@
 //! 15-16, at the mean w of the two particles) follow its w, so they change every step for
 //! every particle. Until engine 0.4.0 a pass of their own set w, radius and masses before
 //! each step, and every contact evaluated two exponentials at its bond's w: a gradient case
-//! cost 2.3-2.8x a uniform one (docs/PERFORMANCE.md). Now:
+//! cost 2.2-2.8x a uniform one (docs/PERFORMANCE.md). Now:
 //!
 //! - **The next step's values are written by the integration**, as uniform drying writes its
 //!   radii (`StepParams::next_radius_factor`): once the integration has used a particle's
@@ -13,7 +13,9 @@
 //!   the particle is in that core's cache. So no pass of its own, and time-skewed blocks
 //!   (`skewed`) run under a gradient as under uniform drying.
 //! - **The masses are computed where they are used**, in the integration, from the step's w
-//!   and radius (three divisions a particle), instead of being stored and read back.
+//!   and radius (two divisions a particle), instead of being stored and read back. The
+//!   particles' stored masses stay those of the start; the time step and the kinetic energy
+//!   of the series compute each particle's own the same way.
 //! - **One exponential per particle and law, not per bond.** A law offset + scale e^(-c w)
 //!   at a bond's w = (w_i + w_j) / 2 has e^(-c w) = e^(-c w_i / 2) e^(-c w_j / 2): each
 //!   particle carries h = e^(-c w / 2) of both laws (`Stepper::law_factor`), and a bond
@@ -103,7 +105,7 @@ impl GradientLaws {
     /// the inertial masses scaled, the weight not), as `Particles::set_masses` has them.
     /// Two divisions, not three: with d = 1 / (m r^2), 1 / m = d r^2 and 2 / (m r^2) = 2 d.
     #[inline(always)]
-    pub(super) fn masses<L: Lanes>(&self, w: L, r: L) -> (L, L, L) {
+    pub(crate) fn masses<L: Lanes>(&self, w: L, r: L) -> (L, L, L) {
         let x = w * L::splat(0.01);
         let rho = (L::splat(1.0) + x) / (L::splat(self.solid) + x * L::splat(INV_RHO_WATER));
         let r2 = r * r;
