@@ -4,8 +4,8 @@
 //!   laws), the time step, one plain step;
 //! - `recorders`: the time series, the snapshots and the micro-crack log, which observe
 //!   the steps and say at which water content their next record is due;
-//! - `planner`: under uniform drying, takes the steps up to the next one the recorders or
-//!   the state must see as one time-skewed block.
+//! - `planner`: takes the steps up to the next one the recorders or the state must see as
+//!   one time-skewed block.
 //!
 //! Each `advance` runs them in this order: the state follows the clock; the recorders take
 //! what is due (and the end); the state re-estimates dt if due; the planner takes a block,
@@ -80,8 +80,9 @@ pub fn desiccation_spec(scene: &Scene) -> SampleSpec {
 /// A desiccation case in progress: the prepared sample drying one step at a time.
 #[derive(Debug, Clone)]
 pub struct Desiccation<'a> {
-    /// Between two calls of `advance` the radii are those of the world's clock: under
-    /// uniform drying each step sets them for the next one.
+    /// Between two calls of `advance` the radii are those of the world's clock: each step
+    /// sets them for the next one (under a gradient with the particles' law factors, kept in
+    /// the stepper).
     pub world: World,
     pub stepper: Stepper,
     state: State<'a>,
