@@ -306,16 +306,34 @@ pub(crate) fn exp<L: Lanes>(x: L) -> L {
     const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
     let k = (x * L::splat(std::f64::consts::LOG2_E) + L::splat(SHIFT)) - L::splat(SHIFT);
     let r = (x - k * L::splat(LN2_HI)) - k * L::splat(LN2_LO);
-    let mut p = L::splat(INV_FACTORIAL[13]);
-    for &c in INV_FACTORIAL[..13].iter().rev() {
-        p = p * r + L::splat(c);
-    }
-    let y = p * k.exp2i();
+    let y = taylor(r) * k.exp2i();
     let outside = x.abs().not_le(L::splat(EXP_RANGE)).bits();
     if outside != 0 {
         return exp_outside_range(x, y, outside);
     }
     y
+}
+
+/// e^x without the reduction, where it is not needed: for |x| <= 0.34 (below ln 2 / 2, so
+/// that `exp`'s k rounds to 0 and its r is x itself) this is `exp`'s Taylor polynomial of x,
+/// times 2^0: the same bits as [`exp`], in a third fewer operations. Lanes beyond take `exp`.
+#[inline(always)]
+pub(crate) fn exp_small<L: Lanes>(x: L) -> L {
+    let outside = x.abs().not_le(L::splat(0.34)).bits();
+    if outside != 0 {
+        return exp(x);
+    }
+    taylor(x)
+}
+
+/// e^r for |r| <= ln 2 / 2: the Taylor polynomial of degree 13 in Horner's form.
+#[inline(always)]
+fn taylor<L: Lanes>(r: L) -> L {
+    let mut p = L::splat(INV_FACTORIAL[13]);
+    for &c in INV_FACTORIAL[..13].iter().rev() {
+        p = p * r + L::splat(c);
+    }
+    p
 }
 
 /// The lanes of `outside` (bits) from the C library's `exp` of `x`, the rest from `y`.
@@ -389,6 +407,20 @@ mod tests {
         }
         assert!(exp::<f64>(f64::NAN).is_nan());
         eprintln!("largest differences from the C library: {worst:?} ulp (drying, all)");
+    }
+
+    #[test]
+    fn exp_small_gives_the_bits_of_exp() {
+        let mut rng = Rng::new(4);
+        for k in 0..100_000 {
+            // Inside its range, at its edges, and beyond (where it takes `exp`).
+            let x = match k % 3 {
+                0 => (rng.uniform() - 0.5) * 0.68,
+                1 => 0.34 * if k % 2 == 0 { 1.0 } else { -1.0 },
+                _ => (rng.uniform() - 0.5) * 4.0,
+            };
+            assert_eq!(exp_small::<f64>(x).to_bits(), exp::<f64>(x).to_bits(), "x = {x:e}");
+        }
     }
 
     #[test]

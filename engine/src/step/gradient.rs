@@ -34,7 +34,7 @@
 use glam::DVec2;
 
 use super::kernels::BondLaws;
-use crate::lanes::{LaneMask, Lanes, exp};
+use crate::lanes::{LaneMask, Lanes, exp, exp_small};
 use crate::scene::Scene;
 use crate::world::Contact;
 
@@ -88,7 +88,9 @@ impl GradientLaws {
     /// Eq. 8: R / R0 at water content `w`.
     #[inline(always)]
     pub(crate) fn radius_factor<L: Lanes>(&self, w: L) -> L {
-        exp(L::splat(-self.shrink) * (L::splat(self.w0) - w))
+        // Its exponent is small (alpha times the share of the drying done: 0.13 at most for
+        // the baseline), so no range reduction; the same bits as `exp` (`lanes::exp_small`).
+        exp_small(L::splat(-self.shrink) * (L::splat(self.w0) - w))
     }
 
     /// The law factors (h of Ec's law, h of Tn's) at water content `w`: e^(-c w / 2).
