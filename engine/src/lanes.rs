@@ -419,7 +419,11 @@ mod tests {
                 1 => 0.34 * if k % 2 == 0 { 1.0 } else { -1.0 },
                 _ => (rng.uniform() - 0.5) * 4.0,
             };
-            assert_eq!(exp_small::<f64>(x).to_bits(), exp::<f64>(x).to_bits(), "x = {x:e}");
+            assert_eq!(
+                exp_small::<f64>(x).to_bits(),
+                exp::<f64>(x).to_bits(),
+                "x = {x:e}"
+            );
         }
     }
 
