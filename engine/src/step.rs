@@ -29,7 +29,9 @@ mod kernels;
 mod skewed;
 
 pub use gradient::{Gradient, GradientLaws};
-pub use skewed::{BlockBreak, BlockCommon, BlockOutcome, BlockShape, BlockStats, BlockStep};
+pub use skewed::{
+    BlockBreak, BlockCommon, BlockOutcome, BlockShape, BlockStats, BlockStep, UniformStep,
+};
 
 /// How many contacts (or particles) the step's kernels take at once on this machine: 4 where
 /// the CPU has AVX2, 1 on the scalar code (no AVX2, or `MUDCRACK_SCALAR=1`). Both give the
@@ -217,6 +219,9 @@ impl Stepper {
         self.ensure_neighbours(world);
         if let Strength::Gradient(g) = p.strength {
             self.fill_gradient(world, &g);
+            // The integration overwrites the radii and law factors: of no known time until
+            // the step succeeds (a failed step leaves them half-written).
+            self.gradient_time = None;
         }
         let t1 = Instant::now();
         let mut breaks = 0;
@@ -224,9 +229,6 @@ impl Stepper {
             breaks += self.wall_forces(world, p);
         }
         let t2 = Instant::now();
-        // The integration overwrites the radii and law factors: of no known time until the
-        // step succeeds (a failed step leaves them half-written).
-        let gradient_time = self.gradient_time.take();
         let motion = self.forces_and_motion(world, p);
         let t4 = Instant::now();
         let st = &mut self.stats;
@@ -251,8 +253,6 @@ impl Stepper {
         if let Strength::Gradient(g) = p.strength {
             // The integration set the radii and law factors of the next step's time.
             self.gradient_time = Some(g.time + p.dt);
-        } else {
-            self.gradient_time = gradient_time;
         }
         world.time += p.dt;
         world.step += 1;
@@ -395,7 +395,7 @@ impl Stepper {
             let vt = parts.vel[k].dot(t) - parts.omega[k] * r;
             let (ec, tn) = match p.strength {
                 Strength::Uniform { ec, tn } => (ec, tn),
-                Strength::Gradient(g) => g.laws.laws_of(self.law_factor[k], self.law_factor[k]),
+                Strength::Gradient(g) => g.laws.particle_laws(self.law_factor[k]),
             };
             let props = LinkProps {
                 kn: kn_ball_wall(ec),
@@ -554,7 +554,7 @@ impl Stepper {
         ktot.resize(parts.n_free, 0.0);
         let ec_of = |c: &Contact| match strength {
             Strength::Uniform { ec, .. } => ec,
-            Strength::Gradient(g) => g.laws.bond(factor, &parts.is_base, c).0,
+            Strength::Gradient(g) => g.laws.bonds(factor, &parts.is_base).of(c).0,
         };
         for c in &world.contacts {
             let kn = kn_ball_ball(
@@ -573,7 +573,7 @@ impl Stepper {
                 Strength::Uniform { ec, .. } => ec,
                 Strength::Gradient(g) => {
                     let f = factor[wc.p as usize];
-                    g.laws.laws_of(f, f).0
+                    g.laws.particle_laws(f).0
                 }
             };
             ktot[wc.p as usize] += kn_ball_wall(ec);
@@ -586,11 +586,7 @@ impl Stepper {
                 Strength::Uniform { ec, .. } => (ec, parts.inv_mass[q], parts.inv_inertia[q]),
                 Strength::Gradient(g) => {
                     let (inv_mass, inv_inertia, _) = g.laws.masses::<f64>(g.w(q), r);
-                    (
-                        g.laws.laws_of(factor[q], factor[q]).0,
-                        inv_mass,
-                        inv_inertia,
-                    )
+                    (g.laws.particle_laws(factor[q]).0, inv_mass, inv_inertia)
                 }
             };
             let k = k.max(ec_self);

@@ -73,21 +73,32 @@ fn blocks_match_single_steps(scene: &Scene, tile: usize, steps: usize, threads: 
     assert!(plain.world == blocked.world, "the final states differ");
 }
 
+/// A bar `length_mm` long and 4 mm thick, dried to 16.4 % with snapshots at 26.2 and 20 %,
+/// with the settings `extra`.
+fn bar(length_mm: f64, extra: &[&str]) -> Scene {
+    let length = format!("sample.length_mm={length_mm}");
+    let mut sets = vec![
+        length.as_str(),
+        "sample.height_mm=4",
+        "drying.w_final_pct=16.4",
+        "numerics.snapshot_w_pct=[26.2, 20]",
+    ];
+    sets.extend_from_slice(extra);
+    Scene::default().with_assignments(sets).unwrap()
+}
+
+/// Four times the drying rate, which keeps the longer dryings short.
+const FAST: &str = "numerics.drying_speedup=4";
+/// A steep evaporation gradient: the top dries twice as fast as the base.
+const STEEP_GRADIENT: &str = "drying.evaporation_gradient=1";
+
 #[test]
 fn blocks_of_steps_give_the_bits_of_single_steps_through_a_whole_drying() {
     // A bar 4 mm thick: its columns of 0.66 mm cells hold about 10 particles, so contacts
     // are at most about 30 places apart and blocks of 4 steps fit tiles of 128 particles;
     // 48 mm long, it has about 600 free particles, five tiles. Drying to 16.4 % cracks it.
     // On one thread; two threads share the stages in the next test.
-    let scene = Scene::default()
-        .with_assignments([
-            "sample.length_mm=48",
-            "sample.height_mm=4",
-            "drying.w_final_pct=16.4",
-            "numerics.snapshot_w_pct=[26.2, 20]",
-        ])
-        .unwrap();
-    blocks_match_single_steps(&scene, 128, 4, 1);
+    blocks_match_single_steps(&bar(48.0, &[]), 128, 4, 1);
 }
 
 #[test]
@@ -96,50 +107,21 @@ fn two_threads_sharing_each_stage_of_a_block_give_the_bits_of_single_steps() {
     // about 1,200 contacts and 512 particles, several chunks each, so both threads work on
     // every stage, breaks included. Four times the drying rate keeps it short; both runs
     // dry the same scene.
-    let scene = Scene::default()
-        .with_assignments([
-            "sample.length_mm=192",
-            "sample.height_mm=4",
-            "drying.w_final_pct=16.4",
-            "numerics.drying_speedup=4",
-            "numerics.snapshot_w_pct=[26.2, 20]",
-        ])
-        .unwrap();
-    blocks_match_single_steps(&scene, 512, 4, 2);
+    blocks_match_single_steps(&bar(192.0, &[FAST]), 512, 4, 2);
 }
 
 #[test]
 fn blocks_under_an_evaporation_gradient_give_the_bits_of_single_steps() {
-    // The first test's bar drying under a steep gradient (g = 1: the top dries twice as fast
-    // as the base), four times as fast: each particle's radius, masses and law factors are
-    // set inside the blocks' integration for the next step (`step::gradient`), and the
-    // micro-crack log computes the radii and water contents of a past step again.
-    let scene = Scene::default()
-        .with_assignments([
-            "sample.length_mm=48",
-            "sample.height_mm=4",
-            "drying.w_final_pct=16.4",
-            "drying.evaporation_gradient=1",
-            "numerics.drying_speedup=4",
-            "numerics.snapshot_w_pct=[26.2, 20]",
-        ])
-        .unwrap();
-    blocks_match_single_steps(&scene, 128, 4, 1);
+    // The first test's bar drying under a steep gradient, four times as fast: each
+    // particle's radius, masses and law factors are set inside the blocks' integration for
+    // the next step (`step::gradient`), and the micro-crack log computes the radii and water
+    // contents of a past step again.
+    blocks_match_single_steps(&bar(48.0, &[STEEP_GRADIENT, FAST]), 128, 4, 1);
 }
 
 #[test]
 fn two_threads_sharing_the_blocks_of_a_gradient_drying_give_the_bits_of_single_steps() {
-    // The second test's long bar under the gradient of the one before: both threads write
-    // law factors and radii of the next step in every stage.
-    let scene = Scene::default()
-        .with_assignments([
-            "sample.length_mm=192",
-            "sample.height_mm=4",
-            "drying.w_final_pct=16.4",
-            "drying.evaporation_gradient=1",
-            "numerics.drying_speedup=4",
-            "numerics.snapshot_w_pct=[26.2, 20]",
-        ])
-        .unwrap();
-    blocks_match_single_steps(&scene, 512, 4, 2);
+    // The second test's long bar under the same gradient: both threads write law factors
+    // and radii of the next step in every stage.
+    blocks_match_single_steps(&bar(192.0, &[STEEP_GRADIENT, FAST]), 512, 4, 2);
 }

@@ -164,11 +164,7 @@ impl<'a> Desiccation<'a> {
         let step_time = world.time;
         let (report, step_radius_factor) = state.step(world, stepper, now)?;
         if report.breaks > 0 {
-            let radii = match (step_radius_factor, state.gradient_at(step_time)) {
-                (Some(s), _) => StepRadii::Uniform(s),
-                (None, Some(g)) => StepRadii::Gradient(g),
-                (None, None) => StepRadii::Stored,
-            };
+            let radii = state.step_radii(step_radius_factor, step_time);
             recorders.cracks.log_step(world, w, radii);
         }
         Ok(true)

@@ -6,9 +6,9 @@
 //! as a plain step computes them, from the same clock, so the bits are those of single
 //! steps.
 
-use super::recorders::{Recorders, StepRadii};
-use super::state::{State, UniformState};
-use crate::step::{BlockBreak, BlockOutcome, BlockStep, Stepper};
+use super::recorders::Recorders;
+use super::state::State;
+use crate::step::{BlockBreak, BlockOutcome, BlockStep, Stepper, UniformStep};
 use crate::world::World;
 
 /// The planner's reused buffers: the planned steps, what their records need, and the
@@ -26,8 +26,8 @@ pub(super) struct Planner {
 #[derive(Debug, Clone, Copy)]
 struct StepRecord {
     w: f64,
-    /// Uniform drying: the step's radius factor.
-    radius_factor: f64,
+    /// Uniform drying: the step's radius factor (`None` under a gradient).
+    radius_factor: Option<f64>,
     /// The world's clock at the step and after it.
     time: f64,
     time_after: f64,
@@ -59,22 +59,19 @@ impl Planner {
                 }
                 let next_time = time + state.dt;
                 // Under a gradient the step's laws are each particle's, from its time.
-                let (u, next_radius_factor) = if gradient {
-                    (UniformState::UNUSED, f64::NAN)
-                } else {
-                    let next = state.mat.radius_factor(state.w_at(next_time));
-                    (state.uniform(w), next)
-                };
+                let u = (!gradient).then(|| state.uniform(w));
                 self.steps.push(BlockStep {
-                    ec: u.ec,
-                    tn: u.tn,
-                    scale: u.scale,
-                    next_radius_factor,
                     time,
+                    uniform: u.map(|u| UniformStep {
+                        ec: u.ec,
+                        tn: u.tn,
+                        scale: u.scale,
+                        next_radius_factor: state.mat.radius_factor(state.w_at(next_time)),
+                    }),
                 });
                 self.records.push(StepRecord {
                     w,
-                    radius_factor: u.s,
+                    radius_factor: u.map(|u| u.s),
                     time,
                     time_after: next_time,
                 });
@@ -108,10 +105,7 @@ impl Planner {
             BlockOutcome::Done { breaks } => breaks,
         };
         let cracks = &mut recorders.cracks;
-        let radii = |r: &StepRecord| match state.gradient_at(r.time) {
-            Some(g) => StepRadii::Gradient(g),
-            None => StepRadii::Uniform(r.radius_factor),
-        };
+        let radii = |r: &StepRecord| state.step_radii(r.radius_factor, r.time);
         for b in &self.breaks {
             let (r, pos) = (&self.records[b.step], (b.pos_i, b.pos_j));
             cracks.bond_broke(
@@ -131,8 +125,8 @@ impl Planner {
             cracks.log_step(world, last.w, radii(last));
         }
         state.w = last.w;
-        if state.radius_factor.is_some() {
-            state.radius_factor = Some(last_step.next_radius_factor);
+        if let Some(u) = last_step.uniform {
+            state.radius_factor = Some(u.next_radius_factor);
         }
         true
     }

@@ -2,6 +2,7 @@
 //! what follows it (radii, Eq. 8; masses, Eq. 11; bond stiffness and strength, Eqs. 15-16),
 //! the time step, and one plain step under them.
 
+use super::recorders::StepRadii;
 use crate::control::EngineError;
 use crate::laws::Material;
 use crate::sample::SampleSpec;
@@ -58,16 +59,6 @@ pub(super) struct UniformState {
     pub ec: f64,
     pub tn: f64,
     pub scale: MassScale,
-}
-
-impl UniformState {
-    /// The values of a block step under a gradient, where nothing reads them.
-    pub const UNUSED: UniformState = UniformState {
-        s: f64::NAN,
-        ec: f64::NAN,
-        tn: f64::NAN,
-        scale: MassScale::ONE,
-    };
 }
 
 impl<'a> State<'a> {
@@ -143,6 +134,16 @@ impl<'a> State<'a> {
         now.uniform
             .or_else(|| self.gradient_at(time).map(Strength::Gradient))
             .expect("uniform drying or a gradient")
+    }
+
+    /// The radii and water contents of a step at `time` for the micro-crack log: uniform
+    /// drying's radius factor of the step, if it had one, else the gradient's.
+    pub fn step_radii(&self, radius_factor: Option<f64>, time: f64) -> StepRadii<'_> {
+        match (radius_factor, self.gradient_at(time)) {
+            (Some(s), _) => StepRadii::Uniform(s),
+            (None, Some(g)) => StepRadii::Gradient(g),
+            (None, None) => StepRadii::Stored,
+        }
     }
 
     /// Under an evaporation gradient, its laws at `time` (`None`: uniform drying).

@@ -93,6 +93,12 @@ impl GradientLaws {
         exp_small(L::splat(-self.shrink) * (L::splat(self.w0) - w))
     }
 
+    /// The radius at water content `w` of a particle whose radius at w0 is `r0`.
+    #[inline(always)]
+    fn radius<L: Lanes>(&self, r0: L, w: L) -> L {
+        r0 * self.radius_factor(w)
+    }
+
     /// The law factors (h of Ec's law, h of Tn's) at water content `w`: e^(-c w / 2).
     #[inline(always)]
     fn law_factors<L: Lanes>(&self, w: L) -> (L, L) {
@@ -116,28 +122,21 @@ impl GradientLaws {
         (d * r2, L::splat(2.0) * d, m * L::splat(self.gravity))
     }
 
-    /// Ec (Pa) and Tn (N) of a bond whose two particles have the law factors `a` and `b`
-    /// (x: Ec's, y: Tn's).
+    /// Ec (Pa) and Tn (N) of bonds whose two particles have the law factors `(ae, at)` and
+    /// `(be, bt)` (of Ec's law and of Tn's).
     #[inline(always)]
-    pub(super) fn laws_of(&self, a: DVec2, b: DVec2) -> (f64, f64) {
+    fn laws_of<L: Lanes>(&self, (ae, at): (L, L), (be, bt): (L, L)) -> (L, L) {
         (
-            (self.ec_offset + self.ec_scale * (a.x * b.x)) * 1.0e6,
-            self.tn_offset + self.tn_scale * (a.y * b.y),
+            (L::splat(self.ec_offset) + L::splat(self.ec_scale) * (ae * be)) * L::splat(1.0e6),
+            L::splat(self.tn_offset) + L::splat(self.tn_scale) * (at * bt),
         )
     }
 
-    /// Ec and Tn of contact `c`: at the mean w of its particles, or its soil particle's for
-    /// a soil-base contact.
+    /// Ec and Tn at the water content of a particle with the law factors `f` (its wall
+    /// bond's, and its own for the time step).
     #[inline(always)]
-    pub(super) fn bond(&self, factor: &[DVec2], is_base: &[bool], c: &Contact) -> (f64, f64) {
-        let (i, j) = (c.i as usize, c.j as usize);
-        let (fi, fj) = (factor[i], factor[j]);
-        if c.soil_base {
-            let soil = if is_base[i] { fj } else { fi };
-            self.laws_of(soil, soil)
-        } else {
-            self.laws_of(fi, fj)
-        }
+    pub(super) fn particle_laws(&self, f: DVec2) -> (f64, f64) {
+        self.laws_of::<f64>((f.x, f.y), (f.x, f.y))
     }
 
     /// The laws of the bonds between particles with the law factors `factor`, for the
@@ -186,14 +185,15 @@ impl GradientLaws {
     ) {
         let q = base + k;
         let w = self.w(L::load(&rates[q..]), time);
-        (L::load(&r0[q..]) * self.radius_factor(w)).store(&mut radius[k..]);
+        self.radius(L::load(&r0[q..]), w).store(&mut radius[k..]);
         let (ec, tn) = self.law_factors(w);
         L::store_xy(ec, tn, &mut factor[k..]);
     }
 }
 
-/// The bond laws of the contact kernel under a gradient: `GradientLaws::bond` on N contacts
-/// at once, with the same bits.
+/// The bond laws under a gradient, on N contacts at once (the contact kernel) or one
+/// (`Bonds::of`): at the mean w of a bond's particles, or its soil particle's for a
+/// soil-base bond.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Bonds<'a> {
     laws: &'a GradientLaws,
@@ -217,11 +217,16 @@ impl BondLaws for Bonds<'_> {
         };
         let (ae, at) = (L::select(base_i, ej, ei), L::select(base_i, tj, ti));
         let (be, bt) = (L::select(soil_base, ae, ej), L::select(soil_base, at, tj));
-        let g = self.laws;
-        (
-            (L::splat(g.ec_offset) + L::splat(g.ec_scale) * (ae * be)) * L::splat(1.0e6),
-            L::splat(g.tn_offset) + L::splat(g.tn_scale) * (at * bt),
-        )
+        self.laws.laws_of((ae, at), (be, bt))
+    }
+}
+
+impl Bonds<'_> {
+    /// Ec and Tn of contact `c`, as the contact kernel has them.
+    #[inline(always)]
+    pub(super) fn of(&self, c: &Contact) -> (f64, f64) {
+        let (i, j) = (c.i as usize, c.j as usize);
+        self.laws::<f64>(std::slice::from_ref(c), i, j, c.soil_base)
     }
 }
 
@@ -244,7 +249,7 @@ impl Gradient<'_> {
 
     /// Free particle k's radius at the step's time, as the step used it.
     pub fn radius(&self, r0: f64, k: usize) -> f64 {
-        r0 * self.laws.radius_factor::<f64>(self.w(k))
+        self.laws.radius::<f64>(r0, self.w(k))
     }
 }
 
@@ -266,11 +271,11 @@ mod tests {
                 "R/R0 at {w}"
             );
             let h = g.law_factors::<f64>(w);
-            let (ec, tn) = g.laws_of(DVec2::new(h.0, h.1), DVec2::new(h.0, h.1));
+            let (ec, tn) = g.particle_laws(DVec2::new(h.0, h.1));
             assert!(close(ec, m.ec(w)) && close(tn, m.tn(w)), "laws at {w}");
             // A bond between particles at w and w - 2 has the laws of w - 1.
             let h2 = g.law_factors::<f64>(w - 2.0);
-            let (ec, tn) = g.laws_of(DVec2::new(h.0, h.1), DVec2::new(h2.0, h2.1));
+            let (ec, tn) = g.laws_of::<f64>(h, h2);
             assert!(
                 close(ec, m.ec(w - 1.0)) && close(tn, m.tn(w - 1.0)),
                 "bond at {w}"

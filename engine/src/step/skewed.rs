@@ -87,15 +87,21 @@ pub struct BlockStats {
 /// What changes from one step of a block to the next.
 #[derive(Debug, Clone, Copy)]
 pub struct BlockStep {
-    /// Uniform drying: bond stiffness Ec (Pa) and soil-soil strength Tn (N) at this step's
-    /// water content, the factors on the stored masses, and the radius factor of the next
-    /// step (`StepParams::next_radius_factor`). Not read under a gradient.
+    /// The step's time, s (under a gradient, the particles' own laws follow it).
+    pub time: f64,
+    /// Uniform drying's laws of the step; `None` under a gradient (`BlockCommon::gradient`).
+    pub uniform: Option<UniformStep>,
+}
+
+/// A step of uniform drying in a block.
+#[derive(Debug, Clone, Copy)]
+pub struct UniformStep {
+    /// Bond stiffness Ec (Pa) and soil-soil strength Tn (N) at the step's water content.
     pub ec: f64,
     pub tn: f64,
     pub scale: MassScale,
+    /// The radius factor of the next step (`StepParams::next_radius_factor`).
     pub next_radius_factor: f64,
-    /// The step's time, s (under a gradient, the particles' own laws follow it).
-    pub time: f64,
 }
 
 /// What every step of a block shares.
@@ -228,6 +234,12 @@ impl Stepper {
             steps.len(),
             self.block_steps(world)
         );
+        assert!(
+            steps
+                .iter()
+                .all(|s| s.uniform.is_some() == common.gradient.is_none()),
+            "every step of a block has uniform laws, or the block has a gradient"
+        );
         let t0 = Instant::now();
         if let Some((laws, rates)) = common.gradient {
             let time = steps[0].time;
@@ -339,18 +351,14 @@ impl Stepper {
             .map(|step| MotionContext {
                 dt: common.dt,
                 alpha: common.damping,
-                scale: if common.gradient.is_some() {
-                    MassScale::ONE
-                } else {
-                    step.scale
-                },
+                scale: step.uniform.map_or(MassScale::ONE, |u| u.scale),
                 bound2: common.v_bound * common.v_bound,
                 has_walls: false,
                 ext_force: &[],
                 ext_torque: &[],
                 pos_at_build: &self.pos_at_build,
                 r0: &parts.r0,
-                next_radius_factor: common.gradient.is_none().then_some(step.next_radius_factor),
+                next_radius_factor: step.uniform.map(|u| u.next_radius_factor),
                 gradient: common.gradient.map(|(laws, rates)| GradientStep {
                     now: Gradient {
                         laws,
@@ -410,15 +418,13 @@ impl Stepper {
                     omega,
                     radius,
                 };
-                let (breaks, overlap) = match common.gradient {
-                    None => {
-                        let laws = kernels::UniformLaws {
-                            ec: steps[s].ec,
-                            tn: steps[s].tn,
-                        };
+                let (breaks, overlap) = match (steps[s].uniform, common.gradient) {
+                    (Some(u), _) => {
+                        let laws = kernels::UniformLaws { ec: u.ec, tn: u.tn };
                         fastest_kernel(&kin, cs, out, common.dt, mats, &laws)
                     }
-                    Some((laws, _)) => {
+                    (None, gradient) => {
+                        let (laws, _) = gradient.expect("checked at the block's start");
                         let bonds = laws.bonds(factor, is_base);
                         fastest_kernel(&kin, cs, out, common.dt, mats, &bonds)
                     }
