@@ -18,6 +18,17 @@ fn mudcrack(args: &[&str]) -> Output {
     mudcrack_with_cache(args, &scratch_cache())
 }
 
+/// Runs mudcrack expecting it to fail; its standard error.
+fn mudcrack_fails(args: &[&str]) -> String {
+    let out = common::mudcrack_command()
+        .args(args)
+        .env("XDG_CACHE_HOME", scratch_cache())
+        .output()
+        .expect("the mudcrack binary runs");
+    assert!(!out.status.success(), "mudcrack {args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 /// The default packing cache of these runs: a directory of the tests', not the user's.
 fn scratch_cache() -> PathBuf {
     Path::new(env!("CARGO_TARGET_TMPDIR")).join("mudcrack-perf-cache")
@@ -172,7 +183,13 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
     for (label, _) in mudcrack_study::fidelity::SETTINGS {
         assert!(table.contains(&format!("| {label} |")), "{label} missing");
     }
+    // Two seeds are too few for the rule to choose.
     assert!(table.contains("Chosen"));
+    assert!(
+        table.contains("the rule needs at least 10 seeds"),
+        "{table}"
+    );
+    assert!(table.contains("Difference of means"));
     let png = std::fs::read(out.join("fidelity.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"));
     let report: serde_json::Value =
@@ -214,4 +231,38 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
         }
     }
     assert!(!String::from_utf8_lossy(&again.stderr).contains("deposited"));
+    // The reference holds against itself: every difference and interval is 0.
+    assert_eq!(rows[0]["holds"], true);
+    assert!(
+        rows[0]["interval"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|i| i == &serde_json::json!([0.0, 0.0]))
+    );
+
+    // A subset runs the reference and the named settings only, reusing their cases.
+    let mut subset = args.clone();
+    subset.push("--settings=dt_safety=0.8,drying_speedup=8");
+    let sub = mudcrack(&subset);
+    assert!(!String::from_utf8_lossy(&sub.stderr).contains("deposited"));
+    let report3: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
+    let labels: Vec<&str> = report3["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["label"].as_str().unwrap())
+        .collect();
+    assert_eq!(labels, ["reference", "dt_safety=0.8", "drying_speedup=8"]);
+    assert_eq!(report3["rows"][1]["values"], rows[2]["values"]);
+
+    // An unknown label is an error that names it, before any case runs.
+    let mut bad = args.clone();
+    bad.push("--settings=dt_safety=0.7");
+    let out_bad = mudcrack_fails(&bad);
+    assert!(
+        out_bad.contains("--settings: no setting 'dt_safety=0.7'"),
+        "{out_bad}"
+    );
 }

@@ -4,7 +4,9 @@
 //! errors are taken against the reference setting (conservative numerics) with the same
 //! seed, so the packing is the same and only the numerics differ. Beside each error the
 //! table gives the seed-to-seed spread of the reference, the noise a study sees anyway.
-//! The default fidelity is the fastest setting within the tolerances (see [`choose`]).
+//! Each setting is also compared by the difference of its mean from the reference's, seed
+//! by seed paired, with a 95 % bootstrap interval; the default fidelity is the fastest
+//! setting whose every figure holds over at least ten seeds (see [`choose`]).
 //!
 //! Cases run `--jobs` at a time, one thread each, and are kept in `OUT/cases/LABEL/seedK`
 //! (a re-run reuses a case whose scene is unchanged, unless `--rerun`). A case's time is its
@@ -35,6 +37,10 @@ pub struct FidelityArgs {
     pub sets: Vec<String>,
     #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
     pub seeds: Vec<u64>,
+    /// The settings to run, by label (see [`SETTINGS`]), beside the reference, which always
+    /// runs; default: all.
+    #[arg(long, value_delimiter = ',', value_name = "LABELS")]
+    pub settings: Vec<String>,
     /// Cases run at once, one thread each.
     #[arg(long, default_value_t = 2)]
     pub jobs: usize,
@@ -82,6 +88,28 @@ pub const SETTINGS: &[(&str, &[&str])] = &[
         &["numerics.dt_safety=0.8", "numerics.drying_speedup=8"],
     ),
 ];
+
+/// The seeds [`choose`] needs: with fewer, a difference of means is rarely told from zero,
+/// and a setting would pass for want of evidence.
+pub const SEEDS_TO_CHOOSE: usize = 10;
+
+/// The reference and the settings of `labels` (all when empty), in [`SETTINGS`]' order; an
+/// unknown label is an error naming it.
+pub fn selected(labels: &[String]) -> anyhow::Result<Vec<(&'static str, &'static [&'static str])>> {
+    for l in labels {
+        anyhow::ensure!(
+            SETTINGS.iter().any(|(known, _)| known == l),
+            "--settings: no setting '{l}' (known: {})",
+            SETTINGS.iter().map(|s| s.0).collect::<Vec<_>>().join(", ")
+        );
+    }
+    Ok(SETTINGS
+        .iter()
+        .enumerate()
+        .filter(|(k, (label, _))| *k == 0 || labels.is_empty() || labels.iter().any(|l| l == label))
+        .map(|(_, s)| *s)
+        .collect())
+}
 
 /// The metrics a study uses, with the tolerance the default must meet (None: only the
 /// seed-spread rule applies).
@@ -131,6 +159,15 @@ pub struct SettingRow {
     pub values: Vec<Vec<f64>>,
     /// Within every tolerance and no error above the seed spread.
     pub acceptable: bool,
+    /// Per metric: the mean over seeds of (setting - reference), over the seeds where both
+    /// define it.
+    pub difference: Vec<f64>,
+    /// Per metric: the difference's 95 % interval, a seed bootstrap of the paired
+    /// differences (`None`: too few seeds define it).
+    pub interval: Vec<Option<(f64, f64)>>,
+    /// Every metric holds: defined in the same seeds as the reference, its difference's
+    /// interval contains 0, and the difference is within the metric's tolerance.
+    pub holds: bool,
 }
 
 /// The whole study.
@@ -157,6 +194,7 @@ pub fn fidelity(
         args.seeds.len() >= 2,
         "--seeds: at least two, to show the seed spread"
     );
+    let settings = selected(&args.settings)?;
     // One deposition per seed, in parallel, before any case.
     let scenes: Vec<Scene> = args
         .seeds
@@ -180,7 +218,7 @@ pub fn fidelity(
 
     // Every (setting, seed) case.
     let mut work = Vec::new();
-    for (label, sets) in SETTINGS {
+    for (label, sets) in &settings {
         for scene in &scenes {
             let s = scene.with_assignments(sets.iter().copied())?;
             work.push((label.to_string(), s));
@@ -218,12 +256,12 @@ pub fn fidelity(
     let key = DepositionInputs::new(first, &desiccation_spec(first)).key();
     let settled = store.load(&key).context("the first seed's packing")?;
     let mut cases = Vec::new();
-    for (_, sets) in SETTINGS {
+    for (_, sets) in &settings {
         let scene = first.with_assignments(sets.iter().copied())?;
         let prepared = sample::finish(&scene, desiccation_spec(&scene), settled.clone());
         cases.push((scene, prepared));
     }
-    let mut per_step: Vec<Vec<f64>> = vec![Vec::new(); SETTINGS.len()];
+    let mut per_step: Vec<Vec<f64>> = vec![Vec::new(); settings.len()];
     for _ in 0..TIMING_ROUNDS {
         for (k, (scene, prepared)) in cases.iter().enumerate() {
             // At most half of the setting's drying, so a small scene's run never ends inside.
@@ -235,14 +273,20 @@ pub fn fidelity(
     }
     let step_seconds: Vec<f64> = per_step
         .iter()
-        .zip(SETTINGS)
+        .zip(&settings)
         .map(|(times, (label, _))| {
             let fastest = times.iter().copied().fold(f64::INFINITY, f64::min);
             eprintln!("{label:>18}: {:.1} us per step", fastest * 1e6);
             fastest
         })
         .collect();
-    let report = tabulate(args, &summaries, deposition_seconds, &step_seconds);
+    let report = tabulate(
+        args,
+        &settings,
+        &summaries,
+        deposition_seconds,
+        &step_seconds,
+    );
     write_outputs(&args.out, &report)?;
     Ok(report)
 }
@@ -286,6 +330,7 @@ fn on_workers<T: Sync, R: Send>(
 
 fn tabulate(
     args: &FidelityArgs,
+    settings: &[(&str, &[&str])],
     summaries: &[Summary],
     deposition_seconds: Vec<f64>,
     step_seconds: &[f64],
@@ -309,7 +354,7 @@ fn tabulate(
         })
         .collect();
     let mut rows = Vec::new();
-    for (s, (label, sets)) in SETTINGS.iter().enumerate() {
+    for (s, (label, sets)) in settings.iter().enumerate() {
         let group = &values[s * n_seeds..(s + 1) * n_seeds];
         let cases = &summaries[s * n_seeds..(s + 1) * n_seeds];
         let errors: Vec<f64> = (0..METRICS.len())
@@ -328,6 +373,17 @@ fn tabulate(
                 xs.iter().sum::<f64>() / xs.len().max(1) as f64
             })
             .collect();
+        let compared: Vec<(f64, Option<(f64, f64)>, bool)> = (0..METRICS.len())
+            .map(|m| paired(group, reference, m))
+            .collect();
+        let holds = compared
+            .iter()
+            .zip(METRICS)
+            .all(|(&(d, interval, same_seeds), (_, tol))| {
+                same_seeds
+                    && interval.is_some_and(|(lo, hi)| lo <= 0.0 && 0.0 <= hi)
+                    && tol.is_none_or(|t| d.abs() <= t)
+            });
         let acceptable =
             errors
                 .iter()
@@ -347,9 +403,16 @@ fn tabulate(
             means,
             values: group.iter().map(|v| v.to_vec()).collect(),
             acceptable,
+            difference: compared.iter().map(|c| c.0).collect(),
+            interval: compared.iter().map(|c| c.1).collect(),
+            holds,
         });
     }
-    let chosen = choose(&rows).map(|r| r.label.clone());
+    let chosen = if n_seeds >= SEEDS_TO_CHOOSE {
+        choose(&rows).map(|r| r.label.clone())
+    } else {
+        None
+    };
     FidelityReport {
         seeds: args.seeds.clone(),
         metrics: METRICS.iter().map(|m| m.0.to_string()).collect(),
@@ -359,6 +422,27 @@ fn tabulate(
         chosen,
         deposition_seconds,
     }
+}
+
+/// Metric `m` of a setting's seeds against the reference's, seed by seed: the mean
+/// difference over the seeds where both define it, its 95 % interval, and whether both
+/// define it in the same seeds (no initiation in one and not the other).
+fn paired(group: &[[f64; 5]], reference: &[[f64; 5]], m: usize) -> (f64, Option<(f64, f64)>, bool) {
+    let mut diffs = Vec::new();
+    let mut same_seeds = true;
+    for (v, r) in group.iter().zip(reference) {
+        match (v[m].is_nan(), r[m].is_nan()) {
+            (false, false) => diffs.push(v[m] - r[m]),
+            (true, true) => {}
+            _ => same_seeds = false,
+        }
+    }
+    if diffs.is_empty() {
+        // Defined nowhere (no seed initiates): nothing differs.
+        return (0.0, Some((0.0, 0.0)), same_seeds);
+    }
+    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+    (mean, crate::verify::paired_interval(&diffs), same_seeds)
 }
 
 fn steps_mean(cases: &[Summary]) -> f64 {
@@ -375,12 +459,19 @@ fn difference(a: f64, b: f64) -> f64 {
     }
 }
 
-/// The fastest acceptable setting other than the reference itself (which is acceptable by
-/// definition, with zero error); the reference only if nothing else is.
+/// The fastest setting other than the reference whose every figure holds (its difference
+/// of means from the reference is within its interval's reach of 0 and within the
+/// tolerance); the reference only if nothing else holds. The caller asks only with at
+/// least [`SEEDS_TO_CHOOSE`] seeds.
+///
+/// The per-seed rule of earlier tables (every mean |error| at most the seed spread) is
+/// reported beside it, not used: it asks a setting to give each seed's cracks again, while a
+/// study needs its means, and two independent draws of one distribution differ by 1.13
+/// standard deviations on average, so a setting that merely reshuffles the cracks fails it.
 pub fn choose(rows: &[SettingRow]) -> Option<&SettingRow> {
     rows.iter()
         .skip(1)
-        .filter(|r| r.acceptable)
+        .filter(|r| r.holds)
         .min_by(|a, b| a.seconds.total_cmp(&b.seconds))
         .or_else(|| rows.first())
 }
@@ -408,7 +499,7 @@ pub fn markdown(r: &FidelityReport) -> String {
     for m in &r.metrics {
         s.push_str(&format!(" {m} err |"));
     }
-    s.push_str(" within |\n|---|---|---|---|---|");
+    s.push_str(" within (per seed) |\n|---|---|---|---|---|");
     for _ in &r.metrics {
         s.push_str("---|");
     }
@@ -447,10 +538,40 @@ pub fn markdown(r: &FidelityReport) -> String {
         }
         s.push('\n');
     }
+    s.push_str(
+        "\nDifference of means from the reference (setting - reference, seed by seed paired) \
+         and its 95 % seed-bootstrap interval; a figure holds when the interval contains 0 and \
+         the difference is within the tolerance:\n\n| setting |",
+    );
+    for m in &r.metrics {
+        s.push_str(&format!(" {m} |"));
+    }
+    s.push_str(" holds |\n|---|");
+    for _ in &r.metrics {
+        s.push_str("---|");
+    }
+    s.push_str("---|\n");
+    for row in r.rows.iter().skip(1) {
+        s.push_str(&format!("| {} |", row.label));
+        for (d, i) in row.difference.iter().zip(&row.interval) {
+            match i {
+                Some((lo, hi)) => s.push_str(&format!(" {d:+.3} [{lo:+.3}, {hi:+.3}] |")),
+                None => s.push_str(&format!(" {d:+.3} [-] |")),
+            }
+        }
+        s.push_str(if row.holds { " yes |\n" } else { " no |\n" });
+    }
+    let chosen = match (&r.chosen, r.seeds.len() >= SEEDS_TO_CHOOSE) {
+        (Some(c), _) => format!("**{c}**"),
+        (None, true) => "none".to_string(),
+        (None, false) => format!(
+            "none: the rule needs at least {SEEDS_TO_CHOOSE} seeds (this table has {})",
+            r.seeds.len()
+        ),
+    };
     s.push_str(&format!(
-        "\nChosen (fastest within crack count +-1, angle +-10 deg, initiation w +-0.5 %, and \
-         every error at most the seed spread): **{}**\n",
-        r.chosen.as_deref().unwrap_or("none")
+        "\nChosen (the fastest setting whose every figure holds, with crack count +-1, angle \
+         +-10 deg, initiation w +-0.5 %): {chosen}\n"
     ));
     s
 }

@@ -185,6 +185,17 @@ fn interval(mut draws: Vec<f64>) -> Option<(f64, f64)> {
     Some((draws[lo], draws[hi]))
 }
 
+/// The 95 % interval of the mean of seed-by-seed differences (both runs of a seed start
+/// from one packing, so a resample draws a seed's pair together): a percentile bootstrap
+/// over the seeds.
+pub(crate) fn paired_interval(diffs: &[f64]) -> Option<(f64, f64)> {
+    let boot = resamples(diffs.len())
+        .iter()
+        .map(|s| mean(&s.iter().map(|&k| diffs[k]).collect::<Vec<_>>()))
+        .collect();
+    interval(boot)
+}
+
 /// Resamples of seed indices 0..n, with replacement, from a fixed generator.
 fn resamples(n: usize) -> Vec<Vec<usize>> {
     let mut rng = Rng::new(BOOTSTRAP_SEED);
@@ -217,17 +228,13 @@ pub fn compare(pairs: &[(Run, Run)]) -> Vec<Row> {
         let ours = mean(&both.iter().map(|p| p.0).collect::<Vec<_>>());
         let peer = mean(&both.iter().map(|p| p.1).collect::<Vec<_>>());
         let diffs: Vec<f64> = both.iter().map(|p| p.1 - p.0).collect();
-        let boot = resamples(diffs.len())
-            .iter()
-            .map(|s| mean(&s.iter().map(|&k| diffs[k]).collect::<Vec<_>>()))
-            .collect();
         rows.push(Row {
             figure: name,
             seeds: both.len(),
             ours,
             peer,
             difference: peer - ours,
-            interval: interval(boot),
+            interval: paired_interval(&diffs),
         });
     }
     let uncut: Vec<&(Run, Run)> = pairs.iter().filter(|p| cut(p).is_none()).collect();
