@@ -509,17 +509,26 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        not(build_cpu_avx2),
+        ignore = "this CPU has no AVX2: the four-lane kernels cannot run here"
+    )]
     fn four_lane_kernel_gives_the_scalar_bits() {
         kernel_gives_the_scalar_bits();
     }
 
     #[test]
+    #[cfg_attr(
+        not(build_cpu_avx2),
+        ignore = "this CPU has no AVX2: the four-lane kernels cannot run here"
+    )]
     fn four_lane_integration_gives_the_scalar_bits() {
         integration_gives_the_scalar_bits();
     }
 
     fn kernel_gives_the_scalar_bits() {
         if !cpu_has_avx2() {
+            // Built where there was AVX2 but run without it, or run with --include-ignored.
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
         }
@@ -607,8 +616,13 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        not(build_cpu_avx2),
+        ignore = "this CPU has no AVX2: the four-lane kernels cannot run here"
+    )]
     fn four_lane_exp_gives_the_scalar_bits() {
         if !cpu_has_avx2() {
+            // Built where there was AVX2 but run without it, or run with --include-ignored.
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
         }
@@ -636,6 +650,7 @@ mod tests {
 
     fn integration_gives_the_scalar_bits() {
         if !cpu_has_avx2() {
+            // Built where there was AVX2 but run without it, or run with --include-ignored.
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
         }
