@@ -18,6 +18,13 @@ fn mudcrack(args: &[&str]) -> Output {
     mudcrack_with_cache(args, &scratch_cache())
 }
 
+/// The fidelity report in `out` chose nothing.
+fn report_chosen_is_null(out: &Path) -> bool {
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
+    report["chosen"].is_null()
+}
+
 /// Runs mudcrack expecting it to fail; its standard error.
 fn mudcrack_fails(args: &[&str]) -> String {
     let out = common::mudcrack_command()
@@ -190,6 +197,7 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
         "{table}"
     );
     assert!(table.contains("Difference of means"));
+    assert!(report_chosen_is_null(&out));
     let png = std::fs::read(out.join("fidelity.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"));
     let report: serde_json::Value =
@@ -222,6 +230,9 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
             "steps",
             "case_seconds",
             "acceptable",
+            "difference",
+            "interval",
+            "holds",
         ] {
             assert!(
                 a[field] == b[field],
@@ -242,6 +253,8 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
     );
 
     // A subset runs the reference and the named settings only, reusing their cases.
+    let kept = out.join("cases/dt_safety=0.8/seed1/summary.json");
+    let written = std::fs::metadata(&kept).unwrap().modified().unwrap();
     let mut subset = args.clone();
     subset.push("--settings=dt_safety=0.8,drying_speedup=8");
     let sub = mudcrack(&subset);
@@ -256,6 +269,11 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
         .collect();
     assert_eq!(labels, ["reference", "dt_safety=0.8", "drying_speedup=8"]);
     assert_eq!(report3["rows"][1]["values"], rows[2]["values"]);
+    assert_eq!(
+        std::fs::metadata(&kept).unwrap().modified().unwrap(),
+        written,
+        "the subset ran a case it had"
+    );
 
     // An unknown label is an error that names it, before any case runs.
     let mut bad = args.clone();

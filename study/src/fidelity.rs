@@ -165,8 +165,7 @@ pub struct SettingRow {
     /// Per metric: the difference's 95 % interval, a seed bootstrap of the paired
     /// differences (`None`: too few seeds define it).
     pub interval: Vec<Option<(f64, f64)>>,
-    /// Every metric holds: defined in the same seeds as the reference, its difference's
-    /// interval contains 0, and the difference is within the metric's tolerance.
+    /// Every metric holds ([`figure_holds`]).
     pub holds: bool,
 }
 
@@ -379,11 +378,7 @@ fn tabulate(
         let holds = compared
             .iter()
             .zip(METRICS)
-            .all(|(&(d, interval, same_seeds), (_, tol))| {
-                same_seeds
-                    && interval.is_some_and(|(lo, hi)| lo <= 0.0 && 0.0 <= hi)
-                    && tol.is_none_or(|t| d.abs() <= t)
-            });
+            .all(|(&(_, interval, same_seeds), (_, tol))| figure_holds(same_seeds, interval, *tol));
         let acceptable =
             errors
                 .iter()
@@ -424,6 +419,22 @@ fn tabulate(
     }
 }
 
+/// One figure of a setting holds against the reference when both define it in the same
+/// seeds, and the 95 % interval of the difference of means contains 0 (no difference is seen)
+/// and, where the figure has a tolerance, lies within it (a difference as large as the
+/// tolerance would have been seen). The second part keeps a noisy setting, whose wide
+/// interval contains 0 for want of evidence, from passing.
+pub fn figure_holds(
+    same_seeds: bool,
+    interval: Option<(f64, f64)>,
+    tolerance: Option<f64>,
+) -> bool {
+    same_seeds
+        && interval.is_some_and(|(lo, hi)| {
+            lo <= 0.0 && 0.0 <= hi && tolerance.is_none_or(|t| -t <= lo && hi <= t)
+        })
+}
+
 /// Metric `m` of a setting's seeds against the reference's, seed by seed: the mean
 /// difference over the seeds where both define it, its 95 % interval, and whether both
 /// define it in the same seeds (no initiation in one and not the other).
@@ -442,7 +453,11 @@ fn paired(group: &[[f64; 5]], reference: &[[f64; 5]], m: usize) -> (f64, Option<
         return (0.0, Some((0.0, 0.0)), same_seeds);
     }
     let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
-    (mean, crate::verify::paired_interval(&diffs), same_seeds)
+    // One seed's bootstrap is the difference itself, a point: no interval.
+    let interval = (diffs.len() >= 2)
+        .then(|| crate::verify::paired_interval(&diffs))
+        .flatten();
+    (mean, interval, same_seeds)
 }
 
 fn steps_mean(cases: &[Summary]) -> f64 {
@@ -459,9 +474,8 @@ fn difference(a: f64, b: f64) -> f64 {
     }
 }
 
-/// The fastest setting other than the reference whose every figure holds (its difference
-/// of means from the reference is within its interval's reach of 0 and within the
-/// tolerance); the reference only if nothing else holds. The caller asks only with at
+/// The fastest setting other than the reference whose every figure holds
+/// ([`figure_holds`]); the reference only if nothing else holds. The caller asks only with at
 /// least [`SEEDS_TO_CHOOSE`] seeds.
 ///
 /// The per-seed rule of earlier tables (every mean |error| at most the seed spread) is
@@ -540,8 +554,8 @@ pub fn markdown(r: &FidelityReport) -> String {
     }
     s.push_str(
         "\nDifference of means from the reference (setting - reference, seed by seed paired) \
-         and its 95 % seed-bootstrap interval; a figure holds when the interval contains 0 and \
-         the difference is within the tolerance:\n\n| setting |",
+         and its 95 % seed-bootstrap interval; a figure holds when the interval contains 0 and, \
+         where the figure has a tolerance, lies within it:\n\n| setting |",
     );
     for m in &r.metrics {
         s.push_str(&format!(" {m} |"));
@@ -617,4 +631,92 @@ pub fn chart(r: &FidelityReport) -> Chart {
             .dashed(),
     );
     chart
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(label: &str, seconds: f64, holds: bool) -> SettingRow {
+        SettingRow {
+            label: label.into(),
+            overrides: Vec::new(),
+            seconds,
+            step_us: 0.0,
+            steps: 0.0,
+            case_seconds: 0.0,
+            errors: Vec::new(),
+            means: Vec::new(),
+            values: Vec::new(),
+            acceptable: false,
+            difference: Vec::new(),
+            interval: Vec::new(),
+            holds,
+        }
+    }
+
+    #[test]
+    fn a_figure_holds_only_with_zero_inside_an_interval_within_its_tolerance() {
+        // Unbiased and precise: holds.
+        assert!(figure_holds(true, Some((-0.4, 0.6)), Some(1.0)));
+        // Unbiased but too noisy to show the difference is within 1: does not hold.
+        assert!(!figure_holds(true, Some((-1.3, 1.1)), Some(1.0)));
+        // Precise but biased: does not hold, with or without a tolerance.
+        assert!(!figure_holds(true, Some((0.1, 0.3)), Some(1.0)));
+        assert!(!figure_holds(true, Some((0.1, 0.3)), None));
+        // No tolerance: zero inside is enough.
+        assert!(figure_holds(true, Some((-30.0, 20.0)), None));
+        // Defined in other seeds than the reference's, or without an interval: never.
+        assert!(!figure_holds(false, Some((-0.1, 0.1)), Some(1.0)));
+        assert!(!figure_holds(true, None, None));
+    }
+
+    #[test]
+    fn paired_differences_are_taken_seed_by_seed_where_both_define_them() {
+        let reference = [
+            [3.0, 10.0, 25.0, 0.4, 100.0],
+            [5.0, 20.0, f64::NAN, 0.5, 110.0],
+        ];
+        let setting = [
+            [4.0, 10.0, 25.1, 0.4, 90.0],
+            [6.0, 20.0, f64::NAN, 0.5, 100.0],
+        ];
+        // Both seeds one crack more: a mean of +1 and a point interval at +1.
+        let (d, interval, same) = paired(&setting, &reference, 0);
+        assert_eq!((d, interval, same), (1.0, Some((1.0, 1.0)), true));
+        // Initiation w: one seed defines it in both, the other in neither; one difference
+        // is no interval.
+        let (d, interval, same) = paired(&setting, &reference, 2);
+        assert!((d - 0.1).abs() < 1e-12 && interval.is_none() && same);
+        // Defined by the setting where the reference is not: not the same seeds.
+        let mut other = setting;
+        other[1][2] = 25.0;
+        assert!(!paired(&other, &reference, 2).2);
+    }
+
+    #[test]
+    fn the_choice_is_the_fastest_setting_that_holds_else_the_reference() {
+        let rows = [
+            row("reference", 100.0, true),
+            row("fast", 20.0, false),
+            row("middle", 60.0, true),
+            row("slow", 80.0, true),
+        ];
+        assert_eq!(choose(&rows).unwrap().label, "middle");
+        let none = [row("reference", 100.0, true), row("fast", 20.0, false)];
+        assert_eq!(choose(&none).unwrap().label, "reference");
+    }
+
+    #[test]
+    fn settings_are_the_reference_and_those_named_in_table_order() {
+        let picked = selected(&["drying_speedup=2".into(), "dt_safety=0.8".into()]).unwrap();
+        let labels: Vec<&str> = picked.iter().map(|s| s.0).collect();
+        assert_eq!(labels, ["reference", "dt_safety=0.8", "drying_speedup=2"]);
+        assert_eq!(selected(&[]).unwrap().len(), SETTINGS.len());
+        let err = selected(&["dt_safety=0.7".into()]).unwrap_err().to_string();
+        assert!(
+            err.contains("--settings: no setting 'dt_safety=0.7'"),
+            "{err}"
+        );
+    }
 }
