@@ -178,6 +178,9 @@ pub struct FidelityReport {
     pub seed_spread: Vec<f64>,
     pub rows: Vec<SettingRow>,
     pub chosen: Option<String>,
+    /// The setting that is the scene's own numerics (the default, unless `--scene` or
+    /// `--set` changed them), if the table has it.
+    pub current: Option<String>,
     pub particles: u32,
     pub deposition_seconds: Vec<f64>,
 }
@@ -279,12 +282,19 @@ pub fn fidelity(
             fastest
         })
         .collect();
+    // The setting that changes nothing of the scene's numerics: the current default.
+    let current = settings.iter().position(|(_, sets)| {
+        first
+            .with_assignments(sets.iter().copied())
+            .is_ok_and(|s| s.numerics == first.numerics)
+    });
     let report = tabulate(
         args,
         &settings,
         &summaries,
         deposition_seconds,
         &step_seconds,
+        current,
     );
     write_outputs(&args.out, &report)?;
     Ok(report)
@@ -333,6 +343,7 @@ fn tabulate(
     summaries: &[Summary],
     deposition_seconds: Vec<f64>,
     step_seconds: &[f64],
+    current: Option<usize>,
 ) -> FidelityReport {
     let n_seeds = args.seeds.len();
     let values: Vec<[f64; 5]> = summaries.iter().map(metric_values).collect();
@@ -404,7 +415,7 @@ fn tabulate(
         });
     }
     let chosen = if n_seeds >= SEEDS_TO_CHOOSE {
-        choose(&rows).map(|r| r.label.clone())
+        choose(&rows, current).map(|r| r.label.clone())
     } else {
         None
     };
@@ -413,6 +424,7 @@ fn tabulate(
         metrics: METRICS.iter().map(|m| m.0.to_string()).collect(),
         seed_spread,
         particles: summaries[0].cost.particles,
+        current: current.map(|k| rows[k].label.clone()),
         rows,
         chosen,
         deposition_seconds,
@@ -474,20 +486,33 @@ fn difference(a: f64, b: f64) -> f64 {
     }
 }
 
+/// A setting replaces the current one (`rows[current]`, when it holds) only if it takes at
+/// most this share less of its time: below it, the gain is of the order of the timing's
+/// own scatter (settings that are the same computation have measured 0-2 % apart), and does
+/// not pay for a change of the default, which makes every stored case stale.
+pub const MIN_GAIN: f64 = 0.10;
+
 /// The fastest setting other than the reference whose every figure holds
-/// ([`figure_holds`]); the reference only if nothing else holds. The caller asks only with at
-/// least [`SEEDS_TO_CHOOSE`] seeds.
+/// ([`figure_holds`]), unless the current setting holds and is within [`MIN_GAIN`] of it;
+/// the reference only if nothing else holds. The caller asks only with at least
+/// [`SEEDS_TO_CHOOSE`] seeds.
 ///
 /// The per-seed rule of earlier tables (every mean |error| at most the seed spread) is
 /// reported beside it, not used: it asks a setting to give each seed's cracks again, while a
 /// study needs its means, and two independent draws of one distribution differ by 1.13
 /// standard deviations on average, so a setting that merely reshuffles the cracks fails it.
-pub fn choose(rows: &[SettingRow]) -> Option<&SettingRow> {
-    rows.iter()
+pub fn choose(rows: &[SettingRow], current: Option<usize>) -> Option<&SettingRow> {
+    let fastest = rows
+        .iter()
         .skip(1)
         .filter(|r| r.holds)
-        .min_by(|a, b| a.seconds.total_cmp(&b.seconds))
-        .or_else(|| rows.first())
+        .min_by(|a, b| a.seconds.total_cmp(&b.seconds));
+    let current = current.map(|k| &rows[k]).filter(|c| c.holds);
+    match (fastest, current) {
+        (Some(f), Some(c)) if f.seconds > (1.0 - MIN_GAIN) * c.seconds => Some(c),
+        (Some(f), _) => Some(f),
+        (None, _) => rows.first(),
+    }
 }
 
 fn write_outputs(out: &Path, r: &FidelityReport) -> anyhow::Result<()> {
@@ -583,9 +608,12 @@ pub fn markdown(r: &FidelityReport) -> String {
             r.seeds.len()
         ),
     };
+    let current = r.current.as_deref().unwrap_or("not in the table");
     s.push_str(&format!(
         "\nChosen (the fastest setting whose every figure holds, with crack count +-1, angle \
-         +-10 deg, initiation w +-0.5 %): {chosen}\n"
+         +-10 deg, initiation w +-0.5 %; the current setting, {current}, stays unless that \
+         saves {:.0} % of its time): {chosen}\n",
+        MIN_GAIN * 100.0
     ));
     s
 }
@@ -702,9 +730,18 @@ mod tests {
             row("middle", 60.0, true),
             row("slow", 80.0, true),
         ];
-        assert_eq!(choose(&rows).unwrap().label, "middle");
+        assert_eq!(choose(&rows, None).unwrap().label, "middle");
+        // The current setting stays unless the fastest saves a tenth of its time.
+        assert_eq!(choose(&rows, Some(3)).unwrap().label, "middle");
+        let close = [
+            row("reference", 100.0, true),
+            row("current", 60.0, true),
+            row("faster", 55.0, true),
+        ];
+        assert_eq!(choose(&close, Some(1)).unwrap().label, "current");
+        assert_eq!(choose(&close, None).unwrap().label, "faster");
         let none = [row("reference", 100.0, true), row("fast", 20.0, false)];
-        assert_eq!(choose(&none).unwrap().label, "reference");
+        assert_eq!(choose(&none, None).unwrap().label, "reference");
     }
 
     #[test]
