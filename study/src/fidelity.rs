@@ -383,13 +383,13 @@ fn tabulate(
                 xs.iter().sum::<f64>() / xs.len().max(1) as f64
             })
             .collect();
-        let compared: Vec<(f64, Option<(f64, f64)>, bool)> = (0..METRICS.len())
+        let compared: Vec<Paired> = (0..METRICS.len())
             .map(|m| paired(group, reference, m))
             .collect();
         let holds = compared
             .iter()
             .zip(METRICS)
-            .all(|(&(_, interval, same_seeds), (_, tol))| figure_holds(same_seeds, interval, *tol));
+            .all(|(p, (_, tol))| figure_holds(p.same_seeds, p.interval, *tol));
         let acceptable =
             errors
                 .iter()
@@ -409,8 +409,8 @@ fn tabulate(
             means,
             values: group.iter().map(|v| v.to_vec()).collect(),
             acceptable,
-            difference: compared.iter().map(|c| c.0).collect(),
-            interval: compared.iter().map(|c| c.1).collect(),
+            difference: compared.iter().map(|c| c.difference).collect(),
+            interval: compared.iter().map(|c| c.interval).collect(),
             holds,
         });
     }
@@ -447,10 +447,19 @@ pub fn figure_holds(
         })
 }
 
-/// Metric `m` of a setting's seeds against the reference's, seed by seed: the mean
-/// difference over the seeds where both define it, its 95 % interval, and whether both
-/// define it in the same seeds (no initiation in one and not the other).
-fn paired(group: &[[f64; 5]], reference: &[[f64; 5]], m: usize) -> (f64, Option<(f64, f64)>, bool) {
+/// One metric of a setting against the reference, seed by seed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Paired {
+    /// The mean difference over the seeds where both define the metric.
+    difference: f64,
+    /// Its 95 % interval (`None` from fewer than two seeds).
+    interval: Option<(f64, f64)>,
+    /// Both define it in the same seeds (no initiation in one and not the other).
+    same_seeds: bool,
+}
+
+/// Metric `m` of a setting's seeds against the reference's.
+fn paired(group: &[[f64; 5]], reference: &[[f64; 5]], m: usize) -> Paired {
     let mut diffs = Vec::new();
     let mut same_seeds = true;
     for (v, r) in group.iter().zip(reference) {
@@ -462,14 +471,21 @@ fn paired(group: &[[f64; 5]], reference: &[[f64; 5]], m: usize) -> (f64, Option<
     }
     if diffs.is_empty() {
         // Defined nowhere (no seed initiates): nothing differs.
-        return (0.0, Some((0.0, 0.0)), same_seeds);
+        return Paired {
+            difference: 0.0,
+            interval: Some((0.0, 0.0)),
+            same_seeds,
+        };
     }
-    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
     // One seed's bootstrap is the difference itself, a point: no interval.
     let interval = (diffs.len() >= 2)
         .then(|| crate::verify::paired_interval(&diffs))
         .flatten();
-    (mean, interval, same_seeds)
+    Paired {
+        difference: diffs.iter().sum::<f64>() / diffs.len() as f64,
+        interval,
+        same_seeds,
+    }
 }
 
 fn steps_mean(cases: &[Summary]) -> f64 {
@@ -710,16 +726,19 @@ mod tests {
             [6.0, 20.0, f64::NAN, 0.5, 100.0],
         ];
         // Both seeds one crack more: a mean of +1 and a point interval at +1.
-        let (d, interval, same) = paired(&setting, &reference, 0);
-        assert_eq!((d, interval, same), (1.0, Some((1.0, 1.0)), true));
+        let p = paired(&setting, &reference, 0);
+        assert_eq!(
+            (p.difference, p.interval, p.same_seeds),
+            (1.0, Some((1.0, 1.0)), true)
+        );
         // Initiation w: one seed defines it in both, the other in neither; one difference
         // is no interval.
-        let (d, interval, same) = paired(&setting, &reference, 2);
-        assert!((d - 0.1).abs() < 1e-12 && interval.is_none() && same);
+        let p = paired(&setting, &reference, 2);
+        assert!((p.difference - 0.1).abs() < 1e-12 && p.interval.is_none() && p.same_seeds);
         // Defined by the setting where the reference is not: not the same seeds.
         let mut other = setting;
         other[1][2] = 25.0;
-        assert!(!paired(&other, &reference, 2).2);
+        assert!(!paired(&other, &reference, 2).same_seeds);
     }
 
     #[test]
