@@ -233,8 +233,9 @@ pub struct Numerics {
     /// Local non-viscous damping coefficient (PFC default). Default 0.7.
     pub damping: f64,
     /// Time step = dt_safety * critical step estimated from current stiffness and mass,
-    /// in (0, 1]. Default 0.6: the fastest setting within the fidelity tolerances
-    /// (docs/PERFORMANCE.md, speed against error).
+    /// in (0, 1]. Default 0.6: over ten seeds its differences of means from 0.4 are within
+    /// the fidelity tolerances, and no faster setting both holds and saves a tenth of the time
+    /// (docs/PERFORMANCE.md, speed against error; `mudcrack fidelity`).
     pub dt_safety: f64,
     /// Inertial masses are multiplied by this (gravity uses the real mass). Default 1.
     pub mass_scaling: f64,
