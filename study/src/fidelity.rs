@@ -550,15 +550,18 @@ pub fn markdown(r: &FidelityReport) -> String {
          drying wall time, run several at a time.\n\n",
         r.seeds, r.particles
     ));
-    s.push_str("| setting | drying s (1 core) | us/step | steps | as run s |");
-    for m in &r.metrics {
-        s.push_str(&format!(" {m} err |"));
-    }
-    s.push_str(" within (per seed) |\n|---|---|---|---|---|");
-    for _ in &r.metrics {
-        s.push_str("---|");
-    }
-    s.push_str("---|\n");
+    s.push_str(&header(
+        &[
+            "setting",
+            "drying s (1 core)",
+            "us/step",
+            "steps",
+            "as run s",
+        ],
+        &r.metrics,
+        " err",
+        Some("within (per seed)"),
+    ));
     for row in &r.rows {
         s.push_str(&format!(
             "| {} | {:.1} | {:.0} | {:.0} | {:.0} |",
@@ -577,15 +580,8 @@ pub fn markdown(r: &FidelityReport) -> String {
     for e in &r.seed_spread {
         s.push_str(&format!(" {e:.3} |"));
     }
-    s.push_str(" |\n\nMeans over seeds:\n\n| setting |");
-    for m in &r.metrics {
-        s.push_str(&format!(" {m} |"));
-    }
-    s.push_str("\n|---|");
-    for _ in &r.metrics {
-        s.push_str("---|");
-    }
-    s.push('\n');
+    s.push_str(" |\n\nMeans over seeds:\n\n");
+    s.push_str(&header(&["setting"], &r.metrics, "", None));
     for row in &r.rows {
         s.push_str(&format!("| {} |", row.label));
         for v in &row.means {
@@ -596,16 +592,9 @@ pub fn markdown(r: &FidelityReport) -> String {
     s.push_str(
         "\nDifference of means from the reference (setting - reference, seed by seed paired) \
          and its 95 % seed-bootstrap interval; a figure holds when the interval contains 0 and, \
-         where the figure has a tolerance, lies within it:\n\n| setting |",
+         where the figure has a tolerance, lies within it:\n\n",
     );
-    for m in &r.metrics {
-        s.push_str(&format!(" {m} |"));
-    }
-    s.push_str(" holds |\n|---|");
-    for _ in &r.metrics {
-        s.push_str("---|");
-    }
-    s.push_str("---|\n");
+    s.push_str(&header(&["setting"], &r.metrics, "", Some("holds")));
     for row in r.rows.iter().skip(1) {
         s.push_str(&format!("| {} |", row.label));
         for (d, i) in row.difference.iter().zip(&row.interval) {
@@ -632,6 +621,15 @@ pub fn markdown(r: &FidelityReport) -> String {
         MIN_GAIN * 100.0
     ));
     s
+}
+
+/// A table's heading and rule: the `lead` columns, a column per metric (its name and
+/// `suffix`), and the `last` column if any.
+fn header(lead: &[&str], metrics: &[String], suffix: &str, last: Option<&str>) -> String {
+    let mut cols: Vec<String> = lead.iter().map(|c| c.to_string()).collect();
+    cols.extend(metrics.iter().map(|m| format!("{m}{suffix}")));
+    cols.extend(last.map(str::to_string));
+    format!("| {} |\n|{}\n", cols.join(" | "), "---|".repeat(cols.len()))
 }
 
 /// Error over the seed spread against wall time, one series per metric.
