@@ -18,20 +18,14 @@ fn mudcrack(args: &[&str]) -> Output {
     mudcrack_with_cache(args, &scratch_cache())
 }
 
-/// The fidelity report in `out` chose nothing.
-fn report_chosen_is_null(out: &Path) -> bool {
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
-    report["chosen"].is_null()
+/// The fidelity report in `out`.
+fn fidelity_report(out: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap()
 }
 
 /// Runs mudcrack expecting it to fail; its standard error.
 fn mudcrack_fails(args: &[&str]) -> String {
-    let out = common::mudcrack_command()
-        .args(args)
-        .env("XDG_CACHE_HOME", scratch_cache())
-        .output()
-        .expect("the mudcrack binary runs");
+    let out = mudcrack_output(args, &scratch_cache());
     assert!(!out.status.success(), "mudcrack {args:?} succeeded");
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
@@ -41,12 +35,17 @@ fn scratch_cache() -> PathBuf {
     Path::new(env!("CARGO_TARGET_TMPDIR")).join("mudcrack-perf-cache")
 }
 
-fn mudcrack_with_cache(args: &[&str], cache_home: &Path) -> Output {
-    let out = common::mudcrack_command()
+/// Runs mudcrack with `cache_home` as its cache, whatever its exit status.
+fn mudcrack_output(args: &[&str], cache_home: &Path) -> Output {
+    common::mudcrack_command()
         .args(args)
         .env("XDG_CACHE_HOME", cache_home)
         .output()
-        .expect("the mudcrack binary runs");
+        .expect("the mudcrack binary runs")
+}
+
+fn mudcrack_with_cache(args: &[&str], cache_home: &Path) -> Output {
+    let out = mudcrack_output(args, cache_home);
     assert!(
         out.status.success(),
         "mudcrack {args:?} failed: {}",
@@ -197,11 +196,10 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
         "{table}"
     );
     assert!(table.contains("Difference of means"));
-    assert!(report_chosen_is_null(&out));
+    assert!(fidelity_report(&out)["chosen"].is_null());
     let png = std::fs::read(out.join("fidelity.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"));
-    let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
+    let report = fidelity_report(&out);
     let rows = report["rows"].as_array().unwrap();
     assert_eq!(rows.len(), mudcrack_study::fidelity::SETTINGS.len());
     // The reference has no error against itself; a faster setting takes fewer steps.
@@ -220,8 +218,7 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
     // A re-run reuses every case (and deposits nothing): the same results, bit for bit (the
     // time per step is measured afresh).
     let again = mudcrack(&args);
-    let report2: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
+    let report2 = fidelity_report(&out);
     for (a, b) in rows.iter().zip(report2["rows"].as_array().unwrap()) {
         for field in [
             "values",
@@ -259,8 +256,7 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
     subset.push("--settings=dt_safety=0.8,drying_speedup=8");
     let sub = mudcrack(&subset);
     assert!(!String::from_utf8_lossy(&sub.stderr).contains("deposited"));
-    let report3: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
+    let report3 = fidelity_report(&out);
     let labels: Vec<&str> = report3["rows"]
         .as_array()
         .unwrap()

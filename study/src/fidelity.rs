@@ -111,8 +111,8 @@ pub fn selected(labels: &[String]) -> anyhow::Result<Vec<(&'static str, &'static
         .collect())
 }
 
-/// The metrics a study uses, with the tolerance the default must meet (None: only the
-/// seed-spread rule applies).
+/// The metrics a study uses, with the tolerance the default must meet (None: its difference
+/// of means need only have 0 inside its interval; see [`figure_holds`]).
 pub const METRICS: &[(&str, Option<f64>)] = &[
     ("main cracks", Some(1.0)),
     ("mean |angle| deg", Some(10.0)),
@@ -157,7 +157,8 @@ pub struct SettingRow {
     pub means: Vec<f64>,
     /// Per seed: the metric values.
     pub values: Vec<Vec<f64>>,
-    /// Within every tolerance and no error above the seed spread.
+    /// The earlier per-seed rule, reported beside [`SettingRow::holds`] and not used by
+    /// [`choose`]: within every tolerance and no error above the seed spread.
     pub acceptable: bool,
     /// Per metric: the mean over seeds of (setting - reference), over the seeds where both
     /// define it.
@@ -283,11 +284,9 @@ pub fn fidelity(
         })
         .collect();
     // The setting that changes nothing of the scene's numerics: the current default.
-    let current = settings.iter().position(|(_, sets)| {
-        first
-            .with_assignments(sets.iter().copied())
-            .is_ok_and(|s| s.numerics == first.numerics)
-    });
+    let current = cases
+        .iter()
+        .position(|(scene, _)| scene.numerics == first.numerics);
     let report = tabulate(
         args,
         &settings,
@@ -504,7 +503,8 @@ fn difference(a: f64, b: f64) -> f64 {
 
 /// A setting replaces the current one (`rows[current]`, when it holds) only if it takes at
 /// most this share less of its time: below it, the gain is of the order of the timing's
-/// own scatter (settings that are the same computation have measured 0-2 % apart), and does
+/// own scatter (settings that are the same computation have measured 0-2 % apart, and the
+/// ratio of two settings moved by 5 points over four timing runs of one table), and does
 /// not pay for a change of the default, which makes every stored case stale.
 pub const MIN_GAIN: f64 = 0.10;
 
@@ -605,10 +605,10 @@ pub fn markdown(r: &FidelityReport) -> String {
         }
         s.push_str(if row.holds { " yes |\n" } else { " no |\n" });
     }
-    let chosen = match (&r.chosen, r.seeds.len() >= SEEDS_TO_CHOOSE) {
-        (Some(c), _) => format!("**{c}**"),
-        (None, true) => "none".to_string(),
-        (None, false) => format!(
+    // `choose` falls back on the reference, so nothing is chosen only from too few seeds.
+    let chosen = match &r.chosen {
+        Some(c) => format!("**{c}**"),
+        None => format!(
             "none: the rule needs at least {SEEDS_TO_CHOOSE} seeds (this table has {})",
             r.seeds.len()
         ),
