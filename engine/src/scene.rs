@@ -235,7 +235,7 @@ pub struct Numerics {
     /// Time step = dt_safety * critical step estimated from current stiffness and mass,
     /// in (0, 1]. Default 0.6: over ten seeds its differences of means from 0.4 are within
     /// the fidelity tolerances, and no faster setting both holds and saves a tenth of the time
-    /// (docs/PERFORMANCE.md, speed against error; `mudcrack fidelity`).
+    /// on the mean of four timings (docs/PERFORMANCE.md, speed against error).
     pub dt_safety: f64,
     /// Inertial masses are multiplied by this (gravity uses the real mass). Default 1.
     pub mass_scaling: f64,
