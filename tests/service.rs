@@ -7,6 +7,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use arrow_array::{Array, Float64Array, Int64Array, StringArray};
+use mudcrack_service::exec::pool::Split;
 use mudcrack_service::queue::CaseStatus;
 use mudcrack_service::serve;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -449,6 +450,56 @@ async fn a_case_gives_the_same_results_on_its_workers_share_of_the_threads() {
         app.stop().await.unwrap();
     }
     assert_eq!(metrics[0], metrics[1]);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn by_default_small_cases_run_side_by_side_and_large_ones_on_both_cores() {
+    // The default split on two engine threads: two small cases (far under the 3,000
+    // particles) run at once, one thread each. With the threshold at zero every case counts
+    // as large: each runs on both threads, one after the other, with the same metrics.
+    let mut seen = Vec::new();
+    for (name, shared_from, threads) in [("by-size", None, 1), ("all-large", Some(0.0), 2)] {
+        let dir = scratch(name);
+        let mut cfg = serve::ServeConfig::new(dir.clone());
+        cfg.bind = "127.0.0.1:0".parse().unwrap();
+        cfg.poll = Duration::from_millis(50);
+        cfg.engine_threads = 2;
+        if let Some(shared_from) = shared_from {
+            cfg.split = Split::BySize { shared_from };
+        }
+        let app = spawn_app(cfg).await;
+        let base = json!({"sample.length_mm": 12, "sample.height_mm": 4, "drying.w_final_pct": 24});
+        let id = app
+            .submit(json!({"name": name, "base": base, "vary": {"seed": [1, 2]}}))
+            .await;
+        app.wait_finished(id, Duration::from_secs(300)).await;
+        let (_, rows) = app.get_json(&format!("/api/sweeps/{id}/cases")).await;
+        let rows = rows.as_array().unwrap().clone();
+        let mut spans = Vec::new();
+        for row in &rows {
+            assert_eq!(row["status"], "done", "{row}");
+            assert_eq!(row["cost"]["threads"], json!(threads), "{row}");
+            spans.push((
+                row["started_at"].as_f64().unwrap(),
+                row["finished_at"].as_f64().unwrap(),
+            ));
+        }
+        spans.sort_by(|a, b| a.0.total_cmp(&b.0));
+        if threads == 1 {
+            // The second was claimed before the first had finished: they ran at once.
+            assert!(spans[1].0 < spans[0].1, "{spans:?}");
+        } else {
+            // The second was not even claimed until the first had given back its cores.
+            assert!(spans[1].0 >= spans[0].1, "{spans:?}");
+        }
+        let mut metrics: Vec<Value> = rows.iter().map(|r| r["metrics"].clone()).collect();
+        metrics
+            .iter_mut()
+            .for_each(|m| drop(m.as_object_mut().unwrap().remove("wall_seconds")));
+        seen.push(metrics);
+        app.stop().await.unwrap();
+    }
+    assert_eq!(seen[0], seen[1]);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -19,13 +19,13 @@ pub(crate) struct ServeArgs {
     /// Address to listen on. Anything but loopback needs MUDCRACK_TOKEN.
     #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:8080")]
     bind: std::net::SocketAddr,
-    /// Worker threads running cases, each one case at a time; default: one per two cores
-    /// (each case on two engine threads on an even core count). Sweeps of small scenes run
-    /// faster with one per core.
+    /// Worker threads running cases, each one case at a time on its share of the engine
+    /// threads. Default: one per engine thread, and each case's threads follow its size: two
+    /// for a case of 3,000 particles or more (the baseline has 8,000), one for a smaller one.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     workers: Option<u32>,
-    /// Threads of the engine in all, split among the workers: each worker runs its cases on
-    /// its share (at least one). Default: the machine's cores.
+    /// Threads of the engine in all: the cores the workers share, or with `--workers` split
+    /// among them (each at least one). Default: the machine's cores.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     engine_threads: Option<u32>,
     /// Lease of a running case, s: a case whose worker stops heartbeating is requeued after it.
@@ -160,7 +160,9 @@ pub(crate) fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let mut cfg = mudcrack_service::serve::ServeConfig::new(args.data);
     cfg.bind = args.bind;
     if let Some(n) = args.workers {
-        cfg.workers = n as usize;
+        cfg.split = mudcrack_service::exec::pool::Split::Fixed {
+            workers: n as usize,
+        };
     }
     if let Some(n) = args.engine_threads {
         cfg.engine_threads = n as usize;

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use crate::api::{self, AppState};
 use crate::events::Events;
-use crate::exec::pool::{RunningCases, WorkerConfig, WorkerPool};
+use crate::exec::pool::{RunningCases, Split, WorkerConfig, WorkerPool};
 use crate::exec::slurm::{SlurmCommands, SlurmExecutor};
 use crate::exec::{Executor, ExecutorConfig};
 use crate::queue;
@@ -19,8 +19,9 @@ use crate::runs::{self, ServerRun};
 pub struct ServeConfig {
     pub data_dir: PathBuf,
     pub bind: SocketAddr,
-    pub workers: usize,
-    /// Threads of the engine in all, split among the workers (each at least one).
+    /// How cases get engine threads: by default by their size ([`Split::BySize`]).
+    pub split: Split,
+    /// Threads of the engine in all: the cores the workers share, or split among them.
     pub engine_threads: usize,
     pub lease_secs: f64,
     /// Interruptions in a row (the process died while running the case) after which a
@@ -43,7 +44,7 @@ impl ServeConfig {
         ServeConfig {
             data_dir,
             bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
-            workers: default_workers(cores),
+            split: Split::default(),
             engine_threads: cores,
             lease_secs: 30.0,
             max_interruptions: DEFAULT_MAX_INTERRUPTIONS,
@@ -55,18 +56,6 @@ impl ServeConfig {
             min_free_bytes: crate::disk::DEFAULT_MIN_FREE_MIB << 20,
         }
     }
-}
-
-/// Workers unless `--workers` is given: one per two cores, so that each case runs on two
-/// engine threads. Two threads dry a baseline case 1.9x as fast as one, so a long study
-/// loses almost nothing against one case per core, and a short one gains the cores that one
-/// case per core leaves idle at its end: the 5-seed baseline study took 415 s on one worker
-/// of two threads against 491 s on two workers of one (2 cores, in turns from empty data
-/// directories; docs/PERFORMANCE.md). Small cases, which cannot keep two threads busy, run
-/// about 20 % faster one per core; the default is for the paper's full-size scenes. More
-/// than two threads a case were not measured.
-pub fn default_workers(cores: usize) -> usize {
-    (cores / 2).max(1)
 }
 
 /// `--max-interruptions` unless given.
@@ -121,7 +110,7 @@ pub async fn start(cfg: ServeConfig) -> Result<Running, ServeError> {
         ExecutorConfig::Pool => Box::new(WorkerPool::start(
             db.clone(),
             WorkerConfig {
-                workers: cfg.workers,
+                split: cfg.split,
                 engine_threads: cfg.engine_threads,
                 data_dir: cfg.data_dir.clone(),
                 lease_secs: cfg.lease_secs,
@@ -281,15 +270,4 @@ pub fn find_web_dir() -> Option<PathBuf> {
         .into_iter()
         .find(|d| has_index(d))
         .map(|d| d.canonicalize().unwrap_or(d))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn each_case_gets_two_cores_by_default_and_a_one_core_machine_one_worker() {
-        let workers: Vec<usize> = [1, 2, 3, 4, 8].map(default_workers).to_vec();
-        assert_eq!(workers, [1, 1, 1, 2, 4]);
-    }
 }

@@ -49,7 +49,7 @@ pub fn scratch(name: &str) -> PathBuf {
 pub fn config(dir: &Path, workers: usize) -> ServeConfig {
     let mut cfg = ServeConfig::new(dir.to_path_buf());
     cfg.bind = "127.0.0.1:0".parse().unwrap();
-    cfg.workers = workers;
+    cfg.split = mudcrack_service::exec::pool::Split::Fixed { workers };
     cfg.lease_secs = 5.0;
     cfg.poll = Duration::from_millis(50);
     cfg

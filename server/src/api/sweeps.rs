@@ -227,9 +227,15 @@ async fn status_of(s: &AppState, id: i64) -> Result<SweepStatus, ApiError> {
         queue::sweep_counts(&s.db, id, queue::now()).await?;
     let progress = queue::sweep_progress(&counts, running_progress, sweep.case_count);
     let remaining = counts.queued as f64 + counts.running as f64 - running_progress;
+    // Cases at once: as many as run now, else the most the executor runs (the pool's size
+    // split runs one full-size case on two cores where it would run two small ones).
+    let at_once = match counts.running {
+        0 => s.workers,
+        n => n as usize,
+    };
     let eta = match (remaining > 0.0, mean_secs) {
         (false, _) => Some(0.0),
-        (true, Some(m)) => Some(m * remaining / s.workers.max(1) as f64),
+        (true, Some(m)) => Some(m * remaining / at_once.max(1) as f64),
         (true, None) => None,
     };
     let mut finished = counts.queued + counts.running == 0;

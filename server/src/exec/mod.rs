@@ -9,6 +9,7 @@
 use std::future::Future;
 use std::pin::Pin;
 
+pub mod cores;
 pub mod pool;
 pub mod slurm;
 

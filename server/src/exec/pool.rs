@@ -1,6 +1,9 @@
 //! The worker pool: N OS threads, each claiming cases from the queue and running them in
-//! the engine, never on the async runtime's threads. Each worker has a rayon pool of its
-//! own, its share of `engine_threads`, and not one pool for all: a rayon thread that waits
+//! the engine, never on the async runtime's threads. How many engine threads a case gets is
+//! the [`Split`]'s: by default it follows the case's size (one core for a small case, two
+//! for a full-size one, from a budget of cores the workers share: [`super::cores`]), or
+//! with `serve --workers N` each worker has its share of the threads for every case.
+//! Each worker has rayon pools of its own, and not one pool for all: a rayon thread that waits
 //! inside one case's parallel step takes up other jobs of its pool, so in a shared pool it
 //! would run other cases' whole runs nested on its stack, and the waiting case would stall
 //! until they had all finished. A case's results do not depend on its thread count
@@ -27,6 +30,7 @@ use std::time::Duration;
 
 use mudcrack_engine::{Control, EngineError, Progress, Scene, Stage};
 
+use super::cores::{CoreBudget, Cores};
 use crate::disk::{self, DiskWatch, WriteFailure};
 use crate::events::Events;
 use crate::queue::lease::{self, JobKind};
@@ -35,11 +39,56 @@ use crate::runs::{self, ServerRun};
 use mudcrack_store::case::{Summary, case_dir, metrics_of};
 use mudcrack_store::packings::PackingDir;
 
+/// How the pool gives its cases engine threads.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Split {
+    /// `workers` workers, each running every case on its share of the engine threads
+    /// (`serve --workers N`).
+    Fixed { workers: usize },
+    /// One worker per engine thread. A case estimated (`crate::estimate`) at `shared_from`
+    /// free particles or more runs on [`SHARED_CASE_THREADS`] of them, a smaller one on one;
+    /// the workers share the threads as a budget of cores.
+    BySize { shared_from: f64 },
+}
+
+impl Default for Split {
+    fn default() -> Split {
+        Split::BySize {
+            shared_from: SHARED_FROM_PARTICLES,
+        }
+    }
+}
+
+/// Engine threads of a case that [`Split::BySize`] shares. Two threads dried the baseline
+/// case 1.9x as fast as one (docs/PERFORMANCE.md); more than two a case were not measured.
+pub const SHARED_CASE_THREADS: usize = 2;
+
+/// The free particles from which [`Split::BySize`] runs a case on [`SHARED_CASE_THREADS`]
+/// threads. `mudcrack bench --threads 1,2 --sizes 0.03,0.1,0.25,0.5,1` (2-core AMD EPYC,
+/// 2026-12-24, engine 0.4.0) gave two threads 0.98x one at 234 particles, 1.4-1.6x at 799,
+/// 1.74x at 2,007, 1.83x at 4,020 and 1.94x at 8,052. One case per core keeps both cores
+/// busy but may leave one idle for a whole case at a sweep's end; two threads a case lose
+/// 1 - s/2 of each case's core time, where s is the speed-up. From about 3,000 particles on
+/// (s >= 1.8) the loss is under 10 %, less than a five-case sweep's idle end (10 % of its
+/// core time), and a single case finishes 1.8x sooner; below, small sweeps ran 19-26 %
+/// faster one case per core (docs/PERFORMANCE.md).
+pub const SHARED_FROM_PARTICLES: f64 = 3_000.0;
+
+/// The engine threads [`Split::BySize`] gives a case of `scene`, of `total`.
+pub fn case_threads(scene: &Scene, shared_from: f64, total: usize) -> usize {
+    if crate::estimate::case(scene).particles >= shared_from {
+        SHARED_CASE_THREADS.min(total).max(1)
+    } else {
+        1
+    }
+}
+
 /// How the pool runs.
 #[derive(Debug, Clone)]
 pub struct WorkerConfig {
-    pub workers: usize,
-    /// Threads of the engine in all, split among the workers (each at least one).
+    pub split: Split,
+    /// Threads of the engine in all: split among the workers (each at least one), or the
+    /// budget of cores they share.
     pub engine_threads: usize,
     pub data_dir: PathBuf,
     /// Lease length, s; a worker renews it every `lease_secs / 3` (at most 1 s apart).
@@ -101,15 +150,35 @@ impl WorkerPool {
         let rt = tokio::runtime::Handle::current();
         let shutdown = Arc::new(AtomicBool::new(false));
         std::fs::create_dir_all(cfg.data_dir.join("cases"))?;
-        let workers = cfg.workers.max(1);
-        let shares = thread_shares(cfg.engine_threads, workers);
+        let engine_threads = cfg.engine_threads.max(1);
+        let (shares, budget) = match cfg.split {
+            Split::Fixed { workers } => (thread_shares(engine_threads, workers.max(1)), None),
+            Split::BySize { .. } => (
+                vec![1; engine_threads],
+                Some(CoreBudget::new(engine_threads)),
+            ),
+        };
         let mut threads = Vec::new();
         for (k, &share) in shares.iter().enumerate() {
-            let engine = rayon::ThreadPoolBuilder::new()
-                .num_threads(share)
-                .thread_name(move |t| format!("mudcrack-engine-{k}.{t}"))
-                .build()
-                .map_err(std::io::Error::other)?;
+            let pool = |n: usize| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .thread_name(move |t| format!("mudcrack-engine-{k}.{n}.{t}"))
+                    .build()
+                    .map_err(std::io::Error::other)
+            };
+            let engine = match (&budget, cfg.split) {
+                (Some(budget), Split::BySize { shared_from }) => {
+                    let wide = SHARED_CASE_THREADS.min(engine_threads);
+                    Threads::BySize {
+                        budget: budget.clone(),
+                        one: pool(1)?,
+                        shared: if wide > 1 { Some(pool(wide)?) } else { None },
+                        shared_from,
+                    }
+                }
+                _ => Threads::Fixed(pool(share)?),
+            };
             let w = Worker {
                 db: db.clone(),
                 cfg: cfg.clone(),
@@ -168,16 +237,25 @@ impl WorkerPool {
                 tokio::time::sleep(every).await;
             }
         });
-        tracing::info!(
-            workers = threads.len(),
-            engine_threads = ?shares,
-            "worker pool started"
-        );
-        if workers > cfg.engine_threads {
+        match cfg.split {
+            Split::Fixed { .. } => tracing::info!(
+                workers = threads.len(),
+                engine_threads = ?shares,
+                "worker pool started"
+            ),
+            Split::BySize { shared_from } => tracing::info!(
+                workers = threads.len(),
+                shared_from_particles = shared_from,
+                "worker pool started: cases of {shared_from} particles or more on {} threads, \
+                 smaller ones on one",
+                SHARED_CASE_THREADS.min(engine_threads)
+            ),
+        }
+        if threads.len() > engine_threads {
             tracing::warn!(
                 "more workers than engine threads: each worker runs on a thread of its own, {} \
                  in all",
-                workers
+                threads.len()
             );
         }
         Ok(WorkerPool { shutdown, threads })
@@ -213,11 +291,38 @@ impl crate::exec::Executor for WorkerPool {
     }
 }
 
+/// A worker's engine threads.
+enum Threads {
+    /// Its share, for every case.
+    Fixed(rayon::ThreadPool),
+    /// One thread, or [`SHARED_CASE_THREADS`] for a case of `shared_from` particles or more
+    /// (`None` on a one-core budget), as the cores it holds of `budget`.
+    BySize {
+        budget: Arc<CoreBudget>,
+        one: rayon::ThreadPool,
+        shared: Option<rayon::ThreadPool>,
+        shared_from: f64,
+    },
+}
+
+impl Threads {
+    /// The pool to run on while holding `cores` (`None` under [`Threads::Fixed`]).
+    fn pool(&self, cores: Option<&Cores>) -> &rayon::ThreadPool {
+        match self {
+            Threads::Fixed(pool) => pool,
+            Threads::BySize { one, shared, .. } => match (cores, shared) {
+                (Some(c), Some(shared)) if c.count() > 1 => shared,
+                _ => one,
+            },
+        }
+    }
+}
+
 struct Worker {
     db: Db,
     cfg: WorkerConfig,
     /// The engine's threads of this worker's cases.
-    engine: rayon::ThreadPool,
+    engine: Threads,
     rt: tokio::runtime::Handle,
     /// The worker's number in the pool.
     slot: usize,
@@ -251,10 +356,20 @@ impl Worker {
                 waiting_for_space = false;
             }
             // Calibrations first: one is a handful of tensile tests that a user waits for.
+            // Under the size split they run on one core, taken for them.
+            let core = match &self.engine {
+                Threads::Fixed(_) => None,
+                Threads::BySize { budget, .. } => {
+                    match budget.take_one(|| self.shutdown.load(Ordering::SeqCst)) {
+                        Some(c) => Some(c),
+                        None => continue,
+                    }
+                }
+            };
             let lent = crate::calibration::job::Worker {
                 db: &self.db,
                 rt: &self.rt,
-                engine: &self.engine,
+                engine: self.engine.pool(core.as_ref()),
                 data_dir: &self.cfg.data_dir,
                 run: self.cfg.run.id(),
                 owner: &self.owner,
@@ -272,6 +387,18 @@ impl Worker {
                     tracing::error!(error = %e, "claiming a calibration failed");
                 }
             }
+            drop(core);
+            // Then a case: under the size split, on the turn to claim and a core of its own.
+            let (turn, cores) = match &self.engine {
+                Threads::Fixed(_) => (None, None),
+                Threads::BySize { budget, .. } => {
+                    let turn = budget.turn();
+                    match budget.take_one(|| self.shutdown.load(Ordering::SeqCst)) {
+                        Some(c) => (Some(turn), Some(c)),
+                        None => continue,
+                    }
+                }
+            };
             let by = Claimant {
                 run: self.cfg.run.id(),
                 owner: &self.owner,
@@ -287,12 +414,16 @@ impl Worker {
                     let id = job.id;
                     self.events.claimed(id);
                     self.last_w.set(None);
-                    self.run_job(&self.engine, job);
+                    self.run_job(job, cores, turn);
                     // Done, failed, back in the queue, or cancelled: the final state.
                     self.events.ended(id, self.last_w.get());
                 }
-                Ok(None) => self.idle(self.cfg.poll),
+                Ok(None) => {
+                    drop((turn, cores));
+                    self.idle(self.cfg.poll)
+                }
                 Err(e) => {
+                    drop((turn, cores));
                     if disk::sqlx_is_full(&e) {
                         self.cfg.disk.note_full();
                     }
@@ -311,7 +442,14 @@ impl Worker {
         }
     }
 
-    fn run_job(&self, pool: &rayon::ThreadPool, job: queue::Claimed) {
+    /// Runs a claimed case on the cores it holds (`None` under [`Threads::Fixed`]), first
+    /// widened to what its size asks for; the turn to claim is given back once it holds them.
+    fn run_job(
+        &self,
+        job: queue::Claimed,
+        mut cores: Option<Cores>,
+        turn: Option<std::sync::MutexGuard<'_, ()>>,
+    ) {
         let id = job.id;
         let span = tracing::info_span!("case", id, attempt = job.attempts);
         let _enter = span.enter();
@@ -379,10 +517,36 @@ impl Worker {
             progress: Some(&on_progress),
             packings: Some(&packings),
         };
-        tracing::info!("running");
-        let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
-            pool.install(|| mudcrack_engine::run(&scene, &ctrl))
-        }));
+        // The lease is renewed meanwhile, and a cancel or a shutdown ends the wait.
+        let ready = match (&self.engine, cores.as_mut()) {
+            (
+                Threads::BySize {
+                    shared_from,
+                    budget,
+                    ..
+                },
+                Some(c),
+            ) => {
+                let want = case_threads(&scene, *shared_from, budget.total());
+                if want > c.count() {
+                    tracing::debug!(cores = want, "waiting for cores");
+                }
+                c.widen(want, || {
+                    cancel.load(Ordering::SeqCst) || self.shutdown.load(Ordering::SeqCst)
+                })
+            }
+            _ => true,
+        };
+        drop(turn);
+        let pool = self.engine.pool(cores.as_ref());
+        tracing::info!(threads = pool.current_num_threads(), "running");
+        let result = if ready {
+            std::panic::catch_unwind(AssertUnwindSafe(|| {
+                pool.install(|| mudcrack_engine::run(&scene, &ctrl))
+            }))
+        } else {
+            Ok(Err(EngineError::Cancelled))
+        };
         let w = f64::from_bits(water.load(Ordering::Relaxed));
         self.last_w.set(w.is_finite().then_some(w));
         self.running.remove(id);
@@ -721,6 +885,27 @@ fn write_dir(
 #[cfg(test)]
 mod tests {
     use super::ReapGate;
+
+    #[test]
+    fn full_size_cases_run_on_two_threads_and_small_ones_on_one() {
+        use super::{SHARED_FROM_PARTICLES, case_threads};
+        use mudcrack_engine::Scene;
+        // The baseline (90 x 30 mm, about 8,000 particles) and a small bar (10 x 3 mm,
+        // about 90).
+        let baseline = Scene::default();
+        let mut bar = Scene::default();
+        bar.sample.length_mm = 10.0;
+        bar.sample.height_mm = 3.0;
+        assert_eq!(case_threads(&baseline, SHARED_FROM_PARTICLES, 2), 2);
+        assert_eq!(case_threads(&bar, SHARED_FROM_PARTICLES, 2), 1);
+        // Never more than the pool has, and two at most where more were not measured.
+        assert_eq!(case_threads(&baseline, SHARED_FROM_PARTICLES, 1), 1);
+        assert_eq!(case_threads(&baseline, SHARED_FROM_PARTICLES, 8), 2);
+        // A quarter of the baseline (about 2,000 particles) is below the threshold.
+        let mut quarter = Scene::default();
+        quarter.sample.length_mm = 22.5;
+        assert_eq!(case_threads(&quarter, SHARED_FROM_PARTICLES, 2), 1);
+    }
 
     #[test]
     fn engine_threads_are_split_among_the_workers() {
