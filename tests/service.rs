@@ -458,14 +458,14 @@ async fn by_default_small_cases_run_side_by_side_and_large_ones_on_both_cores() 
     // particles) run at once, one thread each. With the threshold at zero every case counts
     // as large: each runs on both threads, one after the other, with the same metrics.
     let mut seen = Vec::new();
-    for (name, shared_from, threads) in [("by-size", None, 1), ("all-large", Some(0.0), 2)] {
+    for (name, wide_from, threads) in [("by-size", None, 1), ("all-large", Some(0.0), 2)] {
         let dir = scratch(name);
         let mut cfg = serve::ServeConfig::new(dir.clone());
         cfg.bind = "127.0.0.1:0".parse().unwrap();
         cfg.poll = Duration::from_millis(50);
         cfg.engine_threads = 2;
-        if let Some(shared_from) = shared_from {
-            cfg.split = Split::BySize { shared_from };
+        if let Some(wide_from) = wide_from {
+            cfg.split = Split::BySize { wide_from };
         }
         let app = spawn_app(cfg).await;
         let base = json!({"sample.length_mm": 12, "sample.height_mm": 4, "drying.w_final_pct": 24});
@@ -833,6 +833,83 @@ async fn cancelling_a_running_case_stops_the_engine_and_writes_nothing() {
         let (st, v) = app.get_json(&format!("/api/cases/{case}/{route}")).await;
         assert_eq!((st, v["field"].as_str()), (404, Some("id")), "{route}: {v}");
     }
+    app.stop().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_large_case_waits_for_the_second_core_and_a_cancel_ends_the_wait() {
+    // The size split on two cores, large from 500 particles: a 20 x 6 mm bar (about 350
+    // particles, some 15 s) runs on one core; a 30 x 10 mm bar (about 900) claimed beside
+    // it waits for the other, shown as running at progress 0, and is cancelled there.
+    let dir = scratch("wait-for-cores");
+    let mut cfg = config(&dir, 1);
+    cfg.split = Split::BySize { wide_from: 500.0 };
+    cfg.engine_threads = 2;
+    let app = spawn_app(cfg).await;
+    let case_of = |sweep: i64| {
+        let app = &app;
+        async move {
+            let (_, cases) = app.get_json(&format!("/api/sweeps/{sweep}/cases")).await;
+            cases[0]["id"].as_i64().unwrap()
+        }
+    };
+    let until_running = |case: i64| {
+        let app = &app;
+        async move {
+            let t0 = Instant::now();
+            loop {
+                let (_, c) = app.get_json(&format!("/api/cases/{case}")).await;
+                if c["status"] == "running" {
+                    return c;
+                }
+                assert!(t0.elapsed() < Duration::from_secs(30), "{c}");
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        }
+    };
+    let small = app
+        .submit(json!({"name": "small", "base": {"sample.length_mm": 20, "sample.height_mm": 6}}))
+        .await;
+    let small_case = case_of(small).await;
+    until_running(small_case).await;
+    let large = app
+        .submit(json!({"name": "large", "base": {"sample.length_mm": 30, "sample.height_mm": 10}}))
+        .await;
+    let large_case = case_of(large).await;
+    let waiting = until_running(large_case).await;
+    // Still waiting a second later: the small case holds the other core.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let (_, c) = app.get_json(&format!("/api/cases/{large_case}")).await;
+    assert_eq!(
+        (c["status"].as_str(), c["progress"].as_f64()),
+        (Some("running"), Some(0.0)),
+        "{c} {waiting}"
+    );
+    let (_, s) = app.get_json(&format!("/api/cases/{small_case}")).await;
+    assert_eq!(s["status"], "running", "{s}");
+    let (st, v) = app
+        .post_json(&format!("/api/cases/{large_case}/cancel"), b"")
+        .await;
+    assert_eq!(st, 200, "{v}");
+    let t0 = Instant::now();
+    loop {
+        let (_, c) = app.get_json(&format!("/api/cases/{large_case}")).await;
+        if c["status"] == "cancelled" {
+            assert!(c["metrics"].is_null(), "{c}");
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "{c}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    // The small case runs on, on its one thread, to the end.
+    app.wait_finished(small, Duration::from_secs(120)).await;
+    let (_, s) = app.get_json(&format!("/api/cases/{small_case}")).await;
+    assert_eq!(
+        (s["status"].as_str(), &s["cost"]["threads"]),
+        (Some("done"), &json!(1)),
+        "{s}"
+    );
+    assert!(!dir.join("cases").join(large_case.to_string()).exists());
     app.stop().await.unwrap();
 }
 

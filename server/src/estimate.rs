@@ -31,10 +31,10 @@ pub const AREA_FRACTION: f64 = 0.844;
 pub const STIFFEST_CONTACTS: f64 = 5.55;
 
 /// Particle-steps per second of one thread (docs/PERFORMANCE.md, the N-scaling: 40.4-42.0 M
-/// on one thread from 8 k to 512 k particles, best of 5; medians 39-40 M). A worker's case
-/// runs on the worker's share of the engine threads, at least one; counting one thread a
-/// worker keeps this a floor of the time, not a promise, as do the machine's drift (by up to
-/// a half) and the fixed costs per step of small samples.
+/// on one thread from 8 k to 512 k particles, best of 5; medians 39-40 M). A case runs on
+/// one thread or two (`exec::pool::Split`); counting one thread a worker, with a worker per
+/// thread, keeps this a floor of the time, not a promise, as do the machine's drift (by up
+/// to a half) and the fixed costs per step of small samples.
 pub const PARTICLE_STEPS_PER_SECOND: f64 = 40.0e6;
 
 /// Intervals of water content over which the step count is integrated.

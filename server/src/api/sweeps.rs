@@ -165,7 +165,7 @@ fn sweep_estimate(
         };
         warnings.push(format!(
             "{why}{full_size} of {} cases run the paper's full-size sample (90 x 30 mm, about \
-             8,000 particles): about {} each on one worker; set e.g. \
+             8,000 particles): about {} each on one thread; set e.g. \
              \"sample.length_mm\": 15, \"sample.height_mm\": 5 in `base` for a quick study",
             cases.len(),
             duration(per_case)

@@ -10,8 +10,10 @@
 //!
 //! One worker at a time claims a case ([`CoreBudget::turn`]), and keeps the turn until its
 //! case holds the cores it runs on: so a second case is not claimed while the first waits
-//! for the cores, and the queue shows as running only the cases that run. The turn is taken
-//! before any core (a worker never holds a core while it waits for the turn).
+//! for the cores. At most one claimed case waits (shown as running at progress 0, its
+//! lease renewed), and only while a smaller case holds the other core. The turn is taken
+//! before any core (a worker never holds a core while it waits for the turn), and every
+//! wait under the turn ends on shutdown.
 
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::Duration;
@@ -99,6 +101,24 @@ impl CoreBudget {
 impl Cores {
     pub fn count(&self) -> usize {
         self.held
+    }
+
+    /// Holds up to `want` cores if that many are free now and no case waits for cores;
+    /// `true` if it holds `want` (at most the pool's). Never waits.
+    pub fn try_widen(&mut self, want: usize) -> bool {
+        let budget = self.budget.clone();
+        let want = want.clamp(1, budget.total);
+        if self.held >= want {
+            return true;
+        }
+        let mut s = budget.lock();
+        let more = want - self.held;
+        if s.waiting > 0 || s.free < more {
+            return false;
+        }
+        s.free -= more;
+        self.held = want;
+        true
     }
 
     /// Holds `want` cores (at most the pool's), waiting for them as described in the module
@@ -232,6 +252,20 @@ mod tests {
         drop(c);
         assert_eq!(budget.take_one(never).unwrap().count(), 1);
         drop(other);
+    }
+
+    #[test]
+    fn trying_to_widen_takes_only_free_cores_and_never_waits() {
+        let budget = CoreBudget::new(2);
+        let mut a = budget.take_one(never).unwrap();
+        let b = budget.take_one(never).unwrap();
+        assert!(!a.try_widen(2));
+        assert_eq!(a.count(), 1);
+        drop(b);
+        assert!(a.try_widen(2));
+        assert_eq!(a.count(), 2);
+        drop(a);
+        assert_eq!(budget.lock().free, 2);
     }
 
     #[test]

@@ -45,39 +45,39 @@ pub enum Split {
     /// `workers` workers, each running every case on its share of the engine threads
     /// (`serve --workers N`).
     Fixed { workers: usize },
-    /// One worker per engine thread. A case estimated (`crate::estimate`) at `shared_from`
-    /// free particles or more runs on [`SHARED_CASE_THREADS`] of them, a smaller one on one;
+    /// One worker per engine thread. A case estimated (`crate::estimate`) at `wide_from`
+    /// free particles or more runs on [`WIDE_CASE_THREADS`] of them, a smaller one on one;
     /// the workers share the threads as a budget of cores.
-    BySize { shared_from: f64 },
+    BySize { wide_from: f64 },
 }
 
 impl Default for Split {
     fn default() -> Split {
         Split::BySize {
-            shared_from: SHARED_FROM_PARTICLES,
+            wide_from: WIDE_FROM_PARTICLES,
         }
     }
 }
 
 /// Engine threads of a case that [`Split::BySize`] shares. Two threads dried the baseline
 /// case 1.9x as fast as one (docs/PERFORMANCE.md); more than two a case were not measured.
-pub const SHARED_CASE_THREADS: usize = 2;
+pub const WIDE_CASE_THREADS: usize = 2;
 
-/// The free particles from which [`Split::BySize`] runs a case on [`SHARED_CASE_THREADS`]
+/// The free particles from which [`Split::BySize`] runs a case on [`WIDE_CASE_THREADS`]
 /// threads. `mudcrack bench --threads 1,2 --sizes 0.03,0.1,0.25,0.5,1` (2-core AMD EPYC,
-/// 2026-12-24, engine 0.4.0) gave two threads 0.98x one at 234 particles, 1.4-1.6x at 799,
+/// 2026-12-24, engine 0.4.0) gave two threads 0.98x one at 234 particles, 1.39x at 799,
 /// 1.74x at 2,007, 1.83x at 4,020 and 1.94x at 8,052. One case per core keeps both cores
 /// busy but may leave one idle for a whole case at a sweep's end; two threads a case lose
 /// 1 - s/2 of each case's core time, where s is the speed-up. From about 3,000 particles on
-/// (s >= 1.8) the loss is under 10 %, less than a five-case sweep's idle end (10 % of its
-/// core time), and a single case finishes 1.8x sooner; below, small sweeps ran 19-26 %
-/// faster one case per core (docs/PERFORMANCE.md).
-pub const SHARED_FROM_PARTICLES: f64 = 3_000.0;
+/// (s about 1.8) that is about a tenth, less than a five-case sweep's idle end (one core
+/// for a case in three rounds: a sixth of its core time), and a single case finishes 1.8x
+/// sooner; below, small sweeps ran 14-21 % faster one case per core (docs/PERFORMANCE.md).
+pub const WIDE_FROM_PARTICLES: f64 = 3_000.0;
 
 /// The engine threads [`Split::BySize`] gives a case of `scene`, of `total`.
-pub fn case_threads(scene: &Scene, shared_from: f64, total: usize) -> usize {
-    if crate::estimate::case(scene).particles >= shared_from {
-        SHARED_CASE_THREADS.min(total).max(1)
+pub fn case_threads(scene: &Scene, wide_from: f64, total: usize) -> usize {
+    if crate::estimate::case(scene).particles >= wide_from {
+        WIDE_CASE_THREADS.min(total).max(1)
     } else {
         1
     }
@@ -140,7 +140,7 @@ pub struct WorkerPool {
 }
 
 impl WorkerPool {
-    /// Starts `cfg.workers` worker threads and the reaper task on the current runtime.
+    /// Starts the split's worker threads and the reaper task on the current runtime.
     pub fn start(
         db: Db,
         cfg: WorkerConfig,
@@ -168,13 +168,13 @@ impl WorkerPool {
                     .map_err(std::io::Error::other)
             };
             let engine = match (&budget, cfg.split) {
-                (Some(budget), Split::BySize { shared_from }) => {
-                    let wide = SHARED_CASE_THREADS.min(engine_threads);
+                (Some(budget), Split::BySize { wide_from }) => {
+                    let wide = WIDE_CASE_THREADS.min(engine_threads);
                     Threads::BySize {
                         budget: budget.clone(),
                         one: pool(1)?,
-                        shared: if wide > 1 { Some(pool(wide)?) } else { None },
-                        shared_from,
+                        wide: if wide > 1 { Some(pool(wide)?) } else { None },
+                        wide_from,
                     }
                 }
                 _ => Threads::Fixed(pool(share)?),
@@ -243,12 +243,12 @@ impl WorkerPool {
                 engine_threads = ?shares,
                 "worker pool started"
             ),
-            Split::BySize { shared_from } => tracing::info!(
+            Split::BySize { wide_from } => tracing::info!(
                 workers = threads.len(),
-                shared_from_particles = shared_from,
-                "worker pool started: cases of {shared_from} particles or more on {} threads, \
+                wide_from_particles = wide_from,
+                "worker pool started: cases of {wide_from} particles or more on {} threads, \
                  smaller ones on one",
-                SHARED_CASE_THREADS.min(engine_threads)
+                WIDE_CASE_THREADS.min(engine_threads)
             ),
         }
         if threads.len() > engine_threads {
@@ -295,13 +295,14 @@ impl crate::exec::Executor for WorkerPool {
 enum Threads {
     /// Its share, for every case.
     Fixed(rayon::ThreadPool),
-    /// One thread, or [`SHARED_CASE_THREADS`] for a case of `shared_from` particles or more
-    /// (`None` on a one-core budget), as the cores it holds of `budget`.
+    /// A pool of one thread, and one of [`WIDE_CASE_THREADS`] (`None` on a one-core
+    /// budget) for a case of `wide_from` particles or more: the one that matches the cores
+    /// the worker holds of `budget`.
     BySize {
         budget: Arc<CoreBudget>,
         one: rayon::ThreadPool,
-        shared: Option<rayon::ThreadPool>,
-        shared_from: f64,
+        wide: Option<rayon::ThreadPool>,
+        wide_from: f64,
     },
 }
 
@@ -310,8 +311,8 @@ impl Threads {
     fn pool(&self, cores: Option<&Cores>) -> &rayon::ThreadPool {
         match self {
             Threads::Fixed(pool) => pool,
-            Threads::BySize { one, shared, .. } => match (cores, shared) {
-                (Some(c), Some(shared)) if c.count() > 1 => shared,
+            Threads::BySize { one, wide, .. } => match (cores, wide) {
+                (Some(c), Some(wide)) if c.count() > 1 => wide,
                 _ => one,
             },
         }
@@ -356,12 +357,16 @@ impl Worker {
                 waiting_for_space = false;
             }
             // Calibrations first: one is a handful of tensile tests that a user waits for.
-            // Under the size split they run on one core, taken for them.
+            // Under the size split they run on the cores free now, two where both are (its
+            // tests run in parallel); they wait for none (their lease is not renewed yet).
             let core = match &self.engine {
                 Threads::Fixed(_) => None,
                 Threads::BySize { budget, .. } => {
                     match budget.take_one(|| self.shutdown.load(Ordering::SeqCst)) {
-                        Some(c) => Some(c),
+                        Some(mut c) => {
+                            c.try_widen(WIDE_CASE_THREADS);
+                            Some(c)
+                        }
                         None => continue,
                     }
                 }
@@ -459,6 +464,8 @@ impl Worker {
             .block_on(queue::done_twin(&self.db, &job.scene_hash, id))
         {
             Ok(Some(twin)) => {
+                // It needs no cores; the next worker may claim meanwhile.
+                drop((turn, cores));
                 let done = Completion {
                     result_dir: &twin.result_dir,
                     metrics: twin.metrics.as_deref().unwrap_or("{}"),
@@ -477,7 +484,10 @@ impl Worker {
         }
         let scene = match Scene::from_json(&job.scene) {
             Ok(s) => s,
-            Err(e) => return self.fail(id, &format!("stored scene is invalid: {e}")),
+            Err(e) => {
+                drop((turn, cores));
+                return self.fail(id, &format!("stored scene is invalid: {e}"));
+            }
         };
 
         let cancel = Arc::new(AtomicBool::new(false));
@@ -521,13 +531,11 @@ impl Worker {
         let ready = match (&self.engine, cores.as_mut()) {
             (
                 Threads::BySize {
-                    shared_from,
-                    budget,
-                    ..
+                    wide_from, budget, ..
                 },
                 Some(c),
             ) => {
-                let want = case_threads(&scene, *shared_from, budget.total());
+                let want = case_threads(&scene, *wide_from, budget.total());
                 if want > c.count() {
                     tracing::debug!(cores = want, "waiting for cores");
                 }
@@ -539,7 +547,9 @@ impl Worker {
         };
         drop(turn);
         let pool = self.engine.pool(cores.as_ref());
-        tracing::info!(threads = pool.current_num_threads(), "running");
+        if ready {
+            tracing::info!(threads = pool.current_num_threads(), "running");
+        }
         let result = if ready {
             std::panic::catch_unwind(AssertUnwindSafe(|| {
                 pool.install(|| mudcrack_engine::run(&scene, &ctrl))
@@ -888,7 +898,7 @@ mod tests {
 
     #[test]
     fn full_size_cases_run_on_two_threads_and_small_ones_on_one() {
-        use super::{SHARED_FROM_PARTICLES, case_threads};
+        use super::{WIDE_FROM_PARTICLES, case_threads};
         use mudcrack_engine::Scene;
         // The baseline (90 x 30 mm, about 8,000 particles) and a small bar (10 x 3 mm,
         // about 90).
@@ -896,15 +906,15 @@ mod tests {
         let mut bar = Scene::default();
         bar.sample.length_mm = 10.0;
         bar.sample.height_mm = 3.0;
-        assert_eq!(case_threads(&baseline, SHARED_FROM_PARTICLES, 2), 2);
-        assert_eq!(case_threads(&bar, SHARED_FROM_PARTICLES, 2), 1);
+        assert_eq!(case_threads(&baseline, WIDE_FROM_PARTICLES, 2), 2);
+        assert_eq!(case_threads(&bar, WIDE_FROM_PARTICLES, 2), 1);
         // Never more than the pool has, and two at most where more were not measured.
-        assert_eq!(case_threads(&baseline, SHARED_FROM_PARTICLES, 1), 1);
-        assert_eq!(case_threads(&baseline, SHARED_FROM_PARTICLES, 8), 2);
+        assert_eq!(case_threads(&baseline, WIDE_FROM_PARTICLES, 1), 1);
+        assert_eq!(case_threads(&baseline, WIDE_FROM_PARTICLES, 8), 2);
         // A quarter of the baseline (about 2,000 particles) is below the threshold.
         let mut quarter = Scene::default();
         quarter.sample.length_mm = 22.5;
-        assert_eq!(case_threads(&quarter, SHARED_FROM_PARTICLES, 2), 1);
+        assert_eq!(case_threads(&quarter, WIDE_FROM_PARTICLES, 2), 1);
     }
 
     #[test]
