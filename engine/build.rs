@@ -1,4 +1,4 @@
-//! Tells the tests whether the CPU that builds them has AVX2 (`cfg(build_cpu_avx2)`), so that
+//! Tells the tests whether the CPU that builds them has AVX2 and FMA (`cfg(build_cpu_avx2)`), so that
 //! a test of the four-lane kernels shows as ignored, with the reason, on a CPU without it:
 //! Rust's test harness cannot skip a test once it runs. Tests are built on the machine that
 //! runs them; a target directory moved to a machine of another CPU keeps the answer of the
@@ -17,7 +17,7 @@ fn main() {
 
 #[cfg(target_arch = "x86_64")]
 fn cpu_has_avx2() -> bool {
-    std::arch::is_x86_feature_detected!("avx2")
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
 #[cfg(not(target_arch = "x86_64"))]

@@ -93,6 +93,8 @@ pub(crate) trait Lanes:
     /// 2^k for lanes that hold integers k with |k| <= 1022: exact, the exponent field set
     /// directly (for [`exp`]).
     fn exp2i(self) -> Self;
+    /// `self * a + b` rounded once (fused multiply-add): the same bits on every lane type.
+    fn mul_add(self, a: Self, b: Self) -> Self;
 }
 
 impl LaneMask for bool {
@@ -244,6 +246,10 @@ impl Lanes for f64 {
         // which `exp` replaces.
         f64::from_bits(((self as i64).wrapping_add(1023) as u64) << 52)
     }
+    #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        f64::mul_add(self, a, b)
+    }
 }
 
 /// The largest of `tail` and the lanes of `v`, by the scalar running maximum's rule (a NaN
@@ -293,7 +299,8 @@ const INV_FACTORIAL: [f64; 14] = [
 /// Cody and Waite's reduction: x = k ln 2 + r with k = round(x / ln 2) and |r| <= ln 2 / 2,
 /// ln 2 split in a high part of 32 significant bits (fdlibm's `ln2HI`, so k ln2_hi is exact
 /// for |k| < 2^21) and the rest; then e^r by its Taylor polynomial of degree 13 in Horner's
-/// form (the first term left out is r^14 / 14! < 4.3e-18 at |r| = 0.347, below a twentieth
+/// form, every step a fused multiply-add (`Lanes::mul_add`: half the operations of a
+/// multiplication and an addition, and one rounding; engine 0.5.0) (the first term left out is r^14 / 14! < 4.3e-18 at |r| = 0.347, below a twentieth
 /// of a unit in the last place), and e^x = 2^k e^r. Within 1 unit in the last place of the C
 /// library's value on the drying's arguments (-10 to 1), within 2 over the whole range
 /// (`exp_is_within_one_unit_in_the_last_place_on_the_dryings_arguments`). Outside |x| <= 700, and for NaN, a lane takes the C library's value.
@@ -304,8 +311,8 @@ pub(crate) fn exp<L: Lanes>(x: L) -> L {
     // fdlibm's ln2_hi (the low 21 bits of its significand zero) and ln2_lo.
     const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
     const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
-    let k = (x * L::splat(std::f64::consts::LOG2_E) + L::splat(SHIFT)) - L::splat(SHIFT);
-    let r = (x - k * L::splat(LN2_HI)) - k * L::splat(LN2_LO);
+    let k = x.mul_add(L::splat(std::f64::consts::LOG2_E), L::splat(SHIFT)) - L::splat(SHIFT);
+    let r = (-k).mul_add(L::splat(LN2_LO), (-k).mul_add(L::splat(LN2_HI), x));
     let y = taylor(r) * k.exp2i();
     let outside = x.abs().not_le(L::splat(EXP_RANGE)).bits();
     if outside != 0 {
@@ -331,7 +338,7 @@ pub(crate) fn exp_small<L: Lanes>(x: L) -> L {
 fn taylor<L: Lanes>(r: L) -> L {
     let mut p = L::splat(INV_FACTORIAL[13]);
     for &c in INV_FACTORIAL[..13].iter().rev() {
-        p = p * r + L::splat(c);
+        p = p.mul_add(r, L::splat(c));
     }
     p
 }

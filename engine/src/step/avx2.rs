@@ -2,15 +2,16 @@
 //! entry points that run on them.
 //!
 //! Each lane operation is one AVX instruction on four f64: IEEE addition, multiplication,
-//! division and square root are correctly rounded whatever the vector width, nothing is fused
-//! (no FMA), and the comparisons, minima and maxima are those of the one-lane `f64` form
-//! (`lanes`). So the kernels, written once over the lane type (`kernels`), give the bits of
+//! division, square root and fused multiply-add (`Lanes::mul_add`, one rounding, the FMA
+//! instruction; `f64::mul_add` on one lane) are correctly rounded whatever the vector width,
+//! nothing is fused that the one-lane form does not fuse, and the comparisons, minima and
+//! maxima are those of the one-lane `f64` form (`lanes`). So the kernels, written once over the lane type (`kernels`), give the bits of
 //! their one-lane form on any lane type (tested below on drawn contacts and particles, and by
 //! the reference cases).
 //!
 //! `unsafe` is used for three things only: the AVX intrinsics inside the lane types'
 //! methods, the calls into the `#[target_feature]` entry points after checking at run time
-//! that the CPU has AVX2, and unaligned vector loads and stores of `f64` arrays whose length
+//! that the CPU has AVX2 and FMA, and unaligned vector loads and stores of `f64` arrays whose length
 //! is checked (or fixed by a type) just before. The lane types are private to this module
 //! and made only inside the entry points, so no lane operation runs on a CPU without AVX2.
 #![allow(unsafe_code)]
@@ -24,12 +25,13 @@ use super::{GradientLaws, Interface, Kinematics, LinkLoad, MotionContext, kernel
 use crate::lanes::{LaneMask, Lanes};
 use crate::world::Contact;
 
-/// True when this CPU can run the vector kernels.
+/// True when this CPU can run the vector kernels: AVX2 and FMA (every x86-64 CPU with
+/// AVX2 that the project has met has FMA too).
 fn cpu_has_avx2() -> bool {
-    std::arch::is_x86_feature_detected!("avx2")
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
-/// Lanes of the vector kernels on this CPU: 4 where it has AVX2, 1 without AVX2 or when the
+/// Lanes of the vector kernels on this CPU: 4 where it has AVX2 and FMA, 1 without or when the
 /// environment sets `MUDCRACK_SCALAR=1`. Both give the same bits, so CI runs the engine's
 /// tests once more on the scalar code with it, which a machine with AVX2 would never run.
 pub(super) fn lanes() -> usize {
@@ -47,7 +49,7 @@ pub(super) fn lanes() -> usize {
 /// contacts at a time.
 ///
 /// # Panics
-/// If the CPU lacks AVX2 (check [`lanes`] first).
+/// If the CPU lacks AVX2 or FMA (check [`lanes`] first).
 pub(super) fn contact_kernel<S>(
     kin: &Kinematics,
     contacts: &mut [Contact],
@@ -59,12 +61,12 @@ pub(super) fn contact_kernel<S>(
 where
     S: kernels::BondLaws,
 {
-    assert!(cpu_has_avx2(), "the vector kernels need AVX2");
-    // SAFETY: the CPU has AVX2 (checked above), the one requirement.
+    assert!(cpu_has_avx2(), "the vector kernels need AVX2 and FMA");
+    // SAFETY: the CPU has AVX2 and FMA (checked above), the one requirement.
     unsafe { contacts4(kin, contacts, force, dt, mats, strength) }
 }
 
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn contacts4<S>(
     kin: &Kinematics,
     contacts: &mut [Contact],
@@ -83,7 +85,7 @@ where
 /// same bits as on one.
 ///
 /// # Panics
-/// If the CPU lacks AVX2 (check [`lanes`] first).
+/// If the CPU lacks AVX2 or FMA (check [`lanes`] first).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn integrate_chunk(
     ctx: &MotionContext,
@@ -95,13 +97,13 @@ pub(super) fn integrate_chunk(
     radius: &mut [f64],
     factor: &mut [DVec2],
 ) -> (f64, f64, Option<(u32, f64)>) {
-    assert!(cpu_has_avx2(), "the vector integration needs AVX2");
-    // SAFETY: the CPU has AVX2 (checked above), the one requirement.
+    assert!(cpu_has_avx2(), "the vector integration needs AVX2 and FMA");
+    // SAFETY: the CPU has AVX2 and FMA (checked above), the one requirement.
     unsafe { integrate4(ctx, base, force, pos, vel, omega, radius, factor) }
 }
 
 #[allow(clippy::too_many_arguments)]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn integrate4(
     ctx: &MotionContext,
     base: usize,
@@ -119,7 +121,7 @@ fn integrate4(
 /// on one.
 ///
 /// # Panics
-/// If the CPU lacks AVX2 (check [`lanes`] first).
+/// If the CPU lacks AVX2 or FMA (check [`lanes`] first).
 pub(super) fn set_gradient_particles(
     laws: &GradientLaws,
     time: f64,
@@ -128,12 +130,12 @@ pub(super) fn set_gradient_particles(
     radius: &mut [f64],
     factor: &mut [DVec2],
 ) {
-    assert!(cpu_has_avx2(), "the vector kernels need AVX2");
-    // SAFETY: the CPU has AVX2 (checked above), the one requirement.
+    assert!(cpu_has_avx2(), "the vector kernels need AVX2 and FMA");
+    // SAFETY: the CPU has AVX2 and FMA (checked above), the one requirement.
     unsafe { set_gradient4(laws, time, rates, r0, radius, factor) }
 }
 
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn set_gradient4(
     laws: &GradientLaws,
     time: f64,
@@ -436,6 +438,10 @@ impl Lanes for F64x4 {
             F64x4(_mm256_castsi256_pd(e))
         })
     }
+    #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        F64x4(avx!(_mm256_fmadd_pd(self.0, a.0, b.0)))
+    }
 }
 
 #[cfg(test)]
@@ -511,7 +517,7 @@ mod tests {
     #[test]
     #[cfg_attr(
         not(build_cpu_avx2),
-        ignore = "this CPU has no AVX2: the four-lane kernels cannot run here"
+        ignore = "this CPU lacks AVX2 or FMA: the four-lane kernels cannot run here"
     )]
     fn four_lane_kernel_gives_the_scalar_bits() {
         kernel_gives_the_scalar_bits();
@@ -520,7 +526,7 @@ mod tests {
     #[test]
     #[cfg_attr(
         not(build_cpu_avx2),
-        ignore = "this CPU has no AVX2: the four-lane kernels cannot run here"
+        ignore = "this CPU lacks AVX2 or FMA: the four-lane kernels cannot run here"
     )]
     fn four_lane_integration_gives_the_scalar_bits() {
         integration_gives_the_scalar_bits();
@@ -608,7 +614,7 @@ mod tests {
         ra
     }
 
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,fma")]
     fn exp4(x: [f64; 4]) -> [f64; 4] {
         let mut y = [0.0; 4];
         crate::lanes::exp(F64x4::load(&x)).store(&mut y);
@@ -618,7 +624,7 @@ mod tests {
     #[test]
     #[cfg_attr(
         not(build_cpu_avx2),
-        ignore = "this CPU has no AVX2: the four-lane kernels cannot run here"
+        ignore = "this CPU lacks AVX2 or FMA: the four-lane kernels cannot run here"
     )]
     fn four_lane_exp_gives_the_scalar_bits() {
         if !cpu_has_avx2() {

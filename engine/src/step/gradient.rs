@@ -25,6 +25,10 @@
 //!   dryings differ in their bits from 0.3.1's. Uniform drying is untouched: its bits are
 //!   0.3.1's.
 //! - **The exponentials are the project's own** (`lanes::exp`), on the kernels' lanes.
+//! - **Fused multiply-adds** (`Lanes::mul_add`, one rounding on every lane type) in the
+//!   exponentials, the particles' w, their density and the bond laws: the gradient's bits
+//!   changed again in engine 0.5.0, and it ran about 1.1x as fast (docs/PERFORMANCE.md).
+//!   The uniform drying's code has none: its bits are those of 0.4.0.
 //!
 //! Every value is computed by the functions below, on any lane type, from the particle's
 //! rate and the step's time alone: the integration's next-step values, the stepper's fill
@@ -82,7 +86,7 @@ impl GradientLaws {
     /// Water content (%) of particles losing `rate` %/s, at `time`.
     #[inline(always)]
     pub(crate) fn w<L: Lanes>(&self, rate: L, time: f64) -> L {
-        L::splat(self.w0) - rate * L::splat(time)
+        (-rate).mul_add(L::splat(time), L::splat(self.w0))
     }
 
     /// Eq. 8: R / R0 at water content `w`.
@@ -115,7 +119,7 @@ impl GradientLaws {
     #[inline(always)]
     pub(crate) fn masses<L: Lanes>(&self, w: L, r: L) -> (L, L, L) {
         let x = w * L::splat(0.01);
-        let rho = (L::splat(1.0) + x) / (L::splat(self.solid) + x * L::splat(INV_RHO_WATER));
+        let rho = (L::splat(1.0) + x) / x.mul_add(L::splat(INV_RHO_WATER), L::splat(self.solid));
         let r2 = r * r;
         let m = rho * L::splat(std::f64::consts::PI) * r2;
         let d = L::splat(1.0) / (m * L::splat(self.mass_scaling) * r2);
@@ -127,8 +131,8 @@ impl GradientLaws {
     #[inline(always)]
     fn laws_of<L: Lanes>(&self, (ae, at): (L, L), (be, bt): (L, L)) -> (L, L) {
         (
-            (L::splat(self.ec_offset) + L::splat(self.ec_scale) * (ae * be)) * L::splat(1.0e6),
-            L::splat(self.tn_offset) + L::splat(self.tn_scale) * (at * bt),
+            L::splat(self.ec_scale).mul_add(ae * be, L::splat(self.ec_offset)) * L::splat(1.0e6),
+            L::splat(self.tn_scale).mul_add(at * bt, L::splat(self.tn_offset)),
         )
     }
 
