@@ -212,6 +212,21 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
     );
     let steps = |k: usize| rows[k]["steps"].as_f64().unwrap();
     assert!(steps(0) > steps(1) && steps(1) > steps(7));
+    // The saving against the current setting (the default's numerics), turn by turn: none
+    // for the current setting itself, a mean inside its interval for every other.
+    let current = report["current"].as_str().unwrap();
+    for row in rows {
+        if row["label"] == current {
+            assert!(row["saving"].is_null() && row["saving_interval"].is_null(), "{row}");
+        } else {
+            let mean = row["saving"].as_f64().unwrap();
+            let (lo, hi) = (
+                row["saving_interval"][0].as_f64().unwrap(),
+                row["saving_interval"][1].as_f64().unwrap(),
+            );
+            assert!(lo <= mean && mean <= hi && mean < 1.0, "{row}");
+        }
+    }
     assert_eq!(files_in(&packings), 2, "one deposition per seed");
     let broken = rows[0]["means"][4].as_f64().unwrap();
     assert!(broken > 0.0, "the reference breaks bonds");

@@ -168,6 +168,12 @@ pub struct SettingRow {
     pub interval: Vec<Option<(f64, f64)>>,
     /// Every metric holds ([`figure_holds`]).
     pub holds: bool,
+    /// The share of the current setting's time per step that this one saves, turn by turn
+    /// (`1 - this / current` in each timing turn): the mean over the turns and its 95 %
+    /// bootstrap interval over them. `None` for the current setting itself, or with no
+    /// current setting in the table.
+    pub saving: Option<f64>,
+    pub saving_interval: Option<(f64, f64)>,
 }
 
 /// The whole study.
@@ -274,15 +280,10 @@ pub fn fidelity(
             per_step[k].push(case.world.particles.n_free as f64 / rates[0]);
         }
     }
-    let step_seconds: Vec<f64> = per_step
-        .iter()
-        .zip(&settings)
-        .map(|(times, (label, _))| {
-            let fastest = times.iter().copied().fold(f64::INFINITY, f64::min);
-            eprintln!("{label:>18}: {:.1} us per step", fastest * 1e6);
-            fastest
-        })
-        .collect();
+    for (times, (label, _)) in per_step.iter().zip(&settings) {
+        let fastest = times.iter().copied().fold(f64::INFINITY, f64::min);
+        eprintln!("{label:>18}: {:.1} us per step", fastest * 1e6);
+    }
     // The setting that changes nothing of the scene's numerics: the current default.
     let current = cases
         .iter()
@@ -292,7 +293,7 @@ pub fn fidelity(
         &settings,
         &summaries,
         deposition_seconds,
-        &step_seconds,
+        &per_step,
         current,
     );
     write_outputs(&args.out, &report)?;
@@ -341,10 +342,15 @@ fn tabulate(
     settings: &[(&str, &[&str])],
     summaries: &[Summary],
     deposition_seconds: Vec<f64>,
-    step_seconds: &[f64],
+    turns: &[Vec<f64>],
     current: Option<usize>,
 ) -> FidelityReport {
     let n_seeds = args.seeds.len();
+    // Each setting's time per step: its fastest turn (see `fidelity`).
+    let step_seconds: Vec<f64> = turns
+        .iter()
+        .map(|t| t.iter().copied().fold(f64::INFINITY, f64::min))
+        .collect();
     let values: Vec<[f64; 5]> = summaries.iter().map(metric_values).collect();
     let reference = &values[..n_seeds];
     let seed_spread: Vec<f64> = (0..METRICS.len())
@@ -411,7 +417,16 @@ fn tabulate(
             difference: compared.iter().map(|c| c.difference).collect(),
             interval: compared.iter().map(|c| c.interval).collect(),
             holds,
+            saving: None,
+            saving_interval: None,
         });
+    }
+    if let Some(c) = current {
+        for (s, row) in rows.iter_mut().enumerate() {
+            if s != c {
+                (row.saving, row.saving_interval) = saving(&turns[s], &turns[c]);
+            }
+        }
     }
     let chosen = if n_seeds >= SEEDS_TO_CHOOSE {
         choose(&rows, current).map(|r| r.label.clone())
@@ -487,6 +502,22 @@ fn paired(group: &[[f64; 5]], reference: &[[f64; 5]], m: usize) -> Paired {
     }
 }
 
+/// The share of `current`'s time that `setting` saves, turn by turn (the two lists are the
+/// same turns): the mean and its 95 % bootstrap interval over the turns. The turns pair the
+/// settings in time, so the machine's drift, which moves both, largely cancels.
+fn saving(setting: &[f64], current: &[f64]) -> (Option<f64>, Option<(f64, f64)>) {
+    let shares: Vec<f64> = setting
+        .iter()
+        .zip(current)
+        .map(|(s, c)| 1.0 - s / c)
+        .collect();
+    if shares.is_empty() {
+        return (None, None);
+    }
+    let mean = shares.iter().sum::<f64>() / shares.len() as f64;
+    (Some(mean), crate::verify::paired_interval(&shares))
+}
+
 fn steps_mean(cases: &[Summary]) -> f64 {
     cases.iter().map(|c| c.cost.steps as f64).sum::<f64>() / cases.len() as f64
 }
@@ -501,16 +532,20 @@ fn difference(a: f64, b: f64) -> f64 {
     }
 }
 
-/// A setting replaces the current one (`rows[current]`, when it holds) only if it takes at
-/// most this share less of its time: below it, the gain is of the order of the timing's
-/// own scatter (settings that are the same computation have measured 0-2 % apart, and the
-/// ratio of two settings moved by 5 points over four timing runs of one table), and does
-/// not pay for a change of the default, which makes every stored case stale.
+/// A setting replaces the current one (`rows[current]`, when it holds) only if the saving's
+/// interval over the timing turns lies above this share of the current setting's time:
+/// below it, the gain is of the order of the timing's own scatter (settings that are the
+/// same computation have measured 0-2 % apart, and the ratio of two settings moved by 5
+/// points over four timing runs of one table), and does not pay for a change of the
+/// default, which makes every stored case stale. The interval, not one figure, so that a
+/// saving near the threshold gives the same choice on every run (session 23's table chose
+/// skin_ratio 0.3, saving 5-10 %, in one timing run of four).
 pub const MIN_GAIN: f64 = 0.10;
 
 /// The fastest setting other than the reference whose every figure holds
-/// ([`figure_holds`]), unless the current setting holds and is within [`MIN_GAIN`] of it;
-/// the reference only if nothing else holds. The caller asks only with at least
+/// ([`figure_holds`]), unless the current setting holds and that one's saving is not shown
+/// to exceed [`MIN_GAIN`] (its interval over the turns, else its one figure); the reference
+/// only if nothing else holds. The caller asks only with at least
 /// [`SEEDS_TO_CHOOSE`] seeds.
 ///
 /// The per-seed rule of earlier tables (every mean |error| at most the seed spread) is
@@ -524,8 +559,12 @@ pub fn choose(rows: &[SettingRow], current: Option<usize>) -> Option<&SettingRow
         .filter(|r| r.holds)
         .min_by(|a, b| a.seconds.total_cmp(&b.seconds));
     let current = current.map(|k| &rows[k]).filter(|c| c.holds);
+    let clearly_saves = |f: &SettingRow, c: &SettingRow| match f.saving_interval {
+        Some((lo, _)) => lo >= MIN_GAIN,
+        None => f.seconds <= (1.0 - MIN_GAIN) * c.seconds,
+    };
     match (fastest, current) {
-        (Some(f), Some(c)) if f.seconds > (1.0 - MIN_GAIN) * c.seconds => Some(c),
+        (Some(f), Some(c)) if !std::ptr::eq(f, c) && !clearly_saves(f, c) => Some(c),
         (Some(f), _) => Some(f),
         (None, _) => rows.first(),
     }
@@ -546,8 +585,9 @@ pub fn markdown(r: &FidelityReport) -> String {
         "Seeds {:?}; {} particles; errors are mean |setting - reference| over the seeds \
          (same seed, same packing); the last row is the reference's seed-to-seed standard \
          deviation. Drying s = mean steps x the time per step measured on one thread alone \
-         (the fastest of {TIMING_ROUNDS} turns over all settings); 'as run' = the cases' own \
-         drying wall time, run several at a time.\n\n",
+         (the fastest of {TIMING_ROUNDS} turns over all settings); 'saving' = the share of the \
+         current setting's time per step it saves, the mean over the turns and its 95 % \
+         interval; 'as run' = the cases' own drying wall time, run several at a time.\n\n",
         r.seeds, r.particles
     ));
     s.push_str(&header(
@@ -555,6 +595,7 @@ pub fn markdown(r: &FidelityReport) -> String {
             "setting",
             "drying s (1 core)",
             "us/step",
+            "saving",
             "steps",
             "as run s",
         ],
@@ -563,8 +604,18 @@ pub fn markdown(r: &FidelityReport) -> String {
         Some("within (per seed)"),
     ));
     for row in &r.rows {
+        let saving = match (row.saving, row.saving_interval) {
+            (Some(m), Some((lo, hi))) => format!(
+                "{:+.1} % [{:+.1}, {:+.1}]",
+                m * 100.0,
+                lo * 100.0,
+                hi * 100.0
+            ),
+            (Some(m), None) => format!("{:+.1} %", m * 100.0),
+            _ => String::new(),
+        };
         s.push_str(&format!(
-            "| {} | {:.1} | {:.0} | {:.0} | {:.0} |",
+            "| {} | {:.1} | {:.0} | {saving} | {:.0} | {:.0} |",
             row.label, row.seconds, row.step_us, row.steps, row.case_seconds
         ));
         for e in &row.errors {
@@ -576,7 +627,7 @@ pub fn markdown(r: &FidelityReport) -> String {
             " no |\n"
         });
     }
-    s.push_str("| seed spread (reference) | | | | |");
+    s.push_str("| seed spread (reference) | | | | | |");
     for e in &r.seed_spread {
         s.push_str(&format!(" {e:.3} |"));
     }
@@ -616,8 +667,8 @@ pub fn markdown(r: &FidelityReport) -> String {
     let current = r.current.as_deref().unwrap_or("not in the table");
     s.push_str(&format!(
         "\nChosen (the fastest setting whose every figure holds, with crack count +-1, angle \
-         +-10 deg, initiation w +-0.5 %; the current setting, {current}, stays unless that \
-         saves {:.0} % of its time): {chosen}\n",
+         +-10 deg, initiation w +-0.5 %; the current setting, {current}, stays unless the \
+         interval of that one's saving lies above {:.0} %): {chosen}\n",
         MIN_GAIN * 100.0
     ));
     s
@@ -694,6 +745,8 @@ mod tests {
             difference: Vec::new(),
             interval: Vec::new(),
             holds,
+            saving: None,
+            saving_interval: None,
         }
     }
 
@@ -759,6 +812,23 @@ mod tests {
         assert_eq!(choose(&close, None).unwrap().label, "faster");
         let none = [row("reference", 100.0, true), row("fast", 20.0, false)];
         assert_eq!(choose(&none, None).unwrap().label, "reference");
+        // With timing turns, the saving's interval decides: a saving of 8-12 % is not
+        // shown to exceed the tenth, one of 11-15 % is.
+        let mut turns = close.clone();
+        turns[2].saving_interval = Some((0.08, 0.12));
+        assert_eq!(choose(&turns, Some(1)).unwrap().label, "current");
+        turns[2].saving_interval = Some((0.11, 0.15));
+        assert_eq!(choose(&turns, Some(1)).unwrap().label, "faster");
+    }
+
+    #[test]
+    fn the_saving_is_taken_turn_by_turn() {
+        // The machine slowed in the second turn; the setting saved a fifth in both.
+        let (mean, interval) = saving(&[8.0, 12.0], &[10.0, 15.0]);
+        assert!((mean.unwrap() - 0.2).abs() < 1e-12);
+        let (lo, hi) = interval.unwrap();
+        assert!((lo - 0.2).abs() < 1e-12 && (hi - 0.2).abs() < 1e-12);
+        assert_eq!(saving(&[], &[]), (None, None));
     }
 
     #[test]
