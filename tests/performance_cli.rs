@@ -217,7 +217,10 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
     let current = report["current"].as_str().unwrap();
     for row in rows {
         if row["label"] == current {
-            assert!(row["saving"].is_null() && row["saving_interval"].is_null(), "{row}");
+            assert!(
+                row["saving"].is_null() && row["saving_interval"].is_null(),
+                "{row}"
+            );
         } else {
             let mean = row["saving"].as_f64().unwrap();
             let (lo, hi) = (

@@ -454,7 +454,7 @@ async fn a_case_gives_the_same_results_on_its_workers_share_of_the_threads() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn by_default_small_cases_run_side_by_side_and_large_ones_on_both_cores() {
-    // The default split on two engine threads: two small cases (far under the 3,000
+    // The default split on two engine threads: two small cases (far under the 7,000
     // particles) run at once, one thread each. With the threshold at zero every case counts
     // as large: each runs on both threads, one after the other, with the same metrics.
     let mut seen = Vec::new();

@@ -21,7 +21,7 @@ pub(crate) struct ServeArgs {
     bind: std::net::SocketAddr,
     /// Worker threads running cases, each one case at a time on its share of the engine
     /// threads (giving it turns the split by size off). Default: one per engine thread, and
-    /// each case's threads follow its size: two for a case of 3,000 particles or more (the
+    /// each case's threads follow its size: two for a case of 7,000 particles or more (the
     /// baseline has 8,000), one for a smaller one.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     workers: Option<u32>,

@@ -64,15 +64,17 @@ impl Default for Split {
 pub const WIDE_CASE_THREADS: usize = 2;
 
 /// The free particles from which [`Split::BySize`] runs a case on [`WIDE_CASE_THREADS`]
-/// threads. `mudcrack bench --threads 1,2 --sizes 0.03,0.1,0.25,0.5,1` (2-core AMD EPYC,
-/// 2026-12-24, engine 0.4.0) gave two threads 0.98x one at 234 particles, 1.39x at 799,
-/// 1.74x at 2,007, 1.83x at 4,020 and 1.94x at 8,052. One case per core keeps both cores
-/// busy but may leave one idle for a whole case at a sweep's end; two threads a case lose
-/// 1 - s/2 of each case's core time, where s is the speed-up. From about 3,000 particles on
-/// (s about 1.8) that is about a tenth, less than a five-case sweep's idle end (one core
-/// for a case in three rounds: a sixth of its core time), and a single case finishes 1.8x
-/// sooner; below, small sweeps ran 14-21 % faster one case per core (docs/PERFORMANCE.md).
-pub const WIDE_FROM_PARTICLES: f64 = 3_000.0;
+/// threads. Whole cases on two threads against one (2-core AMD EPYC, 2026-12-24, engine
+/// 0.5.0, docs/PERFORMANCE.md): 1.56x at 6,000 particles (67.5 x 30 mm, `mudcrack run`),
+/// 1.58x at 4,000 (45 x 30 mm, cases of the service) and 1.86x at 8,000 (the baseline);
+/// `mudcrack bench`'s steps alone promise more (1.83x at 4,000). One case per core keeps
+/// both cores busy but may leave one idle for a whole case at a sweep's end; two threads a
+/// case lose 1 - s/2 of its core time, s the speed-up. Two threads win a five-case sweep
+/// only where s > 5/3 (its one-per-core end idles a core for one case in three rounds),
+/// which holds at the baseline and not at 6,000: hence 7,000. Below, a mixed sweep of two
+/// 1,300- and two 4,000-particle cases took 152 s one per core against 184 s with the
+/// 4,000 ones on two threads, and small sweeps ran 14-21 % faster one per core.
+pub const WIDE_FROM_PARTICLES: f64 = 7_000.0;
 
 /// The engine threads [`Split::BySize`] gives a case of `scene`, of `total`.
 pub fn case_threads(scene: &Scene, wide_from: f64, total: usize) -> usize {
@@ -911,10 +913,17 @@ mod tests {
         // Never more than the pool has, and two at most where more were not measured.
         assert_eq!(case_threads(&baseline, WIDE_FROM_PARTICLES, 1), 1);
         assert_eq!(case_threads(&baseline, WIDE_FROM_PARTICLES, 8), 2);
-        // A quarter of the baseline (about 2,000 particles) is below the threshold.
-        let mut quarter = Scene::default();
-        quarter.sample.length_mm = 22.5;
-        assert_eq!(case_threads(&quarter, WIDE_FROM_PARTICLES, 2), 1);
+        // A quarter of the baseline (about 2,000 particles) and three quarters (about 6,000)
+        // are below the threshold.
+        for length_mm in [22.5, 67.5] {
+            let mut part = Scene::default();
+            part.sample.length_mm = length_mm;
+            assert_eq!(
+                case_threads(&part, WIDE_FROM_PARTICLES, 2),
+                1,
+                "{length_mm} mm"
+            );
+        }
     }
 
     #[test]
