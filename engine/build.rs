@@ -10,17 +10,17 @@ fn main() {
     println!("cargo::rerun-if-changed=build.rs");
     let native = std::env::var("HOST").ok() == std::env::var("TARGET").ok();
     let x86_64 = std::env::var("CARGO_CFG_TARGET_ARCH").is_ok_and(|a| a == "x86_64");
-    if native && x86_64 && cpu_has_avx2() {
+    if native && x86_64 && cpu_has_avx2_fma() {
         println!("cargo::rustc-cfg=build_cpu_avx2");
     }
 }
 
 #[cfg(target_arch = "x86_64")]
-fn cpu_has_avx2() -> bool {
+fn cpu_has_avx2_fma() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
 #[cfg(not(target_arch = "x86_64"))]
-fn cpu_has_avx2() -> bool {
+fn cpu_has_avx2_fma() -> bool {
     false
 }

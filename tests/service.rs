@@ -853,30 +853,17 @@ async fn a_large_case_waits_for_the_second_core_and_a_cancel_ends_the_wait() {
             cases[0]["id"].as_i64().unwrap()
         }
     };
-    let until_running = |case: i64| {
-        let app = &app;
-        async move {
-            let t0 = Instant::now();
-            loop {
-                let (_, c) = app.get_json(&format!("/api/cases/{case}")).await;
-                if c["status"] == "running" {
-                    return c;
-                }
-                assert!(t0.elapsed() < Duration::from_secs(30), "{c}");
-                tokio::time::sleep(Duration::from_millis(20)).await;
-            }
-        }
-    };
     let small = app
         .submit(json!({"name": "small", "base": {"sample.length_mm": 20, "sample.height_mm": 6}}))
         .await;
     let small_case = case_of(small).await;
-    until_running(small_case).await;
+    let limit = Duration::from_secs(30);
+    app.wait_case_status(small_case, "running", limit).await;
     let large = app
         .submit(json!({"name": "large", "base": {"sample.length_mm": 30, "sample.height_mm": 10}}))
         .await;
     let large_case = case_of(large).await;
-    let waiting = until_running(large_case).await;
+    let waiting = app.wait_case_status(large_case, "running", limit).await;
     // Still waiting a second later: the small case holds the other core.
     tokio::time::sleep(Duration::from_secs(1)).await;
     let (_, c) = app.get_json(&format!("/api/cases/{large_case}")).await;
@@ -891,16 +878,10 @@ async fn a_large_case_waits_for_the_second_core_and_a_cancel_ends_the_wait() {
         .post_json(&format!("/api/cases/{large_case}/cancel"), b"")
         .await;
     assert_eq!(st, 200, "{v}");
-    let t0 = Instant::now();
-    loop {
-        let (_, c) = app.get_json(&format!("/api/cases/{large_case}")).await;
-        if c["status"] == "cancelled" {
-            assert!(c["metrics"].is_null(), "{c}");
-            break;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(10), "{c}");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    let c = app
+        .wait_case_status(large_case, "cancelled", Duration::from_secs(10))
+        .await;
+    assert!(c["metrics"].is_null(), "{c}");
     // The small case runs on, on its one thread, to the end.
     app.wait_finished(small, Duration::from_secs(120)).await;
     let (_, s) = app.get_json(&format!("/api/cases/{small_case}")).await;

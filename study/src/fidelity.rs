@@ -280,10 +280,6 @@ pub fn fidelity(
             per_step[k].push(case.world.particles.n_free as f64 / rates[0]);
         }
     }
-    for (times, (label, _)) in per_step.iter().zip(&settings) {
-        let fastest = times.iter().copied().fold(f64::INFINITY, f64::min);
-        eprintln!("{label:>18}: {:.1} us per step", fastest * 1e6);
-    }
     // The setting that changes nothing of the scene's numerics: the current default.
     let current = cases
         .iter()
@@ -296,6 +292,9 @@ pub fn fidelity(
         &per_step,
         current,
     );
+    for row in &report.rows {
+        eprintln!("{:>18}: {:.1} us per step", row.label, row.step_us);
+    }
     write_outputs(&args.out, &report)?;
     Ok(report)
 }

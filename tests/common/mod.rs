@@ -229,6 +229,19 @@ impl Api {
         }
     }
 
+    /// Polls case `id` until its status is `status`, within `limit`; returns the case.
+    pub async fn wait_case_status(&self, id: i64, status: &str, limit: Duration) -> Value {
+        let t0 = Instant::now();
+        loop {
+            let (_, c) = self.get_json(&format!("/api/cases/{id}")).await;
+            if c["status"] == status {
+                return c;
+            }
+            assert!(t0.elapsed() < limit, "case {id} is not {status}: {c}");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
     /// Subscribes to the event stream at `path` (`/api/events?...`).
     pub async fn events(&self, path: &str) -> Sse {
         let resp = self

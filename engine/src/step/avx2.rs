@@ -27,7 +27,7 @@ use crate::world::Contact;
 
 /// True when this CPU can run the vector kernels: AVX2 and FMA (every x86-64 CPU with
 /// AVX2 that the project has met has FMA too).
-fn cpu_has_avx2() -> bool {
+fn cpu_has_avx2_fma() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
@@ -41,7 +41,7 @@ pub(super) fn lanes() -> usize {
             #[inline(always)]
             |v| v == "1",
         );
-        if scalar || !cpu_has_avx2() { 1 } else { 4 }
+        if scalar || !cpu_has_avx2_fma() { 1 } else { 4 }
     })
 }
 
@@ -61,7 +61,7 @@ pub(super) fn contact_kernel<S>(
 where
     S: kernels::BondLaws,
 {
-    assert!(cpu_has_avx2(), "the vector kernels need AVX2 and FMA");
+    assert!(cpu_has_avx2_fma(), "the vector kernels need AVX2 and FMA");
     // SAFETY: the CPU has AVX2 and FMA (checked above), the one requirement.
     unsafe { contacts4(kin, contacts, force, dt, mats, strength) }
 }
@@ -97,7 +97,10 @@ pub(super) fn integrate_chunk(
     radius: &mut [f64],
     factor: &mut [DVec2],
 ) -> (f64, f64, Option<(u32, f64)>) {
-    assert!(cpu_has_avx2(), "the vector integration needs AVX2 and FMA");
+    assert!(
+        cpu_has_avx2_fma(),
+        "the vector integration needs AVX2 and FMA"
+    );
     // SAFETY: the CPU has AVX2 and FMA (checked above), the one requirement.
     unsafe { integrate4(ctx, base, force, pos, vel, omega, radius, factor) }
 }
@@ -130,7 +133,7 @@ pub(super) fn set_gradient_particles(
     radius: &mut [f64],
     factor: &mut [DVec2],
 ) {
-    assert!(cpu_has_avx2(), "the vector kernels need AVX2 and FMA");
+    assert!(cpu_has_avx2_fma(), "the vector kernels need AVX2 and FMA");
     // SAFETY: the CPU has AVX2 and FMA (checked above), the one requirement.
     unsafe { set_gradient4(laws, time, rates, r0, radius, factor) }
 }
@@ -157,7 +160,7 @@ struct M4(__m256d);
 
 // Every method below runs one AVX instruction (or a few for gathers and stores). SAFETY of
 // each `unsafe` block: the lane types exist only inside the `#[target_feature(enable =
-// "avx2")]` entry points above, which run only after `cpu_has_avx2()`; the loads and stores
+// "avx2")]` entry points above, which run only after `cpu_has_avx2_fma()`; the loads and stores
 // touch arrays whose length the slice conversion just checked.
 macro_rules! avx {
     ($e:expr) => {
@@ -533,7 +536,7 @@ mod tests {
     }
 
     fn kernel_gives_the_scalar_bits() {
-        if !cpu_has_avx2() {
+        if !cpu_has_avx2_fma() {
             // Built where there was AVX2 but run without it, or run with --include-ignored.
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
@@ -627,7 +630,7 @@ mod tests {
         ignore = "this CPU lacks AVX2 or FMA: the four-lane kernels cannot run here"
     )]
     fn four_lane_exp_gives_the_scalar_bits() {
-        if !cpu_has_avx2() {
+        if !cpu_has_avx2_fma() {
             // Built where there was AVX2 but run without it, or run with --include-ignored.
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
@@ -655,7 +658,7 @@ mod tests {
     }
 
     fn integration_gives_the_scalar_bits() {
-        if !cpu_has_avx2() {
+        if !cpu_has_avx2_fma() {
             // Built where there was AVX2 but run without it, or run with --include-ignored.
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;

@@ -171,18 +171,21 @@ mod tests {
         false
     }
 
+    /// A worker asking for a core gets none within a fifth of a second.
+    fn none_free_for_a_while(budget: &Arc<CoreBudget>) -> bool {
+        let t0 = Instant::now();
+        budget
+            .take_one(|| t0.elapsed() > Duration::from_millis(200))
+            .is_none()
+    }
+
     #[test]
     fn one_core_each_until_none_is_free() {
         let budget = CoreBudget::new(2);
         let a = budget.take_one(never).unwrap();
         let _b = budget.take_one(never).unwrap();
-        // None free: a third worker waits; give it a stop condition that ends the wait.
-        let t0 = Instant::now();
-        assert!(
-            budget
-                .take_one(|| t0.elapsed() > Duration::from_millis(200))
-                .is_none()
-        );
+        // None free: a third worker waits (until its stop condition ends the wait).
+        assert!(none_free_for_a_while(&budget));
         drop(a);
         assert_eq!(budget.take_one(never).unwrap().count(), 1);
     }
@@ -204,12 +207,7 @@ mod tests {
         // The wide case gave its core back while it waits, yet no new case may take it.
         std::thread::sleep(Duration::from_millis(200));
         assert!(!widened.load(Ordering::SeqCst));
-        let t0 = Instant::now();
-        assert!(
-            budget
-                .take_one(|| t0.elapsed() > Duration::from_millis(200))
-                .is_none()
-        );
+        assert!(none_free_for_a_while(&budget));
         drop(small);
         let big = waiter.join().unwrap();
         assert_eq!(big.count(), 2);

@@ -153,13 +153,12 @@ impl WorkerPool {
         let shutdown = Arc::new(AtomicBool::new(false));
         std::fs::create_dir_all(cfg.data_dir.join("cases"))?;
         let engine_threads = cfg.engine_threads.max(1);
-        let (shares, budget) = match cfg.split {
-            Split::Fixed { workers } => (thread_shares(engine_threads, workers.max(1)), None),
-            Split::BySize { .. } => (
-                vec![1; engine_threads],
-                Some(CoreBudget::new(engine_threads)),
-            ),
+        let shares = match cfg.split {
+            Split::Fixed { workers } => thread_shares(engine_threads, workers.max(1)),
+            Split::BySize { .. } => vec![1; engine_threads],
         };
+        // The cores the workers share under the size split (unused under fixed shares).
+        let budget = CoreBudget::new(engine_threads);
         let mut threads = Vec::new();
         for (k, &share) in shares.iter().enumerate() {
             let pool = |n: usize| {
@@ -169,8 +168,9 @@ impl WorkerPool {
                     .build()
                     .map_err(std::io::Error::other)
             };
-            let engine = match (&budget, cfg.split) {
-                (Some(budget), Split::BySize { wide_from }) => {
+            let engine = match cfg.split {
+                Split::Fixed { .. } => Threads::Fixed(pool(share)?),
+                Split::BySize { wide_from } => {
                     let wide = WIDE_CASE_THREADS.min(engine_threads);
                     Threads::BySize {
                         budget: budget.clone(),
@@ -179,7 +179,6 @@ impl WorkerPool {
                         wide_from,
                     }
                 }
-                _ => Threads::Fixed(pool(share)?),
             };
             let w = Worker {
                 db: db.clone(),
