@@ -390,8 +390,18 @@ fn peer_script() -> PathBuf {
 }
 
 /// Runs the YADE peer script (in a network namespace of its own where one can be made:
-/// YADE's launcher opens two ports).
+/// YADE's launcher opens two ports), and checks that it succeeded.
 fn yade(args: &[&str]) {
+    let out = yade_output(args);
+    assert!(
+        out.status.success(),
+        "yade {args:?}: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn yade_output(args: &[&str]) -> Output {
     let isolated = Command::new("unshare")
         .args(["-n", "true"])
         .status()
@@ -403,18 +413,11 @@ fn yade(args: &[&str]) {
     } else {
         Command::new("yade")
     };
-    let out = cmd
-        .args(["-j1", "-n", "-x"])
+    cmd.args(["-j1", "-n", "-x"])
         .arg(peer_script())
         .args(args)
         .output()
-        .expect("yade runs");
-    assert!(
-        out.status.success(),
-        "yade {args:?}: {}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .expect("yade runs")
 }
 
 /// The exact cases, written by `mudcrack verify cases`, and each code's trace of `name`.
@@ -613,4 +616,71 @@ fn a_small_tensile_test_and_a_small_drying_agree_with_yade() {
         b["first_microcrack_w_pct"].as_f64().unwrap(),
     );
     assert!((wa - wb).abs() < 0.5, "{wa} {wb}");
+}
+
+#[test]
+#[ignore = "needs YADE (Debian: apt-get install yade); then cargo test -- --include-ignored"]
+fn a_yade_drying_stopped_and_resumed_from_its_checkpoint_ends_as_one_that_never_stopped() {
+    // A full drying in YADE outlasts a sitting (docs/VERIFICATION.md, part d), so the peer
+    // script saves checkpoints and goes on from the last one. The bar's 27,245 steps, once
+    // straight through and once stopped twice: at step 10,000 (a checkpoint) and at 17,000
+    // (between two: the resume repeats the steps from 15,000).
+    let dir = scratch("yade-resume");
+    let case = run_bar(&dir);
+    let start = dir.join("start.json");
+    run_ok(&["export", s(&case), "--out", s(&start)]);
+    let (whole, parts) = (dir.join("whole"), dir.join("parts"));
+    let every = ["--checkpoint-every", "5000"];
+    yade(&[&["dry", s(&start), s(&whole)][..], &every].concat());
+    yade(
+        &[
+            &["dry", s(&start), s(&parts), "--max-steps", "10000"][..],
+            &every,
+        ]
+        .concat(),
+    );
+    let run = read_json(&parts.join("run.json"));
+    assert_eq!(
+        (run["complete"].as_bool(), run["steps"].as_u64()),
+        (Some(false), Some(10000))
+    );
+    assert!(parts.join("checkpoint.json").is_file());
+    assert!(parts.join("checkpoint-10000.yade.gz").is_file());
+    assert!(
+        !parts.join("checkpoint-5000.yade.gz").exists(),
+        "older scenes are removed"
+    );
+
+    // A checkpoint of another refresh period is refused, naming it, and stays as it was.
+    let out = yade_output(&["dry", s(&start), s(&parts), "--resume", "--every", "50"]);
+    let text = String::from_utf8_lossy(&out.stdout) + String::from_utf8_lossy(&out.stderr);
+    assert!(text.contains("refresh_every_steps is 100"), "{text}");
+    assert!(parts.join("checkpoint-10000.yade.gz").is_file());
+
+    let resume = ["dry", s(&start), s(&parts), "--resume"];
+    yade(&[&resume[..], &every, &["--max-steps", "7000"]].concat());
+    let run = read_json(&parts.join("run.json"));
+    assert_eq!(
+        (run["steps"].as_u64(), run["resumed"].as_u64()),
+        (Some(17000), Some(1))
+    );
+    assert!(parts.join("checkpoint-15000.yade.gz").is_file());
+    yade(&[&resume[..], &every].concat());
+    let run = read_json(&parts.join("run.json"));
+    let straight = read_json(&whole.join("run.json"));
+    assert_eq!(run["complete"].as_bool(), Some(true));
+    assert_eq!(run["resumed"].as_u64(), Some(2));
+    assert_eq!(run["steps"], straight["steps"]);
+    assert!(
+        !parts.join("checkpoint.json").exists(),
+        "a finished run keeps no checkpoint"
+    );
+    // The same bits: the same breaks and the same end state.
+    for f in ["breaks.csv", "end.csv"] {
+        let (a, b) = (
+            std::fs::read_to_string(whole.join(f)).unwrap(),
+            std::fs::read_to_string(parts.join(f)).unwrap(),
+        );
+        assert!(a == b, "{f} differs after the resume");
+    }
 }

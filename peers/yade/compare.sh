@@ -15,7 +15,9 @@
 # MUDCRACK names the binary (default: target/release/mudcrack of this checkout). PEER_ARGS
 # adds arguments to the peer script, e.g. PEER_ARGS="--max-wall 6000" to stop each YADE run
 # in time; a dry run stopped that way is imported with --stopped-early, and `verify compare`
-# reads that seed down to the water content it reached.
+# reads that seed down to the water content it reached. A dry run stopped early keeps a
+# checkpoint (yade-run/checkpoint.json): the next compare.sh goes on from it (--resume) and
+# imports the longer run afresh, so a full drying can be spread over several sittings.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/../.." && pwd)
@@ -48,10 +50,14 @@ for seed in ${seeds//,/ }; do
         "$mudcrack" export "$case_dir/mudcrack" --threads 1 --packings "$dir/packings" \
             --out "$case_dir/start.json" > /dev/null
     fi
-    if [ ! -f "$case_dir/yade-run/run.json" ]; then
+    resume=()
+    if [ "$mode" = dry ]; then resume=(--resume); fi
+    if [ ! -f "$case_dir/yade-run/run.json" ] || [ -f "$case_dir/yade-run/checkpoint.json" ]; then
+        # A run to continue: its import is of the shorter run.
+        rm -rf "$case_dir/yade" "$case_dir/yade-run/run.json"
         # PEER_ARGS unquoted: a list of words.
         $ns yade -j1 -n -x "$here/mudcrack_peer.py" "$mode" "$case_dir/start.json" \
-            "$case_dir/yade-run" ${PEER_ARGS:-} > "$case_dir/yade-run.log" 2>&1
+            "$case_dir/yade-run" "${resume[@]}" ${PEER_ARGS:-} >> "$case_dir/yade-run.log" 2>&1
         # YADE's launcher exits 0 even when the script fails.
         if [ ! -f "$case_dir/yade-run/run.json" ]; then
             echo "seed $seed: YADE failed, see $case_dir/yade-run.log" >&2

@@ -14,7 +14,8 @@ MODE
   dry      INPUT is a desiccation start state (`mudcrack export`). Dries it from w0 to wf
            with the laws, masses and time step refreshed every --every steps, YADE's own
            damping and gravity. Writes OUT/breaks.csv, OUT/end.csv and OUT/run.json, which
-           `mudcrack import-peer` reads.
+           `mudcrack import-peer` reads. Saves a checkpoint every --checkpoint-every steps;
+           --resume goes on from the last one (run_dry).
   tensile  INPUT is a tensile-test start state. Pulls the grips apart as mudcrack does and
            writes OUT/curve.csv and OUT/run.json (`mudcrack verify tensile` reads them).
 
@@ -79,6 +80,13 @@ ap.add_argument('out')
 ap.add_argument('--every', type=int, default=100,
                 help='dry, tensile: refresh the laws, masses and time step every N steps')
 ap.add_argument('--max-wall', type=float, default=1e9, help='stop after this many wall seconds')
+ap.add_argument('--max-steps', type=int, default=None,
+                help='dry: stop after this many steps of this invocation (the run is then incomplete)')
+ap.add_argument('--checkpoint-every', type=int, default=20000,
+                help='dry: save the run every N steps (0: never) to OUT/checkpoint.json and a '
+                     'YADE scene beside it; --resume continues from the last one')
+ap.add_argument('--resume', action='store_true',
+                help='dry: continue from OUT/checkpoint.json where there is one (else start)')
 ap.add_argument('--w-end', type=float, default=None,
                 help='dry: stop at this mean water content, %% (the run is then incomplete)')
 ap.add_argument('--mudcrack-kinematics', action='store_true',
@@ -568,17 +576,89 @@ def run_watched(steps, watched, seen):
     return checking
 
 
+CHECKPOINT = 'checkpoint.json'
+
+
+def save_checkpoint(state):
+    """Saves the run at a refresh: YADE's scene (bodies, interactions, engines, time step,
+    time) with O.save, and the script's own state beside it in OUT/checkpoint.json. The
+    scene file is new each time and checkpoint.json is replaced atomically, naming it; the
+    older scene files go only after that, so a kill at any point leaves a consistent pair.
+
+    The run then goes on from the scene it saved, loaded back: O.load rebuilds the collider,
+    which finds new contacts in another order than one that has run all along, and so sums
+    the forces in another order. Loaded back here too, a run that goes on and one resumed
+    later are the same bits."""
+    scene = 'checkpoint-%d.yade.gz' % O.iter
+    O.save(os.path.join(args.out, scene))
+    O.load(os.path.join(args.out, scene))
+    state = dict(state, scene=scene, iter=O.iter, time_s=O.time,
+                 content_hash=START['content_hash'], refresh_every_steps=args.every,
+                 w_end=args.w_end)
+    tmp = os.path.join(args.out, CHECKPOINT + '.tmp')
+    with open(tmp, 'w') as f:
+        json.dump(state, f)
+    os.replace(tmp, os.path.join(args.out, CHECKPOINT))
+    remove_checkpoints(keep=scene)
+
+
+def remove_checkpoints(keep=None):
+    for name in os.listdir(args.out):
+        if name.startswith('checkpoint-') and name.endswith('.yade.gz') and name != keep:
+            os.remove(os.path.join(args.out, name))
+
+
+def load_checkpoint():
+    """The state saved by save_checkpoint, with YADE's scene loaded, or None if OUT has none.
+    A checkpoint of another start state or another refresh period is refused."""
+    path = os.path.join(args.out, CHECKPOINT)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        state = json.load(f)
+    for key, want in (('content_hash', START['content_hash']), ('refresh_every_steps', args.every),
+                      ('w_end', args.w_end)):
+        if state.get(key) != want:
+            sys.exit('%s: %s is %r, this run has %r: not this run\'s checkpoint'
+                     % (path, key, state.get(key), want))
+    O.load(os.path.join(args.out, state['scene']))
+    if O.iter != state['iter']:
+        sys.exit('%s: names step %d, its scene is at step %d' % (path, state['iter'], O.iter))
+    return state
+
+
 def run_dry():
+    """Dries the start state to the end of the schedule (or to --w-end). A run stopped by
+    --max-wall or --max-steps (or killed) keeps its last checkpoint; a stopped one also writes
+    its results so far, marked incomplete. With --resume the next run goes on from the last
+    checkpoint, to the same bits as a run that did not stop (save_checkpoint;
+    tests/verification.rs). Checkpoints change the bits of a run, not its model: one with
+    --checkpoint-every 0 differs from one with."""
     os.makedirs(args.out, exist_ok=True)
     t_end = (W0 - (WF if args.w_end is None else max(args.w_end, WF))) / RATE
     t_schedule = (W0 - WF) / RATE
-    bonded = set(BONDS0)
-    breaks = []
-    seen = {}
-    unwatched = 0
-    dts = []
+    state = load_checkpoint() if args.resume else None
+    if state is None:
+        state = {'bonded': sorted(BONDS0), 'breaks': [], 'seen': [], 'unwatched': 0, 'dts': [],
+                 'wall_seconds': 0.0, 'python_seconds': 0.0, 'resumed': 0}
+    else:
+        state['resumed'] += 1
+        print('DRY resumed at iter=%d t=%.4f' % (O.iter, O.time))
+    bonded = set(tuple(p) for p in state['bonded'])
+    breaks = state['breaks']
+    seen = {(i, j): mode for (i, j, mode) in state['seen']}
+    unwatched = state['unwatched']
+    dts = state['dts']
     wall0 = time.time()
-    python_s = 0.0
+    python_s = state['python_seconds']
+    iter0 = last_saved = O.iter
+
+    def so_far():
+        return {'bonded': sorted(bonded), 'breaks': breaks,
+                'seen': [[i, j, m] for ((i, j), m) in sorted(seen.items())], 'unwatched': unwatched,
+                'dts': dts, 'wall_seconds': state['wall_seconds'] + time.time() - wall0,
+                'python_seconds': python_s, 'resumed': state['resumed']}
+
     while True:
         t0 = time.time()
         w = w_at(O.time)
@@ -596,20 +676,41 @@ def run_dry():
             breaks.append([repr(O.time), repr(w)] + floats(x, y) + [i, j, mode])
         bonded &= now
         watched = set(pair(I) for I in intact if load_share(I) >= WATCH_LOAD)
-        if O.time >= t_end - 1e-12 or time.time() - wall0 > args.max_wall:
+        # Here, after a refresh and its breaks, a checkpoint holds all the run needs: the
+        # next refresh (after a resume) finds the same laws, bonds and watch list.
+        if O.time >= t_end - 1e-12:
+            break
+        if args.checkpoint_every > 0 and O.iter - last_saved >= args.checkpoint_every:
+            python_s += time.time() - t0
+            t0 = time.time()
+            save_checkpoint(so_far())
+            last_saved = O.iter
+        # A stop saves no checkpoint of its own (that would load the scene back at a step
+        # where a run that goes on does not): a resume repeats the steps since the last one.
+        if (time.time() - wall0 > args.max_wall
+                or (args.max_steps is not None and O.iter - iter0 >= args.max_steps)):
             break
         O.dt = critical_dt(w)
         dts.append(O.dt)
         python_s += time.time() - t0
-        # Up to the end of the schedule, never beyond it by more than a step.
+        # Up to the end of the schedule, never beyond it by more than a step; no further than
+        # --max-steps.
         steps = max(1, min(args.every, int(math.ceil((t_end - O.time) / O.dt))))
+        if args.max_steps is not None:
+            steps = max(1, min(steps, iter0 + args.max_steps - O.iter))
         python_s += run_watched(steps, watched, seen)
         if O.iter % (args.every * 200) < steps:
             print('DRY w=%.3f t=%.4f iter=%d dt=%.3e bonds=%d broken=%d (unwatched %d) wall=%.0f s '
                   '(python %.0f s)' % (w, O.time, O.iter, O.dt, len(bonded), len(breaks), unwatched,
-                                       time.time() - wall0, python_s))
+                                       state['wall_seconds'] + time.time() - wall0, python_s))
             sys.stdout.flush()
-    wall = time.time() - wall0
+    complete = O.time >= t_schedule - 1e-12
+    if O.time >= t_end - 1e-12:
+        # Done (to the end, or to --w-end): nothing is left to resume.
+        remove_checkpoints()
+        if os.path.exists(os.path.join(args.out, CHECKPOINT)):
+            os.remove(os.path.join(args.out, CHECKPOINT))
+    wall = state['wall_seconds'] + time.time() - wall0
     write_csv(os.path.join(args.out, 'breaks.csv'),
               ['time_s', 'w_pct', 'x_m', 'y_m', 'i', 'j', 'mode'], breaks)
     end = []
@@ -624,7 +725,7 @@ def run_dry():
                    'dt_max_s': max(dts, default=O.dt),
                    'wall_seconds': wall, 'python_seconds': python_s, 'refresh_every_steps': args.every,
                    'watch_load': WATCH_LOAD, 'breaks_unwatched': unwatched,
-                   'complete': O.time >= t_schedule - 1e-12}, f, indent=1)
+                   'resumed': state['resumed'], 'complete': complete}, f, indent=1)
     print('DRYRESULT steps=%d broken=%d wall=%.1f s' % (O.iter, len(breaks), wall))
 
 
