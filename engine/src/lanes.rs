@@ -293,8 +293,9 @@ const INV_FACTORIAL: [f64; 14] = [
 /// not call the C library, whose `exp` differs between its versions and between CPUs with and
 /// without FMA).
 ///
-/// Why the project has its own: under an evaporation gradient every particle needs three
-/// exponentials a step (docs/PERFORMANCE.md), and the C library's take one value at a time.
+/// Why the project has its own: under an evaporation gradient every particle needed three
+/// exponentials a step until engine 0.6.0, and still needs them at each anchor time
+/// (`step::gradient`; docs/PERFORMANCE.md); the C library's take one value at a time.
 ///
 /// Cody and Waite's reduction: x = k ln 2 + r with k = round(x / ln 2) and |r| <= ln 2 / 2,
 /// ln 2 split in a high part of 32 significant bits (fdlibm's `ln2HI`, so k ln2_hi is exact

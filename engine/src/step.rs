@@ -183,6 +183,8 @@ pub struct Stepper {
     /// radii and law factors the free particles have (`None`: not set yet).
     law_factor: Vec<DVec2>,
     gradient_time: Option<f64>,
+    /// Evaporation gradient: the law factors at the anchor times of the next steps.
+    anchors: gradient::Anchors,
 }
 
 impl Stepper {
@@ -204,6 +206,8 @@ impl Stepper {
     pub fn invalidate(&mut self) {
         self.needs_rebuild = true;
         self.gradient_time = None;
+        // The anchors follow the particles' order.
+        self.anchors = gradient::Anchors::default();
     }
 
     /// Rebuilds now if needed, so the contact list is current.
@@ -446,6 +450,13 @@ impl Stepper {
         // Under uniform drying the law factors are not read, but the phases take a slice of
         // every particle.
         self.law_factor.resize(pos.len(), DVec2::ONE);
+        if let Strength::Gradient(g) = p.strength {
+            self.anchors.forget_before(g.laws, g.time);
+            self.anchors.ensure(&Gradient {
+                time: g.time + p.dt,
+                ..g
+            });
+        }
         let n_contacts = contacts.len();
         let mats = Interface {
             mu_soil: *friction_soil,
@@ -467,6 +478,7 @@ impl Stepper {
                 Strength::Gradient(g) => Some(GradientStep {
                     now: g,
                     next_time: g.time + p.dt,
+                    anchor: self.anchors.of(g.laws, g.time + p.dt),
                 }),
                 Strength::Uniform { .. } => None,
             },
@@ -716,11 +728,13 @@ struct MotionContext<'a> {
     j_list: &'a [u32],
 }
 
-/// A step under an evaporation gradient: its time and laws, and the next step's time.
+/// A step under an evaporation gradient: its time and laws, and the next step's time and
+/// its anchor.
 #[derive(Debug, Clone, Copy)]
 struct GradientStep<'a> {
     now: Gradient<'a>,
     next_time: f64,
+    anchor: &'a gradient::Anchor,
 }
 
 impl MotionContext<'_> {
@@ -761,14 +775,18 @@ impl Stepper {
             return;
         }
         self.law_factor.resize(parts.len(), DVec2::ONE);
+        self.anchors.ensure(g);
+        let anchor = self.anchors.of(g.laws, g.time);
         let n = parts.n_free;
         let (radius, factor) = (&mut parts.radius[..n], &mut self.law_factor[..n]);
         match kernel_lanes() {
             1 => g
                 .laws
-                .set_particles::<f64>(g.time, 0, g.rates, &parts.r0, radius, factor),
+                .set_particles::<f64>(g.time, anchor, 0, g.rates, &parts.r0, radius, factor),
             #[cfg(target_arch = "x86_64")]
-            _ => avx2::set_gradient_particles(g.laws, g.time, g.rates, &parts.r0, radius, factor),
+            _ => avx2::set_gradient_particles(
+                g.laws, g.time, anchor, g.rates, &parts.r0, radius, factor,
+            ),
             #[cfg(not(target_arch = "x86_64"))]
             _ => unreachable!("one lane without x86-64"),
         }

@@ -73,7 +73,9 @@ fn small_dryings_keep_their_bits() {
     // passed unchanged with that code, and changed only when the world lost its unused
     // per-particle `w` (an empty list in the uniform world's JSON). Engine 0.5.0 changed the
     // gradient's bits again (fused multiply-adds in its exponentials and laws); the uniform
-    // digest passed unchanged.
+    // digest passed unchanged. Engine 0.6.0 changed them once more (the law factors grown
+    // from anchors, and the masses by one division: `step::gradient`); the uniform digest
+    // passed unchanged.
     let uniform = Scene::default()
         .with_assignments([
             r#"sample.deposition="at_gravity""#,
@@ -92,7 +94,7 @@ fn small_dryings_keep_their_bits() {
     let inputs = DepositionInputs::new(&uniform, &desiccation_spec(&uniform));
     let (settled, _) = sample::deposit(&inputs, &Control::default()).unwrap();
     let uniform_bits = "2c34d063c2d8a1d0288f8d6066f8e3af93335ad8f394c441b2338c50e7861325";
-    let walled_bits = "75e62ae0ccd2ea822a01400ff3e0db4bfe2952d7c51ba452a8b71db028b63d09";
+    let walled_bits = "50e7063b8183ca22a50a5aac70872edffcf5e8e61982ddc799f256cf27a2ad9c";
     for threads in [1, 2] {
         let got = dried(&uniform, &settled, threads, Drive::Advance);
         assert_eq!(got, uniform_bits, "uniform, {threads} threads");

@@ -21,6 +21,7 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use glam::DVec2;
 
+use super::gradient::Anchor;
 use super::{GradientLaws, Interface, Kinematics, LinkLoad, MotionContext, kernels};
 use crate::lanes::{LaneMask, Lanes};
 use crate::world::Contact;
@@ -128,6 +129,7 @@ fn integrate4(
 pub(super) fn set_gradient_particles(
     laws: &GradientLaws,
     time: f64,
+    anchor: &Anchor,
     rates: &[f64],
     r0: &[f64],
     radius: &mut [f64],
@@ -135,19 +137,20 @@ pub(super) fn set_gradient_particles(
 ) {
     assert!(cpu_has_avx2_fma(), "the vector kernels need AVX2 and FMA");
     // SAFETY: the CPU has AVX2 and FMA (checked above), the one requirement.
-    unsafe { set_gradient4(laws, time, rates, r0, radius, factor) }
+    unsafe { set_gradient4(laws, time, anchor, rates, r0, radius, factor) }
 }
 
 #[target_feature(enable = "avx2,fma")]
 fn set_gradient4(
     laws: &GradientLaws,
     time: f64,
+    anchor: &Anchor,
     rates: &[f64],
     r0: &[f64],
     radius: &mut [f64],
     factor: &mut [DVec2],
 ) {
-    laws.set_particles::<F64x4>(time, 0, rates, r0, radius, factor);
+    laws.set_particles::<F64x4>(time, anchor, 0, rates, r0, radius, factor);
 }
 
 /// Four f64 lanes, lane 0 lowest.
@@ -721,6 +724,13 @@ mod tests {
                 .collect();
             let laws = GradientLaws::new(&crate::scene::Scene::default());
             let rates: Vec<f64> = (0..n).map(|_| 0.4 + 0.2 * rng.uniform()).collect();
+            let next = Gradient {
+                laws: &laws,
+                rates: &rates,
+                time: 20.0 + 1e-5,
+            };
+            let mut anchors = super::super::gradient::Anchors::default();
+            anchors.ensure(&next);
             let ctx = MotionContext {
                 dt: 1e-5,
                 alpha: 0.7,
@@ -745,7 +755,8 @@ mod tests {
                         rates: &rates,
                         time: 20.0,
                     },
-                    next_time: 20.0 + 1e-5,
+                    next_time: next.time,
+                    anchor: anchors.of(&laws, next.time),
                 }),
                 inv_mass: &parts.inv_mass,
                 inv_inertia: &parts.inv_inertia,

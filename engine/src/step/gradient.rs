@@ -25,6 +25,15 @@
 //!   dryings differ in their bits from 0.3.1's. Uniform drying is untouched: its bits are
 //!   0.3.1's.
 //! - **The exponentials are the project's own** (`lanes::exp`), on the kernels' lanes.
+//! - **The law and radius factors grow from an anchor** (engine 0.6.0). A particle's w falls
+//!   linearly in time, so between an anchor time t_a and t each factor changes by a known
+//!   amount: h(t) = h(t_a) e^y with y = (c / 2) rate (t - t_a), and R/R0(t) = R/R0(t_a) e^y
+//!   with y = -shrink rate (t - t_a). The anchors are the exact exponentials, set for all
+//!   particles once per anchor period (`Anchors`: a few hundred steps of the baseline), and
+//!   e^y is a polynomial of degree 4, since |y| stays below `ANCHOR_SPAN`. The three
+//!   exponentials a particle took every step were most of the gradient's extra cost
+//!   (docs/PERFORMANCE.md). The anchor times are a grid fixed by the scene, so each value is
+//!   still a function of the particle's rate and the time alone.
 //! - **Fused multiply-adds** (`Lanes::mul_add`, one rounding on every lane type) in the
 //!   exponentials, the particles' w, their density and the bond laws: the gradient's bits
 //!   changed again in engine 0.5.0, and it ran about 1.1x as fast (docs/PERFORMANCE.md).
@@ -50,7 +59,8 @@ pub struct GradientLaws {
     shrink: f64,
     /// Eq. 11 with x = w / 100: rho = (1 + x) / (solid + x / rho_w), solid = 1 / (Gs rho_w).
     solid: f64,
-    mass_scaling: f64,
+    /// 1 / the mass scaling.
+    inv_mass_scaling: f64,
     gravity: f64,
     /// Eq. 16 (Ec in MPa) and Eq. 15 (Tn in N): offset + scale e^(-rate w).
     ec_offset: f64,
@@ -59,7 +69,14 @@ pub struct GradientLaws {
     tn_offset: f64,
     tn_scale: f64,
     tn_half_rate: f64,
+    /// Time between two anchor times, s: `ANCHOR_SPAN` over the fastest growth of a law factor.
+    anchor_period: f64,
 }
+
+/// The largest exponent y of a law factor's growth from its anchor. The polynomial of
+/// degree 4 leaves out y^5 / 120 + ... < 8.4e-18 of e^y, under a tenth of a unit in the
+/// last place.
+const ANCHOR_SPAN: f64 = 1e-3;
 
 /// 1 / rho_w, m^3/kg.
 const INV_RHO_WATER: f64 = 1.0 / crate::laws::RHO_WATER;
@@ -72,7 +89,7 @@ impl GradientLaws {
             w0: d.w_initial_pct,
             shrink: scene.alpha() / (d.w_initial_pct - d.w_final_pct),
             solid: 1.0 / (d.specific_gravity * crate::laws::RHO_WATER),
-            mass_scaling: scene.numerics.mass_scaling,
+            inv_mass_scaling: 1.0 / scene.numerics.mass_scaling,
             gravity: scene.numerics.gravity,
             ec_offset: ec.offset,
             ec_scale: ec.scale,
@@ -80,6 +97,30 @@ impl GradientLaws {
             tn_offset: tn.offset,
             tn_scale: tn.scale,
             tn_half_rate: 0.5 * tn.rate,
+            anchor_period: {
+                // The fastest particle loses c (1 + g) %/s with c at most the schedule's rate
+                // (`drying::state`: c = rate / (1 + g mean(s)), s in [0, 1]).
+                let fastest = d.rate_pct_per_s
+                    * scene.numerics.drying_speedup
+                    * (1.0 + d.evaporation_gradient);
+                let shrink = scene.alpha() / (d.w_initial_pct - d.w_final_pct);
+                let growth = (0.5 * ec.rate.max(tn.rate)).max(shrink) * fastest;
+                if growth > 0.0 {
+                    ANCHOR_SPAN / growth
+                } else {
+                    f64::INFINITY
+                }
+            },
+        }
+    }
+
+    /// The anchor period that holds `time`, and its start (the anchor time), s.
+    fn anchor_of(&self, time: f64) -> (i64, f64) {
+        if self.anchor_period.is_finite() {
+            let index = (time / self.anchor_period).floor() as i64;
+            (index, index as f64 * self.anchor_period)
+        } else {
+            (0, 0.0)
         }
     }
 
@@ -97,10 +138,12 @@ impl GradientLaws {
         exp_small(L::splat(-self.shrink) * (L::splat(self.w0) - w))
     }
 
-    /// The radius at water content `w` of a particle whose radius at w0 is `r0`.
-    #[inline(always)]
-    fn radius<L: Lanes>(&self, r0: L, w: L) -> L {
-        r0 * self.radius_factor(w)
+    /// R / R0 at `time` of a particle losing `rate` %/s: its anchor's, grown (the same bits
+    /// as the step's, `set_at`).
+    fn radius_factor_at(&self, rate: f64, time: f64) -> f64 {
+        let t_a = self.anchor_of(time).1;
+        let anchor = self.radius_factor::<f64>(self.w(rate, t_a));
+        anchor * grow(rate * (-self.shrink * (time - t_a)))
     }
 
     /// The law factors (h of Ec's law, h of Tn's) at water content `w`: e^(-c w / 2).
@@ -115,15 +158,25 @@ impl GradientLaws {
     /// Inverse inertial mass, inverse moment of inertia and weight of disks of unit
     /// thickness with water content `w` and radius `r` (Eq. 11; m = rho pi r^2, I = m r^2 / 2;
     /// the inertial masses scaled, the weight not), as `Particles::set_masses` has them.
-    /// Two divisions, not three: with d = 1 / (m r^2), 1 / m = d r^2 and 2 / (m r^2) = 2 d.
+    ///
+    /// One division (engine 0.6.0; two before): rho = a / b with a = 1 + x, b = solid + x /
+    /// rho_w, so m = p / b with p = a pi r^2. With z = 1 / (p b r^2): m = p^2 r^2 z,
+    /// 1 / m = b^2 r^2 z and 1 / (m r^2) = b^2 z.
     #[inline(always)]
     pub(crate) fn masses<L: Lanes>(&self, w: L, r: L) -> (L, L, L) {
         let x = w * L::splat(0.01);
-        let rho = (L::splat(1.0) + x) / x.mul_add(L::splat(INV_RHO_WATER), L::splat(self.solid));
+        let a = L::splat(1.0) + x;
+        let b = x.mul_add(L::splat(INV_RHO_WATER), L::splat(self.solid));
         let r2 = r * r;
-        let m = rho * L::splat(std::f64::consts::PI) * r2;
-        let d = L::splat(1.0) / (m * L::splat(self.mass_scaling) * r2);
-        (d * r2, L::splat(2.0) * d, m * L::splat(self.gravity))
+        let p = a * L::splat(std::f64::consts::PI) * r2;
+        let z = L::splat(1.0) / (p * b * r2);
+        let (bbz, pp) = (b * b * z, p * p);
+        let scale = L::splat(self.inv_mass_scaling);
+        (
+            bbz * r2 * scale,
+            L::splat(2.0) * bbz * scale,
+            pp * r2 * z * L::splat(self.gravity),
+        )
     }
 
     /// Ec (Pa) and Tn (N) of bonds whose two particles have the law factors `(ae, at)` and
@@ -154,24 +207,39 @@ impl GradientLaws {
     }
 
     /// Sets the radii and law factors of particles `base..base + radius.len()` at `time`:
-    /// R = R0 R/R0(w) and the factors of w, N at a time and the rest one at a time.
+    /// R = R0 R/R0(w) and the factors of w, grown from `anchor` (the anchor of `time`), N at
+    /// a time and the rest one at a time.
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     pub(super) fn set_particles<L: Lanes>(
         &self,
         time: f64,
+        anchor: &Anchor,
         base: usize,
         rates: &[f64],
         r0: &[f64],
         radius: &mut [f64],
         factor: &mut [DVec2],
     ) {
+        debug_assert_eq!(
+            self.anchor_of(time).0,
+            anchor.index,
+            "the anchor of {time} s"
+        );
+        // The same for every particle: the exponents' time factors.
+        let since = time - anchor.time;
+        let growth = [
+            -self.shrink * since,
+            self.ec_half_rate * since,
+            self.tn_half_rate * since,
+        ];
         let len = radius.len().min(factor.len());
         let full = len - len % L::N;
         for k in (0..full).step_by(L::N) {
-            self.set_at::<L>(time, base, k, rates, r0, radius, factor);
+            self.set_at::<L>(growth, anchor, base, k, rates, r0, radius, factor);
         }
         for k in full..len {
-            self.set_at::<f64>(time, base, k, rates, r0, radius, factor);
+            self.set_at::<f64>(growth, anchor, base, k, rates, r0, radius, factor);
         }
     }
 
@@ -179,7 +247,8 @@ impl GradientLaws {
     #[inline(always)]
     fn set_at<L: Lanes>(
         &self,
-        time: f64,
+        [gr, ge, gt]: [f64; 3],
+        anchor: &Anchor,
         base: usize,
         k: usize,
         rates: &[f64],
@@ -188,10 +257,101 @@ impl GradientLaws {
         factor: &mut [DVec2],
     ) {
         let q = base + k;
-        let w = self.w(L::load(&rates[q..]), time);
-        self.radius(L::load(&r0[q..]), w).store(&mut radius[k..]);
-        let (ec, tn) = self.law_factors(w);
+        let rate = L::load(&rates[q..]);
+        let s = L::load(&anchor.radius[q..]) * grow(rate * L::splat(gr));
+        (L::load(&r0[q..]) * s).store(&mut radius[k..]);
+        let (he, ht) = L::load_xy(&anchor.h[q..]);
+        let (ec, tn) = (
+            he * grow(rate * L::splat(ge)),
+            ht * grow(rate * L::splat(gt)),
+        );
         L::store_xy(ec, tn, &mut factor[k..]);
+    }
+
+    /// Every particle's anchors at anchor time `time`, exact (`lanes::exp`): the law
+    /// factors, and R / R0.
+    fn anchor_factors(&self, time: f64, rates: &[f64]) -> (Vec<DVec2>, Vec<f64>) {
+        rates
+            .iter()
+            .map(|&rate| {
+                let w = self.w::<f64>(rate, time);
+                let (e, t) = self.law_factors::<f64>(w);
+                (DVec2::new(e, t), self.radius_factor::<f64>(w))
+            })
+            .unzip()
+    }
+}
+
+/// e^y for |y| <= `ANCHOR_SPAN`: its Taylor polynomial of degree 4, in Horner's form with
+/// fused multiply-adds.
+#[inline(always)]
+fn grow<L: Lanes>(y: L) -> L {
+    let p = L::splat(1.0 / 24.0).mul_add(y, L::splat(1.0 / 6.0));
+    let p = p.mul_add(y, L::splat(0.5));
+    let p = p.mul_add(y, L::splat(1.0));
+    p.mul_add(y, L::splat(1.0))
+}
+
+/// Every free particle's law factors and R / R0 at one anchor time.
+#[derive(Debug, Clone)]
+pub(super) struct Anchor {
+    index: i64,
+    time: f64,
+    h: Vec<DVec2>,
+    radius: Vec<f64>,
+}
+
+/// The anchors a stepper keeps: those of the anchor times its next steps need (one or two:
+/// a step's and the next one's), for one gradient's laws and rates.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Anchors {
+    laws: Option<GradientLaws>,
+    kept: Vec<Anchor>,
+}
+
+impl Anchors {
+    /// Drops the anchors of the periods before that of `time`.
+    pub(super) fn forget_before(&mut self, laws: &GradientLaws, time: f64) {
+        let index = laws.anchor_of(time).0;
+        self.kept.retain(|a| a.index >= index);
+    }
+
+    /// Makes sure the anchor of `g.time` is kept, computing it if not.
+    pub(super) fn ensure(&mut self, g: &Gradient) {
+        if self.laws != Some(*g.laws)
+            || self
+                .kept
+                .first()
+                .is_some_and(|a| a.h.len() != g.rates.len())
+        {
+            *self = Anchors {
+                laws: Some(*g.laws),
+                kept: Vec::new(),
+            };
+        }
+        let (index, time) = g.laws.anchor_of(g.time);
+        if self.kept.iter().any(|a| a.index == index) {
+            return;
+        }
+        let (h, radius) = g.laws.anchor_factors(time, g.rates);
+        self.kept.push(Anchor {
+            index,
+            time,
+            h,
+            radius,
+        });
+    }
+
+    /// The anchor of `time` (`ensure` first).
+    ///
+    /// # Panics
+    /// If `ensure` did not make it.
+    pub(super) fn of(&self, laws: &GradientLaws, time: f64) -> &Anchor {
+        let index = laws.anchor_of(time).0;
+        self.kept
+            .iter()
+            .find(|a| a.index == index)
+            .expect("the anchor of a step is ensured before it")
     }
 }
 
@@ -253,7 +413,7 @@ impl Gradient<'_> {
 
     /// Free particle k's radius at the step's time, as the step used it.
     pub fn radius(&self, r0: f64, k: usize) -> f64 {
-        self.laws.radius::<f64>(r0, self.w(k))
+        r0 * self.laws.radius_factor_at(self.rates[k], self.time)
     }
 }
 
@@ -261,6 +421,83 @@ impl Gradient<'_> {
 mod tests {
     use super::*;
     use crate::laws::Material;
+
+    /// Distance in units in the last place between two finite doubles of one sign.
+    fn ulps(a: f64, b: f64) -> u64 {
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    #[test]
+    fn factors_grown_from_their_anchors_are_the_exponentials_to_a_few_units_in_the_last_place() {
+        // The baseline at g = 0.3, and a fast drying (speed-up 20, alpha 1) whose anchor
+        // periods are a step or two long. Rates from the slowest to the fastest particle's;
+        // times over several anchor periods, on both sides of their boundaries.
+        for sets in [
+            &["drying.evaporation_gradient=0.3"][..],
+            &[
+                "drying.evaporation_gradient=1",
+                "numerics.drying_speedup=20",
+                "drying.alpha=1",
+            ],
+        ] {
+            let scene = Scene::default()
+                .with_assignments(sets.iter().copied())
+                .unwrap();
+            let laws = GradientLaws::new(&scene);
+            let c = scene.drying.rate_pct_per_s * scene.numerics.drying_speedup;
+            let g = scene.drying.evaporation_gradient;
+            let rates: Vec<f64> = (0..8)
+                .map(|k| c * (1.0 + g * k as f64 / 7.0) / (1.0 + 0.5 * g))
+                .collect();
+            let r0 = vec![2e-4; rates.len()];
+            let period = laws.anchor_period;
+            assert!(period > 0.0 && period.is_finite(), "{period}");
+            let mut anchors = Anchors::default();
+            let mut worst = [0u64; 3];
+            for n in 0..400 {
+                // Up to 8 anchor periods, ending 1e-9 of a period before or after a boundary.
+                let time =
+                    (n / 2) as f64 * 0.04 * period + if n % 2 == 0 { 1e-9 } else { -1e-9 } * period;
+                let time = time.abs();
+                let grad = Gradient {
+                    laws: &laws,
+                    rates: &rates,
+                    time,
+                };
+                anchors.forget_before(&laws, time);
+                anchors.ensure(&grad);
+                let (mut radius, mut factor) =
+                    (vec![0.0; rates.len()], vec![DVec2::ZERO; rates.len()]);
+                laws.set_particles::<f64>(
+                    time,
+                    anchors.of(&laws, time),
+                    0,
+                    &rates,
+                    &r0,
+                    &mut radius,
+                    &mut factor,
+                );
+                for k in 0..rates.len() {
+                    let w = laws.w::<f64>(rates[k], time);
+                    let (e, t) = laws.law_factors::<f64>(w);
+                    let s = laws.radius_factor::<f64>(w);
+                    worst[0] = worst[0].max(ulps(radius[k], r0[k] * s));
+                    worst[1] = worst[1].max(ulps(factor[k].x, e));
+                    worst[2] = worst[2].max(ulps(factor[k].y, t));
+                    // The micro-crack log's radius is the step's, to the bit.
+                    assert_eq!(grad.radius(r0[k], k).to_bits(), radius[k].to_bits());
+                }
+            }
+            // Each side rounds w, the exponent c w / 2 (its rounding alone is 1-2 units of
+            // h, the exponent being 1.5-3.5), the exponential and a product or two: they were
+            // at most 8 units apart here (Ec's factor), where a slip of the anchor or of the
+            // polynomial would be millions.
+            assert!(
+                worst.iter().all(|&u| u <= 16),
+                "{sets:?}: radius, Ec and Tn factors {worst:?} ulps apart"
+            );
+        }
+    }
 
     #[test]
     fn the_gradient_laws_are_the_papers_laws() {

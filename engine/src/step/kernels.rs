@@ -277,7 +277,7 @@ impl MotionContext<'_> {
         }
         if let Some(g) = &self.gradient {
             let (laws, rates) = (g.now.laws, g.now.rates);
-            laws.set_particles::<L>(g.next_time, base, rates, self.r0, radius, factor);
+            laws.set_particles::<L>(g.next_time, g.anchor, base, rates, self.r0, radius, factor);
         }
         // A maximum does not depend on the order of its terms.
         (most(max_disp2, tail_disp2), most(max_v2, tail_v2), fault)

@@ -346,6 +346,14 @@ impl Stepper {
                 }
             }
         }
+        if let Some((laws, rates)) = common.gradient {
+            self.anchors.forget_before(laws, steps[0].time);
+            for step in steps {
+                let time = step.time + common.dt;
+                self.anchors.ensure(&Gradient { laws, rates, time });
+            }
+        }
+        let anchors = &self.anchors;
         let ctxs: Vec<MotionContext> = steps
             .iter()
             .map(|step| MotionContext {
@@ -366,6 +374,7 @@ impl Stepper {
                         time: step.time,
                     },
                     next_time: step.time + common.dt,
+                    anchor: anchors.of(laws, step.time + common.dt),
                 }),
                 inv_mass: &parts.inv_mass,
                 inv_inertia: &parts.inv_inertia,
