@@ -183,7 +183,7 @@ pub struct Stepper {
     /// radii and law factors the free particles have (`None`: not set yet).
     law_factor: Vec<DVec2>,
     gradient_time: Option<f64>,
-    /// Evaporation gradient: the law factors at the anchor times of the next steps.
+    /// Evaporation gradient: the law and radius factors at the anchor times of the next steps.
     anchors: gradient::Anchors,
 }
 

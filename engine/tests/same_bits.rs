@@ -103,4 +103,15 @@ fn small_dryings_keep_their_bits() {
     }
     let got = dried(&uniform, &settled, 2, Drive::FewStepsAtATime);
     assert_eq!(got, uniform_bits, "a few steps at a time");
+    // A gradient without walls takes blocks; cut at other places (and so its law and radius
+    // factors filled afresh and their anchors met at other points of a block), it keeps its
+    // bits.
+    let graded = uniform
+        .with_assignments(["drying.evaporation_gradient=1"])
+        .unwrap();
+    assert_eq!(
+        dried(&graded, &settled, 1, Drive::Advance),
+        dried(&graded, &settled, 2, Drive::FewStepsAtATime),
+        "a gradient, a few steps at a time"
+    );
 }

@@ -13,7 +13,8 @@
 //!   the particle is in that core's cache. So no pass of its own, and time-skewed blocks
 //!   (`skewed`) run under a gradient as under uniform drying.
 //! - **The masses are computed where they are used**, in the integration, from the step's w
-//!   and radius (two divisions a particle), instead of being stored and read back. The
+//!   and radius (one division a particle since 0.6.0, two before), instead of being stored
+//!   and read back. The
 //!   particles' stored masses stay those of the start; the time step and the kinetic energy
 //!   of the series compute each particle's own the same way.
 //! - **One exponential per particle and law, not per bond.** A law offset + scale e^(-c w)
@@ -69,11 +70,15 @@ pub struct GradientLaws {
     tn_offset: f64,
     tn_scale: f64,
     tn_half_rate: f64,
-    /// Time between two anchor times, s: `ANCHOR_SPAN` over the fastest growth of a law factor.
+    /// Time between two anchor times, s: `ANCHOR_SPAN` over the fastest growth of a particle's
+    /// law or radius factor.
     anchor_period: f64,
 }
 
-/// The largest exponent y of a law factor's growth from its anchor. The polynomial of
+/// The fields of `GradientLaws` (`GradientLaws::bits`).
+const LAW_FIELDS: usize = 12;
+
+/// The largest exponent y of a factor's growth from its anchor. The polynomial of
 /// degree 4 leaves out y^5 / 120 + ... < 8.4e-18 of e^y, under a tenth of a unit in the
 /// last place.
 const ANCHOR_SPAN: f64 = 1e-3;
@@ -104,7 +109,8 @@ impl GradientLaws {
                     * scene.numerics.drying_speedup
                     * (1.0 + d.evaporation_gradient);
                 let shrink = scene.alpha() / (d.w_initial_pct - d.w_final_pct);
-                let growth = (0.5 * ec.rate.max(tn.rate)).max(shrink) * fastest;
+                // Magnitudes: a law's rate is not checked for sign.
+                let growth = (0.5 * ec.rate.abs().max(tn.rate.abs())).max(shrink.abs()) * fastest;
                 if growth > 0.0 {
                     ANCHOR_SPAN / growth
                 } else {
@@ -112,6 +118,25 @@ impl GradientLaws {
                 }
             },
         }
+    }
+
+    /// Every field's bits (a NaN equals itself here).
+    fn bits(&self) -> [u64; LAW_FIELDS] {
+        [
+            self.w0,
+            self.shrink,
+            self.solid,
+            self.inv_mass_scaling,
+            self.gravity,
+            self.ec_offset,
+            self.ec_scale,
+            self.ec_half_rate,
+            self.tn_offset,
+            self.tn_scale,
+            self.tn_half_rate,
+            self.anchor_period,
+        ]
+        .map(f64::to_bits)
     }
 
     /// The anchor period that holds `time`, and its start (the anchor time), s.
@@ -258,7 +283,7 @@ impl GradientLaws {
     ) {
         let q = base + k;
         let rate = L::load(&rates[q..]);
-        let s = L::load(&anchor.radius[q..]) * grow(rate * L::splat(gr));
+        let s = L::load(&anchor.radius_factor[q..]) * grow(rate * L::splat(gr));
         (L::load(&r0[q..]) * s).store(&mut radius[k..]);
         let (he, ht) = L::load_xy(&anchor.h[q..]);
         let (ec, tn) = (
@@ -298,14 +323,22 @@ pub(super) struct Anchor {
     index: i64,
     time: f64,
     h: Vec<DVec2>,
-    radius: Vec<f64>,
+    radius_factor: Vec<f64>,
 }
 
-/// The anchors a stepper keeps: those of the anchor times its next steps need (one or two:
-/// a step's and the next one's), for one gradient's laws and rates.
+/// The anchors a stepper keeps: those of the anchor times its next steps need (a single
+/// step's and the next one's; up to one per step of a block, where the anchor period is
+/// shorter than a block), for one gradient's laws and rates.
+///
+/// Where the period is shorter than a step (a drying hundreds of times faster than the
+/// baseline), every step computes a new anchor, one particle at a time: correct, but slower
+/// than 0.5.0's every-step exponentials on the kernels' lanes.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Anchors {
-    laws: Option<GradientLaws>,
+    /// Whose anchors these are: the laws (their bits) and the rates (where they are and how
+    /// many). A stepper moved to another drying is told by `Stepper::invalidate`, as for
+    /// its law factors; this catches the rest.
+    of_gradient: Option<([u64; LAW_FIELDS], usize, usize)>,
     kept: Vec<Anchor>,
 }
 
@@ -318,14 +351,10 @@ impl Anchors {
 
     /// Makes sure the anchor of `g.time` is kept, computing it if not.
     pub(super) fn ensure(&mut self, g: &Gradient) {
-        if self.laws != Some(*g.laws)
-            || self
-                .kept
-                .first()
-                .is_some_and(|a| a.h.len() != g.rates.len())
-        {
+        let whose = (g.laws.bits(), g.rates.as_ptr() as usize, g.rates.len());
+        if self.of_gradient != Some(whose) {
             *self = Anchors {
-                laws: Some(*g.laws),
+                of_gradient: Some(whose),
                 kept: Vec::new(),
             };
         }
@@ -333,12 +362,12 @@ impl Anchors {
         if self.kept.iter().any(|a| a.index == index) {
             return;
         }
-        let (h, radius) = g.laws.anchor_factors(time, g.rates);
+        let (h, radius_factor) = g.laws.anchor_factors(time, g.rates);
         self.kept.push(Anchor {
             index,
             time,
             h,
-            radius,
+            radius_factor,
         });
     }
 
@@ -429,8 +458,8 @@ mod tests {
 
     #[test]
     fn factors_grown_from_their_anchors_are_the_exponentials_to_a_few_units_in_the_last_place() {
-        // The baseline at g = 0.3, and a fast drying (speed-up 20, alpha 1) whose anchor
-        // periods are a step or two long. Rates from the slowest to the fastest particle's;
+        // The baseline at g = 0.3 (anchor period 1.14 ms), and a fast drying (speed-up 20,
+        // g = 1, alpha 1: 37 us, about ten steps). Rates from the slowest to the fastest particle's;
         // times over several anchor periods, on both sides of their boundaries.
         for sets in [
             &["drying.evaporation_gradient=0.3"][..],
