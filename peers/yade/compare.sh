@@ -15,9 +15,10 @@
 # MUDCRACK names the binary (default: target/release/mudcrack of this checkout). PEER_ARGS
 # adds arguments to the peer script, e.g. PEER_ARGS="--max-wall 6000" to stop each YADE run
 # in time; a dry run stopped that way is imported with --stopped-early, and `verify compare`
-# reads that seed down to the water content it reached. A dry run stopped early keeps a
-# checkpoint (yade-run/checkpoint.json): the next compare.sh goes on from it (--resume) and
-# imports the longer run afresh, so a full drying can be spread over several sittings.
+# reads that seed down to the water content it reached. A dry run stopped early (by
+# --max-wall or --max-steps, or killed) goes on at the next compare.sh, from its last
+# checkpoint (yade-run/checkpoint.json, every 20,000 steps; --resume), and the longer run is
+# imported afresh: a full drying can be spread over several sittings.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/../.." && pwd)
@@ -52,8 +53,11 @@ for seed in ${seeds//,/ }; do
     fi
     resume=()
     if [ "$mode" = dry ]; then resume=(--resume); fi
-    if [ ! -f "$case_dir/yade-run/run.json" ] || [ -f "$case_dir/yade-run/checkpoint.json" ]; then
-        # A run to continue: its import is of the shorter run.
+    # A dry run to continue: none yet, one killed (its checkpoint is left) or one stopped by
+    # --max-wall or --max-steps ("stopped": true; from its checkpoint, or from the start).
+    if [ ! -f "$case_dir/yade-run/run.json" ] || [ -f "$case_dir/yade-run/checkpoint.json" ] ||
+        grep -q '"stopped": true' "$case_dir/yade-run/run.json"; then
+        # Its import, if any, is of the shorter run.
         rm -rf "$case_dir/yade" "$case_dir/yade-run/run.json"
         # PEER_ARGS unquoted: a list of words.
         $ns yade -j1 -n -x "$here/mudcrack_peer.py" "$mode" "$case_dir/start.json" \

@@ -579,6 +579,26 @@ def run_watched(steps, watched, seen):
 CHECKPOINT = 'checkpoint.json'
 
 
+def fsync_path(path):
+    """Flushes a file (or a directory's entries) to the disk, so that a machine that stops
+    hard keeps what a rename names."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_json_atomically(path, value, indent=None):
+    tmp = path + '.tmp'
+    with open(tmp, 'w') as f:
+        json.dump(value, f, indent=indent)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    fsync_path(os.path.dirname(path) or '.')
+
+
 def save_checkpoint(state):
     """Saves the run at a refresh: YADE's scene (bodies, interactions, engines, time step,
     time) with O.save, and the script's own state beside it in OUT/checkpoint.json. The
@@ -591,14 +611,12 @@ def save_checkpoint(state):
     later are the same bits."""
     scene = 'checkpoint-%d.yade.gz' % O.iter
     O.save(os.path.join(args.out, scene))
+    fsync_path(os.path.join(args.out, scene))
     O.load(os.path.join(args.out, scene))
     state = dict(state, scene=scene, iter=O.iter, time_s=O.time,
                  content_hash=START['content_hash'], refresh_every_steps=args.every,
-                 w_end=args.w_end)
-    tmp = os.path.join(args.out, CHECKPOINT + '.tmp')
-    with open(tmp, 'w') as f:
-        json.dump(state, f)
-    os.replace(tmp, os.path.join(args.out, CHECKPOINT))
+                 checkpoint_every_steps=args.checkpoint_every, w_end=args.w_end)
+    write_json_atomically(os.path.join(args.out, CHECKPOINT), state)
     remove_checkpoints(keep=scene)
 
 
@@ -610,18 +628,24 @@ def remove_checkpoints(keep=None):
 
 def load_checkpoint():
     """The state saved by save_checkpoint, with YADE's scene loaded, or None if OUT has none.
-    A checkpoint of another start state or another refresh period is refused."""
+    A checkpoint of another start state, refresh period, checkpoint period (where the
+    checkpoints fall changes the bits) or --w-end is refused."""
     path = os.path.join(args.out, CHECKPOINT)
     if not os.path.exists(path):
         return None
     with open(path) as f:
         state = json.load(f)
+    # The first checkpoints (session 25) did not name their period: it was the default.
+    state.setdefault('checkpoint_every_steps', ap.get_default('checkpoint_every'))
     for key, want in (('content_hash', START['content_hash']), ('refresh_every_steps', args.every),
-                      ('w_end', args.w_end)):
+                      ('checkpoint_every_steps', args.checkpoint_every), ('w_end', args.w_end)):
         if state.get(key) != want:
             sys.exit('%s: %s is %r, this run has %r: not this run\'s checkpoint'
                      % (path, key, state.get(key), want))
-    O.load(os.path.join(args.out, state['scene']))
+    scene = os.path.join(args.out, state['scene'])
+    if not os.path.exists(scene):
+        sys.exit('%s: its scene %s is missing' % (path, scene))
+    O.load(scene)
     if O.iter != state['iter']:
         sys.exit('%s: names step %d, its scene is at step %d' % (path, state['iter'], O.iter))
     return state
@@ -705,11 +729,7 @@ def run_dry():
                                        state['wall_seconds'] + time.time() - wall0, python_s))
             sys.stdout.flush()
     complete = O.time >= t_schedule - 1e-12
-    if O.time >= t_end - 1e-12:
-        # Done (to the end, or to --w-end): nothing is left to resume.
-        remove_checkpoints()
-        if os.path.exists(os.path.join(args.out, CHECKPOINT)):
-            os.remove(os.path.join(args.out, CHECKPOINT))
+    done = O.time >= t_end - 1e-12
     wall = state['wall_seconds'] + time.time() - wall0
     write_csv(os.path.join(args.out, 'breaks.csv'),
               ['time_s', 'w_pct', 'x_m', 'y_m', 'i', 'j', 'mode'], breaks)
@@ -719,13 +739,22 @@ def run_dry():
         end.append([p['id']] + floats(s.state.pos[0], s.state.pos[1], s.shape.radius,
                                       s.state.vel[0], s.state.vel[1]))
     write_csv(os.path.join(args.out, 'end.csv'), ['id', 'x', 'y', 'radius', 'vx', 'vy'], end)
-    with open(os.path.join(args.out, 'run.json'), 'w') as f:
-        json.dump({'code': CODE, 'content_hash': START['content_hash'], 'w_end_pct': w_at(O.time),
-                   'time_s': O.time, 'steps': O.iter, 'dt_min_s': min(dts, default=O.dt),
-                   'dt_max_s': max(dts, default=O.dt),
-                   'wall_seconds': wall, 'python_seconds': python_s, 'refresh_every_steps': args.every,
-                   'watch_load': WATCH_LOAD, 'breaks_unwatched': unwatched,
-                   'resumed': state['resumed'], 'complete': complete}, f, indent=1)
+    # run.json last: it tells compare.sh the results are whole. 'stopped' marks a run cut by
+    # --max-wall or --max-steps, which a resume continues (from its last checkpoint, or from
+    # the start if it had none).
+    write_json_atomically(os.path.join(args.out, 'run.json'), {
+        'code': CODE, 'content_hash': START['content_hash'], 'w_end_pct': w_at(O.time),
+        'time_s': O.time, 'steps': O.iter, 'dt_min_s': min(dts, default=O.dt),
+        'dt_max_s': max(dts, default=O.dt),
+        'wall_seconds': wall, 'python_seconds': python_s, 'refresh_every_steps': args.every,
+        'watch_load': WATCH_LOAD, 'breaks_unwatched': unwatched,
+        'resumed': state['resumed'], 'stopped': not done, 'complete': complete}, indent=1)
+    if done:
+        # Done (to the end, or to --w-end): nothing is left to resume. The checkpoint goes
+        # before its scenes, so that none names a scene that is gone.
+        if os.path.exists(os.path.join(args.out, CHECKPOINT)):
+            os.remove(os.path.join(args.out, CHECKPOINT))
+        remove_checkpoints()
     print('DRYRESULT steps=%d broken=%d wall=%.1f s' % (O.iter, len(breaks), wall))
 
 
