@@ -651,11 +651,23 @@ fn a_yade_drying_stopped_and_resumed_from_its_checkpoint_ends_as_one_that_never_
         "older scenes are removed"
     );
 
-    // A checkpoint of another refresh period is refused, naming it, and stays as it was.
-    let out = yade_output(&["dry", s(&start), s(&parts), "--resume", "--every", "50"]);
-    let text = String::from_utf8_lossy(&out.stdout) + String::from_utf8_lossy(&out.stderr);
-    assert!(text.contains("refresh_every_steps is 100"), "{text}");
-    assert!(parts.join("checkpoint-10000.yade.gz").is_file());
+    // A checkpoint of another refresh or checkpoint period is refused, naming it, and stays
+    // as it was.
+    let saved = std::fs::read(parts.join("checkpoint.json")).unwrap();
+    for (flag, value, field) in [
+        ("--every", "50", "refresh_every_steps is 100"),
+        (
+            "--checkpoint-every",
+            "4000",
+            "checkpoint_every_steps is 5000",
+        ),
+    ] {
+        let out = yade_output(&["dry", s(&start), s(&parts), "--resume", flag, value]);
+        let text = String::from_utf8_lossy(&out.stdout) + String::from_utf8_lossy(&out.stderr);
+        assert!(text.contains(field), "{text}");
+        assert_eq!(std::fs::read(parts.join("checkpoint.json")).unwrap(), saved);
+        assert!(parts.join("checkpoint-10000.yade.gz").is_file());
+    }
 
     let resume = ["dry", s(&start), s(&parts), "--resume"];
     yade(&[&resume[..], &every, &["--max-steps", "7000"]].concat());
