@@ -157,6 +157,32 @@ fn small_studies_run_through_the_service_script_and_report() {
     assert!(md.contains("report date: 2026-01-01 00:00 UTC"), "{md}");
     assert!(md.contains("mode: small"));
     assert!(md.contains("### The verdict rule"));
+    // The cost table: a row per study, and an "all" row whose sums are the rows' and whose
+    // wall seconds are the provenance's total.
+    let cost = md
+        .split("### What the cases cost")
+        .nth(1)
+        .expect("no cost table");
+    let rows: Vec<Vec<&str>> = cost
+        .lines()
+        .skip_while(|l| !l.starts_with("| # "))
+        .take_while(|l| l.starts_with('|'))
+        .skip(2)
+        .map(|l| l.split('|').map(str::trim).collect())
+        .collect();
+    let (all, studies) = rows.split_last().expect("cost rows");
+    assert_eq!(all[2], "all", "{cost}");
+    assert_eq!(studies.len(), STUDIES.len(), "{cost}");
+    let col = |r: &Vec<&str>, k: usize| r[k].parse::<f64>().unwrap();
+    let computed: f64 = studies.iter().map(|r| col(r, 3)).sum();
+    assert!(computed > 0.0 && computed == col(all, 3), "{cost}");
+    let wall: f64 = studies.iter().map(|r| col(r, 5)).sum();
+    assert!(col(all, 5) > 0.0, "{cost}");
+    assert!((wall - col(all, 5)).abs() <= studies.len() as f64, "{cost}");
+    assert!(
+        md.contains(&format!("{} s of case wall time in all", all[5])),
+        "{md}"
+    );
     // Every study: its section, a numbers table with numbers, and a verdict with reasons.
     let starts: Vec<usize> = STUDIES
         .iter()

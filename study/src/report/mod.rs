@@ -70,6 +70,87 @@ pub(crate) fn section(k: usize) -> usize {
     k + 1
 }
 
+/// What one study's cases cost to compute, from their stored `cost` (a case whose result
+/// was reused from an identical case cost nothing and is counted apart).
+#[derive(Debug, Default)]
+struct StudyCost {
+    section: usize,
+    title: String,
+    computed: usize,
+    reused: usize,
+    wall_seconds: f64,
+    /// Wall seconds times the case's engine threads: what the case took of the cores.
+    core_seconds: f64,
+    particle_steps: f64,
+}
+
+impl StudyCost {
+    fn add(&mut self, c: &CaseData) {
+        if !c.done() {
+            return;
+        }
+        if matches!(c.row.get("reused_from"), Some(Cell::Num(_))) {
+            self.reused += 1;
+            return;
+        }
+        let wall = c.num("cost.wall_seconds").unwrap_or(0.0);
+        self.computed += 1;
+        self.wall_seconds += wall;
+        self.core_seconds += wall * c.num("cost.threads").unwrap_or(1.0).max(1.0);
+        self.particle_steps +=
+            c.num("cost.particles").unwrap_or(0.0) * c.num("cost.steps").unwrap_or(0.0);
+    }
+}
+
+/// The cost of each study, so that a regenerated report says what its run took and an
+/// engine's speed-up reads off as case-seconds by study.
+fn cost_table(md: &mut String, costs: &[StudyCost]) {
+    let core_total: f64 = costs.iter().map(|c| c.core_seconds).sum();
+    let _ = writeln!(
+        md,
+        "\n### What the cases cost\n\nEach computed case's wall seconds (generation included) \
+         and core-seconds (wall seconds times its engine threads), from its stored cost; \
+         a case reused from an identical one cost nothing here.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| # | study | cases computed | reused | case wall s | core-s | share of core-s | \
+         mean wall s a case | particle-steps |\n|---|---|---|---|---|---|---|---|---|"
+    );
+    let (mut computed, mut reused, mut wall, mut steps) = (0, 0, 0.0, 0.0);
+    for c in costs {
+        let share = if core_total > 0.0 {
+            format!("{:.1} %", 100.0 * c.core_seconds / core_total)
+        } else {
+            "-".into()
+        };
+        let mean = if c.computed > 0 {
+            format!("{:.1}", c.wall_seconds / c.computed as f64)
+        } else {
+            "-".into()
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {:.0} | {:.0} | {share} | {mean} | {:.3e} |",
+            c.section,
+            c.title,
+            c.computed,
+            c.reused,
+            c.wall_seconds,
+            c.core_seconds,
+            c.particle_steps
+        );
+        computed += c.computed;
+        reused += c.reused;
+        wall += c.wall_seconds;
+        steps += c.particle_steps;
+    }
+    let _ = writeln!(
+        md,
+        "| | all | {computed} | {reused} | {wall:.0} | {core_total:.0} | | | {steps:.3e} |"
+    );
+}
+
 /// Writes the report.
 pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
     let input = &args.input;
@@ -102,8 +183,8 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
     let mut summary_rows = Vec::new();
     let mut body = String::new();
     let mut engine_versions = std::collections::BTreeSet::new();
-    let mut wall_total = 0.0;
     let mut cases_total = 0usize;
+    let mut costs = Vec::new();
     let mut not_paper_size = false;
 
     for (k, def) in STUDIES.iter().enumerate() {
@@ -137,12 +218,17 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
             summary_rows.push(format!("| {} | {} | not run | |", section(k), prose.title));
             continue;
         };
+        let mut cost = StudyCost {
+            section: section(k),
+            title: prose.title.clone(),
+            ..StudyCost::default()
+        };
         for c in study.cases() {
             if let Some(Cell::Str(v)) = c.row.get("engine_version") {
                 engine_versions.insert(v.clone());
             }
-            wall_total += c.num("cost.wall_seconds").unwrap_or(0.0);
             cases_total += 1;
+            cost.add(c);
             if let Some(s) = &c.scene {
                 let paper_size = match s.kind {
                     mudcrack_engine::scene::Kind::Desiccation => {
@@ -155,6 +241,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
                 not_paper_size |= !paper_size || s.numerics.drying_speedup != 1.0;
             }
         }
+        costs.push(cost);
         let seeds: Vec<u64> = study
             .points
             .first()
@@ -348,9 +435,11 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
     for line in run_txt.lines().filter(|l| !l.starts_with("health:")) {
         let _ = writeln!(md, "- cases: {}", line);
     }
+    let wall_total: f64 = costs.iter().map(|c| c.wall_seconds).sum();
     let _ = writeln!(
         md,
-        "- engine: {}; {cases_total} cases, {:.0} s of case wall time in all",
+        "- engine: {}; {cases_total} cases, {:.0} s of case wall time in all (the cases \
+         computed; a reused result is not counted)",
         if engine_versions.is_empty() {
             "unknown".to_string()
         } else {
@@ -364,6 +453,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
     for r in &summary_rows {
         let _ = writeln!(md, "{r}");
     }
+    cost_table(&mut md, &costs);
     let _ = writeln!(md, "\n### The verdict rule\n\n{VERDICT_RULE}\n");
     let _ = writeln!(
         md,
