@@ -108,9 +108,11 @@ fn cost_table(md: &mut String, costs: &[StudyCost]) {
     let core_total: f64 = costs.iter().map(|c| c.core_seconds).sum();
     let _ = writeln!(
         md,
-        "\n### What the cases cost\n\nEach computed case's wall seconds (generation included) \
-         and core-seconds (wall seconds times its engine threads), from its stored cost; \
-         a case reused from an identical one cost nothing here.\n"
+        "\n### What the cases cost\n\nEach computed case's wall seconds (generation included), \
+         core-seconds (wall seconds times the engine threads it was given, an upper bound on \
+         the cores it kept busy) and particle-steps (all its particles, base included, times \
+         the steps of its drying or loading), from its stored cost; a case reused from an \
+         identical one cost nothing here, and a study not run has a row of zeros.\n"
     );
     let _ = writeln!(
         md,
@@ -215,6 +217,11 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
                 dir.display()
             );
             verdicts.push((def.key, Verdict::NotRun));
+            costs.push(StudyCost {
+                section: section(k),
+                title: prose.title.clone(),
+                ..StudyCost::default()
+            });
             summary_rows.push(format!("| {} | {} | not run | |", section(k), prose.title));
             continue;
         };
@@ -436,10 +443,11 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
         let _ = writeln!(md, "- cases: {}", line);
     }
     let wall_total: f64 = costs.iter().map(|c| c.wall_seconds).sum();
+    let computed: usize = costs.iter().map(|c| c.computed).sum();
     let _ = writeln!(
         md,
-        "- engine: {}; {cases_total} cases, {:.0} s of case wall time in all (the cases \
-         computed; a reused result is not counted)",
+        "- engine: {}; {cases_total} cases ({computed} computed), {:.0} s of case wall time \
+         in all (of the computed cases; a reused result is not counted)",
         if engine_versions.is_empty() {
             "unknown".to_string()
         } else {
