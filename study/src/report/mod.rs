@@ -85,6 +85,26 @@ struct StudyCost {
 }
 
 impl StudyCost {
+    fn new(section: usize, title: &str) -> StudyCost {
+        StudyCost {
+            section,
+            title: title.to_string(),
+            ..StudyCost::default()
+        }
+    }
+
+    /// The sums over `costs` (no section or title).
+    fn total(costs: &[StudyCost]) -> StudyCost {
+        costs.iter().fold(StudyCost::default(), |mut t, c| {
+            t.computed += c.computed;
+            t.reused += c.reused;
+            t.wall_seconds += c.wall_seconds;
+            t.core_seconds += c.core_seconds;
+            t.particle_steps += c.particle_steps;
+            t
+        })
+    }
+
     fn add(&mut self, c: &CaseData) {
         if !c.done() {
             return;
@@ -105,7 +125,7 @@ impl StudyCost {
 /// The cost of each study, so that a regenerated report says what its run took and an
 /// engine's speed-up reads off as case-seconds by study.
 fn cost_table(md: &mut String, costs: &[StudyCost]) {
-    let core_total: f64 = costs.iter().map(|c| c.core_seconds).sum();
+    let all = StudyCost::total(costs);
     let _ = writeln!(
         md,
         "\n### What the cases cost\n\nEach computed case's wall seconds (generation included), \
@@ -119,10 +139,9 @@ fn cost_table(md: &mut String, costs: &[StudyCost]) {
         "| # | study | cases computed | reused | case wall s | core-s | share of core-s | \
          mean wall s a case | particle-steps |\n|---|---|---|---|---|---|---|---|---|"
     );
-    let (mut computed, mut reused, mut wall, mut steps) = (0, 0, 0.0, 0.0);
     for c in costs {
-        let share = if core_total > 0.0 {
-            format!("{:.1} %", 100.0 * c.core_seconds / core_total)
+        let share = if all.core_seconds > 0.0 {
+            format!("{:.1} %", 100.0 * c.core_seconds / all.core_seconds)
         } else {
             "-".into()
         };
@@ -142,14 +161,11 @@ fn cost_table(md: &mut String, costs: &[StudyCost]) {
             c.core_seconds,
             c.particle_steps
         );
-        computed += c.computed;
-        reused += c.reused;
-        wall += c.wall_seconds;
-        steps += c.particle_steps;
     }
     let _ = writeln!(
         md,
-        "| | all | {computed} | {reused} | {wall:.0} | {core_total:.0} | | | {steps:.3e} |"
+        "| | all | {} | {} | {:.0} | {:.0} | | | {:.3e} |",
+        all.computed, all.reused, all.wall_seconds, all.core_seconds, all.particle_steps
     );
 }
 
@@ -217,19 +233,11 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
                 dir.display()
             );
             verdicts.push((def.key, Verdict::NotRun));
-            costs.push(StudyCost {
-                section: section(k),
-                title: prose.title.clone(),
-                ..StudyCost::default()
-            });
+            costs.push(StudyCost::new(section(k), &prose.title));
             summary_rows.push(format!("| {} | {} | not run | |", section(k), prose.title));
             continue;
         };
-        let mut cost = StudyCost {
-            section: section(k),
-            title: prose.title.clone(),
-            ..StudyCost::default()
-        };
+        let mut cost = StudyCost::new(section(k), &prose.title);
         for c in study.cases() {
             if let Some(Cell::Str(v)) = c.row.get("engine_version") {
                 engine_versions.insert(v.clone());
@@ -442,18 +450,18 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<ReportOutcome> {
     for line in run_txt.lines().filter(|l| !l.starts_with("health:")) {
         let _ = writeln!(md, "- cases: {}", line);
     }
-    let wall_total: f64 = costs.iter().map(|c| c.wall_seconds).sum();
-    let computed: usize = costs.iter().map(|c| c.computed).sum();
+    let all = StudyCost::total(&costs);
     let _ = writeln!(
         md,
-        "- engine: {}; {cases_total} cases ({computed} computed), {:.0} s of case wall time \
+        "- engine: {}; {cases_total} cases ({} computed), {:.0} s of case wall time \
          in all (of the computed cases; a reused result is not counted)",
         if engine_versions.is_empty() {
             "unknown".to_string()
         } else {
             engine_versions.into_iter().collect::<Vec<_>>().join(", ")
         },
-        wall_total
+        all.computed,
+        all.wall_seconds
     );
     let _ = writeln!(md);
     let _ = writeln!(md, "## Summary\n");
