@@ -1,5 +1,5 @@
-//! `mudcrack bench`, `mudcrack fidelity` and packing reuse, end to end through the binary on
-//! scenes of a few dozen particles.
+//! `mudcrack bench`, `mudcrack fidelity`, packing reuse and `examples/time_study.py`, end to
+//! end through the binary on scenes of a few dozen particles.
 
 mod common;
 
@@ -297,4 +297,96 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
         out_bad.contains("--settings: no setting 'dt_safety=0.7'"),
         "{out_bad}"
     );
+}
+
+/// Runs `examples/time_study.py` (the bar's measurement: a fresh service on an empty data
+/// directory, the study timed from submission to finished) with `args` on the binary under
+/// test.
+fn time_study(args: &[&str]) -> Output {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/time_study.py");
+    std::process::Command::new("python3")
+        .arg(script)
+        .arg(concat!("--bin=", env!("CARGO_BIN_EXE_mudcrack")))
+        .args(args)
+        .env("XDG_CACHE_HOME", scratch_cache())
+        .output()
+        .expect("python3 runs")
+}
+
+#[test]
+fn time_study_times_a_study_from_an_empty_data_directory() {
+    let dir = scratch("time-study");
+    let (data, json) = (dir.join("data"), dir.join("time.json"));
+    let small = [
+        "--small",
+        "--set=sample.length_mm=6",
+        "--replicates=2",
+        "--serve-arg=--workers",
+        "--serve-arg=1",
+    ];
+    let mut args = small.to_vec();
+    let (data_arg, json_arg) = (
+        format!("--data={}", path(&data)),
+        format!("--json={}", path(&json)),
+    );
+    args.extend([data_arg.as_str(), json_arg.as_str()]);
+    let out = time_study(&args);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let t: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let rows = t["rows"].as_array().unwrap();
+    assert_eq!(t["cases"], 2);
+    assert_eq!(rows.len(), 2);
+    let mut case_sum = 0.0;
+    for r in rows {
+        assert_eq!(r["status"], "done", "{r}");
+        // Each seed deposits its own packing: from an empty directory none is reused.
+        assert_eq!(r["packing_reused"], false, "{r}");
+        assert!(r["steps"].as_u64().unwrap() > 0, "{r}");
+        let wall = r["wall_seconds"].as_f64().unwrap();
+        assert!(
+            wall > 0.0 && wall <= t["wall_seconds"].as_f64().unwrap(),
+            "{r}"
+        );
+        case_sum += wall;
+    }
+    assert!((t["case_wall_seconds"].as_f64().unwrap() - case_sum).abs() < 1e-9);
+    // One worker: the cases ran one after the other inside the study's time.
+    assert!(case_sum <= t["wall_seconds"].as_f64().unwrap(), "{t}");
+    assert!(t["study"].as_str().unwrap().starts_with("[small] baseline"));
+    assert!(stdout.contains("2 cases in"), "{stdout}");
+    // The directory given is kept, with the service's database in it.
+    assert!(data.join("mudcrack.sqlite").is_file());
+
+    // A data directory that is not empty is refused: the bar starts from an empty one.
+    let again = time_study(&args);
+    assert!(!again.status.success());
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(err.contains("not empty"), "{err}");
+
+    // Without --data the directory is a temporary one, removed afterwards.
+    let json2 = format!("--json={}", path(&dir.join("time2.json")));
+    let mut args2 = small.to_vec();
+    args2.push(&json2);
+    let out2 = time_study(&args2);
+    assert!(
+        out2.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out2.stderr)
+    );
+    let t2: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("time2.json")).unwrap()).unwrap();
+    let serve: Vec<&str> = t2["serve"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap())
+        .collect();
+    let at = serve.iter().position(|a| *a == "--data").unwrap();
+    assert!(!Path::new(serve[at + 1]).exists(), "{serve:?}");
+    assert_eq!(serve[serve.len() - 2..], ["--workers", "1"]);
 }
