@@ -19,7 +19,9 @@ use glam::DVec2;
 use crate::law::{LinkProps, link_force};
 use crate::laws::{kn_ball_ball, kn_ball_wall};
 use crate::phases;
-use crate::world::{BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, World};
+use crate::world::{
+    BONDED, Contact, JUST_BROKE_SHEAR, JUST_BROKE_TENSION, NEVER, STATE_MASK, World,
+};
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
@@ -164,7 +166,22 @@ pub struct Stepper {
     /// A block's stages (contacts, particles) and the step of each.
     stages: Vec<(std::ops::Range<usize>, std::ops::Range<usize>)>,
     stage_step: Vec<usize>,
+    /// Every particle's position at the last rebuild, against which its displacement calls
+    /// for the next one; NaN for a particle that has left the sample (`left_below`): every
+    /// maximum of the displacements keeps its other operand where one is NaN (x86's MAXPD
+    /// rule, `Lanes::max`, and `f64::max`), so such a particle never calls for one.
     pos_at_build: Vec<DVec2>,
+    /// A free particle whose centre lies below this height (m) and that has no intact bond
+    /// has left the sample: it fell off the end of the base and nothing below stops it. From
+    /// the next rebuild on it gets no new contact partner and its motion calls for no rebuild
+    /// (it keeps its broken bonds and falls as before). `None`: no particle leaves (the
+    /// deposition, the tensile test). Set by the desiccation case (`drying`).
+    pub left_below: Option<f64>,
+    /// How many free particles had left the sample at the last rebuild.
+    pub left_sample: usize,
+    /// Scratch of a rebuild: which particles have an intact bond, and which have left.
+    has_bond: Vec<bool>,
+    left: Vec<bool>,
     grid: grid::Grid,
     new_contacts: Vec<Contact>,
     /// Force of every contact this step, in contact order (the contact kernel's output).
@@ -283,6 +300,8 @@ impl Stepper {
 
         // New list in (i, j) order, merged with the old one.
         let old = std::mem::take(&mut world.contacts);
+        self.mark_left(parts, &old, &world.wall_contacts);
+        let left = &self.left;
         self.new_contacts.clear();
         let mut o = 0usize;
         for i in 0..n {
@@ -292,25 +311,31 @@ impl Stepper {
                 &[][..]
             };
             // Merge old contacts of i (sorted by j) with the candidates.
+            // A pair with a particle that has left the sample is no candidate.
+            let partner = |j: u32| !left[i] && !left[j as usize];
             let mut k = 0usize;
             while o < old.len() && old[o].i as usize == i {
                 let oc = old[o];
                 while k < candidates.len() && candidates[k] < oc.j {
-                    self.new_contacts
-                        .push(fresh_contact(parts, i as u32, candidates[k]));
+                    if partner(candidates[k]) {
+                        self.new_contacts
+                            .push(fresh_contact(parts, i as u32, candidates[k]));
+                    }
                     k += 1;
                 }
                 let in_candidates = k < candidates.len() && candidates[k] == oc.j;
                 if in_candidates {
                     k += 1;
                 }
-                if in_candidates || oc.base_state() != NEVER {
+                if (in_candidates && partner(oc.j)) || oc.base_state() != NEVER {
                     self.new_contacts.push(oc);
                 }
                 o += 1;
             }
             for &j in &candidates[k..] {
-                self.new_contacts.push(fresh_contact(parts, i as u32, j));
+                if partner(j) {
+                    self.new_contacts.push(fresh_contact(parts, i as u32, j));
+                }
             }
         }
         world.contacts = std::mem::replace(&mut self.new_contacts, old);
@@ -374,7 +399,53 @@ impl Stepper {
         self.force.resize(contacts.len(), LinkLoad::default());
         self.pos_at_build.clear();
         self.pos_at_build.extend_from_slice(&parts.pos);
+        for (at, _) in self
+            .pos_at_build
+            .iter_mut()
+            .zip(&self.left)
+            .filter(|(_, l)| **l)
+        {
+            *at = DVec2::NAN;
+        }
         self.skew = skewed::skew_of(contacts, n_free);
+    }
+
+    /// Marks the free particles that have left the sample (`left_below`): below the floor,
+    /// with no intact bond in `contacts` (the list before this rebuild) or to a wall. Nothing
+    /// in the sample can reach them; what the rule drops is a collision of two of them as
+    /// they fall.
+    fn mark_left(
+        &mut self,
+        parts: &crate::world::Particles,
+        contacts: &[Contact],
+        wall_contacts: &[crate::world::WallContact],
+    ) {
+        self.left.clear();
+        self.left.resize(parts.len(), false);
+        self.left_sample = 0;
+        let Some(floor) = self.left_below else {
+            return;
+        };
+        let n_free = parts.n_free;
+        if !parts.pos[..n_free].iter().any(|x| x.y < floor) {
+            return;
+        }
+        self.has_bond.clear();
+        self.has_bond.resize(parts.len(), false);
+        for c in contacts.iter().filter(|c| c.base_state() == BONDED) {
+            self.has_bond[c.i as usize] = true;
+            self.has_bond[c.j as usize] = true;
+        }
+        for wc in wall_contacts
+            .iter()
+            .filter(|w| w.state & STATE_MASK == BONDED)
+        {
+            self.has_bond[wc.p as usize] = true;
+        }
+        for k in (0..n_free).filter(|&k| parts.pos[k].y < floor && !self.has_bond[k]) {
+            self.left[k] = true;
+            self.left_sample += 1;
+        }
     }
 
     fn wall_forces(&mut self, world: &mut World, p: &StepParams) -> u32 {

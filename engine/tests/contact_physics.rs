@@ -284,3 +284,98 @@ fn the_scalar_switch_takes_the_step_off_the_vector_kernels() {
         assert_eq!(lanes, if avx2 { 4 } else { 1 });
     }
 }
+
+/// A particle resting on a fixed base particle, bonded to it (index 0, "in the sample"), and
+/// one falling at 1 m/s far below the base (index 1), whose bond to the first is broken; the
+/// base particle (index 2) is fixed. With `bonded_partner`, a fourth particle falls beside the
+/// second, bonded to it (index 3, so that the free ones come first).
+fn sample_and_a_fallen_particle(bonded_partner: bool) -> World {
+    let mut w = World {
+        friction_soil: 0.25,
+        friction_base: 0.25,
+        base_bond_factor: 1.0,
+        ..Default::default()
+    };
+    w.particles.push(DVec2::new(0.0, 2.0 * R), R, false);
+    w.particles.push(DVec2::new(10.0 * R, -20.0 * R), R, false);
+    if bonded_partner {
+        w.particles.push(DVec2::new(12.0 * R, -20.0 * R), R, false);
+    }
+    w.particles.push(DVec2::ZERO, R, true);
+    let n_free = w.particles.len() - 1;
+    w.particles.n_free = n_free;
+    w.particles.set_masses(&|_| RHO, 1.0, 9.81);
+    for k in 1..n_free {
+        w.particles.vel[k] = DVec2::new(0.0, -1.0);
+    }
+    let mut st = Stepper::new(0.1 * R);
+    st.ensure_neighbours(&mut w);
+    for c in &mut w.contacts {
+        c.state = BONDED;
+    }
+    // The broken bond of the fallen particle to the sample: kept in the list for ever.
+    w.contacts.push(mudcrack_engine::world::Contact {
+        state: BROKEN,
+        ..mudcrack_engine::world::Contact::new(0, 1, false)
+    });
+    w.contacts.sort_by_key(|c| (c.i, c.j));
+    w
+}
+
+/// Steps `world` 3,000 times (3 ms) with `left_below`; the stepper after.
+fn fall(world: &mut World, left_below: Option<f64>) -> Stepper {
+    let mut st = Stepper::new(0.1 * R);
+    st.left_below = left_below;
+    let p = params(1e-6, 0.7);
+    for _ in 0..3000 {
+        st.step(world, &p).unwrap();
+    }
+    st
+}
+
+#[test]
+fn a_particle_that_left_the_sample_calls_for_no_rebuilds_and_falls_the_same() {
+    // Half the skin is 0.05 R = 15 um; at 1 m/s and more the fallen particle moves that far
+    // every 15 steps or fewer, so without the floor the 3,000 steps rebuild 200 times or
+    // more. With it, only the first rebuild: the particle in the sample moves far less (it
+    // sags on its bond under its weight, m g / kn = 5.5e-9 m).
+    let floor = Some(-10.0 * R);
+    let (mut without, mut with) = (
+        sample_and_a_fallen_particle(false),
+        sample_and_a_fallen_particle(false),
+    );
+    let (st_without, st_with) = (fall(&mut without, None), fall(&mut with, floor));
+    assert!(st_without.rebuilds >= 200, "{}", st_without.rebuilds);
+    assert_eq!(st_with.rebuilds, 1);
+    assert_eq!((st_without.left_sample, st_with.left_sample), (0, 1));
+    // The same bits for both particles: the fallen one interacts with nothing either way.
+    let bits = |w: &World| -> Vec<u64> {
+        (0..2)
+            .flat_map(|k| {
+                let (x, v) = (w.particles.pos[k], w.particles.vel[k]);
+                [x.x, x.y, v.x, v.y, w.particles.omega[k]].map(f64::to_bits)
+            })
+            .collect()
+    };
+    assert_eq!(bits(&without), bits(&with));
+    assert!(with.particles.pos[1].y < -20.0 * R - 3e-3, "it fell");
+    // Its broken bond stays listed; the bond of the other is intact.
+    let states: Vec<(u32, u32, u8)> = with.contacts.iter().map(|c| (c.i, c.j, c.state)).collect();
+    assert!(states.contains(&(0, 1, BROKEN)), "{states:?}");
+    assert!(states.contains(&(0, 2, BONDED)), "{states:?}");
+}
+
+#[test]
+fn a_falling_particle_with_an_intact_bond_has_not_left_the_sample() {
+    // Two particles bonded to each other fall together: a piece of the sample, which keeps
+    // its contacts and its rebuilds.
+    let mut w = sample_and_a_fallen_particle(true);
+    assert!(
+        w.contacts
+            .iter()
+            .any(|c| (c.i, c.j, c.state) == (1, 2, BONDED))
+    );
+    let st = fall(&mut w, Some(-10.0 * R));
+    assert_eq!(st.left_sample, 0);
+    assert!(st.rebuilds >= 200, "{}", st.rebuilds);
+}

@@ -75,7 +75,8 @@ fn small_dryings_keep_their_bits() {
     // gradient's bits again (fused multiply-adds in its exponentials and laws); the uniform
     // digest passed unchanged. Engine 0.6.0 changed them once more (the law factors grown
     // from anchors, and the masses by one division: `step::gradient`); the uniform digest
-    // passed unchanged.
+    // passed unchanged. Engine 0.7.0 (a particle that has left the sample interacts with
+    // nothing, docs/MODEL.md) passed both digests unchanged: no particle leaves this bar.
     let uniform = Scene::default()
         .with_assignments([
             r#"sample.deposition="at_gravity""#,

@@ -107,11 +107,12 @@ impl<'a> Desiccation<'a> {
     pub fn from_prepared(scene: &'a Scene, prepared: Prepared, started: Instant) -> Self {
         let Prepared {
             mut world,
-            stepper,
+            mut stepper,
             info,
             reused,
             ..
         } = prepared;
+        stepper.left_below = Some(floor_of_the_sample(&world, info.mean_radius_m));
         Desiccation {
             state: State::new(scene, &mut world, &desiccation_spec(scene)),
             recorders: Recorders::new(scene, &world, info.mean_radius_m),
@@ -193,4 +194,18 @@ impl<'a> Desiccation<'a> {
             tensile: None,
         }
     }
+}
+
+/// The height below which a free particle has left the sample (`Stepper::left_below`): the
+/// crack analysis's margin, `cracks::LEFT_MARGIN_DIAMETERS` mean diameters, below the base's
+/// lowest point (y = 0 on a flat base), the packing's mean diameter as there: a particle
+/// that has left by this rule is one the analysis leaves out of the geometry. A corner particle thrown off the end of the base falls for the rest of the run;
+/// without this it moved half a Verlet skin every few steps, and case 213 of the radial
+/// ablation (engine 0.3.1) rebuilt its neighbour list 175,862 times instead of about 2,000.
+fn floor_of_the_sample(world: &World, mean_radius: f64) -> f64 {
+    let parts = &world.particles;
+    let base_bottom = (parts.n_free..parts.len())
+        .map(|k| parts.pos[k].y - parts.radius[k])
+        .fold(0.0, f64::min);
+    base_bottom - crate::cracks::LEFT_MARGIN_DIAMETERS * 2.0 * mean_radius
 }
