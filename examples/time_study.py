@@ -13,8 +13,11 @@ same way.
                     else `mudcrack` on PATH)
     --small         the small scene of `examples/reproduce.sh --small` and 2 replicates: to
                     test the chain in seconds; the time then says nothing about the bar
-    --set K=V       a scene override put first in the spec's "base" (repeatable; JSON values)
+    --set K=V       a scene override put first in the spec's "base" (repeatable; JSON values);
+                    a key the spec's own "base" sets keeps the spec's value, as in
+                    reproduce.sh
     --replicates N  replace the spec's replicates
+    --timeout S     give up (exit 2) after S seconds of waiting (default: wait for ever)
     --data DIR      use (and keep) this data directory; it must be empty or absent.
                     Default: a temporary one, removed afterwards
     --serve-arg A   one more argument of `mudcrack serve` (repeatable), e.g.
@@ -37,6 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -62,6 +66,7 @@ def parse_args(argv):
     p.add_argument("--data")
     p.add_argument("--serve-arg", dest="serve_args", action="append", default=[])
     p.add_argument("--json", dest="json_out")
+    p.add_argument("--timeout", type=float)
     return p.parse_args(argv)
 
 
@@ -93,8 +98,10 @@ def the_spec(args):
     overrides.update(override(s) for s in args.sets)
     # The overrides go first, so the study's own settings win (as in reproduce.sh).
     spec["base"] = {**overrides, **spec.get("base", {})}
-    replicates = args.replicates or (SMALL_REPLICATES if args.small else None)
-    if replicates:
+    replicates = args.replicates
+    if replicates is None and args.small:
+        replicates = SMALL_REPLICATES
+    if replicates is not None:
         spec["replicates"] = replicates
     if args.small:
         spec["name"] = "[small] " + spec.get("name", "")
@@ -104,8 +111,12 @@ def the_spec(args):
 def request(url, body=None):
     data = None if body is None else json.dumps(body).encode()
     req = urllib.request.Request(url, data=data, headers={"content-type": "application/json"})
-    with urllib.request.urlopen(req, timeout=60) as r:
-        return json.load(r)
+    try:
+        with urllib.request.urlopen(req, timeout=60) as r:
+            return json.load(r)
+    except urllib.error.HTTPError as e:
+        # The service names the field it refuses in its JSON body.
+        sys.exit(f"{req.get_method()} {url}: HTTP {e.code}: {e.read().decode(errors='replace')}")
 
 
 def cpu():
@@ -128,6 +139,8 @@ def main(argv):
     exe = binary(args.binary)
     if args.data:
         data = Path(args.data)
+        if data.exists() and not data.is_dir():
+            sys.exit(f"--data {data}: not a directory")
         if data.exists() and any(data.iterdir()):
             sys.exit(f"--data {data}: not empty (the measurement starts from an empty one)")
         keep = True
@@ -136,6 +149,8 @@ def main(argv):
         keep = False
     cmd = [exe, "serve", "--data", str(data), "--bind", "127.0.0.1:0", *args.serve_args]
     env = dict(os.environ, RUST_LOG=os.environ.get("RUST_LOG", "warn"))
+    # A SIGTERM to this script stops the service too (through the `finally` below).
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     service = subprocess.Popen(cmd, stdout=subprocess.PIPE, env=env, text=True)
     try:
         first = service.stdout.readline().strip()
@@ -148,15 +163,24 @@ def main(argv):
         sweep = request(url + "/api/sweeps", spec)
         sid = sweep["id"]
         while not sweep.get("finished"):
+            if args.timeout is not None and time.monotonic() - t0 > args.timeout:
+                print(f"gave up after {args.timeout:.0f} s: {sweep}", file=sys.stderr)
+                return 2
             time.sleep(0.25)
             sweep = request(f"{url}/api/sweeps/{sid}")
         wall = time.monotonic() - t0
         cases = request(f"{url}/api/sweeps/{sid}/cases")
     finally:
-        service.send_signal(signal.SIGTERM)
-        service.wait(timeout=60)
-        if not keep:
-            shutil.rmtree(data, ignore_errors=True)
+        try:
+            service.send_signal(signal.SIGTERM)
+            try:
+                service.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                service.kill()
+                service.wait()
+        finally:
+            if not keep:
+                shutil.rmtree(data, ignore_errors=True)
 
     model, avx512 = cpu()
     rows = []

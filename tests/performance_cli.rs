@@ -304,16 +304,19 @@ fn fidelity_writes_the_table_the_plot_and_a_choice() {
 /// test.
 fn time_study(args: &[&str]) -> Output {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/time_study.py");
-    std::process::Command::new("python3")
-        .arg(script)
-        .arg(concat!("--bin=", env!("CARGO_BIN_EXE_mudcrack")))
-        .args(args)
-        .env("XDG_CACHE_HOME", scratch_cache())
-        .output()
-        .expect("python3 runs")
+    std::process::Command::new(
+        std::env::var("MUDCRACK_PYTHON").unwrap_or_else(|_| "python3".into()),
+    )
+    .arg(script)
+    .arg(concat!("--bin=", env!("CARGO_BIN_EXE_mudcrack")))
+    .args(args)
+    .env("XDG_CACHE_HOME", scratch_cache())
+    .output()
+    .expect("python3 runs")
 }
 
 #[test]
+#[ignore = "needs a Python (MUDCRACK_PYTHON, else python3); then cargo test -- --include-ignored"]
 fn time_study_times_a_study_from_an_empty_data_directory() {
     let dir = scratch("time-study");
     let (data, json) = (dir.join("data"), dir.join("time.json"));
@@ -367,6 +370,14 @@ fn time_study_times_a_study_from_an_empty_data_directory() {
     assert!(!again.status.success());
     let err = String::from_utf8_lossy(&again.stderr);
     assert!(err.contains("not empty"), "{err}");
+    // A spec the service refuses: its error, naming the field, and nothing left running.
+    let bad = time_study(&["--small", "--replicates=0"]);
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("HTTP 4") && err.contains("replicates"),
+        "{err}"
+    );
 
     // Without --data the directory is a temporary one, removed afterwards.
     let json2 = format!("--json={}", path(&dir.join("time2.json")));

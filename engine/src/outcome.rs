@@ -234,6 +234,11 @@ pub struct Cost {
     /// The settled packing was taken from a store, not deposited by this run.
     #[serde(default)]
     pub packing_reused: bool,
+    /// Soil particles that had left the sample (fallen off the end of the base; docs/MODEL.md)
+    /// at the last neighbour rebuild: the engine no longer looks for their contacts, and the
+    /// analysis leaves them out. 0 in cases of engines before 0.7.0, which did not count.
+    #[serde(default)]
+    pub particles_left: u32,
 }
 
 /// The direct tensile test's result (Fig. 5).

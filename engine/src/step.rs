@@ -167,14 +167,17 @@ pub struct Stepper {
     stages: Vec<(std::ops::Range<usize>, std::ops::Range<usize>)>,
     stage_step: Vec<usize>,
     /// Every particle's position at the last rebuild, against which its displacement calls
-    /// for the next one; NaN for a particle that has left the sample (`left_below`): every
-    /// maximum of the displacements keeps its other operand where one is NaN (x86's MAXPD
-    /// rule, `Lanes::max`, and `f64::max`), so such a particle never calls for one.
+    /// for the next one; NaN for a particle that has left the sample (`left_below`), whose
+    /// displacement is then NaN and never calls for one: every maximum of the displacements
+    /// takes a new one as its first operand, `d.max(running)`, which keeps the running
+    /// maximum where `d` is NaN (x86's MAXPD rule, `Lanes::max`; `f64::max` either way
+    /// round). Tested in `step::avx2`'s integration test, lanes and scalar.
     pos_at_build: Vec<DVec2>,
     /// A free particle whose centre lies below this height (m) and that has no intact bond
     /// has left the sample: it fell off the end of the base and nothing below stops it. From
-    /// the next rebuild on it gets no new contact partner and its motion calls for no rebuild
-    /// (it keeps its broken bonds and falls as before). `None`: no particle leaves (the
+    /// the next rebuild on it has no particle contacts but its broken bonds, and its motion
+    /// calls for no rebuild; it falls on as before (wall contacts are kept as for any
+    /// particle: a wall is a half-plane, and none lies below the base). `None`: no particle leaves (the
     /// deposition, the tensile test). Set by the desiccation case (`drying`).
     pub left_below: Option<f64>,
     /// How many free particles had left the sample at the last rebuild.
@@ -293,15 +296,17 @@ impl Stepper {
         let n = parts.len();
         let n_free = parts.n_free;
         let skin = self.skin;
-        self.grid.build(&parts.pos, &parts.radius, skin);
-        let candidates = self
-            .grid
-            .candidates_of_free(&parts.pos, &parts.radius, n_free, skin);
+        // A particle that has left the sample is in no cell (nor in the grid's extent: it
+        // may be metres below), so it is no one's candidate and has none; its old contacts
+        // that are not bonds (intact or broken) go with the merge below.
+        self.mark_left(parts, &world.contacts, &world.wall_contacts);
+        self.grid.build(&parts.pos, &parts.radius, skin, &self.left);
+        let candidates =
+            self.grid
+                .candidates_of_free(&parts.pos, &parts.radius, n_free, skin, &self.left);
 
         // New list in (i, j) order, merged with the old one.
         let old = std::mem::take(&mut world.contacts);
-        self.mark_left(parts, &old, &world.wall_contacts);
-        let left = &self.left;
         self.new_contacts.clear();
         let mut o = 0usize;
         for i in 0..n {
@@ -311,31 +316,25 @@ impl Stepper {
                 &[][..]
             };
             // Merge old contacts of i (sorted by j) with the candidates.
-            // A pair with a particle that has left the sample is no candidate.
-            let partner = |j: u32| !left[i] && !left[j as usize];
             let mut k = 0usize;
             while o < old.len() && old[o].i as usize == i {
                 let oc = old[o];
                 while k < candidates.len() && candidates[k] < oc.j {
-                    if partner(candidates[k]) {
-                        self.new_contacts
-                            .push(fresh_contact(parts, i as u32, candidates[k]));
-                    }
+                    self.new_contacts
+                        .push(fresh_contact(parts, i as u32, candidates[k]));
                     k += 1;
                 }
                 let in_candidates = k < candidates.len() && candidates[k] == oc.j;
                 if in_candidates {
                     k += 1;
                 }
-                if (in_candidates && partner(oc.j)) || oc.base_state() != NEVER {
+                if in_candidates || oc.base_state() != NEVER {
                     self.new_contacts.push(oc);
                 }
                 o += 1;
             }
             for &j in &candidates[k..] {
-                if partner(j) {
-                    self.new_contacts.push(fresh_contact(parts, i as u32, j));
-                }
+                self.new_contacts.push(fresh_contact(parts, i as u32, j));
             }
         }
         world.contacts = std::mem::replace(&mut self.new_contacts, old);
@@ -412,8 +411,8 @@ impl Stepper {
 
     /// Marks the free particles that have left the sample (`left_below`): below the floor,
     /// with no intact bond in `contacts` (the list before this rebuild) or to a wall. Nothing
-    /// in the sample can reach them; what the rule drops is a collision of two of them as
-    /// they fall.
+    /// in the sample can reach them; what the rule drops is a collision of one with another
+    /// fallen particle or piece below the base.
     fn mark_left(
         &mut self,
         parts: &crate::world::Particles,

@@ -724,6 +724,7 @@ fn analyse_sums_up_a_case() {
             neighbour_rebuilds: 1,
             threads: 1,
             packing_reused: false,
+            particles_left: 0,
         },
         w_final_pct: 16.4,
         tensile: None,

@@ -200,6 +200,8 @@ pub fn outcome(start: &StartState, run: &PeerRun) -> Result<Outcome, ExchangeErr
             integrate_seconds: 0.0,
             block_seconds: 0.0,
             packing_reused: false,
+            // The peer code tracks every particle's contacts to the end.
+            particles_left: 0,
         },
         w_final_pct: run.w_end_pct,
         tensile: None,

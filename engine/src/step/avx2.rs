@@ -714,12 +714,21 @@ mod tests {
                     |_| rng.uniform() - 0.5,
                 )
                 .collect();
+            // In even rounds every fifth particle has left the sample (`Stepper::left_below`):
+            // NaN where it was at the rebuild, so its displacement must be passed over.
             let at_build: Vec<DVec2> = parts
                 .pos
                 .iter()
+                .enumerate()
                 .map(
                     #[inline(always)]
-                    |p| *p * 0.999,
+                    |(k, p)| {
+                        if round % 2 == 0 && k % 5 == 2 {
+                            DVec2::NAN
+                        } else {
+                            *p * 0.999
+                        }
+                    },
                 )
                 .collect();
             let laws = GradientLaws::new(&crate::scene::Scene::default());
@@ -794,6 +803,19 @@ mod tests {
             assert!(
                 same_bits(ra.0, rb.0) && same_bits(ra.1, rb.1),
                 "maxima, round {round}"
+            );
+            // The largest displacement is that of the particles still in the sample.
+            let in_sample = (base..n)
+                .filter(|&k| !at_build[k].x.is_nan())
+                .map(|k| {
+                    let d = pa[k] - at_build[k];
+                    d.x * d.x + d.y * d.y
+                })
+                .fold(0.0, f64::max);
+            assert!(
+                same_bits(ra.0, in_sample),
+                "round {round}: {:e} against {in_sample:e}",
+                ra.0
             );
             assert_eq!(
                 ra.2.map(

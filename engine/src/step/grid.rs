@@ -37,12 +37,15 @@ impl Candidates {
 }
 
 impl Grid {
-    /// Sorts the particles at `pos` (radii `radius`) into cells of 2 R_max + `skin`.
-    pub fn build(&mut self, pos: &[DVec2], radius: &[f64], skin: f64) {
+    /// Sorts the particles at `pos` (radii `radius`) into cells of 2 R_max + `skin`, all but
+    /// those marked in `left` (particles that have left the sample: in no cell, and not in
+    /// the grid's extent).
+    pub fn build(&mut self, pos: &[DVec2], radius: &[f64], skin: f64, left: &[bool]) {
         let rmax = radius.iter().copied().fold(0.0, f64::max);
         self.cell = 2.0 * rmax + skin;
+        let in_grid = |k: usize| !left[k];
         let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
-        for &x in pos {
+        for (_, &x) in pos.iter().enumerate().filter(|(k, _)| in_grid(*k)) {
             lo = lo.min(x);
             hi = hi.max(x);
         }
@@ -53,7 +56,7 @@ impl Grid {
         let cells = self.nx * self.ny;
         self.start.clear();
         self.start.resize(cells + 1, 0);
-        for &x in pos {
+        for (_, &x) in pos.iter().enumerate().filter(|(k, _)| in_grid(*k)) {
             let (cx, cy) = self.cell_of(x);
             self.start[cy * self.nx + cx + 1] += 1;
         }
@@ -61,9 +64,9 @@ impl Grid {
             self.start[k + 1] += self.start[k];
         }
         self.items.clear();
-        self.items.resize(pos.len(), 0);
+        self.items.resize(self.start[cells] as usize, 0);
         let mut fill = self.start.clone();
-        for (k, &x) in pos.iter().enumerate() {
+        for (k, &x) in pos.iter().enumerate().filter(|(k, _)| in_grid(*k)) {
             let (cx, cy) = self.cell_of(x);
             let slot = &mut fill[cy * self.nx + cx];
             self.items[*slot as usize] = k as u32;
@@ -79,16 +82,20 @@ impl Grid {
     }
 
     /// The candidates j > i within R_i + R_j + `skin` of each of the first `n_free`
-    /// particles, in parallel by blocks of particles: each list depends only on the grid, so
-    /// the split changes nothing.
+    /// particles (none for a particle marked in `left`), in parallel by blocks of particles:
+    /// each list depends only on the grid, so the split changes nothing.
     pub fn candidates_of_free(
         &self,
         pos: &[DVec2],
         radius: &[f64],
         n_free: usize,
         skin: f64,
+        left: &[bool],
     ) -> Candidates {
         let candidates_of = |i: usize, out: &mut Vec<u32>| {
+            if left[i] {
+                return;
+            }
             let start = out.len();
             let xi = pos[i];
             let ri = radius[i];

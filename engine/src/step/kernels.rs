@@ -259,6 +259,8 @@ impl MotionContext<'_> {
         for k in (0..full).step_by(L::N) {
             let (d, v) =
                 self.particles_at::<L>(base, k, force, pos, vel, omega, &*radius, &mut fault);
+            // The new value first: where it is NaN (a particle that has left the sample,
+            // `Stepper::pos_at_build`) the running maximum stays.
             max_disp2 = d.max(max_disp2);
             max_v2 = v.max(max_v2);
         }
