@@ -6,7 +6,8 @@ study through the service, from an empty data directory"), so every session meas
 same way.
 
     examples/time_study.py [--bin PATH] [--small] [--set KEY=VALUE]... [--replicates N]
-                           [--data DIR] [--serve-arg ARG]... [--json FILE] [SPEC]
+                           [--data DIR] [--serve-arg ARG]... [--json FILE] [--timeout S]
+                           [SPEC]
 
     SPEC            the study (default examples/studies/baseline.json)
     --bin PATH      the mudcrack binary (default target/release/mudcrack of this checkout,
