@@ -177,13 +177,10 @@ pub struct Stepper {
     /// has left the sample: it fell off the end of the base and nothing below stops it. From
     /// the next rebuild on it has no particle contacts but its broken bonds, and its motion
     /// calls for no rebuild; it falls on as before (wall contacts are kept as for any
-    /// particle: a wall is a half-plane, and none lies below the base). `None`: no particle leaves (the
-    /// deposition, the tensile test). Set by the desiccation case (`drying`).
+    /// particle: a wall is a half-plane, and none lies below the base). `None`: no particle
+    /// leaves (the deposition, the tensile test). Set by the desiccation case (`drying`).
     pub left_below: Option<f64>,
-    /// How many free particles had left the sample at the last rebuild.
-    pub left_sample: usize,
-    /// Scratch of a rebuild: which particles have an intact bond, and which have left.
-    has_bond: Vec<bool>,
+    /// Which particles had left the sample at the last rebuild (`left_below`).
     left: Vec<bool>,
     grid: grid::Grid,
     new_contacts: Vec<Contact>,
@@ -421,30 +418,34 @@ impl Stepper {
     ) {
         self.left.clear();
         self.left.resize(parts.len(), false);
-        self.left_sample = 0;
         let Some(floor) = self.left_below else {
             return;
         };
         let n_free = parts.n_free;
+        // Almost always nothing is below the floor, and the bonds need not be looked at.
         if !parts.pos[..n_free].iter().any(|x| x.y < floor) {
             return;
         }
-        self.has_bond.clear();
-        self.has_bond.resize(parts.len(), false);
+        let mut has_bond = vec![false; parts.len()];
         for c in contacts.iter().filter(|c| c.base_state() == BONDED) {
-            self.has_bond[c.i as usize] = true;
-            self.has_bond[c.j as usize] = true;
+            has_bond[c.i as usize] = true;
+            has_bond[c.j as usize] = true;
         }
         for wc in wall_contacts
             .iter()
             .filter(|w| w.state & STATE_MASK == BONDED)
         {
-            self.has_bond[wc.p as usize] = true;
+            has_bond[wc.p as usize] = true;
         }
-        for k in (0..n_free).filter(|&k| parts.pos[k].y < floor && !self.has_bond[k]) {
-            self.left[k] = true;
-            self.left_sample += 1;
+        let free = parts.pos[..n_free].iter().zip(&has_bond);
+        for (left, (x, bonded)) in self.left.iter_mut().zip(free) {
+            *left = x.y < floor && !bonded;
         }
+    }
+
+    /// How many free particles had left the sample at the last rebuild (`left_below`).
+    pub fn left_sample(&self) -> usize {
+        self.left.iter().filter(|&&l| l).count()
     }
 
     fn wall_forces(&mut self, world: &mut World, p: &StepParams) -> u32 {

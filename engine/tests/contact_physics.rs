@@ -347,7 +347,7 @@ fn a_particle_that_left_the_sample_calls_for_no_rebuilds_and_falls_the_same() {
     let (st_without, st_with) = (fall(&mut without, None), fall(&mut with, floor));
     assert!(st_without.rebuilds >= 100, "{}", st_without.rebuilds);
     assert_eq!(st_with.rebuilds, 1);
-    assert_eq!((st_without.left_sample, st_with.left_sample), (0, 1));
+    assert_eq!((st_without.left_sample(), st_with.left_sample()), (0, 1));
     // The same bits for both particles: the fallen one interacts with nothing either way.
     let bits = |w: &World| -> Vec<u64> {
         (0..2)
@@ -376,6 +376,6 @@ fn a_falling_particle_with_an_intact_bond_has_not_left_the_sample() {
             .any(|c| (c.i, c.j, c.state) == (1, 2, BONDED))
     );
     let st = fall(&mut w, Some(-10.0 * R));
-    assert_eq!(st.left_sample, 0);
+    assert_eq!(st.left_sample(), 0);
     assert!(st.rebuilds >= 100, "{}", st.rebuilds);
 }

@@ -197,11 +197,12 @@ impl<'a> Desiccation<'a> {
 }
 
 /// The height below which a free particle has left the sample (`Stepper::left_below`): the
-/// crack analysis's margin, `cracks::LEFT_MARGIN_DIAMETERS` mean diameters, below the base's
-/// lowest point (y = 0 on a flat base), D the packing's mean diameter as in the analysis: a
-/// particle that has left by this rule is one the analysis leaves out of the geometry. A corner particle thrown off the end of the base falls for the rest of the run;
-/// without this it moved half a Verlet skin every few steps, and case 213 of the radial
-/// ablation (engine 0.3.1) rebuilt its neighbour list 175,862 times instead of about 2,000.
+/// crack analysis's margin, `cracks::LEFT_MARGIN_DIAMETERS` mean diameters D (the packing's,
+/// as there), below the base's lowest point (y = 0 on a flat base), so that a particle that
+/// has left by this rule is one the analysis leaves out of the geometry. A corner particle
+/// thrown off the end of the base falls for the rest of the run; without this it moved half a
+/// Verlet skin every few steps, and case 213 of the radial ablation (engine 0.3.1) rebuilt its
+/// neighbour list 175,862 times instead of about 2,000.
 fn floor_of_the_sample(world: &World, mean_radius: f64) -> f64 {
     let parts = &world.particles;
     let base_bottom = (parts.n_free..parts.len())

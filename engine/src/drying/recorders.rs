@@ -500,6 +500,6 @@ pub(crate) fn cost(
         integrate_seconds: stepper.stats.integrate_s,
         block_seconds: stepper.stats.blocks_s,
         packing_reused: reused,
-        particles_left: stepper.left_sample as u32,
+        particles_left: stepper.left_sample() as u32,
     }
 }

@@ -43,9 +43,10 @@ impl Grid {
     pub fn build(&mut self, pos: &[DVec2], radius: &[f64], skin: f64, left: &[bool]) {
         let rmax = radius.iter().copied().fold(0.0, f64::max);
         self.cell = 2.0 * rmax + skin;
-        let in_grid = |k: usize| !left[k];
+        // The particles that go into the grid, with their ids.
+        let in_grid = || pos.iter().enumerate().filter(|(k, _)| !left[*k]);
         let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
-        for (_, &x) in pos.iter().enumerate().filter(|(k, _)| in_grid(*k)) {
+        for (_, &x) in in_grid() {
             lo = lo.min(x);
             hi = hi.max(x);
         }
@@ -56,7 +57,7 @@ impl Grid {
         let cells = self.nx * self.ny;
         self.start.clear();
         self.start.resize(cells + 1, 0);
-        for (_, &x) in pos.iter().enumerate().filter(|(k, _)| in_grid(*k)) {
+        for (_, &x) in in_grid() {
             let (cx, cy) = self.cell_of(x);
             self.start[cy * self.nx + cx + 1] += 1;
         }
@@ -66,7 +67,7 @@ impl Grid {
         self.items.clear();
         self.items.resize(self.start[cells] as usize, 0);
         let mut fill = self.start.clone();
-        for (k, &x) in pos.iter().enumerate().filter(|(k, _)| in_grid(*k)) {
+        for (k, &x) in in_grid() {
             let (cx, cy) = self.cell_of(x);
             let slot = &mut fill[cy * self.nx + cx];
             self.items[*slot as usize] = k as u32;
