@@ -864,12 +864,33 @@ pub async fn row_counts(db: &Db) -> Result<(i64, i64), sqlx::Error> {
 mod testing {
     use super::*;
 
-    /// An empty database in a temporary directory of its own, `name` unique per test.
-    pub async fn temp_db(name: &str) -> Db {
+    /// An empty database in a temporary directory of its own, `name` unique per test; the
+    /// directory goes when the test drops it (open handles keep working on unlinked files).
+    pub async fn temp_db(name: &str) -> TempDb {
         let dir =
             std::env::temp_dir().join(format!("mudcrack-queue-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        open(&dir).await.unwrap()
+        let db = open(&dir).await.unwrap();
+        TempDb { db, dir }
+    }
+
+    /// A test's database and the directory that holds it.
+    pub struct TempDb {
+        db: Db,
+        dir: std::path::PathBuf,
+    }
+
+    impl std::ops::Deref for TempDb {
+        type Target = Db;
+        fn deref(&self) -> &Db {
+            &self.db
+        }
+    }
+
+    impl Drop for TempDb {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
     }
 
     /// A sweep of at most two attempts a case, priority 0.

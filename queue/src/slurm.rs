@@ -525,7 +525,7 @@ pub async fn case_tasks(db: &Db, case: i64) -> Result<Vec<TaskView>, sqlx::Error
 mod tests {
     use super::*;
 
-    async fn one_case(name: &str) -> Db {
+    async fn one_case(name: &str) -> crate::testing::TempDb {
         let db = crate::testing::temp_db(&format!("slurm-{name}")).await;
         crate::testing::one_case_sweep(&db, "s").await;
         db

@@ -240,6 +240,8 @@ mod tests {
         me.remove_dead_locks();
         assert!(!lock_path(&data, &other_id).exists());
         assert!(lock_path(&data, me.id()).exists());
+        drop(me);
+        std::fs::remove_dir_all(&data).unwrap();
     }
 
     #[test]
@@ -264,6 +266,8 @@ mod tests {
         assert!(dir.join(temporary_name("7.w0", live.id())).exists());
         assert!(dir.join(".9.unknown.tmp").exists());
         assert!(dir.join("keep.json").exists());
+        drop((me, live));
+        std::fs::remove_dir_all(&data).unwrap();
     }
 
     #[test]
