@@ -24,10 +24,17 @@ use crate::world::{
 };
 
 #[cfg(target_arch = "x86_64")]
+#[macro_use]
+mod entry_points;
+#[cfg(target_arch = "x86_64")]
 mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
 mod gradient;
 mod grid;
 mod kernels;
+#[cfg(all(test, target_arch = "x86_64"))]
+mod lane_checks;
 mod skewed;
 
 pub use gradient::{Gradient, GradientLaws};
@@ -35,8 +42,9 @@ pub use skewed::{
     BlockBreak, BlockCommon, BlockOutcome, BlockShape, BlockStats, BlockStep, UniformStep,
 };
 
-/// How many contacts (or particles) the step's kernels take at once on this machine: 4 where
-/// the CPU has AVX2, 1 on the scalar code (no AVX2, or `MUDCRACK_SCALAR=1`). Both give the
+/// How many contacts (or particles) the step's kernels take at once on this machine: 8 where
+/// the CPU has AVX-512 F, 4 where it has AVX2 and FMA, 1 on the scalar code (neither, or
+/// `MUDCRACK_SCALAR=1`); `MUDCRACK_AVX512=0` keeps a CPU with AVX-512 on four. All give the
 /// same bits (`kernels`).
 pub fn kernel_lanes() -> usize {
     #[cfg(target_arch = "x86_64")]
@@ -829,6 +837,8 @@ impl MotionContext<'_> {
         match kernel_lanes() {
             1 => self.integrate_lanes::<f64>(base, force, pos, vel, omega, radius, factor),
             #[cfg(target_arch = "x86_64")]
+            8 => avx512::integrate_chunk(self, base, force, pos, vel, omega, radius, factor),
+            #[cfg(target_arch = "x86_64")]
             _ => avx2::integrate_chunk(self, base, force, pos, vel, omega, radius, factor),
             #[cfg(not(target_arch = "x86_64"))]
             _ => unreachable!("one lane without x86-64"),
@@ -854,6 +864,10 @@ impl Stepper {
             1 => g
                 .laws
                 .set_particles::<f64>(g.time, anchor, 0, g.rates, &parts.r0, radius, factor),
+            #[cfg(target_arch = "x86_64")]
+            8 => avx512::set_gradient_particles(
+                g.laws, g.time, anchor, g.rates, &parts.r0, radius, factor,
+            ),
             #[cfg(target_arch = "x86_64")]
             _ => avx2::set_gradient_particles(
                 g.laws, g.time, anchor, g.rates, &parts.r0, radius, factor,
@@ -908,6 +922,8 @@ where
 {
     match kernel_lanes() {
         1 => kernels::contact_kernel::<f64, S>(kin, contacts, force, dt, mats, strength),
+        #[cfg(target_arch = "x86_64")]
+        8 => avx512::contact_kernel(kin, contacts, force, dt, mats, strength),
         #[cfg(target_arch = "x86_64")]
         _ => avx2::contact_kernel(kin, contacts, force, dt, mats, strength),
         #[cfg(not(target_arch = "x86_64"))]

@@ -32,126 +32,26 @@ fn cpu_has_avx2_fma() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
-/// Lanes of the vector kernels on this CPU: 4 where it has AVX2 and FMA, 1 without or when the
-/// environment sets `MUDCRACK_SCALAR=1`. Both give the same bits, so CI runs the engine's
-/// tests once more on the scalar code with it, which a machine with AVX2 would never run.
+/// Lanes of the vector kernels on this CPU: 8 where it has AVX-512 F (`avx512`), 4 where it
+/// has AVX2 and FMA, 1 without or when the environment sets `MUDCRACK_SCALAR=1`;
+/// `MUDCRACK_AVX512=0` stops at 4. All give the same bits, so CI runs the engine's tests once
+/// more on the scalar code, which a machine with AVX2 would never run, and the two switches
+/// let one machine time the widths against each other.
 pub(super) fn lanes() -> usize {
     static LANES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     *LANES.get_or_init(|| {
-        let scalar = std::env::var_os("MUDCRACK_SCALAR").is_some_and(
-            #[inline(always)]
-            |v| v == "1",
-        );
-        if scalar || !cpu_has_avx2_fma() { 1 } else { 4 }
+        let set = |name: &str, value: &str| std::env::var_os(name).is_some_and(|v| v == value);
+        if set("MUDCRACK_SCALAR", "1") || !cpu_has_avx2_fma() {
+            1
+        } else if !set("MUDCRACK_AVX512", "0") && super::avx512::cpu_has_avx512() {
+            8
+        } else {
+            4
+        }
     })
 }
 
-/// The contact kernel on `contacts` (the contract of `kernels::contact_kernel`), four
-/// contacts at a time.
-///
-/// # Panics
-/// If the CPU lacks AVX2 or FMA (check [`lanes`] first).
-pub(super) fn contact_kernel<S>(
-    kin: &Kinematics,
-    contacts: &mut [Contact],
-    force: &mut [LinkLoad],
-    dt: f64,
-    mats: Interface,
-    strength: &S,
-) -> (u32, Option<usize>)
-where
-    S: kernels::BondLaws,
-{
-    assert!(cpu_has_avx2_fma(), "the vector kernels need AVX2 and FMA");
-    // SAFETY: the CPU has AVX2 and FMA (checked above), the one requirement.
-    unsafe { contacts4(kin, contacts, force, dt, mats, strength) }
-}
-
-#[target_feature(enable = "avx2,fma")]
-fn contacts4<S>(
-    kin: &Kinematics,
-    contacts: &mut [Contact],
-    force: &mut [LinkLoad],
-    dt: f64,
-    mats: Interface,
-    strength: &S,
-) -> (u32, Option<usize>)
-where
-    S: kernels::BondLaws,
-{
-    kernels::contact_kernel::<F64x4, S>(kin, contacts, force, dt, mats, strength)
-}
-
-/// `MotionContext::integrate_lanes` four particles at a time: the same contract and the
-/// same bits as on one.
-///
-/// # Panics
-/// If the CPU lacks AVX2 or FMA (check [`lanes`] first).
-#[allow(clippy::too_many_arguments)]
-pub(super) fn integrate_chunk(
-    ctx: &MotionContext,
-    base: usize,
-    force: &[LinkLoad],
-    pos: &mut [DVec2],
-    vel: &mut [DVec2],
-    omega: &mut [f64],
-    radius: &mut [f64],
-    factor: &mut [DVec2],
-) -> (f64, f64, Option<(u32, f64)>) {
-    assert!(
-        cpu_has_avx2_fma(),
-        "the vector integration needs AVX2 and FMA"
-    );
-    // SAFETY: the CPU has AVX2 and FMA (checked above), the one requirement.
-    unsafe { integrate4(ctx, base, force, pos, vel, omega, radius, factor) }
-}
-
-#[allow(clippy::too_many_arguments)]
-#[target_feature(enable = "avx2,fma")]
-fn integrate4(
-    ctx: &MotionContext,
-    base: usize,
-    force: &[LinkLoad],
-    pos: &mut [DVec2],
-    vel: &mut [DVec2],
-    omega: &mut [f64],
-    radius: &mut [f64],
-    factor: &mut [DVec2],
-) -> (f64, f64, Option<(u32, f64)>) {
-    ctx.integrate_lanes::<F64x4>(base, force, pos, vel, omega, radius, factor)
-}
-
-/// `GradientLaws::set_particles` from particle 0, four particles at a time: the same bits as
-/// on one.
-///
-/// # Panics
-/// If the CPU lacks AVX2 or FMA (check [`lanes`] first).
-pub(super) fn set_gradient_particles(
-    laws: &GradientLaws,
-    time: f64,
-    anchor: &Anchor,
-    rates: &[f64],
-    r0: &[f64],
-    radius: &mut [f64],
-    factor: &mut [DVec2],
-) {
-    assert!(cpu_has_avx2_fma(), "the vector kernels need AVX2 and FMA");
-    // SAFETY: the CPU has AVX2 and FMA (checked above), the one requirement.
-    unsafe { set_gradient4(laws, time, anchor, rates, r0, radius, factor) }
-}
-
-#[target_feature(enable = "avx2,fma")]
-fn set_gradient4(
-    laws: &GradientLaws,
-    time: f64,
-    anchor: &Anchor,
-    rates: &[f64],
-    r0: &[f64],
-    radius: &mut [f64],
-    factor: &mut [DVec2],
-) {
-    laws.set_particles::<F64x4>(time, anchor, 0, rates, r0, radius, factor);
-}
+entry_points!(F64x4, "avx2,fma", cpu_has_avx2_fma, "AVX2 and FMA");
 
 /// Four f64 lanes, lane 0 lowest.
 #[derive(Clone, Copy)]
@@ -452,73 +352,9 @@ impl Lanes for F64x4 {
 
 #[cfg(test)]
 mod tests {
-    //! The four-lane code against the one-lane code, bit for bit, on contacts and particles
-    //! drawn to visit every branch: bonds intact and breaking in tension and in shear,
-    //! touching and separated unbonded contacts, soil-base contacts, deep overlaps, zero and
-    //! non-zero velocities and spins, speeds beyond the bound, and lengths that are not a
-    //! multiple of the lanes.
-    use super::*;
-    use crate::rng::Rng;
-    use crate::step::{Gradient, GradientStep, MassScale};
-    use crate::world::{BONDED, BROKEN, NEVER, Particles};
-
-    /// `n` particles 1 mm apart in a row of rows, jittered so that neighbours overlap,
-    /// touch or stand apart; a third of the velocities and spins are exactly zero.
-    fn particles(rng: &mut Rng, n: usize) -> Particles {
-        let mut p = Particles::default();
-        for k in 0..n {
-            let x = (k % 16) as f64 * 1.0e-3 + (rng.uniform() - 0.5) * 0.3e-3;
-            let y = (k / 16) as f64 * 1.0e-3 + (rng.uniform() - 0.5) * 0.3e-3;
-            p.push(
-                DVec2::new(x, y),
-                0.4e-3 + 0.2e-3 * rng.uniform(),
-                k % 7 == 0,
-            );
-        }
-        for k in 0..n {
-            let moving = rng.uniform() > 0.33;
-            let v = |rng: &mut Rng| {
-                if moving {
-                    (rng.uniform() - 0.5) * 1e-3
-                } else {
-                    0.0
-                }
-            };
-            p.vel[k] = DVec2::new(v(rng), v(rng));
-            p.omega[k] = v(rng) * 10.0;
-        }
-        p.set_masses(&|_| 2000.0, 1.0, 9.81);
-        p
-    }
-
-    /// Contacts between nearby pairs, in (i, j) order, with random states and histories.
-    fn contacts(rng: &mut Rng, parts: &Particles) -> Vec<Contact> {
-        let n = parts.len();
-        let mut out = Vec::new();
-        for i in 0..n {
-            for j in i + 1..n {
-                if (parts.pos[j] - parts.pos[i]).length() > 1.6e-3 {
-                    continue;
-                }
-                let mut c = Contact::new(i as u32, j as u32, parts.is_base[i] || parts.is_base[j]);
-                c.state = match rng.next_u64() % 4 {
-                    0 => NEVER,
-                    1 => BROKEN,
-                    _ => BONDED,
-                };
-                // Shear histories from 1 mN to 1 kN, so that both Coulomb limits and
-                // both shear-break directions are met.
-                c.fs = (rng.uniform() - 0.5) * 10f64.powf(6.0 * rng.uniform() - 3.0);
-                c.gap_ref = (rng.uniform() - 0.5) * 0.4e-3;
-                out.push(c);
-            }
-        }
-        out
-    }
-
-    fn same_bits(a: f64, b: f64) -> bool {
-        a.to_bits() == b.to_bits()
-    }
+    //! The four-lane code against the one-lane code, bit for bit (`step::lane_checks`).
+    use super::Width;
+    use crate::step::lane_checks;
 
     #[test]
     #[cfg_attr(
@@ -526,7 +362,7 @@ mod tests {
         ignore = "this CPU lacks AVX2 or FMA: the four-lane kernels cannot run here"
     )]
     fn four_lane_kernel_gives_the_scalar_bits() {
-        kernel_gives_the_scalar_bits();
+        lane_checks::kernel_gives_the_scalar_bits::<Width>();
     }
 
     #[test]
@@ -535,96 +371,7 @@ mod tests {
         ignore = "this CPU lacks AVX2 or FMA: the four-lane kernels cannot run here"
     )]
     fn four_lane_integration_gives_the_scalar_bits() {
-        integration_gives_the_scalar_bits();
-    }
-
-    fn kernel_gives_the_scalar_bits() {
-        if !cpu_has_avx2_fma() {
-            // Built where there was AVX2 but run without it, or run with --include-ignored.
-            eprintln!("no AVX2 on this CPU: nothing to compare");
-            return;
-        }
-        let mut rng = Rng::new(7);
-        let mut seen = (0u32, 0usize);
-        for round in 0..20 {
-            let parts = particles(&mut rng, 61 + round);
-            let kin = Kinematics {
-                pos: &parts.pos,
-                vel: &parts.vel,
-                omega: &parts.omega,
-                radius: &parts.radius,
-            };
-            let cs = contacts(&mut rng, &parts);
-            let mats = Interface {
-                mu_soil: 0.25,
-                mu_base: 0.45,
-                d: 0.5 + rng.uniform(),
-            };
-            // Stiff enough that some bonds break, weak enough that some hold.
-            let ec = 2.0e6 + 4.0e6 * rng.uniform();
-            let tn = 0.5 + rng.uniform();
-            let ra = if round % 2 == 0 {
-                let strength = |c: &Contact| (ec * (1.0 + 1e-3 * c.i as f64), tn);
-                compare_kernels(&kin, &cs, mats, &strength, round)
-            } else {
-                // The gradient's bond laws (Ec 0.5 + 200.3 h_i h_j MPa: 2-6 MPa for these
-                // factors; Tn 150.6 g_i g_j N), from drawn law factors.
-                let laws = GradientLaws::new(&crate::scene::Scene::default());
-                let factor: Vec<DVec2> = (0..parts.len())
-                    .map(|_| DVec2::new(0.1 + 0.07 * rng.uniform(), 0.07 + 0.03 * rng.uniform()))
-                    .collect();
-                let bonds = laws.bonds(&factor, &parts.is_base);
-                compare_kernels(&kin, &cs, mats, &bonds, round)
-            };
-            seen.0 += ra.0;
-            seen.1 += usize::from(ra.1.is_some());
-        }
-        // The draw must have visited the rare branches, or the comparison proves little.
-        assert!(
-            seen.0 > 20 && seen.1 > 3,
-            "breaks and overlaps seen: {seen:?}"
-        );
-    }
-
-    /// Runs the contact kernel on one lane and on four, and asserts the same bits.
-    fn compare_kernels<S: kernels::BondLaws>(
-        kin: &Kinematics,
-        cs: &[Contact],
-        mats: Interface,
-        strength: &S,
-        round: usize,
-    ) -> (u32, Option<usize>) {
-        let (mut a, mut b) = (cs.to_vec(), cs.to_vec());
-        let (mut fa, mut fb) = (
-            vec![LinkLoad::default(); a.len()],
-            vec![LinkLoad::default(); b.len()],
-        );
-        let ra = kernels::contact_kernel::<f64, _>(kin, &mut a, &mut fa, 1e-5, mats, strength);
-        let rb = contact_kernel(kin, &mut b, &mut fb, 1e-5, mats, strength);
-        assert_eq!(ra, rb, "breaks and first overlap, round {round}");
-        for (k, ((ca, cb), (la, lb))) in a.iter().zip(&b).zip(fa.iter().zip(&fb)).enumerate() {
-            assert_eq!(ca.state, cb.state, "state of contact {k}, round {round}");
-            for (x, y) in [
-                (ca.fnorm, cb.fnorm),
-                (ca.fs, cb.fs),
-                (la.f.x, lb.f.x),
-                (la.f.y, lb.f.y),
-                (la.fs, lb.fs),
-            ] {
-                assert!(
-                    same_bits(x, y),
-                    "contact {k}, round {round}: {x:e} against {y:e}"
-                );
-            }
-        }
-        ra
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    fn exp4(x: [f64; 4]) -> [f64; 4] {
-        let mut y = [0.0; 4];
-        crate::lanes::exp(F64x4::load(&x)).store(&mut y);
-        y
+        lane_checks::integration_gives_the_scalar_bits::<Width>();
     }
 
     #[test]
@@ -633,222 +380,6 @@ mod tests {
         ignore = "this CPU lacks AVX2 or FMA: the four-lane kernels cannot run here"
     )]
     fn four_lane_exp_gives_the_scalar_bits() {
-        if !cpu_has_avx2_fma() {
-            // Built where there was AVX2 but run without it, or run with --include-ignored.
-            eprintln!("no AVX2 on this CPU: nothing to compare");
-            return;
-        }
-        let mut rng = Rng::new(5);
-        for k in 0..50_000 {
-            // Mostly the drying's arguments; every fifth group has a lane outside the range.
-            let mut x = [0.0; 4].map(|_| -12.0 + 14.0 * rng.uniform());
-            if k % 5 == 0 {
-                x[k % 4] = [-745.0, 705.0, f64::NAN, -1e4][k % 4];
-            }
-            // SAFETY: the CPU has AVX2 (checked above).
-            let y = unsafe { exp4(x) };
-            for l in 0..4 {
-                let one = crate::lanes::exp::<f64>(x[l]);
-                assert!(
-                    same_bits(y[l], one) || (one.is_nan() && y[l].is_nan()),
-                    "exp({:e}): {:e} against {:e}",
-                    x[l],
-                    y[l],
-                    one
-                );
-            }
-        }
-    }
-
-    fn integration_gives_the_scalar_bits() {
-        if !cpu_has_avx2_fma() {
-            // Built where there was AVX2 but run without it, or run with --include-ignored.
-            eprintln!("no AVX2 on this CPU: nothing to compare");
-            return;
-        }
-        let mut rng = Rng::new(11);
-        for round in 0..20 {
-            let n = 61 + round;
-            let parts = particles(&mut rng, n);
-            let kin = Kinematics {
-                pos: &parts.pos,
-                vel: &parts.vel,
-                omega: &parts.omega,
-                radius: &parts.radius,
-            };
-            let mut cs = contacts(&mut rng, &parts);
-            let mats = Interface {
-                mu_soil: 0.25,
-                mu_base: 0.45,
-                d: 1.0,
-            };
-            let mut loads = vec![LinkLoad::default(); cs.len()];
-            let uniform = kernels::UniformLaws { ec: 4e6, tn: 1.0 };
-            kernels::contact_kernel::<f64, _>(&kin, &mut cs, &mut loads, 1e-5, mats, &uniform);
-            // The per-particle ranges of the force sums, as `Stepper::rebuild` makes them.
-            let (mut i_start, mut j_start) = (vec![0u32; n + 1], vec![0u32; n + 1]);
-            for c in &cs {
-                i_start[c.i as usize + 1] += 1;
-                j_start[c.j as usize + 1] += 1;
-            }
-            for k in 0..n {
-                i_start[k + 1] += i_start[k];
-                j_start[k + 1] += j_start[k];
-            }
-            let mut j_list = vec![0u32; cs.len()];
-            let mut fill = j_start.clone();
-            for (k, c) in cs.iter().enumerate() {
-                j_list[fill[c.j as usize] as usize] = k as u32;
-                fill[c.j as usize] += 1;
-            }
-            let walls = round % 2 == 1;
-            let ext_force: Vec<DVec2> = (0..n)
-                .map(
-                    #[inline(always)]
-                    |_| DVec2::new(rng.uniform() - 0.5, rng.uniform() - 0.5),
-                )
-                .collect();
-            let ext_torque: Vec<f64> = (0..n)
-                .map(
-                    #[inline(always)]
-                    |_| rng.uniform() - 0.5,
-                )
-                .collect();
-            // In even rounds every fifth particle has left the sample (`Stepper::left_below`):
-            // NaN where it was at the rebuild, so its displacement must be passed over.
-            let at_build: Vec<DVec2> = parts
-                .pos
-                .iter()
-                .enumerate()
-                .map(
-                    #[inline(always)]
-                    |(k, p)| {
-                        if round % 2 == 0 && k % 5 == 2 {
-                            DVec2::NAN
-                        } else {
-                            *p * 0.999
-                        }
-                    },
-                )
-                .collect();
-            let laws = GradientLaws::new(&crate::scene::Scene::default());
-            let rates: Vec<f64> = (0..n).map(|_| 0.4 + 0.2 * rng.uniform()).collect();
-            let next = Gradient {
-                laws: &laws,
-                rates: &rates,
-                time: 20.0 + 1e-5,
-            };
-            let mut anchors = super::super::gradient::Anchors::default();
-            anchors.ensure(&next);
-            let ctx = MotionContext {
-                dt: 1e-5,
-                alpha: 0.7,
-                scale: MassScale {
-                    inv_mass: 0.9,
-                    inv_inertia: 0.8,
-                    weight: 1.1,
-                },
-                // Low enough that some particles are beyond it.
-                bound2: 0.02 * 0.02,
-                has_walls: walls,
-                ext_force: &ext_force,
-                ext_torque: &ext_torque,
-                pos_at_build: &at_build,
-                r0: &parts.r0,
-                // Every third round dries under a gradient: masses from each particle's w,
-                // and the next step's radii and law factors written after the integration.
-                next_radius_factor: (round % 3 == 1).then_some(0.97),
-                gradient: (round % 3 == 2).then_some(GradientStep {
-                    now: Gradient {
-                        laws: &laws,
-                        rates: &rates,
-                        time: 20.0,
-                    },
-                    next_time: next.time,
-                    anchor: anchors.of(&laws, next.time),
-                }),
-                inv_mass: &parts.inv_mass,
-                inv_inertia: &parts.inv_inertia,
-                weight: &parts.weight,
-                i_start: &i_start,
-                j_start: &j_start,
-                j_list: &j_list,
-            };
-            // A chunk that starts past particle 0, as the phases hand them out.
-            let base = 3;
-            let (mut pa, mut va, mut oa) =
-                (parts.pos.clone(), parts.vel.clone(), parts.omega.clone());
-            let (mut pb, mut vb, mut ob) = (pa.clone(), va.clone(), oa.clone());
-            let (mut radius_a, mut radius_b) = (parts.radius.clone(), parts.radius.clone());
-            let (mut factor_a, mut factor_b) = (vec![DVec2::ONE; n], vec![DVec2::ONE; n]);
-            let ra = ctx.integrate_lanes::<f64>(
-                base,
-                &loads,
-                &mut pa[base..],
-                &mut va[base..],
-                &mut oa[base..],
-                &mut radius_a[base..],
-                &mut factor_a[base..],
-            );
-            let rb = integrate_chunk(
-                &ctx,
-                base,
-                &loads,
-                &mut pb[base..],
-                &mut vb[base..],
-                &mut ob[base..],
-                &mut radius_b[base..],
-                &mut factor_b[base..],
-            );
-            assert!(
-                same_bits(ra.0, rb.0) && same_bits(ra.1, rb.1),
-                "maxima, round {round}"
-            );
-            // The largest displacement is that of the particles still in the sample.
-            let in_sample = (base..n)
-                .filter(|&k| !at_build[k].x.is_nan())
-                .map(|k| {
-                    let d = pa[k] - at_build[k];
-                    d.x * d.x + d.y * d.y
-                })
-                .fold(0.0, f64::max);
-            assert!(
-                same_bits(ra.0, in_sample),
-                "round {round}: {:e} against {in_sample:e}",
-                ra.0
-            );
-            assert_eq!(
-                ra.2.map(
-                    #[inline(always)]
-                    |f| f.0
-                ),
-                rb.2.map(
-                    #[inline(always)]
-                    |f| f.0
-                ),
-                "first fault, round {round}"
-            );
-            assert!(
-                ra.2.is_some(),
-                "round {round} must see a speed beyond the bound"
-            );
-            for k in 0..n {
-                for (x, y) in [
-                    (pa[k].x, pb[k].x),
-                    (pa[k].y, pb[k].y),
-                    (va[k].x, vb[k].x),
-                    (va[k].y, vb[k].y),
-                    (oa[k], ob[k]),
-                    (radius_a[k], radius_b[k]),
-                    (factor_a[k].x, factor_b[k].x),
-                    (factor_a[k].y, factor_b[k].y),
-                ] {
-                    assert!(
-                        same_bits(x, y),
-                        "particle {k}, round {round}: {x:e} against {y:e}"
-                    );
-                }
-            }
-        }
+        lane_checks::exp_gives_the_scalar_bits::<Width>();
     }
 }
