@@ -272,16 +272,32 @@ fn next_radius_factor_sets_the_radii_only_after_the_step_used_them() {
 fn the_scalar_switch_takes_the_step_off_the_vector_kernels() {
     // `.ci/run` runs the engine's tests a second time with MUDCRACK_SCALAR=1: there every
     // comparison of results above and in the other files must hold on the scalar code.
+    // Without it the step takes the widest lanes the CPU has.
     let scalar = std::env::var_os("MUDCRACK_SCALAR").is_some_and(|v| v == "1");
     let lanes = mudcrack_engine::step::kernel_lanes();
     if scalar {
         assert_eq!(lanes, 1);
     } else {
+        // Eight lanes with AVX-512 F unless MUDCRACK_AVX512=0, four with AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
-        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        let (avx2, avx512) = (
+            std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma"),
+            std::arch::is_x86_feature_detected!("avx512f"),
+        );
         #[cfg(not(target_arch = "x86_64"))]
-        let avx2 = false;
-        assert_eq!(lanes, if avx2 { 4 } else { 1 });
+        let (avx2, avx512) = (false, false);
+        let eight = avx2 && avx512 && std::env::var_os("MUDCRACK_AVX512").is_none_or(|v| v != "0");
+        assert_eq!(
+            lanes,
+            if eight {
+                8
+            } else if avx2 {
+                4
+            } else {
+                1
+            }
+        );
     }
 }
 
