@@ -27,6 +27,8 @@ use crate::world::{
 #[macro_use]
 mod entry_points;
 #[cfg(target_arch = "x86_64")]
+use entry_points::Vector;
+#[cfg(target_arch = "x86_64")]
 mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
@@ -837,9 +839,9 @@ impl MotionContext<'_> {
         match kernel_lanes() {
             1 => self.integrate_lanes::<f64>(base, force, pos, vel, omega, radius, factor),
             #[cfg(target_arch = "x86_64")]
-            8 => avx512::integrate_chunk(self, base, force, pos, vel, omega, radius, factor),
+            8 => avx512::Width::integrate_chunk(self, base, force, pos, vel, omega, radius, factor),
             #[cfg(target_arch = "x86_64")]
-            _ => avx2::integrate_chunk(self, base, force, pos, vel, omega, radius, factor),
+            _ => avx2::Width::integrate_chunk(self, base, force, pos, vel, omega, radius, factor),
             #[cfg(not(target_arch = "x86_64"))]
             _ => unreachable!("one lane without x86-64"),
         }
@@ -865,11 +867,11 @@ impl Stepper {
                 .laws
                 .set_particles::<f64>(g.time, anchor, 0, g.rates, &parts.r0, radius, factor),
             #[cfg(target_arch = "x86_64")]
-            8 => avx512::set_gradient_particles(
+            8 => avx512::Width::set_gradient_particles(
                 g.laws, g.time, anchor, g.rates, &parts.r0, radius, factor,
             ),
             #[cfg(target_arch = "x86_64")]
-            _ => avx2::set_gradient_particles(
+            _ => avx2::Width::set_gradient_particles(
                 g.laws, g.time, anchor, g.rates, &parts.r0, radius, factor,
             ),
             #[cfg(not(target_arch = "x86_64"))]
@@ -923,9 +925,9 @@ where
     match kernel_lanes() {
         1 => kernels::contact_kernel::<f64, S>(kin, contacts, force, dt, mats, strength),
         #[cfg(target_arch = "x86_64")]
-        8 => avx512::contact_kernel(kin, contacts, force, dt, mats, strength),
+        8 => avx512::Width::contact_kernel(kin, contacts, force, dt, mats, strength),
         #[cfg(target_arch = "x86_64")]
-        _ => avx2::contact_kernel(kin, contacts, force, dt, mats, strength),
+        _ => avx2::Width::contact_kernel(kin, contacts, force, dt, mats, strength),
         #[cfg(not(target_arch = "x86_64"))]
         _ => unreachable!("one lane without x86-64"),
     }

@@ -21,6 +21,7 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use glam::DVec2;
 
+use super::entry_points::Vector;
 use super::gradient::Anchor;
 use super::{GradientLaws, Interface, Kinematics, LinkLoad, MotionContext, kernels};
 use crate::lanes::{LaneMask, Lanes};
@@ -41,12 +42,12 @@ pub(super) fn lanes() -> usize {
     static LANES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     *LANES.get_or_init(|| {
         let set = |name: &str, value: &str| std::env::var_os(name).is_some_and(|v| v == value);
-        if set("MUDCRACK_SCALAR", "1") || !cpu_has_avx2_fma() {
+        if set("MUDCRACK_SCALAR", "1") || !Width::available() {
             1
-        } else if !set("MUDCRACK_AVX512", "0") && super::avx512::cpu_has_avx512() {
-            8
+        } else if !set("MUDCRACK_AVX512", "0") && super::avx512::Width::available() {
+            super::avx512::Width::LANES
         } else {
-            4
+            Width::LANES
         }
     })
 }

@@ -26,7 +26,7 @@ use crate::lanes::{LaneMask, Lanes};
 use crate::world::Contact;
 
 /// True when this CPU can run the eight-lane kernels: AVX-512 F, AVX2 and FMA.
-pub(super) fn cpu_has_avx512() -> bool {
+fn cpu_has_avx512() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
         && std::arch::is_x86_feature_detected!("avx2")
         && std::arch::is_x86_feature_detected!("fma")

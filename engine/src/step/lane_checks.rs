@@ -4,46 +4,16 @@
 //! unbonded contacts, soil-base contacts, deep overlaps, zero and non-zero velocities and
 //! spins, speeds beyond the bound, and lengths that are not a multiple of the lanes.
 //!
-//! Each width's module names its entry points once (`Vector`) and runs these checks from its
-//! own tests, which show as ignored, with the reason, on a CPU that cannot run them.
+//! Each width's module runs these checks on its `Width` (`entry_points::Vector`) from its own
+//! tests, which show as ignored, with the reason, on a CPU that cannot run them.
 
 use glam::DVec2;
 
+use super::entry_points::Vector;
 use super::{Interface, Kinematics, LinkLoad, MotionContext, kernels};
 use crate::rng::Rng;
 use crate::step::{Gradient, GradientLaws, GradientStep, MassScale};
 use crate::world::{BONDED, BROKEN, Contact, NEVER, Particles};
-
-/// The entry points of one vector width, as its module gives them to the step.
-pub(super) trait Vector {
-    /// The width's name in messages, e.g. "AVX2".
-    const NAME: &'static str;
-    const LANES: usize;
-    /// Whether this CPU can run the width (a test built where it could, run where it cannot,
-    /// compares nothing).
-    fn available() -> bool;
-    fn contact_kernel<S: kernels::BondLaws>(
-        kin: &Kinematics,
-        contacts: &mut [Contact],
-        force: &mut [LinkLoad],
-        dt: f64,
-        mats: Interface,
-        strength: &S,
-    ) -> (u32, Option<usize>);
-    #[allow(clippy::too_many_arguments)]
-    fn integrate(
-        ctx: &MotionContext,
-        base: usize,
-        force: &[LinkLoad],
-        pos: &mut [DVec2],
-        vel: &mut [DVec2],
-        omega: &mut [f64],
-        radius: &mut [f64],
-        factor: &mut [DVec2],
-    ) -> (f64, f64, Option<(u32, f64)>);
-    /// `lanes::exp` on `LANES` values.
-    fn exp(x: &[f64]) -> Vec<f64>;
-}
 
 /// Says so and returns true where this CPU cannot run the width; panics instead where
 /// `MUDCRACK_REQUIRE_LANES` names it (the emulator's run, `engine/tests/avx512-emulated.sh`,
@@ -351,7 +321,7 @@ pub(super) fn integration_gives_the_scalar_bits<V: Vector>() {
             &mut radius_a[base..],
             &mut factor_a[base..],
         );
-        let rb = V::integrate(
+        let rb = V::integrate_chunk(
             &ctx,
             base,
             &loads,
