@@ -1,6 +1,6 @@
 //! A lane type: N f64 values that the step's kernels work on at once, with the operations
 //! the contact law and the integration need and nothing more. `f64` is the one-lane type;
-//! `avx2` has the four-lane ones.
+//! `step::avx2` has the four-lane ones and `step::avx512` the eight-lane ones.
 //!
 //! Why one trait: the law and the integration are written once (`kernels`), over any lane
 //! type, so the scalar fallback, the tail of a run and the vector kernels cannot drift

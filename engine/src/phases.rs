@@ -23,8 +23,9 @@
 //! The phases read whole what the other phase writes in parts, which Rust's borrows cannot
 //! express across the spin. [`two_phases`] and [`phase_pairs`] (a sequence of such pairs,
 //! for the time-skewed blocks of `step`) are the safe interface: they alone hand out the
-//! views, each in the phase where it is exclusive. This module and `step::avx2` (vector loads
-//! and stores) are the only places in the project that use `unsafe`.
+//! views, each in the phase where it is exclusive. This module and the lane types `step::avx2`
+//! and `step::avx512` (intrinsics, vector loads and stores) are the only places in the
+//! project that use `unsafe`.
 #![allow(unsafe_code)]
 
 use std::marker::PhantomData;

@@ -181,7 +181,7 @@ pub struct Stepper {
     /// displacement is then NaN and never calls for one: every maximum of the displacements
     /// takes a new one as its first operand, `d.max(running)`, which keeps the running
     /// maximum where `d` is NaN (x86's MAXPD rule, `Lanes::max`; `f64::max` either way
-    /// round). Tested in `step::avx2`'s integration test, lanes and scalar.
+    /// round). Tested in the integration check of `step::lane_checks`, lanes and scalar.
     pos_at_build: Vec<DVec2>,
     /// A free particle whose centre lies below this height (m) and that has no intact bond
     /// has left the sample: it fell off the end of the base and nothing below stops it. From

@@ -1,8 +1,8 @@
 //! The step's two kernels, written once over a lane type (`lanes::Lanes`): the contact
 //! kernel (geometry, then the law of `law::bond_law`) and the integration (force sums,
 //! gravity, damping, central differences). `f64` runs them one contact or particle at a
-//! time; the vector types of `avx2` run N at a time with the same bits, and leave the last
-//! `len % N` to `f64`.
+//! time; the vector types of `avx2` and `avx512` run N at a time with the same bits, and
+//! leave the last `len % N` to `f64`.
 //!
 //! Every expression keeps the operations and their order of the one-lane form, so a lane
 //! type changes only how many contacts share each instruction.
