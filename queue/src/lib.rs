@@ -775,17 +775,32 @@ pub fn sweep_progress(counts: &StatusCounts, running_progress: f64, case_count: 
     ((finished + running_progress) / total).min(1.0)
 }
 
-/// The running cases of a sweep and their stored progress.
-pub async fn running_progress(db: &Db, sweep_id: i64) -> Result<Vec<(i64, f64)>, sqlx::Error> {
-    let rows =
-        sqlx::query("SELECT id, progress FROM jobs WHERE sweep_id = ? AND status = 'running'")
-            .bind(sweep_id)
-            .fetch_all(db)
-            .await?;
-    Ok(rows
-        .iter()
-        .map(|r| (r.get("id"), r.get("progress")))
-        .collect())
+/// Counts of a sweep's cases by status and its running cases with their stored progress,
+/// from one read: two reads could see a case running in the first and done in the second,
+/// and count it nowhere (a sweep's progress then went back in its events).
+pub async fn sweep_tally(
+    db: &Db,
+    sweep_id: i64,
+) -> Result<(StatusCounts, Vec<(i64, f64)>), sqlx::Error> {
+    let rows = sqlx::query("SELECT id, status, progress FROM jobs WHERE sweep_id = ?")
+        .bind(sweep_id)
+        .fetch_all(db)
+        .await?;
+    let mut counts = StatusCounts::default();
+    let mut running = Vec::new();
+    for r in &rows {
+        match r.get::<CaseStatus, _>("status") {
+            CaseStatus::Queued => counts.queued += 1,
+            CaseStatus::Running => {
+                counts.running += 1;
+                running.push((r.get("id"), r.get("progress")));
+            }
+            CaseStatus::Done => counts.done += 1,
+            CaseStatus::Failed => counts.failed += 1,
+            CaseStatus::Cancelled => counts.cancelled += 1,
+        }
+    }
+    Ok((counts, running))
 }
 
 /// A case's sweep, status and stored progress.
@@ -1005,6 +1020,38 @@ mod tests {
         assert!(complete(&db, a.id, "a", &done(), 150.0).await.unwrap());
         let mean = sweep_counts(&db, sweep, 160.0).await.unwrap().2.unwrap();
         assert!((mean - 50.0).abs() < 1e-9, "{mean}");
+    }
+
+    #[tokio::test]
+    async fn a_tally_counts_every_case_once_with_the_running_ones_progress() {
+        let db = temp_db("tally").await;
+        let two = [
+            testing::case("r0.1"),
+            NewCase {
+                index: 1,
+                point: 1,
+                ..testing::case("r0.3")
+            },
+        ];
+        let sweep = create_sweep(&db, &testing::sweep(), &two, 0.0)
+            .await
+            .unwrap();
+        let a = claim(&db, by("a"), 10.0, 100.0).await.unwrap().unwrap();
+        assert!(
+            lease::renew(&db, Case, a.id, "a", 10.0, 104.0, Some(0.4))
+                .await
+                .unwrap()
+        );
+        let (counts, running) = sweep_tally(&db, sweep).await.unwrap();
+        assert_eq!((counts.queued, counts.running, counts.done), (1, 1, 0));
+        assert_eq!(running, vec![(a.id, 0.4)]);
+        // Once done it counts among the done and no longer among the running.
+        assert!(complete(&db, a.id, "a", &done(), 150.0).await.unwrap());
+        let (counts, running) = sweep_tally(&db, sweep).await.unwrap();
+        assert_eq!((counts.queued, counts.running, counts.done), (1, 0, 1));
+        assert!(running.is_empty());
+        // (1 done + 0 running) / 2 cases.
+        assert_eq!(sweep_progress(&counts, 0.0, 2), 0.5);
     }
 
     #[tokio::test]

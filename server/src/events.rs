@@ -311,14 +311,11 @@ pub async fn sweep_event(
     let Some(sweep) = queue::get_sweep(db, id).await? else {
         return Ok(None);
     };
-    let (counts, mut running_progress, _) = queue::sweep_counts(db, id, queue::now()).await?;
-    if counts.running > 0 && !live.is_empty() {
-        running_progress = queue::running_progress(db, id)
-            .await?
-            .into_iter()
-            .map(|(case, p)| live.get(&case).map_or(p, |&l| l.max(p)))
-            .sum();
-    }
+    let (counts, running) = queue::sweep_tally(db, id).await?;
+    let running_progress = running
+        .into_iter()
+        .map(|(case, p)| live.get(&case).map_or(p, |&l| l.max(p)))
+        .sum();
     Ok(Some(SweepEvent {
         id,
         progress: queue::sweep_progress(&counts, running_progress, sweep.case_count),
