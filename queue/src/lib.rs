@@ -631,7 +631,7 @@ pub async fn fail(
              status = CASE WHEN attempts >= max_attempts THEN 'failed' ELSE 'queued' END, \
              finished_at = CASE WHEN attempts >= max_attempts THEN ?1 ELSE NULL END, \
              run_after = ?1 + min(60, 2 << (min(max(attempts, 1), 6) - 1)), \
-             lease_owner = NULL, lease_expires = NULL, last_error = ?2, \
+             lease_owner = NULL, lease_expires = NULL, lease_run = NULL, last_error = ?2, \
              interruptions_in_row = 0 \
          WHERE id = ?3 AND lease_owner = ?4 AND status = 'running'",
     )

@@ -183,7 +183,7 @@ pub async fn claim_batch(
         let k = k as i64;
         let attempt: i64 = sqlx::query(
             "UPDATE jobs SET attempts = attempts + 1, lease_owner = ?1, lease_expires = NULL, \
-                 heartbeat_at = NULL, started_at = ?2, progress = 0 \
+                 lease_run = NULL, heartbeat_at = NULL, started_at = ?2, progress = 0 \
              WHERE id = ?3 RETURNING attempts",
         )
         .bind(owner(array_id, k))
@@ -576,6 +576,40 @@ mod tests {
             row.last_error.as_deref(),
             Some("interrupted 2 times: the process died while running it each time")
         );
+    }
+
+    #[tokio::test]
+    async fn a_case_a_dead_server_run_gave_back_is_not_taken_from_its_slurm_task() {
+        let db = one_case("dead-run").await;
+        // Server run r1's worker fails an attempt: the case goes back to the queue.
+        let by = crate::Claimant {
+            run: "r1",
+            owner: "w1",
+        };
+        let c = crate::claim(&db, by, 10.0, 1.0).await.unwrap().unwrap();
+        assert!(crate::fail(&db, c.id, "w1", "boom", 2.0).await.unwrap());
+        // A later run hands it to a Slurm task, which starts.
+        let (batch, _) = claim_batch(&db, 10, "/shared/arrays/a", 100.0)
+            .await
+            .unwrap();
+        let batch = batch.expect("the case is claimable after its backoff");
+        let (task, case, _) = batch.tasks[0].clone();
+        let running = note_live(
+            &db,
+            batch.array.id,
+            task,
+            case,
+            TaskState::Running,
+            "RUNNING",
+            101.0,
+        );
+        assert!(running.await.unwrap());
+        // r1 is found dead: nothing of it runs any more, so nothing is given back.
+        assert!(crate::lease::leased_runs(&db).await.unwrap().is_empty());
+        let taken = crate::lease::recover_dead_run(&db, crate::JobKind::Case, "r1", 3, 102.0);
+        assert!(taken.await.unwrap().is_empty());
+        let row = crate::get_case(&db, case).await.unwrap().unwrap().0;
+        assert_eq!((row.status.as_str(), row.interruptions), ("running", 0));
     }
 
     #[tokio::test]
