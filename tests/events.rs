@@ -64,7 +64,11 @@ async fn events_follow_a_tiny_sweep_to_done() {
                 assert_eq!(total, 3, "{v}");
                 let finished = v["finished"] == json!(true);
                 sweep_events.push(v);
-                if finished {
+                // A sweep event reads the database after the case events of its batch, so
+                // it may say finished before the last case's own "done" event (that case
+                // ended between the two reads); that event follows in the next batch.
+                let all_done = last_status.len() == 3 && last_status.values().all(|s| s == "done");
+                if finished && all_done {
                     break;
                 }
             }
