@@ -112,6 +112,10 @@ async fn show(
     State(s): State<AppState>,
     Path(raw): Path<String>,
 ) -> Result<Json<CaseDetail>, ApiError> {
+    // The Slurm tasks that ran it, one per attempt (empty under the in-process pool), read
+    // before the case: a task and its case turn running in one transaction, so a task seen
+    // running here is never shown beside a case still queued.
+    let slurm_tasks = crate::queue::slurm::case_tasks(&s.db, parse_id(&raw, "id")?).await?;
     let (row, scene) = load(&s, &raw).await?;
     let scene: Value = serde_json::from_str(&scene).map_err(ApiError::internal)?;
     // The snapshots' water contents, for `/snapshot?w=` and `/image.png?w=` (the dashboard's
@@ -123,8 +127,6 @@ async fn show(
             snapshot_w_pct = summary.snapshot_w_pct;
         }
     }
-    // The Slurm tasks that ran it, one per attempt (empty under the in-process pool).
-    let slurm_tasks = crate::queue::slurm::case_tasks(&s.db, row.id).await?;
     Ok(Json(CaseDetail {
         row,
         scene,
