@@ -24,16 +24,16 @@ pub(crate) struct TargetArgs {
 pub(crate) fn target(args: &TargetArgs) -> anyhow::Result<()> {
     let (rt, db) = crate::common::open_data_dir(&args.data)?;
     let status = rt.block_on(async {
-        let (spec, cases) = target::load(&db, args.sweep)
+        let t = target::load(&db, args.sweep)
             .await?
             .ok_or_else(|| BadInput(format!("no sweep {}", args.sweep)))?;
         db.close().await;
-        target::status(args.sweep, &spec, &cases)
+        target::status(args.sweep, &t.spec, &t.cases, t.cancelled)
             .map(|(s, _)| s)
             .ok_or_else(|| {
                 anyhow::Error::from(BadInput(format!(
                     "sweep {} is not a target sweep (mode {:?})",
-                    args.sweep, spec.mode
+                    args.sweep, t.spec.mode
                 )))
             })
     })?;

@@ -349,8 +349,9 @@ pub async fn create_sweep(
 
 /// Adds `cases` to sweep `sweep_id` if its case count is still `expected` (a target
 /// search's next point), in one transaction, with the sweep's priority and attempts (`spec`,
-/// as stored). False, with nothing stored, when the count has changed: someone added them
-/// first, so a driver that runs twice adds a point once.
+/// as stored). False, with nothing stored, when the count has changed (someone added them
+/// first, so a driver that runs twice adds a point once), when the sweep was cancelled, or
+/// when one of its cases is queued or running (the next point is chosen from finished ones).
 pub async fn append_cases(
     db: &Db,
     sweep_id: i64,
@@ -360,8 +361,14 @@ pub async fn append_cases(
     now: f64,
 ) -> Result<bool, sqlx::Error> {
     let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    // Checked in the same statement as the count, so that nothing that happened since the
+    // caller read the sweep is missed: a cancel, or a failed case re-queued (the caller chose
+    // its cases without it).
     let updated = sqlx::query(
-        "UPDATE sweeps SET case_count = case_count + ? WHERE id = ? AND case_count = ?",
+        "UPDATE sweeps SET case_count = case_count + ?1 \
+         WHERE id = ?2 AND case_count = ?3 AND cancelled_at IS NULL \
+           AND NOT EXISTS (SELECT 1 FROM jobs WHERE sweep_id = ?2 \
+                           AND status IN ('queued', 'running'))",
     )
     .bind(cases.len() as i64)
     .bind(sweep_id)
@@ -646,6 +653,13 @@ pub async fn fail(
 
 /// Cancels the queued and running cases of a sweep; returns their ids.
 pub async fn cancel_sweep(db: &Db, sweep_id: i64, now: f64) -> Result<Vec<i64>, sqlx::Error> {
+    let mut tx = db.begin_with("BEGIN IMMEDIATE").await?;
+    // The sweep itself is marked too, so that no case is appended to it afterwards.
+    sqlx::query("UPDATE sweeps SET cancelled_at = coalesce(cancelled_at, ?) WHERE id = ?")
+        .bind(now)
+        .bind(sweep_id)
+        .execute(&mut *tx)
+        .await?;
     let rows = sqlx::query(
         "UPDATE jobs SET status = 'cancelled', lease_owner = NULL, lease_expires = NULL, \
              finished_at = ? \
@@ -653,9 +667,20 @@ pub async fn cancel_sweep(db: &Db, sweep_id: i64, now: f64) -> Result<Vec<i64>, 
     )
     .bind(now)
     .bind(sweep_id)
-    .fetch_all(db)
+    .fetch_all(&mut *tx)
     .await?;
+    tx.commit().await?;
     Ok(rows.iter().map(|r| r.get(0)).collect())
+}
+
+/// Whether sweep `id` was cancelled (false for a sweep that does not exist).
+pub async fn sweep_cancelled(db: &Db, id: i64) -> Result<bool, sqlx::Error> {
+    let at: Option<Option<f64>> =
+        sqlx::query_scalar("SELECT cancelled_at FROM sweeps WHERE id = ?")
+            .bind(id)
+            .fetch_optional(db)
+            .await?;
+    Ok(matches!(at, Some(Some(_))))
 }
 
 /// Cancels one case if it is queued or running; `false` if it had already finished.
@@ -972,6 +997,9 @@ mod tests {
         let sweep = create_sweep(&db, &stored, &[testing::case("one")], 0.0)
             .await
             .unwrap();
+        // The first point is finished before the next is added.
+        let first = claim(&db, by("a"), 10.0, 1.0).await.unwrap().unwrap();
+        assert!(complete(&db, first.id, "a", &done(), 1.0).await.unwrap());
         let more = NewCase {
             index: 1,
             point: 1,
@@ -994,6 +1022,32 @@ mod tests {
         assert_eq!(get_sweep(&db, sweep).await.unwrap().unwrap().case_count, 2);
         // The appended case is claimed as any other.
         assert!(claim(&db, by("a"), 10.0, 2.0).await.unwrap().is_some());
+    }
+
+    #[tokio::test]
+    async fn no_case_is_appended_while_one_is_open_or_once_the_sweep_is_cancelled() {
+        let db = temp_db("append-guard").await;
+        let sweep = one_case_sweep(&db, "one").await;
+        let more = NewCase {
+            index: 1,
+            point: 1,
+            ..testing::case("two")
+        };
+        let stored = testing::sweep();
+        let append = || append_cases(&db, sweep, 1, &stored, std::slice::from_ref(&more), 1.0);
+        // Its one case is queued, then running: the next point would be chosen without it.
+        assert!(!append().await.unwrap());
+        let first = claim(&db, by("a"), 10.0, 1.0).await.unwrap().unwrap();
+        assert!(!append().await.unwrap());
+        assert!(complete(&db, first.id, "a", &done(), 2.0).await.unwrap());
+        // Finished, then cancelled between points: the cancel stops nothing running, but
+        // marks the sweep, and no point is added after it.
+        assert!(!sweep_cancelled(&db, sweep).await.unwrap());
+        assert!(cancel_sweep(&db, sweep, 3.0).await.unwrap().is_empty());
+        assert!(sweep_cancelled(&db, sweep).await.unwrap());
+        assert!(!append().await.unwrap());
+        assert_eq!(get_sweep(&db, sweep).await.unwrap().unwrap().case_count, 1);
+        assert!(!sweep_cancelled(&db, sweep + 1).await.unwrap());
     }
 
     #[tokio::test]

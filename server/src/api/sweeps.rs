@@ -254,13 +254,16 @@ async fn status_of(s: &AppState, id: i64) -> Result<SweepStatus, ApiError> {
 
 /// Whether target sweep `id`'s search has reached a final state.
 async fn target_search_ended(s: &AppState, id: i64) -> Result<bool, ApiError> {
-    let Some((spec, cases)) = crate::sweep::target::load(&s.db, id)
+    let Some(t) = crate::sweep::target::load(&s.db, id)
         .await
         .map_err(ApiError::internal)?
     else {
         return Ok(true);
     };
-    Ok(crate::sweep::target::status(id, &spec, &cases).is_none_or(|(t, _)| t.state.is_final()))
+    Ok(
+        crate::sweep::target::status(id, &t.spec, &t.cases, t.cancelled)
+            .is_none_or(|(t, _)| t.state.is_final()),
+    )
 }
 
 #[utoipa::path(
@@ -370,7 +373,7 @@ struct Cancelled {
     post,
     path = "/api/sweeps/{id}/cancel",
     operation_id = "cancelSweep",
-    summary = "Cancel the queued and running cases of a sweep.",
+    summary = "Cancel the queued and running cases of a sweep; a target sweep adds no point after it.",
     security((), ("bearer" = [])),
     params(SweepId),
     responses(

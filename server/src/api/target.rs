@@ -29,14 +29,14 @@ pub async fn json(
     Path(raw): Path<String>,
 ) -> Result<Json<TargetStatus>, ApiError> {
     let id = parse_id(&raw, "id")?;
-    let (spec, cases) = target::load(&s.db, id)
+    let t = target::load(&s.db, id)
         .await
         .map_err(ApiError::internal)?
         .ok_or_else(|| ApiError::not_found("id", format!("no sweep {id}")))?;
-    let (status, _) = target::status(id, &spec, &cases).ok_or_else(|| {
+    let (status, _) = target::status(id, &t.spec, &t.cases, t.cancelled).ok_or_else(|| {
         ApiError::conflict(
             "mode",
-            format!("sweep {id} is not a target sweep (mode {:?})", spec.mode),
+            format!("sweep {id} is not a target sweep (mode {:?})", t.spec.mode),
         )
     })?;
     Ok(Json(status))

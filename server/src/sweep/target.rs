@@ -249,10 +249,12 @@ pub struct TargetStatus {
 
 /// The search's reading of a target sweep's cases, and the u of the point to add next (when
 /// every case has finished and the search goes on). None for a sweep in another mode.
+/// `cancelled`: the sweep was cancelled, whether or not a case of it was open then.
 pub fn status(
     sweep_id: i64,
     spec: &SweepSpec,
     cases: &[CaseRow],
+    cancelled: bool,
 ) -> Option<(TargetStatus, Option<f64>)> {
     let (factor, range) = spec.target_factor()?;
     let goal = spec.target.as_ref()?;
@@ -268,7 +270,7 @@ pub fn status(
         by_point.entry(c.point).or_default().push(c);
     }
     let open_cases = cases.iter().filter(|c| c.status.is_open()).count();
-    let cancelled = cases.iter().any(|c| c.status == CaseStatus::Cancelled);
+    let cancelled = cancelled || cases.iter().any(|c| c.status == CaseStatus::Cancelled);
     let mut observed = Vec::with_capacity(by_point.len());
     let mut shown = Vec::with_capacity(by_point.len());
     for (&point, rows) in &mut by_point {
@@ -371,22 +373,39 @@ pub fn status(
     Some((st, next))
 }
 
-/// Sweep `id`'s stored spec and its cases (None: no such sweep): what [`status`] reads.
-pub async fn load(db: &Db, id: i64) -> Result<Option<(SweepSpec, Vec<CaseRow>)>, AdvanceError> {
+/// What [`status`] reads of sweep `id` (None: no such sweep).
+#[derive(Debug)]
+pub struct Loaded {
+    pub spec: SweepSpec,
+    pub cases: Vec<CaseRow>,
+    /// The sweep was cancelled (perhaps between two points, with no case open).
+    pub cancelled: bool,
+}
+
+pub async fn load(db: &Db, id: i64) -> Result<Option<Loaded>, AdvanceError> {
     let Some(spec) = queue::sweep_spec(db, id).await? else {
         return Ok(None);
     };
-    let spec: SweepSpec = serde_json::from_str(&spec)?;
-    Ok(Some((spec, queue::sweep_cases(db, id, None).await?)))
+    Ok(Some(Loaded {
+        spec: serde_json::from_str(&spec)?,
+        cases: queue::sweep_cases(db, id, None).await?,
+        cancelled: queue::sweep_cancelled(db, id).await?,
+    }))
 }
 
 /// Adds the next point of target sweep `id` when its cases have all finished and the
 /// search goes on. True when it added one.
 pub async fn advance(db: &Db, id: i64) -> Result<bool, AdvanceError> {
-    let Some((spec, cases)) = load(db, id).await? else {
+    let Some(Loaded {
+        spec,
+        cases,
+        cancelled,
+    }) = load(db, id).await?
+    else {
         return Ok(false);
     };
-    let Some((_, Some(u))) = status(id, &spec, &cases) else {
+    // A cancel after this read is caught by `append_cases`, in the statement that appends.
+    let Some((_, Some(u))) = status(id, &spec, &cases, cancelled) else {
         return Ok(false);
     };
     let point = cases.iter().map(|c| c.point).max().map_or(0, |p| p + 1) as usize;
@@ -490,6 +509,60 @@ mod tests {
         assert_eq!(seeds[..3], seeds[3..]);
         // The budget bounds the sweep: 8 points x 3 replicates past a limit of 20.
         assert_eq!(s.expand(20).unwrap_err().field, "vary");
+    }
+
+    #[tokio::test]
+    async fn a_search_cancelled_between_points_adds_no_point() {
+        let dir =
+            std::env::temp_dir().join(format!("mudcrack-target-cancel-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let db = queue::open(&dir).await.unwrap();
+        let s = spec();
+        let cases: Vec<_> = s
+            .expand(100)
+            .unwrap()
+            .iter()
+            .map(super::super::Case::stored)
+            .collect();
+        let id = queue::create_sweep(&db, &s.stored(), &cases, 0.0)
+            .await
+            .unwrap();
+        // Both ends done, on either side of the target: the search would go on.
+        let by = queue::Claimant {
+            run: "r1",
+            owner: "w",
+        };
+        while let Some(c) = queue::claim(&db, by, 60.0, 1.0).await.unwrap() {
+            let (row, _) = queue::get_case(&db, c.id).await.unwrap().unwrap();
+            let w = if row.params["laws.tn.scale"].as_f64().unwrap() < 100.0 {
+                24.0
+            } else {
+                25.0
+            };
+            let metrics = format!(r#"{{"first_main_crack_w_pct": {w}}}"#);
+            let done = queue::Completion {
+                result_dir: "cases/x",
+                metrics: &metrics,
+                cost: "{}",
+                reused_from: None,
+            };
+            assert!(queue::complete(&db, c.id, "w", &done, 2.0).await.unwrap());
+        }
+        let t = load(&db, id).await.unwrap().unwrap();
+        assert!(!t.cancelled);
+        let (_, next) = status(id, &t.spec, &t.cases, false).unwrap();
+        assert!(next.is_some(), "the search goes on before the cancel");
+        // The cancel finds no case open, but the search ends there.
+        assert!(queue::cancel_sweep(&db, id, 3.0).await.unwrap().is_empty());
+        let t = load(&db, id).await.unwrap().unwrap();
+        let (st, next) = status(id, &t.spec, &t.cases, t.cancelled).unwrap();
+        assert_eq!((st.state, next), (State::Cancelled, None));
+        assert!(!advance(&db, id).await.unwrap());
+        assert_eq!(
+            queue::get_sweep(&db, id).await.unwrap().unwrap().case_count,
+            6
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
