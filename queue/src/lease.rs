@@ -97,7 +97,7 @@ impl JobKind {
 /// The lease columns, cleared when a lease ends. `lease_run` too: a case given back still
 /// naming its last server run would be taken for that run's when it is found dead, even
 /// while a Slurm task runs it (see `slurm::claim_batch`).
-pub(crate) const ENDED: &str = "lease_owner = NULL, lease_expires = NULL, lease_run = NULL";
+const ENDED: &str = "lease_owner = NULL, lease_expires = NULL, lease_run = NULL";
 
 /// The assignments of an interrupted attempt of a case, shared with the Slurm executor's node
 /// failures: `?2` is the most interruptions in a row, `?3` the time, `?4` the last error of
